@@ -1,0 +1,158 @@
+"""Runs a scenario: build, simulate with a progress bar, record, write outputs.
+
+Outputs in ``out_dir``:
+  - ``replay.html``: the Meshcat recording as a self-contained page (Drake's
+    ``Meshcat.StaticHtml()`` inlines its JavaScript: it opens offline).
+  - ``log.npz``: ``t`` and every logged signal, shape ``(len(t), n)``, plus
+    what the scenario's ``finish`` adds. Keys are documented in the README.
+  - the scenario's plots as PNG.
+"""
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatParams
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.primitives import LogVectorOutput
+
+from diagrams.scenario import load_scenario
+
+
+@dataclasses.dataclass
+class BuiltScenario:
+    """What a diagram module's ``build(scenario, meshcat)`` returns.
+
+    Create it with :meth:`from_builder`, which adds a ``VectorLogSink`` per
+    signal (all sampled at ``scenario.log_period``, so they share ``t``) and
+    builds the diagram.
+
+    Attributes:
+      diagram: the built Diagram.
+      log_sinks: signal key → VectorLogSink.
+      plot: ``plot(log, out_dir) -> list[Path]``, writes PNG figures.
+      finish: ``finish(simulator, root_context, out_dir) -> dict`` of extra
+        arrays for log.npz (or files written), called after simulating.
+      keep_alive: objects that must outlive the diagram (plants posed by
+        MultibodyPositionToGeometryPose, for instance).
+    """
+    diagram: object
+    log_sinks: dict = dataclasses.field(default_factory=dict)
+    plot: Callable | None = None
+    finish: Callable | None = None
+    keep_alive: list = dataclasses.field(default_factory=list)
+
+    @classmethod
+    def from_builder(cls, builder, scenario, signals, plot=None, finish=None,
+                     keep_alive=()):
+        """Logs each ``signals[key]`` (a vector OutputPort) and builds."""
+        log_sinks = {}
+        for key, port in signals.items():
+            sink = LogVectorOutput(port, builder, scenario.log_period)
+            sink.set_name(f"log_{key}")
+            log_sinks[key] = sink
+        diagram = builder.Build()
+        diagram.set_name(scenario.diagram)
+        return cls(diagram=diagram, log_sinks=log_sinks, plot=plot,
+                   finish=finish, keep_alive=list(keep_alive))
+
+
+@dataclasses.dataclass
+class RunResult:
+    out_dir: Path
+    log: dict
+    files: list
+    wall_time: float
+    scenario: object
+
+
+def collect_log(built, root_context):
+    """``{"t": (T,), key: (T, n)}`` from the built scenario's log sinks."""
+    log = {}
+    times = None
+    for key, sink in built.log_sinks.items():
+        sink_log = sink.FindLog(root_context)
+        t = sink_log.sample_times()
+        data = sink_log.data().T
+        if times is None or len(t) < len(times):
+            times = t
+        log[key] = data
+    if times is None:
+        return {"t": np.zeros(0)}
+    n = len(times)
+    log = {key: value[:n] for key, value in log.items()}
+    log["t"] = np.asarray(times)
+    return log
+
+
+def make_meshcat(live=False):
+    """One Meshcat bound to localhost only (Drake binds every interface by
+    default). ``live`` prints the URL for a browser."""
+    meshcat = Meshcat(MeshcatParams(host="localhost"))
+    if live:
+        print(f"Meshcat (localhost only): {meshcat.web_url()}", flush=True)
+    return meshcat
+
+
+def run_scenario(name_or_path, out_dir, duration=None, meshcat=None,
+                 progress=True, plots=True):
+    """Loads, builds and simulates a scenario; writes replay.html, log.npz
+    and plots into ``out_dir``. Returns a RunResult."""
+    module, scenario = load_scenario(name_or_path)
+    if duration is not None:
+        if not duration > 0:
+            raise ValueError(f"duration = {duration!r}: must be > 0 s")
+        scenario.duration = float(duration)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if meshcat is None:
+        meshcat = make_meshcat()
+    meshcat.Delete()
+    meshcat.DeleteRecording()
+
+    built = module.build(scenario, meshcat)
+    simulator = Simulator(built.diagram)
+    root_context = simulator.get_mutable_context()
+    meshcat.StartRecording(frames_per_second=30.0)
+    simulator.Initialize()
+
+    start = time.perf_counter()
+    _advance_with_progress(simulator, scenario.duration, progress,
+                           label=scenario.diagram)
+    wall_time = time.perf_counter() - start
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+
+    files = []
+    replay = out_dir / "replay.html"
+    replay.write_text(meshcat.StaticHtml())
+    files.append(replay)
+
+    log = collect_log(built, root_context)
+    if built.finish is not None:
+        extra = built.finish(simulator, root_context, out_dir) or {}
+        log.update(extra)
+    log_path = out_dir / "log.npz"
+    np.savez_compressed(log_path, **log)
+    files.append(log_path)
+    if plots and built.plot is not None:
+        files.extend(built.plot(log, out_dir) or [])
+    return RunResult(out_dir=out_dir, log=log, files=files,
+                     wall_time=wall_time, scenario=scenario)
+
+
+def _advance_with_progress(simulator, duration, progress, label):
+    steps = 100
+    t0 = simulator.get_context().get_time()
+    if not progress:
+        simulator.AdvanceTo(t0 + duration)
+        return
+    from tqdm import tqdm
+    with tqdm(total=steps, desc=label, unit="%", leave=True,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| "
+                         "{elapsed}<{remaining}") as bar:
+        for k in range(1, steps + 1):
+            simulator.AdvanceTo(t0 + duration * k / steps)
+            bar.update(1)

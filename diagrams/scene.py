@@ -1,0 +1,140 @@
+"""Kinematic scenes: a plant that is posed, not simulated.
+
+Most of the seed's experiments are kinematic: the robots are commanded in
+joint velocity or follow a path, the human is scripted. A kinematic scene is
+one :class:`MultibodyPlant` (robots, human, props) registered with a
+:class:`SceneGraph` but not added to the diagram; its geometry poses come from
+Drake's :class:`MultibodyPositionToGeometryPose`, fed by the full position
+vector that :class:`ModelInstancePositionMux` assembles from one input per
+moving model instance. Cameras, Meshcat and the closerange systems all read
+the same SceneGraph, and systems needing kinematics use ``scene.plant``.
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.geometry import SceneGraph
+from pydrake.multibody.parsing import (
+    ModelDirectives, Parser, ProcessModelDirectives)
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.primitives import MultibodyPositionToGeometryPose
+
+from systems.model_paths import add_closerange_models
+
+
+class ModelInstancePositionMux(LeafSystem):
+    """Assembles a plant's full position vector from per-instance inputs.
+
+    .. pydrake_system::
+
+        name: ModelInstancePositionMux
+        input_ports:
+        - <instance name>_positions (one per given instance)
+        output_ports:
+        - positions
+
+    Each input ``<name>_positions`` has ``plant.num_positions(instance)``
+    elements (radians / metres, in the plant's joint order of that
+    instance). Positions of instances without an input keep the plant's
+    default values.
+    """
+
+    def __init__(self, plant, model_instances):
+        super().__init__()
+        default_context = plant.CreateDefaultContext()
+        self._default_q = plant.GetPositions(default_context).copy()
+        all_indices = np.arange(plant.num_positions(), dtype=float)
+        self._index_maps = []
+        self._inputs = {}
+        for instance in model_instances:
+            name = plant.GetModelInstanceName(instance)
+            indices = plant.GetPositionsFromArray(
+                instance, all_indices).astype(int)
+            port = self.DeclareVectorInputPort(
+                f"{name}_positions", len(indices))
+            self._inputs[name] = port
+            self._index_maps.append((port, indices))
+        self.DeclareVectorOutputPort(
+            "positions", plant.num_positions(), self.CalcPositions)
+
+    def get_instance_input_port(self, name):
+        """The input port of the model instance called ``name``."""
+        return self._inputs[name]
+
+    def CalcPositions(self, context, output):
+        q = self._default_q.copy()
+        for port, indices in self._index_maps:
+            q[indices] = port.Eval(context)
+        output.SetFromVector(q)
+
+
+@dataclasses.dataclass
+class KinematicScene:
+    """Handles to a kinematic scene inside a DiagramBuilder.
+
+    Attributes:
+      plant: the finalized MultibodyPlant (not a system of the diagram).
+      scene_graph: the SceneGraph system in the diagram.
+      position_mux: ModelInstancePositionMux; connect each moving instance's
+        positions to ``position_input(name)``.
+      to_pose: the MultibodyPositionToGeometryPose system.
+    """
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    position_mux: ModelInstancePositionMux
+    to_pose: MultibodyPositionToGeometryPose
+
+    def position_input(self, model_instance_name):
+        return self.position_mux.get_instance_input_port(model_instance_name)
+
+    def instance(self, name):
+        return self.plant.GetModelInstanceByName(name)
+
+    def query_output_port(self):
+        return self.scene_graph.get_query_output_port()
+
+
+def load_directives(plant, directives):
+    """Adds a list of ``ModelDirective`` to ``plant`` (closerange_models
+    registered). Returns the added models (``ModelInstanceInfo`` list)."""
+    parser = Parser(plant)
+    add_closerange_models(parser)
+    return ProcessModelDirectives(
+        ModelDirectives(directives=list(directives)), plant, parser)
+
+
+def add_kinematic_scene(builder, directives, moving_instances=None):
+    """Builds a kinematic scene from model directives.
+
+    Args:
+      builder: the DiagramBuilder to add the SceneGraph and posing systems to.
+      directives: list of ``ModelDirective`` (add_model, add_weld, ...).
+      moving_instances: names of model instances that get a position input;
+        default: every instance with at least one position.
+
+    Returns: KinematicScene.
+    """
+    scene_graph = builder.AddSystem(SceneGraph())
+    scene_graph.set_name("scene_graph")
+    plant = MultibodyPlant(time_step=0.0)
+    plant.set_name("plant")
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    load_directives(plant, directives)
+    plant.Finalize()
+    if moving_instances is None:
+        instances = [ModelInstanceIndex(i)
+                     for i in range(plant.num_model_instances())
+                     if plant.num_positions(ModelInstanceIndex(i)) > 0]
+    else:
+        instances = [plant.GetModelInstanceByName(n) for n in moving_instances]
+    mux = builder.AddSystem(ModelInstancePositionMux(plant, instances))
+    mux.set_name("position_mux")
+    to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant))
+    to_pose.set_name("to_geometry_pose")
+    builder.Connect(mux.get_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(),
+                    scene_graph.get_source_pose_port(plant.get_source_id()))
+    return KinematicScene(plant=plant, scene_graph=scene_graph,
+                          position_mux=mux, to_pose=to_pose)
