@@ -19,7 +19,7 @@ from pydrake.multibody.parsing import (
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.primitives import MultibodyPositionToGeometryPose
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from systems.model_paths import add_closerange_models
 

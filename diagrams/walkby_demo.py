@@ -1,0 +1,114 @@
+"""Walk-by demo: the OmniRob + LWR moves along a scripted joint path while a
+person walks past it.
+
+The smallest complete scenario: a kinematic scene (robot, human, props from
+model directives), scripted motion for both, the true robot–human distance
+from SceneGraph, Meshcat, and a log. The close-range monitor scenario builds
+its sensors and monitors on the same pattern.
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.framework import DiagramBuilder
+
+from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.runner import BuiltScenario
+from diagrams.scenario import ScenarioBase
+from diagrams.scene import add_kinematic_scene
+from systems.config import require
+from systems.true_distance import GroundTruthDistance
+
+
+@dataclasses.dataclass
+class Scenario(ScenarioBase):
+    """Walk-by demo scenario.
+
+    Attributes:
+      robot_instance: the model instance that moves along ``robot_motion``.
+      human_instance: the model instance that moves along ``human_motion``.
+      robot_motion, human_motion: keyframed joint trajectories (SI units).
+      show_collision: draw collision geometry in Meshcat as well.
+    """
+    robot_instance: str = "omnirob_lwr"
+    human_instance: str = "human"
+    robot_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+    human_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+    show_collision: bool = False
+
+    def validate(self):
+        super().validate()
+        require(bool(self.robot_instance), self, "robot_instance",
+                "must name a model instance")
+
+
+def build(scenario, meshcat):
+    builder = DiagramBuilder()
+    scene = add_kinematic_scene(
+        builder, scenario.directives,
+        moving_instances=[scenario.robot_instance, scenario.human_instance])
+    plant = scene.plant
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    human = plant.GetModelInstanceByName(scenario.human_instance)
+
+    robot_source = add_keyframe_source(builder, plant, robot,
+                                       scenario.robot_motion)
+    human_source = add_keyframe_source(builder, plant, human,
+                                       scenario.human_motion)
+    builder.Connect(robot_source.get_output_port(),
+                    scene.position_input(scenario.robot_instance))
+    builder.Connect(human_source.get_output_port(),
+                    scene.position_input(scenario.human_instance))
+
+    distance = builder.AddSystem(GroundTruthDistance(plant, [robot], [human]))
+    distance.set_name("robot_human_distance")
+    builder.Connect(scene.query_output_port(), distance.get_input_port())
+
+    MeshcatVisualizer.AddToBuilder(
+        builder, scene.scene_graph, meshcat,
+        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    if scenario.show_collision:
+        MeshcatVisualizer.AddToBuilder(
+            builder, scene.scene_graph, meshcat,
+            MeshcatVisualizerParams(role=Role.kProximity, prefix="collision",
+                                    visible_by_default=False))
+
+    signals = {
+        "q_robot": robot_source.get_output_port(),
+        "q_human": human_source.get_output_port(),
+        "robot_human_distance": distance.GetOutputPort("min_distance"),
+    }
+    return BuiltScenario.from_builder(
+        builder, scenario, signals, plot=plot, keep_alive=[plant])
+
+
+def plot(log, out_dir):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log["t"]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(t, log["q_robot"])
+    axes[0].set_ylabel("robot joint positions [rad, m]")
+    axes[0].set_title("Walk-by demo")
+    axes[1].plot(t, log["robot_human_distance"][:, 0], color="tab:red")
+    axes[1].axhline(0.0, color="k", lw=0.5)
+    axes[1].set_ylabel("robot–human distance [m]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out_dir / "walkby_distance.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def closest_approach(log):
+    """(time [s], distance [m]) of the closest robot–human approach."""
+    k = int(np.argmin(log["robot_human_distance"][:, 0]))
+    return log["t"][k], log["robot_human_distance"][k, 0]
