@@ -532,13 +532,427 @@ directives:
 """
 
 
+# ---- KUKA youBot ------------------------------------------------------------ #
+YOUBOT_BASE_SIZE = (0.58, 0.38, 0.10)
+YOUBOT_BOX_CENTRE_HEIGHT = 0.085  # chassis box centre above the floor (m)
+# base_link origin: centre of the box's TOP face (0.135 m above the floor), so that the
+# seed's base IR sensors (z = 0..5 cm in this frame) sit on/just above the top deck.
+YOUBOT_BASE_HEIGHT = YOUBOT_BOX_CENTRE_HEIGHT + 0.05
+YOUBOT_BASE_MASS_KG = 20.0
+YOUBOT_WHEEL_RADIUS = 0.0475
+YOUBOT_WHEEL_XY = (0.228, 0.158)
+YOUBOT_ARM_MOUNT = (0.143, 0.0, 0.0)  # arm_link_0 origin in base_link (top surface)
+YOUBOT_D = [0.147, 0.0, 0.0, 0.0, 0.2175]
+YOUBOT_A = [0.033, 0.155, 0.135, 0.0, 0.0]
+YOUBOT_ALPHA_DEG = [90, 0, 0, 90, 0]
+# Joint offsets theta_i = q_i + offset_i: q = 0 is the youBot's "candle" (arm straight
+# up), the reference of KUKA's joint ranges below.
+YOUBOT_OFFSET_DEG = [0, 90, 0, 90, 0]
+YOUBOT_LIMITS_DEG = [(-169, 169), (-65, 90), (-151, 146), (-102.5, 102.5), (-167.5, 167.5)]
+YOUBOT_SPEED_RAD_S = [1.5] * 5
+YOUBOT_EFFORT_NM = [9.5, 9.5, 6.0, 2.0, 1.0]
+YOUBOT_ARM_BASE_MASS_KG = 0.961
+YOUBOT_MASS_KG = [1.390, 1.318, 0.821, 0.769, 0.687]
+YOUBOT_FINGER_TRAVEL = 0.0115  # m, each finger
+YOUBOT_FINGER_MASS_KG = 0.01
+
+# The seed's IR sensors, eqs (5.13)/(5.14): positions in cm, optical axes (unit up to
+# the seed's rounding), in the frame of link l_k of the 8-DoF chain (x, y, yaw, arm 1..5).
+SEED_IR_P_CM = np.array([
+    [16, 23, 10, -4, -7, 0, 4, -29, -29, 0],
+    [-11, 0, -16, -16, -2, 6, 0, -13, 13, 0],
+    [0, 0, 4, 0, 8, 4, 7, 5, 5, -8],
+], dtype=float)
+_S2 = math.sqrt(2.0) / 2.0
+_S3 = math.sqrt(3.0) / 2.0
+SEED_IR_V = np.array([
+    [_S2, 1, 0.5, 0, 0, 0, 1, -_S2, -_S2, 0],
+    [-_S2, 0, -_S3, -1, 0, 0.98, 0, -_S2, _S2, 0],
+    [0, 0, 0, 0, 1, 0.2, 0, 0, 0, -1],
+], dtype=float)
+SEED_IR_LINK = [3, 3, 3, 3, 5, 7, 7, 3, 3, 6]
+SEED_LINK_TO_BODY = {3: "base_link", 4: "arm_link_1", 5: "arm_link_2", 6: "arm_link_3",
+                     7: "arm_link_4", 8: "arm_link_5"}
+IR_TYPES = {
+    "GP2Y0A21YK": (0.10, 0.80),  # Sharp, on the base
+    "GP2D120XJ00F": (0.04, 0.30),  # Sharp, on the arm
+}
+
+
+def youbot_table():
+    return [DHJoint(d=YOUBOT_D[k], a=YOUBOT_A[k], alpha=YOUBOT_ALPHA_DEG[k] * DEG,
+                    offset=YOUBOT_OFFSET_DEG[k] * DEG, lower=YOUBOT_LIMITS_DEG[k][0] * DEG,
+                    upper=YOUBOT_LIMITS_DEG[k][1] * DEG, velocity=YOUBOT_SPEED_RAD_S[k],
+                    effort=YOUBOT_EFFORT_NM[k], damping=0.05, mass=YOUBOT_MASS_KG[k])
+            for k in range(5)]
+
+
+def youbot_arm_geoms():
+    """youBot arm at q = 0 (candle: straight up) in arm_link_0 coordinates."""
+    x = YOUBOT_A[0]
+    z_shoulder = YOUBOT_D[0]
+    z_elbow = z_shoulder + YOUBOT_A[1]
+    z_wrist = z_elbow + YOUBOT_A[2]
+    z_tip = z_wrist + YOUBOT_D[4]
+    z_roll, z_palm = z_wrist + 0.08, z_wrist + 0.12
+    z_fingers = z_palm + 0.035
+    along_y = (math.pi / 2, 0.0, 0.0)
+    return {
+        0: [segment("base", (0, 0, 0), (0, 0, 0.072), 0.07, YOUBOT_DARK, kind="cylinder")],
+        1: [segment("column", (0, 0, 0.072), (0, 0, z_shoulder), 0.06, YOUBOT_ORANGE,
+                    kind="cylinder"),
+            Geom("shoulder", cylinder(0.055, 0.12), at((x, 0, z_shoulder), along_y),
+                 YOUBOT_DARK)],
+        2: [segment("upper_arm", (x, 0, z_shoulder), (x, 0, z_elbow), 0.04, YOUBOT_ORANGE),
+            Geom("elbow", cylinder(0.045, 0.10), at((x, 0, z_elbow), along_y), YOUBOT_DARK)],
+        3: [segment("forearm", (x, 0, z_elbow), (x, 0, z_wrist), 0.035, YOUBOT_ORANGE)],
+        4: [Geom("wrist", cylinder(0.04, 0.10), at((x, 0, z_wrist), along_y), YOUBOT_DARK),
+            segment("wrist_link", (x, 0, z_wrist), (x, 0, z_roll), 0.035, YOUBOT_ORANGE)],
+        5: [segment("wrist_roll", (x, 0, z_roll), (x, 0, z_palm), 0.035, YOUBOT_DARK,
+                    kind="cylinder"),
+            Geom("palm", box(0.04, 0.10, z_fingers - z_palm),
+                 at((x, 0, 0.5 * (z_palm + z_fingers))), YOUBOT_DARK)],
+    }, z_tip - z_fingers
+
+
+def ir_sensor_rotation(axis_B):
+    """+z along the optical axis; +x = the body's +z made perpendicular (body +x if the
+    axis is vertical)."""
+    v = np.asarray(axis_B, float) / np.linalg.norm(axis_B)
+    hint = np.array([1.0, 0.0, 0.0]) if abs(v[2]) > 0.99 else np.array([0.0, 0.0, 1.0])
+    return rotation_with_z(v, hint)
+
+
+def youbot_ir_sensors():
+    """[(name, body, p_BS, axis_B, type)] from the seed's (5.13)/(5.14).
+
+    The seed writes p_sk = p_i - R_i dp_k; we use p_i + R_i dp_k (the minus is a typo:
+    the base sensor at x = +23 cm looks along +x, i.e. it is at the front)."""
+    sensors = []
+    for k in range(10):
+        body = SEED_LINK_TO_BODY[SEED_IR_LINK[k]]
+        axis = SEED_IR_V[:, k] / np.linalg.norm(SEED_IR_V[:, k])
+        kind = "GP2Y0A21YK" if body == "base_link" else "GP2D120XJ00F"
+        sensors.append((f"ir_sensor_{k + 1}", body, SEED_IR_P_CM[:, k] / 100.0, axis, kind))
+    return sensors
+
+
+def build_youbot():
+    model = Model("youbot", "KUKA youBot: holonomic base (x, y, yaw) + 5-DoF arm "
+                  "(standard-DH body frames arm_link_0..5) + 2-finger gripper.")
+    L, W, H = YOUBOT_BASE_SIZE
+    geoms = [Geom("body", box(L, W, H), at((0, 0, -H / 2)), YOUBOT_DARK)]
+    wheel_z = YOUBOT_WHEEL_RADIUS + 0.001 - YOUBOT_BASE_HEIGHT  # 1 mm above the floor
+    for sx, sy, name in ((1, 1, "front_left"), (1, -1, "front_right"),
+                         (-1, 1, "rear_left"), (-1, -1, "rear_right")):
+        geoms.append(Geom(f"wheel_{name}", cylinder(YOUBOT_WHEEL_RADIUS, 0.07),
+                          at((sx * YOUBOT_WHEEL_XY[0], sy * YOUBOT_WHEEL_XY[1], wheel_z),
+                             (math.pi / 2, 0, 0)), BLACK))
+    add_planar_base(model, "base_", ("base_x", "base_y", "base_yaw"), "youbot_origin",
+                    "base_link", at((0, 0, YOUBOT_BASE_HEIGHT)), YOUBOT_BASE_MASS_KG, geoms,
+                    speed=0.8, yaw_speed=1.0, effort=500.0, yaw_effort=200.0)
+    arm_geoms, finger_length = youbot_arm_geoms()
+    links, _ = add_dh_arm(model, "arm_link_", "arm_joint_", youbot_table(),
+                          YOUBOT_ARM_BASE_MASS_KG, arm_geoms)
+    links[0].X_RL = at(YOUBOT_ARM_MOUNT)
+    links[0].relative_to = "base_link"
+    model.joint("arm_mount", "fixed", "base_link", "arm_link_0")
+    # Fingers: frames coincide with arm_link_5 when closed; they slide along +-y5.
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        name = f"gripper_finger_{side}"
+        model.link(name, YOUBOT_FINGER_MASS_KG,
+                   [Geom("finger", box(0.02, 0.01, finger_length),
+                         at((0, sign * 0.006, -finger_length / 2)), YOUBOT_DARK)],
+                   relative_to="arm_link_5")
+        model.joint(f"{name}_joint", "prismatic", "arm_link_5", name, (0.0, sign, 0.0),
+                    0.0, YOUBOT_FINGER_TRAVEL, 0.05, 10.0, 0.1)
+    for name, body, p, axis, _ in youbot_ir_sensors():
+        model.frame(name, body, RigidTransform(ir_sensor_rotation(axis), p))
+    return model
+
+
+def youbot_ir_yaml():
+    lines = ["# GENERATED by models/generate_models.py.",
+             "# The youBot's 10 IR proximity sensors, seed eqs (5.13)/(5.14) (positions there",
+             "# in cm, here in m). Each is also a frame `name` in youbot.sdf whose +z is axis_B.",
+             "# p_BS: sensor origin in `body`'s frame (m); axis_B: unit optical axis in `body`.",
+             "sensors:"]
+    for name, body, p, axis, kind in youbot_ir_sensors():
+        lines += [f"- name: {name}", f"  body: {body}", f"  p_BS: [{', '.join(_num(v) for v in p)}]",
+                  f"  axis_B: [{', '.join(_num(v) for v in axis)}]", f"  type: {kind}"]
+    lines.append("# Measuring range of each sensor type (m).")
+    lines.append("sensor_types:")
+    for kind, (lo, hi) in IR_TYPES.items():
+        lines += [f"  {kind}:", f"    min_range: {_num(lo)}", f"    max_range: {_num(hi)}"]
+    return "\n".join(lines) + "\n"
+
+
+YOUBOT_DIRECTIVES = """\
+# GENERATED by models/generate_models.py.
+# The youBot, its root body welded to the world (the base moves with its own
+# base_x / base_y / base_yaw joints).
+directives:
+- add_model:
+    name: youbot
+    file: package://closerange_models/youbot/youbot.sdf
+- add_weld:
+    parent: world
+    child: youbot::youbot_origin
+"""
+
+
+# ---- ABB IRB 140 ----------------------------------------------------------- #
+IRB_D = [0.352, 0.0, 0.0, 0.380, 0.0, 0.065]
+IRB_A = [0.070, 0.360, 0.0, 0.0, 0.0, 0.0]
+IRB_ALPHA_DEG = [-90, 0, -90, 90, -90, 0]
+IRB_OFFSET_DEG = [0, -90, 0, 0, 0, 0]  # q = 0: upper arm vertical, forearm horizontal
+IRB_LIMITS_DEG = [(-180, 180), (-90, 110), (-230, 50), (-200, 200), (-115, 115), (-400, 400)]
+IRB_SPEED_DEG_S = [200, 200, 260, 360, 360, 450]
+IRB_EFFORT_NM = [300, 300, 150, 60, 60, 30]
+IRB_BASE_MASS_KG = 32.0
+IRB_MASS_KG = [26.0, 17.0, 12.0, 6.0, 4.0, 1.0]
+# The skin support: a cylinder on irb_link_3 along its z (the forearm, d4), in frame 3.
+SKIN_BODY = "irb_link_3"
+SKIN_RADIUS = 0.06
+SKIN_LENGTH = 0.25
+SKIN_CENTRE_Z = 0.22  # along z3 from the elbow (frame 3 origin)
+SKIN_MODULES = 7
+SKIN_ELEMENTS = 7
+
+
+def irb_table():
+    return [DHJoint(d=IRB_D[k], a=IRB_A[k], alpha=IRB_ALPHA_DEG[k] * DEG,
+                    offset=IRB_OFFSET_DEG[k] * DEG, lower=IRB_LIMITS_DEG[k][0] * DEG,
+                    upper=IRB_LIMITS_DEG[k][1] * DEG, velocity=IRB_SPEED_DEG_S[k] * DEG,
+                    effort=IRB_EFFORT_NM[k], damping=0.5, mass=IRB_MASS_KG[k])
+            for k in range(6)]
+
+
+def irb_geoms():
+    """IRB 140 at q = 0 (upper arm up, forearm forward along +x) in irb_link_0 coordinates."""
+    shoulder = np.array([IRB_A[0], 0.0, IRB_D[0]])
+    elbow = shoulder + [0.0, 0.0, IRB_A[1]]
+    wrist = elbow + [IRB_D[3], 0.0, 0.0]
+    flange = wrist + [IRB_D[5], 0.0, 0.0]
+    ex = np.array([1.0, 0.0, 0.0])
+    along_y = (math.pi / 2, 0.0, 0.0)
+    skin_start = elbow + ex * (SKIN_CENTRE_Z - SKIN_LENGTH / 2)
+    skin_end = elbow + ex * (SKIN_CENTRE_Z + SKIN_LENGTH / 2)
+    return {
+        0: [Geom("foot", box(0.40, 0.40, 0.08), at((0, 0, 0.04)), ABB_GREY),
+            segment("pedestal", (0, 0, 0.08), (0, 0, 0.20), 0.14, ABB_ORANGE, kind="cylinder")],
+        1: [segment("turntable", (0, 0, 0.20), (0, 0, 0.30), 0.13, ABB_ORANGE, kind="cylinder"),
+            Geom("shoulder", cylinder(0.10, 0.24), at(shoulder, along_y), ABB_ORANGE)],
+        2: [segment("upper_arm", shoulder, elbow, 0.065, ABB_ORANGE)],
+        3: [Geom("elbow", cylinder(0.085, 0.22), at(elbow, along_y), ABB_ORANGE),
+            segment("forearm", elbow, elbow + ex * 0.345, 0.05, ABB_ORANGE, kind="cylinder"),
+            segment("skin_support", skin_start, skin_end, SKIN_RADIUS, SKIN_SUPPORT,
+                    kind="cylinder")],
+        4: [segment("forearm_end", elbow + ex * 0.345, elbow + ex * 0.40, 0.05, ABB_ORANGE,
+                    kind="cylinder")],
+        5: [Geom("wrist", cylinder(0.045, 0.12), at(wrist, along_y), ABB_ORANGE)],
+        6: [segment("flange", wrist + ex * 0.045, flange, 0.04, ABB_GREY, kind="cylinder")],
+    }
+
+
+def skin_taxels():
+    """[(name, module, element, p_BT, normal_B)] on the skin cylinder, in SKIN_BODY.
+
+    Module M at angle 2 pi M / 7 about z3 from +x3; element E along z3 at pitch L / 7,
+    centred on the cylinder. Frame: +z outward normal, +x along the cylinder axis."""
+    pitch = SKIN_LENGTH / SKIN_ELEMENTS
+    taxels = []
+    for m in range(SKIN_MODULES):
+        phi = 2.0 * math.pi * m / SKIN_MODULES
+        normal = np.array([math.cos(phi), math.sin(phi), 0.0])
+        for e in range(SKIN_ELEMENTS):
+            z = SKIN_CENTRE_Z + (e - (SKIN_ELEMENTS - 1) / 2) * pitch
+            taxels.append((f"taxel_{m}_{e}", m, e, SKIN_RADIUS * normal + [0, 0, z], normal))
+    return taxels
+
+
+def build_abb_irb140():
+    model = Model("abb_irb140", "ABB IRB 140: 6 revolute joints, standard-DH body frames "
+                  "irb_link_0..6 (irb_link_0 = base, not welded here); 7 x 7 taxel skin "
+                  "on the forearm (irb_link_3).")
+    add_dh_arm(model, "irb_link_", "irb_joint_", irb_table(), IRB_BASE_MASS_KG, irb_geoms())
+    for name, _, _, p, normal in skin_taxels():
+        model.frame(name, SKIN_BODY,
+                    RigidTransform(rotation_with_z(normal, (0.0, 0.0, 1.0)), p))
+    return model
+
+
+def skin_yaml():
+    lines = ["# GENERATED by models/generate_models.py.",
+             "# The 7 x 7 proximity/contact taxels of the seed's section 4 on the IRB 140 forearm.",
+             "# Each is also a frame `name` in abb_irb140.sdf (+z = outward normal, +x along the",
+             "# cylinder axis). p_BT: taxel point on the cylinder surface in `body` (m).",
+             "support:  # the cylindrical skin support (collision geometry `skin_support`)",
+             f"  body: {SKIN_BODY}",
+             f"  p_BC: [0, 0, {_num(SKIN_CENTRE_Z)}]  # centre of the cylinder (m)",
+             "  axis_B: [0, 0, 1]",
+             f"  radius: {_num(SKIN_RADIUS)}",
+             f"  length: {_num(SKIN_LENGTH)}",
+             "taxels:"]
+    for name, m, e, p, normal in skin_taxels():
+        lines += [f"- name: {name}", f"  body: {SKIN_BODY}",
+                  f"  p_BT: [{', '.join(_num(v) for v in p)}]",
+                  f"  normal_B: [{', '.join(_num(v) for v in normal)}]",
+                  f"  module: {m}", f"  element: {e}"]
+    return "\n".join(lines) + "\n"
+
+
+# ---- Human ----------------------------------------------------------------- #
+HUMAN_HIP_HEIGHT = 0.93  # pelvis origin above the floor (m)
+HUMAN_WAIST = 0.07  # torso origin (waist joint) above the pelvis origin
+HUMAN_SHOULDER = (0.0, 0.21, 0.42)  # in torso, +-y
+HUMAN_HEAD = 0.64  # head centre above the torso origin (top of head at 1.75 m)
+HUMAN_UPPER_ARM = 0.30
+HUMAN_LOWER_ARM = 0.26
+HUMAN_HAND = (0.09, 0.03, 0.18)
+HUMAN_MASS_KG = dict(pelvis=33.0, torso=29.0, head=5.0, shoulder=0.2, upper_arm=2.0,
+                     lower_arm=1.3, hand=0.5)
+
+
+def build_human():
+    model = Model("human", "Kinematic human (1.75 m, 75 kg) for scripted motion: "
+                  "planar root (x, y, yaw), waist, two 4-DoF arms.")
+    lift = 0.005  # feet 5 mm above the floor: no contact with a floor prop
+    legs = [segment(f"leg_{s}", (0, y, -HUMAN_HIP_HEIGHT + lift + 0.07), (0, y, -0.05), 0.07,
+                    SKIN) for s, y in (("left", 0.1), ("right", -0.1))]
+    add_planar_base(model, "human_", ("human_x", "human_y", "human_yaw"), "human_origin",
+                    "pelvis", at((0, 0, HUMAN_HIP_HEIGHT)), HUMAN_MASS_KG["pelvis"],
+                    [Geom("pelvis", box(0.20, 0.34, 0.16), RigidTransform(), SKIN)] + legs,
+                    speed=2.0, yaw_speed=3.0, effort=5000.0, yaw_effort=1000.0)
+    model.link("torso", HUMAN_MASS_KG["torso"],
+               [Geom("chest", box(0.22, 0.34, 0.45), at((0, 0, 0.225)), SKIN),
+                segment("neck", (0, 0, 0.45), (0, 0, 0.55), 0.05, SKIN, kind="cylinder")],
+               X_RL=at((0, 0, HUMAN_WAIST)), relative_to="pelvis")
+    model.joint("waist_pitch", "revolute", "pelvis", "torso", (0, 1, 0), -0.5, 1.5, 2.0, 500.0,
+                0.1, at_parent=False)
+    model.link("head", HUMAN_MASS_KG["head"], [Geom("head", sphere(0.11), RigidTransform(), SKIN)],
+               X_RL=at((0, 0, HUMAN_HEAD)), relative_to="torso")
+    model.joint("neck", "fixed", "torso", "head")
+    for s, sign in (("r", -1.0), ("l", 1.0)):
+        x, y, z = HUMAN_SHOULDER
+        model.link(f"shoulder_{s}", HUMAN_MASS_KG["shoulder"],
+                   [Geom("shoulder", sphere(0.05), RigidTransform(), SKIN)],
+                   X_RL=at((x, sign * y, z)), relative_to="torso")
+        # Positive pitch = flexion (arm forward), roll = abduction (arm out), elbow =
+        # flexion, wrist = flexion towards the palm (the palm faces the body's midline).
+        model.joint(f"shoulder_{s}_pitch", "revolute", "torso", f"shoulder_{s}", (0, -1, 0),
+                    -1.0, 3.1, 6.0, 150.0, 0.1, at_parent=False)
+        model.link(f"upper_arm_{s}", HUMAN_MASS_KG["upper_arm"],
+                   [segment("upper_arm", (0, 0, -0.02), (0, 0, -HUMAN_UPPER_ARM + 0.02), 0.045,
+                            SKIN)], relative_to=f"shoulder_{s}")
+        model.joint(f"shoulder_{s}_roll", "revolute", f"shoulder_{s}", f"upper_arm_{s}",
+                    (sign, 0, 0), -0.3, 2.8, 6.0, 150.0, 0.1, at_parent=False)
+        model.link(f"lower_arm_{s}", HUMAN_MASS_KG["lower_arm"],
+                   [segment("lower_arm", (0, 0, -0.02), (0, 0, -HUMAN_LOWER_ARM + 0.02), 0.04,
+                            SKIN)],
+                   X_RL=at((0, 0, -HUMAN_UPPER_ARM)), relative_to=f"upper_arm_{s}")
+        model.joint(f"elbow_{s}", "revolute", f"upper_arm_{s}", f"lower_arm_{s}", (0, -1, 0),
+                    0.0, 2.6, 6.0, 80.0, 0.1, at_parent=False)
+        hx, hy, hz = HUMAN_HAND
+        model.link(f"hand_{s}", HUMAN_MASS_KG["hand"],
+                   [Geom("hand", box(hx, hy, hz), at((0, 0, -hz / 2)), SKIN)],
+                   X_RL=at((0, 0, -HUMAN_LOWER_ARM)), relative_to=f"lower_arm_{s}")
+        model.joint(f"wrist_{s}", "revolute", f"lower_arm_{s}", f"hand_{s}", (-sign, 0, 0),
+                    -1.2, 1.2, 6.0, 20.0, 0.1, at_parent=False)
+        palm_normal = (0.0, -sign, 0.0)  # towards the midline
+        model.frame(f"hand_{s}_palm", f"hand_{s}",
+                    RigidTransform(rotation_with_z(palm_normal, (0.0, 0.0, -1.0)),
+                                   [0.0, -sign * hy / 2, -hz / 2]))
+    return model
+
+
+HUMAN_DIRECTIVES = """\
+# GENERATED by models/generate_models.py.
+# The human, its root body welded to the world (it walks with its own
+# human_x / human_y / human_yaw joints).
+directives:
+- add_model:
+    name: human
+    file: package://closerange_models/human/human.sdf
+- add_weld:
+    parent: world
+    child: human::human_origin
+"""
+
+
+# ---- Props ----------------------------------------------------------------- #
+def prop(name, description, mass, geoms):
+    model = Model(name, description, filter_self_collisions=False)
+    model.link(name, mass, geoms)
+    return model
+
+
+def build_props():
+    t = 0.01  # box wall thickness
+    bx, by, bz = 0.30, 0.30, 0.20
+    wall_h = bz - t
+    wall_z = t + wall_h / 2
+    box_geoms = [
+        Geom("bottom", box(bx, by, t), at((0, 0, t / 2)), CARDBOARD),
+        Geom("wall_front", box(t, by, wall_h), at((bx / 2 - t / 2, 0, wall_z)), CARDBOARD),
+        Geom("wall_back", box(t, by, wall_h), at((-bx / 2 + t / 2, 0, wall_z)), CARDBOARD),
+        Geom("wall_left", box(bx - 2 * t, t, wall_h), at((0, by / 2 - t / 2, wall_z)), CARDBOARD),
+        Geom("wall_right", box(bx - 2 * t, t, wall_h), at((0, -by / 2 + t / 2, wall_z)),
+             CARDBOARD),
+    ]
+    top_t, table_h = 0.04, 0.75
+    table_geoms = [Geom("top", box(1.2, 0.8, top_t), at((0, 0, table_h - top_t / 2)), BROWN)]
+    for sx in (1, -1):
+        for sy in (1, -1):
+            table_geoms.append(Geom(f"leg_{'f' if sx > 0 else 'b'}{'l' if sy > 0 else 'r'}",
+                                    box(0.05, 0.05, table_h - top_t),
+                                    at((sx * 0.55, sy * 0.35, (table_h - top_t) / 2)), BROWN))
+    beam_h, beam_t, span = 0.45, 0.08, 1.0
+    beam_geoms = [Geom("beam", box(span + 0.06, beam_t, beam_t), at((0, 0, beam_h)), CONCRETE)]
+    post_h = beam_h - beam_t / 2
+    for sx, side in ((1, "right"), (-1, "left")):
+        beam_geoms.append(Geom(f"post_{side}", box(0.06, 0.06, post_h),
+                               at((sx * span / 2, 0, post_h / 2)), CONCRETE))
+    return {
+        "props/box.sdf": prop("box", "Open-top box (place task), 0.3 x 0.3 x 0.2 m, "
+                              "origin at the bottom centre.", 0.8, box_geoms),
+        "props/table.sdf": prop("table", "Table 1.2 x 0.8 x 0.75 m, origin on the floor "
+                                "under the top's centre.", 25.0, table_geoms),
+        "props/crate.sdf": prop("crate", "Crate, 0.5 m cube, origin at the bottom centre.",
+                                15.0, [Geom("crate", box(0.5, 0.5, 0.5), at((0, 0, 0.25)),
+                                            BROWN)]),
+        "props/column.sdf": prop("column", "Column, cylinder r 0.15 m, h 1.8 m, origin at "
+                                 "the bottom centre.", 80.0,
+                                 [Geom("column", cylinder(0.15, 1.8), at((0, 0, 0.9)),
+                                       CONCRETE)]),
+        "props/beam.sdf": prop("beam", "Horizontal beam along x (centre 0.45 m high, "
+                               "0.08 m square) on two posts 1.0 m apart, origin on the floor "
+                               "at the centre.", 12.0, beam_geoms),
+        "props/floor.sdf": prop("floor", "Floor: 30 x 30 x 0.1 m box, top surface at z = 0.",
+                                1000.0, [Geom("floor", box(30.0, 30.0, 0.1), at((0, 0, -0.05)),
+                                              FLOOR_GREY)]),
+        "props/wall.sdf": prop("wall", "Wall 3 (x) x 0.1 (y) x 2 (z) m, origin at the "
+                               "bottom centre.", 500.0,
+                               [Geom("wall", box(3.0, 0.1, 2.0), at((0, 0, 1.0)), WALL_GREY)]),
+    }
+
+
 def generated_files():
     """{relative path: text} of every generated file."""
-    return {
+    files = {
         "kuka_lwr4/kuka_lwr4.sdf": build_kuka_lwr4().xml(),
         "omnirob_lwr/omnirob_lwr.sdf": build_omnirob_lwr().xml(),
         "omnirob_lwr/omnirob_lwr.dmd.yaml": OMNIROB_DIRECTIVES,
+        "youbot/youbot.sdf": build_youbot().xml(),
+        "youbot/youbot.dmd.yaml": YOUBOT_DIRECTIVES,
+        "youbot/ir_sensors.yaml": youbot_ir_yaml(),
+        "abb_irb140/abb_irb140.sdf": build_abb_irb140().xml(),
+        "abb_irb140/skin_taxels.yaml": skin_yaml(),
+        "human/human.sdf": build_human().xml(),
+        "human/human.dmd.yaml": HUMAN_DIRECTIVES,
     }
+    files.update({path: model.xml() for path, model in build_props().items()})
+    return files
 
 
 def main(argv=None):

@@ -20,6 +20,8 @@ from systems.model_paths import MODELS_DIR, add_closerange_models, model_url
 DEG = np.pi / 180.0
 FK_TOLERANCE = 1e-9
 N_RANDOM_CONFIGURATIONS = 20
+_INSPECTORS = {}  # id(plant) -> SceneGraphInspector (make_plant)
+_KEEP_ALIVE = []  # builders/scene graphs of the plants handed out
 
 
 # --------------------------------------------------------------------------- #
@@ -63,6 +65,8 @@ LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 def make_plant():
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    _INSPECTORS[id(plant)] = scene_graph.model_inspector()
+    _KEEP_ALIVE.append((builder, plant, scene_graph))
     parser = Parser(plant)
     add_closerange_models(parser)
     return plant, parser
@@ -137,6 +141,52 @@ def frame_pose(plant, instance, frame_name, body_name):
     return plant.CalcRelativeTransform(
         context, plant.GetBodyByName(body_name, instance).body_frame(),
         plant.GetFrameByName(frame_name, instance))
+
+
+def geometry_name(plant, geometry_id):
+    inspector = plant_inspector(plant)
+    return inspector.GetName(geometry_id).split("::")[-1]
+
+
+def plant_inspector(plant):
+    """The SceneGraph model inspector of a plant made by make_plant()."""
+    return _INSPECTORS[id(plant)]
+
+
+def geometry_shape_and_pose(plant, body, geometry_id):
+    """(shape, X_BG) of a geometry registered on ``body``."""
+    inspector = plant_inspector(plant)
+    return inspector.GetShape(geometry_id), inspector.GetPoseInFrame(geometry_id)
+
+
+def shape_half_extents(shape):
+    """Half extents of a shape's own AABB (shape frame, axis z for round shapes)."""
+    kind = type(shape).__name__
+    if kind == "Box":
+        return np.array([shape.width(), shape.depth(), shape.height()]) / 2
+    if kind == "Cylinder":
+        return np.array([shape.radius(), shape.radius(), shape.length() / 2])
+    if kind == "Capsule":
+        return np.array([shape.radius(), shape.radius(), shape.length() / 2 + shape.radius()])
+    if kind == "Sphere":
+        return np.full(3, shape.radius())
+    raise TypeError(kind)
+
+
+def collision_aabb(plant, body, names=None, context=None):
+    """AABB of a body's collision geometry: in the body frame, or (context) the world."""
+    X_WB = plant.EvalBodyPoseInWorld(context, body) if context is not None else None
+    lows, highs = [], []
+    for geometry_id in plant.GetCollisionGeometriesForBody(body):
+        if names is not None and geometry_name(plant, geometry_id) not in names:
+            continue
+        shape, X_BG = geometry_shape_and_pose(plant, body, geometry_id)
+        X = X_WB.multiply(X_BG) if X_WB is not None else X_BG
+        half = np.abs(X.rotation().matrix()) @ shape_half_extents(shape)
+        lows.append(X.translation() - half)
+        highs.append(X.translation() + half)
+    assert lows, body.name()
+    return np.min(lows, axis=0), np.max(highs, axis=0)
 
 
 # --------------------------------------------------------------------------- #
@@ -228,6 +278,247 @@ def test_omnirob_sensor_mounts():
         np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-12)
         np.testing.assert_allclose(R[:, 0], np.array([corner[0], corner[1], 0]) / np.sqrt(2),
                                    atol=1e-12)
+
+
+# --------------------------------------------------------------------------- #
+# KUKA youBot
+# --------------------------------------------------------------------------- #
+YOUBOT = dict(
+    d=[0.147, 0.0, 0.0, 0.0, 0.2175],
+    a=[0.033, 0.155, 0.135, 0.0, 0.0],
+    alpha=np.array([90, 0, 0, 90, 0]) * DEG,
+    offset=np.array([0, 90, 0, 90, 0]) * DEG,  # q = 0 is the candle (see models/README.md)
+)
+YOUBOT_LIMITS = np.array([(-169, 169), (-65, 90), (-151, 146), (-102.5, 102.5),
+                          (-167.5, 167.5)]) * DEG
+YOUBOT_ARM_JOINTS = [f"arm_joint_{i}" for i in range(1, 6)]
+YOUBOT_BASE_JOINTS = ["base_x", "base_y", "base_yaw"]
+# The seed's eqs (5.13) (cm) and (5.14), and the links the sensors are on.
+SEED_P_CM = np.array([
+    [16, 23, 10, -4, -7, 0, 4, -29, -29, 0],
+    [-11, 0, -16, -16, -2, 6, 0, -13, 13, 0],
+    [0, 0, 4, 0, 8, 4, 7, 5, 5, -8],
+], dtype=float)
+SEED_V = np.array([
+    [np.sqrt(2) / 2, 1, 1 / 2, 0, 0, 0, 1, -np.sqrt(2) / 2, -np.sqrt(2) / 2, 0],
+    [-np.sqrt(2) / 2, 0, -np.sqrt(3) / 2, -1, 0, 0.98, 0, -np.sqrt(2) / 2, np.sqrt(2) / 2, 0],
+    [0, 0, 0, 0, 1, 0.2, 0, 0, 0, -1],
+])
+SEED_L = [3, 3, 3, 3, 5, 7, 7, 3, 3, 6]
+# Links of the 8-DoF chain (x, y, yaw, arm 1..5), numbered as the seed does.
+SEED_LINK_BODY = {3: "base_link", 4: "arm_link_1", 5: "arm_link_2", 6: "arm_link_3",
+                  7: "arm_link_4", 8: "arm_link_5"}
+
+
+def load_youbot():
+    plant = load_directives("youbot/youbot.dmd.yaml")
+    return plant, plant.GetModelInstanceByName("youbot")
+
+
+def test_youbot_dof_and_limits():
+    plant, instance = load_youbot()
+    assert plant.num_positions() == 10  # 3 base + 5 arm + 2 fingers
+    assert_joint(plant, instance, "base_x", -20, 20, 0.8, "prismatic")
+    assert_joint(plant, instance, "base_y", -20, 20, 0.8, "prismatic")
+    assert_joint(plant, instance, "base_yaw", -1e3, 1e3, 1.0, "revolute")
+    for k, name in enumerate(YOUBOT_ARM_JOINTS):
+        assert_joint(plant, instance, name, *YOUBOT_LIMITS[k], 1.5, "revolute")
+    for side in ("left", "right"):
+        joint = plant.GetJointByName(f"gripper_finger_{side}_joint", instance)
+        assert joint.type_name() == "prismatic"
+        assert joint.child_body().name() == f"gripper_finger_{side}"
+        np.testing.assert_allclose(joint.position_lower_limits(), [0.0])
+        np.testing.assert_allclose(joint.position_upper_limits(), [0.0115])
+
+
+def test_youbot_arm_fk_matches_dh():
+    plant, instance = load_youbot()
+    check_dh_fk(plant, instance, "arm_link_0", [f"arm_link_{i}" for i in range(1, 6)],
+                YOUBOT_ARM_JOINTS, YOUBOT, extra_joints=YOUBOT_BASE_JOINTS)
+
+
+def test_youbot_base_geometry():
+    plant, instance = load_youbot()
+    context = plant.CreateDefaultContext()
+    base = plant.GetBodyByName("base_link", instance)
+    # base_link origin: centre of the chassis box's top face, 0.135 m above the floor.
+    np.testing.assert_allclose(plant.EvalBodyPoseInWorld(context, base).translation(),
+                               [0, 0, 0.135], atol=1e-12)
+    lo, hi = collision_aabb(plant, base, names=("body",))
+    np.testing.assert_allclose(lo, [-0.29, -0.19, -0.10], atol=1e-12)
+    np.testing.assert_allclose(hi, [0.29, 0.19, 0.0], atol=1e-12)
+    lo, _ = collision_aabb(plant, base)  # wheels reach (almost) the floor
+    assert -0.135 < lo[2] < -0.13
+    X_BA = frame_pose(plant, instance, "arm_link_0", "base_link")
+    np.testing.assert_allclose(X_BA.translation(), [0.143, 0, 0], atol=1e-12)
+
+
+def test_youbot_ir_sensor_frames_match_seed():
+    from pydrake.common.yaml import yaml_load
+
+    plant, instance = load_youbot()
+    exported = yaml_load(filename=str(MODELS_DIR / "youbot/ir_sensors.yaml"))["sensors"]
+    assert [s["name"] for s in exported] == [f"ir_sensor_{k}" for k in range(1, 11)]
+    for k in range(10):
+        name = f"ir_sensor_{k + 1}"
+        body = SEED_LINK_BODY[SEED_L[k]]
+        frame = plant.GetFrameByName(name, instance)
+        assert frame.body().name() == body, name
+        X_BS = frame_pose(plant, instance, name, body)
+        axis = SEED_V[:, k] / np.linalg.norm(SEED_V[:, k])
+        # p = +P/100 (the seed's minus sign is a typo, see models/README.md).
+        np.testing.assert_allclose(X_BS.translation(), SEED_P_CM[:, k] / 100.0, atol=1e-12,
+                                   err_msg=name)
+        np.testing.assert_allclose(X_BS.rotation().matrix()[:, 2], axis, atol=1e-12,
+                                   err_msg=name)
+        entry = exported[k]
+        assert entry["body"] == body
+        np.testing.assert_allclose(entry["p_BS"], SEED_P_CM[:, k] / 100.0, atol=1e-12)
+        np.testing.assert_allclose(entry["axis_B"], axis, atol=1e-12)
+        assert entry["type"] == ("GP2Y0A21YK" if body == "base_link" else "GP2D120XJ00F")
+
+
+# --------------------------------------------------------------------------- #
+# ABB IRB 140
+# --------------------------------------------------------------------------- #
+IRB = dict(
+    d=[0.352, 0.0, 0.0, 0.380, 0.0, 0.065],
+    a=[0.070, 0.360, 0.0, 0.0, 0.0, 0.0],
+    alpha=np.array([-90, 0, -90, 90, -90, 0]) * DEG,
+    offset=np.array([0, -90, 0, 0, 0, 0]) * DEG,  # q = 0: upper arm vertical
+)
+IRB_LIMITS = np.array([(-180, 180), (-90, 110), (-230, 50), (-200, 200), (-115, 115),
+                       (-400, 400)]) * DEG
+IRB_SPEEDS = np.array([200, 200, 260, 360, 360, 450]) * DEG
+IRB_JOINTS = [f"irb_joint_{i}" for i in range(1, 7)]
+
+
+def test_irb140_dof_limits_mass():
+    plant, instance = load_model("abb_irb140/abb_irb140.sdf", weld_body="irb_link_0")
+    assert plant.num_positions() == 6
+    for k, name in enumerate(IRB_JOINTS):
+        assert_joint(plant, instance, name, *IRB_LIMITS[k], IRB_SPEEDS[k], "revolute")
+    mass = sum(plant.get_body(i).default_mass() for i in plant.GetBodyIndices(instance))
+    assert mass == pytest.approx(98.0, abs=3.0)
+
+
+def test_irb140_fk_matches_dh():
+    plant, instance = load_model("abb_irb140/abb_irb140.sdf", weld_body="irb_link_0")
+    check_dh_fk(plant, instance, "irb_link_0", [f"irb_link_{i}" for i in range(1, 7)],
+                IRB_JOINTS, IRB)
+    # q = 0: upper arm up, forearm horizontal: the wrist centre is at (a1 + d4, 0, d1 + a2).
+    context = plant.CreateDefaultContext()
+    X = plant.CalcRelativeTransform(context, plant.GetFrameByName("irb_link_0", instance),
+                                    plant.GetFrameByName("irb_link_5", instance))
+    np.testing.assert_allclose(X.translation(), [0.45, 0, 0.712], atol=1e-12)
+
+
+def test_irb140_skin_taxels():
+    from pydrake.common.yaml import yaml_load
+
+    plant, instance = load_model("abb_irb140/abb_irb140.sdf", weld_body="irb_link_0")
+    exported = yaml_load(filename=str(MODELS_DIR / "abb_irb140/skin_taxels.yaml"))
+    support = exported["support"]
+    body = plant.GetBodyByName(support["body"], instance)
+    assert body.name() in ("irb_link_3", "irb_link_4")
+    centre, axis = np.array(support["p_BC"]), np.array(support["axis_B"])
+    radius, length = support["radius"], support["length"]
+    assert radius == pytest.approx(0.06, abs=0.01) and length == pytest.approx(0.25, abs=0.03)
+    # The support is collision geometry on that body, with the stated pose and size.
+    (support_id,) = [g for g in plant.GetCollisionGeometriesForBody(body)
+                     if geometry_name(plant, g) == "skin_support"]
+    shape, X_BG = geometry_shape_and_pose(plant, body, support_id)
+    assert shape.radius() == pytest.approx(radius) and shape.length() == pytest.approx(length)
+    np.testing.assert_allclose(X_BG.translation(), centre, atol=1e-12)
+    np.testing.assert_allclose(X_BG.rotation().matrix()[:, 2], axis, atol=1e-12)
+
+    taxels = exported["taxels"]
+    assert len(taxels) == 49
+    assert sorted((t["module"], t["element"]) for t in taxels) == [
+        (m, e) for m in range(7) for e in range(7)]
+    for t in taxels:
+        name = f"taxel_{t['module']}_{t['element']}"
+        assert t["name"] == name and t["body"] == body.name()
+        X_BT = frame_pose(plant, instance, name, body.name())
+        p, normal = X_BT.translation(), X_BT.rotation().matrix()[:, 2]
+        np.testing.assert_allclose(p, t["p_BT"], atol=1e-12)
+        np.testing.assert_allclose(normal, t["normal_B"], atol=1e-12)
+        # On the cylinder surface, within its length, +z the outward normal.
+        along = (p - centre) @ axis
+        radial = p - centre - along * axis
+        assert abs(along) <= length / 2
+        assert np.linalg.norm(radial) == pytest.approx(radius, abs=1e-12)
+        np.testing.assert_allclose(normal, radial / radius, atol=1e-12)
+    # Modules are spread around the circumference: 7 distinct angles.
+    angles = {round(float(np.arctan2(t["normal_B"][1], t["normal_B"][0])), 6) for t in taxels}
+    assert len(angles) == 7
+
+
+# --------------------------------------------------------------------------- #
+# Human
+# --------------------------------------------------------------------------- #
+HUMAN_JOINTS = ["human_x", "human_y", "human_yaw", "waist_pitch",
+                "shoulder_r_pitch", "shoulder_r_roll", "elbow_r", "wrist_r",
+                "shoulder_l_pitch", "shoulder_l_roll", "elbow_l", "wrist_l"]
+
+
+def test_human():
+    plant = load_directives("human/human.dmd.yaml")
+    instance = plant.GetModelInstanceByName("human")
+    assert plant.num_positions() == 12
+    assert sorted(plant.GetJointByName(n, instance).num_positions() for n in HUMAN_JOINTS) \
+        == [1] * 12
+    assert_joint(plant, instance, "human_x", -20, 20, 2.0, "prismatic")
+    for s in ("r", "l"):
+        for body in ("upper_arm", "lower_arm", "hand"):
+            plant.GetBodyByName(f"{body}_{s}", instance)
+        lo, hi = collision_aabb(plant, plant.GetBodyByName(f"hand_{s}", instance))
+        np.testing.assert_allclose(sorted(hi - lo), sorted([0.09, 0.03, 0.18]), atol=1e-9)
+        assert plant.GetFrameByName(f"hand_{s}_palm", instance).body().name() == f"hand_{s}"
+    mass = sum(plant.get_body(i).default_mass() for i in plant.GetBodyIndices(instance))
+    assert mass == pytest.approx(75.0, abs=5.0)
+    # Standing at q = 0: feet (just) above the floor, head top at ~1.75 m.
+    context = plant.CreateDefaultContext()
+    lows, highs = [], []
+    for i in plant.GetBodyIndices(instance):
+        body = plant.get_body(i)
+        if not plant.GetCollisionGeometriesForBody(body):
+            continue
+        lo, hi = collision_aabb(plant, body, context=context)
+        lows.append(lo[2])
+        highs.append(hi[2])
+    assert 0.0 <= min(lows) < 0.01
+    assert max(highs) == pytest.approx(1.75, abs=0.03)
+    # The right palm faces the midline (+y) at q = 0.
+    X_WP = plant.GetFrameByName("hand_r_palm", instance).CalcPoseInWorld(context)
+    np.testing.assert_allclose(X_WP.rotation().matrix()[:, 2], [0, 1, 0], atol=1e-12)
+    assert X_WP.translation()[1] < 0
+
+
+# --------------------------------------------------------------------------- #
+# Props
+# --------------------------------------------------------------------------- #
+PROP_EXTENTS = {  # name: (AABB low, AABB high) in the body frame (m)
+    "box": ((-0.15, -0.15, 0.0), (0.15, 0.15, 0.2)),
+    "table": ((-0.6, -0.4, 0.0), (0.6, 0.4, 0.75)),
+    "crate": ((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5)),
+    "column": ((-0.15, -0.15, 0.0), (0.15, 0.15, 1.8)),
+    "beam": ((-0.53, -0.04, 0.0), (0.53, 0.04, 0.49)),
+    "floor": ((-15.0, -15.0, -0.1), (15.0, 15.0, 0.0)),
+    "wall": ((-1.5, -0.05, 0.0), (1.5, 0.05, 2.0)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PROP_EXTENTS))
+def test_prop(name):
+    plant, instance = load_model(f"props/{name}.sdf", weld_body=name)
+    assert plant.num_positions() == 0
+    assert len(plant.GetBodyIndices(instance)) == 1
+    lo, hi = collision_aabb(plant, plant.GetBodyByName(name, instance))
+    np.testing.assert_allclose(lo, PROP_EXTENTS[name][0], atol=1e-9)
+    np.testing.assert_allclose(hi, PROP_EXTENTS[name][1], atol=1e-9)
+    if name == "box":  # open top: 5 thin boxes
+        assert len(plant.GetCollisionGeometriesForBody(plant.GetBodyByName(name))) == 5
 
 
 # --------------------------------------------------------------------------- #
