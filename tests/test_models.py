@@ -540,6 +540,22 @@ def test_inertia_valid_and_collision_geometry(relative_path):
             assert plant.GetVisualGeometriesForBody(body), body.name()
 
 
+def test_self_collisions_filtered_others_kept():
+    plant, parser = make_plant()
+    (arm,) = parser.AddModels(url=model_url("kuka_lwr4/kuka_lwr4.sdf"))
+    (crate,) = parser.AddModels(url=model_url("props/crate.sdf"))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("lwr_link_0", arm))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("crate", crate))
+    plant.Finalize()
+    inspector = plant_inspector(plant)
+
+    def geometry(body_name, instance):
+        return plant.GetCollisionGeometriesForBody(plant.GetBodyByName(body_name, instance))[0]
+
+    assert inspector.CollisionFiltered(geometry("lwr_link_1", arm), geometry("lwr_link_5", arm))
+    assert not inspector.CollisionFiltered(geometry("lwr_link_5", arm), geometry("crate", crate))
+
+
 def test_generated_files_are_up_to_date():
     # The committed files must be what the generator writes (cheap: no pydrake plant).
     import subprocess
