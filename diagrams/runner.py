@@ -112,6 +112,8 @@ def run_scenario(name_or_path, out_dir, duration=None, meshcat=None,
     meshcat.Delete()
     meshcat.DeleteRecording()
 
+    meshcat.SetCameraPose(np.array(scenario.camera_position, dtype=float),
+                          np.array(scenario.camera_target, dtype=float))
     built = module.build(scenario, meshcat)
     simulator = Simulator(built.diagram)
     root_context = simulator.get_mutable_context()

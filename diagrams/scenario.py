@@ -33,6 +33,8 @@ class ScenarioBase:
         are reproducible.
       directives: Drake model directives adding scene objects (props, extra
         robots); add your own with ``add_model`` + ``add_weld``.
+      camera_position, camera_target: the Meshcat viewpoint [m, world frame]
+        of the replay and the live view.
     """
     diagram: str = ""
     description: str = ""
@@ -41,12 +43,19 @@ class ScenarioBase:
     random_seed: int = 0
     directives: list[ModelDirective] = dataclasses.field(
         default_factory=list)
+    camera_position: list[float] = dataclasses.field(
+        default_factory=lambda: [-2.2, -2.6, 2.0])
+    camera_target: list[float] = dataclasses.field(
+        default_factory=lambda: [0.5, 0.2, 0.8])
 
     def validate(self):
         require(bool(self.diagram), self, "diagram",
                 "must name a module in diagrams/")
         require(self.duration > 0, self, "duration", "must be > 0 s")
         require(self.log_period > 0, self, "log_period", "must be > 0 s")
+        for name in ("camera_position", "camera_target"):
+            require(len(getattr(self, name)) == 3, self, name,
+                    "must be [x, y, z] in metres")
 
 
 def scenario_names():
