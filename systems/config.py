@@ -83,5 +83,29 @@ def load_config(schema, *, filename=None, data=None, child_name=None,
             child_name=child_name, defaults=defaults)
     except (RuntimeError, ValueError, TypeError, KeyError) as e:
         source = filename or "<yaml string>"
-        raise ConfigError(f"{schema.__name__} from {source}: {e}") from e
+        field = _failing_field(schema, filename, data, child_name)
+        where = f".{field}" if field else ""
+        raise ConfigError(
+            f"{schema.__name__}{where} from {source}: {e}") from e
     return validate_config(config)
+
+
+def _failing_field(schema, filename, data, child_name):
+    """The top-level key whose value alone fails to load, to name it in the
+    error (Drake's message names the value but not always the field)."""
+    from pydrake.common.yaml import yaml_dump, yaml_load
+    try:
+        raw = yaml_load(filename=filename, data=data)
+        if child_name:
+            raw = raw[child_name]
+    except Exception:
+        return None
+    if not isinstance(raw, dict):
+        return None
+    for key, value in raw.items():
+        try:
+            yaml_load_typed(schema=schema, data=yaml_dump({key: value}),
+                            defaults=schema())
+        except Exception:
+            return key
+    return None

@@ -67,6 +67,6 @@ def test_out_of_range_values_name_field_and_value(text, field, value):
     assert field in message and value in message
 
 
-def test_wrong_type_is_an_error():
-    with pytest.raises(ConfigError):
-        load_config(Outer, data="period: fast")
+def test_wrong_type_names_the_field():
+    with pytest.raises(ConfigError, match=r"Outer\.period.*fast"):
+        load_config(Outer, data="offset: 1\nperiod: fast")

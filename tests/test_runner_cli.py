@@ -1,0 +1,70 @@
+"""Scenario loading, the runner's outputs and the ``closerange`` CLI."""
+
+import numpy as np
+import pytest
+
+from diagrams.cli import main
+from diagrams.keyframes import keyframe_trajectory
+from diagrams.runner import run_scenario
+from diagrams.scenario import load_scenario, scenario_names
+from systems.config import ConfigError
+
+WALKBY = "walkby_demo"
+
+
+def test_every_shipped_scenario_loads():
+    names = scenario_names()
+    assert WALKBY in names
+    for name in names:
+        module, scenario = load_scenario(name)
+        assert scenario.diagram == module.__name__.split(".")[-1]
+
+
+def test_unknown_key_and_bad_value_name_the_field(tmp_path):
+    from diagrams.scenario import resolve_scenario_path
+    text = resolve_scenario_path(WALKBY).read_text()
+    unknown = tmp_path / "unknown.yaml"
+    unknown.write_text(text + "\nrobot_speed: 3\n")
+    with pytest.raises(ConfigError, match="robot_speed"):
+        load_scenario(str(unknown))
+    negative = tmp_path / "negative.yaml"
+    negative.write_text(text.replace("duration: 8.0", "duration: -1"))
+    with pytest.raises(ConfigError, match=r"duration = -1\.0"):
+        load_scenario(str(negative))
+    no_module = tmp_path / "nomodule.yaml"
+    no_module.write_text("diagram: no_such_diagram\n")
+    with pytest.raises(ConfigError, match="no_such_diagram"):
+        load_scenario(str(no_module))
+
+
+def test_run_writes_replay_log_and_plots_that_match_the_script(tmp_path):
+    result = run_scenario(WALKBY, tmp_path, duration=2.0, progress=False)
+    names = {p.name for p in result.files}
+    assert {"replay.html", "log.npz", "walkby_distance.png"} <= names
+    log = np.load(tmp_path / "log.npz")
+    t = log["t"]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(2.0)
+    assert log["q_robot"].shape == (len(t), 10)
+
+    # Independent reference: the keyframe trajectory evaluated directly.
+    from pydrake.multibody.plant import MultibodyPlant
+    from diagrams.scene import load_directives
+    _, scenario = load_scenario(WALKBY)
+    plant = MultibodyPlant(0.0)
+    load_directives(plant, scenario.directives)
+    plant.Finalize()
+    trajectory = keyframe_trajectory(
+        plant, plant.GetModelInstanceByName("omnirob_lwr"),
+        scenario.robot_motion)
+    expected = np.column_stack([trajectory.value(ti) for ti in t]).T
+    np.testing.assert_allclose(log["q_robot"], expected, atol=1e-12)
+    # The person starts ~2 m away and walks towards the robot.
+    d = log["robot_human_distance"][:, 0]
+    assert d[0] > 1.0 and d[-1] < d[0]
+
+
+def test_cli_list_and_errors(capsys, tmp_path):
+    assert main(["list"]) == 0
+    assert WALKBY in capsys.readouterr().out
+    assert main(["run", "no_such_scenario", "--out", str(tmp_path)]) == 2
+    assert "no_such_scenario" in capsys.readouterr().err
