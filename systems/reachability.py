@@ -73,6 +73,12 @@ class ReachabilityGridConfig:
       collapse_above_points: a link's accumulated cloud is collapsed into
         its collapse grid when it holds more points than this.
       margin: extra distance [m] added around every reachable point.
+      time_levels: minimum times are rounded down to multiples of
+        time_horizon / time_levels (a lower bound; it lets equal-time
+        interior cells be pruned).
+      prune_interior: sweep only the shell of each collapsed cloud and
+        flood-fill the enclosed cells of the world grid (see
+        ``reachability_kernels.prune_interior`` for why this is safe).
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
@@ -85,6 +91,8 @@ class ReachabilityGridConfig:
     sweep_spacing: float = 0.03
     collapse_above_points: int = 4000
     margin: float = 0.0
+    time_levels: int = 10
+    prune_interior: bool = True
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -93,6 +101,10 @@ class ReachabilityGridConfig:
                          "surface_sample_spacing", "internal_resolution",
                          "sweep_spacing")
         require_non_negative(self, "margin")
+        require(isinstance(self.time_levels, int)
+                and not isinstance(self.time_levels, bool)
+                and self.time_levels >= 1, self, "time_levels",
+                "must be an integer >= 1")
         require(isinstance(self.collapse_above_points, int)
                 and not isinstance(self.collapse_above_points, bool)
                 and self.collapse_above_points >= 1, self,
@@ -257,9 +269,55 @@ class RobotSweepModel:
         self.post_order = list(range(len(self.links)))[::-1]
         self.roots = [i for i, link in enumerate(self.links)
                       if link.parent_index < 0]
+        self._find_grid_translations()
+        if config.boolean_mode:
+            self.time_quantum = 2.0 * config.time_horizon
+            self.time_levels = np.zeros(1)
+        else:
+            self.time_quantum = config.time_horizon / config.time_levels
+            self.time_levels = self.time_quantum * np.arange(
+                config.time_levels + 1)
         self.max_own_radius = max(
             (float(link.r_Q.max()) for link in self.links if len(link.r_Q)),
             default=0.0)
+
+    def _find_grid_translations(self):
+        """A root chain of geometry-free bodies on prismatic (or weld)
+        joints whose axes are world axes (a mobile base's x, y) is applied
+        as exact cell translations of the world grid instead of sweeps:
+        ``self.grid_translations`` lists (link index, world axis, sign) and
+        ``self.sweep_roots`` the links whose clouds go to the world grid."""
+        plant = self.plant
+        context = plant.CreateDefaultContext()
+        self.grid_translations = []
+        self.sweep_roots = []
+        for root in self.roots:
+            i = root
+            while True:
+                link = self.links[i]
+                if (link.joint_kind not in ("prismatic", "weld")
+                        or len(link.p_CQ) or len(link.children) != 1):
+                    break
+                if link.joint_kind == "prismatic":
+                    R_WC = plant.EvalBodyPoseInWorld(
+                        context, plant.get_body(link.body_index)
+                    ).rotation().matrix()
+                    axis_W = R_WC @ link.axis_C
+                    axis = int(np.argmax(np.abs(axis_W)))
+                    if abs(abs(axis_W[axis]) - 1.0) > 1e-12:
+                        break
+                    self.grid_translations.append(
+                        (i, axis, float(np.sign(axis_W[axis]))))
+                i = link.children[0]
+            self.sweep_roots.append(i)
+        self.chain_links = set()
+        for root, sweep_root in zip(self.roots, self.sweep_roots):
+            i = sweep_root
+            while self.links[i].parent_index >= 0:
+                i = self.links[i].parent_index
+                self.chain_links.add(i)
+        # The rotations of these chains are constant: the bodies above a
+        # sweep root only translate, so the test above holds at every q.
 
     @staticmethod
     def _depth(plant, joint_of_child, body_index, world):
@@ -346,6 +404,54 @@ class RobotSweepModel:
         raise ValueError("ReachabilityGridSystem: positions hold "
                          f"non-finite values {q!r}")
 
+    def _gather(self, parts):
+        """Sweeps every part (cloud, joint, parent transform) into the
+        parent frame; collapses the result into the internal grid when it
+        holds more than ``collapse_above_points`` samples."""
+        config = self.config
+        s = config.internal_resolution
+        total = 0
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                total += kernels.count_samples(p, kind, o, a, d_lo, d_hi,
+                                               config.sweep_spacing)
+        if total == 0:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+        all_welds = all(part[3] == kernels.WELD for part in parts)
+        if total <= config.collapse_above_points or all_welds:
+            swept = [kernels.sweep_points(p, t, r, kind, o, a, d_lo, d_hi,
+                                          speed, config.sweep_spacing, R, x)
+                     for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
+                     if len(p)]
+            return (np.vstack([c[0] for c in swept]),
+                    np.concatenate([c[1] for c in swept]),
+                    np.concatenate([c[2] for c in swept]))
+        lo = np.full(3, np.iinfo(np.int64).max, np.int64)
+        hi = np.full(3, np.iinfo(np.int64).min, np.int64)
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                kernels.swept_bounds(p, r, kind, o, a, d_lo, d_hi, R, x, s,
+                                     lo, hi)
+        dims = hi - lo + 1
+        slot = np.full(int(np.prod(dims)), -1, np.int32)
+        capacity = min(total, int(np.prod(dims)))
+        cell_key = np.empty(capacity, np.int64)
+        cell_t = np.empty(capacity)
+        cell_r = np.empty(capacity)
+        m = 0
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                m = kernels.sweep_into_grid(
+                    p, t, r, kind, o, a, d_lo, d_hi, speed,
+                    config.sweep_spacing, R, x, s, lo, dims, slot, cell_key,
+                    cell_t, cell_r, m)
+        kernels.quantise_times(cell_t, m, self.time_quantum)
+        if config.prune_interior:
+            m = kernels.prune_interior(slot, lo, dims, cell_key, cell_t,
+                                       cell_r, m, s)
+        return (kernels.cell_centres(cell_key, m, lo, dims, s),
+                cell_t[:m].copy(), cell_r[:m].copy())
+
     def compute(self, plant_context, time=0.0):
         """The ReachabilityGrid for the plant positions in
         ``plant_context``."""
@@ -355,50 +461,42 @@ class RobotSweepModel:
         X_W = [plant.EvalBodyPoseInWorld(plant_context,
                                          plant.get_body(link.body_index))
                for link in self.links]
+        identity_R, zero = np.eye(3), np.zeros(3)
         clouds = [None] * len(self.links)
-        final_p, final_t, final_r = [], [], []
-        for i in self.post_order:
-            link = self.links[i]
-            parts_p, parts_t, parts_r = [link.p_CQ], \
-                [np.zeros(len(link.p_CQ))], [link.r_Q]
-            for child in link.children:
-                p, t, r = clouds[child]
-                clouds[child] = None
-                X_CK = X_W[i].inverse() @ X_W[child]
-                parts_p.append(kernels.transform(
-                    p, X_CK.rotation().matrix(), X_CK.translation()))
-                parts_t.append(t)
-                parts_r.append(r)
-            p = np.vstack(parts_p)
-            t = np.concatenate(parts_t)
-            r = np.concatenate(parts_r)
-            if len(p) > config.collapse_above_points:
-                p, t, r = kernels.collapse(p, t, r,
-                                           config.internal_resolution)
-            if len(p) and link.joint_kind != "weld":
+
+        def contribution(child, R_PC, p_PC):
+            """The child's cloud swept about its joint, mapped into P."""
+            link = self.links[child]
+            p, t, r = clouds[child]
+            clouds[child] = None
+            kind, d_lo, d_hi = kernels.WELD, 0.0, 0.0
+            if link.joint_kind != "weld":
                 d_lo, d_hi = self.displacement_range(link, q[link.q_index])
                 if d_hi > d_lo:
-                    if link.joint_kind == "revolute":
-                        p, t, r = kernels.sweep_revolute(
-                            p, t, r, link.origin_C, link.axis_C, d_lo, d_hi,
-                            link.speed, config.sweep_spacing)
-                    else:
-                        p, t, r = kernels.sweep_prismatic(
-                            p, t, r, link.axis_C, d_lo, d_hi, link.speed,
-                            config.sweep_spacing)
-            if link.parent_index >= 0:
-                clouds[i] = (p, t, r)
-            else:
-                final_p.append(kernels.transform(
-                    p, X_W[i].rotation().matrix(), X_W[i].translation()))
-                final_t.append(t)
-                final_r.append(r)
-        p = np.vstack(final_p)
-        t = np.concatenate(final_t)
-        r = np.concatenate(final_r) + config.margin + 1e-9
+                    kind = (kernels.REVOLUTE if link.joint_kind == "revolute"
+                            else kernels.PRISMATIC)
+            return (p, t, r, kind, link.origin_C, link.axis_C, d_lo, d_hi,
+                    link.speed, R_PC, p_PC)
+
+        for i in self.post_order:
+            if i in self.chain_links:
+                continue
+            link = self.links[i]
+            parts = [(link.p_CQ, np.zeros(len(link.p_CQ)), link.r_Q,
+                      kernels.WELD, zero, zero, 0.0, 0.0, 1.0, identity_R,
+                      zero)]
+            for child in link.children:
+                X_PC = X_W[i].inverse() @ X_W[child]
+                parts.append(contribution(child, X_PC.rotation().matrix(),
+                                          X_PC.translation()))
+            clouds[i] = self._gather(parts)
+        world_parts = [contribution(i, X_W[i].rotation().matrix(),
+                                    X_W[i].translation())
+                       for i in self.sweep_roots]
+        p, t, r = self._gather(world_parts)
+        r = r + config.margin + 1e-9
         if config.boolean_mode:
             t = np.zeros_like(t)
-        t = np.minimum(t, config.time_horizon)
         s = config.resolution
         if len(p) == 0:
             return ReachabilityGrid(
@@ -407,8 +505,23 @@ class RobotSweepModel:
                 min_time=np.full((0, 0, 0), np.inf),
                 boolean_mode=config.boolean_mode, time=time)
         lo, hi = kernels.grid_index_bounds(p, r, s)
+        shifts = []
+        for i, axis, sign in self.grid_translations:
+            link = self.links[i]
+            d_lo, d_hi = self.displacement_range(link, q[link.q_index])
+            D_lo, D_hi = sorted((sign * d_lo, sign * d_hi))
+            shifts.append((axis, D_lo, D_hi, link.speed))
+            lo[axis] += int(np.floor(D_lo / s)) - 1
+            hi[axis] += int(np.ceil(D_hi / s)) + 1
+        lo, hi = lo - 1, hi + 1  # an unreachable border layer for the fill
         grid = np.full(tuple(hi - lo + 1), np.inf)
         kernels.mark_balls(grid, lo, p, t, r, s)
+        for axis, D_lo, D_hi, speed in shifts:
+            if D_hi > D_lo:
+                grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,
+                                                 speed, s, self.time_quantum)
+        if config.prune_interior:
+            kernels.fill_enclosed(grid, self.time_levels)
         return ReachabilityGrid(
             resolution=s, time_horizon=config.time_horizon, lower_index=lo,
             min_time=grid, boolean_mode=config.boolean_mode,

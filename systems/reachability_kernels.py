@@ -292,3 +292,446 @@ def mark_balls(grid, lo, p, t, r, s):
                         continue
                     if t[i] < grid[gx, gy, gz]:
                         grid[gx, gy, gz] = t[i]
+
+
+# Joint kinds of the fused kernels.
+REVOLUTE = 0
+PRISMATIC = 1
+WELD = 2
+
+
+@njit(cache=True)
+def _num_bins(kind, span, rho, spacing):
+    if kind == WELD or span <= 0.0:
+        return 1
+    if kind == REVOLUTE:
+        k = int(math.ceil(span * rho / spacing))
+    else:
+        k = int(math.ceil(span / spacing))
+    return k if k >= 1 else 1
+
+
+@njit(cache=True)
+def _swept_sample(kind, p0, p1, p2, o, a, c_angle, R, x, out):
+    """The point (p0, p1, p2) moved by the joint displacement c_angle about
+    / along a (through o), then mapped by (R, x) into the parent frame."""
+    if kind == REVOLUTE:
+        vx = p0 - o[0]
+        vy = p1 - o[1]
+        vz = p2 - o[2]
+        along = vx * a[0] + vy * a[1] + vz * a[2]
+        cs = math.cos(c_angle)
+        sn = math.sin(c_angle)
+        f = (1.0 - cs) * along
+        q0 = o[0] + cs * vx + sn * (a[1] * vz - a[2] * vy) + f * a[0]
+        q1 = o[1] + cs * vy + sn * (a[2] * vx - a[0] * vz) + f * a[1]
+        q2 = o[2] + cs * vz + sn * (a[0] * vy - a[1] * vx) + f * a[2]
+    elif kind == PRISMATIC:
+        q0 = p0 + c_angle * a[0]
+        q1 = p1 + c_angle * a[1]
+        q2 = p2 + c_angle * a[2]
+    else:
+        q0 = p0
+        q1 = p1
+        q2 = p2
+    for row in range(3):
+        out[row] = R[row, 0] * q0 + R[row, 1] * q1 + R[row, 2] * q2 + x[row]
+
+
+@njit(cache=True)
+def _rho(p0, p1, p2, o, a):
+    vx = p0 - o[0]
+    vy = p1 - o[1]
+    vz = p2 - o[2]
+    along = vx * a[0] + vy * a[1] + vz * a[2]
+    wx = vx - along * a[0]
+    wy = vy - along * a[1]
+    wz = vz - along * a[2]
+    return math.sqrt(wx * wx + wy * wy + wz * wz)
+
+
+@njit(cache=True)
+def swept_extent(p, r, kind, o, a, d_lo, d_hi, spacing, R, x, s, lo, hi):
+    """Widens the cell index range [lo, hi] (in place) to every sample the
+    fused sweep of (p, r) would emit. Returns the number of samples."""
+    span = d_hi - d_lo
+    out = np.empty(3)
+    total = 0
+    for i in range(p.shape[0]):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        k = _num_bins(kind, span, rho, spacing)
+        w = span / k
+        total += k
+        for j in range(k):
+            c = d_lo + (j + 0.5) * w if kind != WELD else 0.0
+            _swept_sample(kind, p[i, 0], p[i, 1], p[i, 2], o, a, c, R, x,
+                          out)
+            for axis in range(3):
+                cell = np.int64(math.floor(out[axis] / s))
+                if cell < lo[axis]:
+                    lo[axis] = cell
+                if cell > hi[axis]:
+                    hi[axis] = cell
+    return total
+
+
+@njit(cache=True)
+def sweep_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed, spacing, R, x,
+                    s, lo, dims, slot, cell_key, cell_t, cell_r, m):
+    """Sweeps (p, t, r) about / along its joint (see sweep_revolute,
+    sweep_prismatic; ``kind`` WELD: no motion), maps the samples by (R, x)
+    into the parent frame and collapses them into the parent's cells
+    [i s, (i+1) s)^3 (index offset ``lo``, shape ``dims``): per cell the
+    minimum time and the radius max(|sample - centre| + sample radius).
+    ``slot`` (prod(dims),) int32 maps a cell to its row in cell_* (-1:
+    empty); returns the new number of occupied cells m."""
+    span = d_hi - d_lo
+    out = np.empty(3)
+    ny = dims[1]
+    nz = dims[2]
+    for i in range(p.shape[0]):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        k = _num_bins(kind, span, rho, spacing)
+        w = span / k
+        if kind == REVOLUTE:
+            grow = 2.0 * rho * math.sin(0.25 * w)
+        elif kind == PRISMATIC:
+            grow = 0.5 * w
+        else:
+            grow = 0.0
+        for j in range(k):
+            if kind == WELD:
+                c = 0.0
+                bin_time = t[i]
+            else:
+                b0 = d_lo + j * w
+                c = b0 + 0.5 * w
+                bin_time = max(t[i], _bin_min_abs(b0, b0 + w) / speed)
+            _swept_sample(kind, p[i, 0], p[i, 1], p[i, 2], o, a, c, R, x,
+                          out)
+            ix = np.int64(math.floor(out[0] / s))
+            iy = np.int64(math.floor(out[1] / s))
+            iz = np.int64(math.floor(out[2] / s))
+            key = ((ix - lo[0]) * ny + (iy - lo[1])) * nz + (iz - lo[2])
+            dx = out[0] - (ix + 0.5) * s
+            dy = out[1] - (iy + 0.5) * s
+            dz = out[2] - (iz + 0.5) * s
+            reach = math.sqrt(dx * dx + dy * dy + dz * dz) + r[i] + grow
+            row = slot[key]
+            if row < 0:
+                slot[key] = m
+                cell_key[m] = key
+                cell_t[m] = bin_time
+                cell_r[m] = reach
+                m += 1
+            else:
+                if bin_time < cell_t[row]:
+                    cell_t[row] = bin_time
+                if reach > cell_r[row]:
+                    cell_r[row] = reach
+    return m
+
+
+@njit(cache=True)
+def cell_centres(cell_key, m, lo, dims, s):
+    """(m, 3) centres of the cells with flat keys cell_key[:m]."""
+    ny = dims[1]
+    nz = dims[2]
+    centres = np.empty((m, 3))
+    for j in range(m):
+        key = cell_key[j]
+        iz = key % nz
+        iy = (key // nz) % ny
+        ix = key // (nz * ny)
+        centres[j, 0] = (lo[0] + ix + 0.5) * s
+        centres[j, 1] = (lo[1] + iy + 0.5) * s
+        centres[j, 2] = (lo[2] + iz + 0.5) * s
+    return centres
+
+
+@njit(cache=True)
+def sweep_points(p, t, r, kind, o, a, d_lo, d_hi, speed, spacing, R, x):
+    """The fused sweep without collapse: every sample, in the parent
+    frame."""
+    span = d_hi - d_lo
+    n = p.shape[0]
+    total = 0
+    for i in range(n):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        total += _num_bins(kind, span, rho, spacing)
+    out_p = np.empty((total, 3))
+    out_t = np.empty(total)
+    out_r = np.empty(total)
+    out = np.empty(3)
+    m = 0
+    for i in range(n):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        k = _num_bins(kind, span, rho, spacing)
+        w = span / k
+        if kind == REVOLUTE:
+            grow = 2.0 * rho * math.sin(0.25 * w)
+        elif kind == PRISMATIC:
+            grow = 0.5 * w
+        else:
+            grow = 0.0
+        for j in range(k):
+            if kind == WELD:
+                c = 0.0
+                bin_time = t[i]
+            else:
+                b0 = d_lo + j * w
+                c = b0 + 0.5 * w
+                bin_time = max(t[i], _bin_min_abs(b0, b0 + w) / speed)
+            _swept_sample(kind, p[i, 0], p[i, 1], p[i, 2], o, a, c, R, x,
+                          out)
+            out_p[m, 0] = out[0]
+            out_p[m, 1] = out[1]
+            out_p[m, 2] = out[2]
+            out_t[m] = bin_time
+            out_r[m] = r[i] + grow
+            m += 1
+    return out_p, out_t, out_r
+
+
+@njit(cache=True)
+def swept_bounds(p, r, kind, o, a, d_lo, d_hi, R, x, s, lo, hi):
+    """Widens the cell index range [lo, hi] (in place) so that it holds
+    every sample the fused sweep of p could emit, from a per-point bound:
+    the point's full circle about the axis (revolute) or its segment
+    (prismatic), mapped by (R, x). Returns the number of samples bound:
+    not computed here (0)."""
+    ar = np.empty(3)
+    for row in range(3):
+        ar[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+    ext = np.empty(3)
+    centre = np.empty(3)
+    for i in range(p.shape[0]):
+        if kind == REVOLUTE:
+            vx = p[i, 0] - o[0]
+            vy = p[i, 1] - o[1]
+            vz = p[i, 2] - o[2]
+            along = vx * a[0] + vy * a[1] + vz * a[2]
+            wx = vx - along * a[0]
+            wy = vy - along * a[1]
+            wz = vz - along * a[2]
+            rho = math.sqrt(wx * wx + wy * wy + wz * wz)
+            c0 = o[0] + along * a[0]
+            c1 = o[1] + along * a[1]
+            c2 = o[2] + along * a[2]
+            for row in range(3):
+                centre[row] = R[row, 0] * c0 + R[row, 1] * c1 \
+                    + R[row, 2] * c2 + x[row]
+                ext[row] = rho * math.sqrt(max(0.0, 1.0 - ar[row] ** 2)) \
+                    + 1e-9
+        else:
+            dmid = 0.5 * (d_lo + d_hi) if kind == PRISMATIC else 0.0
+            half = 0.5 * (d_hi - d_lo) if kind == PRISMATIC else 0.0
+            q0 = p[i, 0] + dmid * a[0]
+            q1 = p[i, 1] + dmid * a[1]
+            q2 = p[i, 2] + dmid * a[2]
+            for row in range(3):
+                centre[row] = R[row, 0] * q0 + R[row, 1] * q1 \
+                    + R[row, 2] * q2 + x[row]
+                ext[row] = half * abs(ar[row]) + 1e-9
+        for row in range(3):
+            c_lo = np.int64(math.floor((centre[row] - ext[row]) / s))
+            c_hi = np.int64(math.floor((centre[row] + ext[row]) / s))
+            if c_lo < lo[row]:
+                lo[row] = c_lo
+            if c_hi > hi[row]:
+                hi[row] = c_hi
+
+
+@njit(cache=True)
+def count_samples(p, kind, o, a, d_lo, d_hi, spacing):
+    span = d_hi - d_lo
+    total = 0
+    for i in range(p.shape[0]):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        total += _num_bins(kind, span, rho, spacing)
+    return total
+
+
+@njit(cache=True)
+def quantise_times(cell_t, m, quantum):
+    """Rounds times down to multiples of ``quantum`` (conservative)."""
+    for j in range(m):
+        cell_t[j] = math.floor(cell_t[j] / quantum + 1e-9) * quantum
+
+
+@njit(cache=True)
+def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
+    """Keeps the cells that have a 26-neighbour missing or later than
+    themselves; drops the rest (interior cells) and raises the kept radii
+    to max(r, h, R_dropped - 1.5 s + h) (h = s sqrt(3) / 2).
+
+    Why it is safe: let O(tau) be the cells of time <= tau. A dropped cell
+    i (time t_i <= tau) has its whole 3x3x3 block in O(tau), so any segment
+    from its centre leaves the union of O(tau)'s cubes at a point e with
+    |e - c_i| >= 1.5 s, and e lies in the cube of a kept cell j (a cell of
+    O(tau) touching a cell outside it). So every point of ball i is either
+    in a cube of O(tau) (enclosed by the kept cubes, since every path out of
+    O(tau) crosses a kept cube) or within r_i - 1.5 s + h of c_j, inside
+    ball j. Hence fill(kept balls of time <= tau) contains all balls of
+    time <= tau: the kept cells are a shell whose filled interior keeps the
+    invariant, and the final grid is flood-filled.
+
+    Returns the number of kept cells, compacted to the front of cell_*.
+    """
+    nx = dims[0]
+    ny = dims[1]
+    nz = dims[2]
+    keep = np.zeros(m, np.bool_)
+    dropped_r = 0.0
+    for j in range(m):
+        key = cell_key[j]
+        iz = key % nz
+        iy = (key // nz) % ny
+        ix = key // (nz * ny)
+        interior = True
+        for dx in range(-1, 2):
+            if not interior:
+                break
+            jx = ix + dx
+            if jx < 0 or jx >= nx:
+                interior = False
+                break
+            for dy in range(-1, 2):
+                if not interior:
+                    break
+                jy = iy + dy
+                if jy < 0 or jy >= ny:
+                    interior = False
+                    break
+                for dz in range(-1, 2):
+                    jz = iz + dz
+                    if jz < 0 or jz >= nz:
+                        interior = False
+                        break
+                    row = slot[(jx * ny + jy) * nz + jz]
+                    if row < 0 or cell_t[row] > cell_t[j]:
+                        interior = False
+                        break
+        keep[j] = not interior
+        if interior and cell_r[j] > dropped_r:
+            dropped_r = cell_r[j]
+    h = 0.5 * math.sqrt(3.0) * s
+    floor_r = max(h, dropped_r - 1.5 * s + h)
+    n = 0
+    for j in range(m):
+        if keep[j]:
+            cell_key[n] = cell_key[j]
+            cell_t[n] = cell_t[j]
+            cell_r[n] = max(cell_r[j], floor_r)
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def fill_enclosed(grid, levels):
+    """Flood-fills enclosed cells in place: for each time level tau (sorted
+    ascending), a cell not connected to the grid's border by a 6-connected
+    path of cells with time > tau gets time <= tau. ``grid`` must have a
+    border layer of unreachable (inf) cells."""
+    nx, ny, nz = grid.shape
+    n = nx * ny * nz
+    flat = grid.reshape(n)
+    outside = np.zeros(n, np.bool_)
+    queue = np.empty(n, np.int64)
+    for tau in levels:
+        outside[:] = False
+        head = 0
+        tail = 0
+        queue[tail] = 0  # corner cell: part of the border layer
+        outside[0] = True
+        tail += 1
+        while head < tail:
+            key = queue[head]
+            head += 1
+            iz = key % nz
+            iy = (key // nz) % ny
+            ix = key // (nz * ny)
+            for step in range(6):
+                jx, jy, jz = ix, iy, iz
+                if step == 0:
+                    jx -= 1
+                elif step == 1:
+                    jx += 1
+                elif step == 2:
+                    jy -= 1
+                elif step == 3:
+                    jy += 1
+                elif step == 4:
+                    jz -= 1
+                else:
+                    jz += 1
+                if jx < 0 or jx >= nx or jy < 0 or jy >= ny or jz < 0 \
+                        or jz >= nz:
+                    continue
+                nkey = (jx * ny + jy) * nz + jz
+                if not outside[nkey] and flat[nkey] > tau:
+                    outside[nkey] = True
+                    queue[tail] = nkey
+                    tail += 1
+        for key in range(n):
+            if not outside[key] and flat[key] > tau:
+                flat[key] = tau
+
+
+@njit(cache=True)
+def dilate_along_axis(grid, axis, D_lo, D_hi, speed, s, quantum):
+    """Translates the reachable cells along grid axis ``axis`` by every world
+    displacement D in [D_lo, D_hi] [m] (D_lo <= 0 <= D_hi) at ``speed``.
+
+    Knowing only that a point is somewhere in cell i, it can land in cell
+    i + k iff some D in [D_lo, D_hi] lies in [(k-1) s, (k+1) s]; its time is
+    max(t_i, min |D| over that intersection / speed), rounded down to
+    ``quantum``. Returns the dilated grid (same shape; the caller sizes the
+    grid to hold every target)."""
+    out = grid.copy()
+    nx, ny, nz = grid.shape
+    k_lo = int(math.floor(D_lo / s)) - 1
+    k_hi = int(math.ceil(D_hi / s)) + 1
+    nk = k_hi - k_lo + 1
+    shift_time = np.full(nk, np.inf)
+    for idx in range(nk):
+        k = k_lo + idx
+        a = max(D_lo, (k - 1) * s)
+        b = min(D_hi, (k + 1) * s)
+        if a <= b:
+            t = _bin_min_abs(a, b) / speed
+            shift_time[idx] = math.floor(t / quantum + 1e-9) * quantum
+    n = (nx, ny, nz)
+    for ix in range(nx):
+        for iy in range(ny):
+            for iz in range(nz):
+                t0 = grid[ix, iy, iz]
+                if t0 == np.inf:
+                    continue
+                for idx in range(nk):
+                    st = shift_time[idx]
+                    if st == np.inf:
+                        continue
+                    k = k_lo + idx
+                    jx, jy, jz = ix, iy, iz
+                    if axis == 0:
+                        jx += k
+                        if jx < 0 or jx >= n[0]:
+                            continue
+                    elif axis == 1:
+                        jy += k
+                        if jy < 0 or jy >= n[1]:
+                            continue
+                    else:
+                        jz += k
+                        if jz < 0 or jz >= n[2]:
+                            continue
+                    t = max(t0, st)
+                    if t < out[jx, jy, jz]:
+                        out[jx, jy, jz] = t
+    return out
