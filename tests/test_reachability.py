@@ -54,7 +54,8 @@ def test_single_revolute_joint_min_time_is_a_tight_lower_bound():
     # angle phi is reached at |phi| / v exactly. The grid must report <=
     # that (conservative) and not much less: the cell of the point is also
     # met by the ball at smaller angles, within (cell diagonal + ball
-    # radius + covering radius) of arc, i.e. time slack <= that / (0.5 v).
+    # radius + covering radius) of arc, i.e. time slack <= that / (0.5 v),
+    # plus one time quantum (times are rounded down to T / time_levels).
     plant, scene_graph, instance = _one_joint_plant("revolute")
     config = ReachabilityGridConfig(resolution=0.02, internal_resolution=0.01,
                                     sweep_spacing=0.005,
@@ -67,7 +68,8 @@ def test_single_revolute_joint_min_time_is_a_tight_lower_bound():
     t_true = np.abs(phi)
     t_grid = grid.min_time_at(p_W)
     assert np.all(t_grid <= t_true + 1e-12)
-    slack = (0.02 * np.sqrt(3) + 0.02 + grid.covering_radius) / 0.5
+    slack = (0.02 * np.sqrt(3) + 0.02 + grid.covering_radius) / 0.5 \
+        + config.time_horizon / config.time_levels
     assert np.all(t_grid >= t_true - slack)
     # Beyond the horizon's arc (plus the same slack) nothing is reachable.
     phi_far = np.array([0.5 + slack * 1.5 + 0.1, -(0.5 + slack * 1.5 + 0.1)])
@@ -96,27 +98,25 @@ def test_prismatic_joint_respects_position_limits():
     assert grid.covering_radius < 0.05  # the radii stay small here
 
 
-@pytest.mark.parametrize("mobile_base", [False, True])
-def test_monte_carlo_conservative_zero_misses(mobile_base):
-    # >= 10^4 random motions (each joint at most v_max t within limits),
-    # points on every link, two start states: every reached point lies in a
-    # cell whose min_time_at <= its time. Exact comparison (1e-12 only for
-    # float rounding of times): the bound is rigorous, not statistical.
-    diagram, plant, scene_graph, instance = build_robot(
-        mobile_base=mobile_base)
-    system = ReachabilityGridSystem(plant, scene_graph, [instance],
-                                    ReachabilityGridConfig())
+@pytest.mark.parametrize("prune_interior", [False, True])
+def test_fixture_arm_on_base_conservative_with_and_without_pruning(
+        prune_interior):
+    # The DH fixture (independent of the model files) on an x, y, yaw base:
+    # 3000 random motions, every reached surface point within a cell whose
+    # min_time_at <= its time. The real models get 10^4 motions each in
+    # test_reachability_montecarlo.py. 1e-12: float rounding of times only.
+    diagram, plant, scene_graph, instance = build_robot(mobile_base=True)
+    config = ReachabilityGridConfig(prune_interior=prune_interior)
+    system = ReachabilityGridSystem(plant, scene_graph, [instance], config)
     rng = np.random.default_rng(4)
-    for _ in range(2):
-        q0 = np.zeros(plant.num_positions())
-        q0[-7:] = rng.uniform(-1.5, 1.5, 7)
-        if mobile_base:
-            q0[:3] = rng.uniform(-1, 1, 3)
-        grid = _eval_grid(system, q0)
-        p_W, t = monte_carlo_reached_points(
-            plant, scene_graph, [instance], q0, 0.5, 5000, 3, rng)
-        misses = grid.min_time_at(p_W) > t + 1e-12
-        assert not np.any(misses), p_W[misses][:5]
+    q0 = np.zeros(plant.num_positions())
+    q0[-7:] = rng.uniform(-1.5, 1.5, 7)
+    q0[:3] = rng.uniform(-1, 1, 3)
+    grid = _eval_grid(system, q0)
+    p_W, t = monte_carlo_reached_points(
+        plant, scene_graph, [instance], q0, 0.5, 3000, 3, rng)
+    misses = grid.min_time_at(p_W) > t + 1e-12
+    assert not np.any(misses), p_W[misses][:5]
 
 
 def test_grid_queries_outside_bounds_are_unreachable():
