@@ -608,3 +608,42 @@ class ReachabilityGridSystem(LeafSystem):
         plant_context = self._plant_context_entry.Eval(context)
         output.set_value(self._model.compute(plant_context,
                                              time=context.get_time()))
+
+
+class ReachabilityGridSummary(LeafSystem):
+    """Vector summary of a ReachabilityGrid, for logging.
+
+    .. pydrake_system::
+
+        name: ReachabilityGridSummary
+        input_ports:
+        - reachability_grid
+        output_ports:
+        - summary
+
+    Output ``summary`` (4,): [reachable volume [m^3], number of reachable
+    cells, largest covering radius used [m], mean minimum time over the
+    reachable cells [s]].
+    """
+
+    def __init__(self):
+        super().__init__()
+        self._grid_port = self.DeclareAbstractInputPort(
+            "reachability_grid", AbstractValue.Make(ReachabilityGrid(
+                resolution=1.0, time_horizon=1.0,
+                lower_index=np.zeros(3, np.int64),
+                min_time=np.full((0, 0, 0), np.inf))))
+        self.DeclareVectorOutputPort(
+            "summary", 4, self.CalcSummary,
+            prerequisites_of_calc={self.input_port_ticket(
+                self._grid_port.get_index())})
+
+    def get_reachability_grid_input_port(self):
+        return self._grid_port
+
+    def CalcSummary(self, context, output):
+        grid = self._grid_port.Eval(context)
+        _, times = grid.reachable_cells()
+        output.SetFromVector([grid.reachable_volume(), len(times),
+                              grid.covering_radius,
+                              float(times.mean()) if len(times) else 0.0])
