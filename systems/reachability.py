@@ -434,7 +434,7 @@ class RobotSweepModel:
                                      lo, hi)
         dims = hi - lo + 1
         slot = np.full(int(np.prod(dims)), -1, np.int32)
-        capacity = min(total, int(np.prod(dims)))
+        capacity = min(2 * total, int(np.prod(dims)))
         cell_key = np.empty(capacity, np.int64)
         cell_t = np.empty(capacity)
         cell_r = np.empty(capacity)
@@ -447,6 +447,8 @@ class RobotSweepModel:
                     cell_t, cell_r, m)
         kernels.quantise_times(cell_t, m, self.time_quantum)
         if config.prune_interior:
+            m = kernels.close_holes(slot, lo, dims, cell_key, cell_t, cell_r,
+                                    m, s)
             m = kernels.prune_interior(slot, lo, dims, cell_key, cell_t,
                                        cell_r, m, s)
         return (kernels.cell_centres(cell_key, m, lo, dims, s),

@@ -245,53 +245,52 @@ def grid_index_bounds(p, r, s):
 @njit(cache=True)
 def mark_balls(grid, lo, p, t, r, s):
     """grid[cell] = min(grid[cell], t_i) for every cell [i s, (i+1) s)^3
-    (indices offset by ``lo``) that meets the closed ball B(p_i, r_i)."""
+    (indices offset by ``lo``) that meets the closed ball B(p_i, r_i).
+
+    Per (x, y) column of cells the ball's z-extent over the column's
+    footprint, sqrt(r^2 - dxy^2) (dxy: distance from p to the footprint),
+    gives the z cells directly: the same cells as a per-cell test."""
     nx, ny, nz = grid.shape
     for i in range(p.shape[0]):
+        ti = t[i]
         rr = r[i] * r[i]
         ax = np.int64(math.floor((p[i, 0] - r[i]) / s))
         bx = np.int64(math.floor((p[i, 0] + r[i]) / s))
         ay = np.int64(math.floor((p[i, 1] - r[i]) / s))
         by = np.int64(math.floor((p[i, 1] + r[i]) / s))
-        az = np.int64(math.floor((p[i, 2] - r[i]) / s))
-        bz = np.int64(math.floor((p[i, 2] + r[i]) / s))
         for ix in range(ax, bx + 1):
+            gx = ix - lo[0]
+            if gx < 0 or gx >= nx:
+                continue
             x0 = ix * s
             dx = 0.0
             if p[i, 0] < x0:
                 dx = x0 - p[i, 0]
             elif p[i, 0] > x0 + s:
                 dx = p[i, 0] - x0 - s
-            gx = ix - lo[0]
-            if gx < 0 or gx >= nx:
-                continue
             for iy in range(ay, by + 1):
+                gy = iy - lo[1]
+                if gy < 0 or gy >= ny:
+                    continue
                 y0 = iy * s
                 dy = 0.0
                 if p[i, 1] < y0:
                     dy = y0 - p[i, 1]
                 elif p[i, 1] > y0 + s:
                     dy = p[i, 1] - y0 - s
-                gy = iy - lo[1]
-                if gy < 0 or gy >= ny:
-                    continue
                 dxy = dx * dx + dy * dy
                 if dxy > rr:
                     continue
-                for iz in range(az, bz + 1):
-                    z0 = iz * s
-                    dz = 0.0
-                    if p[i, 2] < z0:
-                        dz = z0 - p[i, 2]
-                    elif p[i, 2] > z0 + s:
-                        dz = p[i, 2] - z0 - s
-                    if dxy + dz * dz > rr:
-                        continue
-                    gz = iz - lo[2]
-                    if gz < 0 or gz >= nz:
-                        continue
-                    if t[i] < grid[gx, gy, gz]:
-                        grid[gx, gy, gz] = t[i]
+                hz = math.sqrt(rr - dxy)
+                z_lo = np.int64(math.floor((p[i, 2] - hz) / s)) - lo[2]
+                z_hi = np.int64(math.floor((p[i, 2] + hz) / s)) - lo[2]
+                if z_lo < 0:
+                    z_lo = 0
+                if z_hi > nz - 1:
+                    z_hi = nz - 1
+                for gz in range(z_lo, z_hi + 1):
+                    if ti < grid[gx, gy, gz]:
+                        grid[gx, gy, gz] = ti
 
 
 # Joint kinds of the fused kernels.
@@ -387,37 +386,80 @@ def sweep_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed, spacing, R, x,
     ``slot`` (prod(dims),) int32 maps a cell to its row in cell_* (-1:
     empty); returns the new number of occupied cells m."""
     span = d_hi - d_lo
-    out = np.empty(3)
     ny = dims[1]
     nz = dims[2]
+    # Axis and origin in the parent frame.
+    a_P = np.empty(3)
+    o_P = np.empty(3)
+    for row in range(3):
+        a_P[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+        o_P[row] = R[row, 0] * o[0] + R[row, 1] * o[1] + R[row, 2] * o[2] \
+            + x[row]
+    base = np.empty(3)
+    wv = np.empty(3)
+    uv = np.empty(3)
+    q = np.empty(3)
     for i in range(p.shape[0]):
-        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
-            else 0.0
+        # The point in the parent frame at the current configuration.
+        for row in range(3):
+            q[row] = R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1] \
+                + R[row, 2] * p[i, 2] + x[row]
+        if kind == REVOLUTE:
+            vx = q[0] - o_P[0]
+            vy = q[1] - o_P[1]
+            vz = q[2] - o_P[2]
+            along = vx * a_P[0] + vy * a_P[1] + vz * a_P[2]
+            for row in range(3):
+                base[row] = o_P[row] + along * a_P[row]
+            wv[0] = vx - along * a_P[0]
+            wv[1] = vy - along * a_P[1]
+            wv[2] = vz - along * a_P[2]
+            uv[0] = a_P[1] * vz - a_P[2] * vy
+            uv[1] = a_P[2] * vx - a_P[0] * vz
+            uv[2] = a_P[0] * vy - a_P[1] * vx
+            rho = math.sqrt(wv[0] ** 2 + wv[1] ** 2 + wv[2] ** 2)
+        else:
+            rho = 0.0
         k = _num_bins(kind, span, rho, spacing)
         w = span / k
         if kind == REVOLUTE:
             grow = 2.0 * rho * math.sin(0.25 * w)
+            c0 = d_lo + 0.5 * w
+            cs = math.cos(c0)
+            sn = math.sin(c0)
+            cw = math.cos(w)
+            sw = math.sin(w)
         elif kind == PRISMATIC:
             grow = 0.5 * w
         else:
             grow = 0.0
         for j in range(k):
             if kind == WELD:
-                c = 0.0
+                s0 = q[0]
+                s1 = q[1]
+                s2 = q[2]
                 bin_time = t[i]
             else:
                 b0 = d_lo + j * w
-                c = b0 + 0.5 * w
                 bin_time = max(t[i], _bin_min_abs(b0, b0 + w) / speed)
-            _swept_sample(kind, p[i, 0], p[i, 1], p[i, 2], o, a, c, R, x,
-                          out)
-            ix = np.int64(math.floor(out[0] / s))
-            iy = np.int64(math.floor(out[1] / s))
-            iz = np.int64(math.floor(out[2] / s))
-            key = ((ix - lo[0]) * ny + (iy - lo[1])) * nz + (iz - lo[2])
-            dx = out[0] - (ix + 0.5) * s
-            dy = out[1] - (iy + 0.5) * s
-            dz = out[2] - (iz + 0.5) * s
+                if kind == REVOLUTE:
+                    s0 = base[0] + cs * wv[0] + sn * uv[0]
+                    s1 = base[1] + cs * wv[1] + sn * uv[1]
+                    s2 = base[2] + cs * wv[2] + sn * uv[2]
+                    cs, sn = cs * cw - sn * sw, sn * cw + cs * sw
+                else:
+                    c = b0 + 0.5 * w
+                    s0 = q[0] + c * a_P[0]
+                    s1 = q[1] + c * a_P[1]
+                    s2 = q[2] + c * a_P[2]
+            fx = math.floor(s0 / s)
+            fy = math.floor(s1 / s)
+            fz = math.floor(s2 / s)
+            key = ((np.int64(fx) - lo[0]) * ny + (np.int64(fy) - lo[1])) \
+                * nz + (np.int64(fz) - lo[2])
+            dx = s0 - (fx + 0.5) * s
+            dy = s1 - (fy + 0.5) * s
+            dz = s2 - (fz + 0.5) * s
             reach = math.sqrt(dx * dx + dy * dy + dz * dz) + r[i] + grow
             row = slot[key]
             if row < 0:
@@ -735,3 +777,72 @@ def dilate_along_axis(grid, axis, D_lo, D_hi, speed, s, quantum):
                     if t < out[jx, jy, jz]:
                         out[jx, jy, jz] = t
     return out
+
+
+@njit(cache=True)
+def close_holes(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
+    """Adds every empty cell whose 6 face neighbours are all occupied, with
+    the neighbours' largest time and radius h = s sqrt(3) / 2 (its own
+    cube). Adding cells only enlarges the represented set (conservative);
+    it lets ``prune_interior`` drop the interior of porous swept clouds.
+    Returns the new number of cells (bounded by the arrays' capacity)."""
+    nx = dims[0]
+    ny = dims[1]
+    nz = dims[2]
+    capacity = cell_key.shape[0]
+    h = 0.5 * math.sqrt(3.0) * s
+    n0 = m
+    for j in range(n0):
+        key = cell_key[j]
+        iz = key % nz
+        iy = (key // nz) % ny
+        ix = key // (nz * ny)
+        for step in range(6):
+            jx, jy, jz = ix, iy, iz
+            if step == 0:
+                jx -= 1
+            elif step == 1:
+                jx += 1
+            elif step == 2:
+                jy -= 1
+            elif step == 3:
+                jy += 1
+            elif step == 4:
+                jz -= 1
+            else:
+                jz += 1
+            if jx < 1 or jx >= nx - 1 or jy < 1 or jy >= ny - 1 or jz < 1 \
+                    or jz >= nz - 1:
+                continue
+            hole = (jx * ny + jy) * nz + jz
+            if slot[hole] >= 0:
+                continue
+            t_max = 0.0
+            full = True
+            for step2 in range(6):
+                kx, ky, kz = jx, jy, jz
+                if step2 == 0:
+                    kx -= 1
+                elif step2 == 1:
+                    kx += 1
+                elif step2 == 2:
+                    ky -= 1
+                elif step2 == 3:
+                    ky += 1
+                elif step2 == 4:
+                    kz -= 1
+                else:
+                    kz += 1
+                row = slot[(kx * ny + ky) * nz + kz]
+                if row < 0:
+                    full = False
+                    break
+                if cell_t[row] > t_max:
+                    t_max = cell_t[row]
+            if full and m < capacity:
+                slot[hole] = m
+                cell_key[m] = hole
+                cell_t[m] = t_max
+                cell_r[m] = h
+                m += 1
+    return m
