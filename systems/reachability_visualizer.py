@@ -130,6 +130,7 @@ class ReachabilityGridVisualizer(LeafSystem):
                 min_time=np.full((0, 0, 0), np.inf))))
         self.DeclarePeriodicPublishEvent(self._config.period, 0.0,
                                          self._Draw)
+        self.DeclareForcedPublishEvent(self._Draw)
 
     def get_reachability_grid_input_port(self):
         return self._grid_port

@@ -1,0 +1,98 @@
+"""Tightness of the reachability grid (issue 4 evidence): grid volume divided
+by the Monte Carlo-reached volume, at 0.09 m and 0.045 m, for the LWR, the
+OmniRob + LWR and the youBot, plus the Monte Carlo misses (must be 0).
+
+The reached volume is the volume of the grid's cells that hold at least one
+Monte Carlo point (random motions within the horizon, random points on every
+link). A finite sample under-covers the truly reachable cells, so the ratio
+is an upper bound on the true over-approximation; the table shows the
+reached-cell count with half the motions to show how far the sample has
+converged.
+
+  python -m analysis.reachability_tightness [--motions 20000] [--starts 2]
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from analysis.benchutil import print_table
+from analysis.reachability_montecarlo import monte_carlo_reached_points
+from analysis.reachability_robots import make_robot
+from systems.reachability import ReachabilityGridConfig, \
+    ReachabilityGridSystem
+
+
+def evaluate(robot_names=("lwr", "omnirob_lwr", "youbot"),
+             resolutions=(0.09, 0.045), motions=20000, starts=2,
+             points_per_body=4, seed=7, extra_configs=None):
+    """Rows of (robot, start, resolution, config label, grid cells, reached
+    cells (all motions), reached cells (half), ratio, misses, compute ms)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for name in robot_names:
+        robot = make_robot(name)
+        for start in range(starts):
+            q0 = robot.random_state(rng)
+            p_W, t = monte_carlo_reached_points(
+                robot.plant, robot.scene_graph, [robot.instance], q0, 0.5,
+                motions, points_per_body, rng)
+            half = len(t) // 2
+            configs = [(f"{s:g} m", ReachabilityGridConfig(resolution=s))
+                       for s in resolutions]
+            for label, config in (extra_configs or {}).get(name, []):
+                configs.append((label, config))
+            for label, config in configs:
+                system = ReachabilityGridSystem(
+                    robot.plant, robot.scene_graph, [robot.instance], config)
+                context = system.CreateDefaultContext()
+                system.get_positions_input_port().FixValue(context, q0)
+                begin = time.perf_counter()
+                grid = system.get_reachability_grid_output_port().Eval(
+                    context)
+                elapsed = 1e3 * (time.perf_counter() - begin)
+                misses = int(np.count_nonzero(grid.min_time_at(p_W)
+                                              > t + 1e-12))
+                # Monte Carlo points are ordered by motion: the first half
+                # of the array is the first half of the motions.
+                reached = len(np.unique(grid.cell_index(p_W), axis=0))
+                reached_half = len(np.unique(grid.cell_index(p_W[:half]),
+                                             axis=0))
+                cells = grid.num_reachable_cells()
+                rows.append((name, start, label, cells, reached,
+                             reached_half, cells / reached, misses,
+                             elapsed))
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--motions", type=int, default=20000)
+    parser.add_argument("--starts", type=int, default=2)
+    parser.add_argument("--robots", nargs="*",
+                        default=["lwr", "omnirob_lwr", "youbot"])
+    args = parser.parse_args(argv)
+    fine = ReachabilityGridConfig(internal_resolution=0.015,
+                                  sweep_spacing=0.01,
+                                  surface_sample_spacing=0.015)
+    rows = evaluate(args.robots, motions=args.motions, starts=args.starts,
+                    extra_configs={"lwr": [("0.09 m, fine internals",
+                                            fine)]})
+    print_table(
+        f"Reachability grid tightness, {args.motions} Monte Carlo motions "
+        "per start state, 0.5 s horizon",
+        rows, columns=("robot", "start", "grid", "grid cells",
+                       "reached cells", "reached (half MC)", "ratio",
+                       "misses", "compute ms (first call)"))
+    for resolution in ("0.09 m", "0.045 m"):
+        ratios = [row[6] for row in rows if row[2] == resolution]
+        if ratios:
+            print(f"{resolution}: ratio median {np.median(ratios):.2f}, "
+                  f"max {np.max(ratios):.2f}; misses "
+                  f"{sum(row[7] for row in rows if row[2] == resolution)}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
