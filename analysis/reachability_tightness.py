@@ -39,18 +39,20 @@ def evaluate(robot_names=("lwr", "omnirob_lwr", "youbot"),
                 robot.plant, robot.scene_graph, [robot.instance], q0, 0.5,
                 motions, points_per_body, rng)
             half = len(t) // 2
-            configs = [(f"{s:g} m", ReachabilityGridConfig(resolution=s))
-                       for s in resolutions]
+            configs = [(f"{s:g} m", ReachabilityGridConfig(resolution=s),
+                        True) for s in resolutions]
+            configs.append(("0.09 m, NOT inflated (as published)",
+                            ReachabilityGridConfig(), False))
             for label, config in (extra_configs or {}).get(name, []):
-                configs.append((label, config))
-            for label, config in configs:
+                configs.append((label, config, True))
+            for label, config, inflate in configs:
                 system = ReachabilityGridSystem(
                     robot.plant, robot.scene_graph, [robot.instance], config)
-                context = system.CreateDefaultContext()
-                system.get_positions_input_port().FixValue(context, q0)
+                plant_context = robot.plant.CreateDefaultContext()
+                robot.plant.SetPositions(plant_context, q0)
                 begin = time.perf_counter()
-                grid = system.get_reachability_grid_output_port().Eval(
-                    context)
+                grid = system.sweep_model.compute(plant_context,
+                                                  inflate=inflate)
                 elapsed = 1e3 * (time.perf_counter() - begin)
                 misses = int(np.count_nonzero(grid.min_time_at(p_W)
                                               > t + 1e-12))
@@ -79,6 +81,10 @@ def main(argv=None):
     rows = evaluate(args.robots, motions=args.motions, starts=args.starts,
                     extra_configs={"lwr": [("0.09 m, fine internals",
                                             fine)]})
+    for row in rows:
+        if "NOT inflated" in row[2]:
+            print(f"{row[0]} start {row[1]}: without the covering radii "
+                  f"{row[7]} Monte Carlo points are missed")
     print_table(
         f"Reachability grid tightness, {args.motions} Monte Carlo motions "
         "per start state, 0.5 s horizon",

@@ -454,9 +454,14 @@ class RobotSweepModel:
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
-    def compute(self, plant_context, time=0.0):
+    def compute(self, plant_context, time=0.0, inflate=True):
         """The ReachabilityGrid for the plant positions in
-        ``plant_context``."""
+        ``plant_context``.
+
+        ``inflate=False`` is for analysis only: it marks just the cells that
+        hold the final cloud's points (the method as published, without the
+        covering radii), which is NOT conservative; the tightness script
+        uses it to show what the guarantee costs."""
         plant = self.plant
         config = self.config
         q = plant.GetPositions(plant_context)
@@ -496,6 +501,8 @@ class RobotSweepModel:
                                     X_W[i].translation())
                        for i in self.sweep_roots]
         p, t, r = self._gather(world_parts)
+        if not inflate:
+            r = np.zeros_like(r)
         r = r + config.margin + 1e-9
         if config.boolean_mode:
             t = np.zeros_like(t)
