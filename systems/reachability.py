@@ -72,6 +72,10 @@ class ReachabilityGridConfig:
       sweep_spacing: largest arc [m] between two sweep samples of a point.
       collapse_above_points: a link's accumulated cloud is collapsed into
         its collapse grid when it holds more points than this.
+      world_collapse_resolution: cell edge [m] of the last collapse, in W,
+        before the world grid is marked; 0: internal_resolution. Coarser
+        (e.g. resolution / 2) marks fewer, larger balls: faster, a little
+        looser.
       margin: extra distance [m] added around every reachable point.
       time_levels: minimum times are rounded down to multiples of
         time_horizon / time_levels (a lower bound; it lets equal-time
@@ -90,6 +94,7 @@ class ReachabilityGridConfig:
     internal_resolution: float = 0.03
     sweep_spacing: float = 0.03
     collapse_above_points: int = 4000
+    world_collapse_resolution: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
     prune_interior: bool = True
@@ -100,7 +105,7 @@ class ReachabilityGridConfig:
         require_positive(self, "time_horizon", "resolution",
                          "surface_sample_spacing", "internal_resolution",
                          "sweep_spacing")
-        require_non_negative(self, "margin")
+        require_non_negative(self, "margin", "world_collapse_resolution")
         require(isinstance(self.time_levels, int)
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
@@ -404,12 +409,12 @@ class RobotSweepModel:
         raise ValueError("ReachabilityGridSystem: positions hold "
                          f"non-finite values {q!r}")
 
-    def _gather(self, parts):
+    def _gather(self, parts, resolution=None):
         """Sweeps every part (cloud, joint, parent transform) into the
         parent frame; collapses the result into the internal grid when it
         holds more than ``collapse_above_points`` samples."""
         config = self.config
-        s = config.internal_resolution
+        s = resolution or config.internal_resolution
         total = 0
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
             if len(p):
@@ -500,7 +505,8 @@ class RobotSweepModel:
         world_parts = [contribution(i, X_W[i].rotation().matrix(),
                                     X_W[i].translation())
                        for i in self.sweep_roots]
-        p, t, r = self._gather(world_parts)
+        p, t, r = self._gather(world_parts, config.world_collapse_resolution
+                               or None)
         if not inflate:
             r = np.zeros_like(r)
         r = r + config.margin + 1e-9
