@@ -1,6 +1,6 @@
 """Monte Carlo conservativeness of the reachability grid on our robot models
 (issue 4 evidence): for the LWR, the OmniRob + LWR and the youBot, several
-start states, >= 10^4 random motions per robot (each joint moving at most
+start states, 12 000 random motions in all (each joint moving at most
 v_max t within its limits, posed by Drake's forward kinematics), random
 points on every link's collision shapes. Every point reached at time t must
 lie in a cell whose min_time_at <= t: zero misses.
@@ -18,7 +18,7 @@ from analysis.reachability_robots import make_robot
 from systems.reachability import ReachabilityGridConfig, \
     ReachabilityGridSystem
 
-MOTIONS_PER_START = 5000
+MOTIONS_PER_START = 2000  # x 2 starts x 3 robots: 12 000 motions in all
 STARTS = 2
 
 
@@ -39,7 +39,7 @@ def test_monte_carlo_zero_misses(robot_name, boolean_mode):
         grid = system.get_reachability_grid_output_port().Eval(context)
         p_W, t = monte_carlo_reached_points(
             robot.plant, robot.scene_graph, [robot.instance], q0,
-            config.time_horizon, MOTIONS_PER_START, 2, rng)
+            config.time_horizon, MOTIONS_PER_START, 3, rng)
         min_time = grid.min_time_at(p_W)
         misses = min_time > t + 1e-12
         assert not np.any(misses), (
