@@ -39,6 +39,25 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
+Two refinements keep that bound and save work:
+
+* Shell pruning (``prune_interior``): after each collapse only the cells
+  with an empty or later 26-neighbour are kept (times are first rounded
+  down to multiples of T / time_levels, and one-cell holes are closed);
+  the world grid is then flood-filled per time level. The kept balls
+  enclose the dropped ones (proof in ``reachability_kernels.
+  prune_interior``), and sweeping a solid's boundary bounds the boundary of
+  the swept solid, so the filled grid still contains every reached point.
+* A mobile base's x, y joints (a root chain of geometry-free bodies on
+  prismatic joints along world axes) are applied as exact cell translations
+  of the world grid (``reachability_kernels.dilate_along_axis``): a point
+  anywhere in cell i lands in cell i + k only for displacements within
+  [(k - 1) s, (k + 1) s].
+
+The price of the guarantee is looseness: the radii add up along the chain
+(about 0.035 m per joint at the default internal resolution), see
+docs/issue4.md for the measured tightness.
+
 Boolean mode (seed: "the computational load can be further reduced") keeps
 no times: a reachable cell reports 0 s, a valid lower bound.
 """
