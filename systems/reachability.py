@@ -77,6 +77,10 @@ from systems.config import ConfigError, require, require_non_negative, \
 from systems.surface_sampling import sample_shape_surface
 
 
+# A collapse grid (dense int32 slots) larger than this is refused (1 GB).
+_MAX_COLLAPSE_CELLS = 1 << 28
+
+
 @dataclasses.dataclass
 class ReachabilityGridConfig:
     """Configuration of :class:`ReachabilityGridSystem` (all SI).
@@ -457,6 +461,11 @@ class RobotSweepModel:
                 kernels.swept_bounds(p, r, kind, o, a, d_lo, d_hi, R, x, s,
                                      lo, hi)
         dims = hi - lo + 1
+        if int(np.prod(dims)) > _MAX_COLLAPSE_CELLS:
+            raise ConfigError(
+                f"ReachabilityGridConfig.internal_resolution = {s!r}: a "
+                f"collapse grid of {dims.tolist()} cells is too large; use "
+                "a coarser internal_resolution")
         slot = np.full(int(np.prod(dims)), -1, np.int32)
         capacity = min(2 * total, int(np.prod(dims)))
         cell_key = np.empty(capacity, np.int64)
@@ -587,7 +596,9 @@ class ReachabilityGridSystem(LeafSystem):
     The robot is every body of ``robot_model_instances``; its joints must be
     revolute, prismatic or weld (a mobile base as x, y prismatic + yaw
     revolute). A body whose joint parent is outside the robot (e.g. the
-    world) is a root: it is swept about its own joint and posed by the plant.
+    world) is a root: it is swept about its own joint and posed by the plant;
+    a parent outside the robot is taken as fixed, so list every moving
+    instance (e.g. the arm and a separately modelled base).
     Positions outside the joint limits are allowed to stay where they are;
     NaN positions raise naming the joint.
     """
