@@ -79,8 +79,9 @@ class ProximitySkinConfig:
     detection_voltage: float = 0.10
     #: Half angle of the LED/photo-detector field of view [deg].
     field_of_view_half_angle_deg: float = 60.0
-    #: Obstacles farther than this are not queried (signal < 1 LSB) [m].
-    max_query_distance: float = 0.5
+    #: Obstacles farther than this are not queried [m]. With the defaults
+    #: the signal of human skin falls below 1 LSB (4.9 mV) at 0.23 m.
+    max_query_distance: float = 0.25
     #: Reflectivity relative to human skin, by body name; others get
     #: ``default_reflectivity``.
     reflectivity: dict[str, float] = field(default_factory=dict)
@@ -334,8 +335,17 @@ class ProximitySkin(LeafSystem):
         distance = np.full(NUM_ELEMENTS, np.inf)
         force = np.zeros(NUM_ELEMENTS)
         distance[self._pairs[:, 0]] = np.nan
+        # Gate: one query from the centre of the taxels' bounding sphere
+        # tells whether any obstacle can be within range of any taxel.
+        centre = p_WT.mean(axis=0)
+        radius = float(np.max(np.linalg.norm(p_WT - centre, axis=1)))
+        near, _, _ = self._nearest(
+            query, centre, radius + config.max_query_distance)
+        near_proximity = near.size > 0
+        near_force = near.size > 0 and float(np.min(near)) <= \
+            radius + config.silicone_thickness
         # Proximity points (≤ 25: one C++ distance query each).
-        for emitter, detector in self._pairs:
+        for emitter, detector in (self._pairs if near_proximity else ()):
             p_WQ = 0.5 * (p_WT[emitter] + p_WT[detector])
             n_W = n_WT[emitter] + n_WT[detector]
             n_W /= np.linalg.norm(n_W)
@@ -348,7 +358,7 @@ class ProximitySkin(LeafSystem):
             voltages[detector] = v[best]
             distance[detector] = d[best] if v[best] > 0 else float(np.min(d))
         # Force elements (one query each, only within the silicone layer).
-        for k in self._force_indices:
+        for k in (self._force_indices if near_force else ()):
             d, _, _ = self._nearest(query, p_WT[k], config.silicone_thickness)
             if d.size:
                 distance[k] = float(np.min(d))

@@ -1,0 +1,163 @@
+"""Cost of the skin → level → speed chain per 1 kHz step (seed §4).
+
+- ``speed_scaler_step_us``: one periodic update of :class:`SpeedScaler`
+  through the Simulator, the level changing every 20 ms so ruckig replans
+  often (median per step over 1000-step runs).
+- ``speed_scaler_ruckig_us``: the bare ruckig velocity-interface update
+  inside it.
+- ``skin_sample_us``: one sample of :class:`ProximitySkin` (49 taxels,
+  5 proximity + 39 force distance queries) with a hand 2 cm from the skin;
+  ``skin_sample_far_us`` with the hand 1 m away (one gating query).
+- baseline: a minimal Python LeafSystem's discrete step in the same process
+  (``analysis.bench_framework``), the floor of any Python system.
+
+  python -m analysis.bench_skin
+"""
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from ruckig import ControlInterface, InputParameter, OutputParameter, Ruckig
+
+from analysis.bench_framework import _PythonDiscreteGain, _simulator, \
+    _step_time
+from analysis.benchutil import median_time, print_table
+from systems.proximity_skin import ProximitySkin, ProximitySkinConfig
+from systems.speed_scaler import SpeedScaler, SpeedScalerConfig
+
+STEPS = 1000
+
+
+class _LevelSequence(LeafSystem):
+    """Level = (t / 20 ms) mod 8, stepping through all levels."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorOutputPort("level", 1, self._calc)
+
+    def _calc(self, context, output):
+        output.SetAtIndex(0, float(int(context.get_time() / 0.02) % 7))
+
+
+def _scaler_simulator():
+    builder = DiagramBuilder()
+    source = builder.AddSystem(_LevelSequence())
+    scaler = builder.AddSystem(SpeedScaler(SpeedScalerConfig()))
+    builder.Connect(source.get_output_port(), scaler.get_input_port())
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    return simulator
+
+
+def _level_source_only():
+    builder = DiagramBuilder()
+    builder.AddSystem(_LevelSequence())
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    return simulator
+
+
+def _scaler_step_time(simulator, period):
+    def advance():
+        context = simulator.get_mutable_context()
+        simulator.AdvanceTo(context.get_time() + STEPS * period)
+    return median_time(advance, repeats=7, warmup=1) / STEPS
+
+
+def _ruckig_time():
+    ruckig = Ruckig(1, 0.001)
+    inp, out = InputParameter(1), OutputParameter(1)
+    inp.control_interface = ControlInterface.Velocity
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.4], [1.0], [10.]
+    inp.target_acceleration = [0.0]
+    targets = np.array([0.4, 0.32, 0.26, 0.2, 0.14, 0.08, 0.01, 0.0])
+    state = {"k": 0}
+
+    def one_update():
+        k = state["k"] = state["k"] + 1
+        inp.current_position = [0.0]
+        inp.current_velocity = [0.2 + 1e-6 * (k % 97)]
+        inp.current_acceleration = [0.0]
+        inp.target_velocity = [targets[k % 8]]
+        ruckig.update(inp, out)
+    return median_time(one_update, repeats=2001, warmup=10)
+
+
+SKIN_SCENE = """<?xml version="1.0"?>
+<sdf version="1.9"><model name="skinbot">
+  <link name="support"><collision name="c"><geometry><cylinder>
+    <radius>0.06</radius><length>0.35</length></cylinder></geometry>
+  </collision></link>
+  {frames}
+</model></sdf>"""
+
+HAND = """<?xml version="1.0"?>
+<sdf version="1.9"><model name="hand"><link name="palm">
+  <collision name="c"><geometry><sphere><radius>0.04</radius></sphere>
+  </geometry></collision></link></model></sdf>"""
+
+
+def _skin_time(hand_distance):
+    frames = "".join(
+        f'<frame name="taxel_{m}_{e}" attached_to="support"><pose>'
+        f'{0.06 * np.cos(2 * np.pi * e / 7)} {0.06 * np.sin(2 * np.pi * e / 7)}'
+        f' {-0.15 + 0.05 * m} 0 {np.pi / 2} {2 * np.pi * e / 7}</pose></frame>'
+        for m in range(7) for e in range(7))
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    parser = Parser(plant)
+    robot, = parser.AddModelsFromString(SKIN_SCENE.format(frames=frames),
+                                        "sdf")
+    parser.AddModelsFromString(HAND, "sdf")
+    plant.WeldFrames(plant.world_frame(),
+                     plant.GetFrameByName("support", robot))
+    plant.Finalize()
+    skin = builder.AddSystem(ProximitySkin(plant, ProximitySkinConfig(),
+                                           robot))
+    builder.Connect(scene_graph.get_query_output_port(),
+                    skin.get_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant.SetFreeBodyPose(plant.GetMyMutableContextFromRoot(context),
+                          plant.GetBodyByName("palm"),
+                          RigidTransform([0.06 + hand_distance + 0.04, 0.0,
+                                          -0.05]))
+    skin_context = skin.GetMyMutableContextFromRoot(context)
+    state = skin.AllocateDiscreteVariables()
+
+    def one_sample():
+        skin.CalcForcedDiscreteVariableUpdate(skin_context, state)
+    return median_time(one_sample, repeats=500, warmup=5)
+
+
+def run():
+    period = SpeedScalerConfig().period
+    with_scaler = _scaler_step_time(_scaler_simulator(), period)
+    source_only = _scaler_step_time(_level_source_only(), period)
+    scaler = max(with_scaler - source_only, 0.0)
+    baseline = _step_time(_simulator(_PythonDiscreteGain))
+    ruckig = _ruckig_time()
+    skin = _skin_time(0.02)
+    skin_far = _skin_time(1.0)
+    results = {
+        "speed_scaler_step_us": scaler * 1e6,
+        "speed_scaler_ruckig_us": ruckig * 1e6,
+        "skin_sample_us": skin * 1e6,
+        "skin_sample_far_us": skin_far * 1e6,
+        "python_leafsystem_step_us": baseline * 1e6,
+    }
+    base = f"{baseline * 1e6:.3g} (Python LeafSystem step)"
+    print_table("Skin chain, one 1 kHz step (medians)", [
+        ("speed_scaler_step_us", scaler * 1e6, base, scaler / baseline),
+        ("speed_scaler_ruckig_us", ruckig * 1e6, base, ruckig / baseline),
+        ("skin_sample_us", skin * 1e6, base, skin / baseline),
+        ("skin_sample_far_us", skin_far * 1e6, base, skin_far / baseline),
+    ])
+    return results
+
+
+if __name__ == "__main__":
+    run()
