@@ -66,8 +66,11 @@ def default_proximity_pairs():
 class ProximitySkinConfig:
     """Layout, optics, silicone, ADC and noise of the skin."""
     #: Name of the taxel frame of module M, element E (in the robot's model
-    #: instance); ``{module}`` and ``{element}`` are 0-based.
+    #: instance); ``{module}`` and ``{element}`` count from
+    #: ``taxel_index_base``.
     taxel_frame_format: str = "taxel_{module}_{element}"
+    #: First module/element number in the frame names (0 or 1).
+    taxel_index_base: int = 0
     #: [emitter, detector] element indices (7·module + element) of each
     #: proximity point; every other element is a force element.
     proximity_pairs: list[list[int]] = field(
@@ -109,6 +112,8 @@ class ProximitySkinConfig:
                 f"0..{NUM_ELEMENTS - 1}")
         require(len(np.unique(pairs)) == pairs.size, self, "proximity_pairs",
                 "an element can belong to one proximity point only")
+        require(self.taxel_index_base in (0, 1), self, "taxel_index_base",
+                "must be 0 or 1")
         require_positive(self, "detection_range_cm", "detection_voltage",
                          "max_query_distance", "silicone_thickness_mm",
                          "silicone_stiffness", "force_sensitivity",
@@ -209,8 +214,9 @@ class ProximitySkin(LeafSystem):
         frames = []
         for module in range(NUM_MODULES):
             for element in range(ELEMENTS_PER_MODULE):
-                name = config.taxel_frame_format.format(module=module,
-                                                        element=element)
+                base = config.taxel_index_base
+                name = config.taxel_frame_format.format(
+                    module=module + base, element=element + base)
                 if not plant.HasFrameNamed(name, model_instance):
                     raise ConfigError(
                         f"ProximitySkinConfig.taxel_frame_format = "

@@ -245,8 +245,9 @@ class SafetyLevelClassifier(LeafSystem):
         bad = bool(fault) or not np.all(np.isfinite(prox)) \
             or not np.all(np.isfinite(force))
         signal = float(np.max(prox)) if prox.size else 0.0
-        contact = bool(force.size) and bool(np.nanmax(force)
-                                            >= config.contact_threshold)
+        finite_force = force[np.isfinite(force)]
+        contact = bool(finite_force.size) and bool(
+            np.max(finite_force) >= config.contact_threshold)
         if bad:
             return np.array([config.fault_level, signal, float(contact), 1.0])
         if contact:

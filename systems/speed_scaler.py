@@ -110,18 +110,27 @@ class SpeedScaler(LeafSystem):
     - ``stopped`` (1,): 1 while the contact stop is latched.
 
     Outputs come from the discrete state (no direct feedthrough).
+
+    Args:
+      config: SpeedScalerConfig.
+      initial_speed: ṡ at t = 0 [m/s] (default: level 0's speed, or 0 when
+        ``start_stopped``).
+      start_stopped: start with the stop latched, so the robot only moves
+        once the skin has reported the safety distance for
+        ``resume_hold_time`` (a robot should not start on stale data).
     """
 
-    def __init__(self, config, initial_speed=None):
+    def __init__(self, config, initial_speed=None, start_stopped=False):
         super().__init__()
         self._config = config
         self._speeds = config.level_speeds
         if initial_speed is None:
-            initial_speed = self._speeds[0]
+            initial_speed = 0.0 if start_stopped else self._speeds[0]
         self._level_port = self.DeclareVectorInputPort("safety_level", 1)
         # State: [s, ṡ, s̈, stopped, clear_time, target_speed].
-        self._state_index = self.DeclareDiscreteState(
-            np.array([0.0, initial_speed, 0.0, 0.0, 0.0, initial_speed]))
+        self._state_index = self.DeclareDiscreteState(np.array(
+            [0.0, initial_speed, 0.0, float(start_stopped), 0.0,
+             0.0 if start_stopped else initial_speed]))
         self.DeclarePeriodicDiscreteUpdateEvent(
             config.period, 0.0, self._Step)
         self.DeclareForcedDiscreteUpdateEvent(self._Step)
