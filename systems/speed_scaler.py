@@ -15,7 +15,9 @@ takes one step of it. Contact (level 7) latches a stop (with the
 between stop and go while a hand hovers at the skin.
 """
 
+import atexit
 import dataclasses
+import weakref
 from dataclasses import field
 
 import numpy as np
@@ -26,6 +28,17 @@ from ruckig import ControlInterface, InputParameter, OutputParameter, Result, \
 from systems.config import require, require_non_negative, require_positive
 
 CONTACT_LEVEL = 7
+
+# Scalers alive, so their ruckig objects can be released before the
+# interpreter shuts down (nanobind otherwise reports them as leaked when the
+# owning Drake diagram outlives Python's module teardown).
+_LIVE_SCALERS = weakref.WeakSet()
+
+
+@atexit.register
+def _release_ruckig():
+    for scaler in list(_LIVE_SCALERS):
+        scaler._release_ruckig()
 
 
 @dataclasses.dataclass
@@ -149,6 +162,10 @@ class SpeedScaler(LeafSystem):
         self._input.max_velocity = [max(float(self._speeds.max()), 1e-3)]
         self._input.target_acceleration = [0.0]
         self._output = OutputParameter(1)
+        _LIVE_SCALERS.add(self)
+
+    def _release_ruckig(self):
+        self._ruckig = self._input = self._output = None
 
     def _make_output(self, index):
         def calc(context, output):
