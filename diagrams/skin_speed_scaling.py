@@ -40,6 +40,7 @@ from systems.proximity_skin import ProximitySkin, ProximitySkinConfig
 from systems.safety_levels import (
     TABLE1_TCP_SPEED, SafetyLevelClassifier, SafetyLevelConfig,
     SafetyLineDecoder, SafetyLineEncoder, SafetyLinesConfig)
+from systems.skin_meshcat import SkinMeshcatVisualizer
 from systems.skin_bus import SkinBusConfig, SkinBusDecoder, SkinBusEncoder
 from systems.speed_scaler import (
     SpeedScaler, SpeedScalerConfig, jerk_limited_stopping_distance)
@@ -202,6 +203,13 @@ def build(scenario, meshcat):
     MeshcatVisualizer.AddToBuilder(
         builder, scene.scene_graph, meshcat,
         MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    taxels = builder.AddSystem(SkinMeshcatVisualizer(
+        meshcat, skin, skin_config.force_rest_voltage))
+    taxels.set_name("skin_taxels_meshcat")
+    builder.Connect(scene.query_output_port(),
+                    taxels.GetInputPort("query_object"))
+    builder.Connect(bus_in.GetOutputPort("skin_voltages"),
+                    taxels.GetInputPort("element_voltages"))
 
     signals = {
         "safety_level": decoder.get_output_port(),

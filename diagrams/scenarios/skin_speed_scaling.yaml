@@ -8,8 +8,8 @@ description: IRB 140 with the proximity/contact skin; Gray-coded safety levels s
 duration: 18.0
 log_period: 0.001
 random_seed: 7
-camera_position: [0.9, -1.6, 1.9]
-camera_target: [0.3, 0.0, 1.1]
+camera_position: [1.25, 0.85, 1.75]
+camera_target: [0.25, -0.15, 1.2]
 directives:
 - add_model: {name: floor, file: package://closerange_models/props/floor.sdf}
 - add_weld: {parent: world, child: floor::floor}
