@@ -298,7 +298,7 @@ def hand_approach_trajectory(scene, robot, human, q_robot, approach):
     plant.SetPositions(context, robot, q_robot)
     for name, value in approach.pose.items():
         _set_joint(plant, context, human, name, value)
-    joint = plant.GetJointByName(approach.approach_joint, human)
+    plant.GetJointByName(approach.approach_joint, human)  # raises if absent
 
     def distance_at(x):
         _set_joint(plant, context, human, approach.approach_joint, x)
@@ -333,7 +333,6 @@ def hand_approach_trajectory(scene, robot, human, q_robot, approach):
         times, np.column_stack(columns)) if len(times) < 3 else \
         PiecewisePolynomial.CubicShapePreserving(
             times, np.column_stack(columns), zero_end_point_derivatives=True)
-    del joint
     return trajectory, solution
 
 

@@ -32,6 +32,11 @@ Gaussian voltage noise, deterministic from (random_seed, sample index).
 
 The robot's own geometry (model instances ``ignored_model_instances``,
 default: the instance carrying the taxels) is not an obstacle.
+
+Cost: one gating query from the centre of the taxels' bounding sphere; only
+if an obstacle is within range, one C++ ``ComputeSignedDistanceToPoint`` per
+proximity point and per force element (≤ 49 per sample, a fixed small
+number, not a per-ray loop). ``analysis/bench_skin.py`` measures it.
 """
 
 import dataclasses

@@ -49,6 +49,7 @@ class SkinMeshcatVisualizer(LeafSystem):
         self._voltage_port = self.DeclareVectorInputPort(
             "element_voltages", len(self._roles))
         self.DeclarePeriodicPublishEvent(period, 0.0, self._Draw)
+        self.DeclareForcedPublishEvent(self._Draw)
 
     def colours(self, voltages):
         """(3, 49) uint8 RGB per taxel (vectorised)."""

@@ -117,10 +117,9 @@ def test_gray_transients_are_old_or_new_level(sequence):
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 6), st.permutations([0.0, 1e-3, 2e-3]))
 def test_binary_some_adjacent_step_glitches_for_any_skew(level, delays):
-    """Natural binary: for any distinct line delays, some adjacent step
-    (the one changing every line that differs most in delay) glitches. We
-    check the property the seed relies on is violated: over all adjacent
-    steps, at least one shows a third level."""
+    """Natural binary under any ordering of distinct line delays: some
+    adjacent step shows a third level (the problem the seed avoids), and
+    3 -> 4, which changes all three lines, always shows two of them."""
     glitches = [set(transient_levels(a, a + 1, delays, "binary")) - {a, a + 1}
                 for a in range(7)]
     assert any(glitches)

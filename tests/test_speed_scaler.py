@@ -127,6 +127,17 @@ def test_resume_needs_safety_distance_held_without_chatter():
     assert states[-1, 1] == pytest.approx(0.080, abs=1e-9)
 
 
+def test_start_stopped_waits_for_the_safety_distance():
+    config = SpeedScalerConfig(resume_level=5, resume_hold_time=0.05)
+    scaler = SpeedScaler(config, start_stopped=True)
+    hold = int(round(config.resume_hold_time / config.period))
+    states = run(scaler, [6] * 100 + [0] * 1000)
+    assert np.all(states[:101, 1] == 0.0) and np.all(states[:101, 3] == 1)
+    released = np.nonzero(states[:, 3] == 0)[0][0]
+    assert released == 100 + hold
+    assert states[-1, 1] == pytest.approx(0.4, abs=1e-9)
+
+
 def test_bad_level_is_stop():
     scaler = SpeedScaler(SpeedScalerConfig())
     states = run(scaler, [np.nan] + [0] * 10)
