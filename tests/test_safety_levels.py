@@ -7,7 +7,8 @@ from hypothesis import given, settings, strategies as st
 from systems.config import ConfigError, load_config
 from systems.safety_levels import (
     GRAY_CODE, SafetyLevelClassifier, SafetyLevelConfig, SafetyLineDecoder,
-    SafetyLineEncoder, SafetyLinesConfig, decode_lines, encode_levels,
+    SafetyLineEncoder, SafetyLinesConfig, classify_levels, decode_lines,
+    encode_levels,
     observed_levels_under_skew, transient_levels)
 
 # Table 1 of the seed, as printed (d2 d1 d0).
@@ -243,3 +244,40 @@ def test_config_errors_name_the_field():
         load_config(SafetyLinesConfig, data="code: hamming")
     with pytest.raises(ConfigError, match="bogus"):
         load_config(SafetyLevelConfig, data="bogus: 1")
+
+
+def test_hysteresis_stops_chatter_from_noise_at_a_threshold():
+    config = SafetyLevelConfig()
+    threshold = config.level_thresholds[1]
+    rng = np.random.default_rng(4)
+    # 2 mV noise (the skin's default) on a signal sitting on threshold 2.
+    signal = threshold + 0.002 * rng.standard_normal(5000)
+    level, levels = 0, []
+    for s in signal:
+        level = int(classify_levels(s, level, config.level_thresholds,
+                                    config.threshold_hysteresis))
+        levels.append(level)
+    with_hysteresis = np.count_nonzero(np.diff(levels))
+    # Reference: the same signal without hysteresis chatters.
+    raw = np.sum(signal[:, None] >= np.array(config.level_thresholds), axis=1)
+    without = np.count_nonzero(np.diff(raw))
+    assert without > 1000
+    # With hysteresis a level is left downwards only on a sample below
+    # threshold·(1 − h) (5 % of 0.156 V = 7.8 mV ≈ 3.9σ: rare), so the
+    # chatter drops by more than two orders of magnitude.
+    levels = np.array(levels)
+    drops = np.nonzero(np.diff(levels) < 0)[0] + 1
+    lowered = threshold * (1 - config.threshold_hysteresis)
+    assert np.all(signal[drops] < lowered)
+    assert with_hysteresis * 100 < without
+
+
+def test_default_thresholds_match_the_documented_distances():
+    # With the skin's default model (0.10 V at 5 cm, ∝ 1/d²) the thresholds
+    # sit at 5.0, 4.0, 3.0, 2.2, 1.5, 0.8 cm (within 1 %).
+    from systems.proximity_skin import ProximitySkinConfig, proximity_voltage
+    skin = ProximitySkinConfig()
+    distances = np.array([5.0, 4.0, 3.0, 2.2, 1.5, 0.8]) * 1e-2
+    voltages = proximity_voltage(distances, np.ones(6), np.ones(6), skin)
+    assert np.allclose(voltages, SafetyLevelConfig().level_thresholds,
+                       rtol=0.01)
