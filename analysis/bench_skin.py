@@ -5,9 +5,12 @@
   often (median per step over 1000-step runs).
 - ``speed_scaler_ruckig_us``: the bare ruckig velocity-interface update
   inside it.
-- ``skin_sample_us``: one sample of :class:`ProximitySkin` (49 taxels,
-  5 proximity + 39 force distance queries) with a hand 2 cm from the skin;
-  ``skin_sample_far_us`` with the hand 1 m away (one gating query).
+- ``skin_sample_us``: one sample of :class:`ProximitySkin` (49 taxels:
+  gating query + vectorised distances) with a hand 2 cm from the skin;
+  ``skin_sample_far_us`` with the hand 1 m away (gating query only);
+  ``skin_measure_point_queries_us``: the reference measurement with one
+  Drake point query per measuring point (44), the baseline of the
+  vectorised path.
 - baseline: a minimal Python LeafSystem's discrete step in the same process
   (``analysis.bench_framework``), the floor of any Python system.
 
@@ -127,10 +130,15 @@ def _skin_time(hand_distance):
                                           -0.05]))
     skin_context = skin.GetMyMutableContextFromRoot(context)
     state = skin.AllocateDiscreteVariables()
+    query = skin.get_input_port().Eval(skin_context)
 
     def one_sample():
         skin.CalcForcedDiscreteVariableUpdate(skin_context, state)
-    return median_time(one_sample, repeats=500, warmup=5)
+
+    def one_reference_measurement():
+        skin.measure_by_point_queries(query)
+    return (median_time(one_sample, repeats=500, warmup=5),
+            median_time(one_reference_measurement, repeats=200, warmup=5))
 
 
 def run():
@@ -140,13 +148,14 @@ def run():
     scaler = max(with_scaler - source_only, 0.0)
     baseline = _step_time(_simulator(_PythonDiscreteGain))
     ruckig = _ruckig_time()
-    skin = _skin_time(0.02)
-    skin_far = _skin_time(1.0)
+    skin, skin_point_queries = _skin_time(0.02)
+    skin_far, _ = _skin_time(1.0)
     results = {
         "speed_scaler_step_us": scaler * 1e6,
         "speed_scaler_ruckig_us": ruckig * 1e6,
         "skin_sample_us": skin * 1e6,
         "skin_sample_far_us": skin_far * 1e6,
+        "skin_measure_point_queries_us": skin_point_queries * 1e6,
         "python_leafsystem_step_us": baseline * 1e6,
     }
     base = f"{baseline * 1e6:.3g} (Python LeafSystem step)"
@@ -155,6 +164,11 @@ def run():
         ("speed_scaler_ruckig_us", ruckig * 1e6, base, ruckig / baseline),
         ("skin_sample_us", skin * 1e6, base, skin / baseline),
         ("skin_sample_far_us", skin_far * 1e6, base, skin_far / baseline),
+    ])
+    print_table("Skin measurement: vectorised vs one Drake query per point", [
+        ("skin_sample_us", skin * 1e6,
+         f"{skin_point_queries * 1e6:.3g} (44 point queries)",
+         skin / skin_point_queries),
     ])
     return results
 

@@ -28,21 +28,25 @@ surface, +z the outward normal. An element is one of
   sees the deformation: V = V_rest + S·F (clamped to the ADC range).
 
 Every element is sampled by a 10-bit ADC (counts 0..1023 for 0..V_ref) with
-Gaussian voltage noise, deterministic from (random_seed, sample index).
+Gaussian voltage noise, a pure function of (random_seed, sample index)
+(:func:`seeded_gaussian`).
 
 The robot's own geometry (model instances ``ignored_model_instances``,
 default: the instance carrying the taxels) is not an obstacle.
 
-Cost: one gating query from the centre of the taxels' bounding sphere; only
-if an obstacle is within range, one C++ ``ComputeSignedDistanceToPoint`` per
-proximity point and per force element (≤ 49 per sample, a fixed small
-number, not a per-ray loop). ``analysis/bench_skin.py`` measures it.
+Cost: one gating query from the centre of the taxels' bounding sphere finds
+the obstacle geometries that can be in range; the distances of all measuring
+points to each of them are then evaluated at once with numpy
+(:mod:`systems.point_distance`, primitives; Drake's per-point query for
+meshes). :meth:`ProximitySkin.measure_by_point_queries` is the per-point
+Drake reference it is tested against; ``analysis/bench_skin.py`` times both.
 """
 
 import dataclasses
 from dataclasses import field
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.multibody.tree import BodyIndex
@@ -50,6 +54,7 @@ from pydrake.systems.framework import LeafSystem
 
 from systems.config import ConfigError, require, require_non_negative, \
     require_positive
+from systems.point_distance import signed_distance_to_points
 
 ELEMENTS_PER_MODULE = 7
 NUM_MODULES = 7
@@ -150,17 +155,48 @@ class ProximitySkinConfig:
 def proximity_voltage(distance, cos_angle, reflectivity, config):
     """The proximity model (vectorised): V [V] for distances [m] to the
     reflecting surface, cosines of the angle off the normal, reflectivities.
-    """
+    Touching (d ≤ 0) saturates; d = +inf (nothing) gives 0 V; a NaN
+    distance saturates (unknown is never "nothing near")."""
     distance = np.asarray(distance, dtype=float)
+    v_max = config.adc_reference_voltage
     cos_min = np.cos(np.radians(config.field_of_view_half_angle_deg))
     in_view = np.asarray(cos_angle) >= cos_min - 1e-12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = config.light_gain * np.asarray(reflectivity) \
-            * np.clip(cos_angle, 0, 1) / distance ** 2
-    v = np.where(distance <= 0, config.adc_reference_voltage, v)
-    v = np.where(in_view | (distance <= 0), v, 0.0)
-    v = np.where(np.isfinite(distance), v, 0.0)
-    return np.minimum(v, config.adc_reference_voltage)
+    apart = distance > 0                      # False for NaN as well
+    safe = np.where(apart, distance, 1.0)     # 1/inf² = 0: no warnings
+    v = config.light_gain * np.asarray(reflectivity) \
+        * np.clip(cos_angle, 0.0, 1.0) / (safe * safe)
+    v = np.where(in_view, v, 0.0)
+    v = np.where(apart, v, v_max)
+    return np.minimum(v, v_max)
+
+
+def seeded_gaussian(seed, step, size):
+    """Standard normal samples, a pure function of (seed, step): splitmix64
+    of a counter, then Box–Muller (numba; a fresh numpy Generator per
+    sample costs ~50 µs)."""
+    mask = 0xFFFFFFFFFFFFFFFF
+    base = ((int(seed) * 0xD1B54A32D192ED03)
+            ^ (int(step) * 0xAEF17502108EF2D9)) & mask
+    return _splitmix_gaussian(np.uint64(base), int(size))
+
+
+@njit(cache=True)
+def _splitmix_gaussian(base, size):
+    out = np.empty(size)
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    m1 = np.uint64(0xBF58476D1CE4E5B9)
+    m2 = np.uint64(0x94D049BB133111EB)
+    scale = 1.0 / 9007199254740992.0          # 2^-53
+    for i in range(size):
+        u = np.empty(2)
+        for j in range(2):
+            z = base + np.uint64(2 * i + j + 1) * golden
+            z = (z ^ (z >> np.uint64(30))) * m1
+            z = (z ^ (z >> np.uint64(27))) * m2
+            z = z ^ (z >> np.uint64(31))
+            u[j] = (float(z >> np.uint64(11)) + 0.5) * scale
+        out[i] = np.sqrt(-2.0 * np.log(u[0])) * np.cos(2.0 * np.pi * u[1])
+    return out
 
 
 def force_from_penetration(penetration, config):
@@ -338,39 +374,113 @@ class ProximitySkin(LeafSystem):
         direction = np.where((distance > 0)[:, None], -grad, grad)
         return distance, direction, rho
 
+    def _measuring_points(self, p_WT, n_WT):
+        """Proximity points (midpoints of the pairs, mean normals) and force
+        element points, in W."""
+        p_WP = 0.5 * (p_WT[self._pairs[:, 0]] + p_WT[self._pairs[:, 1]])
+        n_WP = n_WT[self._pairs[:, 0]] + n_WT[self._pairs[:, 1]]
+        n_WP /= np.linalg.norm(n_WP, axis=1, keepdims=True)
+        return p_WP, n_WP, p_WT[self._force_indices]
+
+    def _candidates(self, query, p_WT):
+        """Obstacle geometries that can be within range of a taxel: one
+        query from the centre of the taxels' bounding sphere (the distance
+        is 1-Lipschitz, so nothing else can be). Returns (ids, rho)."""
+        centre = p_WT.mean(axis=0)
+        radius = float(np.max(np.linalg.norm(p_WT - centre, axis=1)))
+        results = query.ComputeSignedDistanceToPoint(
+            centre, radius + self._config.max_query_distance)
+        ids = [r.id_G for r in results if r.id_G not in self._ignored_ids]
+        rho = np.array([self._reflectivity.get(
+            g, self._config.default_reflectivity) for g in ids])
+        return ids, rho
+
+    def _distances(self, query, ids, points):
+        """φ (G, N) and ∇φ_W (G, N, 3) of the points to each geometry:
+        vectorised for primitives, Drake's point query otherwise."""
+        inspector = query.inspector()
+        phi = np.empty((len(ids), len(points)))
+        grad = np.empty((len(ids), len(points), 3))
+        for g, geometry_id in enumerate(ids):     # the few geometries near
+            result = signed_distance_to_points(
+                inspector.GetShape(geometry_id),
+                query.GetPoseInWorld(geometry_id), points)
+            if result is None:                    # meshes, ellipsoids
+                result = self._distances_by_query(query, geometry_id, points)
+            phi[g], grad[g] = result
+        return phi, grad
+
+    @staticmethod
+    def _distances_by_query(query, geometry_id, points):
+        phi = np.full(len(points), np.inf)
+        grad = np.zeros((len(points), 3))
+        for k, p in enumerate(points):
+            for r in query.ComputeSignedDistanceToPoint(p):
+                if r.id_G == geometry_id:
+                    phi[k], grad[k] = r.distance, r.grad_W
+        return phi, grad
+
     def measure(self, query):
         """(voltages, distance, force) without noise, (49,) each."""
         config = self._config
         p_WT, n_WT = self.taxel_poses_W(query)
         voltages = np.zeros(NUM_ELEMENTS)
         distance = np.full(NUM_ELEMENTS, np.inf)
-        force = np.zeros(NUM_ELEMENTS)
         distance[self._pairs[:, 0]] = np.nan
-        # Gate: one query from the centre of the taxels' bounding sphere
-        # tells whether any obstacle can be within range of any taxel.
-        centre = p_WT.mean(axis=0)
-        radius = float(np.max(np.linalg.norm(p_WT - centre, axis=1)))
-        near, _, _ = self._nearest(
-            query, centre, radius + config.max_query_distance)
-        near_proximity = near.size > 0
-        near_force = near.size > 0 and float(np.min(near)) <= \
-            radius + config.silicone_thickness
-        # Proximity points (≤ 25: one C++ distance query each).
-        for emitter, detector in (self._pairs if near_proximity else ()):
-            p_WQ = 0.5 * (p_WT[emitter] + p_WT[detector])
-            n_W = n_WT[emitter] + n_WT[detector]
-            n_W /= np.linalg.norm(n_W)
+        force = np.zeros(NUM_ELEMENTS)
+        voltages[self._force_indices] = config.force_rest_voltage
+        ids, rho = self._candidates(query, p_WT)
+        if not ids:
+            return voltages, distance, force
+        p_WP, n_WP, p_WF = self._measuring_points(p_WT, n_WT)
+        phi, grad = self._distances(query, ids, np.vstack([p_WP, p_WF]))
+        n_pairs = len(p_WP)
+        # Proximity: the brightest geometry in range of each point.
+        phi_P, grad_P = phi[:, :n_pairs], grad[:, :n_pairs]
+        in_range = phi_P <= config.max_query_distance
+        # Direction from the point to the obstacle: −∇φ outside, ∇φ inside.
+        u = np.where((phi_P > 0)[..., None], -grad_P, grad_P)
+        cos_angle = np.einsum("gnk,nk->gn", u, n_WP)
+        v = np.where(in_range, proximity_voltage(
+            phi_P, cos_angle, rho[:, None], config), 0.0)
+        best = np.argmax(v, axis=0)
+        columns = np.arange(n_pairs)
+        detectors = self._pairs[:, 1]
+        voltages[detectors] = v[best, columns]
+        nearest = np.where(in_range, phi_P, np.inf).min(axis=0)
+        distance[detectors] = np.where(v[best, columns] > 0,
+                                       phi_P[best, columns], nearest)
+        # Force elements: penetration of the nearest geometry.
+        phi_F = phi[:, n_pairs:].min(axis=0)
+        touching = phi_F <= config.silicone_thickness
+        distance[self._force_indices] = np.where(touching, phi_F, np.inf)
+        force[self._force_indices] = force_from_penetration(
+            np.where(touching, -phi_F, 0.0), config)
+        voltages[self._force_indices] = np.minimum(
+            config.force_rest_voltage + config.force_sensitivity
+            * force[self._force_indices], config.adc_reference_voltage)
+        return voltages, distance, force
+
+    def measure_by_point_queries(self, query):
+        """The same measurement with one Drake point query per measuring
+        point (the reference :meth:`measure` is tested against)."""
+        config = self._config
+        p_WT, n_WT = self.taxel_poses_W(query)
+        p_WP, n_WP, p_WF = self._measuring_points(p_WT, n_WT)
+        voltages = np.zeros(NUM_ELEMENTS)
+        distance = np.full(NUM_ELEMENTS, np.inf)
+        distance[self._pairs[:, 0]] = np.nan
+        force = np.zeros(NUM_ELEMENTS)
+        for (emitter, detector), p_WQ, n_W in zip(self._pairs, p_WP, n_WP):
             d, u, rho = self._nearest(query, p_WQ, config.max_query_distance)
             if d.size == 0:
                 continue
-            cos_angle = u @ n_W
-            v = proximity_voltage(d, cos_angle, rho, config)
+            v = proximity_voltage(d, u @ n_W, rho, config)
             best = int(np.argmax(v))
             voltages[detector] = v[best]
             distance[detector] = d[best] if v[best] > 0 else float(np.min(d))
-        # Force elements (one query each, only within the silicone layer).
-        for k in (self._force_indices if near_force else ()):
-            d, _, _ = self._nearest(query, p_WT[k], config.silicone_thickness)
+        for k, p_WQ in zip(self._force_indices, p_WF):
+            d, _, _ = self._nearest(query, p_WQ, config.silicone_thickness)
             if d.size:
                 distance[k] = float(np.min(d))
         penetration = np.where(np.isfinite(distance[self._force_indices]),
@@ -387,9 +497,8 @@ class ProximitySkin(LeafSystem):
         query = self._query_port.Eval(context)
         voltages, distance, force = self.measure(query)
         step = int(round(context.get_time() / config.period))
-        rng = np.random.default_rng([config.random_seed, step])
-        noisy = voltages + config.noise_std * rng.standard_normal(
-            NUM_ELEMENTS)
+        noisy = voltages + config.noise_std * seeded_gaussian(
+            config.random_seed, step, NUM_ELEMENTS)
         counts = voltages_to_counts(noisy, config)
         discrete_state.set_value(self._state_index, np.concatenate(
             [counts, voltages, distance, force]))

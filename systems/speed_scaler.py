@@ -207,8 +207,11 @@ class SpeedScaler(LeafSystem):
             raise RuntimeError(f"SpeedScaler: ruckig failed ({result}) from "
                                f"s={s}, v={v}, a={a} to {target} m/s")
         out = self._output
-        new = np.array([out.new_position[0], out.new_velocity[0],
-                        out.new_acceleration[0], stopped, clear_time, target])
+        v_new, a_new = out.new_velocity[0], out.new_acceleration[0]
+        if target == 0.0 and abs(v_new) < 1e-12 and abs(a_new) < 1e-9:
+            v_new = a_new = 0.0   # at rest means at rest (no 1e-17 creep)
+        new = np.array([out.new_position[0], v_new, a_new, stopped,
+                        clear_time, target])
         return new
 
     def _Step(self, context, discrete_state):

@@ -50,12 +50,23 @@ HAND_SDF = f"""<?xml version="1.0"?>
 </model></sdf>"""
 
 
-def make_scene(config):
+BLOCK_SDF = """<?xml version="1.0"?>
+<sdf version="1.9"><model name="block">
+  <link name="block">
+    <collision name="c"><geometry><box><size>0.09 0.03 0.18</size></box>
+    </geometry></collision>
+  </link>
+</model></sdf>"""
+
+
+def make_scene(config, with_block=False):
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     parser = Parser(plant)
     robot, = parser.AddModelsFromString(skinbot_sdf(), "sdf")
     parser.AddModelsFromString(HAND_SDF, "sdf")
+    if with_block:
+        parser.AddModelsFromString(BLOCK_SDF, "sdf")
     plant.WeldFrames(plant.world_frame(),
                      plant.GetFrameByName("support", robot),
                      RigidTransform([0.3, -0.2, 0.8]))
@@ -208,6 +219,38 @@ def test_noise_is_seeded_with_configured_std():
                               counts[0])
 
 
+def test_vectorised_measurement_matches_drake_point_queries():
+    from pydrake.math import RollPitchYaw
+    config = ProximitySkinConfig(noise_std=0.0)
+    diagram, plant, skin, context = make_scene(config, with_block=True)
+    rng = np.random.default_rng(8)
+    centre = np.array([0.3, -0.2, 0.8])
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    compared = touched = 0
+    for _ in range(40):
+        # Hand sphere and a box near the support (some touching it).
+        for body in ("palm", "block"):
+            direction = rng.normal(size=3)
+            direction[2] = 0
+            direction /= np.linalg.norm(direction)
+            p = centre + direction * rng.uniform(0.07, 0.2) \
+                + [0, 0, rng.uniform(-0.15, 0.15)]
+            plant.SetFreeBodyPose(plant_context, plant.GetBodyByName(body),
+                                  RigidTransform(RollPitchYaw(
+                                      rng.uniform(-3, 3, 3)), p))
+        skin_context = skin.GetMyContextFromRoot(context)
+        query = skin.get_input_port().Eval(skin_context)
+        fast = skin.measure(query)
+        reference = skin.measure_by_point_queries(query)
+        for a, b in zip(fast, reference):
+            # Same geometry in double precision (1e-9 V, m, N).
+            assert np.allclose(a, b, atol=1e-9, equal_nan=True)
+        compared += np.count_nonzero(np.isfinite(reference[1]))
+        touched += np.count_nonzero(reference[2] > 0)
+    assert compared > 100     # obstacles were in range, not all "far"
+    assert touched > 0        # and some pressed force elements
+
+
 def test_vectorised_models_match_formulas():
     config = ProximitySkinConfig()
     d = np.array([0.0, 0.01, 0.05, np.inf])
@@ -231,3 +274,26 @@ def test_config_errors():
         make_scene(ProximitySkinConfig(reflectivity={"no_such_body": 0.5}))
     with pytest.raises(ConfigError, match="taxel_frame_format"):
         make_scene(ProximitySkinConfig(taxel_frame_format="t_{module}{element}"))
+
+
+def test_seeded_gaussian_is_standard_normal_and_independent():
+    from scipy import stats
+    from systems.proximity_skin import seeded_gaussian
+    samples = np.array([seeded_gaussian(7, k, 49) for k in range(4000)])
+    x = samples.ravel()
+    n = x.size
+    # KS distance below the 1 % critical value 1.63/sqrt(n); mean and std
+    # within 4 standard errors.
+    assert stats.kstest(x, "norm").statistic < 1.63 / np.sqrt(n)
+    assert abs(x.mean()) < 4 / np.sqrt(n)
+    assert abs(x.std() - 1) < 4 / np.sqrt(2 * n)
+    # Consecutive samples, neighbouring elements and other seeds are
+    # uncorrelated (|r| < 4/sqrt(n)).
+    bound = 4 / np.sqrt(samples[1:].size)
+    assert abs(np.corrcoef(samples[:-1].ravel(),
+                           samples[1:].ravel())[0, 1]) < bound
+    assert abs(np.corrcoef(samples[:, 0], samples[:, 1])[0, 1]) \
+        < 4 / np.sqrt(len(samples))
+    other = np.array([seeded_gaussian(8, k, 49) for k in range(4000)])
+    assert abs(np.corrcoef(samples.ravel(), other.ravel())[0, 1]) < bound
+    assert np.array_equal(seeded_gaussian(7, 12, 49), samples[12])
