@@ -59,15 +59,17 @@ class DistanceKeyframe:
 class HandApproach:
     """The human's scripted reach, by hand–skin distance.
 
-    The human stands in ``pose`` (joint name → position, SI); the joint
-    ``approach_joint`` (a prismatic base joint) is solved at build time for
-    each keyframe so that the signed distance between the body
-    ``hand_body``'s collision geometry and the robot's collision geometry
-    named ``skin_geometry`` is the keyframe's distance.
+    The human stands in ``pose`` (joint name → position, SI). For each
+    keyframe, the joint ``approach_joint`` (any 1-DoF joint: a base
+    translation, a shoulder) is solved at build time by bisection so that
+    the signed distance between the body ``hand_body``'s collision geometry
+    and the robot's collision geometry named ``skin_geometry`` is the
+    keyframe's distance.
     """
     pose: dict[str, float] = dataclasses.field(default_factory=dict)
     approach_joint: str = "human_y"
-    #: The approach joint's search interval [m] (the far end first).
+    #: The approach joint's search interval [m or rad], far end first; the
+    #: hand–skin distance must be monotonic over it.
     approach_range: list[float] = dataclasses.field(
         default_factory=lambda: [-1.5, 0.0])
     hand_body: str = "hand_r"
@@ -89,7 +91,7 @@ class Scenario(ScenarioBase):
     """Skin speed-scaling scenario (seed §4.3)."""
     robot_instance: str = "abb_irb140"
     human_instance: str = "human"
-    #: The robot's fixed joint positions (by name) besides the path's.
+    #: The closed joint-space path of the robot and its TCP.
     path: TcpPathConfig = dataclasses.field(default_factory=TcpPathConfig)
     skin: ProximitySkinConfig = dataclasses.field(
         default_factory=ProximitySkinConfig)
