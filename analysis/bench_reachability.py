@@ -4,7 +4,8 @@
 times, median over >= 20 random start states, one core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Baselines measured in the same process: the same robot in boolean mode, at
-0.045 m, and without shell pruning (every collapsed cell swept).
+0.045 m, without shell pruning (every collapsed cell swept), and without
+the LeafSystem around it (its overhead).
 
   python -m analysis.bench_reachability [--states 20]
 """
@@ -58,6 +59,20 @@ def run(num_states=20):
     for key, (robot, config, states) in cases.items():
         results[key] = 1e3 * median_time(_timer(robot, config, states),
                                          repeats=len(states), warmup=2)
+    # The LeafSystem's own overhead: the same states through
+    # RobotSweepModel.compute directly (plant context set outside the timer).
+    system = ReachabilityGridSystem(omnirob.plant, omnirob.scene_graph,
+                                    [omnirob.instance],
+                                    ReachabilityGridConfig())
+    plant_contexts = []
+    for q in omnirob_states:
+        plant_context = omnirob.plant.CreateDefaultContext()
+        omnirob.plant.SetPositions(plant_context, q)
+        plant_contexts.append(plant_context)
+    cycle = itertools.cycle(plant_contexts)
+    results["reachability_direct_ms"] = 1e3 * median_time(
+        lambda: system.sweep_model.compute(next(cycle)),
+        repeats=num_states, warmup=2)
     base = results["reachability_ms"]
     rows = [
         ("OmniRob+LWR 0.09 m, min times [ms]", base, 120.0, base / 120.0),
@@ -71,6 +86,9 @@ def run(num_states=20):
          results["reachability_unpruned_ms"], base,
          results["reachability_unpruned_ms"] / base),
     ]
+    rows.append(("OmniRob+LWR without the LeafSystem [ms]",
+                 results["reachability_direct_ms"], base,
+                 results["reachability_direct_ms"] / base))
     print_table(f"Reachability grid, median of {num_states} random states "
                 "(first row's baseline: the seed's 120 ms; others: first "
                 "row)", rows)
