@@ -58,7 +58,7 @@ def run(num_states=20):
     results = {}
     for key, (robot, config, states) in cases.items():
         results[key] = 1e3 * median_time(_timer(robot, config, states),
-                                         repeats=len(states), warmup=2)
+                                         repeats=len(states), warmup=5)
     # The LeafSystem's own overhead: the same states through
     # RobotSweepModel.compute directly (plant context set outside the timer).
     system = ReachabilityGridSystem(omnirob.plant, omnirob.scene_graph,
