@@ -4,7 +4,7 @@ the Monte Carlo reference."""
 
 import numpy as np
 from pydrake.geometry import Box, Capsule, Cylinder, Sphere
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.multibody.tree import (PrismaticJoint, RevoluteJoint,
                                     SpatialInertia, UnitInertia)
