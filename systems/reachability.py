@@ -39,7 +39,14 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
-Two refinements keep that bound and save work:
+Three refinements keep that bound:
+
+* Polyline sweeps (``sweep_polylines``, default): when a cloud is collapsed,
+  each point's swept arc is kept as a polyline through the bin edges and
+  every cell it passes through is marked, with radius the distance from
+  the cell centre to the polyline's part in the cell plus the arc's
+  sagitta rho (1 - cos(w / 2)) (the arc lies that close to its chord):
+  no sample gaps and no chord error.
 
 * Shell pruning (``prune_interior``): after each collapse only the cells
   with an empty or later 26-neighbour are kept (times are first rounded
@@ -77,6 +84,8 @@ from systems.config import ConfigError, require, require_non_negative, \
 from systems.surface_sampling import sample_shape_surface
 
 
+# Largest angle [rad] between two vertices of a swept point's polyline.
+_MAX_SEGMENT_ANGLE = 0.5
 # A collapse grid (dense int32 slots) larger than this is refused (1 GB).
 _MAX_COLLAPSE_CELLS = 1 << 28
 
@@ -93,6 +102,10 @@ class ReachabilityGridConfig:
       surface_sample_spacing: spacing of the link surface samples [m].
       internal_resolution: cell edge [m] of the per-link collapse grids.
       sweep_spacing: largest arc [m] between two sweep samples of a point.
+      sweep_polylines: collapse each swept point's path as a polyline
+        (every cell it passes through, radius grown by the arc's sagitta
+        only) instead of as samples (radius grown by half the sample chord):
+        tighter, about 1.5-2x slower.
       collapse_above_points: a link's accumulated cloud is collapsed into
         its collapse grid when it holds more points than this.
       world_collapse_resolution: cell edge [m] of the last collapse, in W,
@@ -117,6 +130,7 @@ class ReachabilityGridConfig:
     internal_resolution: float = 0.03
     sweep_spacing: float = 0.03
     collapse_above_points: int = 4000
+    sweep_polylines: bool = True
     world_collapse_resolution: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
@@ -467,13 +481,27 @@ class RobotSweepModel:
                 f"collapse grid of {dims.tolist()} cells is too large; use "
                 "a coarser internal_resolution")
         slot = np.full(int(np.prod(dims)), -1, np.int32)
-        capacity = min(2 * total, int(np.prod(dims)))
+        bound = sum(kernels.count_segment_cells(
+            p, kind, o, a, d_lo, d_hi, config.sweep_spacing,
+            _MAX_SEGMENT_ANGLE, R, x, s)
+            for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
+            if len(p))
+        if not config.sweep_polylines:
+            bound = total
+        capacity = min(2 * bound, int(np.prod(dims)))
         cell_key = np.empty(capacity, np.int64)
         cell_t = np.empty(capacity)
         cell_r = np.empty(capacity)
         m = 0
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
-            if len(p):
+            if not len(p):
+                continue
+            if config.sweep_polylines:
+                m = kernels.sweep_segments_into_grid(
+                    p, t, r, kind, o, a, d_lo, d_hi, speed,
+                    config.sweep_spacing, _MAX_SEGMENT_ANGLE, R, x, s, lo,
+                    dims, slot, cell_key, cell_t, cell_r, m)
+            else:
                 m = kernels.sweep_into_grid(
                     p, t, r, kind, o, a, d_lo, d_hi, speed,
                     config.sweep_spacing, R, x, s, lo, dims, slot, cell_key,

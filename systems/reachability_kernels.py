@@ -632,3 +632,190 @@ def close_holes(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
                 cell_r[m] = h
                 m += 1
     return m
+
+
+@njit(cache=True)
+def _axis_setup(a, b, s):
+    """DDA set-up along one axis: (cell, step, t_max, t_delta)."""
+    cell = np.int64(math.floor(a / s))
+    d = b - a
+    if d > 0:
+        return cell, 1, ((cell + 1) * s - a) / d, s / d
+    if d < 0:
+        return cell, -1, (cell * s - a) / d, -s / d
+    return cell, 0, np.inf, np.inf
+
+
+@njit(cache=True)
+def _visit_segment(a0, a1, a2, b0, b1, b2, s, lo, ny, nz, slot, cell_key,
+                   cell_t, cell_r, m, t_seg, t0, d_a, d_b, exact_time, extra,
+                   speed):
+    """Visits every cell [i s, (i+1) s)^3 that the segment a -> b passes
+    through (3-D DDA, face-connected), updating per cell the minimum time
+    and the radius max(distance from the cell centre to the segment's part
+    in the cell) + ``extra``. Time: ``t_seg`` for the whole segment, or,
+    when ``exact_time``, max(t0, min |d| / speed) over the part, with the
+    displacement d running linearly from d_a to d_b along the segment."""
+    cx, sx, tx, dx = _axis_setup(a0, b0, s)
+    cy, sy, ty, dy = _axis_setup(a1, b1, s)
+    cz, sz, tz, dz = _axis_setup(a2, b2, s)
+    e0 = b0 - a0
+    e1 = b1 - a1
+    e2 = b2 - a2
+    lam_in = 0.0
+    while True:
+        lam_out = min(tx, ty, tz, 1.0)
+        # Distance from the centre to the part [lam_in, lam_out]: convex,
+        # so largest at an end.
+        mx = (cx + 0.5) * s - a0
+        my = (cy + 0.5) * s - a1
+        mz = (cz + 0.5) * s - a2
+        q0 = lam_in * e0 - mx
+        q1 = lam_in * e1 - my
+        q2 = lam_in * e2 - mz
+        d_in = q0 * q0 + q1 * q1 + q2 * q2
+        q0 = lam_out * e0 - mx
+        q1 = lam_out * e1 - my
+        q2 = lam_out * e2 - mz
+        d_out = q0 * q0 + q1 * q1 + q2 * q2
+        reach = math.sqrt(max(d_in, d_out)) + extra
+        if exact_time:
+            u = d_a + lam_in * (d_b - d_a)
+            v = d_a + lam_out * (d_b - d_a)
+            time = max(t0, _bin_min_abs(min(u, v), max(u, v)) / speed)
+        else:
+            time = t_seg
+        key = ((cx - lo[0]) * ny + (cy - lo[1])) * nz + (cz - lo[2])
+        row = slot[key]
+        if row < 0:
+            slot[key] = m
+            cell_key[m] = key
+            cell_t[m] = time
+            cell_r[m] = reach
+            m += 1
+        else:
+            if time < cell_t[row]:
+                cell_t[row] = time
+            if reach > cell_r[row]:
+                cell_r[row] = reach
+        if lam_out >= 1.0:
+            break
+        if tx <= ty and tx <= tz:
+            cx += sx
+            lam_in = tx
+            tx += dx
+        elif ty <= tz:
+            cy += sy
+            lam_in = ty
+            ty += dy
+        else:
+            cz += sz
+            lam_in = tz
+            tz += dz
+    return m
+
+
+@njit(cache=True)
+def count_segment_cells(p, kind, o, a, d_lo, d_hi, spacing, max_angle, R, x,
+                        s):
+    """Upper bound on the cells ``sweep_segments_into_grid`` visits."""
+    span = d_hi - d_lo
+    total = 0
+    for i in range(p.shape[0]):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        if kind == REVOLUTE:
+            k = max(_num_bins(kind, span, rho, spacing),
+                    int(math.ceil(span / max_angle)))
+            total += k * (int(math.ceil(3.0 * spacing / s)) + 4)
+        elif kind == PRISMATIC:
+            total += int(math.ceil(3.0 * span / s)) + 4
+        else:
+            total += 1
+    return total
+
+
+@njit(cache=True)
+def sweep_segments_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed,
+                             spacing, max_angle, R, x, s, lo, dims, slot,
+                             cell_key, cell_t, cell_r, m):
+    """Like ``sweep_into_grid``, but the swept path of each point is kept as
+    a polyline, not as samples: every cell the polyline passes through is
+    marked (so there are no gaps), with radius = the largest distance from
+    the cell centre to the polyline's part in it + the point's radius + the
+    arc's sagitta rho (1 - cos(w / 2)) (the arc between two polyline
+    vertices lies within that of the chord).
+
+    Revolute: vertices at the bin edges d_lo + j w, w <= min(spacing / rho,
+    max_angle); a segment's time is max(t, min |d| over its bin / speed).
+    Prismatic: one segment over [d_lo, d_hi], each cell's time exact from
+    the displacement interval of the part in it (no sagitta). Weld: the
+    point itself."""
+    span = d_hi - d_lo
+    ny = dims[1]
+    nz = dims[2]
+    a_P = np.empty(3)
+    o_P = np.empty(3)
+    for row in range(3):
+        a_P[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+        o_P[row] = R[row, 0] * o[0] + R[row, 1] * o[1] + R[row, 2] * o[2] \
+            + x[row]
+    q = np.empty(3)
+    base = np.empty(3)
+    wv = np.empty(3)
+    uv = np.empty(3)
+    A = np.empty(3)
+    B = np.empty(3)
+    for i in range(p.shape[0]):
+        for row in range(3):
+            q[row] = R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1] \
+                + R[row, 2] * p[i, 2] + x[row]
+        if kind == WELD:
+            m = _visit_segment(q[0], q[1], q[2], q[0], q[1], q[2], s, lo, ny,
+                               nz, slot, cell_key, cell_t, cell_r, m, t[i],
+                               t[i], 0.0, 0.0, False, r[i], speed)
+            continue
+        if kind == PRISMATIC:
+            m = _visit_segment(
+                q[0] + d_lo * a_P[0], q[1] + d_lo * a_P[1],
+                q[2] + d_lo * a_P[2], q[0] + d_hi * a_P[0],
+                q[1] + d_hi * a_P[1], q[2] + d_hi * a_P[2], s, lo, ny, nz,
+                slot, cell_key, cell_t, cell_r, m, 0.0, t[i], d_lo, d_hi,
+                True, r[i], speed)
+            continue
+        vx = q[0] - o_P[0]
+        vy = q[1] - o_P[1]
+        vz = q[2] - o_P[2]
+        along = vx * a_P[0] + vy * a_P[1] + vz * a_P[2]
+        for row in range(3):
+            base[row] = o_P[row] + along * a_P[row]
+        wv[0] = vx - along * a_P[0]
+        wv[1] = vy - along * a_P[1]
+        wv[2] = vz - along * a_P[2]
+        uv[0] = a_P[1] * vz - a_P[2] * vy
+        uv[1] = a_P[2] * vx - a_P[0] * vz
+        uv[2] = a_P[0] * vy - a_P[1] * vx
+        rho = math.sqrt(wv[0] ** 2 + wv[1] ** 2 + wv[2] ** 2)
+        k = max(_num_bins(kind, span, rho, spacing),
+                int(math.ceil(span / max_angle)))
+        w = span / k
+        sagitta = rho * (1.0 - math.cos(0.5 * w))
+        cs = math.cos(d_lo)
+        sn = math.sin(d_lo)
+        cw = math.cos(w)
+        sw = math.sin(w)
+        for row in range(3):
+            A[row] = base[row] + cs * wv[row] + sn * uv[row]
+        for j in range(k):
+            cs, sn = cs * cw - sn * sw, sn * cw + cs * sw
+            for row in range(3):
+                B[row] = base[row] + cs * wv[row] + sn * uv[row]
+            b0 = d_lo + j * w
+            seg_time = max(t[i], _bin_min_abs(b0, b0 + w) / speed)
+            m = _visit_segment(A[0], A[1], A[2], B[0], B[1], B[2], s, lo,
+                               ny, nz, slot, cell_key, cell_t, cell_r, m,
+                               seg_time, t[i], 0.0, 0.0, False,
+                               r[i] + sagitta, speed)
+            for row in range(3):
+                A[row] = B[row]
+    return m

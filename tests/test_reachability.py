@@ -98,15 +98,17 @@ def test_prismatic_joint_respects_position_limits():
     assert grid.covering_radius < 0.05  # the radii stay small here
 
 
-@pytest.mark.parametrize("prune_interior", [False, True])
+@pytest.mark.parametrize("prune_interior,sweep_polylines",
+                         [(False, True), (True, False), (True, True)])
 def test_fixture_arm_on_base_conservative_with_and_without_pruning(
-        prune_interior):
+        prune_interior, sweep_polylines):
     # The DH fixture (independent of the model files) on an x, y, yaw base:
     # 3000 random motions, every reached surface point within a cell whose
     # min_time_at <= its time. The real models get 10^4 motions each in
     # test_reachability_montecarlo.py. 1e-12: float rounding of times only.
     diagram, plant, scene_graph, instance = build_robot(mobile_base=True)
-    config = ReachabilityGridConfig(prune_interior=prune_interior)
+    config = ReachabilityGridConfig(prune_interior=prune_interior,
+                                    sweep_polylines=sweep_polylines)
     system = ReachabilityGridSystem(plant, scene_graph, [instance], config)
     rng = np.random.default_rng(4)
     q0 = np.zeros(plant.num_positions())
