@@ -4,8 +4,9 @@
 times, median over >= 20 random start states, one core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Baselines measured in the same process: the same robot in boolean mode, at
-0.045 m, without shell pruning (every collapsed cell swept), and without
-the LeafSystem around it (its overhead).
+0.045 m, without shell pruning (every collapsed cell swept), with polyline
+instead of sampled sweeps (tighter), and without the LeafSystem around it (its
+overhead).
 
   python -m analysis.bench_reachability [--states 20]
 """
@@ -54,6 +55,9 @@ def run(num_states=20):
         "reachability_unpruned_ms": (
             omnirob, ReachabilityGridConfig(prune_interior=False),
             omnirob_states),
+        "reachability_polyline_ms": (
+            omnirob, ReachabilityGridConfig(sweep_polylines=True),
+            omnirob_states),
     }
     results = {}
     for key, (robot, config, states) in cases.items():
@@ -86,6 +90,9 @@ def run(num_states=20):
          results["reachability_unpruned_ms"], base,
          results["reachability_unpruned_ms"] / base),
     ]
+    rows.append(("OmniRob+LWR polyline sweeps [ms]",
+                 results["reachability_polyline_ms"], base,
+                 results["reachability_polyline_ms"] / base))
     rows.append(("OmniRob+LWR without the LeafSystem [ms]",
                  results["reachability_direct_ms"], base,
                  results["reachability_direct_ms"] / base))

@@ -77,10 +77,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     fine = ReachabilityGridConfig(internal_resolution=0.015,
                                   sweep_spacing=0.01,
-                                  surface_sample_spacing=0.015)
+                                  surface_sample_spacing=0.015,
+                                  sweep_polylines=True)
+    polyline = ReachabilityGridConfig(sweep_polylines=True)
+    extra = {name: [("0.09 m, polyline sweeps", polyline)]
+             for name in args.robots}
+    extra.setdefault("lwr", []).append(("0.09 m, fine internals", fine))
     rows = evaluate(args.robots, motions=args.motions, starts=args.starts,
-                    extra_configs={"lwr": [("0.09 m, fine internals",
-                                            fine)]})
+                    extra_configs=extra)
     for row in rows:
         if "NOT inflated" in row[2]:
             print(f"{row[0]} start {row[1]}: without the covering radii "

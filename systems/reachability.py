@@ -41,12 +41,13 @@ radii are exact bounds, not tuned tolerances.
 
 Three refinements keep that bound:
 
-* Polyline sweeps (``sweep_polylines``, default): when a cloud is collapsed,
+* Polyline sweeps (``sweep_polylines``, optional): when a cloud is collapsed,
   each point's swept arc is kept as a polyline through the bin edges and
   every cell it passes through is marked, with radius the distance from
   the cell centre to the polyline's part in the cell plus the arc's
   sagitta rho (1 - cos(w / 2)) (the arc lies that close to its chord):
-  no sample gaps and no chord error.
+  no sample gaps and no chord error (about 11 % less volume, about 2x
+  the time; off by default to keep the seed's rate).
 
 * Shell pruning (``prune_interior``): after each collapse only the cells
   with an empty or later 26-neighbour are kept (times are first rounded
@@ -130,7 +131,7 @@ class ReachabilityGridConfig:
     internal_resolution: float = 0.03
     sweep_spacing: float = 0.03
     collapse_above_points: int = 4000
-    sweep_polylines: bool = True
+    sweep_polylines: bool = False
     world_collapse_resolution: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
