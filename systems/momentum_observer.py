@@ -1,0 +1,294 @@
+"""Generalized-momentum residual observer (seed §6.1, De Luca's residual).
+
+The residual
+
+    r(t) = K_I ( p(t) − ∫₀ᵗ (τ + Cᵀ(q, q̇) q̇ − g(q) + r) ds ),   p = M(q) q̇,
+
+obeys ṙ = K_I (τ_ext − r): each component is a first-order, unit-gain
+low-pass of the external joint torque τ_ext, so ‖r‖ > r_th detects a contact
+and r ≈ J_cᵀ F_c lets the contact force be estimated
+(:mod:`systems.contact_force_estimator`).
+
+Drake gives M(q), the bias C(q, q̇) q̇ and the gravity term, but not Cᵀ q̇.
+We compute it exactly as Cᵀ q̇ = Ṁ q̇ − C q̇ (since Ṁ = C + Cᵀ), with Ṁ the
+directional derivative of M along q̇ from one AutoDiff derivative of Drake's
+CalcMassMatrix. (Equivalently Cᵀ q̇ = ∂T/∂q, T = ½ q̇ᵀ M q̇; the tests check
+both against finite differences.)
+
+Discrete implementation at the control period h (default 5 ms): the torque τ
+sampled at t_k is the zero-order-hold command applied over [t_k, t_k + h)
+(the convention of a digital joint controller whose plant steps at h). With
+e_k = p_0 + ∫₀^{t_k}(…):
+
+    e_{k+1} = e_k + h (τ_k + ½(γ_k + γ_{k+1}) + r_k)     (trapezoidal in γ)
+    r_{k+1} = K_I (p_{k+1} − e_{k+1}),                   γ = Cᵀq̇ − g − D q̇
+
+(D: the model's viscous joint damping; zero for a damping-free model). The
+discrete residual is the first-order filter r_{k+1} = (1 − hK) r_k + hK τ_ext
+up to the integration error, so h K_I < 1 is required.
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from systems.config import require, require_non_negative, require_positive
+
+
+@dataclasses.dataclass
+class MomentumObserverConfig:
+    """Momentum observer parameters.
+
+    Attributes:
+      period: update period h [s] (the control cycle; seed: 5 ms).
+      gain: K_I [1/s], the same for every joint, unless ``gains`` is given.
+        Time constant of the residual's response is 1/K_I.
+      gains: optional per-joint K_I [1/s] (length = the plant's nv).
+      residual_threshold: r_th [N m]; ``contact_detected`` is ‖r‖₂ > r_th.
+      integration: "trapezoidal" (default) or "euler" quadrature of the
+        model terms γ = Cᵀq̇ − g − Dq̇ between samples.
+    """
+    period: float = 0.005
+    gain: float = 50.0
+    gains: list[float] = dataclasses.field(default_factory=list)
+    residual_threshold: float = 3.0
+    integration: str = "trapezoidal"
+
+    def validate(self):
+        require_positive(self, "period", "gain")
+        require_non_negative(self, "residual_threshold")
+        require(all(np.isfinite(g) and g > 0 for g in self.gains), self,
+                "gains", "every gain must be a finite number > 0 [1/s]")
+        largest = max(self.gains) if self.gains else self.gain
+        require(largest * self.period < 1.0, self,
+                "gain" if not self.gains else "gains",
+                f"period * gain must be < 1 for a monotone discrete filter "
+                f"(period = {self.period} s)")
+        require(self.integration in ("trapezoidal", "euler"), self,
+                "integration", "must be 'trapezoidal' or 'euler'")
+
+    def gain_vector(self, nv):
+        if self.gains:
+            require(len(self.gains) == nv, self, "gains",
+                    f"must have one gain per velocity (nv = {nv})")
+            return np.asarray(self.gains, dtype=float)
+        return np.full(nv, float(self.gain))
+
+
+class DynamicsWorkspace:
+    """Per-context scratch of the observer's model: a double and an AutoDiff
+    plant context. Lives in a cache entry, never on the system; copying it
+    (context cloning) makes fresh contexts."""
+
+    def __init__(self, plant, plant_ad):
+        self.plant = plant
+        self.plant_ad = plant_ad
+        self.context = plant.CreateDefaultContext()
+        self.context_ad = plant_ad.CreateDefaultContext()
+
+    def __deepcopy__(self, memo):
+        return DynamicsWorkspace(self.plant, self.plant_ad)
+
+    def __copy__(self):
+        return DynamicsWorkspace(self.plant, self.plant_ad)
+
+
+def joint_damping_vector(plant):
+    """(nv,) viscous damping [N m s/rad] of every joint of ``plant``."""
+    damping = np.zeros(plant.num_velocities())
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        n = joint.num_velocities()
+        if n:
+            damping[joint.velocity_start():joint.velocity_start() + n] = \
+                joint.default_damping_vector()
+    return damping
+
+
+def mass_matrix_derivative(workspace, q, v):
+    """Ṁ = Σ_i ∂M/∂q_i q̇_i [kg m²/s] at (q, v), exact (AutoDiff, one
+    directional derivative along q̇ = N(q) v)."""
+    plant, context = workspace.plant, workspace.context
+    plant.SetPositions(context, q)
+    qdot = plant.MapVelocityToQDot(context, v)
+    workspace.plant_ad.SetPositions(
+        workspace.context_ad, InitializeAutoDiff(q, qdot.reshape(-1, 1)))
+    M_ad = workspace.plant_ad.CalcMassMatrix(workspace.context_ad)
+    nv = len(v)
+    return ExtractGradient(M_ad.reshape(-1)).reshape(nv, nv)
+
+
+def momentum_and_model_torque(workspace, q, v, damping):
+    """Returns (p, γ, Cᵀq̇): generalized momentum p = M q̇ [kg m²/s] and the
+    model torque γ = Cᵀ(q, q̇) q̇ − g(q) − D q̇ [N m] of the momentum dynamics
+    ṗ = τ + γ + τ_ext."""
+    plant, context = workspace.plant, workspace.context
+    M_dot = mass_matrix_derivative(workspace, q, v)
+    plant.SetVelocities(context, v)
+    M = plant.CalcMassMatrix(context)
+    Cv = plant.CalcBiasTerm(context)
+    # Drake's tau_g is the generalized gravity force, i.e. −g(q) in the
+    # robotics convention M q̈ + C q̇ + g = τ.
+    tau_g = plant.CalcGravityGeneralizedForces(context)
+    Ct_v = M_dot @ v - Cv
+    return M @ v, Ct_v + tau_g - damping * v, Ct_v
+
+
+def coriolis_transpose_times_velocity(workspace, q, v):
+    """Cᵀ(q, q̇) q̇ [N m], exact, for the Christoffel-consistent C
+    (Ṁ − 2C skew)."""
+    return momentum_and_model_torque(
+        workspace, q, v, np.zeros(len(v)))[2]
+
+
+# Layout of the observer's discrete state vector.
+def _state_slices(nv):
+    return dict(e=slice(0, nv), r=slice(nv, 2 * nv),
+                tau_prev=slice(2 * nv, 3 * nv),
+                gamma_prev=slice(3 * nv, 4 * nv),
+                initialized=4 * nv, valid=4 * nv + 1)
+
+
+def observer_step(state, q, v, tau, workspace, damping, gains, period,
+                  trapezoidal=True):
+    """One discrete observer update (pure function of its arguments except
+    the scratch ``workspace``). ``state`` is the (4 nv + 2,) vector; returns
+    the next one. Non-finite inputs: the state is held and ``valid`` = 0."""
+    nv = len(v)
+    s = _state_slices(nv)
+    out = state.copy()
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))
+            and np.all(np.isfinite(tau))):
+        out[s["valid"]] = 0.0
+        return out
+    p, gamma, _ = momentum_and_model_torque(workspace, q, v, damping)
+    if state[s["initialized"]] < 0.5:
+        out[s["e"]] = p
+        out[s["r"]] = 0.0
+    else:
+        gamma_prev = state[s["gamma_prev"]]
+        gamma_mean = 0.5 * (gamma_prev + gamma) if trapezoidal else \
+            gamma_prev
+        e = state[s["e"]] + period * (
+            state[s["tau_prev"]] + gamma_mean + state[s["r"]])
+        out[s["e"]] = e
+        out[s["r"]] = gains * (p - e)
+    out[s["tau_prev"]] = tau
+    out[s["gamma_prev"]] = gamma
+    out[s["initialized"]] = 1.0
+    out[s["valid"]] = 1.0
+    return out
+
+
+class MomentumObserver(LeafSystem):
+    """Discrete momentum observer: residual r ≈ τ_ext and a contact flag.
+
+    ``plant`` is the observer's *model* of the robot (any finalized
+    MultibodyPlant; it may differ from the simulated one, e.g. masses off by
+    ±5 %). Its whole state is the robot's: q (nq), v (nv).
+
+    .. pydrake_system::
+
+        name: MomentumObserver
+        input_ports:
+        - position
+        - velocity
+        - torque
+        output_ports:
+        - residual
+        - contact_detected
+        - valid
+
+    Ports:
+      position: measured q [rad or m] (nq), the model plant's order.
+      velocity: measured v [rad/s or m/s] (nv).
+      torque: commanded generalized torque τ [N m] (nv), taken as applied
+        over [t_k, t_k + period) (zero-order hold).
+      residual: r [N m] (nv), estimate of the external joint torque τ_ext.
+      contact_detected: 1 if ‖r‖ > residual_threshold, or if the last input
+        was invalid (fail towards caution), else 0.
+      valid: 1 if the last update had finite inputs; 0 (state held) if not.
+
+    The first update (at t = 0) initialises p(0) and outputs r = 0.
+    """
+
+    def __init__(self, plant, config=None):
+        super().__init__()
+        self._config = config or MomentumObserverConfig()
+        self._config.validate()
+        self._plant = plant
+        self._plant_ad = plant.ToAutoDiffXd()
+        nq, nv = plant.num_positions(), plant.num_velocities()
+        self._nv = nv
+        self._gains = self._config.gain_vector(nv)
+        self._damping = joint_damping_vector(plant)
+        self._slices = _state_slices(nv)
+        self._position_port = self.DeclareVectorInputPort("position", nq)
+        self._velocity_port = self.DeclareVectorInputPort("velocity", nv)
+        self._torque_port = self.DeclareVectorInputPort("torque", nv)
+        self._state_index = self.DeclareDiscreteState(4 * nv + 2)
+        self._workspace = self.DeclareCacheEntry(
+            "dynamics_workspace",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(
+                    DynamicsWorkspace(plant, self._plant_ad)),
+                calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            self._config.period, 0.0, self._UpdateResidual)
+        state_ticket = {self.discrete_state_ticket(self._state_index)}
+        self._residual_port = self.DeclareVectorOutputPort(
+            "residual", nv, self.CalcResidual,
+            prerequisites_of_calc=state_ticket)
+        self._contact_port = self.DeclareVectorOutputPort(
+            "contact_detected", 1, self.CalcContactDetected,
+            prerequisites_of_calc=state_ticket)
+        self._valid_port = self.DeclareVectorOutputPort(
+            "valid", 1, self.CalcValid, prerequisites_of_calc=state_ticket)
+
+    @property
+    def config(self):
+        return self._config
+
+    def workspace(self, context):
+        """The per-context dynamics scratch (for benchmarks and tests)."""
+        return self._workspace.Eval(context)
+
+    def _UpdateResidual(self, context, discrete_state):
+        state = context.get_discrete_state(self._state_index).get_value()
+        new_state = observer_step(
+            state, self._position_port.Eval(context),
+            self._velocity_port.Eval(context), self._torque_port.Eval(context),
+            self._workspace.Eval(context), self._damping, self._gains,
+            self._config.period,
+            trapezoidal=self._config.integration == "trapezoidal")
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(
+            new_state)
+
+    def _state(self, context):
+        return context.get_discrete_state(self._state_index).get_value()
+
+    def CalcResidual(self, context, output):
+        output.SetFromVector(self._state(context)[self._slices["r"]])
+
+    def CalcContactDetected(self, context, output):
+        state = self._state(context)
+        invalid = state[self._slices["valid"]] < 0.5 and \
+            state[self._slices["initialized"]] > 0.5
+        norm = np.linalg.norm(state[self._slices["r"]])
+        output.SetAtIndex(0, float(invalid or
+                                   norm > self._config.residual_threshold))
+
+    def CalcValid(self, context, output):
+        state = self._state(context)
+        output.SetAtIndex(0, float(state[self._slices["valid"]] > 0.5
+                                   or state[self._slices["initialized"]] < 0.5))
+
+    def residual_output_port(self):
+        return self._residual_port
+
+    def contact_detected_output_port(self):
+        return self._contact_port
