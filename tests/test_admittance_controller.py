@@ -99,7 +99,10 @@ def test_contact_point_follows_admittance_and_returns(preset):
     controller.GetInputPort("contact_detected").FixValue(context, [0.0])
     simulator.AdvanceTo(10.0)
     q_ref = controller.GetOutputPort("desired_state").Eval(context)[:7]
-    assert np.linalg.norm(_p_WC(plant, body, q_ref) - p0) < 0.01 * scale
+    # The latch is released (and q_ref frozen) once ‖e‖ < release_distance;
+    # the CLIK has then not quite caught up either: 2 × release_distance.
+    assert np.linalg.norm(_p_WC(plant, body, q_ref) - p0) < \
+        0.01 * scale + 2 * config.release_distance
     assert controller.GetOutputPort("saturated").Eval(context)[0] == 0
 
 
