@@ -1,0 +1,210 @@
+"""Depth camera geometry and the Kinect noise model against analytic scenes."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.common.schema import Rotation, Transform
+from pydrake.geometry import Box
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import ImageDepth32F
+
+from systems.config import ConfigError, load_config
+from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
+                                  KinectNoise, KinectNoiseConfig,
+                                  incidence_cosine, kinect_raw_to_depth,
+                                  pixel_ray_directions)
+
+
+def wall_scene(X_WWall, camera_config, size=(20.0, 20.0, 0.1)):
+    """A big thin box ("wall") in front of a world-fixed camera. The wall's
+    front face is its local z = -size[2]/2 face."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    body = plant.AddRigidBody("wall")
+    plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WWall)
+    plant.RegisterVisualGeometry(body, RigidTransform(), Box(*size), "wall",
+                                 [0.5, 0.5, 0.5, 1])
+    plant.Finalize()
+    camera = AddDepthCamera(builder, plant, scene_graph, camera_config)
+    diagram = builder.Build()
+    return diagram, plant, camera, body
+
+
+def eval_port(diagram, port, time=1e-4):
+    """Evaluates ``port`` after simulating to ``time`` (the discrete sensor
+    samples its first frame at t = 0)."""
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(time)
+    context = simulator.get_context()
+    return port.Eval(port.get_system().GetMyContextFromRoot(context))
+
+
+def plane_depth(config, n_C, p_C):
+    """Analytic z depth per pixel of the plane {x : n·(x − p) = 0} in C."""
+    d = pixel_ray_directions(config.camera_info())
+    return (n_C @ p_C) / (d @ n_C)
+
+
+def quiet_config(**kw):
+    cfg = DepthCameraConfig(width=64, height=48, **kw)
+    cfg.noise.enabled = False
+    return cfg
+
+
+@pytest.mark.parametrize("tilt_z_deg, tilt_x_deg", [(30, 0), (-20, 25)])
+def test_tilted_wall_depth_matches_ray_plane_intersection(tilt_z_deg,
+                                                          tilt_x_deg):
+    # Camera at the world origin looking along +x world (C: z fwd, x right,
+    # y down), wall 2 m ahead tilted by 30 degrees about the vertical.
+    cfg = quiet_config()
+    X_WC = RigidTransform(RotationMatrix(np.array(
+        [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)), [0.1, 0.2, 0.3])
+    cfg.X_PC = Transform(X_WC)
+    # Wall tilted about the vertical (varies depth along image rows) and
+    # about the horizontal (along columns): checks both principal points.
+    R_WWall = RotationMatrix.MakeZRotation(math.radians(tilt_z_deg)) @ \
+        RotationMatrix.MakeYRotation(np.pi / 2) @ \
+        RotationMatrix.MakeXRotation(math.radians(tilt_x_deg))
+    # Wall local z axis = R_WWall[:,2]; front face at local z = -0.05.
+    z_W = R_WWall.matrix()[:, 2]
+    p_Wcenter = np.array([2.05, 0.2, 0.3])
+    X_WWall = RigidTransform(R_WWall, p_Wcenter)
+    diagram, plant, camera, _ = wall_scene(X_WWall, cfg)
+    depth = eval_port(diagram, camera.depth_image_port).data[:, :, 0]
+    ideal = eval_port(diagram, camera.ideal_depth_port).data[:, :, 0]
+    p_Wfront = p_Wcenter - 0.05 * z_W
+    R_CW = X_WC.rotation().inverse()
+    expected = plane_depth(cfg, R_CW @ z_W,
+                           R_CW @ (p_Wfront - X_WC.translation()))
+    assert np.all(np.isfinite(depth))
+    # Noise off: the only error is the float32 render (≈1e-7 relative) and
+    # VTK's depth-buffer resolution; the issue asks ≤ 1 mm.
+    np.testing.assert_allclose(ideal, expected, atol=1e-3)
+    np.testing.assert_allclose(depth, expected, atol=1e-3)
+
+
+def test_point_cloud_is_backprojected_depth_and_label_is_body_index():
+    cfg = quiet_config()
+    X_WC = RigidTransform([0, 0, 0])  # C == W: looking along +z
+    cfg.X_PC = Transform(X_WC)
+    diagram, plant, camera, body = wall_scene(
+        RigidTransform([0, 0, 1.55]), cfg)
+    cloud = eval_port(diagram, camera.point_cloud_port)
+    depth = eval_port(diagram, camera.depth_image_port).data[:, :, 0]
+    d = pixel_ray_directions(cfg.camera_info()).reshape(-1, 3)
+    np.testing.assert_allclose(cloud.xyzs().T, d * depth.reshape(-1, 1),
+                               atol=1e-6)
+    np.testing.assert_allclose(depth, 1.5, atol=1e-3)
+    labels = eval_port(diagram, camera.label_image_port).data[:, :, 0]
+    assert np.all(labels == int(body.index()))
+
+
+@pytest.mark.parametrize("z_wall, expect_valid", [(0.6, False), (1.0, True),
+                                                  (3.9, True), (4.5, False)])
+def test_valid_range(z_wall, expect_valid):
+    cfg = quiet_config()
+    diagram, _, camera, _ = wall_scene(RigidTransform([0, 0, z_wall + 0.05]),
+                                       cfg)
+    depth = eval_port(diagram, camera.depth_image_port).data
+    assert np.all(np.isfinite(depth) == expect_valid)
+
+
+def test_incidence_cosine_of_analytic_plane():
+    cfg = quiet_config()
+    info = cfg.camera_info()
+    d = pixel_ray_directions(info)
+    angle = math.radians(50)
+    n = np.array([math.sin(angle), 0.0, -math.cos(angle)])
+    z = plane_depth(cfg, n, np.array([0, 0, 2.0]))
+    cos = incidence_cosine(z, d)
+    expected = np.abs(d @ n) / np.linalg.norm(d, axis=2)
+    # Differences of points on a plane span the plane exactly: only rounding.
+    np.testing.assert_allclose(cos, expected, atol=1e-9)
+
+
+def test_grazing_pixels_are_invalid():
+    cfg = quiet_config()
+    cfg.noise.max_incidence_angle_deg = 70.0
+    noise = KinectNoise(cfg)
+    d = pixel_ray_directions(cfg.camera_info())
+    for angle_deg in (50.0, 80.0):
+        a = math.radians(angle_deg)
+        n = np.array([math.sin(a), 0.0, -math.cos(a)])
+        z = plane_depth(cfg, n, np.array([0, 0, 2.0]))
+        out = noise.noisy_depth(z, 0.0, 0)
+        inc = np.degrees(np.arccos(np.abs(d @ n) / np.linalg.norm(d, axis=2)))
+        in_range = (z >= cfg.min_range) & (z <= cfg.max_range)
+        expected_valid = (inc <= 70.0) & in_range
+        np.testing.assert_array_equal(np.isfinite(out), expected_valid)
+
+
+def test_noise_statistics_follow_sigma_and_quantisation():
+    cfg = DepthCameraConfig(width=640, height=480)
+    noise = KinectNoise(cfg)
+    z_true = 1.5
+    z = np.full((480, 640), z_true)
+    out = noise.noisy_depth(z, 0.0, 7).astype(np.float64)
+    err = out - z_true
+    sigma = cfg.noise.sigma(z_true)
+    step = cfg.noise.quantization_q * z_true**2
+    # Independent Gaussian noise followed by a rounding of step Δ: std
+    # sqrt(σ² + Δ²/12) (Sheppard). 307200 samples: the std estimate is good
+    # to ~0.3 %; 5 % leaves room for the Sheppard approximation (σ ≈ Δ/2).
+    np.testing.assert_allclose(err.std(), math.sqrt(sigma**2 + step**2 / 12),
+                               rtol=0.05)
+    assert abs(err.mean()) < 0.1 * sigma
+    # All values on the disparity grid z = 1/(n q).
+    n = 1.0 / (out * cfg.noise.quantization_q)
+    np.testing.assert_allclose(n, np.round(n), atol=1e-3)
+    # Within 3σ + half a step for all but a Gaussian tail (0.27 %).
+    assert np.mean(np.abs(err) <= 3 * sigma + step / 2) > 0.995
+
+
+def test_noise_is_reproducible_and_varies_per_frame():
+    cfg = DepthCameraConfig(width=64, height=48)
+    noise = KinectNoise(cfg)
+    z = np.full((48, 64), 2.0)
+    a = noise.noisy_depth(z, 0.0, 3)
+    np.testing.assert_array_equal(a, noise.noisy_depth(z, 0.01, 3))
+    assert not np.array_equal(a, noise.noisy_depth(z, 1 / 30.0, 3))
+    assert not np.array_equal(a, noise.noisy_depth(z, 0.0, 4))
+    # The seed lives in the context: two contexts, two seeds.
+    c1, c2 = noise.CreateDefaultContext(), noise.CreateDefaultContext()
+    noise.SetSeed(c2, 4)
+    image = ImageDepth32F(64, 48)
+    image.mutable_data[:] = 2.0
+    for c in (c1, c2):
+        noise.GetInputPort("depth_image_ideal").FixValue(c, image)
+    d1 = noise.GetOutputPort("depth_image").Eval(c1).data[:, :, 0]
+    d2 = noise.GetOutputPort("depth_image").Eval(c2).data[:, :, 0]
+    np.testing.assert_array_equal(d1, noise.noisy_depth(z, 0.0, 0))
+    np.testing.assert_array_equal(d2, noise.noisy_depth(z, 0.0, 4))
+
+
+def test_bad_image_size_is_an_error():
+    cfg = DepthCameraConfig(width=64, height=48)
+    noise = KinectNoise(cfg)
+    context = noise.CreateDefaultContext()
+    noise.GetInputPort("depth_image_ideal").FixValue(
+        context, ImageDepth32F(32, 48))
+    with pytest.raises(ValueError, match="32x48, expected 64x48"):
+        noise.GetOutputPort("depth_image").Eval(context)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="max_range"):
+        load_config(DepthCameraConfig, data="{min_range: 2.0, max_range: 1.0}")
+    with pytest.raises(ConfigError, match="fov_x"):
+        load_config(DepthCameraConfig, data="{fov_x: 60}")
+    with pytest.raises(ConfigError, match="max_incidence_angle_deg"):
+        load_config(DepthCameraConfig,
+                    data="{noise: {max_incidence_angle_deg: 120}}")
+
+
+def test_kinect_raw_zero_is_invalid():
+    z = kinect_raw_to_depth(np.array([[0, 1500]], np.uint16))
+    assert np.isnan(z[0, 0]) and z[0, 1] == pytest.approx(1.5)
