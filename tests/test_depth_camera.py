@@ -80,11 +80,14 @@ def test_tilted_wall_depth_matches_ray_plane_intersection(tilt_z_deg,
     R_CW = X_WC.rotation().inverse()
     expected = plane_depth(cfg, R_CW @ z_W,
                            R_CW @ (p_Wfront - X_WC.translation()))
-    assert np.all(np.isfinite(depth))
-    # Noise off: the only error is the float32 render (≈1e-7 relative) and
-    # VTK's depth-buffer resolution; the issue asks ≤ 1 mm.
-    np.testing.assert_allclose(ideal, expected, atol=1e-3)
-    np.testing.assert_allclose(depth, expected, atol=1e-3)
+    in_range = (expected >= cfg.min_range) & (expected <= cfg.max_range)
+    assert in_range.mean() > 0.9
+    np.testing.assert_array_equal(np.isfinite(depth), in_range)
+    # Noise off: the only error is the float32 render (≈1e-7 relative); the
+    # issue asks ≤ 1 mm. (A half-pixel principal-point error would be 2 mm.)
+    np.testing.assert_allclose(ideal, expected, atol=1e-4)
+    np.testing.assert_allclose(depth[in_range], expected[in_range],
+                               atol=1e-4)
 
 
 def test_point_cloud_is_backprojected_depth_and_label_is_body_index():
