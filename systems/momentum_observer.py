@@ -83,17 +83,26 @@ class DynamicsWorkspace:
     plant context. Lives in a cache entry, never on the system; copying it
     (context cloning) makes fresh contexts."""
 
-    def __init__(self, plant, plant_ad):
+    def __init__(self, plant, plant_ad, parameter_context=None):
         self.plant = plant
         self.plant_ad = plant_ad
-        self.context = plant.CreateDefaultContext()
-        self.context_ad = plant_ad.CreateDefaultContext()
+        self.parameter_context = parameter_context
+        if parameter_context is None:
+            self.context = plant.CreateDefaultContext()
+            self.context_ad = plant_ad.CreateDefaultContext()
+        else:
+            # The model's parameters (masses, inertias) from the given
+            # context, in both scalar types.
+            self.context = parameter_context.Clone()
+            self.context_ad = plant_ad.CreateDefaultContext()
+            self.context_ad.SetTimeStateAndParametersFrom(parameter_context)
 
     def __deepcopy__(self, memo):
-        return DynamicsWorkspace(self.plant, self.plant_ad)
+        return DynamicsWorkspace(self.plant, self.plant_ad,
+                                 self.parameter_context)
 
     def __copy__(self):
-        return DynamicsWorkspace(self.plant, self.plant_ad)
+        return self.__deepcopy__(None)
 
 
 def joint_damping_vector(plant):
@@ -187,8 +196,10 @@ class MomentumObserver(LeafSystem):
     """Discrete momentum observer: residual r ≈ τ_ext and a contact flag.
 
     ``plant`` is the observer's *model* of the robot (any finalized
-    MultibodyPlant; it may differ from the simulated one, e.g. masses off by
-    ±5 %). Its whole state is the robot's: q (nq), v (nv).
+    MultibodyPlant; it may differ from the simulated one). Its whole state is
+    the robot's: q (nq), v (nv). ``model_context`` (optional) is a context of
+    ``plant`` whose parameters the model uses instead of the defaults (e.g.
+    link masses off by ±5 % with ``body.SetMass(model_context, m)``).
 
     .. pydrake_system::
 
@@ -215,12 +226,14 @@ class MomentumObserver(LeafSystem):
     The first update (at t = 0) initialises p(0) and outputs r = 0.
     """
 
-    def __init__(self, plant, config=None):
+    def __init__(self, plant, config=None, model_context=None):
         super().__init__()
         self._config = config or MomentumObserverConfig()
         self._config.validate()
         self._plant = plant
         self._plant_ad = plant.ToAutoDiffXd()
+        self._model_context = None if model_context is None else \
+            model_context.Clone()
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._nv = nv
         self._gains = self._config.gain_vector(nv)
@@ -233,8 +246,8 @@ class MomentumObserver(LeafSystem):
         self._workspace = self.DeclareCacheEntry(
             "dynamics_workspace",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(
-                    DynamicsWorkspace(plant, self._plant_ad)),
+                allocate=lambda: AbstractValue.Make(DynamicsWorkspace(
+                    plant, self._plant_ad, self._model_context)),
                 calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(

@@ -294,3 +294,27 @@ def test_nan_input_holds_state_and_flags_contact():
     assert observer.GetOutputPort("contact_detected").Eval(context)[0] == 1.0
     after = context.get_discrete_state_vector().CopyToVector()
     np.testing.assert_array_equal(after[:-1], before[:-1])
+
+
+def test_model_context_parameters_are_used():
+    """Masses set in model_context (not the defaults) enter M and g: the
+    workspace's momentum equals that of a plant built with those masses."""
+    plant = make_arm_plant()
+    scale = [1.05, 0.95, 1.05, 0.95, 1.05, 0.95, 1.05]
+    scaled_plant = make_arm_plant(mass_scale=scale)
+    model_context = plant.CreateDefaultContext()
+    for i, s in enumerate(scale, start=1):
+        body = plant.GetBodyByName(f"arm_link_{i}")
+        body.SetMass(model_context, body.default_mass() * s)
+    ws = DynamicsWorkspace(plant, plant.ToAutoDiffXd(), model_context)
+    ws_ref = DynamicsWorkspace(scaled_plant, scaled_plant.ToAutoDiffXd())
+    q, v = random_state(plant, np.random.default_rng(5))
+    for a, b in zip(momentum_and_model_torque(ws, q, v, np.zeros(7)),
+                    momentum_and_model_torque(ws_ref, q, v, np.zeros(7))):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # And the system's copy of the workspace uses them too.
+    observer = MomentumObserver(plant, model_context=model_context)
+    ws_sys = observer.workspace(observer.CreateDefaultContext())
+    np.testing.assert_allclose(
+        momentum_and_model_torque(ws_sys, q, v, np.zeros(7))[0],
+        momentum_and_model_torque(ws_ref, q, v, np.zeros(7))[0], rtol=1e-12)
