@@ -74,6 +74,9 @@ class ContactLocatorConfig:
         thickness; 0 gives the plain centroid).
       contact_reference: "hand_position" or "nearest_hand_point" (see the
         module docstring).
+      search_region_min_W, search_region_max_W: corners [m] of the
+        axis-aligned box in W where hands are searched (e.g. above the floor
+        and the table); empty: everywhere. Points outside are ignored.
     """
     period: float = 1.0 / 30.0
     surface_spacing: float = 0.01
@@ -84,6 +87,8 @@ class ContactLocatorConfig:
     max_contact_distance: float = 0.06
     hand_depth_offset: float = 0.0225
     contact_reference: str = "hand_position"
+    search_region_min_W: list[float] = dataclasses.field(default_factory=list)
+    search_region_max_W: list[float] = dataclasses.field(default_factory=list)
 
     def validate(self):
         require_positive(self, "period", "surface_spacing",
@@ -99,6 +104,23 @@ class ContactLocatorConfig:
                                            "hand_position"), self,
                 "contact_reference",
                 "must be 'nearest_hand_point' or 'hand_position'")
+        for name in ("search_region_min_W", "search_region_max_W"):
+            value = getattr(self, name)
+            require(len(value) in (0, 3) and all(np.isfinite(value)), self,
+                    name, "must be empty or 3 finite numbers [m]")
+        require(len(self.search_region_min_W) == len(self.search_region_max_W)
+                and all(a < b for a, b in zip(self.search_region_min_W,
+                                              self.search_region_max_W)),
+                self, "search_region_max_W",
+                f"must be given with search_region_min_W = "
+                f"{self.search_region_min_W} and exceed it")
+
+    def in_search_region(self, points_W):
+        """(N,) bool: points inside the search box."""
+        if not self.search_region_min_W:
+            return np.ones(len(points_W), dtype=bool)
+        return np.all((points_W >= self.search_region_min_W) &
+                      (points_W <= self.search_region_max_W), axis=1)
 
 
 @dataclasses.dataclass
@@ -168,6 +190,7 @@ def track_hand(points_W, vertices_W, previous, config, p_WSo=None):
     sensor origin in W (None: no depth offset). Returns
     (valid, p_WH, hand_points_W)."""
     points_W = points_W[np.all(np.isfinite(points_W), axis=1)]
+    points_W = points_W[config.in_search_region(points_W)]
     if len(points_W) == 0:
         return False, np.full(3, np.nan), np.zeros((0, 3))
 

@@ -50,16 +50,26 @@ class MomentumObserverConfig:
       residual_threshold: r_th [N m]; ``contact_detected`` is ‖r‖₂ > r_th.
       integration: "trapezoidal" (default) or "euler" quadrature of the
         model terms γ = Cᵀq̇ − g − Dq̇ between samples.
+      offset: time [s] of the first update (updates at offset + k·period).
+        The torque read at an update must be the one applied from then
+        over the next period. With a plant stepping at the period and a
+        feedthrough controller, that holds with offset 0. With a plant
+        stepping at δ < period under a zero-order-held controller updated at
+        k·period, use offset = δ: Drake's plant step at k·period still reads
+        the hold's previous value, so the new torque acts from k·period + δ.
     """
     period: float = 0.005
     gain: float = 50.0
     gains: list[float] = dataclasses.field(default_factory=list)
     residual_threshold: float = 3.0
     integration: str = "trapezoidal"
+    offset: float = 0.0
 
     def validate(self):
         require_positive(self, "period", "gain")
-        require_non_negative(self, "residual_threshold")
+        require_non_negative(self, "residual_threshold", "offset")
+        require(self.offset < self.period, self, "offset",
+                f"must be < period = {self.period} s")
         require(all(np.isfinite(g) and g > 0 for g in self.gains), self,
                 "gains", "every gain must be a finite number > 0 [1/s]")
         largest = max(self.gains) if self.gains else self.gain
@@ -251,7 +261,7 @@ class MomentumObserver(LeafSystem):
                 calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(
-            self._config.period, 0.0, self._UpdateResidual)
+            self._config.period, self._config.offset, self._UpdateResidual)
         state_ticket = {self.discrete_state_ticket(self._state_index)}
         self._residual_port = self.DeclareVectorOutputPort(
             "residual", nv, self.CalcResidual,

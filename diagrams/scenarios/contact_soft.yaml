@@ -1,0 +1,31 @@
+# Seed §6.3, Experiment 1: the human pushes on link 6 for 0.74 s; the soft
+# admittance moves the contact point along the estimated force, and it
+# returns after the release (Figures 23-24). Times in the plots are relative
+# to the contact start (push.t_start = 0.5 s).
+diagram: contact_estimation
+description: LWR IV, a hand pushes link 6 for 0.74 s; residual, force estimate, contact point, soft admittance
+duration: 2.5
+log_period: 0.005
+directives:
+- add_model: {name: lwr, file: package://closerange_models/kuka_lwr4/kuka_lwr4.sdf}
+- add_weld: {parent: world, child: lwr::lwr_link_0}
+- add_model: {name: floor, file: package://closerange_models/props/floor.sdf}
+- add_weld: {parent: world, child: floor::floor}
+robot_instance: lwr
+time_step: 0.005
+plant_time_step: 0.001
+q0: [0.0, 0.6, 0.0, -1.3, 0.0, 0.8, 0.0]
+push:
+  body: lwr_link_6
+  axial: 0.0
+  azimuth_deg: 90.0
+  force_W: [0.0, -15.0, 0.0]
+  t_start: 0.5
+  t_end: 1.24
+admittance: {mass: 2.0, damping: 40.0, stiffness: 100.0}
+locator:
+  # p_h is the hand's centre, a hand radius (4.5 cm) off the surface.
+  max_contact_distance: 0.08
+  # Hands are searched above the floor and in front of the camera.
+  search_region_min_W: [-1.5, -1.5, 0.05]
+  search_region_max_W: [1.5, 1.5, 2.0]
