@@ -52,8 +52,8 @@ def contact_metrics(log, gain, period, t_start, t_end, ramp_time):
             np.linalg.norm(F_hat.mean(0) - F_obs.mean(0)) /
             np.linalg.norm(F_obs.mean(0)))
     touching = np.all(np.isfinite(log["contact_point_true"]), axis=1)
-    located = touching & (log["contact_valid"][:, 0] > 0.5)
-    if np.any(touching):
+    if np.any(touching) and "contact_valid" in log:
+        located = touching & (log["contact_valid"][:, 0] > 0.5)
         err = np.linalg.norm(log["contact_point_estimate"][located] -
                              log["contact_point_true"][located], axis=1)
         metrics["contact_located_fraction"] = float(
@@ -63,11 +63,11 @@ def contact_metrics(log, gain, period, t_start, t_end, ramp_time):
             metrics["contact_point_error_median_m"] = float(np.median(err))
             metrics["contact_point_error_p95_m"] = float(
                 np.percentile(err, 95))
-    free = log["hand_in_contact"][:, 0] < 0.5
-    metrics["false_detections_outside_push"] = int(np.count_nonzero(
-        log["contact_detected"][free & (t < t_start), 0] > 0.5))
+    before = t < t_start
+    metrics["false_detections_before_push"] = int(np.count_nonzero(
+        log["contact_detected"][before, 0] > 0.5))
     metrics["residual_norm_max_before_push_Nm"] = float(np.max(
-        np.linalg.norm(r[t < t_start], axis=1), initial=0.0))
+        np.linalg.norm(r[before], axis=1), initial=0.0))
     return metrics
 
 

@@ -50,9 +50,10 @@ from diagrams.scenario import ScenarioBase
 from diagrams.scene import load_directives
 from systems.admittance_controller import (AdmittanceController,
                                            AdmittanceControllerConfig)
-from systems.config import require
+from systems.config import ConfigError, require
 from systems.contact_force_estimator import (ContactForceEstimator,
                                              ContactForceEstimatorConfig,
+                                             ContactLocation,
                                              estimate_contact_forces)
 from systems.contact_locator import ContactLocator, ContactLocatorConfig
 from systems.depth_camera import AddDepthCamera, DepthCameraConfig
@@ -68,18 +69,22 @@ HAND_LABEL = 1000
 class PushConfig:
     """The human's push: a force at a point C on a link's surface.
 
-    C is given on the link's (first) collision cylinder/capsule: ``axial``
-    [m] along its axis from its centre, ``azimuth_deg`` [°] about the axis
-    from its x axis; the hand (a sphere of ``hand_radius``) rests on the
-    surface at C. During the push C slides along the axis at
+    C is given on one of the link's collision primitives (``geometry``: its
+    name, e.g. "wrist"; empty: the first cylinder/capsule): on a cylinder or
+    capsule side at ``axial`` [m] along its axis from its centre and
+    ``azimuth_deg`` [°] about the axis from its x axis; on a sphere at
+    ``azimuth_deg`` and ``elevation_deg`` [°]. The hand (a sphere of
+    ``hand_radius``) rests on the surface at C. During the push C slides along the axis at
     ``slide_speed`` [m/s]. The force is ``force_W`` [N] in W, ramped up and
     down with a raised cosine over ``ramp_time`` [s], on between ``t_start``
     and ``t_end`` [s]. The hand approaches from ``approach_distance`` [m]
     over ``approach_time`` [s] before t_start and leaves the same way.
     """
     body: str = "lwr_link_6"
+    geometry: str = ""
     axial: float = 0.0
     azimuth_deg: float = 90.0
+    elevation_deg: float = 0.0
     slide_speed: float = 0.0
     force_W: list[float] = dataclasses.field(
         default_factory=lambda: [0.0, -15.0, 0.0])
@@ -134,6 +139,55 @@ class MeasurementNoiseConfig:
 
 
 @dataclasses.dataclass
+class FreeMotionConfig:
+    """A joint reference q0 + A sin(2π f t + φ) instead of the admittance
+    (free-motion runs for false-detection statistics). ``speed_fraction``
+    scales each joint's amplitude so that its peak speed 2π f A is this
+    fraction of the joint's velocity limit."""
+    enabled: bool = False
+    frequencies_hz: list[float] = dataclasses.field(
+        default_factory=lambda: [0.23, 0.31, 0.37, 0.29, 0.41, 0.43, 0.47])
+    phases_deg: list[float] = dataclasses.field(
+        default_factory=lambda: [0, 40, 80, 120, 160, 200, 240])
+    speed_fraction: float = 0.9
+    max_amplitude: float = 1.0   # [rad] cap on each amplitude
+
+    def validate(self):
+        require(0 < self.speed_fraction <= 1, self, "speed_fraction",
+                "must be in (0, 1]")
+        require(len(self.frequencies_hz) == len(self.phases_deg), self,
+                "phases_deg", "one phase per frequency")
+
+
+class SinusoidReference(LeafSystem):
+    """[q_d; q̇_d] = [q0 + A sin(ωt + φ); A ω cos(ωt + φ)].
+
+    .. pydrake_system::
+
+        name: SinusoidReference
+        output_ports:
+        - desired_state
+    """
+
+    def __init__(self, q0, amplitudes, frequencies_hz, phases_deg):
+        super().__init__()
+        self._q0 = np.asarray(q0, float)
+        self._A = np.asarray(amplitudes, float)
+        self._w = 2 * np.pi * np.asarray(frequencies_hz, float)
+        self._phi = np.radians(phases_deg)
+        self.DeclareVectorOutputPort(
+            "desired_state", 2 * len(self._q0), self.CalcDesiredState,
+            prerequisites_of_calc={self.time_ticket()})
+
+    def CalcDesiredState(self, context, output):
+        angle = self._w * context.get_time() + self._phi
+        # Start from rest at q0: the sine's offset is removed.
+        output.SetFromVector(np.concatenate([
+            self._q0 + self._A * (np.sin(angle) - np.sin(self._phi)),
+            self._A * self._w * np.cos(angle)]))
+
+
+@dataclasses.dataclass
 class Scenario(ScenarioBase):
     """Contact estimation scenario (see the module docstring).
 
@@ -150,6 +204,9 @@ class Scenario(ScenarioBase):
       camera_eye, camera_target: the camera's position and the point it
         looks at [m] in W (sets ``camera.X_PC``; the camera's x axis is kept
         horizontal).
+      use_camera: False skips the camera, self-filter and locator (then no
+        contact is located and no force is estimated: for free-motion runs).
+      free_motion: a sinusoidal joint reference replaces the admittance.
     """
     robot_instance: str = "lwr"
     time_step: float = 0.005
@@ -181,6 +238,8 @@ class Scenario(ScenarioBase):
     observer_mass_scale: list[float] = dataclasses.field(
         default_factory=list)
     use_camera: bool = True
+    free_motion: FreeMotionConfig = dataclasses.field(
+        default_factory=FreeMotionConfig)
 
     def validate(self):
         super().validate()
@@ -213,14 +272,22 @@ def look_at(eye, target):
 
 
 def contact_geometry(plant, inspector, body, push):
-    """(axis frame X_BG, radius) of the body's first cylinder/capsule
-    collision geometry, where C is placed."""
+    """(X_BG, radius, is_sphere) of the collision primitive C is placed on:
+    the one named ``push.geometry`` (a sphere, cylinder or capsule), or the
+    body's first cylinder/capsule."""
     for geometry_id in plant.GetCollisionGeometriesForBody(body):
         shape = inspector.GetShape(geometry_id)
+        name = inspector.GetName(geometry_id).split("::")[-1]
+        if push.geometry and name != push.geometry:
+            continue
+        if isinstance(shape, Sphere) and push.geometry:
+            return inspector.GetPoseInFrame(geometry_id), shape.radius(), True
         if hasattr(shape, "radius") and hasattr(shape, "length"):
-            return inspector.GetPoseInFrame(geometry_id), shape.radius()
-    raise ValueError(f"push.body = {push.body!r}: needs a cylinder or "
-                     f"capsule collision geometry to place the contact on")
+            return (inspector.GetPoseInFrame(geometry_id), shape.radius(),
+                    False)
+    raise ConfigError(
+        f"PushConfig.geometry = {push.geometry!r} on body {push.body!r}: no "
+        f"such sphere/cylinder/capsule collision geometry")
 
 
 class HumanHandPush(LeafSystem):
@@ -246,8 +313,10 @@ class HumanHandPush(LeafSystem):
     ``body_poses`` the plant's body poses. Outputs: the spatial force list
     for the plant; the hand frame's FramePoseVector for SceneGraph;
     F_true [N] in W; p_WC [m] (NaN when the hand is off); τ_ext = J_cᵀ F
-    [N m]; the observable part (I − P_N) F [N]; the hand sphere's centre
-    ``hand_position_W`` [m]; ``in_contact`` 1 while F ≠ 0.
+    [N m]; the observable part (I − P_N) F [N]; the robot's material point
+    where the push started, posed now (``initial_contact_point_W``) [m];
+    the hand sphere's centre ``hand_position_W`` [m]; ``in_contact`` 1 while
+    F ≠ 0.
     """
 
     def __init__(self, plant, scene_graph, push):
@@ -256,8 +325,8 @@ class HumanHandPush(LeafSystem):
         self._push = push
         self._body = plant.GetBodyByName(push.body)
         inspector = scene_graph.model_inspector()
-        self._X_BG, self._radius = contact_geometry(plant, inspector,
-                                                    self._body, push)
+        self._X_BG, self._radius, self._on_sphere = contact_geometry(
+            plant, inspector, self._body, push)
         self._force = np.asarray(push.force_W, dtype=float)
         # The hand: its own SceneGraph source and frame, a sphere the camera
         # renders (perception) and Meshcat draws (illustration).
@@ -312,6 +381,11 @@ class HumanHandPush(LeafSystem):
             prerequisites_of_calc={self.time_ticket(),
                                    self._state_port.ticket()})
         self.DeclareVectorOutputPort(
+            "initial_contact_point_W", 3,
+            lambda c, o: o.SetFromVector(
+                self._X_WB(c) @ self.contact_point_B(self._push.t_start)[0]),
+            prerequisites_of_calc={self._poses_port.ticket()})
+        self.DeclareVectorOutputPort(
             "hand_position_W", 3,
             lambda c, o: o.SetFromVector(self._X_WH(c).translation()),
             prerequisites_of_calc={self.time_ticket(),
@@ -332,8 +406,15 @@ class HumanHandPush(LeafSystem):
     def contact_point_B(self, t):
         """(p_BC, n_B): C and the outward surface normal in B at time t."""
         phi = np.radians(self._push.azimuth_deg)
-        radial = np.array([np.cos(phi), np.sin(phi), 0.0])
-        p_GC = self._radius * radial + [0.0, 0.0, self._push.axial_at(t)]
+        if self._on_sphere:
+            theta = np.radians(self._push.elevation_deg)
+            radial = np.array([np.cos(phi) * np.cos(theta),
+                               np.sin(phi) * np.cos(theta), np.sin(theta)])
+            p_GC = self._radius * radial
+        else:
+            radial = np.array([np.cos(phi), np.sin(phi), 0.0])
+            p_GC = self._radius * radial + [0.0, 0.0,
+                                            self._push.axial_at(t)]
         return self._X_BG @ p_GC, self._X_BG.rotation() @ radial
 
     def _force_W(self, t):
@@ -582,35 +663,43 @@ def build(scenario, meshcat):
     builder.Connect(noise.GetOutputPort("velocity"),
                     observer.GetInputPort("velocity"))
 
-    # Exteroception: camera, self-filter, contact locator.
-    camera_config = dataclasses.replace(
-        scenario.camera, parent_frame="world",
-        X_PC=Transform(look_at(scenario.camera_eye, scenario.camera_target)))
-    X_WS = look_at(scenario.camera_eye, scenario.camera_target)
-    filter_config = dataclasses.replace(
-        scenario.self_filter,
-        robot_model_instances=[scenario.robot_instance])
-    locator = builder.AddSystem(ContactLocator(
-        plant, scene_graph.model_inspector(), [robot], scenario.locator))
-    locator.set_name("contact_locator")
-    camera = AddDepthCamera(builder, plant, scene_graph, camera_config)
-    self_filter = builder.AddSystem(DepthSelfFilter(
-        plant, scene_graph, camera_config, filter_config))
-    builder.Connect(camera.depth_image_port,
-                    self_filter.GetInputPort("depth_image"))
     robot_positions = builder.AddSystem(Demultiplexer([nq, nv]))
     builder.Connect(plant.get_state_output_port(robot),
                     robot_positions.get_input_port())
-    builder.Connect(robot_positions.get_output_port(0),
-                    self_filter.GetInputPort("robot_positions"))
-    builder.Connect(self_filter.GetOutputPort("classified_rays"),
-                    locator.GetInputPort("rays"))
-    pose_source = builder.AddSystem(ConstantValueSource(
-        AbstractValue.Make(X_WS)))
-    builder.Connect(pose_source.get_output_port(),
-                    locator.GetInputPort("X_WS"))
-    builder.Connect(robot_positions.get_output_port(0),
-                    locator.GetInputPort("position"))
+
+    # Exteroception: camera, self-filter, contact locator.
+    locator = None
+    if scenario.use_camera:
+        X_WS = look_at(scenario.camera_eye, scenario.camera_target)
+        camera_config = dataclasses.replace(
+            scenario.camera, parent_frame="world", X_PC=Transform(X_WS))
+        filter_config = dataclasses.replace(
+            scenario.self_filter,
+            robot_model_instances=[scenario.robot_instance])
+        locator = builder.AddSystem(ContactLocator(
+            plant, scene_graph.model_inspector(), [robot], scenario.locator))
+        locator.set_name("contact_locator")
+        camera = AddDepthCamera(builder, plant, scene_graph, camera_config)
+        self_filter = builder.AddSystem(DepthSelfFilter(
+            plant, scene_graph, camera_config, filter_config))
+        builder.Connect(camera.depth_image_port,
+                        self_filter.GetInputPort("depth_image"))
+        builder.Connect(robot_positions.get_output_port(0),
+                        self_filter.GetInputPort("robot_positions"))
+        builder.Connect(self_filter.GetOutputPort("classified_rays"),
+                        locator.GetInputPort("rays"))
+        pose_source = builder.AddSystem(ConstantValueSource(
+            AbstractValue.Make(X_WS)))
+        builder.Connect(pose_source.get_output_port(),
+                        locator.GetInputPort("X_WS"))
+        builder.Connect(robot_positions.get_output_port(0),
+                        locator.GetInputPort("position"))
+        contact_locations = locator.GetOutputPort("contact_locations")
+    else:
+        no_contacts = builder.AddSystem(ConstantValueSource(
+            AbstractValue.Make([ContactLocation(0, np.zeros(3))][:0])))
+        no_contacts.set_name("no_contact_locations")
+        contact_locations = no_contacts.get_output_port()
 
     # Force estimate and reaction.
     estimator = builder.AddSystem(ContactForceEstimator(
@@ -620,7 +709,7 @@ def build(scenario, meshcat):
                     estimator.GetInputPort("position"))
     builder.Connect(observer.GetOutputPort("residual"),
                     estimator.GetInputPort("residual"))
-    builder.Connect(locator.GetOutputPort("contact_locations"),
+    builder.Connect(contact_locations,
                     estimator.GetInputPort("contact_locations"))
     admittance = builder.AddSystem(AdmittanceController(
         model_plant, scenario.admittance))
@@ -631,15 +720,29 @@ def build(scenario, meshcat):
                     admittance.GetInputPort("force_estimate_W"))
     builder.Connect(observer.GetOutputPort("contact_detected"),
                     admittance.GetInputPort("contact_detected"))
-    builder.Connect(locator.GetOutputPort("contact_locations"),
+    builder.Connect(contact_locations,
                     admittance.GetInputPort("contact_locations"))
+    reference = admittance.GetOutputPort("desired_state")
+    if scenario.free_motion.enabled:
+        motion = scenario.free_motion
+        require(len(motion.frequencies_hz) == nq, motion, "frequencies_hz",
+                f"needs {nq} frequencies")
+        limits = model_plant.GetVelocityUpperLimits()
+        amplitudes = np.minimum(
+            motion.speed_fraction * limits /
+            (2 * np.pi * np.asarray(motion.frequencies_hz)),
+            motion.max_amplitude)
+        sinusoid = builder.AddSystem(SinusoidReference(
+            scenario.q0, amplitudes, motion.frequencies_hz,
+            motion.phases_deg))
+        sinusoid.set_name("free_motion_reference")
+        reference = sinusoid.get_output_port()
     controller = builder.AddSystem(JointTorqueController(
         model_plant, scenario.joint_controller))
     controller.set_name("joint_controller")
     builder.Connect(plant.get_state_output_port(robot),
                     controller.GetInputPort("state"))
-    builder.Connect(admittance.GetOutputPort("desired_state"),
-                    controller.GetInputPort("desired_state"))
+    builder.Connect(reference, controller.GetInputPort("desired_state"))
     # The hold starts with the torque that keeps q0 at rest (not zero).
     static = model_plant.CreateDefaultContext()
     model_plant.SetPositions(static, np.asarray(scenario.q0, dtype=float))
@@ -670,19 +773,28 @@ def build(scenario, meshcat):
         "force_observable_true": hand.GetOutputPort(
             "force_observable_true_W"),
         "observable_rank": estimator.GetOutputPort("observable_rank"),
-        "contact_point_estimate": locator.GetOutputPort("contact_point_W"),
         "contact_point_true": hand.GetOutputPort("contact_point_true_W"),
-        "contact_body": locator.GetOutputPort("contact_body"),
-        "contact_valid": locator.GetOutputPort("contact_valid"),
-        "hand_distance": locator.GetOutputPort("hand_distance"),
-        "hand_position_estimate": locator.GetOutputPort("hand_position_W"),
+        "initial_contact_point_true": hand.GetOutputPort(
+            "initial_contact_point_W"),
         "hand_position_true": hand.GetOutputPort("hand_position_W"),
         "hand_in_contact": hand.GetOutputPort("in_contact"),
         "admittance_displacement": admittance.GetOutputPort(
             "contact_displacement_W"),
         "q": robot_positions.get_output_port(0),
-        "desired_state": admittance.GetOutputPort("desired_state"),
+        "v": noise.GetOutputPort("velocity"),
+        "desired_state": reference,
+        "torque_commanded": torque_hold.get_output_port(),
     }
+    if locator is not None:
+        signals.update({
+            "contact_point_estimate": locator.GetOutputPort(
+                "contact_point_W"),
+            "contact_body": locator.GetOutputPort("contact_body"),
+            "contact_valid": locator.GetOutputPort("contact_valid"),
+            "hand_distance": locator.GetOutputPort("hand_distance"),
+            "hand_position_estimate": locator.GetOutputPort(
+                "hand_position_W"),
+        })
     # Start at q0, at rest.
     plant.SetDefaultPositions(robot, np.asarray(scenario.q0, dtype=float))
     built = BuiltScenario.from_builder(
@@ -695,12 +807,12 @@ def build(scenario, meshcat):
 
 
 def contact_point_displacement(log, t_start):
-    """p_WC(t) − p_WC(t_start) [m] of the true contact point (the seed's
-    "Cartesian position error of the contact point w.r.t. its initial
-    position"), NaN outside contact."""
+    """p_WC0(t) − p_WC0(t_start) [m]: the displacement of the robot's
+    material point where the push started (the seed's "Cartesian position
+    error of the contact point with respect to its initial position")."""
     t = log["t"]
-    p = log["contact_point_true"]
-    k0 = int(np.searchsorted(t, t_start + 1e-9))
+    p = log["initial_contact_point_true"]
+    k0 = int(np.searchsorted(t, t_start - 1e-9))
     return p - p[min(k0, len(t) - 1)]
 
 
@@ -733,21 +845,28 @@ def plot_contact(log, out_dir, scenario, body_index):
     e = contact_point_displacement(log, scenario.push.t_start)
     e_adm = log["admittance_displacement"]
     for i, name in enumerate("xyz"):
-        line, = ax.plot(t, e[:, i] * 100, label=f"e{name} (true C)")
+        line, = ax.plot(t, e[:, i] * 100, label=f"e{name} (robot)")
         ax.plot(t, e_adm[:, i] * 100, ":", color=line.get_color())
     ax.set(title="Contact point position error w.r.t. contact start "
                  "(dotted: admittance reference)",
            xlabel="t − t_contact [s]", ylabel="[cm]")
     ax.legend(fontsize=7)
     ax = axes[1, 1]
-    err = np.linalg.norm(log["contact_point_estimate"] -
-                         log["contact_point_true"], axis=1)
-    ax.plot(t, err * 100, label="‖ĉ − c‖")
-    ax.axhline(2.0, color="k", linestyle="--", linewidth=0.8,
-               label="2 cm")
+    if "contact_point_estimate" in log:
+        err = np.linalg.norm(log["contact_point_estimate"] -
+                             log["contact_point_true"], axis=1)
+        ax.plot(t, err * 100, label="‖ĉ − c‖ [cm]")
+        ax.axhline(2.0, color="k", linestyle="--", linewidth=0.8,
+                   label="2 cm")
+        ax.set(title="Contact point estimate error")
+    else:
+        ax.plot(t, np.linalg.norm(log["residual"], axis=1),
+                label="‖r‖ [N m]")
+        ax.axhline(scenario.observer.residual_threshold, color="k",
+                   linestyle="--", linewidth=0.8, label="r_th")
+        ax.set(title="Residual norm")
     ax.plot(t, log["contact_detected"][:, 0], label="contact detected")
-    ax.set(title="Contact point estimate error", xlabel="t − t_contact [s]",
-           ylabel="[cm] / flag")
+    ax.set(xlabel="t − t_contact [s]")
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = out_dir / "contact_estimation.png"

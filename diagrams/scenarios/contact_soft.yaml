@@ -1,7 +1,7 @@
-# Seed §6.3, Experiment 1: the human pushes on link 6 for 0.74 s; the soft
-# admittance moves the contact point along the estimated force, and it
-# returns after the release (Figures 23-24). Times in the plots are relative
-# to the contact start (push.t_start = 0.5 s).
+# Seed §6.3, Experiment 1: the human pushes on link 6 (the wrist) for
+# 0.74 s; the soft admittance moves the contact point along the estimated
+# force, and it returns after the release (Figures 23-24). Plot times are
+# relative to the contact start (push.t_start = 0.5 s).
 diagram: contact_estimation
 description: LWR IV, a hand pushes link 6 for 0.74 s; residual, force estimate, contact point, soft admittance
 duration: 2.5
@@ -14,18 +14,19 @@ directives:
 robot_instance: lwr
 time_step: 0.005
 plant_time_step: 0.001
-q0: [0.0, 0.6, 0.0, -1.3, 0.0, 0.8, 0.0]
+q0: [1.0, -0.6, 0.0, 1.3, 0.0, -0.8, 0.0]
 push:
   body: lwr_link_6
-  axial: 0.0
-  azimuth_deg: 90.0
-  force_W: [0.0, -15.0, 0.0]
+  geometry: wrist          # the wrist sphere (r = 5.8 cm)
+  azimuth_deg: 90.0        # the hand on the camera side of the wrist
+  force_W: [12.6, -8.1, 0.0]   # 15 N horizontal, away from the camera
   t_start: 0.5
   t_end: 1.24
+observer: {period: 0.005, gain: 50.0, residual_threshold: 3.0}
 admittance: {mass: 2.0, damping: 40.0, stiffness: 100.0}
 locator:
   # p_h is the hand's centre, a hand radius (4.5 cm) off the surface.
   max_contact_distance: 0.08
-  # Hands are searched above the floor and in front of the camera.
+  # Hands are searched above the floor.
   search_region_min_W: [-1.5, -1.5, 0.05]
   search_region_max_W: [1.5, 1.5, 2.0]
