@@ -7,8 +7,9 @@ Three numbers, all medians per step:
   update + ContactForceEstimator's output) stepped by the Simulator at the
   5 ms period with fixed inputs — what a control loop pays.
 * ``observer_compute_us``: the same arithmetic called directly (exact Cᵀq̇
-  through one AutoDiff mass matrix, M, bias, gravity, contact Jacobian,
-  SVD pseudo-inverse), without the systems framework.
+  by the subtree-momentum formula, M, gravity, contact Jacobian, SVD
+  pseudo-inverse), without the systems framework;
+  ``observer_compute_autodiff_us`` with Cᵀq̇ from one AutoDiff mass matrix.
 * baselines measured in the same process: ``drake_dynamics_terms_us``
   (M, C q̇ and g evaluated in double through pydrake: the least any
   Python observer must call) and ``python_leafsystem_step_us`` (a trivial
@@ -58,22 +59,28 @@ def run():
     body = plant.GetBodyByName("lwr_link_6")
     contacts = [ContactLocation(body.index(), np.array([0.0, 0.058, 0.0]))]
 
-    # Pure computation.
-    workspace = DynamicsWorkspace(plant, plant.ToAutoDiffXd())
+    # Pure computation, with each exact Cᵀq̇ method.
+    plant_ad = plant.ToAutoDiffXd()
     damping = joint_damping_vector(plant)
     gains = np.full(7, 50.0)
-    state = observer_step(np.zeros(30), q, v, tau, workspace, damping, gains,
-                          PERIOD)
 
-    def compute():
-        new_state = observer_step(state, q, v, tau, workspace, damping,
-                                  gains, PERIOD)
-        plant.SetPositions(workspace.context, q)
-        J = stacked_contact_jacobian(plant, workspace.context, contacts)
-        estimate_contact_forces(J, new_state[7:14])
+    def compute_time(method):
+        workspace = DynamicsWorkspace(plant, plant_ad, method=method)
+        state = observer_step(np.zeros(30), q, v, tau, workspace, damping,
+                              gains, PERIOD)
 
-    compute_s = median_time(lambda: [compute() for _ in range(100)],
-                            repeats=9, warmup=1) / 100
+        def compute():
+            new_state = observer_step(state, q, v, tau, workspace, damping,
+                                      gains, PERIOD)
+            plant.SetPositions(workspace.context, q)
+            J = stacked_contact_jacobian(plant, workspace.context, contacts)
+            estimate_contact_forces(J, new_state[7:14])
+
+        return median_time(lambda: [compute() for _ in range(100)],
+                           repeats=9, warmup=1) / 100, workspace
+
+    compute_s, workspace = compute_time("spatial")
+    compute_autodiff_s, _ = compute_time("autodiff")
 
     def dynamics_terms():
         plant.SetPositionsAndVelocities(workspace.context,
@@ -122,6 +129,7 @@ def run():
     results = {
         "observer_step_us": step_s * 1e6,
         "observer_compute_us": compute_s * 1e6,
+        "observer_compute_autodiff_us": compute_autodiff_s * 1e6,
         "drake_dynamics_terms_us": terms_s * 1e6,
         "python_leafsystem_step_us": python_s * 1e6,
     }
@@ -133,6 +141,10 @@ def run():
                     ("observer_compute_us", compute_s * 1e6,
                      f"{terms_s * 1e6:.3g} (M, Cq̇, g in pydrake)",
                      compute_s / terms_s),
+                    ("observer_compute_autodiff_us",
+                     compute_autodiff_s * 1e6,
+                     f"{compute_s * 1e6:.3g} (spatial Cᵀq̇)",
+                     compute_autodiff_s / compute_s),
                     ("python_leafsystem_step_us", python_s * 1e6, "-", "-"),
                 ])
     return results

@@ -10,10 +10,21 @@ and r ≈ J_cᵀ F_c lets the contact force be estimated
 (:mod:`systems.contact_force_estimator`).
 
 Drake gives M(q), the bias C(q, q̇) q̇ and the gravity term, but not Cᵀ q̇.
-We compute it exactly as Cᵀ q̇ = Ṁ q̇ − C q̇ (since Ṁ = C + Cᵀ), with Ṁ the
-directional derivative of M along q̇ from one AutoDiff derivative of Drake's
-CalcMassMatrix. (Equivalently Cᵀ q̇ = ∂T/∂q, T = ½ q̇ᵀ M q̇; the tests check
-both against finite differences.)
+Two exact ways are implemented (``coriolis_method``):
+
+* "autodiff": Cᵀ q̇ = Ṁ q̇ − C q̇ (since Ṁ = C + Cᵀ), with Ṁ the directional
+  derivative of M along q̇ from one AutoDiff derivative of CalcMassMatrix.
+  Works for any plant; ~200 µs for 7 joints (AutoDiff kinematics).
+* "spatial" (default when every joint is a 1-DoF revolute or prismatic
+  joint): Cᵀ q̇ = ∂T/∂q with T = ½ q̇ᵀ M q̇ the kinetic energy. Moving q_i
+  moves the subtree outboard of joint i rigidly by the joint's twist ξ_i,
+  which changes the velocity of the rest of the robot relative to it by
+  −ξ_i × V_i (V_i the spatial velocity of joint i's child body), so
+  ∂T/∂q_i = −H_iᵀ (ξ_i × V_i) with H_i the spatial momentum of the subtree
+  (all about the world origin, in W). Only double-precision poses and
+  velocities: a few tens of µs.
+
+The tests check both against finite differences of ∂T/∂q and of M.
 
 Discrete implementation at the control period h (default 5 ms): the torque τ
 sampled at t_k is the zero-order-hold command applied over [t_k, t_k + h)
@@ -33,6 +44,7 @@ import dataclasses
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.common.value import AbstractValue
+from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import require, require_non_negative, require_positive
@@ -50,6 +62,9 @@ class MomentumObserverConfig:
       residual_threshold: r_th [N m]; ``contact_detected`` is ‖r‖₂ > r_th.
       integration: "trapezoidal" (default) or "euler" quadrature of the
         model terms γ = Cᵀq̇ − g − Dq̇ between samples.
+      coriolis_method: "spatial" (1-DoF revolute/prismatic joints only;
+        falls back to "autodiff" otherwise) or "autodiff" (any plant); see
+        the module docstring.
       offset: time [s] of the first update (updates at offset + k·period).
         The torque read at an update must be the one applied from then
         over the next period. With a plant stepping at the period and a
@@ -64,6 +79,7 @@ class MomentumObserverConfig:
     residual_threshold: float = 3.0
     integration: str = "trapezoidal"
     offset: float = 0.0
+    coriolis_method: str = "spatial"
 
     def validate(self):
         require_positive(self, "period", "gain")
@@ -79,6 +95,8 @@ class MomentumObserverConfig:
                 f"(period = {self.period} s)")
         require(self.integration in ("trapezoidal", "euler"), self,
                 "integration", "must be 'trapezoidal' or 'euler'")
+        require(self.coriolis_method in ("spatial", "autodiff"), self,
+                "coriolis_method", "must be 'spatial' or 'autodiff'")
 
     def gain_vector(self, nv):
         if self.gains:
@@ -93,10 +111,12 @@ class DynamicsWorkspace:
     plant context. Lives in a cache entry, never on the system; copying it
     (context cloning) makes fresh contexts."""
 
-    def __init__(self, plant, plant_ad, parameter_context=None):
+    def __init__(self, plant, plant_ad, parameter_context=None,
+                 method="autodiff"):
         self.plant = plant
         self.plant_ad = plant_ad
         self.parameter_context = parameter_context
+        self.method = method
         if parameter_context is None:
             self.context = plant.CreateDefaultContext()
             self.context_ad = plant_ad.CreateDefaultContext()
@@ -106,10 +126,12 @@ class DynamicsWorkspace:
             self.context = parameter_context.Clone()
             self.context_ad = plant_ad.CreateDefaultContext()
             self.context_ad.SetTimeStateAndParametersFrom(parameter_context)
+        self.spatial = SpatialTreeData(plant, self.context) \
+            if method == "spatial" else None
 
     def __deepcopy__(self, memo):
         return DynamicsWorkspace(self.plant, self.plant_ad,
-                                 self.parameter_context)
+                                 self.parameter_context, self.method)
 
     def __copy__(self):
         return self.__deepcopy__(None)
@@ -125,6 +147,103 @@ def joint_damping_vector(plant):
             damping[joint.velocity_start():joint.velocity_start() + n] = \
                 joint.default_damping_vector()
     return damping
+
+
+def spatial_method_supported(plant):
+    """True if every joint with velocities is a 1-DoF revolute or prismatic
+    joint (what :class:`SpatialTreeData` handles)."""
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_velocities() == 0:
+            continue
+        if joint.num_velocities() != 1 or joint.type_name() not in (
+                "revolute", "prismatic"):
+            return False
+    return True
+
+
+class SpatialTreeData:
+    """Constant data of the "spatial" Cᵀq̇: per velocity index its joint's
+    child body, axis and kind; the subtree matrix; body inertias (from the
+    parameters of ``context`` at construction)."""
+
+    def __init__(self, plant, context):
+        nv = plant.num_velocities()
+        self.body_indices = [b for b in range(plant.num_bodies())]
+        bodies = [plant.get_body(BodyIndex(b)) for b in self.body_indices]
+        self.mass = np.array([b.CalcSpatialInertiaInBodyFrame(context)
+                              .get_mass() for b in bodies])
+        self.com_B = np.array([b.CalcSpatialInertiaInBodyFrame(context)
+                               .get_com() for b in bodies])
+        self.I_Bo_B = np.array([b.CalcSpatialInertiaInBodyFrame(context)
+                                .CalcRotationalInertia().CopyToFullMatrix3()
+                                for b in bodies])
+        # The world body's inertia is NaN: it never moves, count it as zero.
+        for array in (self.mass, self.com_B, self.I_Bo_B):
+            array[~np.isfinite(array)] = 0.0
+        self.child = np.zeros(nv, dtype=int)
+        self.axis_B = np.zeros((nv, 3))
+        self.point_B = np.zeros((nv, 3))
+        self.revolute = np.zeros(nv, dtype=bool)
+        parent_joint = {}
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
+            if joint.num_velocities() == 0:
+                continue
+            i = joint.velocity_start()
+            child = joint.child_body()
+            X_BM = joint.frame_on_child().GetFixedPoseInBodyFrame()
+            axis_M = joint.revolute_axis() if joint.type_name() == \
+                "revolute" else joint.translation_axis()
+            self.child[i] = int(child.index())
+            self.axis_B[i] = X_BM.rotation() @ axis_M
+            self.point_B[i] = X_BM.translation()
+            self.revolute[i] = joint.type_name() == "revolute"
+            parent_joint[int(child.index())] = (
+                i, int(joint.parent_body().index()))
+        # subtree[i, b] = 1 if body b is outboard of (or is the child of)
+        # the joint with velocity index i.
+        self.subtree = np.zeros((nv, len(bodies)))
+        for b in self.body_indices:
+            node = b
+            while node in parent_joint:
+                i, parent = parent_joint[node]
+                self.subtree[i, b] = 1.0
+                node = parent
+
+
+def _coriolis_transpose_spatial(workspace, q, v):
+    """Cᵀq̇ = ∂T/∂q by the subtree-momentum formula (module docstring)."""
+    plant, context, data = workspace.plant, workspace.context, \
+        workspace.spatial
+    poses = plant.get_body_poses_output_port().Eval(context)
+    velocities = plant.get_body_spatial_velocities_output_port().Eval(
+        context)
+    R = np.array([X.rotation().matrix() for X in poses])
+    p_WBo = np.array([X.translation() for X in poses])
+    w = np.array([V.rotational() for V in velocities])
+    v_Bo = np.array([V.translational() for V in velocities])
+    # Momentum of every body about the world origin O, in W.
+    c_W = np.einsum("nij,nj->ni", R, data.com_B)
+    I_W = np.einsum("nij,njk,nlk->nil", R, data.I_Bo_B, R)
+    linear = data.mass[:, None] * (v_Bo + np.cross(w, c_W))
+    angular = np.einsum("nij,nj->ni", I_W, w) + \
+        data.mass[:, None] * np.cross(c_W, v_Bo) + np.cross(p_WBo, linear)
+    H_ang = data.subtree @ angular
+    H_lin = data.subtree @ linear
+    # Joint twists ξ = [a; b] and child spatial velocities V = [ω; v_O],
+    # both about O.
+    k = data.child
+    a = np.einsum("nij,nj->ni", R[k], data.axis_B)
+    o = np.einsum("nij,nj->ni", R[k], data.point_B) + p_WBo[k]
+    b = np.where(data.revolute[:, None], np.cross(o, a), a)
+    a = np.where(data.revolute[:, None], a, 0.0)
+    omega = w[k]
+    v_O = v_Bo[k] - np.cross(omega, p_WBo[k])
+    cross_angular = np.cross(a, omega)
+    cross_linear = np.cross(a, v_O) + np.cross(b, omega)
+    return -(np.einsum("ni,ni->n", H_ang, cross_angular) +
+             np.einsum("ni,ni->n", H_lin, cross_linear))
 
 
 def mass_matrix_derivative(workspace, q, v):
@@ -145,14 +264,19 @@ def momentum_and_model_torque(workspace, q, v, damping):
     model torque γ = Cᵀ(q, q̇) q̇ − g(q) − D q̇ [N m] of the momentum dynamics
     ṗ = τ + γ + τ_ext."""
     plant, context = workspace.plant, workspace.context
-    M_dot = mass_matrix_derivative(workspace, q, v)
-    plant.SetVelocities(context, v)
-    M = plant.CalcMassMatrix(context)
-    Cv = plant.CalcBiasTerm(context)
+    if workspace.spatial is not None:
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        Ct_v = _coriolis_transpose_spatial(workspace, q, v)
+        M = plant.CalcMassMatrix(context)
+    else:
+        M_dot = mass_matrix_derivative(workspace, q, v)
+        plant.SetVelocities(context, v)
+        M = plant.CalcMassMatrix(context)
+        Ct_v = M_dot @ v - plant.CalcBiasTerm(context)
     # Drake's tau_g is the generalized gravity force, i.e. −g(q) in the
     # robotics convention M q̈ + C q̇ + g = τ.
     tau_g = plant.CalcGravityGeneralizedForces(context)
-    Ct_v = M_dot @ v - Cv
     return M @ v, Ct_v + tau_g - damping * v, Ct_v
 
 
@@ -242,6 +366,9 @@ class MomentumObserver(LeafSystem):
         self._config.validate()
         self._plant = plant
         self._plant_ad = plant.ToAutoDiffXd()
+        self._method = "spatial" if (
+            self._config.coriolis_method == "spatial"
+            and spatial_method_supported(plant)) else "autodiff"
         self._model_context = None if model_context is None else \
             model_context.Clone()
         nq, nv = plant.num_positions(), plant.num_velocities()
@@ -257,7 +384,8 @@ class MomentumObserver(LeafSystem):
             "dynamics_workspace",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(DynamicsWorkspace(
-                    plant, self._plant_ad, self._model_context)),
+                    plant, self._plant_ad, self._model_context,
+                    self._method)),
                 calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(

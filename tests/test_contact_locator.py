@@ -176,3 +176,20 @@ def test_config_validation():
         load_config(ContactLocatorConfig, data="{contact_reference: foo}")
     with pytest.raises(ConfigError, match="hand_radius"):
         load_config(ContactLocatorConfig, data="{hand_radius: -1}")
+
+
+def test_search_region_excludes_points(scene):
+    """A hand outside the search box is not acquired; inside it is."""
+    plant = scene[0]
+    p_WC, n_W, _ = _surface_point(plant, "arm_link_5", 0.1, 0.6)
+    centre = p_WC + HAND_RADIUS * n_W
+    for box, expected in [((centre + 0.2, centre + 0.5), 0),
+                          ((centre - 0.5, centre + 0.5), 1)]:
+        locator, context = _locator(
+            scene, search_region_min_W=list(box[0]),
+            search_region_max_W=list(box[1]))
+        locator.GetInputPort("rays").FixValue(
+            context, _hand_rays(p_WC, n_W, 0.0))
+        Simulator(locator, context).AdvanceTo(0.01)
+        assert locator.GetOutputPort("contact_valid").Eval(context)[0] == \
+            expected

@@ -18,10 +18,11 @@ from systems.momentum_observer import (
 from tests.serial_arm_sdf import make_arm_plant, random_state
 
 
-@pytest.fixture(scope="module")
-def arm():
+@pytest.fixture(scope="module", params=["autodiff", "spatial"])
+def arm(request):
     plant = make_arm_plant()
-    return plant, DynamicsWorkspace(plant, plant.ToAutoDiffXd())
+    return plant, DynamicsWorkspace(plant, plant.ToAutoDiffXd(),
+                                    method=request.param)
 
 
 def _mass_matrix(plant, context, q):
@@ -31,6 +32,8 @@ def _mass_matrix(plant, context, q):
 
 def test_mass_matrix_derivative_matches_central_differences(arm):
     plant, ws = arm
+    if ws.method != "autodiff":
+        pytest.skip("Ṁ is only formed by the autodiff method")
     context = plant.CreateDefaultContext()
     rng = np.random.default_rng(1)
     for _ in range(5):
@@ -296,6 +299,46 @@ def test_nan_input_holds_state_and_flags_contact():
     np.testing.assert_array_equal(after[:-1], before[:-1])
 
 
+def test_spatial_method_on_a_tree_with_a_prismatic_joint():
+    """Tree topology (two branches off the base) and a prismatic joint: the
+    spatial Cᵀq̇ equals the AutoDiff one (itself checked against finite
+    differences above)."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    sdf = """<?xml version="1.0"?><sdf version="1.9"><model name="tree">
+    <link name="base"/>
+    <joint name="w" type="fixed"><parent>world</parent><child>base</child></joint>
+    """
+    def link(name, mass, x, y, z):
+        return (f'<link name="{name}"><pose>{x} {y} {z} 0.3 0.2 0.1</pose>'
+                f'<inertial><pose>0.05 0.02 0.1 0 0 0</pose><mass>{mass}</mass>'
+                f'<inertia><ixx>0.02</ixx><iyy>0.03</iyy><izz>0.01</izz>'
+                f'<ixy>0.001</ixy><ixz>0</ixz><iyz>0.002</iyz></inertia>'
+                f'</inertial></link>')
+    def joint(name, kind, parent, child, axis):
+        return (f'<joint name="{name}" type="{kind}"><parent>{parent}</parent>'
+                f'<child>{child}</child><axis><xyz>{axis}</xyz></axis></joint>')
+    sdf += link("a", 2.0, 0, 0, 0.2) + link("b", 1.5, 0.2, 0, 0.4) + \
+        link("c", 1.0, 0.3, 0.1, 0.5) + link("d", 1.2, -0.2, 0, 0.3) + \
+        joint("j1", "revolute", "base", "a", "0 0 1") + \
+        joint("j2", "revolute", "a", "b", "0 1 0") + \
+        joint("j3", "prismatic", "b", "c", "1 0 0.5") + \
+        joint("j4", "revolute", "a", "d", "1 0 0") + "</model></sdf>"
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(sdf, "sdf")
+    plant.Finalize()
+    ad = plant.ToAutoDiffXd()
+    ws_s = DynamicsWorkspace(plant, ad, method="spatial")
+    ws_a = DynamicsWorkspace(plant, ad, method="autodiff")
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(-1, 1, 4)
+        v = rng.uniform(-2, 2, 4)
+        np.testing.assert_allclose(
+            coriolis_transpose_times_velocity(ws_s, q, v),
+            coriolis_transpose_times_velocity(ws_a, q, v), atol=1e-10)
+
+
 def test_model_context_parameters_are_used():
     """Masses set in model_context (not the defaults) enter M and g: the
     workspace's momentum equals that of a plant built with those masses."""
@@ -306,7 +349,8 @@ def test_model_context_parameters_are_used():
     for i, s in enumerate(scale, start=1):
         body = plant.GetBodyByName(f"arm_link_{i}")
         body.SetMass(model_context, body.default_mass() * s)
-    ws = DynamicsWorkspace(plant, plant.ToAutoDiffXd(), model_context)
+    ws = DynamicsWorkspace(plant, plant.ToAutoDiffXd(), model_context,
+                           method="spatial")
     ws_ref = DynamicsWorkspace(scaled_plant, scaled_plant.ToAutoDiffXd())
     q, v = random_state(plant, np.random.default_rng(5))
     for a, b in zip(momentum_and_model_torque(ws, q, v, np.zeros(7)),
