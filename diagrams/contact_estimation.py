@@ -204,8 +204,9 @@ class Scenario(ScenarioBase):
       camera_eye, camera_target: the camera's position and the point it
         looks at [m] in W (sets ``camera.X_PC``; the camera's x axis is kept
         horizontal).
-      use_camera: False skips the camera, self-filter and locator (then no
-        contact is located and no force is estimated: for free-motion runs).
+      use_camera: False skips the camera, self-filter and locator; the
+        force estimator then gets the true contact point (an oracle
+        locator), e.g. for free-motion runs and fast tests.
       free_motion: a sinusoidal joint reference replaces the admittance.
     """
     robot_instance: str = "lwr"
@@ -307,6 +308,9 @@ class HumanHandPush(LeafSystem):
         - contact_point_true_W
         - tau_ext_true
         - force_observable_true_W
+        - initial_contact_point_W
+        - hand_position_W
+        - contact_locations_true
         - in_contact
 
     Ports: ``robot_state`` [q; v] of the plant (positions order = plant);
@@ -315,8 +319,9 @@ class HumanHandPush(LeafSystem):
     F_true [N] in W; p_WC [m] (NaN when the hand is off); τ_ext = J_cᵀ F
     [N m]; the observable part (I − P_N) F [N]; the robot's material point
     where the push started, posed now (``initial_contact_point_W``) [m];
-    the hand sphere's centre ``hand_position_W`` [m]; ``in_contact`` 1 while
-    F ≠ 0.
+    the hand sphere's centre ``hand_position_W`` [m];
+    ``contact_locations_true`` (the true C while the hand touches: an oracle
+    locator); ``in_contact`` 1 while F ≠ 0.
     """
 
     def __init__(self, plant, scene_graph, push):
@@ -390,6 +395,11 @@ class HumanHandPush(LeafSystem):
             lambda c, o: o.SetFromVector(self._X_WH(c).translation()),
             prerequisites_of_calc={self.time_ticket(),
                                    self._poses_port.ticket()})
+        self.DeclareAbstractOutputPort(
+            "contact_locations_true",
+            lambda: AbstractValue.Make([ContactLocation(0, np.zeros(3))]),
+            self.CalcContactLocationsTrue,
+            prerequisites_of_calc={self.time_ticket()})
         self.DeclareVectorOutputPort(
             "in_contact", 1, lambda c, o: o.SetAtIndex(
                 0, float(self._push.force_scale(c.get_time()) > 0)),
@@ -441,6 +451,13 @@ class HumanHandPush(LeafSystem):
     def CalcHandPose(self, context, output):
         output.get_mutable_value().set_value(self._frame_id,
                                              self._X_WH(context))
+
+    def CalcContactLocationsTrue(self, context, output):
+        t = context.get_time()
+        output.set_value(
+            [] if self._push.hand_gap(t) > 0 else
+            [ContactLocation(int(self._body.index()),
+                             self.contact_point_B(t)[0])])
 
     def CalcForceTrue(self, context, output):
         output.SetFromVector(self._force_W(context.get_time()))
@@ -696,10 +713,8 @@ def build(scenario, meshcat):
                         locator.GetInputPort("position"))
         contact_locations = locator.GetOutputPort("contact_locations")
     else:
-        no_contacts = builder.AddSystem(ConstantValueSource(
-            AbstractValue.Make([ContactLocation(0, np.zeros(3))][:0])))
-        no_contacts.set_name("no_contact_locations")
-        contact_locations = no_contacts.get_output_port()
+        # Oracle locator: the true contact point while the hand touches.
+        contact_locations = hand.GetOutputPort("contact_locations_true")
 
     # Force estimate and reaction.
     estimator = builder.AddSystem(ContactForceEstimator(
