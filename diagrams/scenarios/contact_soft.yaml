@@ -25,8 +25,9 @@ push:
 observer: {period: 0.005, gain: 50.0, residual_threshold: 3.0}
 admittance: {mass: 2.0, damping: 40.0, stiffness: 100.0}
 locator:
-  # p_h is the hand's centre, a hand radius (4.5 cm) off the surface.
-  max_contact_distance: 0.08
+  # p_h is the hand's centre, a hand radius (4.5 cm) off the surface, biased
+  # towards the camera by the self-filter's margin (it removes the hand's back).
+  max_contact_distance: 0.10
   # Hands are searched above the floor.
   search_region_min_W: [-1.5, -1.5, 0.05]
   search_region_max_W: [1.5, 1.5, 2.0]

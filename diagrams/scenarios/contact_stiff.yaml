@@ -27,6 +27,6 @@ push:
 observer: {period: 0.005, gain: 50.0, residual_threshold: 3.0}
 admittance: {mass: 2.0, damping: 200.0, stiffness: 3000.0}
 locator:
-  max_contact_distance: 0.08
+  max_contact_distance: 0.10
   search_region_min_W: [-1.5, -1.5, 0.05]
   search_region_max_W: [1.5, 1.5, 2.0]
