@@ -151,6 +151,7 @@ class FreeMotionConfig:
         default_factory=lambda: [0, 40, 80, 120, 160, 200, 240])
     speed_fraction: float = 0.9
     max_amplitude: float = 1.0   # [rad] cap on each amplitude
+    ramp_time: float = 2.0       # [s] smooth start from rest
 
     def validate(self):
         require(0 < self.speed_fraction <= 1, self, "speed_fraction",
@@ -160,7 +161,9 @@ class FreeMotionConfig:
 
 
 class SinusoidReference(LeafSystem):
-    """[q_d; q̇_d] = [q0 + A sin(ωt + φ); A ω cos(ωt + φ)].
+    """q_d = q0 + s(t) A (sin(ωt + φ) − sin φ), q̇_d its derivative, with
+    s(t) a smoothstep from 0 to 1 over ``ramp_time`` [s] so that the robot
+    starts from rest without a velocity step.
 
     .. pydrake_system::
 
@@ -169,8 +172,10 @@ class SinusoidReference(LeafSystem):
         - desired_state
     """
 
-    def __init__(self, q0, amplitudes, frequencies_hz, phases_deg):
+    def __init__(self, q0, amplitudes, frequencies_hz, phases_deg,
+                 ramp_time=2.0):
         super().__init__()
+        self._ramp = float(ramp_time)
         self._q0 = np.asarray(q0, float)
         self._A = np.asarray(amplitudes, float)
         self._w = 2 * np.pi * np.asarray(frequencies_hz, float)
@@ -180,11 +185,15 @@ class SinusoidReference(LeafSystem):
             prerequisites_of_calc={self.time_ticket()})
 
     def CalcDesiredState(self, context, output):
-        angle = self._w * context.get_time() + self._phi
-        # Start from rest at q0: the sine's offset is removed.
+        t = context.get_time()
+        angle = self._w * t + self._phi
+        u = min(max(t / self._ramp, 0.0), 1.0) if self._ramp > 0 else 1.0
+        s = u * u * (3 - 2 * u)
+        s_dot = 6 * u * (1 - u) / self._ramp if 0 < u < 1 else 0.0
+        wave = self._A * (np.sin(angle) - np.sin(self._phi))
         output.SetFromVector(np.concatenate([
-            self._q0 + self._A * (np.sin(angle) - np.sin(self._phi)),
-            self._A * self._w * np.cos(angle)]))
+            self._q0 + s * wave,
+            s * self._A * self._w * np.cos(angle) + s_dot * wave]))
 
 
 @dataclasses.dataclass
@@ -819,7 +828,7 @@ def build(scenario, meshcat):
             motion.max_amplitude)
         sinusoid = builder.AddSystem(SinusoidReference(
             scenario.q0, amplitudes, motion.frequencies_hz,
-            motion.phases_deg))
+            motion.phases_deg, motion.ramp_time))
         sinusoid.set_name("free_motion_reference")
         reference = sinusoid.get_output_port()
     controller = builder.AddSystem(JointTorqueController(
