@@ -60,6 +60,9 @@ class MomentumObserverConfig:
         Time constant of the residual's response is 1/K_I.
       gains: optional per-joint K_I [1/s] (length = the plant's nv).
       residual_threshold: r_th [N m]; ``contact_detected`` is ‖r‖₂ > r_th.
+        Default 5 N m: for the LWR IV in 60 s of free motion near its speed
+        limits with every link mass off by ±5 % in the model, max ‖r‖ was
+        3.8 N m (analysis/contact_false_detection.py).
       integration: "trapezoidal" (default) or "euler" quadrature of the
         model terms γ = Cᵀq̇ − g − Dq̇ between samples.
       coriolis_method: "spatial" (1-DoF revolute/prismatic joints only;
@@ -76,7 +79,7 @@ class MomentumObserverConfig:
     period: float = 0.005
     gain: float = 50.0
     gains: list[float] = dataclasses.field(default_factory=list)
-    residual_threshold: float = 3.0
+    residual_threshold: float = 5.0
     integration: str = "trapezoidal"
     offset: float = 0.0
     coriolis_method: str = "spatial"

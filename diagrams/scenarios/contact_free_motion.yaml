@@ -24,4 +24,4 @@ free_motion:
   speed_fraction: 0.9
   max_amplitude: 1.2   # [rad]
 observer_mass_scale: [1.05, 0.95, 1.05, 0.95, 1.05, 0.95, 1.05]
-observer: {period: 0.005, gain: 50.0, residual_threshold: 8.0}
+observer: {period: 0.005, gain: 50.0, residual_threshold: 5.0}

@@ -22,7 +22,7 @@ push:
   force_W: [12.6, -8.1, 0.0]   # 15 N horizontal, away from the camera
   t_start: 0.5
   t_end: 1.24
-observer: {period: 0.005, gain: 50.0, residual_threshold: 3.0}
+observer: {period: 0.005, gain: 50.0, residual_threshold: 5.0}
 admittance: {mass: 2.0, damping: 40.0, stiffness: 100.0}
 locator:
   # p_h is the hand's centre, a hand radius (4.5 cm) off the surface, biased

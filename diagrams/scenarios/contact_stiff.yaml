@@ -24,7 +24,7 @@ push:
   t_start: 0.5
   t_end: 5.15
   ramp_time: 0.1
-observer: {period: 0.005, gain: 50.0, residual_threshold: 3.0}
+observer: {period: 0.005, gain: 50.0, residual_threshold: 5.0}
 admittance: {mass: 2.0, damping: 200.0, stiffness: 3000.0}
 locator:
   max_contact_distance: 0.10
