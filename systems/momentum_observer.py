@@ -42,6 +42,7 @@ up to the integration error, so h K_I < 1 is required.
 import dataclasses
 
 import numpy as np
+from numba import njit
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex
@@ -166,87 +167,242 @@ def spatial_method_supported(plant):
 
 
 class SpatialTreeData:
-    """Constant data of the "spatial" Cᵀq̇: per velocity index its joint's
-    child body, axis and kind; the subtree matrix; body inertias (from the
-    parameters of ``context`` at construction)."""
+    """Constant data of the "spatial" Cᵀq̇: the joints in topological order
+    with their fixed frames, axes and kinds; the subtree matrix; body
+    inertias (from the parameters of ``context`` at construction). The
+    kernel recomputes the body poses and velocities from (q, v) itself, so a
+    step makes no per-body Python calls; a self-check against Drake's
+    kinematics at construction guards it (``kinematics_ok``)."""
 
     def __init__(self, plant, context):
-        nv = plant.num_velocities()
-        self.body_indices = [b for b in range(plant.num_bodies())]
-        bodies = [plant.get_body(BodyIndex(b)) for b in self.body_indices]
-        self.mass = np.array([b.CalcSpatialInertiaInBodyFrame(context)
-                              .get_mass() for b in bodies])
-        self.com_B = np.array([b.CalcSpatialInertiaInBodyFrame(context)
-                               .get_com() for b in bodies])
-        self.I_Bo_B = np.array([b.CalcSpatialInertiaInBodyFrame(context)
-                                .CalcRotationalInertia().CopyToFullMatrix3()
-                                for b in bodies])
+        nv, nb = plant.num_velocities(), plant.num_bodies()
+        bodies = [plant.get_body(BodyIndex(b)) for b in range(nb)]
+        inertias = [b.CalcSpatialInertiaInBodyFrame(context) for b in bodies]
+        self.mass = np.array([M.get_mass() for M in inertias])
+        self.com_B = np.array([M.get_com() for M in inertias])
+        self.I_Bo_B = np.array([M.CalcRotationalInertia().CopyToFullMatrix3()
+                                for M in inertias])
         # The world body's inertia is NaN: it never moves, count it as zero.
         for array in (self.mass, self.com_B, self.I_Bo_B):
             array[~np.isfinite(array)] = 0.0
-        self.child = np.zeros(nv, dtype=int)
-        self.axis_B = np.zeros((nv, 3))
-        self.point_B = np.zeros((nv, 3))
-        self.revolute = np.zeros(nv, dtype=bool)
-        parent_joint = {}
-        for index in plant.GetJointIndices():
-            joint = plant.get_joint(index)
-            if joint.num_velocities() == 0:
-                continue
-            i = joint.velocity_start()
-            child = joint.child_body()
-            X_BM = joint.frame_on_child().GetFixedPoseInBodyFrame()
-            axis_M = joint.revolute_axis() if joint.type_name() == \
-                "revolute" else joint.translation_axis()
-            self.child[i] = int(child.index())
-            self.axis_B[i] = X_BM.rotation() @ axis_M
-            self.point_B[i] = X_BM.translation()
-            self.revolute[i] = joint.type_name() == "revolute"
-            parent_joint[int(child.index())] = (
-                i, int(joint.parent_body().index()))
-        # subtree[i, b] = 1 if body b is outboard of (or is the child of)
-        # the joint with velocity index i.
-        self.subtree = np.zeros((nv, len(bodies)))
-        for b in self.body_indices:
+        joints = [plant.get_joint(j) for j in plant.GetJointIndices()]
+        by_child = {int(j.child_body().index()): j for j in joints}
+        # Topological order: a joint after the joint of its parent body.
+        order, placed = [], {0}
+        while len(order) < len(joints):
+            progress = False
+            for joint in joints:
+                child = int(joint.child_body().index())
+                if child not in placed and \
+                        int(joint.parent_body().index()) in placed:
+                    order.append(joint)
+                    placed.add(child)
+                    progress = True
+            if not progress:
+                raise ValueError("SpatialTreeData: the joints do not form a "
+                                 "tree rooted at the world")
+        nj = len(order)
+        self.parent = np.array([int(j.parent_body().index()) for j in order])
+        self.child_of_joint = np.array([int(j.child_body().index())
+                                        for j in order])
+        self.kind = np.zeros(nj, dtype=np.int64)  # 0 weld, 1 rev., 2 prism.
+        self.axis_F = np.zeros((nj, 3))
+        self.q_index = np.zeros(nj, dtype=np.int64)
+        self.v_index = np.full(nj, -1, dtype=np.int64)
+        self.X_PF = np.zeros((nj, 3, 4))
+        self.X_MC = np.zeros((nj, 3, 4))
+        self.X_FM_weld = np.zeros((nj, 3, 4))
+        for n, joint in enumerate(order):
+            self.X_PF[n] = joint.frame_on_parent().GetFixedPoseInBodyFrame() \
+                .GetAsMatrix34()
+            self.X_MC[n] = joint.frame_on_child().GetFixedPoseInBodyFrame() \
+                .inverse().GetAsMatrix34()
+            self.X_FM_weld[n] = np.eye(4)[:3]
+            name = joint.type_name()
+            if name == "revolute":
+                self.kind[n], self.axis_F[n] = 1, joint.revolute_axis()
+            elif name == "prismatic":
+                self.kind[n], self.axis_F[n] = 2, joint.translation_axis()
+            elif name == "weld":
+                self.X_FM_weld[n] = joint.X_FM().GetAsMatrix34()
+            else:
+                raise ValueError(f"SpatialTreeData: joint type {name!r}")
+            if joint.num_velocities():
+                self.q_index[n] = joint.position_start()
+                self.v_index[n] = joint.velocity_start()
+        # subtree[i, b] = 1 if body b is outboard of the joint with velocity
+        # index i (welded bodies included).
+        self.subtree = np.zeros((nv, nb))
+        self.joint_of_velocity = np.zeros(nv, dtype=np.int64)
+        for n in range(nj):
+            if self.v_index[n] >= 0:
+                self.joint_of_velocity[self.v_index[n]] = n
+        for b in range(nb):
             node = b
-            while node in parent_joint:
-                i, parent = parent_joint[node]
-                self.subtree[i, b] = 1.0
-                node = parent
+            while node in by_child:
+                joint = by_child[node]
+                if joint.num_velocities():
+                    self.subtree[joint.velocity_start(), b] = 1.0
+                node = int(joint.parent_body().index())
+        self.kinematics_ok = self._self_check(plant)
+
+    def _self_check(self, plant):
+        """Compares the kernel's body poses and velocities with Drake's at a
+        random state."""
+        rng = np.random.default_rng(0)
+        context = plant.CreateDefaultContext()
+        q = rng.uniform(-1, 1, plant.num_positions())
+        v = rng.uniform(-1, 1, plant.num_velocities())
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        R, p, w, v_Bo = _tree_kinematics(
+            q, v, self.parent, self.child_of_joint, self.kind, self.axis_F,
+            self.q_index, self.v_index, self.X_PF, self.X_MC,
+            self.X_FM_weld, plant.num_bodies())
+        for b in range(plant.num_bodies()):
+            body = plant.get_body(BodyIndex(b))
+            X = plant.EvalBodyPoseInWorld(context, body).GetAsMatrix34()
+            V = plant.EvalBodySpatialVelocityInWorld(context, body)
+            if not (np.allclose(R[b], X[:, :3], atol=1e-9) and
+                    np.allclose(p[b], X[:, 3], atol=1e-9) and
+                    np.allclose(w[b], V.rotational(), atol=1e-9) and
+                    np.allclose(v_Bo[b], V.translational(), atol=1e-9)):
+                return False
+        return True
+
+
+@njit(cache=True)
+def _mv(A, x):
+    """3×3 matrix times 3-vector (no BLAS call: these are tiny)."""
+    return np.array([A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
+                     A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
+                     A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2]])
+
+
+@njit(cache=True)
+def _mm(A, B):
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + \
+                A[i, 2] * B[2, j]
+    return C
+
+
+@njit(cache=True)
+def _rotation_about(axis, angle):
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
+                  [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * _mm(K, K)
+
+
+@njit(cache=True)
+def _tree_kinematics(q, v, parent, child, kind, axis_F, q_index, v_index,
+                     X_PF, X_MC, X_FM_weld, num_bodies):
+    """Body poses (R_WB, p_WBo) and spatial velocities (ω, v_Bo) in W of a
+    tree of weld/revolute/prismatic joints (joints in topological order)."""
+    R = np.zeros((num_bodies, 3, 3))
+    p = np.zeros((num_bodies, 3))
+    w = np.zeros((num_bodies, 3))
+    vel = np.zeros((num_bodies, 3))
+    R[0] = np.eye(3)
+    for n in range(len(parent)):
+        P, C = parent[n], child[n]
+        R_F = _mm(R[P], X_PF[n, :, :3])
+        p_F = p[P] + _mv(R[P], X_PF[n, :, 3])
+        a_W = _mv(R_F, axis_F[n])
+        if kind[n] == 1:
+            R_M = _mm(R_F, _rotation_about(axis_F[n], q[q_index[n]]))
+            p_M = p_F
+        elif kind[n] == 2:
+            R_M = R_F.copy()
+            p_M = p_F + a_W * q[q_index[n]]
+        else:
+            R_M = _mm(R_F, X_FM_weld[n, :, :3])
+            p_M = p_F + _mv(R_F, X_FM_weld[n, :, 3])
+        R[C] = _mm(R_M, X_MC[n, :, :3])
+        p[C] = p_M + _mv(R_M, X_MC[n, :, 3])
+        w[C] = w[P]
+        vel[C] = vel[P] + _cross(w[P], p[C] - p[P])
+        if kind[n] == 1:
+            qd = v[v_index[n]]
+            w[C] = w[C] + a_W * qd
+            vel[C] = vel[C] + _cross(a_W, p[C] - p_M) * qd
+        elif kind[n] == 2:
+            vel[C] = vel[C] + a_W * v[v_index[n]]
+    return R, p, w, vel
 
 
 def _coriolis_transpose_spatial(workspace, q, v):
     """Cᵀq̇ = ∂T/∂q by the subtree-momentum formula (module docstring)."""
-    plant, context, data = workspace.plant, workspace.context, \
-        workspace.spatial
-    poses = plant.get_body_poses_output_port().Eval(context)
-    velocities = plant.get_body_spatial_velocities_output_port().Eval(
-        context)
-    R = np.array([X.rotation().matrix() for X in poses])
-    p_WBo = np.array([X.translation() for X in poses])
-    w = np.array([V.rotational() for V in velocities])
-    v_Bo = np.array([V.translational() for V in velocities])
-    # Momentum of every body about the world origin O, in W.
-    c_W = np.einsum("nij,nj->ni", R, data.com_B)
-    I_W = np.einsum("nij,njk,nlk->nil", R, data.I_Bo_B, R)
-    linear = data.mass[:, None] * (v_Bo + np.cross(w, c_W))
-    angular = np.einsum("nij,nj->ni", I_W, w) + \
-        data.mass[:, None] * np.cross(c_W, v_Bo) + np.cross(p_WBo, linear)
-    H_ang = data.subtree @ angular
-    H_lin = data.subtree @ linear
-    # Joint twists ξ = [a; b] and child spatial velocities V = [ω; v_O],
-    # both about O.
-    k = data.child
-    a = np.einsum("nij,nj->ni", R[k], data.axis_B)
-    o = np.einsum("nij,nj->ni", R[k], data.point_B) + p_WBo[k]
-    b = np.where(data.revolute[:, None], np.cross(o, a), a)
-    a = np.where(data.revolute[:, None], a, 0.0)
-    omega = w[k]
-    v_O = v_Bo[k] - np.cross(omega, p_WBo[k])
-    cross_angular = np.cross(a, omega)
-    cross_linear = np.cross(a, v_O) + np.cross(b, omega)
-    return -(np.einsum("ni,ni->n", H_ang, cross_angular) +
-             np.einsum("ni,ni->n", H_lin, cross_linear))
+    data = workspace.spatial
+    if data.kinematics_ok:
+        R, p_WBo, w, v_Bo = _tree_kinematics(
+            q, v, data.parent, data.child_of_joint, data.kind, data.axis_F,
+            data.q_index, data.v_index, data.X_PF, data.X_MC,
+            data.X_FM_weld, len(data.mass))
+    else:  # Drake's kinematics (slower: per-body Python calls).
+        plant, context = workspace.plant, workspace.context
+        poses = plant.get_body_poses_output_port().Eval(context)
+        velocities = plant.get_body_spatial_velocities_output_port().Eval(
+            context)
+        X = np.array([pose.GetAsMatrix34() for pose in poses])
+        V = np.array([velocity.get_coeffs() for velocity in velocities])
+        R = np.ascontiguousarray(X[:, :, :3])
+        p_WBo = np.ascontiguousarray(X[:, :, 3])
+        w, v_Bo = np.ascontiguousarray(V[:, :3]), np.ascontiguousarray(
+            V[:, 3:])
+    return _coriolis_transpose_kernel(
+        R, p_WBo, w, v_Bo, data.mass, data.com_B, data.I_Bo_B, data.subtree,
+        data.joint_of_velocity, data.parent, data.child_of_joint, data.kind,
+        data.axis_F, data.X_PF)
+
+
+@njit(cache=True)
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def _coriolis_transpose_kernel(R, p_WBo, w, v_Bo, mass, com_B, I_Bo_B,
+                               subtree, joint_of_velocity, parent, child,
+                               kind, axis_F, X_PF):
+    """∂T/∂q_i = −H_iᵀ (ξ_i × V_i), everything about the world origin O in
+    W (see the module docstring). Bodies n: pose (R, p_WBo), spatial
+    velocity (w, v_Bo) at Bo. For velocity i: its joint's axis a in W and,
+    for a revolute joint, a point o on the axis (the origin of frame F)."""
+    nb = R.shape[0]
+    angular = np.zeros((nb, 3))
+    linear = np.zeros((nb, 3))
+    for n in range(nb):
+        c_W = _mv(R[n], com_B[n])
+        I_W = _mm(_mm(R[n], I_Bo_B[n]), R[n].T.copy())
+        lin = mass[n] * (v_Bo[n] + _cross(w[n], c_W))
+        linear[n] = lin
+        angular[n] = _mv(I_W, w[n]) + mass[n] * _cross(c_W, v_Bo[n]) + \
+            _cross(p_WBo[n], lin)
+    H_ang = subtree @ angular
+    H_lin = subtree @ linear
+    nv = joint_of_velocity.shape[0]
+    out = np.zeros(nv)
+    for i in range(nv):
+        j = joint_of_velocity[i]
+        k = child[j]
+        P = parent[j]
+        R_F = _mm(R[P], X_PF[j, :, :3])
+        a = _mv(R_F, axis_F[j])
+        if kind[j] == 1:
+            o = p_WBo[P] + _mv(R[P], X_PF[j, :, 3])
+            b = _cross(o, a)
+        else:
+            b = a
+            a = np.zeros(3)
+        omega = w[k]
+        v_O = v_Bo[k] - _cross(omega, p_WBo[k])
+        out[i] = -(H_ang[i] @ _cross(a, omega) +
+                   H_lin[i] @ (_cross(a, v_O) + _cross(b, omega)))
+    return out
 
 
 def mass_matrix_derivative(workspace, q, v):

@@ -30,6 +30,12 @@ def _mass_matrix(plant, context, q):
     return plant.CalcMassMatrix(context)
 
 
+def test_spatial_fast_kinematics_is_used_for_the_arm(arm):
+    plant, ws = arm
+    if ws.method == "spatial":
+        assert ws.spatial.kinematics_ok
+
+
 def test_mass_matrix_derivative_matches_central_differences(arm):
     plant, ws = arm
     if ws.method != "autodiff":
@@ -330,6 +336,8 @@ def test_spatial_method_on_a_tree_with_a_prismatic_joint():
     ad = plant.ToAutoDiffXd()
     ws_s = DynamicsWorkspace(plant, ad, method="spatial")
     ws_a = DynamicsWorkspace(plant, ad, method="autodiff")
+    # The fast path (own tree kinematics) agreed with Drake's kinematics.
+    assert ws_s.spatial.kinematics_ok
     rng = np.random.default_rng(7)
     for _ in range(5):
         q = rng.uniform(-1, 1, 4)
