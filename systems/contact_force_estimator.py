@@ -93,9 +93,12 @@ def estimate_contact_forces(J_c, residual, relative_tolerance=1e-3):
     """F̂ = (J_cᵀ)# r by SVD with a relative singular-value cut-off; returns
     a ContactForceEstimate. ``J_c``: (3m, nv), ``residual``: (nv,)."""
     JT = J_c.T  # (nv, 3m)
-    U, s, Vt = np.linalg.svd(JT, full_matrices=True)
+    # Thin SVD: with nv ≥ 3m, Vt is already the full (3m, 3m) basis.
+    U, s, Vt = np.linalg.svd(JT, full_matrices=JT.shape[0] < JT.shape[1])
     cutoff = relative_tolerance * (s[0] if len(s) and s[0] > 0 else 1.0)
     rank = int(np.count_nonzero(s > cutoff))
+    if Vt.shape[0] > len(s):  # nv < 3m: the extra rows are null directions.
+        s = np.concatenate([s, np.zeros(Vt.shape[0] - len(s))])
     # (Jᵀ)# = V Σ⁺ Uᵀ restricted to the kept singular values.
     V = Vt.T
     coefficients = (U[:, :rank].T @ residual) / s[:rank]

@@ -459,29 +459,45 @@ def observer_step(state, q, v, tau, workspace, damping, gains, period,
     """One discrete observer update (pure function of its arguments except
     the scratch ``workspace``). ``state`` is the (4 nv + 2,) vector; returns
     the next one. Non-finite inputs: the state is held and ``valid`` = 0."""
-    nv = len(v)
-    s = _state_slices(nv)
-    out = state.copy()
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))
-            and np.all(np.isfinite(tau))):
-        out[s["valid"]] = 0.0
+    if not (_all_finite(q) and _all_finite(v) and _all_finite(tau)):
+        out = state.copy()
+        out[4 * len(v) + 1] = 0.0
         return out
     p, gamma, _ = momentum_and_model_torque(workspace, q, v, damping)
-    if state[s["initialized"]] < 0.5:
-        out[s["e"]] = p
-        out[s["r"]] = 0.0
+    return _observer_update(state, p, gamma, tau, gains, period,
+                            trapezoidal)
+
+
+@njit(cache=True)
+def _all_finite(x):
+    for value in x:
+        if not np.isfinite(value):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _observer_update(state, p, gamma, tau, gains, period, trapezoidal):
+    """The residual recursion on the state layout of :func:`_state_slices`:
+    e (nv), r (nv), τ_prev (nv), γ_prev (nv), initialized, valid."""
+    nv = len(p)
+    out = state.copy()
+    if state[4 * nv] < 0.5:
+        out[:nv] = p
+        out[nv:2 * nv] = 0.0
     else:
-        gamma_prev = state[s["gamma_prev"]]
-        gamma_mean = 0.5 * (gamma_prev + gamma) if trapezoidal else \
-            gamma_prev
-        e = state[s["e"]] + period * (
-            state[s["tau_prev"]] + gamma_mean + state[s["r"]])
-        out[s["e"]] = e
-        out[s["r"]] = gains * (p - e)
-    out[s["tau_prev"]] = tau
-    out[s["gamma_prev"]] = gamma
-    out[s["initialized"]] = 1.0
-    out[s["valid"]] = 1.0
+        for i in range(nv):
+            gamma_prev = state[3 * nv + i]
+            gamma_mean = 0.5 * (gamma_prev + gamma[i]) if trapezoidal \
+                else gamma_prev
+            e = state[i] + period * (state[2 * nv + i] + gamma_mean +
+                                     state[nv + i])
+            out[i] = e
+            out[nv + i] = gains[i] * (p[i] - e)
+    out[2 * nv:3 * nv] = tau
+    out[3 * nv:4 * nv] = gamma
+    out[4 * nv] = 1.0
+    out[4 * nv + 1] = 1.0
     return out
 
 
