@@ -1,0 +1,667 @@
+"""Distributed infrared proximity sensors on robot links (seed §5, §5.3).
+
+Each sensor k is fixed on a body B_k at ``p_BS`` with optical axis ``axis_B``
+(unit, in B). It reports the distance d_k to the nearest obstacle point within
+its beam and the unit direction v_dk from the sensor point to that obstacle
+point (seed (5.1): d_k = |p_ok - p_sk|, v_dk = (p_ok - p_sk)/d_k), plus the
+analog output the real part gives (Sharp GP2Y0A21YK, 10-80 cm, on the base;
+GP2D120XJ00F, 4-30 cm, on the arm) read through a 10-bit ADC, and the
+normalised output the seed plots (Figures 16, 18, 19).
+
+Beam model
+----------
+The beam is a cone of half-angle ``cone_half_angle_deg`` about the optical
+axis, truncated at the sensor type's maximum range. It is sampled by a fixed
+fan of rays: the axis itself plus ``ray_rings`` rings at polar angles
+``beta * j / ray_rings`` (j = 1..ray_rings, beta the half-angle) with
+``rays_per_ring * j`` rays equally spaced in azimuth on ring j. Every ray is
+intersected analytically with every proximity primitive of the scene (Box,
+Sphere, Cylinder, Capsule, Ellipsoid, HalfSpace) except those on the sensor's
+own body; d_k is the smallest hit distance along any ray, v_dk that ray's
+direction. A ray whose origin lies inside a primitive hits at distance 0
+(contact). The fan under-approximates the cone: an obstacle inside the cone
+but between rays can be missed, and for a plane tilted by more than beta the
+reported distance along the nearest outer ray exceeds the exact cone minimum
+by at most the factor cos(beta - alpha_max) / cos(beta) where alpha_max is
+half the azimuth spacing of the outer ring (tested in tests/test_ir_proximity).
+Geometry on the world frame is posed once per update like every other frame
+(we do not assume it is static).
+
+Analog output
+-------------
+The Sharp curves are modelled as V(d) = a / (d + b) + c (d in m, V in volts),
+fitted to the datasheets' typical points (GP2Y0A21YK: 2.3 V at 10 cm, 0.4 V at
+80 cm; GP2D120: 3.0 V at 4 cm, 0.4 V at 30 cm). The real curves fall again
+below the minimum range (a too-close object looks far); we fail towards
+caution instead: d below the minimum range gives the output at the minimum
+range (the maximum), and "nothing within range" gives the output at the
+maximum range. The voltage is read by a 10-bit ADC (0..1023 over 0..5 V)
+with additive Gaussian noise of ``adc_noise_std_counts`` counts (seeded,
+deterministic per sample index), and the reported distance d_k is the
+inverse curve applied to the noisy ADC reading (what the real controller
+had), clamped to [min_range, max_range]. The noiseless geometric distance
+within the beam is on ``beam_distance`` for ground truth. The normalised
+output is ADC / ADC(min_range), in [0, 1]: 1 means at or closer than the
+minimum range ("contact" in Figure 16), about 0.17 at the maximum range.
+"""
+
+import dataclasses
+import math
+from dataclasses import field
+
+import numpy as np
+from numba import njit
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (Box, Capsule, Cylinder, Ellipsoid, HalfSpace,
+                              QueryObject, Role, Sphere)
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.framework import LeafSystem
+
+from systems.config import ConfigError, load_config, require, require_positive
+
+# Sensor types: range [m] and the curve V = a/(d + b) + c with d in m.
+#   GP2Y0A21YK: a/(0.10+b) = 2.3, a/(0.80+b) = 0.4 -> b = 0.0474, a = 0.339.
+#   GP2D120:    a/(0.04+b) = 3.0, a/(0.30+b) = 0.4 -> b = 0, a = 0.12.
+SENSOR_TYPES = {
+    "GP2Y0A21YK": dict(min_range=0.10, max_range=0.80,
+                       a=0.4 * (0.80 + 0.0473684), b=0.0473684, c=0.0),
+    "GP2D120": dict(min_range=0.04, max_range=0.30, a=0.12, b=0.0, c=0.0),
+}
+ADC_BITS = 10
+ADC_REFERENCE_VOLTAGE = 5.0
+ADC_MAX_COUNTS = 2 ** ADC_BITS - 1
+
+# Primitive kinds for the numba kernel.
+KIND_SPHERE, KIND_BOX, KIND_CYLINDER, KIND_CAPSULE, KIND_ELLIPSOID, \
+    KIND_HALFSPACE = range(6)
+
+
+@dataclasses.dataclass
+class IrSensorSpec:
+    """One IR sensor fixed on a body.
+
+    Attributes:
+      name: label used in logs and plots (e.g. "ir_1").
+      model_instance: model instance holding ``body`` (by name).
+      body: the body B the sensor is fixed on (by name).
+      p_BS: sensor point S in B [m] (the seed's (5.13) are in cm: convert).
+      axis_B: optical axis in B (unit; normalised if within 1e-3 of unit).
+      sensor_type: a key of SENSOR_TYPES ("GP2Y0A21YK" or "GP2D120").
+    """
+    name: str = ""
+    model_instance: str = ""
+    body: str = ""
+    p_BS: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    axis_B: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
+    sensor_type: str = "GP2Y0A21YK"
+
+    def validate(self):
+        require(bool(self.body), self, "body", "must name a body")
+        require(len(self.p_BS) == 3 and all(map(math.isfinite, self.p_BS)),
+                self, "p_BS", "must be 3 finite numbers [m]")
+        require(len(self.axis_B) == 3 and all(map(math.isfinite,
+                                                  self.axis_B)),
+                self, "axis_B", "must be 3 finite numbers")
+        require(abs(np.linalg.norm(self.axis_B) - 1.0) < 1e-3, self,
+                "axis_B", "must be a unit vector (norm within 1e-3 of 1)")
+        require(self.sensor_type in SENSOR_TYPES, self, "sensor_type",
+                f"must be one of {sorted(SENSOR_TYPES)}")
+
+
+@dataclasses.dataclass
+class IrSensorArray:
+    """A list of sensors, the schema of e.g. models/youbot/ir_sensors.yaml."""
+    sensors: list[IrSensorSpec] = field(default_factory=list)
+
+
+@dataclasses.dataclass
+class IrProximityConfig:
+    """Configuration of :class:`IrProximitySensors`.
+
+    Attributes:
+      sensors: the sensors (see IrSensorSpec).
+      cone_half_angle_deg: beam half-angle [deg] (converted to rad inside).
+      ray_rings: rings of rays in the fan (0 = only the axis).
+      rays_per_ring: rays on the first ring; ring j has j times as many.
+      publish_period: sample period [s] (seed: about 300 Hz).
+      adc_noise_std_counts: ADC noise standard deviation [counts]; 0 = none.
+      random_seed: seed of the noise sequence.
+      noise_table_length: samples before the noise sequence repeats.
+      ignore_model_instances: model instances (names) whose geometry is not an
+        obstacle for any sensor (e.g. the floor the base drives on).
+    """
+    sensors: list[IrSensorSpec] = field(default_factory=list)
+    cone_half_angle_deg: float = 5.0
+    ray_rings: int = 2
+    rays_per_ring: int = 8
+    publish_period: float = 1.0 / 300.0
+    adc_noise_std_counts: float = 1.0
+    random_seed: int = 0
+    noise_table_length: int = 4096
+    ignore_model_instances: list[str] = field(default_factory=list)
+
+    def validate(self):
+        require(len(self.sensors) > 0, self, "sensors",
+                "must list at least one sensor")
+        require(0.0 < self.cone_half_angle_deg < 60.0, self,
+                "cone_half_angle_deg", "must be in (0, 60) degrees")
+        require(isinstance(self.ray_rings, int) and 0 <= self.ray_rings <= 10,
+                self, "ray_rings", "must be an integer in [0, 10]")
+        require(isinstance(self.rays_per_ring, int)
+                and 3 <= self.rays_per_ring <= 64, self, "rays_per_ring",
+                "must be an integer in [3, 64]")
+        require_positive(self, "publish_period")
+        require(math.isfinite(self.adc_noise_std_counts)
+                and self.adc_noise_std_counts >= 0, self,
+                "adc_noise_std_counts", "must be a finite number >= 0")
+        require(isinstance(self.noise_table_length, int)
+                and self.noise_table_length >= 1, self,
+                "noise_table_length", "must be an integer >= 1")
+
+
+def load_sensor_array(filename):
+    """Loads a sensor list YAML (schema IrSensorArray) and validates it."""
+    return load_config(IrSensorArray, filename=filename).sensors
+
+
+# ---------------------------------------------------------------------------
+# Sharp analog curve.
+
+def sensor_voltage(sensor_type, distance):
+    """Output voltage [V] at ``distance`` [m] (array ok), clamped to the
+    type's range (fail-safe: too close reads as the minimum range)."""
+    p = SENSOR_TYPES[sensor_type]
+    d = np.clip(distance, p["min_range"], p["max_range"])
+    return p["a"] / (d + p["b"]) + p["c"]
+
+
+def sensor_distance_from_voltage(sensor_type, voltage):
+    """Inverse of :func:`sensor_voltage`, clamped to the type's range."""
+    p = SENSOR_TYPES[sensor_type]
+    v = np.maximum(np.asarray(voltage, dtype=float) - p["c"], 1e-9)
+    return np.clip(p["a"] / v - p["b"], p["min_range"], p["max_range"])
+
+
+def beam_ray_directions_S(cone_half_angle, ray_rings, rays_per_ring):
+    """Unit ray directions of the beam fan in the sensor frame S whose +z is
+    the optical axis: (M, 3), the axis first."""
+    dirs = [np.array([0.0, 0.0, 1.0])]
+    for j in range(1, ray_rings + 1):
+        polar = cone_half_angle * j / ray_rings
+        count = rays_per_ring * j
+        az = 2 * np.pi * np.arange(count) / count
+        dirs.append(np.column_stack([np.sin(polar) * np.cos(az),
+                                     np.sin(polar) * np.sin(az),
+                                     np.full(count, np.cos(polar))]))
+    return np.vstack([np.atleast_2d(d) for d in dirs])
+
+
+def rotation_axis_to_z(axis):
+    """A rotation R_BS whose third column is ``axis`` (unit)."""
+    z = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+# ---------------------------------------------------------------------------
+# Ray casting kernels (numba). Every function returns the smallest t >= 0 at
+# which origin + t * u is in the primitive (0 if the origin is inside), or
+# inf when the ray misses within [0, t_max].
+
+@njit(cache=True)
+def _ray_sphere(o, u, r, t_max):
+    b = o[0] * u[0] + o[1] * u[1] + o[2] * u[2]
+    c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - r * r
+    if c <= 0.0:
+        return 0.0
+    disc = b * b - c
+    if disc < 0.0 or b > 0.0:
+        return np.inf
+    t = -b - math.sqrt(disc)
+    return t if t <= t_max else np.inf
+
+
+@njit(cache=True)
+def _ray_box(o, u, half, t_max):
+    t0 = 0.0
+    t1 = t_max
+    for i in range(3):
+        if abs(u[i]) < 1e-15:
+            if o[i] < -half[i] or o[i] > half[i]:
+                return np.inf
+        else:
+            inv = 1.0 / u[i]
+            ta = (-half[i] - o[i]) * inv
+            tb = (half[i] - o[i]) * inv
+            if ta > tb:
+                ta, tb = tb, ta
+            if ta > t0:
+                t0 = ta
+            if tb < t1:
+                t1 = tb
+            if t0 > t1:
+                return np.inf
+    return t0
+
+
+@njit(cache=True)
+def _ray_cylinder(o, u, r, half_length, t_max):
+    # Infinite cylinder x^2 + y^2 <= r^2 intersected with the slab |z| <= h.
+    t0 = 0.0
+    t1 = t_max
+    a = u[0] * u[0] + u[1] * u[1]
+    b = o[0] * u[0] + o[1] * u[1]
+    c = o[0] * o[0] + o[1] * o[1] - r * r
+    if a < 1e-15:
+        if c > 0.0:
+            return np.inf
+    else:
+        disc = b * b - a * c
+        if disc < 0.0:
+            return np.inf
+        s = math.sqrt(disc)
+        ta = (-b - s) / a
+        tb = (-b + s) / a
+        if ta > t0:
+            t0 = ta
+        if tb < t1:
+            t1 = tb
+        if t0 > t1:
+            return np.inf
+    if abs(u[2]) < 1e-15:
+        if abs(o[2]) > half_length:
+            return np.inf
+    else:
+        ta = (-half_length - o[2]) / u[2]
+        tb = (half_length - o[2]) / u[2]
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t0:
+            t0 = ta
+        if tb < t1:
+            t1 = tb
+        if t0 > t1:
+            return np.inf
+    return t0
+
+
+@njit(cache=True)
+def _ray_capsule(o, u, r, half_length, t_max):
+    t = _ray_cylinder(o, u, r, half_length, t_max)
+    cap = np.empty(3)
+    for sign in (-1.0, 1.0):
+        cap[0] = o[0]
+        cap[1] = o[1]
+        cap[2] = o[2] - sign * half_length
+        ts = _ray_sphere(cap, u, r, t_max)
+        if ts < t:
+            t = ts
+    return t
+
+
+@njit(cache=True)
+def _ray_ellipsoid(o, u, abc, t_max):
+    os_ = np.empty(3)
+    us = np.empty(3)
+    for i in range(3):
+        os_[i] = o[i] / abc[i]
+        us[i] = u[i] / abc[i]
+    a = us[0] * us[0] + us[1] * us[1] + us[2] * us[2]
+    b = os_[0] * us[0] + os_[1] * us[1] + os_[2] * us[2]
+    c = os_[0] * os_[0] + os_[1] * os_[1] + os_[2] * os_[2] - 1.0
+    if c <= 0.0:
+        return 0.0
+    disc = b * b - a * c
+    if disc < 0.0 or b > 0.0:
+        return np.inf
+    t = (-b - math.sqrt(disc)) / a
+    return t if t <= t_max else np.inf
+
+
+@njit(cache=True)
+def _ray_halfspace(o, u, t_max):
+    # Drake's HalfSpace: z <= 0 in its frame.
+    if o[2] <= 0.0:
+        return 0.0
+    if u[2] >= 0.0:
+        return np.inf
+    t = -o[2] / u[2]
+    return t if t <= t_max else np.inf
+
+
+@njit(cache=True)
+def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
+               geometry_body, sensor_body):
+    """Nearest hit of each sensor's ray fan.
+
+    Args:
+      p_WS: (N, 3) sensor points in W [m]; R_WS: (N, 3, 3) sensor frames
+        (z = optical axis); ray_dirs_S: (M, 3) unit rays in S;
+      max_range: (N,) [m]; kinds: (G,) primitive kinds; params: (G, 3);
+      R_WG, p_WG: (G, 3, 3), (G, 3) primitive poses;
+      geometry_body: (G,) an integer body id per primitive;
+      sensor_body: (N,) the sensor's body id (its geometry is skipped).
+    Returns:
+      distance (N,) (inf if nothing within range), direction_W (N, 3).
+    """
+    n_sensors = p_WS.shape[0]
+    n_rays = ray_dirs_S.shape[0]
+    n_geom = kinds.shape[0]
+    distance = np.full(n_sensors, np.inf)
+    direction = np.zeros((n_sensors, 3))
+    o_G = np.empty(3)
+    u_G = np.empty(3)
+    u_W = np.empty(3)
+    d_G = np.empty(3)
+    for k in range(n_sensors):
+        for m in range(n_rays):
+            for i in range(3):
+                u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
+                          + R_WS[k, i, 1] * ray_dirs_S[m, 1]
+                          + R_WS[k, i, 2] * ray_dirs_S[m, 2])
+            best = min(distance[k], max_range[k])
+            for g in range(n_geom):
+                if geometry_body[g] == sensor_body[k]:
+                    continue
+                for i in range(3):
+                    d_G[i] = p_WS[k, i] - p_WG[g, i]
+                # Express origin and direction in G: R_GW = R_WG^T.
+                for i in range(3):
+                    o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
+                              + R_WG[g, 2, i] * d_G[2])
+                    u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
+                              + R_WG[g, 2, i] * u_W[2])
+                kind = kinds[g]
+                if kind == 0:
+                    t = _ray_sphere(o_G, u_G, params[g, 0], best)
+                elif kind == 1:
+                    t = _ray_box(o_G, u_G, params[g], best)
+                elif kind == 2:
+                    t = _ray_cylinder(o_G, u_G, params[g, 0], params[g, 1],
+                                      best)
+                elif kind == 3:
+                    t = _ray_capsule(o_G, u_G, params[g, 0], params[g, 1],
+                                     best)
+                elif kind == 4:
+                    t = _ray_ellipsoid(o_G, u_G, params[g], best)
+                else:
+                    t = _ray_halfspace(o_G, u_G, best)
+                if t < distance[k] and t <= max_range[k]:
+                    distance[k] = t
+                    best = t
+                    for i in range(3):
+                        direction[k, i] = u_W[i]
+    return distance, direction
+
+
+def primitive_parameters(shape):
+    """(kind, params[3]) of a Drake shape for :func:`cast_beams`. Raises
+    ConfigError for shapes the analytic beam model does not support."""
+    if isinstance(shape, Sphere):
+        return KIND_SPHERE, [shape.radius(), 0.0, 0.0]
+    if isinstance(shape, Box):
+        return KIND_BOX, [shape.width() / 2, shape.depth() / 2,
+                          shape.height() / 2]
+    if isinstance(shape, Cylinder):
+        return KIND_CYLINDER, [shape.radius(), shape.length() / 2, 0.0]
+    if isinstance(shape, Capsule):
+        return KIND_CAPSULE, [shape.radius(), shape.length() / 2, 0.0]
+    if isinstance(shape, Ellipsoid):
+        return KIND_ELLIPSOID, [shape.a(), shape.b(), shape.c()]
+    if isinstance(shape, HalfSpace):
+        return KIND_HALFSPACE, [0.0, 0.0, 0.0]
+    raise ConfigError(f"IrProximitySensors: shape {type(shape).__name__} is "
+                      "not supported by the analytic beam model; give the "
+                      "obstacle primitive proximity geometry (Box, Sphere, "
+                      "Cylinder, Capsule, Ellipsoid, HalfSpace)")
+
+
+class IrProximitySensors(LeafSystem):
+    """N Sharp IR distance sensors on the links of a robot (seed §5.3).
+
+    Samples every ``publish_period`` (discrete state, sample-and-hold); see
+    the module docstring for the beam model and the analog output.
+
+    .. pydrake_system::
+
+        name: IrProximitySensors
+        input_ports:
+        - geometry_query
+        output_ports:
+        - distance
+        - direction_W
+        - beam_distance
+        - detected
+        - voltage
+        - adc_counts
+        - normalized_output
+
+    Ports (N sensors, in the config's order):
+      geometry_query: the SceneGraph QueryObject (poses of all geometry).
+      distance: (N,) d_k [m] from the noisy ADC through the inverse curve,
+        clamped to [min_range, max_range]; max_range when nothing is seen.
+      direction_W: (3N,) v_dk, unit, in W, sensor k at [3k:3k+3]; the optical
+        axis when nothing is seen.
+      beam_distance: (N,) noiseless geometric distance within the beam [m]
+        (ground truth; max_range when nothing is within range).
+      detected: (N,) 1.0 if an obstacle is within the beam and range, else 0.
+      voltage: (N,) sensor output [V] (noiseless curve value).
+      adc_counts: (N,) 10-bit ADC reading with noise [counts].
+      normalized_output: (N,) adc_counts / ADC(min_range), in [0, 1].
+
+    Obstacles: every proximity geometry registered in ``scene_graph`` when
+    the system is built, except that of the sensor's own body and of the
+    model instances in ``ignore_model_instances``. Unsupported shapes
+    (meshes) raise at construction.
+    """
+
+    def __init__(self, plant, scene_graph, config):
+        super().__init__()
+        self._config = config
+        inspector = scene_graph.model_inspector()
+        sensors = config.sensors
+        n = len(sensors)
+        self._n = n
+        self._types = [s.sensor_type for s in sensors]
+        self._max_range = np.array(
+            [SENSOR_TYPES[t]["max_range"] for t in self._types])
+        self._min_range = np.array(
+            [SENSOR_TYPES[t]["min_range"] for t in self._types])
+        self._curve_a, self._curve_b, self._curve_c = (
+            np.array([SENSOR_TYPES[t][key] for t in self._types])
+            for key in ("a", "b", "c"))
+        # Sensor frames on their bodies.
+        self._sensor_frame_ids = []
+        self._sensor_body_ids = np.empty(n, dtype=np.int64)
+        self._p_BS = np.empty((n, 3))
+        self._R_BS = np.empty((n, 3, 3))
+        for k, s in enumerate(sensors):
+            body = self._find_body(plant, s)
+            self._sensor_frame_ids.append(
+                plant.GetBodyFrameIdOrThrow(body.index()))
+            self._sensor_body_ids[k] = int(body.index())
+            self._p_BS[k] = s.p_BS
+            axis = np.asarray(s.axis_B, float)
+            self._R_BS[k] = rotation_axis_to_z(axis / np.linalg.norm(axis))
+        self._ray_dirs_S = beam_ray_directions_S(
+            math.radians(config.cone_half_angle_deg), config.ray_rings,
+            config.rays_per_ring)
+        # Obstacle primitives, grouped by frame.
+        ignored = set()
+        for name in config.ignore_model_instances:
+            require(plant.HasModelInstanceNamed(name), config,
+                    "ignore_model_instances",
+                    f"model instance {name!r} is not in the plant")
+            ignored.add(plant.GetModelInstanceByName(name))
+        frame_of_body = {}
+        for b in range(plant.num_bodies()):
+            body = plant.get_body(BodyIndex(b))
+            fid = plant.GetBodyFrameIdIfExists(body.index())
+            if fid is not None:
+                frame_of_body[fid] = body
+        kinds, params, X_FG, frame_slot, body_ids = [], [], [], [], []
+        self._frame_ids = []
+        slot_of_frame = {}
+        for gid in inspector.GetAllGeometryIds(Role.kProximity):
+            fid = inspector.GetFrameId(gid)
+            body = frame_of_body.get(fid)
+            if body is not None and body.model_instance() in ignored:
+                continue
+            kind, par = primitive_parameters(inspector.GetShape(gid))
+            if fid not in slot_of_frame:
+                slot_of_frame[fid] = len(self._frame_ids)
+                self._frame_ids.append(fid)
+            kinds.append(kind)
+            params.append(par)
+            X_FG.append(inspector.GetPoseInFrame(gid))
+            frame_slot.append(slot_of_frame[fid])
+            body_ids.append(int(body.index()) if body is not None else -1)
+        self._kinds = np.array(kinds, dtype=np.int64)
+        self._params = np.array(params, dtype=float).reshape(-1, 3)
+        self._R_FG = np.array([X.rotation().matrix() for X in X_FG]
+                              ).reshape(-1, 3, 3)
+        self._p_FG = np.array([X.translation() for X in X_FG]).reshape(-1, 3)
+        self._frame_slot = np.array(frame_slot, dtype=np.int64)
+        self._geometry_body = np.array(body_ids, dtype=np.int64)
+        # Sensor frames also need poses: add them to the frame list.
+        self._sensor_slot = np.empty(n, dtype=np.int64)
+        for k, fid in enumerate(self._sensor_frame_ids):
+            if fid not in slot_of_frame:
+                slot_of_frame[fid] = len(self._frame_ids)
+                self._frame_ids.append(fid)
+            self._sensor_slot[k] = slot_of_frame[fid]
+        # Seeded ADC noise, indexed by the sample number.
+        rng = np.random.default_rng(config.random_seed)
+        self._noise = config.adc_noise_std_counts * rng.standard_normal(
+            (config.noise_table_length, n))
+        p0 = [SENSOR_TYPES[t] for t in self._types]
+        self._adc_at_min = np.array([
+            self._volts_to_counts(sensor_voltage(t, q["min_range"]))
+            for t, q in zip(self._types, p0)])
+
+        self._query_port = self.DeclareAbstractInputPort(
+            "geometry_query", AbstractValue.Make(QueryObject()))
+        # State layout: distance, direction(3N), beam_distance, detected,
+        # voltage, adc, normalized.
+        self._slices = {}
+        offset = 0
+        for key, width in [("distance", n), ("direction_W", 3 * n),
+                           ("beam_distance", n), ("detected", n),
+                           ("voltage", n), ("adc_counts", n),
+                           ("normalized_output", n)]:
+            self._slices[key] = slice(offset, offset + width)
+            offset += width
+        initial = np.zeros(offset)
+        initial[self._slices["distance"]] = self._max_range
+        initial[self._slices["beam_distance"]] = self._max_range
+        self._state_index = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            config.publish_period, 0.0, self._update_readings)
+        self._publish_period = config.publish_period
+        self._ports = {}
+        for key, sl in self._slices.items():
+            self._ports[key] = self.DeclareVectorOutputPort(
+                key, sl.stop - sl.start, self._make_output(sl),
+                prerequisites_of_calc={
+                    self.discrete_state_ticket(self._state_index)})
+
+    @staticmethod
+    def _find_body(plant, spec):
+        try:
+            if spec.model_instance:
+                instance = plant.GetModelInstanceByName(spec.model_instance)
+                return plant.GetBodyByName(spec.body, instance)
+            return plant.GetBodyByName(spec.body)
+        except RuntimeError as e:
+            raise ConfigError(
+                f"IrSensorSpec {spec.name!r}: body {spec.body!r} in model "
+                f"instance {spec.model_instance!r} not found: {e}") from e
+
+    @staticmethod
+    def _volts_to_counts(volts):
+        return np.clip(np.round(np.asarray(volts) / ADC_REFERENCE_VOLTAGE
+                                * ADC_MAX_COUNTS), 0, ADC_MAX_COUNTS)
+
+    def _make_output(self, sl):
+        def calc(context, output):
+            output.SetFromVector(
+                context.get_discrete_state(self._state_index).value()[sl])
+        return calc
+
+    def num_sensors(self):
+        return self._n
+
+    def get_geometry_query_input_port(self):
+        return self._query_port
+
+    def get_output(self, name):
+        """The output port ``name`` (see the class docstring)."""
+        return self._ports[name]
+
+    def sensor_body_indices(self):
+        return self._sensor_body_ids.copy()
+
+    def sensor_positions_B(self):
+        return self._p_BS.copy()
+
+    def frame_poses(self, query_object):
+        """(R_WF, p_WF) of every frame this system needs, in slot order."""
+        count = len(self._frame_ids)
+        R = np.empty((count, 3, 3))
+        p = np.empty((count, 3))
+        for i, fid in enumerate(self._frame_ids):
+            X = query_object.GetPoseInWorld(fid)
+            R[i] = X.rotation().matrix()
+            p[i] = X.translation()
+        return R, p
+
+    def compute_beams(self, query_object):
+        """Noiseless beam distances (N,) [m] (inf if nothing within range),
+        directions (N, 3) in W and the sensor points p_WS (N, 3)."""
+        R_WF, p_WF = self.frame_poses(query_object)
+        R_WFg = R_WF[self._frame_slot]
+        R_WG = np.einsum("gij,gjk->gik", R_WFg, self._R_FG)
+        p_WG = p_WF[self._frame_slot] + np.einsum("gij,gj->gi", R_WFg,
+                                                  self._p_FG)
+        R_WB = R_WF[self._sensor_slot]
+        p_WS = p_WF[self._sensor_slot] + np.einsum("kij,kj->ki", R_WB,
+                                                   self._p_BS)
+        R_WS = np.einsum("kij,kjl->kil", R_WB, self._R_BS)
+        distance, direction = cast_beams(
+            p_WS, R_WS, self._ray_dirs_S, self._max_range, self._kinds,
+            self._params, R_WG, p_WG, self._geometry_body,
+            self._sensor_body_ids)
+        missed = ~np.isfinite(distance)
+        direction[missed] = R_WS[missed, :, 2]
+        return distance, direction, p_WS
+
+    def _update_readings(self, context, discrete_state):
+        query = self._query_port.Eval(context)
+        beam, direction, _ = self.compute_beams(query)
+        detected = np.isfinite(beam)
+        beam_clamped = np.where(detected, beam, self._max_range)
+        d_clamped = np.clip(beam_clamped, self._min_range, self._max_range)
+        voltage = self._curve_a / (d_clamped + self._curve_b) + self._curve_c
+        sample = int(round(context.get_time() / self._publish_period))
+        noisy = self._volts_to_counts(voltage) + self._noise[
+            sample % self._noise.shape[0]]
+        adc = np.clip(np.round(noisy), 0, ADC_MAX_COUNTS)
+        volts_read = adc / ADC_MAX_COUNTS * ADC_REFERENCE_VOLTAGE
+        distance = np.clip(
+            self._curve_a / np.maximum(volts_read - self._curve_c, 1e-9)
+            - self._curve_b, self._min_range, self._max_range)
+        state = np.empty(discrete_state.get_vector(self._state_index).size())
+        s = self._slices
+        state[s["distance"]] = distance
+        state[s["direction_W"]] = direction.ravel()
+        state[s["beam_distance"]] = beam_clamped
+        state[s["detected"]] = detected.astype(float)
+        state[s["voltage"]] = voltage
+        state[s["adc_counts"]] = adc
+        state[s["normalized_output"]] = np.minimum(adc / self._adc_at_min,
+                                                   1.0)
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(
+            state)
