@@ -65,7 +65,7 @@ from systems.config import ConfigError, load_config, require, require_positive
 SENSOR_TYPES = {
     "GP2Y0A21YK": dict(min_range=0.10, max_range=0.80,
                        a=0.4 * (0.80 + 0.0473684), b=0.0473684, c=0.0),
-    "GP2D120": dict(min_range=0.04, max_range=0.30, a=0.12, b=0.0, c=0.0),
+    "GP2D120XJ00F": dict(min_range=0.04, max_range=0.30, a=0.12, b=0.0, c=0.0),
 }
 ADC_BITS = 10
 ADC_REFERENCE_VOLTAGE = 5.0
@@ -86,14 +86,14 @@ class IrSensorSpec:
       body: the body B the sensor is fixed on (by name).
       p_BS: sensor point S in B [m] (the seed's (5.13) are in cm: convert).
       axis_B: optical axis in B (unit; normalised if within 1e-3 of unit).
-      sensor_type: a key of SENSOR_TYPES ("GP2Y0A21YK" or "GP2D120").
+      type: a key of SENSOR_TYPES ("GP2Y0A21YK" or "GP2D120XJ00F").
     """
     name: str = ""
     model_instance: str = ""
     body: str = ""
     p_BS: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     axis_B: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
-    sensor_type: str = "GP2Y0A21YK"
+    type: str = "GP2Y0A21YK"
 
     def validate(self):
         require(bool(self.body), self, "body", "must name a body")
@@ -104,14 +104,36 @@ class IrSensorSpec:
                 self, "axis_B", "must be 3 finite numbers")
         require(abs(np.linalg.norm(self.axis_B) - 1.0) < 1e-3, self,
                 "axis_B", "must be a unit vector (norm within 1e-3 of 1)")
-        require(self.sensor_type in SENSOR_TYPES, self, "sensor_type",
+        require(self.type in SENSOR_TYPES, self, "type",
                 f"must be one of {sorted(SENSOR_TYPES)}")
 
 
 @dataclasses.dataclass
+class SensorRange:
+    """Measuring range of a sensor type [m]."""
+    min_range: float = 0.0
+    max_range: float = 0.0
+
+
+@dataclasses.dataclass
 class IrSensorArray:
-    """A list of sensors, the schema of e.g. models/youbot/ir_sensors.yaml."""
+    """A list of sensors, the schema of e.g. models/youbot/ir_sensors.yaml.
+    ``sensor_types`` (optional) restates the ranges; they must agree with
+    SENSOR_TYPES (1 mm), so a model file and this module cannot drift."""
     sensors: list[IrSensorSpec] = field(default_factory=list)
+    sensor_types: dict[str, SensorRange] = field(default_factory=dict)
+
+    def validate(self):
+        for name, spec in self.sensor_types.items():
+            require(name in SENSOR_TYPES, self, "sensor_types",
+                    f"unknown type {name!r}; known: {sorted(SENSOR_TYPES)}")
+            ours = SENSOR_TYPES[name]
+            require(abs(spec.min_range - ours["min_range"]) < 1e-3
+                    and abs(spec.max_range - ours["max_range"]) < 1e-3,
+                    self, "sensor_types",
+                    f"{name}: range [{spec.min_range}, {spec.max_range}] m "
+                    f"disagrees with [{ours['min_range']}, "
+                    f"{ours['max_range']}] m")
 
 
 @dataclasses.dataclass
@@ -141,8 +163,6 @@ class IrProximityConfig:
     ignore_model_instances: list[str] = field(default_factory=list)
 
     def validate(self):
-        require(len(self.sensors) > 0, self, "sensors",
-                "must list at least one sensor")
         require(0.0 < self.cone_half_angle_deg < 60.0, self,
                 "cone_half_angle_deg", "must be in (0, 60) degrees")
         require(isinstance(self.ray_rings, int) and 0 <= self.ray_rings <= 10,
@@ -167,17 +187,17 @@ def load_sensor_array(filename):
 # ---------------------------------------------------------------------------
 # Sharp analog curve.
 
-def sensor_voltage(sensor_type, distance):
+def sensor_voltage(type, distance):
     """Output voltage [V] at ``distance`` [m] (array ok), clamped to the
     type's range (fail-safe: too close reads as the minimum range)."""
-    p = SENSOR_TYPES[sensor_type]
+    p = SENSOR_TYPES[type]
     d = np.clip(distance, p["min_range"], p["max_range"])
     return p["a"] / (d + p["b"]) + p["c"]
 
 
-def sensor_distance_from_voltage(sensor_type, voltage):
+def sensor_distance_from_voltage(type, voltage):
     """Inverse of :func:`sensor_voltage`, clamped to the type's range."""
-    p = SENSOR_TYPES[sensor_type]
+    p = SENSOR_TYPES[type]
     v = np.maximum(np.asarray(voltage, dtype=float) - p["c"], 1e-9)
     return np.clip(p["a"] / v - p["b"], p["min_range"], p["max_range"])
 
@@ -461,11 +481,13 @@ class IrProximitySensors(LeafSystem):
     def __init__(self, plant, scene_graph, config):
         super().__init__()
         self._config = config
+        require(len(config.sensors) > 0, config, "sensors",
+                "must list at least one sensor")
         inspector = scene_graph.model_inspector()
         sensors = config.sensors
         n = len(sensors)
         self._n = n
-        self._types = [s.sensor_type for s in sensors]
+        self._types = [s.type for s in sensors]
         self._max_range = np.array(
             [SENSOR_TYPES[t]["max_range"] for t in self._types])
         self._min_range = np.array(

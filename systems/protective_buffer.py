@@ -29,7 +29,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from systems.config import ConfigError, require
 from systems.ir_proximity import SENSOR_TYPES, IrProximitySensors
 
-DEFAULT_REST_LENGTH = {"GP2Y0A21YK": 0.30, "GP2D120": 0.15}  # [m]
+DEFAULT_REST_LENGTH = {"GP2Y0A21YK": 0.30, "GP2D120XJ00F": 0.15}  # [m]
 
 
 @dataclasses.dataclass
@@ -116,13 +116,13 @@ class ProtectiveBuffer(LeafSystem):
                     f"must have one entry per sensor ({n})")
             rest = np.array(config.rest_lengths, dtype=float)
         else:
-            rest = np.array([DEFAULT_REST_LENGTH[s.sensor_type]
+            rest = np.array([DEFAULT_REST_LENGTH[s.type]
                              for s in sensors])
         for k, s in enumerate(sensors):
-            max_range = SENSOR_TYPES[s.sensor_type]["max_range"]
+            max_range = SENSOR_TYPES[s.type]["max_range"]
             require(0 < rest[k] <= max_range, config, "rest_lengths",
                     f"r_{k + 1} = {rest[k]} m must be in (0, {max_range}] "
-                    f"(the range of sensor {s.name!r}, {s.sensor_type})")
+                    f"(the range of sensor {s.name!r}, {s.type})")
         self._rest = rest
         self._frames = []
         self._p_BS = np.array([s.p_BS for s in sensors], dtype=float)

@@ -39,7 +39,7 @@ def _build(obstacles, sensors=None, config_overrides=None, own_box=False,
     plant.Finalize()
     if sensors is None:
         sensors = [IrSensorSpec(name="s", body="robot", p_BS=[0, 0, 0],
-                                axis_B=[1, 0, 0], sensor_type="GP2Y0A21YK")]
+                                axis_B=[1, 0, 0], type="GP2Y0A21YK")]
     config = IrProximityConfig(sensors=sensors,
                                cone_half_angle_deg=HALF_ANGLE_DEG,
                                adc_noise_std_counts=noise,
@@ -245,8 +245,8 @@ def test_sharp_curves_match_datasheet_points_and_invert():
     # construction, tolerance 1e-6 V for the rounded constant b).
     assert sensor_voltage("GP2Y0A21YK", 0.10) == pytest.approx(2.3, abs=1e-6)
     assert sensor_voltage("GP2Y0A21YK", 0.80) == pytest.approx(0.4, abs=1e-6)
-    assert sensor_voltage("GP2D120", 0.04) == pytest.approx(3.0, abs=1e-9)
-    assert sensor_voltage("GP2D120", 0.30) == pytest.approx(0.4, abs=1e-9)
+    assert sensor_voltage("GP2D120XJ00F", 0.04) == pytest.approx(3.0, abs=1e-9)
+    assert sensor_voltage("GP2D120XJ00F", 0.30) == pytest.approx(0.4, abs=1e-9)
     for t, p in SENSOR_TYPES.items():
         d = np.linspace(p["min_range"], p["max_range"], 50)
         v = sensor_voltage(t, d)

@@ -47,13 +47,13 @@ def _offset_frame(plant, body, p):
 
 SENSORS = [
     IrSensorSpec(name="base_front", body="base", p_BS=[0.25, -0.1, 0.05],
-                 axis_B=[1, 0, 0], sensor_type="GP2Y0A21YK"),
+                 axis_B=[1, 0, 0], type="GP2Y0A21YK"),
     IrSensorSpec(name="base_side", body="base", p_BS=[0.0, 0.2, 0.05],
-                 axis_B=[0, 1, 0], sensor_type="GP2Y0A21YK"),
+                 axis_B=[0, 1, 0], type="GP2Y0A21YK"),
     IrSensorSpec(name="arm1", body="l1", p_BS=[0.15, 0.0, 0.04],
-                 axis_B=[0, 0, 1], sensor_type="GP2D120"),
+                 axis_B=[0, 0, 1], type="GP2D120XJ00F"),
     IrSensorSpec(name="arm2", body="l2", p_BS=[0.1, 0.03, -0.02],
-                 axis_B=[0, 0, -1], sensor_type="GP2D120"),
+                 axis_B=[0, 0, -1], type="GP2D120XJ00F"),
 ]
 
 
