@@ -60,6 +60,18 @@ class NsbControllerConfig:
       damping: mu of the weighted pseudo-inverse [m].
       velocity_limit_scale: fraction of the plant's velocity limits the
         command may use (<= 1).
+      sensor_max_ranges: per-sensor maximum range [m] (empty: not used). A
+        sensor reading at least ``no_obstacle_fraction`` of its maximum
+        range sees nothing, and is left out of d = min_k d_k (5.9): with
+        mixed sensor types (80 cm and 30 cm) an idle short-range sensor
+        would otherwise always be "the closest". If every sensor is idle,
+        d is the largest maximum range.
+      no_obstacle_fraction: see sensor_max_ranges.
+      joint_limit_margin: a joint within this distance [rad or m] of a
+        position limit, commanded further towards it, is frozen: its weight
+        in W and its entry of J_o are zeroed and the command recomputed,
+        so the other joints take over its share (fail-safe: the kinematic
+        robot never leaves its joint ranges).
     """
     joints: list[str] = field(default_factory=list)
     model_instance: str = ""
@@ -75,6 +87,9 @@ class NsbControllerConfig:
     avoidance_enabled: bool = True
     damping: float = 1e-3
     velocity_limit_scale: float = 1.0
+    sensor_max_ranges: list[float] = field(default_factory=list)
+    no_obstacle_fraction: float = 0.97
+    joint_limit_margin: float = 0.02
 
     def validate(self):
         require(len(self.joints) > 0, self, "joints",
@@ -91,11 +106,17 @@ class NsbControllerConfig:
                 "must be empty or one finite weight > 0 per joint")
         require_positive(self, "gamma_g", "activation_distance",
                          "sigmoid_slope", "ramp_width")
-        require_non_negative(self, "gamma_o", "damping")
+        require_non_negative(self, "gamma_o", "damping",
+                             "joint_limit_margin")
         require(self.lambda_type in LAMBDA_TYPES, self, "lambda_type",
                 f"must be one of {LAMBDA_TYPES}")
         require(0 < self.velocity_limit_scale <= 1, self,
                 "velocity_limit_scale", "must be in (0, 1]")
+        require(all(math.isfinite(r) and r > 0
+                    for r in self.sensor_max_ranges), self,
+                "sensor_max_ranges", "must be finite numbers > 0 [m]")
+        require(0 < self.no_obstacle_fraction <= 1, self,
+                "no_obstacle_fraction", "must be in (0, 1]")
 
 
 def weighting(d, config):
@@ -108,6 +129,19 @@ def weighting(d, config):
     delta = config.ramp_width
     return np.where(d <= f - delta / 2, 1.0,
                     np.where(d >= f + delta / 2, 0.0, 0.5 - (d - f) / delta))
+
+
+def closest_obstacle_distance(distance, idle_threshold=None,
+                              idle_distance=None):
+    """d (5.9): min_k d_k over the sensors that see something (d_k below
+    ``idle_threshold``, if given); ``idle_distance`` when none does."""
+    distance = np.asarray(distance)
+    if idle_threshold is None:
+        return float(distance.min())
+    seeing = distance < idle_threshold
+    if not np.any(seeing):
+        return float(idle_distance)
+    return float(distance[seeing].min())
 
 
 def weighted_pseudo_inverse(J, w, damping=0.0):
@@ -156,6 +190,7 @@ class NsbController(LeafSystem):
         - x
         - ee_error
         - saturated
+        - joints_at_limit
 
     Ports (n = len(config.joints), N sensors, plant velocities n_v):
       positions: the plant's full q [m, rad].
@@ -171,6 +206,7 @@ class NsbController(LeafSystem):
       x: (3,) task point position k(q) [m] in W.
       ee_error: (3,) x_d - k(q) [m] in W.
       saturated: (1,) 1.0 when the command was scaled to velocity limits.
+      joints_at_limit: (1,) number of joints frozen at a position limit.
 
     A non-finite input raises (no command is safer than a wrong one).
     """
@@ -182,6 +218,8 @@ class NsbController(LeafSystem):
         instance = (plant.GetModelInstanceByName(config.model_instance)
                     if config.model_instance else None)
         self._velocity_indices = []
+        self._position_indices = []
+        lower, upper = [], []
         limits = []
         for name in config.joints:
             try:
@@ -197,11 +235,17 @@ class NsbController(LeafSystem):
                     f"{joint.num_positions()} positions / "
                     f"{joint.num_velocities()} velocities; need 1-DoF joints")
             self._velocity_indices.append(joint.velocity_start())
+            self._position_indices.append(joint.position_start())
+            lower.append(joint.position_lower_limits()[0])
+            upper.append(joint.position_upper_limits()[0])
             limits.append(min(-joint.velocity_lower_limits()[0],
                               joint.velocity_upper_limits()[0]))
         if plant.num_positions() != plant.num_velocities():
             raise ConfigError("NsbController: the plant needs q-dot = v")
         self._velocity_indices = np.array(self._velocity_indices)
+        self._position_indices = np.array(self._position_indices)
+        self._lower = np.array(lower) + config.joint_limit_margin
+        self._upper = np.array(upper) - config.joint_limit_margin
         self._velocity_limits = config.velocity_limit_scale * np.array(limits)
         try:
             self._task_frame = (
@@ -227,6 +271,16 @@ class NsbController(LeafSystem):
             "J_o", plant.num_velocities())
         self._distance_port = self.DeclareVectorInputPort(
             "distance", num_sensors)
+        if config.sensor_max_ranges:
+            require(len(config.sensor_max_ranges) == num_sensors, config,
+                    "sensor_max_ranges",
+                    f"must have one entry per sensor ({num_sensors})")
+            self._idle_threshold = config.no_obstacle_fraction * np.array(
+                config.sensor_max_ranges)
+            self._idle_distance = max(config.sensor_max_ranges)
+        else:
+            self._idle_threshold = None
+            self._idle_distance = None
         self._plant_context_cache = self.DeclareCacheEntry(
             "plant_context", ValueProducer(
                 allocate=lambda: AbstractValue.Make(
@@ -242,7 +296,8 @@ class NsbController(LeafSystem):
         self._qdot_port = self.DeclareVectorOutputPort(
             "qdot", self._n, self._output("qdot"), prerequisites_of_calc=deps)
         for name, size in [("lambda", 1), ("d_min", 1), ("sigma", 1),
-                           ("x", 3), ("ee_error", 3), ("saturated", 1)]:
+                           ("x", 3), ("ee_error", 3), ("saturated", 1),
+                           ("joints_at_limit", 1)]:
             self.DeclareVectorOutputPort(name, size, self._output(name),
                                          prerequisites_of_calc=deps)
 
@@ -281,17 +336,31 @@ class NsbController(LeafSystem):
             plant_context, JacobianWrtVariable.kV, self._task_frame,
             self._p_EQ, world, world)[:, self._velocity_indices]
         J_o = J_o_full[self._velocity_indices]
-        d_min = float(distance.min())
+        d_min = closest_obstacle_distance(distance, self._idle_threshold,
+                                          self._idle_distance)
         lam = float(weighting(d_min, config)) if config.avoidance_enabled \
             else 0.0
         error = x_d - x
-        qdot, _, _ = nsb_velocity(J_g, error, xdot_d, self._weights, J_o,
-                                  sigma, lam, config.gamma_g, config.gamma_o,
-                                  config.damping)
+        q = self._positions_port.Eval(context)[self._position_indices]
+        weights = self._weights.copy()
+        frozen = np.zeros(self._n, dtype=bool)
+        for _ in range(self._n):
+            qdot, _, _ = nsb_velocity(J_g, error, xdot_d, weights,
+                                      np.where(frozen, 0.0, J_o), sigma, lam,
+                                      config.gamma_g, config.gamma_o,
+                                      config.damping)
+            qdot[frozen] = 0.0
+            pushing = (((q <= self._lower) & (qdot < 0))
+                       | ((q >= self._upper) & (qdot > 0))) & ~frozen
+            if not pushing.any():
+                break
+            frozen |= pushing
+            weights[frozen] = 0.0
         ratio = float(np.max(np.abs(qdot) / self._velocity_limits))
         saturated = ratio > 1.0
         if saturated:
             qdot = qdot / ratio
         abstract_value.set_value(dict(
             qdot=qdot, **{"lambda": lam}, d_min=d_min, sigma=sigma, x=x,
-            ee_error=error, saturated=float(saturated)))
+            ee_error=error, saturated=float(saturated),
+            joints_at_limit=float(frozen.sum())))

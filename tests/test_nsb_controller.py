@@ -10,6 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource, Integrator
 
 from systems.config import ConfigError, load_config
 from systems.nsb_controller import (NsbController, NsbControllerConfig,
+                                    closest_obstacle_distance,
                                     nsb_velocity, weighted_pseudo_inverse,
                                     weighting)
 from tests.test_protective_buffer import small_mobile_manipulator
@@ -171,3 +172,15 @@ joints: [jx, jy]
 task_frame: l2
 joint_weights: [1.0]
 """)
+
+
+def test_idle_sensors_are_left_out_of_the_closest_distance():
+    # Sensors 0, 1: 0.8 m range; 2: 0.3 m. Sensor 2 idles at ~0.3 m (max
+    # range, ADC noise) and must not be "the closest obstacle".
+    threshold = 0.97 * np.array([0.8, 0.8, 0.3])
+    assert closest_obstacle_distance([0.45, 0.79, 0.299], threshold,
+                                     0.8) == 0.45
+    assert closest_obstacle_distance([0.78, 0.79, 0.29], threshold,
+                                     0.8) == 0.29  # sees something at 0.29
+    assert closest_obstacle_distance([0.79, 0.8, 0.3], threshold, 0.8) == 0.8
+    assert closest_obstacle_distance([0.79, 0.8, 0.3]) == 0.3  # plain (5.9)
