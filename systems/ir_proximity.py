@@ -354,7 +354,7 @@ def _ray_halfspace(o, u, t_max):
 
 @njit(cache=True)
 def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
-               geometry_body, sensor_body):
+               geometry_body, sensor_body, bounding_radius, cone_half_angle):
     """Nearest hit of each sensor's ray fan.
 
     Args:
@@ -363,9 +363,17 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
       max_range: (N,) [m]; kinds: (G,) primitive kinds; params: (G, 3);
       R_WG, p_WG: (G, 3, 3), (G, 3) primitive poses;
       geometry_body: (G,) an integer body id per primitive;
-      sensor_body: (N,) the sensor's body id (its geometry is skipped).
+      sensor_body: (N,) the sensor's body id (its geometry is skipped);
+      bounding_radius: (G,) radius of a sphere about G's origin enclosing
+        the primitive (inf for half spaces) [m], for culling;
+      cone_half_angle: [rad].
     Returns:
       distance (N,) (inf if nothing within range), direction_W (N, 3).
+
+    Culling (exact, it only skips primitives that cannot be hit): a
+    primitive whose bounding sphere misses the beam's bounding sphere is
+    skipped for the whole sensor; per ray, one whose bounding sphere the ray
+    misses (or only meets beyond the best hit so far) is skipped.
     """
     n_sensors = p_WS.shape[0]
     n_rays = ray_dirs_S.shape[0]
@@ -376,25 +384,54 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
     u_G = np.empty(3)
     u_W = np.empty(3)
     d_G = np.empty(3)
+    candidates = np.empty(n_geom, dtype=np.int64)
+    spread = math.sqrt(0.25 + math.tan(cone_half_angle) ** 2)
     for k in range(n_sensors):
+        # Beam bounding sphere: centre half way along the axis.
+        reach = max_range[k]
+        rho = reach * spread
+        n_candidates = 0
+        for g in range(n_geom):
+            if geometry_body[g] == sensor_body[k]:
+                continue
+            if kinds[g] != 5:
+                dist2 = 0.0
+                for i in range(3):
+                    c = p_WS[k, i] + 0.5 * reach * R_WS[k, i, 2] - p_WG[g, i]
+                    dist2 += c * c
+                limit = rho + bounding_radius[g]
+                if dist2 > limit * limit:
+                    continue
+            candidates[n_candidates] = g
+            n_candidates += 1
+        if n_candidates == 0:
+            continue
         for m in range(n_rays):
             for i in range(3):
                 u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
                           + R_WS[k, i, 1] * ray_dirs_S[m, 1]
                           + R_WS[k, i, 2] * ray_dirs_S[m, 2])
-            best = min(distance[k], max_range[k])
-            for g in range(n_geom):
-                if geometry_body[g] == sensor_body[k]:
-                    continue
+            best = min(distance[k], reach)
+            for j in range(n_candidates):
+                g = candidates[j]
                 for i in range(3):
                     d_G[i] = p_WS[k, i] - p_WG[g, i]
+                kind = kinds[g]
+                if kind != 5:
+                    # Ray vs the bounding sphere (d_G = origin - centre).
+                    tc = -(d_G[0] * u_W[0] + d_G[1] * u_W[1]
+                           + d_G[2] * u_W[2])
+                    r = bounding_radius[g]
+                    miss2 = (d_G[0] * d_G[0] + d_G[1] * d_G[1]
+                             + d_G[2] * d_G[2] - tc * tc)
+                    if miss2 > r * r or tc + r < 0.0 or tc - r > best:
+                        continue
                 # Express origin and direction in G: R_GW = R_WG^T.
                 for i in range(3):
                     o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
                               + R_WG[g, 2, i] * d_G[2])
                     u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
                               + R_WG[g, 2, i] * u_W[2])
-                kind = kinds[g]
                 if kind == 0:
                     t = _ray_sphere(o_G, u_G, params[g, 0], best)
                 elif kind == 1:
@@ -409,12 +446,90 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
                     t = _ray_ellipsoid(o_G, u_G, params[g], best)
                 else:
                     t = _ray_halfspace(o_G, u_G, best)
-                if t < distance[k] and t <= max_range[k]:
+                if t < distance[k] and t <= reach:
                     distance[k] = t
                     best = t
                     for i in range(3):
                         direction[k, i] = u_W[i]
     return distance, direction
+
+
+@njit(cache=True)
+def compose_poses(R_WF, p_WF, frame_slot, R_FG, p_FG, sensor_slot, R_BS,
+                  p_BS):
+    """Poses of primitives (R_WG, p_WG) and sensors (R_WS, p_WS) in W from
+    the poses of their frames."""
+    n_geom = frame_slot.shape[0]
+    n_sensors = sensor_slot.shape[0]
+    R_WG = np.empty((n_geom, 3, 3))
+    p_WG = np.empty((n_geom, 3))
+    for g in range(n_geom):
+        f = frame_slot[g]
+        for i in range(3):
+            p_WG[g, i] = p_WF[f, i]
+            for j in range(3):
+                p_WG[g, i] += R_WF[f, i, j] * p_FG[g, j]
+                acc = 0.0
+                for l in range(3):
+                    acc += R_WF[f, i, l] * R_FG[g, l, j]
+                R_WG[g, i, j] = acc
+    R_WS = np.empty((n_sensors, 3, 3))
+    p_WS = np.empty((n_sensors, 3))
+    for k in range(n_sensors):
+        f = sensor_slot[k]
+        for i in range(3):
+            p_WS[k, i] = p_WF[f, i]
+            for j in range(3):
+                p_WS[k, i] += R_WF[f, i, j] * p_BS[k, j]
+                acc = 0.0
+                for l in range(3):
+                    acc += R_WF[f, i, l] * R_BS[k, l, j]
+                R_WS[k, i, j] = acc
+    return R_WG, p_WG, R_WS, p_WS
+
+
+@njit(cache=True)
+def analog_readings(beam, max_range, min_range, a, b, c, noise_counts,
+                    adc_at_min):
+    """The Sharp curve, the 10-bit ADC with noise and the inverse curve.
+
+    Returns (distance, beam_clamped, detected, voltage, adc, normalized)."""
+    n = beam.shape[0]
+    out = np.empty((6, n))
+    for k in range(n):
+        detected = beam[k] <= max_range[k]
+        d = beam[k] if detected else max_range[k]
+        dc = min(max(d, min_range[k]), max_range[k])
+        volts = a[k] / (dc + b[k]) + c[k]
+        counts = round(volts / 5.0 * 1023.0)
+        counts = min(max(counts, 0.0), 1023.0)
+        adc = round(counts + noise_counts[k])
+        adc = min(max(adc, 0.0), 1023.0)
+        volts_read = adc / 1023.0 * 5.0
+        distance = a[k] / max(volts_read - c[k], 1e-9) - b[k]
+        out[0, k] = min(max(distance, min_range[k]), max_range[k])
+        out[1, k] = d
+        out[2, k] = 1.0 if detected else 0.0
+        out[3, k] = volts
+        out[4, k] = adc
+        out[5, k] = min(adc / adc_at_min[k], 1.0)
+    return out
+
+
+def bounding_radius(kind, params):
+    """Radius [m] of a sphere about the primitive's origin enclosing it."""
+    a, b, c = params
+    if kind == KIND_SPHERE:
+        return a
+    if kind == KIND_BOX:
+        return math.sqrt(a * a + b * b + c * c)
+    if kind == KIND_CYLINDER:
+        return math.sqrt(a * a + b * b)
+    if kind == KIND_CAPSULE:
+        return a + b
+    if kind == KIND_ELLIPSOID:
+        return max(a, b, c)
+    return math.inf
 
 
 def primitive_parameters(shape):
@@ -508,6 +623,7 @@ class IrProximitySensors(LeafSystem):
             self._p_BS[k] = s.p_BS
             axis = np.asarray(s.axis_B, float)
             self._R_BS[k] = rotation_axis_to_z(axis / np.linalg.norm(axis))
+        self._cone_half_angle = math.radians(config.cone_half_angle_deg)
         self._ray_dirs_S = beam_ray_directions_S(
             math.radians(config.cone_half_angle_deg), config.ray_rings,
             config.rays_per_ring)
@@ -548,6 +664,8 @@ class IrProximitySensors(LeafSystem):
         self._p_FG = np.array([X.translation() for X in X_FG]).reshape(-1, 3)
         self._frame_slot = np.array(frame_slot, dtype=np.int64)
         self._geometry_body = np.array(body_ids, dtype=np.int64)
+        self._bounding_radius = np.array(
+            [bounding_radius(k, p) for k, p in zip(kinds, params)])
         # Sensor frames also need poses: add them to the frame list.
         self._sensor_slot = np.empty(n, dtype=np.int64)
         for k, fid in enumerate(self._sensor_frame_ids):
@@ -555,6 +673,25 @@ class IrProximitySensors(LeafSystem):
                 slot_of_frame[fid] = len(self._frame_ids)
                 self._frame_ids.append(fid)
             self._sensor_slot[k] = slot_of_frame[fid]
+        # Frames that cannot move: the world frame and the frames of bodies
+        # anchored (welded) to the world; posed once here, the others every
+        # update. (A plant's anchored bodies are posed by the plant alone.)
+        default_context = plant.CreateDefaultContext()
+        count = len(self._frame_ids)
+        self._static_X_WF = np.zeros((count, 3, 4))
+        dynamic = []
+        for slot, fid in enumerate(self._frame_ids):
+            body = frame_of_body.get(fid)
+            if fid == inspector.world_frame_id():
+                self._static_X_WF[slot, :, :3] = np.eye(3)
+            elif body is not None and plant.IsAnchored(body):
+                self._static_X_WF[slot] = plant.EvalBodyPoseInWorld(
+                    default_context, body).GetAsMatrix34()
+            else:
+                dynamic.append(slot)
+        self._dynamic_slots = np.array(dynamic, dtype=np.int64)
+        self._dynamic_frame_ids = [self._frame_ids[i] for i in dynamic]
+        self._dynamic_frames = list(zip(dynamic, self._dynamic_frame_ids))
         # Seeded ADC noise, indexed by the sample number.
         rng = np.random.default_rng(config.random_seed)
         self._noise = config.adc_noise_std_counts * rng.standard_normal(
@@ -582,6 +719,8 @@ class IrProximitySensors(LeafSystem):
         self._state_index = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(
             config.publish_period, 0.0, self._update_readings)
+        # Valid readings from the start (not the placeholder state).
+        self.DeclareInitializationDiscreteUpdateEvent(self._update_readings)
         self._publish_period = config.publish_period
         self._ports = {}
         for key, sl in self._slices.items():
@@ -631,59 +770,41 @@ class IrProximitySensors(LeafSystem):
 
     def frame_poses(self, query_object):
         """(R_WF, p_WF) of every frame this system needs, in slot order."""
-        count = len(self._frame_ids)
-        R = np.empty((count, 3, 3))
-        p = np.empty((count, 3))
-        for i, fid in enumerate(self._frame_ids):
-            X = query_object.GetPoseInWorld(fid)
-            R[i] = X.rotation().matrix()
-            p[i] = X.translation()
-        return R, p
+        X = self._static_X_WF.copy()
+        for slot, fid in self._dynamic_frames:
+            X[slot] = query_object.GetPoseInWorld(fid).GetAsMatrix34()
+        return np.ascontiguousarray(X[:, :, :3]), np.ascontiguousarray(
+            X[:, :, 3])
 
     def compute_beams(self, query_object):
         """Noiseless beam distances (N,) [m] (inf if nothing within range),
         directions (N, 3) in W and the sensor points p_WS (N, 3)."""
         R_WF, p_WF = self.frame_poses(query_object)
-        R_WFg = R_WF[self._frame_slot]
-        R_WG = np.einsum("gij,gjk->gik", R_WFg, self._R_FG)
-        p_WG = p_WF[self._frame_slot] + np.einsum("gij,gj->gi", R_WFg,
-                                                  self._p_FG)
-        R_WB = R_WF[self._sensor_slot]
-        p_WS = p_WF[self._sensor_slot] + np.einsum("kij,kj->ki", R_WB,
-                                                   self._p_BS)
-        R_WS = np.einsum("kij,kjl->kil", R_WB, self._R_BS)
+        R_WG, p_WG, R_WS, p_WS = compose_poses(
+            R_WF, p_WF, self._frame_slot, self._R_FG, self._p_FG,
+            self._sensor_slot, self._R_BS, self._p_BS)
         distance, direction = cast_beams(
             p_WS, R_WS, self._ray_dirs_S, self._max_range, self._kinds,
             self._params, R_WG, p_WG, self._geometry_body,
-            self._sensor_body_ids)
+            self._sensor_body_ids, self._bounding_radius,
+            self._cone_half_angle)
         missed = ~np.isfinite(distance)
-        direction[missed] = R_WS[missed, :, 2]
+        if missed.any():
+            direction[missed] = R_WS[missed, :, 2]
         return distance, direction, p_WS
 
     def _update_readings(self, context, discrete_state):
         query = self._query_port.Eval(context)
         beam, direction, _ = self.compute_beams(query)
-        detected = np.isfinite(beam)
-        beam_clamped = np.where(detected, beam, self._max_range)
-        d_clamped = np.clip(beam_clamped, self._min_range, self._max_range)
-        voltage = self._curve_a / (d_clamped + self._curve_b) + self._curve_c
         sample = int(round(context.get_time() / self._publish_period))
-        noisy = self._volts_to_counts(voltage) + self._noise[
-            sample % self._noise.shape[0]]
-        adc = np.clip(np.round(noisy), 0, ADC_MAX_COUNTS)
-        volts_read = adc / ADC_MAX_COUNTS * ADC_REFERENCE_VOLTAGE
-        distance = np.clip(
-            self._curve_a / np.maximum(volts_read - self._curve_c, 1e-9)
-            - self._curve_b, self._min_range, self._max_range)
-        state = np.empty(discrete_state.get_vector(self._state_index).size())
-        s = self._slices
-        state[s["distance"]] = distance
-        state[s["direction_W"]] = direction.ravel()
-        state[s["beam_distance"]] = beam_clamped
-        state[s["detected"]] = detected.astype(float)
-        state[s["voltage"]] = voltage
-        state[s["adc_counts"]] = adc
-        state[s["normalized_output"]] = np.minimum(adc / self._adc_at_min,
-                                                   1.0)
+        r = analog_readings(beam, self._max_range, self._min_range,
+                            self._curve_a, self._curve_b, self._curve_c,
+                            self._noise[sample % self._noise.shape[0]],
+                            self._adc_at_min)
+        n = self._n
+        state = np.empty(9 * n)
+        state[:n] = r[0]
+        state[n:4 * n] = direction.ravel()
+        state[4 * n:] = r[1:].ravel()
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(
             state)

@@ -27,6 +27,7 @@ import math
 from dataclasses import field
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -88,7 +89,7 @@ class NsbControllerConfig:
     damping: float = 1e-3
     velocity_limit_scale: float = 1.0
     sensor_max_ranges: list[float] = field(default_factory=list)
-    no_obstacle_fraction: float = 0.97
+    no_obstacle_fraction: float = 0.95
     joint_limit_margin: float = 0.02
 
     def validate(self):
@@ -167,6 +168,64 @@ def nsb_velocity(J_g, x_error, xdot_d, w, J_o, sigma, lam, gamma_g, gamma_o,
     projected = qdot_g - J_o_pinv * float(J_o @ qdot_g)
     qdot = (1.0 - lam) * qdot_g + lam * (qdot_o + projected)
     return qdot, qdot_g, qdot_o
+
+
+@njit(cache=True)
+def nsb_command(J_g, error, xdot_d, w, J_o, sigma, lam, gamma_g, gamma_o,
+                damping, q, lower, upper, velocity_limits):
+    """(5.4), (5.5), (5.8) with joint-limit freezing and velocity scaling
+    (the controller's hot path; :func:`nsb_velocity` is its reference).
+
+    Returns (qdot, saturated (0/1), number of frozen joints)."""
+    n = J_g.shape[1]
+    r = J_g.shape[0]
+    weights = w.copy()
+    J_o_free = J_o.copy()
+    frozen = np.zeros(n, dtype=np.bool_)
+    target = xdot_d + gamma_g * error
+    qdot = np.zeros(n)
+    for _ in range(n):
+        JW = J_g * weights
+        A = JW @ J_g.T + damping * damping * np.eye(r)
+        qdot_g = JW.T @ np.linalg.solve(A, target)
+        norm2 = 0.0
+        for i in range(n):
+            norm2 += J_o_free[i] * J_o_free[i]
+        if lam == 0.0 or norm2 == 0.0:
+            qdot = qdot_g
+        else:
+            along = 0.0
+            for i in range(n):
+                along += J_o_free[i] * qdot_g[i]
+            qdot = np.empty(n)
+            for i in range(n):
+                pinv = J_o_free[i] / norm2
+                qdot[i] = ((1.0 - lam) * qdot_g[i]
+                           + lam * (pinv * (-gamma_o * sigma)
+                                    + qdot_g[i] - pinv * along))
+        pushing = False
+        for i in range(n):
+            if frozen[i]:
+                qdot[i] = 0.0
+            elif ((q[i] <= lower[i] and qdot[i] < 0.0)
+                  or (q[i] >= upper[i] and qdot[i] > 0.0)):
+                frozen[i] = True
+                weights[i] = 0.0
+                J_o_free[i] = 0.0
+                pushing = True
+        if not pushing:
+            break
+    for i in range(n):
+        if frozen[i]:
+            qdot[i] = 0.0
+    ratio = 0.0
+    for i in range(n):
+        ratio = max(ratio, abs(qdot[i]) / velocity_limits[i])
+    saturated = 0.0
+    if ratio > 1.0:
+        saturated = 1.0
+        qdot = qdot / ratio
+    return qdot, saturated, float(frozen.sum())
 
 
 class NsbController(LeafSystem):
@@ -322,12 +381,13 @@ class NsbController(LeafSystem):
         sigma = float(self._sigma_port.Eval(context)[0])
         J_o_full = self._J_o_port.Eval(context)
         distance = self._distance_port.Eval(context)
-        for name, value in [("x_d", x_d), ("xdot_d", xdot_d),
-                            ("sigma", [sigma]), ("J_o", J_o_full),
-                            ("distance", distance)]:
-            if not np.all(np.isfinite(value)):
-                raise ValueError(
-                    f"NsbController: input {name} is not finite: {value}")
+        if not (np.isfinite(x_d).all() and np.isfinite(xdot_d).all()
+                and np.isfinite(sigma) and np.isfinite(J_o_full).all()
+                and np.isfinite(distance).all()):
+            raise ValueError(
+                f"NsbController: non-finite input: x_d={x_d}, "
+                f"xdot_d={xdot_d}, sigma={sigma}, J_o={J_o_full}, "
+                f"distance={distance}")
         plant_context = self._plant_context_cache.Eval(context)
         world = plant.world_frame()
         x = plant.CalcPointsPositions(plant_context, self._task_frame,
@@ -338,29 +398,28 @@ class NsbController(LeafSystem):
         J_o = J_o_full[self._velocity_indices]
         d_min = closest_obstacle_distance(distance, self._idle_threshold,
                                           self._idle_distance)
-        lam = float(weighting(d_min, config)) if config.avoidance_enabled \
-            else 0.0
+        lam = self._weighting(d_min) if config.avoidance_enabled else 0.0
         error = x_d - x
         q = self._positions_port.Eval(context)[self._position_indices]
-        weights = self._weights.copy()
-        frozen = np.zeros(self._n, dtype=bool)
-        for _ in range(self._n):
-            qdot, _, _ = nsb_velocity(J_g, error, xdot_d, weights,
-                                      np.where(frozen, 0.0, J_o), sigma, lam,
-                                      config.gamma_g, config.gamma_o,
-                                      config.damping)
-            qdot[frozen] = 0.0
-            pushing = (((q <= self._lower) & (qdot < 0))
-                       | ((q >= self._upper) & (qdot > 0))) & ~frozen
-            if not pushing.any():
-                break
-            frozen |= pushing
-            weights[frozen] = 0.0
-        ratio = float(np.max(np.abs(qdot) / self._velocity_limits))
-        saturated = ratio > 1.0
-        if saturated:
-            qdot = qdot / ratio
+        qdot, saturated, frozen = nsb_command(
+            J_g, error, xdot_d, self._weights, J_o, sigma, lam,
+            config.gamma_g, config.gamma_o, config.damping, q, self._lower,
+            self._upper, self._velocity_limits)
         abstract_value.set_value(dict(
             qdot=qdot, **{"lambda": lam}, d_min=d_min, sigma=sigma, x=x,
-            ee_error=error, saturated=float(saturated),
-            joints_at_limit=float(frozen.sum())))
+            ee_error=error, saturated=saturated, joints_at_limit=frozen))
+
+    def _weighting(self, d):
+        """lam(d), scalar math (this runs every step)."""
+        config = self._config
+        f = config.activation_distance
+        if config.lambda_type == "switch":
+            return 1.0 if d <= f else 0.0
+        if config.lambda_type == "sigmoid":
+            return math.atan(-config.sigmoid_slope * (d - f)) / math.pi + 0.5
+        delta = config.ramp_width
+        if d <= f - delta / 2:
+            return 1.0
+        if d >= f + delta / 2:
+            return 0.0
+        return 0.5 - (d - f) / delta

@@ -163,15 +163,18 @@ class ProtectiveBuffer(LeafSystem):
     def rest_lengths(self):
         return self._rest.copy()
 
-    def sensor_jacobians(self, plant_context):
-        """(N, 3, n) translational Jacobians of the sensor points in W."""
+    def sensor_jacobians(self, plant_context, which=None):
+        """(N, 3, n) translational Jacobians of the sensor points in W (rows
+        of sensors not in ``which``, a boolean mask, are left zero)."""
         plant = self._plant
         world = plant.world_frame()
-        J = np.empty((self._n, 3, plant.num_velocities()))
-        for k, frame in enumerate(self._frames):
+        J = np.zeros((self._n, 3, plant.num_velocities()))
+        if which is None:
+            which = np.ones(self._n, dtype=bool)
+        for k in np.flatnonzero(which):
             J[k] = plant.CalcJacobianTranslationalVelocity(
-                plant_context, JacobianWrtVariable.kV, frame, self._p_BS[k],
-                world, world)
+                plant_context, JacobianWrtVariable.kV, self._frames[k],
+                self._p_BS[k], world, world)
         return J
 
     def _calc_plant_context(self, context, abstract_value):
@@ -186,8 +189,14 @@ class ProtectiveBuffer(LeafSystem):
             raise ValueError(
                 f"ProtectiveBuffer: non-finite input distance={distance}, "
                 f"direction_W={direction.ravel()}")
-        plant_context = self._plant_context_cache.Eval(context)
-        J = self.sensor_jacobians(plant_context)
+        # Only compressed springs (d_k <= r_k) contribute to J_o (5.7):
+        # skip the other sensors' Jacobians.
+        compressed = distance <= self._rest
+        if compressed.any():
+            J = self.sensor_jacobians(
+                self._plant_context_cache.Eval(context), compressed)
+        else:
+            J = np.zeros((self._n, 3, self._plant.num_velocities()))
         abstract_value.set_value(buffer_energy_and_gradient(
             distance, direction, self._rest, J))
 

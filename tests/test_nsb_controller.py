@@ -176,11 +176,86 @@ joint_weights: [1.0]
 
 def test_idle_sensors_are_left_out_of_the_closest_distance():
     # Sensors 0, 1: 0.8 m range; 2: 0.3 m. Sensor 2 idles at ~0.3 m (max
-    # range, ADC noise) and must not be "the closest obstacle".
-    threshold = 0.97 * np.array([0.8, 0.8, 0.3])
+    # range, ADC noise) and must not be "the closest obstacle" (0.95:
+    # the default no_obstacle_fraction).
+    threshold = 0.95 * np.array([0.8, 0.8, 0.3])
     assert closest_obstacle_distance([0.45, 0.79, 0.299], threshold,
                                      0.8) == 0.45
-    assert closest_obstacle_distance([0.78, 0.79, 0.29], threshold,
-                                     0.8) == 0.29  # sees something at 0.29
+    assert closest_obstacle_distance([0.78, 0.79, 0.28], threshold,
+                                     0.8) == 0.28  # sees something at 0.28
     assert closest_obstacle_distance([0.79, 0.8, 0.3], threshold, 0.8) == 0.8
     assert closest_obstacle_distance([0.79, 0.8, 0.3]) == 0.3  # plain (5.9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_numba_command_equals_the_reference_composition(seed):
+    from systems.nsb_controller import nsb_command
+    rng = np.random.default_rng(seed)
+    J_g, J_o = rng.normal(size=(3, 8)), rng.normal(size=8)
+    w = rng.uniform(0.2, 2, 8)
+    e, xdot_d = rng.normal(size=3), rng.normal(size=3)
+    inf = np.full(8, np.inf)
+    for lam in (0.0, 0.4, 1.0):
+        reference, _, _ = nsb_velocity(J_g, e, xdot_d, w, J_o, 0.02, lam,
+                                       2.0, 3.0, 1e-3)
+        qdot, saturated, frozen = nsb_command(
+            J_g, e, xdot_d, w, J_o, 0.02, lam, 2.0, 3.0, 1e-3, np.zeros(8),
+            -inf, inf, inf)
+        np.testing.assert_allclose(qdot, reference, rtol=1e-10, atol=1e-12)
+        assert saturated == 0.0 and frozen == 0.0
+
+
+def test_joint_at_its_limit_is_frozen_and_the_others_take_over():
+    from systems.nsb_controller import nsb_command
+    rng = np.random.default_rng(7)
+    J_g = rng.normal(size=(3, 8))
+    w, e, xdot_d = np.ones(8), rng.normal(size=3), np.zeros(3)
+    inf = np.full(8, np.inf)
+    free, _, _ = nsb_command(J_g, e, xdot_d, w, np.zeros(8), 0.0, 0.0, 1.0,
+                             1.0, 0.0, np.zeros(8), -inf, inf, inf)
+    # Put joint 2 at the limit it is driven towards.
+    upper, lower = inf.copy(), -inf.copy()
+    if free[2] > 0:
+        upper[2] = 0.0
+    else:
+        lower[2] = 0.0
+    qdot, _, frozen = nsb_command(J_g, e, xdot_d, w, np.zeros(8), 0.0, 0.0,
+                                  1.0, 1.0, 0.0, np.zeros(8), lower, upper,
+                                  inf)
+    assert frozen == 1.0 and qdot[2] == 0.0
+    # The task is still realised exactly by the 7 remaining joints.
+    np.testing.assert_allclose(J_g @ qdot, e, atol=1e-10)
+    # Equals the least-weighted-norm solution without that joint.
+    w_without = w.copy()
+    w_without[2] = 0.0
+    np.testing.assert_allclose(qdot, weighted_pseudo_inverse(J_g, w_without)
+                               @ e, atol=1e-10)
+
+
+def test_velocity_limits_scale_the_whole_command():
+    from systems.nsb_controller import nsb_command
+    rng = np.random.default_rng(3)
+    J_g, e = rng.normal(size=(3, 8)), 10 * rng.normal(size=3)
+    inf = np.full(8, np.inf)
+    limits = np.full(8, 0.1)
+    free, _, _ = nsb_command(J_g, e, np.zeros(3), np.ones(8), np.zeros(8),
+                             0.0, 0.0, 1.0, 1.0, 0.0, np.zeros(8), -inf, inf,
+                             inf)
+    qdot, saturated, _ = nsb_command(J_g, e, np.zeros(3), np.ones(8),
+                                     np.zeros(8), 0.0, 0.0, 1.0, 1.0, 0.0,
+                                     np.zeros(8), -inf, inf, limits)
+    assert saturated == 1.0
+    assert np.max(np.abs(qdot)) == pytest.approx(0.1)
+    np.testing.assert_allclose(qdot / np.linalg.norm(qdot),
+                               free / np.linalg.norm(free), atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["switch", "sigmoid", "ramp"])
+def test_scalar_weighting_in_the_controller_matches_the_formulas(kind):
+    plant = small_mobile_manipulator()
+    config = _config(lambda_type=kind, activation_distance=0.2,
+                     ramp_width=0.1)
+    controller = NsbController(plant, config, 2)
+    for d in np.linspace(0.0, 0.5, 101):
+        assert controller._weighting(d) == pytest.approx(
+            float(weighting(d, config)), abs=1e-15)

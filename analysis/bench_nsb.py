@@ -1,0 +1,197 @@
+"""Cost of one step of the distributed proximity pipeline (seed §5.3).
+
+One step = the 10 IR sensors (poses from SceneGraph, analytic ray fan,
+Sharp curve, ADC) + the protective buffer (sigma, J_o) + the NSB controller
+(J_g, weighted pseudo-inverse, lambda, joint-limit check) for the 8-DoF
+youBot in the nsb_case4 scene (the most cluttered). The sensors publish at
+about 300 Hz; the target is <= 200 us per step.
+
+Baselines measured in this process:
+  - ``truth_distance_us``: the exact robot-obstacle distance from SceneGraph
+    (``GroundTruthDistance``, all geometry pairs), the obvious Drake-native
+    alternative to the sensor model (and what the controller may not see);
+  - ``python_leafsystem_eval_us``: one output evaluation of a trivial
+    Python LeafSystem after an input change, i.e. the fixed cost each of our
+    three Python systems pays per step.
+
+Run: ``python -m analysis.bench_nsb``.
+"""
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from analysis.benchutil import median_time, print_table
+from diagrams.scenario import load_scenario
+from diagrams.scene import add_kinematic_scene
+from systems.ir_proximity import IrProximitySensors
+from systems.nsb_controller import NsbController
+from systems.protective_buffer import ProtectiveBuffer
+from systems.true_distance import GroundTruthDistance
+
+STEPS = 300  # one second of sensor samples
+
+
+def _median_cpu_time(fn, repeats, warmup=1):
+    """Median process CPU time of ``fn()`` [s]: on a shared machine the wall
+    time (``median_time``) includes waiting for a core; this does not."""
+    import statistics
+    import time
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.process_time()
+        fn()
+        samples.append(time.process_time() - start)
+    return statistics.median(samples)
+
+
+class _Echo(LeafSystem):
+    """y = u, in Python: the framework cost of one Python evaluation."""
+
+    def __init__(self, size):
+        super().__init__()
+        self._u = self.DeclareVectorInputPort("u", size)
+        self.DeclareVectorOutputPort("y", size, self._calc)
+
+    def _calc(self, context, output):
+        output.SetFromVector(self._u.Eval(context))
+
+
+def _pipeline(scenario_name="nsb_case4"):
+    """The scenario's scene + sensors + buffer + controller, with the robot
+    positions and the path as fixed inputs (no integrator, no Meshcat)."""
+    from diagrams import nsb_place_task as task
+    _, scenario = load_scenario(scenario_name)
+    builder = DiagramBuilder()
+    scene = add_kinematic_scene(builder, scenario.directives,
+                                moving_instances=[scenario.robot_instance])
+    plant = scene.plant
+    ir_config = task._sensor_config(scenario)
+    sensors = builder.AddSystem(IrProximitySensors(plant, scene.scene_graph,
+                                                   ir_config))
+    builder.Connect(scene.query_output_port(),
+                    sensors.get_geometry_query_input_port())
+    buffer = builder.AddSystem(ProtectiveBuffer(plant, ir_config.sensors,
+                                                scenario.buffer))
+    controller = builder.AddSystem(NsbController(plant, scenario.controller,
+                                                 len(ir_config.sensors)))
+    positions = scene.position_mux.get_output_port()
+    builder.Connect(sensors.get_output("distance"),
+                    buffer.GetInputPort("distance"))
+    builder.Connect(sensors.get_output("direction_W"),
+                    buffer.GetInputPort("direction_W"))
+    builder.Connect(positions, buffer.GetInputPort("positions"))
+    builder.Connect(positions, controller.GetInputPort("positions"))
+    builder.Connect(buffer.GetOutputPort("sigma"),
+                    controller.GetInputPort("sigma"))
+    builder.Connect(buffer.GetOutputPort("J_o"),
+                    controller.GetInputPort("J_o"))
+    builder.Connect(sensors.get_output("distance"),
+                    controller.GetInputPort("distance"))
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    truth = builder.AddSystem(GroundTruthDistance(plant, [robot]))
+    builder.Connect(scene.query_output_port(), truth.get_input_port())
+    builder.ExportInput(scene.position_input(scenario.robot_instance), "q")
+    builder.ExportInput(controller.GetInputPort("x_d"), "x_d")
+    builder.ExportInput(controller.GetInputPort("xdot_d"), "xdot_d")
+    diagram = builder.Build()
+    return diagram, plant, robot, sensors, buffer, controller, truth
+
+
+def _configurations(plant, robot, count, seed=0):
+    """Robot positions along a drive past the obstacles (base x 0..1.2 m,
+    the arm moving), so the sensors see varying scenes."""
+    rng = np.random.default_rng(seed)
+    q0 = plant.GetPositions(plant.CreateDefaultContext(), robot)
+    qs = np.tile(q0, (count, 1))
+    s = np.linspace(0, 1, count)
+    qs[:, 0] = 1.2 * s
+    qs[:, 1] = 0.05 * np.sin(6 * s)
+    qs[:, 3:8] = np.array([0.0, -0.6, -0.9, -0.9, 0.0]) + 0.1 * rng.normal(
+        size=(count, 5))
+    return qs
+
+
+def run():
+    diagram, plant, robot, sensors, buffer, controller, truth = _pipeline()
+    context = diagram.CreateDefaultContext()
+    q_port = diagram.GetInputPort("q")
+    diagram.GetInputPort("x_d").FixValue(context, [1.0, 0.0, 0.3])
+    diagram.GetInputPort("xdot_d").FixValue(context, [0.1, 0.0, 0.0])
+    sensors_context = sensors.GetMyMutableContextFromRoot(context)
+    controller_context = controller.GetMyContextFromRoot(context)
+    qdot_port = controller.GetOutputPort("qdot")
+    qs = _configurations(plant, robot, STEPS)
+
+    def step(q):
+        # Sensor sample (discrete update), then buffer + controller on it.
+        q_port.FixValue(context, q)
+        readings = sensors.EvalUniquePeriodicDiscreteUpdate(sensors_context)
+        sensors_context.SetDiscreteState(readings)
+        return qdot_port.Eval(controller_context)
+
+    def all_steps():
+        for q in qs:
+            step(q)
+
+    def sensors_only():
+        for q in qs:
+            q_port.FixValue(context, q)
+            sensors.EvalUniquePeriodicDiscreteUpdate(sensors_context)
+
+    def truth_only():
+        truth_context = truth.GetMyContextFromRoot(context)
+        port = truth.GetOutputPort("min_distance")
+        for q in qs:
+            q_port.FixValue(context, q)
+            port.Eval(truth_context)
+
+    echo_builder = DiagramBuilder()
+    echo = echo_builder.AddSystem(_Echo(8))
+    echo_context = echo.CreateDefaultContext()
+
+    def echo_steps():
+        for q in qs:
+            echo.get_input_port().FixValue(echo_context, q[:8])
+            echo.get_output_port().Eval(echo_context)
+
+    def buffer_controller_only():
+        for q in qs:
+            q_port.FixValue(context, q)
+            qdot_port.Eval(controller_context)
+
+    repeats = 5
+    timed = {}
+    for key, fn in [("nsb_step", all_steps), ("nsb_sensors", sensors_only),
+                    ("nsb_buffer_controller", buffer_controller_only),
+                    ("truth_distance", truth_only),
+                    ("python_leafsystem_eval", echo_steps)]:
+        timed[key] = (median_time(fn, repeats=repeats, warmup=1) / STEPS * 1e6,
+                      _median_cpu_time(fn, repeats) / STEPS * 1e6)
+    results = {}
+    for key, (wall, cpu) in timed.items():
+        results[f"{key}_us"] = wall
+        results[f"{key}_cpu_us"] = cpu
+    n_geometry = len(sensors._kinds)
+    step_wall, step_cpu = timed["nsb_step"]
+    truth_wall, truth_cpu = timed["truth_distance"]
+    rows = [("nsb_step_us", step_wall, step_cpu,
+             f"{truth_wall:.4g} / {truth_cpu:.4g} (SceneGraph truth)",
+             step_wall / truth_wall)]
+    for key in ("nsb_sensors", "nsb_buffer_controller",
+                "python_leafsystem_eval"):
+        rows.append((f"{key}_us", *timed[key], "", ""))
+    rows.append(("budget: 200 us (300 Hz sensors)", 200.0, 200.0, "",
+                 f"{step_wall / 200:.3g} / {step_cpu / 200:.3g}"))
+    print_table(
+        f"NSB pipeline step (10 IR sensors x {len(sensors._ray_dirs_S)} "
+        f"rays, {n_geometry} primitives, 8 DoF; median of {repeats} x "
+        f"{STEPS} steps; wall = median_time, cpu = process time)", rows,
+        columns=("metric", "wall_us", "cpu_us", "baseline wall / cpu",
+                 "ratio"))
+    return results
+
+
+if __name__ == "__main__":
+    run()
