@@ -1,0 +1,102 @@
+"""Evidence for the distributed proximity sensing experiments (seed §5.3).
+
+Runs the five place-task scenarios and checks the claims of issue 8:
+  - case 2 (planner disabled): the true robot-obstacle distance reaches <= 0;
+  - cases 1, 3, 4: the true distance stays > 0 throughout and the end
+    effector ends within 1 cm of the path's final target;
+  - chattering: the high-frequency content of q-dot is lower with the
+    sigmoid lambda (nsb_case3) than with the switch (nsb_case3_switch).
+
+  python -m analysis.nsb_evidence --out out/nsb [--images docs/images]
+
+Writes ``summary.json`` and prints a table; with ``--images`` copies the
+Figure 16/18/19-like plots there.
+"""
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from diagrams.nsb_place_task import task_metrics
+from diagrams.runner import make_meshcat, run_scenario
+
+SCENARIOS = ["nsb_case1", "nsb_case2", "nsb_case3", "nsb_case3_switch",
+             "nsb_case4"]
+HIGH_FREQUENCY_CUTOFF_HZ = 5.0
+
+
+def high_frequency_energy(t, qdot, cutoff_hz=HIGH_FREQUENCY_CUTOFF_HZ):
+    """Energy of q-dot above ``cutoff_hz`` [(rad/s)^2 s], summed over the
+    joints (one-sided periodogram of the uniformly sampled log)."""
+    dt = float(np.median(np.diff(t)))
+    centred = qdot - qdot.mean(axis=0)
+    spectrum = np.fft.rfft(centred, axis=0)
+    frequencies = np.fft.rfftfreq(len(t), dt)
+    power = (np.abs(spectrum) ** 2) * dt / len(t)
+    return float(power[frequencies > cutoff_hz].sum() * 2.0)
+
+
+def evaluate(log):
+    """task_metrics + the high-frequency energy of q-dot."""
+    metrics = task_metrics(log)
+    metrics["qdot_energy_above_5Hz"] = high_frequency_energy(log["t"],
+                                                             log["qdot"])
+    return metrics
+
+
+def checks(results):
+    """The issue's acceptance statements, evaluated on ``results``."""
+    out = {
+        "case2_contact": results["nsb_case2"]["min_true_distance"] <= 0.0,
+    }
+    for name in ("nsb_case1", "nsb_case3", "nsb_case4"):
+        r = results[name]
+        out[f"{name}_no_contact"] = r["min_true_distance"] > 0.0
+        out[f"{name}_ee_within_1cm"] = r["final_ee_error"] <= 0.01
+    switch, smooth = results["nsb_case3_switch"], results["nsb_case3"]
+    out["chattering_tv_factor"] = (switch["qdot_total_variation_per_s"]
+                                   / smooth["qdot_total_variation_per_s"])
+    out["chattering_energy_factor"] = (
+        switch["qdot_energy_above_5Hz"]
+        / max(smooth["qdot_energy_above_5Hz"], 1e-300))
+    out["smooth_lambda_less_chattering"] = out["chattering_tv_factor"] > 1.0
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out/nsb")
+    parser.add_argument("--images", default=None,
+                        help="copy the plots to this folder")
+    parser.add_argument("--scenarios", nargs="*", default=SCENARIOS)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    meshcat = make_meshcat()
+    results = {}
+    for name in args.scenarios:
+        run = run_scenario(name, out / name, meshcat=meshcat, progress=False)
+        results[name] = evaluate(run.log)
+        print(f"{name}: " + ", ".join(f"{k} = {v:.4g}"
+                                      for k, v in results[name].items()),
+              flush=True)
+        if args.images:
+            images = Path(args.images)
+            images.mkdir(parents=True, exist_ok=True)
+            for png in ("nsb_sensors_sigma.png", "nsb_qdot.png"):
+                shutil.copy(out / name / png, images / f"{name}_{png}")
+    summary = {"results": results}
+    if set(SCENARIOS) <= set(results):
+        summary["checks"] = {k: (bool(v) if isinstance(v, (bool, np.bool_))
+                                 else float(v))
+                             for k, v in checks(results).items()}
+        for key, value in summary["checks"].items():
+            print(f"  {key}: {value}")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
