@@ -27,12 +27,13 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import (AffineSystem, ConstantVectorSource,
-                                        Demultiplexer, DiscreteTimeIntegrator,
-                                        Multiplexer, TrajectorySource)
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.primitives import (AffineSystem, Demultiplexer,
+                                        DiscreteTimeIntegrator, Multiplexer,
+                                        TrajectorySource)
 from pydrake.trajectories import PiecewisePolynomial
 
-from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.keyframes import Keyframe, KeyframeMotion, add_keyframe_source
 from diagrams.runner import BuiltScenario
 from diagrams.scenario import ScenarioBase
 from diagrams.scene import add_kinematic_scene
@@ -199,7 +200,7 @@ def build(scenario, meshcat):
     gripper_motion = scenario.gripper_motion
     if not gripper_motion.keyframes and other_defaults:
         gripper_motion = KeyframeMotion(keyframes=[
-            dict_keyframe(0.0, other_defaults)])
+            Keyframe(time=0.0, positions=dict(other_defaults))])
     gripper = add_keyframe_source(builder, plant, robot, gripper_motion)
     mux = builder.AddSystem(Multiplexer([len(joints),
                                          plant.num_positions(robot)]))
@@ -338,13 +339,7 @@ def build(scenario, meshcat):
         keep_alive=[plant])
 
 
-def dict_keyframe(time, positions):
-    from diagrams.keyframes import Keyframe
-    return Keyframe(time=time, positions=dict(positions))
-
-
 def _instances(plant):
-    from pydrake.multibody.tree import ModelInstanceIndex
     return [ModelInstanceIndex(i) for i in range(plant.num_model_instances())]
 
 

@@ -325,3 +325,44 @@ bogus: 1
 """)
     with pytest.raises(ConfigError, match="not found"):
         _build([], sensors=[IrSensorSpec(body="nope")])
+
+
+def test_other_links_of_the_robot_are_obstacles_ignored_instances_are_not():
+    # Robot: body "robot" (sensor, own box) and body "link2" with a sphere
+    # 0.3 m in front of the sensor; a second model instance "floor_like"
+    # with a box 0.2 m in front, listed in ignore_model_instances.
+    from pydrake.multibody.tree import WeldJoint
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    inertia = SpatialInertia(1.0, np.zeros(3), UnitInertia.SolidSphere(0.1))
+    robot = plant.AddRigidBody("robot", inertia)
+    link2 = plant.AddRigidBody("link2", inertia)
+    plant.AddJoint(WeldJoint("w", robot.body_frame(), link2.body_frame(),
+                             RigidTransform([0.4, 0, 0])))
+    friction = CoulombFriction(0.5, 0.5)
+    plant.RegisterCollisionGeometry(robot, RigidTransform(), Box(
+        0.1, 0.1, 0.1), "own", friction)
+    plant.RegisterCollisionGeometry(link2, RigidTransform(), Sphere(0.1),
+                                    "link2", friction)
+    other = plant.AddModelInstance("floor_like")
+    thing = plant.AddRigidBody("thing", other, inertia)
+    plant.WeldFrames(plant.world_frame(), thing.body_frame(),
+                     RigidTransform([0.25, 0, 0]))
+    plant.RegisterCollisionGeometry(thing, RigidTransform(), Box(
+        0.05, 0.3, 0.3), "thing", friction)
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    query = scene_graph.get_query_output_port().Eval(
+        scene_graph.GetMyContextFromRoot(context))
+    sensor = IrSensorSpec(name="s", body="robot", p_BS=[0, 0, 0],
+                          axis_B=[1, 0, 0], type="GP2Y0A21YK")
+    results = {}
+    for ignore in ([], ["floor_like"]):
+        system = IrProximitySensors(plant, scene_graph, IrProximityConfig(
+            sensors=[sensor], ignore_model_instances=ignore))
+        results[tuple(ignore)] = system.compute_beams(query)[0][0]
+    # Robot body at the origin (free body, default pose): the thing's near
+    # face is at 0.225 m, link2's sphere surface at 0.3 m.
+    assert results[()] == pytest.approx(0.225, abs=1e-12)
+    assert results[("floor_like",)] == pytest.approx(0.3, abs=1e-12)
