@@ -362,7 +362,6 @@ def plot(log, out_dir, scenario, sensor_names):
 
     out_dir = Path(out_dir)
     t = log["t"]
-    name = Path(scenario.description or "nsb").stem
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     relevant = relevant_sensors(log) or list(range(
         log["normalized_output"].shape[1]))
