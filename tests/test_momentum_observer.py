@@ -30,16 +30,16 @@ def _mass_matrix(plant, context, q):
     return plant.CalcMassMatrix(context)
 
 
-def test_spatial_fast_kinematics_is_used_for_the_arm(arm):
-    plant, ws = arm
-    if ws.method == "spatial":
-        assert ws.spatial.kinematics_ok
+def test_spatial_fast_kinematics_is_used_for_the_arm():
+    plant = make_arm_plant()
+    ws = DynamicsWorkspace(plant, plant.ToAutoDiffXd(), method="spatial")
+    assert ws.spatial.kinematics_ok
 
 
-def test_mass_matrix_derivative_matches_central_differences(arm):
-    plant, ws = arm
-    if ws.method != "autodiff":
-        pytest.skip("Ṁ is only formed by the autodiff method")
+def test_mass_matrix_derivative_matches_central_differences():
+    # Ṁ is only formed by the autodiff method.
+    plant = make_arm_plant()
+    ws = DynamicsWorkspace(plant, plant.ToAutoDiffXd(), method="autodiff")
     context = plant.CreateDefaultContext()
     rng = np.random.default_rng(1)
     for _ in range(5):
