@@ -7,6 +7,7 @@ point along the force and brings it back."""
 import dataclasses
 
 import numpy as np
+import pytest
 from pydrake.systems.analysis import Simulator
 
 from analysis.contact_metrics import contact_metrics
@@ -23,11 +24,18 @@ def _run(scenario):
     return collect_log(built, simulator.get_context())
 
 
-def test_oracle_contact_soft_push_estimates_and_admits():
+@pytest.mark.parametrize("period", [0.005, 0.001])
+def test_oracle_contact_soft_push_estimates_and_admits(period):
     """No camera (true contact point): checks observer, estimator and
-    admittance on the LWR with a discrete plant under the 5 ms loop."""
+    admittance on the LWR with a discrete 1 ms plant under the 5 ms loop,
+    and with everything at 1 ms (plant step = period, observer offset 0)."""
     _, scenario = load_scenario("contact_soft")
     scenario.use_camera = False
+    scenario.time_step = period
+    scenario.log_period = period  # the filter reference needs it
+    scenario.observer = dataclasses.replace(scenario.observer, period=period)
+    scenario.admittance = dataclasses.replace(scenario.admittance,
+                                              period=period)
     log = _run(scenario)
     push = scenario.push
     m = contact_metrics(log, scenario.observer.gain, scenario.observer.period,
