@@ -133,6 +133,8 @@ class ContactForceEstimator(LeafSystem):
       contact_locations: abstract list[ContactLocation] (at most
         ``max_contacts``; from the ContactLocator). An empty list (no contact
         located) gives a zero force, rank 0 and P_N = I: nothing observed.
+        So does a non-finite residual or position (nothing is estimated
+        from bad data; rank 0 flags it).
       force_estimate_W: (3 · max_contacts,) F̂_1, F̂_2, … [N] in W, zero for
         unused slots.
       unobservable_projector: (3 · max_contacts)² row-major P_N (unused
@@ -195,10 +197,11 @@ class ContactForceEstimator(LeafSystem):
         forces = np.zeros((m, 3))
         projector = np.eye(3 * m)
         rank, singular_values = 0, np.zeros(0)
-        if contacts and np.all(np.isfinite(residual)):
+        q = self._position_port.Eval(context)
+        if contacts and np.all(np.isfinite(residual)) and \
+                np.all(np.isfinite(q)):
             holder = self._plant_context.Eval(context)
-            self._plant.SetPositions(holder.context,
-                                     self._position_port.Eval(context))
+            self._plant.SetPositions(holder.context, q)
             J_c = stacked_contact_jacobian(self._plant, holder.context,
                                            contacts)
             estimate = estimate_contact_forces(

@@ -274,7 +274,8 @@ class ContactLocator(LeafSystem):
 
     The hand is updated at ``period`` (camera rate) from the latest rays; a
     frame whose ``time`` is older than two periods counts as missing: the
-    track is dropped (no contact is reported from stale data).
+    track is dropped (no contact is reported from stale data). A
+    non-finite ``position`` also reports no contact (``contact_valid`` 0).
     """
 
     def __init__(self, plant, inspector, robot_model_instances, config=None):
@@ -349,8 +350,11 @@ class ContactLocator(LeafSystem):
     def _UpdateHandTrack(self, context, state):
         previous = context.get_abstract_state(self._track_index).get_value()
         rays = self._rays_port.Eval(context)
-        if rays.time < context.get_time() - 2 * self._config.period:
-            track = HandTrack()  # Stale frame: no hand, no contact.
+        q_finite = np.all(np.isfinite(self._position_port.Eval(context)))
+        if rays.time < context.get_time() - 2 * self._config.period or \
+                not q_finite:
+            # Stale frame or unknown robot pose: no hand, no contact.
+            track = HandTrack()
         else:
             X_WS = self._X_WS_port.Eval(context)
             points_S = rays.points_S(OBSTACLE)
@@ -365,7 +369,8 @@ class ContactLocator(LeafSystem):
 
     def _CalcContactCache(self, context, value):
         track = context.get_abstract_state(self._track_index).get_value()
-        if not track.valid:
+        if not track.valid or not np.all(np.isfinite(
+                self._position_port.Eval(context))):
             value.set_value(_no_contact())
             return
         vertices_W = self._posed_vertices(context)

@@ -127,6 +127,16 @@ def test_system_ports(plant):
         estimator.GetOutputPort("unobservable_projector").Eval(context),
         np.eye(3).ravel())
     assert estimator.GetOutputPort("observable_rank").Eval(context)[0] == 0
+    # A NaN residual: nothing estimated, rank 0.
+    estimator.GetInputPort("contact_locations").FixValue(
+        context, [ContactLocation(plant.GetBodyByName("arm_link_6").index(),
+                                  p_BC)])
+    bad = J.T @ F
+    bad[3] = np.nan
+    estimator.GetInputPort("residual").FixValue(context, bad)
+    np.testing.assert_array_equal(
+        estimator.GetOutputPort("force_estimate_W").Eval(context), 0)
+    assert estimator.GetOutputPort("observable_rank").Eval(context)[0] == 0
 
 
 def test_config_validation():
