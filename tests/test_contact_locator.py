@@ -193,3 +193,18 @@ def test_search_region_excludes_points(scene):
         Simulator(locator, context).AdvanceTo(0.01)
         assert locator.GetOutputPort("contact_valid").Eval(context)[0] == \
             expected
+
+
+def test_nan_robot_position_reports_no_contact(scene):
+    plant = scene[0]
+    locator, context = _locator(scene)
+    p_WC, n_W, _ = _surface_point(plant, "arm_link_5", 0.1, 0.6)
+    locator.GetInputPort("rays").FixValue(context, _hand_rays(p_WC, n_W, 0.0))
+    simulator = Simulator(locator, context)
+    simulator.AdvanceTo(0.01)
+    assert locator.GetOutputPort("contact_valid").Eval(context)[0] == 1
+    q = Q.copy()
+    q[3] = np.nan
+    locator.GetInputPort("position").FixValue(context, q)
+    assert locator.GetOutputPort("contact_valid").Eval(context)[0] == 0
+    assert locator.GetOutputPort("contact_locations").Eval(context) == []
