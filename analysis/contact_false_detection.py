@@ -27,7 +27,6 @@ PATTERNS = {
 
 def run(duration=60.0, out_dir="out/contact_false_detection",
         patterns=None):
-    from diagrams.runner import run_scenario
     from diagrams import scenario as scenario_module
     results = {}
     patterns = patterns or PATTERNS

@@ -673,7 +673,7 @@ def make_observer_model(scenario, directives=None):
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     bodies = [plant.get_body(b) for b in plant.GetBodyIndices(robot)]
     moving = [b for b in bodies if b.default_mass() > 0 and
-              not plant.IsAnchored(b)]  # noqa: E501
+              not plant.IsAnchored(b)]
     scales = scenario.observer_mass_scale
     if scales:
         require(len(scales) == len(moving), scenario, "observer_mass_scale",

@@ -3,7 +3,6 @@ must not depend on the shipped models: n revolute joints alternating about z
 and y (the KUKA LWR's pattern), each link a capsule-ish cylinder with mass,
 inertia and collision geometry, base welded to the world."""
 
-import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
