@@ -194,6 +194,33 @@ def check_depth_image(image, width, height, who):
 
 
 @njit(cache=True)
+def _one_sided_tangent(z, d, i, j, di, dj, px, py, zc):
+    """The shorter of the two one-sided differences of back-projected points
+    at (i, j) along (di, dj); (nan, nan, nan) if no valid neighbour."""
+    h, w = z.shape
+    best = np.inf
+    t0 = t1 = t2 = np.nan
+    for s in (-1, 1):
+        ii = i + s * di
+        jj = j + s * dj
+        if ii < 0 or ii >= h or jj < 0 or jj >= w:
+            continue
+        zn = z[ii, jj]
+        if not (zn > 0.0 and zn < np.inf):
+            continue
+        a0 = (zn * d[ii, jj, 0] - px) * s
+        a1 = (zn * d[ii, jj, 1] - py) * s
+        a2 = (zn - zc) * s
+        m = a0 * a0 + a1 * a1 + a2 * a2
+        if m < best:
+            best = m
+            t0 = a0
+            t1 = a1
+            t2 = a2
+    return t0, t1, t2
+
+
+@njit(cache=True)
 def _incidence_cosine(z, d):
     """|cos| of the angle between viewing ray and surface normal, per pixel,
     from one-sided differences of the back-projected points (the smaller of
@@ -209,51 +236,17 @@ def _incidence_cosine(z, d):
                 continue
             px = zc * d[i, j, 0]
             py = zc * d[i, j, 1]
-            tu = np.full(3, np.nan)
-            best = np.inf
-            for dj in (-1, 1):
-                jj = j + dj
-                if jj < 0 or jj >= w:
-                    continue
-                zn = z[i, jj]
-                if not (zn > 0.0 and zn < np.inf):
-                    continue
-                a0 = (zn * d[i, jj, 0] - px) * dj
-                a1 = (zn * d[i, jj, 1] - py) * dj
-                a2 = (zn - zc) * dj
-                m = a0 * a0 + a1 * a1 + a2 * a2
-                if m < best:
-                    best = m
-                    tu[0] = a0
-                    tu[1] = a1
-                    tu[2] = a2
-            tv = np.full(3, np.nan)
-            best = np.inf
-            for di in (-1, 1):
-                ii = i + di
-                if ii < 0 or ii >= h:
-                    continue
-                zn = z[ii, j]
-                if not (zn > 0.0 and zn < np.inf):
-                    continue
-                a0 = (zn * d[ii, j, 0] - px) * di
-                a1 = (zn * d[ii, j, 1] - py) * di
-                a2 = (zn - zc) * di
-                m = a0 * a0 + a1 * a1 + a2 * a2
-                if m < best:
-                    best = m
-                    tv[0] = a0
-                    tv[1] = a1
-                    tv[2] = a2
-            if np.isnan(tu[0]) or np.isnan(tv[0]):
+            u0, u1, u2 = _one_sided_tangent(z, d, i, j, 0, 1, px, py, zc)
+            v0, v1, v2 = _one_sided_tangent(z, d, i, j, 1, 0, px, py, zc)
+            if np.isnan(u0) or np.isnan(v0):
                 continue
-            n0 = tu[1] * tv[2] - tu[2] * tv[1]
-            n1 = tu[2] * tv[0] - tu[0] * tv[2]
-            n2 = tu[0] * tv[1] - tu[1] * tv[0]
+            n0 = u1 * v2 - u2 * v1
+            n1 = u2 * v0 - u0 * v2
+            n2 = u0 * v1 - u1 * v0
             nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            dd = math.sqrt(d[i, j, 0]**2 + d[i, j, 1]**2 + 1.0)
             if nn == 0.0:
                 continue
+            dd = math.sqrt(d[i, j, 0]**2 + d[i, j, 1]**2 + 1.0)
             out[i, j] = abs(n0 * d[i, j, 0] + n1 * d[i, j, 1] + n2) / (nn * dd)
     return out
 

@@ -31,6 +31,28 @@ from systems.config import ConfigError
 from systems.depth_camera import ensure_vtk_renderer
 
 
+def shape_contains(shape, p_GQ):
+    """True if point Q (in the shape's frame G) is inside or on the
+    primitive. Meshes: tested against their bounding box is not available
+    here, so False (never excluded)."""
+    x, y, z = (float(c) for c in p_GQ)
+    if isinstance(shape, Box):
+        return abs(x) <= shape.width() / 2 and abs(y) <= shape.depth() / 2 \
+            and abs(z) <= shape.height() / 2
+    if isinstance(shape, Sphere):
+        return x * x + y * y + z * z <= shape.radius()**2
+    if isinstance(shape, Cylinder):
+        return x * x + y * y <= shape.radius()**2 and \
+            abs(z) <= shape.length() / 2
+    if isinstance(shape, Capsule):
+        zc = min(max(z, -shape.length() / 2), shape.length() / 2)
+        return x * x + y * y + (z - zc)**2 <= shape.radius()**2
+    if isinstance(shape, Ellipsoid):
+        return (x / shape.a())**2 + (y / shape.b())**2 + \
+            (z / shape.c())**2 <= 1.0
+    return False
+
+
 def inflate_shape(shape, padding):
     """A copy of a primitive grown by ``padding`` [m] along every outward
     normal (Box faces, Sphere/Cylinder/Capsule radii, Cylinder end caps;
@@ -76,7 +98,12 @@ class RobotOnlyScene:
     """
 
     def __init__(self, plant, scene_graph, robot_model_instances, padding,
-                 renderer_name):
+                 renderer_name, sensor_on_body=None):
+        """``sensor_on_body``: optional (source Body, p_BS) of a sensor
+        rigidly attached to a robot body: geometries of that body whose
+        *padded* shape contains the sensor origin S (a padded camera housing
+        or mast would blind the virtual camera) are left out; their names
+        are in ``excluded_geometries``."""
         if not plant.is_finalized():
             raise ConfigError("self-filter: the source plant must be "
                               "finalized")
@@ -95,6 +122,8 @@ class RobotOnlyScene:
                     f"{name!r} in the plant")
             self._source_instances.append(plant.GetModelInstanceByName(name))
         self._source_context = plant.CreateDefaultContext()
+        self._sensor_on_body = sensor_on_body
+        self.excluded_geometries = []
 
         self.plant = MultibodyPlant(0.0)
         self.scene_graph = SceneGraph()
@@ -129,8 +158,16 @@ class RobotOnlyScene:
                                                    Role.kPerception):
             shape = inflate_shape(inspector.GetShape(geometry_id),
                                   self.padding)
+            X_BG = inspector.GetPoseInFrame(geometry_id)
+            if self._sensor_on_body is not None and \
+                    self._sensor_on_body[0].index() == body.index() and \
+                    shape_contains(shape, X_BG.inverse() @ np.asarray(
+                        self._sensor_on_body[1])):
+                self.excluded_geometries.append(
+                    inspector.GetName(geometry_id))
+                continue
             self.plant.RegisterVisualGeometry(
-                new_body, inspector.GetPoseInFrame(geometry_id), shape,
+                new_body, X_BG, shape,
                 inspector.GetName(geometry_id).replace("::", "_"),
                 np.array([0.8, 0.8, 0.8, 1.0]))
 

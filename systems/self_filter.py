@@ -332,16 +332,23 @@ class DepthSelfFilter(Diagram):
         self.camera_config = camera_config
         self.config = config
         # The padded robot, and the true robot when padding > 0.
-        paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
-        self.robot_scenes = [RobotOnlyScene(
-            plant, scene_graph, config.robot_model_instances, p,
-            config.renderer_name) for p in paddings]
-        self.robot_scene = self.robot_scenes[0]
         # The camera's parent frame P in a private scene is Pb (the copied
         # robot body's frame, or the world for a world-fixed mount);
         # X_PbC = X_PbP X_PC.
         frame = resolve_frame(plant, camera_config.parent_frame)
         X_PC = camera_config.X_PC.GetDeterministicValue()
+        # The padded robot, and the true robot when padding > 0. Padded
+        # geometry of the camera's own body that would enclose the lens (a
+        # housing, a mast) is left out of the padded scene.
+        sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
+                                         @ X_PC).translation())
+        paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
+        self.robot_scenes = [RobotOnlyScene(
+            plant, scene_graph, config.robot_model_instances, p,
+            config.renderer_name, sensor_on_body=sensor_on_body)
+            for p in paddings]
+        self.robot_scene = self.robot_scenes[0]
+        self.excluded_geometries = self.robot_scene.excluded_geometries
         mounts = [scene.camera_mount(frame, X_PC)
                   for scene in self.robot_scenes]
         X_PbC = mounts[0][1]
