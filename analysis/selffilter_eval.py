@@ -137,6 +137,10 @@ class FilterHarness:
             self._mounts.append((plant.GetBodyFrameIdOrThrow(
                 frame.body().index()), X_BC))
 
+    def all_instance_names(self):
+        return [self.plant.GetModelInstanceName(ModelInstanceIndex(i))
+                for i in range(self.plant.num_model_instances())]
+
     def robot_positions(self, q_by_instance):
         return np.concatenate([q_by_instance[self.plant.GetModelInstanceName(
             i)] for i in self.robot_instances])
@@ -149,6 +153,31 @@ class FilterHarness:
                     self.plant.CreateDefaultContext(),
                     self.plant.GetModelInstanceByName(name))
             self.diagram.GetInputPort(f"q_{name}").FixValue(self.context, q)
+
+    def min_distance(self, q_by_instance, between=None):
+        """Smallest signed distance [m] between proximity geometries of
+        different model instances (self-collisions are filtered by the
+        models); ``between`` = (instance names A, instance names B)
+        restricts it to pairs A–B."""
+        self.set_positions(q_by_instance)
+        sg = self.scene.scene_graph
+        query = sg.get_query_output_port().Eval(
+            sg.GetMyContextFromRoot(self.context))
+        inspector = query.inspector()
+        plant = self.plant
+
+        def instance_of(geometry_id):
+            body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
+            return plant.GetModelInstanceName(body.model_instance())
+        best = np.inf
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.5):
+            a, b = instance_of(pair.id_A), instance_of(pair.id_B)
+            if between is not None and not (
+                    (a in between[0] and b in between[1])
+                    or (b in between[0] and a in between[1])):
+                continue
+            best = min(best, pair.distance)
+        return best
 
     def render_truth(self, k):
         """(ideal depth (H, W), label (H, W)) of camera k, whole scene."""
@@ -215,3 +244,55 @@ def omnirob_cameras(width=640, height=480, noise=True, seed=0):
         cam.noise.seed = seed
         cams.append(cam)
     return cams
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)):
+    """X_WC of a Drake camera (+z optical axis, +x right, +y down) at
+    ``eye`` looking at ``target`` [m, world]."""
+    from pydrake.math import RigidTransform, RotationMatrix
+    eye = np.asarray(eye, float)
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return RigidTransform(RotationMatrix(np.stack([x, y, z], axis=1)), eye)
+
+
+def random_free_positions(harness, robot, rng, scale=0.6, clearance=5e-4,
+                          others=None):
+    """Random robot positions (see :func:`random_robot_positions`) at least
+    ``clearance`` [m] from every other model instance (no arm in the floor).
+    ``others``: positions of the other moving instances."""
+    instance = harness.plant.GetModelInstanceByName(robot)
+    for _ in range(200):
+        q = random_robot_positions(harness.plant, instance, rng, scale)
+        q_all = dict(others or {}, **{robot: q})
+        if harness.min_distance(q_all, ([robot], [
+                n for n in harness.all_instance_names() if n != robot])) \
+                >= clearance:
+            return q
+    raise RuntimeError(f"no collision-free configuration of {robot}")
+
+
+def random_robot_positions(plant, instance, rng, scale=0.6):
+    """Uniform random positions of ``instance`` within ``scale`` × its joint
+    limits (unlimited / wide joints clipped to ±π, prismatic to ±0.3 m)."""
+    lo = plant.GetPositionLowerLimits()
+    hi = plant.GetPositionUpperLimits()
+    tags = np.arange(plant.num_positions(), dtype=float)
+    idx = plant.GetPositionsFromArray(instance, tags).astype(int)
+    lo, hi = lo[idx], hi[idx]
+    lo = np.maximum(lo, -np.pi)
+    hi = np.minimum(hi, np.pi)
+    mid = 0.5 * (lo + hi)
+    q = mid + scale * (hi - lo) / 2 * rng.uniform(-1, 1, len(idx))
+    # Mobile-base translations: stay near the origin.
+    from pydrake.multibody.tree import PrismaticJoint
+    for j in plant.GetJointIndices(instance):
+        joint = plant.get_joint(j)
+        if isinstance(joint, PrismaticJoint) and joint.name() in (
+                "omnirob_x", "omnirob_y", "base_x", "base_y"):
+            k = list(idx).index(joint.position_start())
+            q[k] = rng.uniform(-0.3, 0.3)
+    return q
