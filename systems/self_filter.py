@@ -331,50 +331,221 @@ class DepthSelfFilter(Diagram):
         config.validate()
         self.camera_config = camera_config
         self.config = config
-        # The padded robot, and the true robot when padding > 0.
-        # The camera's parent frame P in a private scene is Pb (the copied
-        # robot body's frame, or the world for a world-fixed mount);
-        # X_PbC = X_PbP X_PC.
-        frame = resolve_frame(plant, camera_config.parent_frame)
-        X_PC = camera_config.X_PC.GetDeterministicValue()
-        # The padded robot, and the true robot when padding > 0. Padded
-        # geometry of the camera's own body that would enclose the lens (a
-        # housing, a mast) is left out of the padded scene.
-        sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
-                                         @ X_PC).translation())
-        paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
-        self.robot_scenes = [RobotOnlyScene(
-            plant, scene_graph, config.robot_model_instances, p,
-            config.renderer_name, sensor_on_body=sensor_on_body)
-            for p in paddings]
+        builder = DiagramBuilder()
+        self.robot_scenes, classifier = _build_filter(
+            builder, plant, scene_graph, config, camera_config.name,
+            camera_config.parent_frame,
+            camera_config.X_PC.GetDeterministicValue(),
+            lambda ids, X_PbP, X_PC: _DepthClassifier(
+                camera_config, config, ids, X_PbP=X_PbP,
+                X_PC_default=X_PC),
+            measurement_port="depth_image", pose_port="X_PC",
+            outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
+                     "counts", "classified_rays", "virtual_depth_image"))
         self.robot_scene = self.robot_scenes[0]
         self.excluded_geometries = self.robot_scene.excluded_geometries
-        mounts = [scene.camera_mount(frame, X_PC)
-                  for scene in self.robot_scenes]
-        X_PbC = mounts[0][1]
-        builder = DiagramBuilder()
-        classifier = builder.AddSystem(_DepthClassifier(
-            camera_config, config, [m[0] for m in mounts],
-            X_PbP=X_PbC @ X_PC.inverse(), X_PC_default=X_PC))
-        classifier.set_name(f"self_filter_classifier_{camera_config.name}")
-        builder.ExportInput(classifier.GetInputPort("depth_image"),
-                            "depth_image")
-        for k, (scene, port_name) in enumerate(zip(
-                self.robot_scenes, ("query_object_padded",
-                                    "query_object_unpadded"))):
-            scene.AddTo(builder, f"{camera_config.name}_{k}")
-            builder.Connect(scene.query_output,
-                            classifier.GetInputPort(port_name))
-            if k == 0:
-                builder.ExportInput(scene.positions_input, "robot_positions")
-            else:
-                builder.ConnectInput("robot_positions", scene.positions_input)
-        builder.ExportInput(classifier.GetInputPort("X_PC"), "X_PC")
-        for name in ("obstacle_cloud_S", "robot_cloud_S", "class_image",
-                     "counts", "classified_rays", "virtual_depth_image"):
-            builder.ExportOutput(classifier.GetOutputPort(name), name)
         builder.BuildInto(self)
         self.set_name(f"self_filter_{camera_config.name}")
+
+
+def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
+                  X_PS, make_classifier, measurement_port, pose_port,
+                  outputs):
+    """Adds the private robot scenes (padded, and unpadded when padding > 0)
+    and a classifier to ``builder`` and exports the filter's ports. The
+    sensor's parent frame P in a private scene is Pb (the copied robot
+    body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
+    Padded geometry of the sensor's own body that would enclose its origin
+    (a housing, a mast) is left out."""
+    frame = resolve_frame(plant, parent_frame)
+    sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
+                                     @ X_PS).translation())
+    paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
+    scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
+                             p, config.renderer_name,
+                             sensor_on_body=sensor_on_body)
+              for p in paddings]
+    mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
+    X_PbS = mounts[0][1]
+    classifier = builder.AddSystem(make_classifier(
+        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS))
+    classifier.set_name(f"self_filter_classifier_{name}")
+    builder.ExportInput(classifier.GetInputPort(measurement_port),
+                        measurement_port)
+    for k, (scene, port_name) in enumerate(zip(
+            scenes, ("query_object_padded", "query_object_unpadded"))):
+        scene.AddTo(builder, f"{name}_{k}")
+        builder.Connect(scene.query_output,
+                        classifier.GetInputPort(port_name))
+        if k == 0:
+            builder.ExportInput(scene.positions_input, "robot_positions")
+        else:
+            builder.ConnectInput("robot_positions", scene.positions_input)
+    builder.ExportInput(classifier.GetInputPort(pose_port), pose_port)
+    for output in outputs:
+        builder.ExportOutput(classifier.GetOutputPort(output), output)
+    return scenes, classifier
+
+
+class _ScanClassifier(LeafSystem):
+    """The classifier inside :class:`ScanSelfFilter` (see there)."""
+
+    def __init__(self, laser_config, config, parent_frame_ids, X_PbP,
+                 X_PS_default):
+        super().__init__()
+        from systems.laser_scanner import PlanarScanRenderer
+        self._laser_config = laser_config
+        self._config = config
+        self._parent_frame_ids = parent_frame_ids
+        self._X_PbP = X_PbP
+        self._X_PS_default = X_PS_default
+        self._renderer = PlanarScanRenderer(
+            laser_config, renderer_name=config.renderer_name)
+        n = self._renderer.num_beams
+        self._n = n
+        self._directions = laser_config.beam_directions_S()
+        self._directions.flags.writeable = False
+        self._query_ports = [self.DeclareAbstractInputPort(
+            name, AbstractValue.Make(QueryObject())) for name in
+            ("query_object_padded", "query_object_unpadded")[
+                :len(parent_frame_ids)]]
+        self._ranges_port = self.DeclareVectorInputPort("ranges", n)
+        self._pose_port = self.DeclareAbstractInputPort(
+            "X_PS", AbstractValue.Make(RigidTransform()))
+        self._virtual_caches = [self.DeclareCacheEntry(
+            f"virtual ranges {k}", ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(n)),
+                calc=lambda context, value, k=k: value.set_value(
+                    self._renderer.render_ranges(
+                        self._query_ports[k].Eval(context),
+                        self._parent_frame_ids[k], self._X_PbS(context)))),
+            prerequisites_of_calc={
+                self.input_port_ticket(port.get_index()),
+                self.input_port_ticket(self._pose_port.get_index())})
+            for k, port in enumerate(self._query_ports)]
+        self._class_cache = self.DeclareCacheEntry(
+            "classification", ValueProducer(
+                allocate=lambda: AbstractValue.Make(_Classified(
+                    np.zeros(0, np.uint8), np.zeros(0))),
+                calc=self._CalcClassified),
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+        tickets = {self._class_cache.ticket()}
+        self.DeclareVectorOutputPort("classes", n, self.CalcClasses,
+                                     prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "obstacle_cloud_S", lambda: AbstractValue.Make(PointCloud(0)),
+            lambda c, o: o.set_value(_make_cloud(self._points(c, OBSTACLE))),
+            prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "robot_cloud_S", lambda: AbstractValue.Make(PointCloud(0)),
+            lambda c, o: o.set_value(_make_cloud(self._points(c, ROBOT))),
+            prerequisites_of_calc=tickets)
+        self.DeclareVectorOutputPort("counts", 3, self.CalcCounts,
+                                     prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "classified_rays", lambda: AbstractValue.Make(ClassifiedRays(
+                np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.uint8),
+                laser_config.min_range, laser_config.max_range, 0.0,
+                laser_config.name, (1, n))),
+            self.CalcClassifiedRays,
+            prerequisites_of_calc={self._class_cache.ticket(),
+                                   self.time_ticket()})
+        self.DeclareVectorOutputPort(
+            "virtual_ranges", n,
+            lambda c, o: o.SetFromVector(self._virtual_caches[0].Eval(c)),
+            prerequisites_of_calc={self._virtual_caches[0].ticket()})
+
+    def _X_PbS(self, context):
+        X_PS = self._X_PS_default
+        if self._pose_port.HasValue(context):
+            X_PS = self._pose_port.Eval(context)
+            check_pose(X_PS, f"ScanSelfFilter({self._laser_config.name!r})"
+                             f".X_PS")
+        return self._X_PbP @ X_PS
+
+    def _CalcClassified(self, context, abstract_value):
+        r_m = np.asarray(self._ranges_port.Eval(context), dtype=np.float64)
+        r_p = self._virtual_caches[0].Eval(context)
+        r_u = self._virtual_caches[-1].Eval(context)
+        classes = classify_depths(r_m, r_p, self._config, z_unpadded=r_u)
+        ranges = r_m.copy()
+        ranges[classes == INVALID] = np.nan
+        abstract_value.set_value(_Classified(classes, ranges))
+
+    def _points(self, context, ray_class):
+        c = self._class_cache.Eval(context)
+        mask = c.classes == ray_class
+        return self._directions[mask] * c.ranges[mask, None]
+
+    def CalcClasses(self, context, output):
+        output.SetFromVector(self._class_cache.Eval(context).classes
+                             .astype(float))
+
+    def CalcCounts(self, context, output):
+        c = self._class_cache.Eval(context)
+        output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
+                             .astype(float))
+
+    def CalcClassifiedRays(self, context, output):
+        c = self._class_cache.Eval(context)
+        cfg = self._laser_config
+        output.set_value(ClassifiedRays(
+            directions_S=self._directions, ranges=c.ranges.copy(),
+            classes=c.classes.copy(), min_range=cfg.min_range,
+            max_range=cfg.max_range, time=context.get_time(),
+            sensor_name=cfg.name, image_shape=(1, self._n)))
+
+
+class ScanSelfFilter(Diagram):
+    """Beam-wise self-filter of a planar laser scan (same rules as
+    :class:`DepthSelfFilter`, on ranges along each beam).
+
+    .. pydrake_system::
+
+        name: ScanSelfFilter
+        input_ports:
+        - ranges
+        - robot_positions
+        - X_PS (optional)
+        output_ports:
+        - obstacle_cloud_S
+        - robot_cloud_S
+        - classes
+        - counts
+        - classified_rays
+        - virtual_ranges
+
+    * ``ranges``: BasicVector(N) [m], the measured ranges of the scanner
+      (``LaserScanner.ranges``), NaN where invalid.
+    * ``robot_positions``: measured robot positions, as for DepthSelfFilter.
+    * ``X_PS``: RigidTransform of the scanner in its parent frame
+      (unconnected: the laser config's X_PS; improper → ValueError).
+    * ``classes``: BasicVector(N), per beam 0 invalid, 1 robot, 2 obstacle.
+    * ``obstacle_cloud_S`` / ``robot_cloud_S``: PointCloud [m] in S.
+    * ``counts``: BasicVector(3) [invalid, robot, obstacle].
+    * ``classified_rays``: ClassifiedRays, image_shape (1, N).
+    * ``virtual_ranges``: BasicVector(N) [m], ranges to the padded robot
+      alone (+inf where it is not hit).
+    """
+
+    def __init__(self, plant, scene_graph, laser_config, config):
+        super().__init__()
+        laser_config.validate()
+        config.validate()
+        self.laser_config = laser_config
+        self.config = config
+        builder = DiagramBuilder()
+        self.robot_scenes, classifier = _build_filter(
+            builder, plant, scene_graph, config, laser_config.name,
+            laser_config.parent_frame,
+            laser_config.X_PS.GetDeterministicValue(),
+            lambda ids, X_PbP, X_PS: _ScanClassifier(
+                laser_config, config, ids, X_PbP=X_PbP, X_PS_default=X_PS),
+            measurement_port="ranges", pose_port="X_PS",
+            outputs=("obstacle_cloud_S", "robot_cloud_S", "classes",
+                     "counts", "classified_rays", "virtual_ranges"))
+        builder.BuildInto(self)
+        self.set_name(f"scan_self_filter_{laser_config.name}")
 
 
 def AddDepthSelfFilter(builder, plant, scene_graph, camera,
@@ -385,4 +556,14 @@ def AddDepthSelfFilter(builder, plant, scene_graph, camera,
     filt = builder.AddSystem(DepthSelfFilter(plant, scene_graph,
                                              camera.config, config))
     builder.Connect(camera.depth_image_port, filt.GetInputPort("depth_image"))
+    return filt
+
+
+def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
+    """Adds a :class:`ScanSelfFilter` for a :class:`LaserScanner` and
+    connects its ranges. The caller connects ``robot_positions``."""
+    filt = builder.AddSystem(ScanSelfFilter(plant, scene_graph,
+                                            scanner.config, config))
+    builder.Connect(scanner.GetOutputPort("ranges"),
+                    filt.GetInputPort("ranges"))
     return filt

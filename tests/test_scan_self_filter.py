@@ -1,0 +1,147 @@
+"""The beam-wise self-filter on a laser scan, against analytic 2D ray
+casting of the scene (robot base box, an obstacle column)."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.common.schema import Transform
+from pydrake.geometry import Cylinder
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from systems.classified_rays import INVALID, OBSTACLE, ROBOT
+from systems.laser_scanner import AddLaserScanner, LaserScannerConfig
+from systems.self_filter import (AddScanSelfFilter, ScanSelfFilter,
+                                 SelfFilterConfig)
+from tests.test_self_filter import INERTIA, add_bot
+
+P_WS = np.array([-1.2, -0.4, 0.15])      # scanner, below the base top
+COLUMN_R = 0.12
+
+
+def build(column_xy, padding, laser_on_robot=False):
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    plant.mutable_gravity_field().set_gravity_vector([0, 0, 0])
+    bot = add_bot(plant)
+    column = plant.AddRigidBody("column", plant.AddModelInstance("env"),
+                                INERTIA)
+    plant.WeldFrames(plant.world_frame(), column.body_frame(),
+                     RigidTransform([column_xy[0], column_xy[1], 0.5]))
+    plant.RegisterVisualGeometry(column, RigidTransform(),
+                                 Cylinder(COLUMN_R, 1.0), "column",
+                                 [0.5, 0.5, 0.5, 1])
+    plant.Finalize()
+    cfg = LaserScannerConfig(X_PS=Transform(RigidTransform(P_WS)),
+                             max_range=6.0, noise_enabled=False)
+    scanner = AddLaserScanner(builder, plant, scene_graph, cfg)
+    filt = AddScanSelfFilter(builder, plant, scene_graph, scanner,
+                             SelfFilterConfig(robot_model_instances=["bot"],
+                                              padding=padding))
+    builder.ExportInput(filt.GetInputPort("robot_positions"), "q_measured")
+    diagram = builder.Build()
+    return diagram, plant, bot, scanner, filt, cfg
+
+
+def run(scene, q, q_measured=None):
+    diagram, plant, bot, scanner, filt, cfg = scene
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), bot, q)
+    diagram.GetInputPort("q_measured").FixValue(
+        context, q if q_measured is None else q_measured)
+    simulator.Initialize()
+    fc = filt.GetMyContextFromRoot(context)
+    return {name: filt.GetOutputPort(name).Eval(fc) for name in
+            ("classes", "counts", "classified_rays", "virtual_ranges")}, \
+        scanner.GetOutputPort("ranges").Eval(
+            scanner.GetMyContextFromRoot(context))
+
+
+def analytic_truth(cfg, q, column_xy):
+    """First hit per beam: 1 robot (the base's 0.8 x 0.5 box, the only
+    robot part at the scan height), 2 column, 0 nothing within range."""
+    theta = cfg.beam_angles()
+    d = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    o = P_WS[:2]
+    # Box centred at (x, y) of the base, yawed by q[2], half sizes.
+    c, s = math.cos(q[2]), math.sin(q[2])
+    R = np.array([[c, -s], [s, c]])
+    lo, hi = -np.array([0.4, 0.25]), np.array([0.4, 0.25])
+    o_B = R.T @ (o - q[:2])
+    d_B = d @ R
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (lo - o_B) / d_B
+        t2 = (hi - o_B) / d_B
+    t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+    t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+    t_box = np.where((t_near <= t_far) & (t_near > 0), t_near, np.inf)
+    cc = np.asarray(column_xy) - o
+    along = d @ cc
+    disc = COLUMN_R**2 - (cc @ cc - along**2)
+    t_col = np.where((disc > 0) & (along > 0),
+                     along - np.sqrt(np.maximum(disc, 0)), np.inf)
+    t = np.minimum(t_box, t_col)
+    truth = np.where(t_box <= t_col, ROBOT, OBSTACLE)
+    truth[~(t <= cfg.max_range)] = INVALID
+    return truth, t
+
+
+@pytest.mark.parametrize("padding", [0.0, 0.03])
+def test_beam_classes_match_analytic_scene(padding):
+    column = (-0.2, -1.2)
+    scene = build(column, padding)
+    q = np.array([0.1, -0.1, 0.4, 0.3, 0.5])
+    out, ranges = run(scene, q)
+    truth, t = analytic_truth(scene[5], q, column)
+    classes = out["classes"].astype(np.uint8)
+    assert np.count_nonzero(truth == ROBOT) > 30
+    assert np.count_nonzero(truth == OBSTACLE) > 5
+    # Beams within one beam of an object's silhouette may differ (the
+    # tangent beam); everywhere else the class is exact.
+    edge = np.zeros_like(truth, bool)
+    change = np.nonzero(np.diff(truth.astype(int)) != 0)[0]
+    edge[change] = edge[np.minimum(change + 1, len(edge) - 1)] = True
+    np.testing.assert_array_equal(classes[~edge], truth[~edge])
+    rays = out["classified_rays"]
+    np.testing.assert_array_equal(rays.classes, classes)
+    ok = classes != INVALID
+    np.testing.assert_allclose(rays.ranges[ok], ranges[ok])
+    assert out["counts"][ROBOT] == np.count_nonzero(classes == ROBOT)
+
+
+def test_column_touching_the_base_is_swallowed_only_within_the_padding():
+    # Column surface 1 cm from the base's -y face: with 3 cm padding its
+    # beams close to the base are swallowed, farther ones stay obstacle.
+    q = np.zeros(5)
+    column = (-0.2, -0.25 - 0.01 - COLUMN_R)
+    out, ranges = run(build(column, 0.03), q)
+    truth, t = analytic_truth(build(column, 0.0)[5], q, column)
+    classes = out["classes"].astype(np.uint8)
+    swallowed = (truth == OBSTACLE) & (classes == ROBOT)
+    kept = (truth == OBSTACLE) & (classes == OBSTACLE)
+    assert kept.sum() > 0
+    # Swallowed hit points are within the padded shell of the base box:
+    # within padding + tolerance of it (here ≤ 3 + 3 cm).
+    theta = build(column, 0.0)[5].beam_angles()
+    p = P_WS[:2] + t[swallowed, None] * np.stack(
+        [np.cos(theta[swallowed]), np.sin(theta[swallowed])], axis=1)
+    dist_to_box = np.maximum(np.abs(p) - [0.4, 0.25], 0)
+    assert np.all(np.linalg.norm(dist_to_box, axis=1) <= 0.06)
+
+
+def test_lagging_base_yaw_leaves_robot_beams_as_obstacle_without_padding():
+    q = np.array([0.0, 0.0, 0.3, 0.0, 0.0])
+    lagged = q - np.array([0.05, 0.0, 0.06, 0, 0])
+    column = (-0.2, -1.5)
+    lost = {}
+    for padding in (0.0, 0.06):
+        out, _ = run(build(column, padding), q, q_measured=lagged)
+        truth, _ = analytic_truth(build(column, 0.0)[5], q, column)
+        lost[padding] = np.count_nonzero((truth == ROBOT)
+                                         & (out["classes"] == OBSTACLE))
+    assert lost[0.0] >= 5
+    assert lost[0.06] < 0.3 * lost[0.0]
