@@ -57,8 +57,12 @@ class SelfFilterConfig:
     # positions input is their positions concatenated in this order.
     robot_model_instances: list[str] = dataclasses.field(default_factory=list)
     padding: float = 0.02            # [m] inflation of every robot primitive
-    tolerance: float = 0.03          # [m] depth band around the virtual depth
-    tolerance_quadratic: float = 0.006  # [1/m] τ(z) = tolerance + this·z²
+    # Depth band τ(z) = tolerance + tolerance_quadratic·z² [m] around the
+    # virtual depth. The defaults bound the Kinect model's 3σ(z) + half a
+    # quantisation step (0.0036 + 0.0057 (z − 0.4)² + 0.0014 z²) at every z
+    # in the valid range, with 6 mm to spare at 1 m.
+    tolerance: float = 0.01          # [m]
+    tolerance_quadratic: float = 0.0072  # [1/m]
     behind_robot_is_robot: bool = False
     renderer_name: str = "closerange_self_filter_vtk"
 

@@ -33,10 +33,10 @@ VIEWS = {
 
 PADDING = 0.02
 # A swallowed point lies within the padded shell's depth band: at most
-# padding + (2 padding + tolerance(z ≈ 3 m)) · |ray| ≈ 0.02 + 0.13·1.2 from
+# padding + (2 padding + tolerance(z ≈ 3 m)) · |ray| ≈ 0.02 + 0.115·1.2 from
 # the true robot surface. Looser than the shell, but it fails for any
 # swallowed pixel that is not next to the robot.
-BOUND = PADDING + (2 * PADDING + 0.03 + 0.006 * 3.0**2) * 1.2
+BOUND = PADDING + (2 * PADDING + 0.01 + 0.0072 * 3.0**2) * 1.2
 
 
 def max_distance_to_robot(h, robot, mask):

@@ -1,0 +1,150 @@
+"""Depth sensing and self-filter timings (issue 3).
+
+Scene: OmniRob + LWR, floor, table and the human; the left mast Kinect at
+640 × 480. Each frame moves the robot (new joint positions), so nothing is
+served from a cache. Medians of 20 frames:
+
+* ``camera_render_ms``: SceneGraph pose update + VTK depth render of the
+  whole scene (what RgbdSensor does per frame);
+* ``kinect_noise_ms``: the structured-light model on that image (normals,
+  noise, quantisation, validity);
+* ``selffilter_ms``: the whole DepthSelfFilter per frame (2 cm padding):
+  both robot-only renders from the measured positions, classification,
+  obstacle and robot clouds and the ClassifiedRays;
+* ``laser_scan_ms``: one 541-beam 270° scan (3 stitched renders);
+* ``scan_selffilter_ms``: the beam-wise filter of that scan.
+
+Baseline, measured in the same process: Drake's C++
+``DepthImageToPointCloud`` on the same 640 × 480 image (one compiled pass
+over the pixels). The seed's URDF filter took 40 ms on a GPU; target here
+≤ 10 ms.
+"""
+
+import numpy as np
+from pydrake.common.schema import Transform
+from pydrake.math import RigidTransform
+from pydrake.perception import BaseField, DepthImageToPointCloud
+from pydrake.systems.sensors import ImageDepth32F, PixelType
+
+from analysis.benchutil import median_time, print_table
+from analysis.selffilter_eval import (ROBOT_DIRECTIVES, SCENE_DIRECTIVES,
+                                      FilterHarness, directives_from_yaml,
+                                      omnirob_cameras)
+from systems.laser_scanner import LaserScanner, LaserScannerConfig
+from systems.self_filter import ScanSelfFilter, SelfFilterConfig
+
+ROBOT = "omnirob_lwr"
+FRAMES = 20
+
+
+def run():
+    directives = directives_from_yaml(ROBOT_DIRECTIVES[ROBOT]) + \
+        directives_from_yaml(SCENE_DIRECTIVES)
+    cam = omnirob_cameras()[0]
+    h = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
+        robot_model_instances=[ROBOT], padding=0.02))
+    rng = np.random.default_rng(0)
+    human = {"human": np.r_[1.2, 0.9, -2.0, np.zeros(9)]}
+    frame = [0]
+
+    def next_q():
+        frame[0] += 1
+        q = np.zeros(10)
+        q[3:] = 0.4 * np.sin(0.1 * frame[0] + np.arange(7))
+        return q
+
+    def render():
+        h.set_positions(dict(human, **{ROBOT: next_q()}))
+        return h.render_truth(0)[0]
+
+    # Depth only (render_truth also renders the label image: time depth).
+    sg = h.scene.scene_graph
+    depth_camera = cam.depth_render_camera()
+    frame_id, X_BC = h._mounts[0]
+
+    def render_depth():
+        h.set_positions(dict(human, **{ROBOT: next_q()}))
+        query = sg.get_query_output_port().Eval(
+            sg.GetMyContextFromRoot(h.context))
+        return query.RenderDepthImage(depth_camera, frame_id, X_BC)
+
+    camera_render = median_time(render_depth, repeats=FRAMES)
+    z = render()
+    noise = h._noise[0]
+    kinect_noise = median_time(lambda: noise.noisy_depth(
+        z, 0.0, int(rng.integers(1000))), repeats=FRAMES)
+    depth = noise.noisy_depth(z, 0.0, 0)
+    image = ImageDepth32F(cam.width, cam.height)
+    image.mutable_data[:, :, 0] = depth
+    f = h.filters[0]
+    fc = f.GetMyContextFromRoot(h.context)
+    f.GetInputPort("depth_image").FixValue(fc, image)
+    outputs = [f.GetOutputPort(n) for n in
+               ("classified_rays", "obstacle_cloud_S", "robot_cloud_S",
+                "counts")]
+
+    def self_filter():
+        f.GetInputPort("robot_positions").FixValue(fc, next_q())
+        for port in outputs:
+            port.Eval(fc)
+
+    selffilter = median_time(self_filter, repeats=FRAMES)
+
+    to_cloud = DepthImageToPointCloud(cam.camera_info(), PixelType.kDepth32F,
+                                      1.0, BaseField.kXYZs)
+    cloud_context = to_cloud.CreateDefaultContext()
+    to_cloud.depth_image_input_port().FixValue(cloud_context, image)
+
+    def baseline_pass():
+        # FixValue invalidates the output cache: a fresh C++ pass.
+        to_cloud.depth_image_input_port().FixValue(cloud_context, image)
+        to_cloud.point_cloud_output_port().Eval(cloud_context)
+
+    baseline = median_time(baseline_pass, repeats=FRAMES)
+
+    # Laser: front mount, 541 beams, and its beam-wise filter.
+    laser_cfg = LaserScannerConfig(
+        name="front", parent_frame=f"{ROBOT}::laser_front_mount",
+        noise_enabled=True)
+    scanner = LaserScanner(h.plant, laser_cfg)
+    query_port = sg.get_query_output_port()
+
+    def scan():
+        h.set_positions(dict(human, **{ROBOT: next_q()}))
+        return scanner.measure(query_port.Eval(
+            sg.GetMyContextFromRoot(h.context)), 0.0)
+
+    laser_scan = median_time(scan, repeats=FRAMES)
+    scan_filter = ScanSelfFilter(h.plant, sg, laser_cfg, SelfFilterConfig(
+        robot_model_instances=[ROBOT], padding=0.02))
+    sfc = scan_filter.CreateDefaultContext()
+    scan_filter.GetInputPort("ranges").FixValue(sfc, scan())
+    scan_out = scan_filter.GetOutputPort("classified_rays")
+
+    def scan_self_filter():
+        scan_filter.GetInputPort("robot_positions").FixValue(sfc, next_q())
+        scan_out.Eval(sfc)
+
+    scan_selffilter = median_time(scan_self_filter, repeats=FRAMES)
+
+    results = {
+        "camera_render_ms": 1e3 * camera_render,
+        "kinect_noise_ms": 1e3 * kinect_noise,
+        "selffilter_ms": 1e3 * selffilter,
+        "laser_scan_ms": 1e3 * laser_scan,
+        "scan_selffilter_ms": 1e3 * scan_selffilter,
+        "depth_to_cloud_baseline_ms": 1e3 * baseline,
+    }
+    rows = [(k, results[k], results["depth_to_cloud_baseline_ms"],
+             results[k] / results["depth_to_cloud_baseline_ms"])
+            for k in results if k != "depth_to_cloud_baseline_ms"]
+    print_table(f"perception, 640x480, median of {FRAMES} frames [ms]; "
+                f"baseline: C++ DepthImageToPointCloud of the same image",
+                rows)
+    print(f"selffilter_ms vs the seed's 40 ms (GPU): "
+          f"{results['selffilter_ms'] / 40.0:.2f}x; target <= 10 ms")
+    return results
+
+
+if __name__ == "__main__":
+    run()
