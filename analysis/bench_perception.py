@@ -20,9 +20,10 @@ over the pixels). The seed's URDF filter took 40 ms on a GPU; target here
 ≤ 10 ms.
 """
 
+import statistics
+import time
+
 import numpy as np
-from pydrake.common.schema import Transform
-from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.sensors import ImageDepth32F, PixelType
 
@@ -35,6 +36,25 @@ from systems.self_filter import ScanSelfFilter, SelfFilterConfig
 
 ROBOT = "omnirob_lwr"
 FRAMES = 20
+
+
+def median_cpu_time(fn, repeats=FRAMES, warmup=2):
+    """Median process CPU time of ``fn()`` [s] (all threads, including the
+    renderer's): what a frame costs independent of how loaded the machine
+    is; wall time (``median_time``) adds the wait for a free core."""
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.process_time()
+        fn()
+        samples.append(time.process_time() - start)
+    return statistics.median(samples)
+
+
+def timed(fn):
+    """(wall median, CPU median) [s] of ``fn``."""
+    return median_time(fn, repeats=FRAMES), median_cpu_time(fn)
 
 
 def run():
@@ -68,11 +88,11 @@ def run():
             sg.GetMyContextFromRoot(h.context))
         return query.RenderDepthImage(depth_camera, frame_id, X_BC)
 
-    camera_render = median_time(render_depth, repeats=FRAMES)
+    camera_render = timed(render_depth)
     z = render()
     noise = h._noise[0]
-    kinect_noise = median_time(lambda: noise.noisy_depth(
-        z, 0.0, int(rng.integers(1000))), repeats=FRAMES)
+    kinect_noise = timed(lambda: noise.noisy_depth(
+        z, 0.0, int(rng.integers(1000))))
     depth = noise.noisy_depth(z, 0.0, 0)
     image = ImageDepth32F(cam.width, cam.height)
     image.mutable_data[:, :, 0] = depth
@@ -88,7 +108,24 @@ def run():
         for port in outputs:
             port.Eval(fc)
 
-    selffilter = median_time(self_filter, repeats=FRAMES)
+    selffilter = timed(self_filter)
+
+    # Padding 0: one robot-only render instead of two.
+    h0 = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
+        robot_model_instances=[ROBOT], padding=0.0))
+    f0 = h0.filters[0]
+    fc0 = f0.GetMyContextFromRoot(h0.context)
+    f0.GetInputPort("depth_image").FixValue(fc0, image)
+    outputs0 = [f0.GetOutputPort(n) for n in
+                ("classified_rays", "obstacle_cloud_S", "robot_cloud_S",
+                 "counts")]
+
+    def self_filter_unpadded():
+        f0.GetInputPort("robot_positions").FixValue(fc0, next_q())
+        for port in outputs0:
+            port.Eval(fc0)
+
+    selffilter_unpadded = timed(self_filter_unpadded)
 
     to_cloud = DepthImageToPointCloud(cam.camera_info(), PixelType.kDepth32F,
                                       1.0, BaseField.kXYZs)
@@ -100,7 +137,7 @@ def run():
         to_cloud.depth_image_input_port().FixValue(cloud_context, image)
         to_cloud.point_cloud_output_port().Eval(cloud_context)
 
-    baseline = median_time(baseline_pass, repeats=FRAMES)
+    baseline = timed(baseline_pass)
 
     # Laser: front mount, 541 beams, and its beam-wise filter.
     laser_cfg = LaserScannerConfig(
@@ -114,7 +151,7 @@ def run():
         return scanner.measure(query_port.Eval(
             sg.GetMyContextFromRoot(h.context)), 0.0)
 
-    laser_scan = median_time(scan, repeats=FRAMES)
+    laser_scan = timed(scan)
     scan_filter = ScanSelfFilter(h.plant, sg, laser_cfg, SelfFilterConfig(
         robot_model_instances=[ROBOT], padding=0.02))
     sfc = scan_filter.CreateDefaultContext()
@@ -125,22 +162,30 @@ def run():
         scan_filter.GetInputPort("robot_positions").FixValue(sfc, next_q())
         scan_out.Eval(sfc)
 
-    scan_selffilter = median_time(scan_self_filter, repeats=FRAMES)
+    scan_selffilter = timed(scan_self_filter)
 
-    results = {
-        "camera_render_ms": 1e3 * camera_render,
-        "kinect_noise_ms": 1e3 * kinect_noise,
-        "selffilter_ms": 1e3 * selffilter,
-        "laser_scan_ms": 1e3 * laser_scan,
-        "scan_selffilter_ms": 1e3 * scan_selffilter,
-        "depth_to_cloud_baseline_ms": 1e3 * baseline,
+    measured = {
+        "camera_render": camera_render,
+        "kinect_noise": kinect_noise,
+        "selffilter": selffilter,
+        "selffilter_unpadded": selffilter_unpadded,
+        "laser_scan": laser_scan,
+        "scan_selffilter": scan_selffilter,
+        "depth_to_cloud_baseline": baseline,
     }
-    rows = [(k, results[k], results["depth_to_cloud_baseline_ms"],
-             results[k] / results["depth_to_cloud_baseline_ms"])
-            for k in results if k != "depth_to_cloud_baseline_ms"]
+    results = {}
+    for name, (wall, cpu) in measured.items():
+        results[f"{name}_ms"] = 1e3 * wall
+        results[f"{name}_cpu_ms"] = 1e3 * cpu
+    base = results["depth_to_cloud_baseline_ms"]
+    rows = [(f"{name}_ms", results[f"{name}_ms"], results[f"{name}_cpu_ms"],
+             base, results[f"{name}_ms"] / base)
+            for name in measured if name != "depth_to_cloud_baseline"]
     print_table(f"perception, 640x480, median of {FRAMES} frames [ms]; "
-                f"baseline: C++ DepthImageToPointCloud of the same image",
-                rows)
+                f"baseline: C++ DepthImageToPointCloud of the same image "
+                f"(wall)", rows,
+                columns=("metric", "wall median", "CPU median", "baseline",
+                         "ratio"))
     print(f"selffilter_ms vs the seed's 40 ms (GPU): "
           f"{results['selffilter_ms'] / 40.0:.2f}x; target <= 10 ms")
     return results

@@ -78,6 +78,16 @@ class SelfFilterConfig:
         require(self.padding <= 0.5, self, "padding", "must be <= 0.5 m")
 
 
+def check_positions(q, who):
+    """Raises ValueError naming the entries if measured positions are not
+    finite."""
+    q = np.asarray(q)
+    bad = np.nonzero(~np.isfinite(q))[0]
+    if len(bad):
+        raise ValueError(f"{who}.robot_positions: non-finite entries at "
+                         f"{bad.tolist()}: {q[bad].tolist()}")
+
+
 def check_pose(X, who):
     """Raises ValueError unless X is a RigidTransform with a proper rotation
     (orthonormal to 1e-6, det +1) and a finite translation."""
@@ -136,6 +146,57 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
         config.behind_robot_is_robot)
 
 
+@njit(cache=True)
+def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
+                   behind_is_robot):
+    """One pass over the pixels: classes (the rules of _classify_depths),
+    Euclidean ranges (NaN where invalid), and the robot and obstacle points
+    in S as (3, n) float32 arrays (PointCloud layout)."""
+    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
+                               behind_is_robot)
+    n = classes.size
+    flat_m = z_m.ravel()
+    ranges = np.empty(n)
+    n_robot = 0
+    n_obstacle = 0
+    for k in range(n):
+        c = classes[k]
+        if c == 0:
+            ranges[k] = np.nan
+        else:
+            ranges[k] = flat_m[k] * d_norm[k]
+            if c == 1:
+                n_robot += 1
+            else:
+                n_obstacle += 1
+    robot = np.empty((3, n_robot), dtype=np.float32)
+    obstacle = np.empty((3, n_obstacle), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for k in range(n):
+        c = classes[k]
+        if c == 0:
+            continue
+        z = flat_m[k]
+        if c == 1:
+            for a in range(3):
+                robot[a, i_r] = z * d[k, a]
+            i_r += 1
+        else:
+            for a in range(3):
+                obstacle[a, i_o] = z * d[k, a]
+            i_o += 1
+    return classes, ranges, robot, obstacle
+
+
+def _make_cloud_S(xyz):
+    """PointCloud from a (3, n) float32 array."""
+    cloud = PointCloud(xyz.shape[1], Fields(BaseField.kXYZs))
+    if xyz.shape[1]:
+        cloud.mutable_xyzs()[:] = xyz
+    return cloud
+
+
 def _make_cloud(points):
     cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
     if len(points):
@@ -147,13 +208,15 @@ def _make_cloud(points):
 class _Classified:
     classes: np.ndarray     # (N,) uint8
     ranges: np.ndarray      # (N,) float64, NaN where invalid
+    robot_S: np.ndarray = None      # (3, n) float32 robot points in S
+    obstacle_S: np.ndarray = None   # (3, m) float32 obstacle points in S
 
 
 class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default):
+                 X_PC_default, num_robot_positions):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
         and, if padding > 0, the unpadded private scene."""
         super().__init__()
@@ -179,6 +242,8 @@ class _DepthClassifier(LeafSystem):
             name, AbstractValue.Make(QueryObject())) for name in
             ("query_object_padded", "query_object_unpadded")[
                 :len(parent_frame_ids)]]
+        self._positions_port = self.DeclareVectorInputPort(
+            "robot_positions", num_robot_positions)
         self._depth_port = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F(w, h)))
         self._pose_port = self.DeclareAbstractInputPort(
@@ -190,6 +255,7 @@ class _DepthClassifier(LeafSystem):
                     context, value, k)),
             prerequisites_of_calc={
                 self.input_port_ticket(port.get_index()),
+                self.input_port_ticket(self._positions_port.get_index()),
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._virtual_cache = self._virtual_caches[0]
@@ -226,7 +292,11 @@ class _DepthClassifier(LeafSystem):
             prerequisites_of_calc={self._virtual_cache.ticket()})
 
     def _X_PbC(self, context):
-        """The render pose: X_PbP · X_PC, X_PC from the input if connected."""
+        """The render pose: X_PbP · X_PC, X_PC from the input if connected.
+        Also refuses non-finite measured positions (the render would be
+        garbage)."""
+        check_positions(self._positions_port.Eval(context),
+                        f"DepthSelfFilter({self._camera_config.name!r})")
         X_PC = self._X_PC_default
         if self._pose_port.HasValue(context):
             X_PC = self._pose_port.Eval(context)
@@ -248,17 +318,22 @@ class _DepthClassifier(LeafSystem):
                           f"DepthSelfFilter({cam.name!r}).depth_image")
         z_p = self._virtual_caches[0].Eval(context).data
         z_u = self._virtual_caches[-1].Eval(context).data
-        z_m = measured.data.reshape(-1)
-        classes = classify_depths(z_m, z_p, self._config, z_unpadded=z_u)
-        ranges = z_m.astype(np.float64) * self._d_norm
-        ranges[classes == INVALID] = np.nan
-        abstract_value.set_value(_Classified(classes, ranges))
+        cfg = self._config
+        classes, ranges, robot, obstacle = _filter_pixels(
+            np.ascontiguousarray(measured.data, dtype=np.float32).ravel(),
+            np.ascontiguousarray(z_p).ravel(),
+            np.ascontiguousarray(z_u).ravel(), self._d_scaled, self._d_norm,
+            cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
+            cfg.behind_robot_is_robot)
+        # Fresh arrays every frame, shared read-only by the outputs.
+        for a in (classes, ranges):
+            a.flags.writeable = False
+        abstract_value.set_value(_Classified(classes, ranges, robot,
+                                             obstacle))
 
-    def _points(self, context, ray_class):
+    def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
-        mask = c.classes == ray_class
-        z = self._depth_port.Eval(context).data.reshape(-1)[mask]
-        return self._d_scaled[mask] * z[:, None].astype(np.float64)
+        return c.robot_S if ray_class == ROBOT else c.obstacle_S
 
     def CalcClassImage(self, context, output):
         c = self._class_cache.Eval(context)
@@ -267,10 +342,10 @@ class _DepthClassifier(LeafSystem):
             self._camera_config.height, self._camera_config.width)
 
     def CalcObstacleCloud(self, context, output):
-        output.set_value(_make_cloud(self._points(context, OBSTACLE)))
+        output.set_value(_make_cloud_S(self._cloud(context, OBSTACLE)))
 
     def CalcRobotCloud(self, context, output):
-        output.set_value(_make_cloud(self._points(context, ROBOT)))
+        output.set_value(_make_cloud_S(self._cloud(context, ROBOT)))
 
     def CalcCounts(self, context, output):
         c = self._class_cache.Eval(context)
@@ -281,8 +356,8 @@ class _DepthClassifier(LeafSystem):
         c = self._class_cache.Eval(context)
         cam = self._camera_config
         output.set_value(ClassifiedRays(
-            directions_S=self._directions, ranges=c.ranges.copy(),
-            classes=c.classes.copy(), min_range=cam.min_range,
+            directions_S=self._directions, ranges=c.ranges,
+            classes=c.classes, min_range=cam.min_range,
             max_range=cam.max_range, time=context.get_time(),
             sensor_name=cam.name, image_shape=(cam.height, cam.width)))
 
@@ -324,6 +399,8 @@ class DepthSelfFilter(Diagram):
     * ``counts``: BasicVector(3), number of pixels [invalid, robot, obstacle].
     * ``classified_rays``: :class:`ClassifiedRays`, all pixels in row-major
       order, ranges = Euclidean distance along the ray [m] (not z depth).
+      Its arrays are read-only (shared with the other outputs): copy to
+      modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
       the padded robot (+inf where no robot).
     """
@@ -340,9 +417,9 @@ class DepthSelfFilter(Diagram):
             builder, plant, scene_graph, config, camera_config.name,
             camera_config.parent_frame,
             camera_config.X_PC.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PC: _DepthClassifier(
+            lambda ids, X_PbP, X_PC, n: _DepthClassifier(
                 camera_config, config, ids, X_PbP=X_PbP,
-                X_PC_default=X_PC),
+                X_PC_default=X_PC, num_robot_positions=n),
             measurement_port="depth_image", pose_port="X_PC",
             outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
                      "counts", "classified_rays", "virtual_depth_image"))
@@ -372,7 +449,8 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
     classifier = builder.AddSystem(make_classifier(
-        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS))
+        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
+        scenes[0].num_robot_positions))
     classifier.set_name(f"self_filter_classifier_{name}")
     builder.ExportInput(classifier.GetInputPort(measurement_port),
                         measurement_port)
@@ -385,6 +463,8 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
             builder.ExportInput(scene.positions_input, "robot_positions")
         else:
             builder.ConnectInput("robot_positions", scene.positions_input)
+    builder.ConnectInput("robot_positions",
+                         classifier.GetInputPort("robot_positions"))
     builder.ExportInput(classifier.GetInputPort(pose_port), pose_port)
     for output in outputs:
         builder.ExportOutput(classifier.GetOutputPort(output), output)
@@ -395,7 +475,7 @@ class _ScanClassifier(LeafSystem):
     """The classifier inside :class:`ScanSelfFilter` (see there)."""
 
     def __init__(self, laser_config, config, parent_frame_ids, X_PbP,
-                 X_PS_default):
+                 X_PS_default, num_robot_positions):
         super().__init__()
         from systems.laser_scanner import PlanarScanRenderer
         self._laser_config = laser_config
@@ -413,6 +493,8 @@ class _ScanClassifier(LeafSystem):
             name, AbstractValue.Make(QueryObject())) for name in
             ("query_object_padded", "query_object_unpadded")[
                 :len(parent_frame_ids)]]
+        self._positions_port = self.DeclareVectorInputPort(
+            "robot_positions", num_robot_positions)
         self._ranges_port = self.DeclareVectorInputPort("ranges", n)
         self._pose_port = self.DeclareAbstractInputPort(
             "X_PS", AbstractValue.Make(RigidTransform()))
@@ -425,6 +507,7 @@ class _ScanClassifier(LeafSystem):
                         self._parent_frame_ids[k], self._X_PbS(context)))),
             prerequisites_of_calc={
                 self.input_port_ticket(port.get_index()),
+                self.input_port_ticket(self._positions_port.get_index()),
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._class_cache = self.DeclareCacheEntry(
@@ -460,6 +543,8 @@ class _ScanClassifier(LeafSystem):
             prerequisites_of_calc={self._virtual_caches[0].ticket()})
 
     def _X_PbS(self, context):
+        check_positions(self._positions_port.Eval(context),
+                        f"ScanSelfFilter({self._laser_config.name!r})")
         X_PS = self._X_PS_default
         if self._pose_port.HasValue(context):
             X_PS = self._pose_port.Eval(context)
@@ -543,8 +628,9 @@ class ScanSelfFilter(Diagram):
             builder, plant, scene_graph, config, laser_config.name,
             laser_config.parent_frame,
             laser_config.X_PS.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PS: _ScanClassifier(
-                laser_config, config, ids, X_PbP=X_PbP, X_PS_default=X_PS),
+            lambda ids, X_PbP, X_PS, n: _ScanClassifier(
+                laser_config, config, ids, X_PbP=X_PbP, X_PS_default=X_PS,
+                num_robot_positions=n),
             measurement_port="ranges", pose_port="X_PS",
             outputs=("obstacle_cloud_S", "robot_cloud_S", "classes",
                      "counts", "classified_rays", "virtual_ranges"))

@@ -298,6 +298,12 @@ def test_wrong_image_size_and_bad_config():
     filt.GetInputPort("robot_positions").FixValue(ctx, np.zeros(5))
     with pytest.raises(ValueError, match="10x10, expected 160x120"):
         filt.GetOutputPort("counts").Eval(ctx)
+    filt.GetInputPort("depth_image").FixValue(ctx, ImageDepth32F(160, 120))
+    filt.GetInputPort("robot_positions").FixValue(
+        ctx, [0, 0, np.nan, 0, 0])
+    with pytest.raises(ValueError, match=r"robot_positions: non-finite "
+                                         r"entries at \[2\]"):
+        filt.GetOutputPort("counts").Eval(ctx)
     with pytest.raises(ConfigError, match="robot_model_instances"):
         load_config(SelfFilterConfig, data="{padding: 0.01}")
     with pytest.raises(ConfigError, match="padding"):
