@@ -37,8 +37,8 @@ self_filter:
   robot_model_instances: [omnirob_lwr]
   padding: 0.02
 measurement_latency: 0.0
-draw_period: 0.1
-draw_stride: 3
+draw_period: 0.25
+draw_stride: 16
 robot_motion:
   keyframes:
   - {time: 0.0, positions: {lwr_joint_2: 0.5, lwr_joint_4: -1.2, lwr_joint_6: 0.8}}
