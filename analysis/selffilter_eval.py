@@ -24,7 +24,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageDepth32F
 
 from diagrams.scene import add_kinematic_scene
-from systems.classified_rays import INVALID, OBSTACLE, ROBOT
+from systems.classified_rays import OBSTACLE, ROBOT
 from systems.depth_camera import (DepthCameraConfig, KinectNoise,
                                   ensure_vtk_renderer, resolve_frame)
 from systems.self_filter import DepthSelfFilter, SelfFilterConfig

@@ -32,7 +32,7 @@ from pydrake.geometry import (ClippingRange, DepthRange, DepthRenderCamera,
                               QueryObject, RenderCameraCore)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraInfo
 
 from systems.config import require, require_non_negative, require_positive

@@ -18,7 +18,6 @@ them) onto the private plant's positions.
 import numpy as np
 from pydrake.geometry import (Box, Capsule, Convex, Cylinder, Ellipsoid,
                               Mesh, Role, SceneGraph, Sphere)
-from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, JointIndex,
                                     PlanarJoint, PrismaticJoint,

@@ -30,7 +30,6 @@ with p = 0 once (z_p = z_u). Per pixel, with measured depth z_m and tolerance
 """
 
 import dataclasses
-import math
 
 import numpy as np
 from numba import njit
@@ -38,13 +37,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import (BasicVector, Diagram, DiagramBuilder,
-                                       LeafSystem, ValueProducer)
+from pydrake.systems.framework import (Diagram, DiagramBuilder, LeafSystem,
+                                       ValueProducer)
 from pydrake.systems.sensors import ImageDepth32F, ImageGrey8U
 
 from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
                                      ClassifiedRays)
-from systems.config import ConfigError, require, require_non_negative
+from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
 from systems.robot_only_scene import RobotOnlyScene

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.common.schema import Rotation, Transform
+from pydrake.common.schema import Transform
 from pydrake.geometry import Box
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -14,7 +14,7 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from systems.config import ConfigError, load_config
 from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
-                                  KinectNoise, KinectNoiseConfig,
+                                  KinectNoise,
                                   incidence_cosine, kinect_raw_to_depth,
                                   pixel_ray_directions)
 

@@ -14,8 +14,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from systems.classified_rays import INVALID, OBSTACLE, ROBOT
 from systems.laser_scanner import AddLaserScanner, LaserScannerConfig
-from systems.self_filter import (AddScanSelfFilter, ScanSelfFilter,
-                                 SelfFilterConfig)
+from systems.self_filter import AddScanSelfFilter, SelfFilterConfig
 from tests.test_self_filter import INERTIA, add_bot
 
 P_WS = np.array([-1.2, -0.4, 0.15])      # scanner, below the base top

@@ -1,13 +1,11 @@
 """The robot self-filter against Drake's label image and an independent
 robot-only render, on a small mobile manipulator built in the test."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 from pydrake.common.schema import Transform
 from pydrake.geometry import Box, Cylinder, Sphere
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.multibody.tree import (FixedOffsetFrame, PrismaticJoint,
                                     RevoluteJoint, SpatialInertia,
@@ -56,12 +54,12 @@ def add_bot(plant, name="bot"):
                                  Box(0.08, 0.08, 0.4), "link2", grey)
     plant.RegisterVisualGeometry(link2, RigidTransform([0, 0, 0.42]),
                                  Sphere(0.05), "tool", grey)
-    # Camera behind the arm, above the base, looking forward and down.
+    # Camera behind the arm, above the base, looking forward (R: camera z
+    # along base x, camera x along −y, y down) and pitched 0.55 rad down.
     R = RotationMatrix(np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float))
     plant.AddFrame(FixedOffsetFrame(
         "cam_mount", base.body_frame(),
-        RigidTransform(R @ RotationMatrix.MakeXRotation(-0.5) if False else
-                       RotationMatrix.MakeYRotation(0.55) @ R,
+        RigidTransform(RotationMatrix.MakeYRotation(0.55) @ R,
                        [-1.0, 0.0, 1.3])))
     return mi
 
@@ -272,12 +270,21 @@ def test_world_fixed_camera_and_pose_input():
     virtual = out["virtual_depth_image"].data[:, :, 0]
     seen &= np.isfinite(out["depth"])  # grazing pixels are invalid
     np.testing.assert_allclose(virtual[seen], out["depth"][seen], atol=1e-4)
-    # Bad pose on the input: a clear error.
+    # The X_PC input (e.g. from a calibration) replaces the config pose:
+    # the same pose renders the same image, a moved one a different image.
     ctx = filt.CreateDefaultContext()
     filt.GetInputPort("depth_image").FixValue(ctx, ImageDepth32F(120, 90))
     filt.GetInputPort("robot_positions").FixValue(ctx, q)
-    bad = RigidTransform()
-    bad.set_rotation(RotationMatrix(RollPitchYaw(0, 0, 0.3)))
+    port = filt.GetOutputPort("virtual_depth_image")
+    default = port.Eval(ctx).data.copy()
+    filt.GetInputPort("X_PC").FixValue(ctx, X_WC)
+    np.testing.assert_array_equal(port.Eval(ctx).data, default)
+    filt.GetInputPort("X_PC").FixValue(
+        ctx, X_WC @ RigidTransform([0.0, 0.0, -0.1]))  # 10 cm back
+    moved = port.Eval(ctx).data
+    both = np.isfinite(moved) & np.isfinite(default)
+    assert np.median(moved[both] - default[both]) > 0.05
+    # Bad pose on the input: a clear error.
     R_bad = np.diag([1.0, 1.0, -1.0])
     try:
         bad = RigidTransform(np.vstack([np.hstack([R_bad, [[0], [0], [1]]]),

@@ -42,7 +42,6 @@ BOUND = PADDING + (2 * PADDING + 0.01 + 0.0072 * 3.0**2) * 1.2
 def max_distance_to_robot(h, robot, mask):
     """Largest distance [m] from the measured points of ``mask`` pixels to
     the robot's proximity geometry (independent of the renderer)."""
-    from pydrake.geometry import Role
     from systems.depth_camera import pixel_ray_directions
     if not mask.any():
         return 0.0
