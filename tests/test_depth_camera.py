@@ -10,7 +10,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import ImageDepth32F
+from pydrake.systems.sensors import ImageDepth16U, ImageDepth32F
 
 from systems.config import ConfigError, load_config
 from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
@@ -196,6 +196,11 @@ def test_bad_image_size_is_an_error():
         context, ImageDepth32F(32, 48))
     with pytest.raises(ValueError, match="32x48, expected 64x48"):
         noise.GetOutputPort("depth_image").Eval(context)
+    # A 16-bit (mm) image on the float depth port: Drake's port type check
+    # refuses it, naming the expected kDepth32F.
+    with pytest.raises(TypeError, match="kDepth32F"):
+        noise.GetInputPort("depth_image_ideal").FixValue(
+            context, ImageDepth16U(64, 48))
 
 
 def test_config_errors_name_the_field():
