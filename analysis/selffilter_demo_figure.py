@@ -25,7 +25,7 @@ OUT = Path(__file__).resolve().parents[1] / "docs" / "images" / \
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--time", type=float, default=3.8)
+    parser.add_argument("--time", type=float, default=4.0)
     args = parser.parse_args()
     _, scenario = load_scenario("self_filter_demo")
     h = FilterHarness(scenario.directives, [scenario.robot_instance],
@@ -62,7 +62,7 @@ def main():
     fig = plt.figure(figsize=(12, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     rng = np.random.default_rng(0)
-    lo, hi = np.array([-0.8, -1.3, 0.0]), np.array([2.4, 1.7, 2.0])
+    lo, hi = np.array([-0.6, -1.3, 0.0]), np.array([1.8, 0.9, 1.8])
     for key, color, size in (("obstacle", "tab:red", 0.3),
                              ("robot", "tab:blue", 0.8)):
         p = np.vstack(clouds[key])

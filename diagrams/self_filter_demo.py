@@ -21,7 +21,7 @@ from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import DiscreteTimeDelay
+from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 from pydrake.systems.sensors import ImageGrey8U, ImageLabel16I
 
 from diagrams.keyframes import KeyframeMotion, add_keyframe_source
@@ -197,6 +197,16 @@ def build(scenario, meshcat):
         filter_config = dataclasses.replace(
             filter_config, robot_model_instances=[scenario.robot_instance])
     robot_labels = [int(b) for b in plant.GetBodyIndices(robot)]
+    n_robot = plant.num_positions(robot)
+
+    def positions_at_capture(name, rate_hz):
+        """The measured positions sampled when the sensor captures a frame
+        (same period and phase as the sensor), so that image and joint
+        state refer to the same instant; any mismatch acts as latency."""
+        hold = builder.AddSystem(ZeroOrderHold(1.0 / rate_hz, n_robot))
+        hold.set_name(f"positions_at_capture_{name}")
+        builder.Connect(measured, hold.get_input_port())
+        return hold.get_output_port()
 
     signals = {}
     for cam_config in scenario.cameras:
@@ -208,7 +218,9 @@ def build(scenario, meshcat):
         camera = AddDepthCamera(builder, plant, scene_graph, cam_config)
         filt = AddDepthSelfFilter(builder, plant, scene_graph, camera,
                                   filter_config)
-        builder.Connect(measured, filt.GetInputPort("robot_positions"))
+        builder.Connect(positions_at_capture(cam_config.name,
+                                             cam_config.rate_hz),
+                        filt.GetInputPort("robot_positions"))
         drawer = builder.AddSystem(CloudDrawer(
             meshcat, cam_config.name, scenario.draw_period,
             scenario.draw_stride))
@@ -232,7 +244,9 @@ def build(scenario, meshcat):
         scanner = AddLaserScanner(builder, plant, scene_graph, laser_config)
         filt = AddScanSelfFilter(builder, plant, scene_graph, scanner,
                                  filter_config)
-        builder.Connect(measured, filt.GetInputPort("robot_positions"))
+        builder.Connect(positions_at_capture(laser_config.name,
+                                             laser_config.rate_hz),
+                        filt.GetInputPort("robot_positions"))
         drawer = builder.AddSystem(CloudDrawer(
             meshcat, laser_config.name, scenario.draw_period, 1,
             point_size=0.03))

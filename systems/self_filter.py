@@ -387,7 +387,10 @@ class DepthSelfFilter(Diagram):
       match the camera config (ValueError otherwise).
     * ``robot_positions``: the *measured* robot positions [m, rad]: each robot
       model instance's positions (``plant.GetPositions(context, instance)``)
-      concatenated in ``config.robot_model_instances`` order.
+      concatenated in ``config.robot_model_instances`` order, at the time
+      the depth image was captured (a discrete camera holds its image for a
+      frame: sample the positions with a ZeroOrderHold of the camera's
+      period, or the mismatch acts as latency). Non-finite → ValueError.
     * ``X_PC``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PC. Not a proper rigid transform → ValueError.
