@@ -30,7 +30,6 @@ with p = 0 once (z_p = z_u). Per pixel, with measured depth z_m and tolerance
 """
 
 import dataclasses
-import math
 
 import numpy as np
 from numba import njit
@@ -38,13 +37,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import (BasicVector, Diagram, DiagramBuilder,
-                                       LeafSystem, ValueProducer)
+from pydrake.systems.framework import (Diagram, DiagramBuilder, LeafSystem,
+                                       ValueProducer)
 from pydrake.systems.sensors import ImageDepth32F, ImageGrey8U
 
 from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
                                      ClassifiedRays)
-from systems.config import ConfigError, require, require_non_negative
+from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
 from systems.robot_only_scene import RobotOnlyScene
@@ -57,8 +56,12 @@ class SelfFilterConfig:
     # positions input is their positions concatenated in this order.
     robot_model_instances: list[str] = dataclasses.field(default_factory=list)
     padding: float = 0.02            # [m] inflation of every robot primitive
-    tolerance: float = 0.03          # [m] depth band around the virtual depth
-    tolerance_quadratic: float = 0.006  # [1/m] τ(z) = tolerance + this·z²
+    # Depth band τ(z) = tolerance + tolerance_quadratic·z² [m] around the
+    # virtual depth. The defaults bound the Kinect model's 3σ(z) + half a
+    # quantisation step (0.0036 + 0.0057 (z − 0.4)² + 0.0014 z²) at every z
+    # in the valid range, with 6 mm to spare at 1 m.
+    tolerance: float = 0.01          # [m]
+    tolerance_quadratic: float = 0.0072  # [1/m]
     behind_robot_is_robot: bool = False
     renderer_name: str = "closerange_self_filter_vtk"
 
@@ -72,6 +75,16 @@ class SelfFilterConfig:
         require_non_negative(self, "padding", "tolerance",
                              "tolerance_quadratic")
         require(self.padding <= 0.5, self, "padding", "must be <= 0.5 m")
+
+
+def check_positions(q, who):
+    """Raises ValueError naming the entries if measured positions are not
+    finite."""
+    q = np.asarray(q)
+    bad = np.nonzero(~np.isfinite(q))[0]
+    if len(bad):
+        raise ValueError(f"{who}.robot_positions: non-finite entries at "
+                         f"{bad.tolist()}: {q[bad].tolist()}")
 
 
 def check_pose(X, who):
@@ -132,6 +145,57 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
         config.behind_robot_is_robot)
 
 
+@njit(cache=True)
+def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
+                   behind_is_robot):
+    """One pass over the pixels: classes (the rules of _classify_depths),
+    Euclidean ranges (NaN where invalid), and the robot and obstacle points
+    in S as (3, n) float32 arrays (PointCloud layout)."""
+    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
+                               behind_is_robot)
+    n = classes.size
+    flat_m = z_m.ravel()
+    ranges = np.empty(n)
+    n_robot = 0
+    n_obstacle = 0
+    for k in range(n):
+        c = classes[k]
+        if c == 0:
+            ranges[k] = np.nan
+        else:
+            ranges[k] = flat_m[k] * d_norm[k]
+            if c == 1:
+                n_robot += 1
+            else:
+                n_obstacle += 1
+    robot = np.empty((3, n_robot), dtype=np.float32)
+    obstacle = np.empty((3, n_obstacle), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for k in range(n):
+        c = classes[k]
+        if c == 0:
+            continue
+        z = flat_m[k]
+        if c == 1:
+            for a in range(3):
+                robot[a, i_r] = z * d[k, a]
+            i_r += 1
+        else:
+            for a in range(3):
+                obstacle[a, i_o] = z * d[k, a]
+            i_o += 1
+    return classes, ranges, robot, obstacle
+
+
+def _make_cloud_S(xyz):
+    """PointCloud from a (3, n) float32 array."""
+    cloud = PointCloud(xyz.shape[1], Fields(BaseField.kXYZs))
+    if xyz.shape[1]:
+        cloud.mutable_xyzs()[:] = xyz
+    return cloud
+
+
 def _make_cloud(points):
     cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
     if len(points):
@@ -143,13 +207,15 @@ def _make_cloud(points):
 class _Classified:
     classes: np.ndarray     # (N,) uint8
     ranges: np.ndarray      # (N,) float64, NaN where invalid
+    robot_S: np.ndarray = None      # (3, n) float32 robot points in S
+    obstacle_S: np.ndarray = None   # (3, m) float32 obstacle points in S
 
 
 class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default):
+                 X_PC_default, num_robot_positions):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
         and, if padding > 0, the unpadded private scene."""
         super().__init__()
@@ -175,6 +241,8 @@ class _DepthClassifier(LeafSystem):
             name, AbstractValue.Make(QueryObject())) for name in
             ("query_object_padded", "query_object_unpadded")[
                 :len(parent_frame_ids)]]
+        self._positions_port = self.DeclareVectorInputPort(
+            "robot_positions", num_robot_positions)
         self._depth_port = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F(w, h)))
         self._pose_port = self.DeclareAbstractInputPort(
@@ -186,6 +254,7 @@ class _DepthClassifier(LeafSystem):
                     context, value, k)),
             prerequisites_of_calc={
                 self.input_port_ticket(port.get_index()),
+                self.input_port_ticket(self._positions_port.get_index()),
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._virtual_cache = self._virtual_caches[0]
@@ -222,7 +291,11 @@ class _DepthClassifier(LeafSystem):
             prerequisites_of_calc={self._virtual_cache.ticket()})
 
     def _X_PbC(self, context):
-        """The render pose: X_PbP · X_PC, X_PC from the input if connected."""
+        """The render pose: X_PbP · X_PC, X_PC from the input if connected.
+        Also refuses non-finite measured positions (the render would be
+        garbage)."""
+        check_positions(self._positions_port.Eval(context),
+                        f"DepthSelfFilter({self._camera_config.name!r})")
         X_PC = self._X_PC_default
         if self._pose_port.HasValue(context):
             X_PC = self._pose_port.Eval(context)
@@ -244,17 +317,22 @@ class _DepthClassifier(LeafSystem):
                           f"DepthSelfFilter({cam.name!r}).depth_image")
         z_p = self._virtual_caches[0].Eval(context).data
         z_u = self._virtual_caches[-1].Eval(context).data
-        z_m = measured.data.reshape(-1)
-        classes = classify_depths(z_m, z_p, self._config, z_unpadded=z_u)
-        ranges = z_m.astype(np.float64) * self._d_norm
-        ranges[classes == INVALID] = np.nan
-        abstract_value.set_value(_Classified(classes, ranges))
+        cfg = self._config
+        classes, ranges, robot, obstacle = _filter_pixels(
+            np.ascontiguousarray(measured.data, dtype=np.float32).ravel(),
+            np.ascontiguousarray(z_p).ravel(),
+            np.ascontiguousarray(z_u).ravel(), self._d_scaled, self._d_norm,
+            cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
+            cfg.behind_robot_is_robot)
+        # Fresh arrays every frame, shared read-only by the outputs.
+        for a in (classes, ranges):
+            a.flags.writeable = False
+        abstract_value.set_value(_Classified(classes, ranges, robot,
+                                             obstacle))
 
-    def _points(self, context, ray_class):
+    def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
-        mask = c.classes == ray_class
-        z = self._depth_port.Eval(context).data.reshape(-1)[mask]
-        return self._d_scaled[mask] * z[:, None].astype(np.float64)
+        return c.robot_S if ray_class == ROBOT else c.obstacle_S
 
     def CalcClassImage(self, context, output):
         c = self._class_cache.Eval(context)
@@ -263,10 +341,10 @@ class _DepthClassifier(LeafSystem):
             self._camera_config.height, self._camera_config.width)
 
     def CalcObstacleCloud(self, context, output):
-        output.set_value(_make_cloud(self._points(context, OBSTACLE)))
+        output.set_value(_make_cloud_S(self._cloud(context, OBSTACLE)))
 
     def CalcRobotCloud(self, context, output):
-        output.set_value(_make_cloud(self._points(context, ROBOT)))
+        output.set_value(_make_cloud_S(self._cloud(context, ROBOT)))
 
     def CalcCounts(self, context, output):
         c = self._class_cache.Eval(context)
@@ -277,8 +355,8 @@ class _DepthClassifier(LeafSystem):
         c = self._class_cache.Eval(context)
         cam = self._camera_config
         output.set_value(ClassifiedRays(
-            directions_S=self._directions, ranges=c.ranges.copy(),
-            classes=c.classes.copy(), min_range=cam.min_range,
+            directions_S=self._directions, ranges=c.ranges,
+            classes=c.classes, min_range=cam.min_range,
             max_range=cam.max_range, time=context.get_time(),
             sensor_name=cam.name, image_shape=(cam.height, cam.width)))
 
@@ -309,7 +387,10 @@ class DepthSelfFilter(Diagram):
       match the camera config (ValueError otherwise).
     * ``robot_positions``: the *measured* robot positions [m, rad]: each robot
       model instance's positions (``plant.GetPositions(context, instance)``)
-      concatenated in ``config.robot_model_instances`` order.
+      concatenated in ``config.robot_model_instances`` order, at the time
+      the depth image was captured (a discrete camera holds its image for a
+      frame: sample the positions with a ZeroOrderHold of the camera's
+      period, or the mismatch acts as latency). Non-finite → ValueError.
     * ``X_PC``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PC. Not a proper rigid transform → ValueError.
@@ -320,6 +401,8 @@ class DepthSelfFilter(Diagram):
     * ``counts``: BasicVector(3), number of pixels [invalid, robot, obstacle].
     * ``classified_rays``: :class:`ClassifiedRays`, all pixels in row-major
       order, ranges = Euclidean distance along the ray [m] (not z depth).
+      Its arrays are read-only (shared with the other outputs): copy to
+      modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
       the padded robot (+inf where no robot).
     """
@@ -331,43 +414,230 @@ class DepthSelfFilter(Diagram):
         config.validate()
         self.camera_config = camera_config
         self.config = config
-        # The padded robot, and the true robot when padding > 0.
-        paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
-        self.robot_scenes = [RobotOnlyScene(
-            plant, scene_graph, config.robot_model_instances, p,
-            config.renderer_name) for p in paddings]
-        self.robot_scene = self.robot_scenes[0]
-        # The camera's parent frame P in a private scene is Pb (the copied
-        # robot body's frame, or the world for a world-fixed mount);
-        # X_PbC = X_PbP X_PC.
-        frame = resolve_frame(plant, camera_config.parent_frame)
-        X_PC = camera_config.X_PC.GetDeterministicValue()
-        mounts = [scene.camera_mount(frame, X_PC)
-                  for scene in self.robot_scenes]
-        X_PbC = mounts[0][1]
         builder = DiagramBuilder()
-        classifier = builder.AddSystem(_DepthClassifier(
-            camera_config, config, [m[0] for m in mounts],
-            X_PbP=X_PbC @ X_PC.inverse(), X_PC_default=X_PC))
-        classifier.set_name(f"self_filter_classifier_{camera_config.name}")
-        builder.ExportInput(classifier.GetInputPort("depth_image"),
-                            "depth_image")
-        for k, (scene, port_name) in enumerate(zip(
-                self.robot_scenes, ("query_object_padded",
-                                    "query_object_unpadded"))):
-            scene.AddTo(builder, f"{camera_config.name}_{k}")
-            builder.Connect(scene.query_output,
-                            classifier.GetInputPort(port_name))
-            if k == 0:
-                builder.ExportInput(scene.positions_input, "robot_positions")
-            else:
-                builder.ConnectInput("robot_positions", scene.positions_input)
-        builder.ExportInput(classifier.GetInputPort("X_PC"), "X_PC")
-        for name in ("obstacle_cloud_S", "robot_cloud_S", "class_image",
-                     "counts", "classified_rays", "virtual_depth_image"):
-            builder.ExportOutput(classifier.GetOutputPort(name), name)
+        self.robot_scenes, classifier = _build_filter(
+            builder, plant, scene_graph, config, camera_config.name,
+            camera_config.parent_frame,
+            camera_config.X_PC.GetDeterministicValue(),
+            lambda ids, X_PbP, X_PC, n: _DepthClassifier(
+                camera_config, config, ids, X_PbP=X_PbP,
+                X_PC_default=X_PC, num_robot_positions=n),
+            measurement_port="depth_image", pose_port="X_PC",
+            outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
+                     "counts", "classified_rays", "virtual_depth_image"))
+        self.robot_scene = self.robot_scenes[0]
+        self.excluded_geometries = self.robot_scene.excluded_geometries
         builder.BuildInto(self)
         self.set_name(f"self_filter_{camera_config.name}")
+
+
+def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
+                  X_PS, make_classifier, measurement_port, pose_port,
+                  outputs):
+    """Adds the private robot scenes (padded, and unpadded when padding > 0)
+    and a classifier to ``builder`` and exports the filter's ports. The
+    sensor's parent frame P in a private scene is Pb (the copied robot
+    body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
+    Padded geometry of the sensor's own body that would enclose its origin
+    (a housing, a mast) is left out."""
+    frame = resolve_frame(plant, parent_frame)
+    sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
+                                     @ X_PS).translation())
+    paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
+    scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
+                             p, config.renderer_name,
+                             sensor_on_body=sensor_on_body)
+              for p in paddings]
+    mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
+    X_PbS = mounts[0][1]
+    classifier = builder.AddSystem(make_classifier(
+        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
+        scenes[0].num_robot_positions))
+    classifier.set_name(f"self_filter_classifier_{name}")
+    builder.ExportInput(classifier.GetInputPort(measurement_port),
+                        measurement_port)
+    for k, (scene, port_name) in enumerate(zip(
+            scenes, ("query_object_padded", "query_object_unpadded"))):
+        scene.AddTo(builder, f"{name}_{k}")
+        builder.Connect(scene.query_output,
+                        classifier.GetInputPort(port_name))
+        if k == 0:
+            builder.ExportInput(scene.positions_input, "robot_positions")
+        else:
+            builder.ConnectInput("robot_positions", scene.positions_input)
+    builder.ConnectInput("robot_positions",
+                         classifier.GetInputPort("robot_positions"))
+    builder.ExportInput(classifier.GetInputPort(pose_port), pose_port)
+    for output in outputs:
+        builder.ExportOutput(classifier.GetOutputPort(output), output)
+    return scenes, classifier
+
+
+class _ScanClassifier(LeafSystem):
+    """The classifier inside :class:`ScanSelfFilter` (see there)."""
+
+    def __init__(self, laser_config, config, parent_frame_ids, X_PbP,
+                 X_PS_default, num_robot_positions):
+        super().__init__()
+        from systems.laser_scanner import PlanarScanRenderer
+        self._laser_config = laser_config
+        self._config = config
+        self._parent_frame_ids = parent_frame_ids
+        self._X_PbP = X_PbP
+        self._X_PS_default = X_PS_default
+        self._renderer = PlanarScanRenderer(
+            laser_config, renderer_name=config.renderer_name)
+        n = self._renderer.num_beams
+        self._n = n
+        self._directions = laser_config.beam_directions_S()
+        self._directions.flags.writeable = False
+        self._query_ports = [self.DeclareAbstractInputPort(
+            name, AbstractValue.Make(QueryObject())) for name in
+            ("query_object_padded", "query_object_unpadded")[
+                :len(parent_frame_ids)]]
+        self._positions_port = self.DeclareVectorInputPort(
+            "robot_positions", num_robot_positions)
+        self._ranges_port = self.DeclareVectorInputPort("ranges", n)
+        self._pose_port = self.DeclareAbstractInputPort(
+            "X_PS", AbstractValue.Make(RigidTransform()))
+        self._virtual_caches = [self.DeclareCacheEntry(
+            f"virtual ranges {k}", ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(n)),
+                calc=lambda context, value, k=k: value.set_value(
+                    self._renderer.render_ranges(
+                        self._query_ports[k].Eval(context),
+                        self._parent_frame_ids[k], self._X_PbS(context)))),
+            prerequisites_of_calc={
+                self.input_port_ticket(port.get_index()),
+                self.input_port_ticket(self._positions_port.get_index()),
+                self.input_port_ticket(self._pose_port.get_index())})
+            for k, port in enumerate(self._query_ports)]
+        self._class_cache = self.DeclareCacheEntry(
+            "classification", ValueProducer(
+                allocate=lambda: AbstractValue.Make(_Classified(
+                    np.zeros(0, np.uint8), np.zeros(0))),
+                calc=self._CalcClassified),
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+        tickets = {self._class_cache.ticket()}
+        self.DeclareVectorOutputPort("classes", n, self.CalcClasses,
+                                     prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "obstacle_cloud_S", lambda: AbstractValue.Make(PointCloud(0)),
+            lambda c, o: o.set_value(_make_cloud(self._points(c, OBSTACLE))),
+            prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "robot_cloud_S", lambda: AbstractValue.Make(PointCloud(0)),
+            lambda c, o: o.set_value(_make_cloud(self._points(c, ROBOT))),
+            prerequisites_of_calc=tickets)
+        self.DeclareVectorOutputPort("counts", 3, self.CalcCounts,
+                                     prerequisites_of_calc=tickets)
+        self.DeclareAbstractOutputPort(
+            "classified_rays", lambda: AbstractValue.Make(ClassifiedRays(
+                np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.uint8),
+                laser_config.min_range, laser_config.max_range, 0.0,
+                laser_config.name, (1, n))),
+            self.CalcClassifiedRays,
+            prerequisites_of_calc={self._class_cache.ticket(),
+                                   self.time_ticket()})
+        self.DeclareVectorOutputPort(
+            "virtual_ranges", n,
+            lambda c, o: o.SetFromVector(self._virtual_caches[0].Eval(c)),
+            prerequisites_of_calc={self._virtual_caches[0].ticket()})
+
+    def _X_PbS(self, context):
+        check_positions(self._positions_port.Eval(context),
+                        f"ScanSelfFilter({self._laser_config.name!r})")
+        X_PS = self._X_PS_default
+        if self._pose_port.HasValue(context):
+            X_PS = self._pose_port.Eval(context)
+            check_pose(X_PS, f"ScanSelfFilter({self._laser_config.name!r})"
+                             f".X_PS")
+        return self._X_PbP @ X_PS
+
+    def _CalcClassified(self, context, abstract_value):
+        r_m = np.asarray(self._ranges_port.Eval(context), dtype=np.float64)
+        r_p = self._virtual_caches[0].Eval(context)
+        r_u = self._virtual_caches[-1].Eval(context)
+        classes = classify_depths(r_m, r_p, self._config, z_unpadded=r_u)
+        ranges = r_m.copy()
+        ranges[classes == INVALID] = np.nan
+        abstract_value.set_value(_Classified(classes, ranges))
+
+    def _points(self, context, ray_class):
+        c = self._class_cache.Eval(context)
+        mask = c.classes == ray_class
+        return self._directions[mask] * c.ranges[mask, None]
+
+    def CalcClasses(self, context, output):
+        output.SetFromVector(self._class_cache.Eval(context).classes
+                             .astype(float))
+
+    def CalcCounts(self, context, output):
+        c = self._class_cache.Eval(context)
+        output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
+                             .astype(float))
+
+    def CalcClassifiedRays(self, context, output):
+        c = self._class_cache.Eval(context)
+        cfg = self._laser_config
+        output.set_value(ClassifiedRays(
+            directions_S=self._directions, ranges=c.ranges.copy(),
+            classes=c.classes.copy(), min_range=cfg.min_range,
+            max_range=cfg.max_range, time=context.get_time(),
+            sensor_name=cfg.name, image_shape=(1, self._n)))
+
+
+class ScanSelfFilter(Diagram):
+    """Beam-wise self-filter of a planar laser scan (same rules as
+    :class:`DepthSelfFilter`, on ranges along each beam).
+
+    .. pydrake_system::
+
+        name: ScanSelfFilter
+        input_ports:
+        - ranges
+        - robot_positions
+        - X_PS (optional)
+        output_ports:
+        - obstacle_cloud_S
+        - robot_cloud_S
+        - classes
+        - counts
+        - classified_rays
+        - virtual_ranges
+
+    * ``ranges``: BasicVector(N) [m], the measured ranges of the scanner
+      (``LaserScanner.ranges``), NaN where invalid.
+    * ``robot_positions``: measured robot positions, as for DepthSelfFilter.
+    * ``X_PS``: RigidTransform of the scanner in its parent frame
+      (unconnected: the laser config's X_PS; improper → ValueError).
+    * ``classes``: BasicVector(N), per beam 0 invalid, 1 robot, 2 obstacle.
+    * ``obstacle_cloud_S`` / ``robot_cloud_S``: PointCloud [m] in S.
+    * ``counts``: BasicVector(3) [invalid, robot, obstacle].
+    * ``classified_rays``: ClassifiedRays, image_shape (1, N).
+    * ``virtual_ranges``: BasicVector(N) [m], ranges to the padded robot
+      alone (+inf where it is not hit).
+    """
+
+    def __init__(self, plant, scene_graph, laser_config, config):
+        super().__init__()
+        laser_config.validate()
+        config.validate()
+        self.laser_config = laser_config
+        self.config = config
+        builder = DiagramBuilder()
+        self.robot_scenes, classifier = _build_filter(
+            builder, plant, scene_graph, config, laser_config.name,
+            laser_config.parent_frame,
+            laser_config.X_PS.GetDeterministicValue(),
+            lambda ids, X_PbP, X_PS, n: _ScanClassifier(
+                laser_config, config, ids, X_PbP=X_PbP, X_PS_default=X_PS,
+                num_robot_positions=n),
+            measurement_port="ranges", pose_port="X_PS",
+            outputs=("obstacle_cloud_S", "robot_cloud_S", "classes",
+                     "counts", "classified_rays", "virtual_ranges"))
+        builder.BuildInto(self)
+        self.set_name(f"scan_self_filter_{laser_config.name}")
 
 
 def AddDepthSelfFilter(builder, plant, scene_graph, camera,
@@ -378,4 +648,14 @@ def AddDepthSelfFilter(builder, plant, scene_graph, camera,
     filt = builder.AddSystem(DepthSelfFilter(plant, scene_graph,
                                              camera.config, config))
     builder.Connect(camera.depth_image_port, filt.GetInputPort("depth_image"))
+    return filt
+
+
+def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
+    """Adds a :class:`ScanSelfFilter` for a :class:`LaserScanner` and
+    connects its ranges. The caller connects ``robot_positions``."""
+    filt = builder.AddSystem(ScanSelfFilter(plant, scene_graph,
+                                            scanner.config, config))
+    builder.Connect(scanner.GetOutputPort("ranges"),
+                    filt.GetInputPort("ranges"))
     return filt
