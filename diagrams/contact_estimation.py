@@ -857,6 +857,9 @@ def build(scenario, meshcat):
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(role=Role.kIllustration,
                                     prefix="visual"))
+        # Look at the arm from the front-left, the camera side behind it.
+        meshcat.SetCameraPose(camera_in_world=[1.9, -1.4, 1.3],
+                              target_in_world=[0.2, 0.2, 0.45])
         if locator is not None:
             markers = builder.AddSystem(ContactMeshcatMarkers(meshcat))
             markers.set_name("contact_markers")
