@@ -14,7 +14,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from systems.config import require_positive
+from systems.config import require_non_negative, require_positive
 from systems.momentum_observer import joint_damping_vector
 
 
@@ -32,6 +32,7 @@ class JointControllerConfig:
 
     def validate(self):
         require_positive(self, "kp", "kd")
+        require_non_negative(self, "torque_limit_scale")
 
 
 class JointTorqueController(LeafSystem):
