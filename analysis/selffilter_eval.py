@@ -2,7 +2,7 @@
 as ground truth, the measured state possibly lagging the true one.
 
 Used by ``analysis/selffilter_evidence.py`` (the accuracy-vs-padding/latency
-table in docs/issue3.md), ``analysis/bench_perception.py`` and
+table in docs/perception.md), ``analysis/bench_perception.py`` and
 ``tests/test_self_filter_models.py``.
 
 A :class:`FilterHarness` builds a kinematic scene from model directives, one

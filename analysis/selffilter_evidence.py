@@ -12,7 +12,7 @@ iff its label is a body of ``omnirob_lwr``.
 
     python -m analysis.selffilter_evidence [--configs 20] [--quick]
 
-writes the table into docs/issue3.md (between the evidence markers) and the
+writes the table into docs/perception.md (between the evidence markers) and the
 figures docs/images/issue3_selffilter_latency.png and
 docs/images/issue3_classes.png.
 """
@@ -32,7 +32,7 @@ from systems.self_filter import SelfFilterConfig
 from systems.surface_sampling import sample_body_surfaces
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "issue3.md"
+DOC = ROOT / "docs" / "perception.md"
 IMAGES = ROOT / "docs" / "images"
 BEGIN, END = "<!-- BEGIN selffilter_evidence -->", \
     "<!-- END selffilter_evidence -->"

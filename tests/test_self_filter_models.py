@@ -104,7 +104,7 @@ def test_filter_on_model(robot):
         valid += n
     assert robot_pixels > 300   # the robot is really in view
     # At this low resolution the floor rim around a base is ~1 % of the
-    # valid pixels; docs/issue3.md reports the 640 x 480 numbers.
+    # valid pixels; docs/perception.md reports the 640 x 480 numbers.
     assert correct / valid >= 0.98
 
 
