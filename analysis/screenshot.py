@@ -7,7 +7,9 @@ the network: this machine has none, and background requests would only stall.
 """
 
 import argparse
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -35,6 +37,8 @@ def screenshot_html(html_path, png_path, width=1024, height=768,
     """Opens ``html_path`` in headless Chromium and saves a PNG screenshot.
 
     ``wait_ms`` of virtual time lets the page load and play its animation.
+    Chromium's ``--timeout`` (real time) bounds pages whose virtual time
+    never settles (replays with many animated objects would otherwise hang).
     Raises RuntimeError if Chromium is missing or writes no file."""
     browser = chromium_path()
     if browser is None:
@@ -42,13 +46,20 @@ def screenshot_html(html_path, png_path, width=1024, height=768,
     html_path = Path(html_path).resolve()
     png_path = Path(png_path).resolve()
     png_path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as profile:
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
         command = [browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                    f"--window-size={width},{height}",
                    f"--virtual-time-budget={wait_ms}",
+                   f"--timeout={wait_ms + 15000}",
                    f"--screenshot={png_path}", html_path.as_uri()]
-        subprocess.run(command, capture_output=True, timeout=timeout_s,
-                       check=False)
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
+        try:
+            process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
     if not png_path.exists():
         raise RuntimeError(f"chromium wrote no screenshot for {html_path}")
     return png_path
