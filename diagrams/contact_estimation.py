@@ -41,8 +41,7 @@ from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph,
                                      ExternallyAppliedSpatialForce)
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
-from pydrake.systems.framework import (DiagramBuilder, LeafSystem,
-                                       ValueProducer)
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, Demultiplexer
 
 from diagrams.runner import BuiltScenario
@@ -61,6 +60,7 @@ from systems.joint_controller import (JointControllerConfig,
                                       JointTorqueController)
 from systems.momentum_observer import MomentumObserver, MomentumObserverConfig
 from systems.self_filter import DepthSelfFilter, SelfFilterConfig
+from systems.plant_scratch import declare_plant_scratch
 
 HAND_LABEL = 1000
 
@@ -364,11 +364,7 @@ class HumanHandPush(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("robot_state", nx)
         self._poses_port = self.DeclareAbstractInputPort(
             "body_poses", AbstractValue.Make([RigidTransform()]))
-        self._context_cache = self.DeclareCacheEntry(
-            "plant_context", ValueProducer(
-                allocate=lambda: AbstractValue.Make(_PlantContext(plant)),
-                calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
+        self._context_cache = declare_plant_scratch(self, plant)
         self.DeclareAbstractOutputPort(
             "applied_spatial_force",
             lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
@@ -648,17 +644,6 @@ class ContactMeshcatMarkers(LeafSystem):
             m.SetProperty(f"{prefix}/force/shaft", "scale",
                           [1.0, 1.0, length], t)
 
-
-class _PlantContext:
-    def __init__(self, plant):
-        self.plant = plant
-        self.context = plant.CreateDefaultContext()
-
-    def __deepcopy__(self, memo):
-        return _PlantContext(self.plant)
-
-    def __copy__(self):
-        return _PlantContext(self.plant)
 
 
 def make_observer_model(scenario, directives=None):

@@ -27,10 +27,11 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem
 
 from systems.config import require, require_non_negative, require_positive
 from systems.contact_force_estimator import ContactLocation
+from systems.plant_scratch import declare_plant_scratch
 
 
 @dataclasses.dataclass
@@ -148,11 +149,7 @@ class AdmittanceController(LeafSystem):
             "contact_locations",
             AbstractValue.Make([ContactLocation(0, np.zeros(3))]))
         self._state_index = self.DeclareDiscreteState(self._s["size"])
-        self._plant_context = self.DeclareCacheEntry(
-            "plant_context", ValueProducer(
-                allocate=lambda: AbstractValue.Make(_PlantContext(plant)),
-                calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
+        self._plant_context = declare_plant_scratch(self, plant)
         self.DeclarePeriodicDiscreteUpdateEvent(
             self._config.period, 0.0, self._UpdateReference)
         self._qdot_index = self.DeclareDiscreteState(nq)
@@ -258,15 +255,3 @@ class AdmittanceController(LeafSystem):
             return None
         return (int(x[self._s["body"]]), x[self._s["p_BC"]].copy(),
                 x[self._s["p_WC0"]].copy())
-
-
-class _PlantContext:
-    def __init__(self, plant):
-        self.plant = plant
-        self.context = plant.CreateDefaultContext()
-
-    def __deepcopy__(self, memo):
-        return _PlantContext(self.plant)
-
-    def __copy__(self):
-        return _PlantContext(self.plant)

@@ -20,6 +20,7 @@ from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import require, require_positive
+from systems.plant_scratch import declare_plant_scratch
 
 
 @dataclasses.dataclass
@@ -157,12 +158,7 @@ class ContactForceEstimator(LeafSystem):
             "contact_locations", AbstractValue.Make([ContactLocation(
                 body_index=int(plant.world_body().index()),
                 p_BoC_B=np.zeros(3))]))
-        self._plant_context = self.DeclareCacheEntry(
-            "plant_context", ValueProducer(
-                allocate=lambda: AbstractValue.Make(
-                    _PlantContextHolder(plant)),
-                calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
+        self._plant_context = declare_plant_scratch(self, plant)
         inputs = {self._position_port.ticket(), self._residual_port.ticket(),
                   self._contacts_port.ticket()}
         self._estimate = self.DeclareCacheEntry(
@@ -226,17 +222,3 @@ class ContactForceEstimator(LeafSystem):
 
     def CalcEstimate(self, context, output):
         output.set_value(self._estimate.Eval(context))
-
-
-class _PlantContextHolder:
-    """A plant context in a cache entry (fresh copy on context clone)."""
-
-    def __init__(self, plant):
-        self.plant = plant
-        self.context = plant.CreateDefaultContext()
-
-    def __deepcopy__(self, memo):
-        return _PlantContextHolder(self.plant)
-
-    def __copy__(self):
-        return _PlantContextHolder(self.plant)

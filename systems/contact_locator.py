@@ -50,6 +50,7 @@ from systems.classified_rays import OBSTACLE, ClassifiedRays
 from systems.config import require, require_positive
 from systems.contact_force_estimator import ContactLocation
 from systems.surface_sampling import sample_body_surfaces
+from systems.plant_scratch import declare_plant_scratch
 
 
 @dataclasses.dataclass
@@ -298,11 +299,7 @@ class ContactLocator(LeafSystem):
             AbstractValue.Make(HandTrack()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             self._config.period, 0.0, self._UpdateHandTrack)
-        self._plant_context = self.DeclareCacheEntry(
-            "plant_context", ValueProducer(
-                allocate=lambda: AbstractValue.Make(_PlantContext(plant)),
-                calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
+        self._plant_context = declare_plant_scratch(self, plant)
         self._contact = self.DeclareCacheEntry(
             "contact_point", ValueProducer(
                 allocate=lambda: AbstractValue.Make(_no_contact()),
@@ -395,15 +392,3 @@ class ContactLocator(LeafSystem):
 def _no_contact():
     return ContactPoint(False, np.full(3, np.nan), -1, np.full(3, np.nan),
                         float("inf"), np.full(3, np.nan))
-
-
-class _PlantContext:
-    def __init__(self, plant):
-        self.plant = plant
-        self.context = plant.CreateDefaultContext()
-
-    def __deepcopy__(self, memo):
-        return _PlantContext(self.plant)
-
-    def __copy__(self):
-        return _PlantContext(self.plant)

@@ -11,11 +11,11 @@ reads.
 import dataclasses
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem
 
 from systems.config import require_non_negative, require_positive
 from systems.momentum_observer import joint_damping_vector
+from systems.plant_scratch import declare_plant_scratch
 
 
 @dataclasses.dataclass
@@ -70,11 +70,7 @@ class JointTorqueController(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", nq + nv)
         self._desired_port = self.DeclareVectorInputPort("desired_state",
                                                          nq + nv)
-        self._context_cache = self.DeclareCacheEntry(
-            "plant_context", ValueProducer(
-                allocate=lambda: AbstractValue.Make(_PlantContext(plant)),
-                calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
+        self._context_cache = declare_plant_scratch(self, plant)
         self.DeclareVectorOutputPort(
             "torque", nv, self.CalcTorque,
             prerequisites_of_calc={self._state_port.ticket(),
@@ -94,15 +90,3 @@ class JointTorqueController(LeafSystem):
             self._config.kd * (x_d[nq:] - x[nq:])
         tau = M @ a + bias + self._damping * x[nq:]
         output.SetFromVector(np.clip(tau, -self._limit, self._limit))
-
-
-class _PlantContext:
-    def __init__(self, plant):
-        self.plant = plant
-        self.context = plant.CreateDefaultContext()
-
-    def __deepcopy__(self, memo):
-        return _PlantContext(self.plant)
-
-    def __copy__(self):
-        return _PlantContext(self.plant)

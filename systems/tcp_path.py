@@ -22,7 +22,7 @@ from pydrake.geometry import QueryObject
 from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
-from systems.config import require, require_positive
+from systems.config import require
 
 
 @dataclasses.dataclass
