@@ -64,7 +64,7 @@ Three refinements keep that bound:
 
 The price of the guarantee is looseness: the radii add up along the chain
 (about 0.035 m per joint at the default internal resolution), see
-docs/issue4.md for the measured tightness.
+docs/reachability.md for the measured tightness.
 
 Boolean mode (seed: "the computational load can be further reduced") keeps
 no times: a reachable cell reports 0 s, a valid lower bound.
