@@ -516,9 +516,14 @@ class RobotSweepModel:
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
-    def compute(self, plant_context, time=0.0, inflate=True):
+    def compute(self, plant_context, time=0.0, inflate=True,
+                reference=False):
         """The ReachabilityGrid for the plant positions in
         ``plant_context``.
+
+        ``reference=True`` runs the original (slower) kernels instead of the
+        fast paths; both give the same grid (tests/test_reachability_fast.py
+        checks it), it is kept for that comparison.
 
         ``inflate=False`` is for analysis only: it marks just the cells that
         hold the final cloud's points (the method as published, without the
@@ -587,7 +592,9 @@ class RobotSweepModel:
             hi[axis] += int(np.ceil(D_hi / s)) + 1
         lo, hi = lo - 1, hi + 1  # an unreachable border layer for the fill
         grid = np.full(tuple(hi - lo + 1), np.inf)
-        kernels.mark_balls(grid, lo, p, t, r, s)
+        if reference or not kernels.mark_balls_levels(
+                grid, lo, p, t, r, s, self.time_levels):
+            kernels.mark_balls(grid, lo, p, t, r, s)
         for axis, D_lo, D_hi, speed in shifts:
             if D_hi > D_lo:
                 grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,

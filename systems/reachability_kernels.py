@@ -819,3 +819,80 @@ def sweep_segments_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed,
             for row in range(3):
                 A[row] = B[row]
     return m
+
+
+@njit(cache=True)
+def mark_balls_levels(grid, lo, p, t, r, s, levels):
+    """Same result as ``mark_balls`` when every t_i is one of ``levels``
+    (ascending; e.g. times quantised by ``quantise_times``), faster.
+
+    Per (x, y) column a ball covers one contiguous run of z cells (the same
+    run ``mark_balls`` computes), so instead of writing every cell of the
+    run it adds +1 at its first and -1 past its last cell of a per-level
+    difference array; one prefix sum per level and column then gives, per
+    cell, whether some ball of that level covers it, and the smallest such
+    level is the cell's time. Returns False (grid untouched) when some t_i
+    is not exactly a level; the caller then uses ``mark_balls``."""
+    nx, ny, nz = grid.shape
+    n_levels = levels.shape[0]
+    level_of = np.empty(p.shape[0], np.int64)
+    for i in range(p.shape[0]):
+        found = -1
+        for k in range(n_levels):
+            if levels[k] == t[i]:
+                found = k
+                break
+        if found < 0:
+            return False
+        level_of[i] = found
+    diff = np.zeros((n_levels, nx, ny, nz + 1), np.int32)
+    for i in range(p.shape[0]):
+        li = level_of[i]
+        rr = r[i] * r[i]
+        ax = np.int64(math.floor((p[i, 0] - r[i]) / s))
+        bx = np.int64(math.floor((p[i, 0] + r[i]) / s))
+        ay = np.int64(math.floor((p[i, 1] - r[i]) / s))
+        by = np.int64(math.floor((p[i, 1] + r[i]) / s))
+        for ix in range(ax, bx + 1):
+            gx = ix - lo[0]
+            if gx < 0 or gx >= nx:
+                continue
+            x0 = ix * s
+            dx = 0.0
+            if p[i, 0] < x0:
+                dx = x0 - p[i, 0]
+            elif p[i, 0] > x0 + s:
+                dx = p[i, 0] - x0 - s
+            for iy in range(ay, by + 1):
+                gy = iy - lo[1]
+                if gy < 0 or gy >= ny:
+                    continue
+                y0 = iy * s
+                dy = 0.0
+                if p[i, 1] < y0:
+                    dy = y0 - p[i, 1]
+                elif p[i, 1] > y0 + s:
+                    dy = p[i, 1] - y0 - s
+                dxy = dx * dx + dy * dy
+                if dxy > rr:
+                    continue
+                hz = math.sqrt(rr - dxy)
+                z_lo = np.int64(math.floor((p[i, 2] - hz) / s)) - lo[2]
+                z_hi = np.int64(math.floor((p[i, 2] + hz) / s)) - lo[2]
+                if z_lo < 0:
+                    z_lo = 0
+                if z_hi > nz - 1:
+                    z_hi = nz - 1
+                if z_lo <= z_hi:
+                    diff[li, gx, gy, z_lo] += 1
+                    diff[li, gx, gy, z_hi + 1] -= 1
+    for k in range(n_levels):
+        tk = levels[k]
+        for gx in range(nx):
+            for gy in range(ny):
+                run = 0
+                for gz in range(nz):
+                    run += diff[k, gx, gy, gz]
+                    if run > 0 and tk < grid[gx, gy, gz]:
+                        grid[gx, gy, gz] = tk
+    return True
