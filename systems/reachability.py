@@ -89,6 +89,8 @@ from systems.surface_sampling import sample_shape_surface
 _MAX_SEGMENT_ANGLE = 0.5
 # A collapse grid (dense int32 slots) larger than this is refused (1 GB).
 _MAX_COLLAPSE_CELLS = 1 << 28
+# Block edge [cells] of prune_interior's local radius floors (0: global).
+_PRUNE_BLOCK = 2
 
 
 @dataclasses.dataclass
@@ -512,7 +514,7 @@ class RobotSweepModel:
             m = kernels.close_holes(slot, lo, dims, cell_key, cell_t, cell_r,
                                     m, s)
             m = kernels.prune_interior(slot, lo, dims, cell_key, cell_t,
-                                       cell_r, m, s)
+                                       cell_r, m, s, _PRUNE_BLOCK)
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 

@@ -393,7 +393,7 @@ def quantise_times(cell_t, m, quantum):
 
 
 @njit(cache=True)
-def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
+def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s, block=0):
     """Keeps the cells that have a 26-neighbour missing or later than
     themselves; drops the rest (interior cells) and raises the kept radii
     to max(r, h, R_dropped - 1.5 s + h) (h = s sqrt(3) / 2).
@@ -408,6 +408,11 @@ def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
     ball j. Hence fill(kept balls of time <= tau) contains all balls of
     time <= tau: the kept cells are a shell whose filled interior keeps the
     invariant, and the final grid is flood-filled.
+
+    ``block`` > 0: the floor R_dropped - 1.5 s + h uses, per kept cell,
+    only the dropped cells near enough to need it (block-wise, see below)
+    instead of all of them: same proof, smaller radii where the cloud's
+    radii differ (e.g. a base's own surface next to the swept arm).
 
     Returns the number of kept cells, compacted to the front of cell_*.
     """
@@ -450,12 +455,69 @@ def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
             dropped_r = cell_r[j]
     h = 0.5 * math.sqrt(3.0) * s
     floor_r = max(h, dropped_r - 1.5 * s + h)
+    if block <= 0 or dropped_r == 0.0:
+        n = 0
+        for j in range(m):
+            if keep[j]:
+                cell_key[n] = cell_key[j]
+                cell_t[n] = cell_t[j]
+                cell_r[n] = max(cell_r[j], floor_r)
+                n += 1
+        return n
+    # Local floors: only dropped cells i with |c_i - c_j| <= r_i + h can
+    # need kept cell j (see above), so within kc = floor((R + h) / s) cells
+    # per axis (R: the largest dropped radius), i.e. within kb = kc // block
+    # + 1 blocks of block^3 cells. Per block the largest dropped radius,
+    # max-filtered over +-kb blocks per axis (separable), bounds them.
+    bx = nx // block + 1
+    by = ny // block + 1
+    bz = nz // block + 1
+    blk = np.zeros((bx, by, bz))
+    for j in range(m):
+        if not keep[j]:
+            key = cell_key[j]
+            iz = key % nz
+            iy = (key // nz) % ny
+            ix = key // (nz * ny)
+            b = blk[ix // block, iy // block, iz // block]
+            if cell_r[j] > b:
+                blk[ix // block, iy // block, iz // block] = cell_r[j]
+    kb = int(math.floor((dropped_r + h) / s)) // block + 1
+    tmp = np.zeros((bx, by, bz))
+    for axis in range(3):
+        for ix in range(bx):
+            for iy in range(by):
+                for iz in range(bz):
+                    best = 0.0
+                    for k in range(-kb, kb + 1):
+                        jx, jy, jz = ix, iy, iz
+                        if axis == 0:
+                            jx += k
+                            if jx < 0 or jx >= bx:
+                                continue
+                        elif axis == 1:
+                            jy += k
+                            if jy < 0 or jy >= by:
+                                continue
+                        else:
+                            jz += k
+                            if jz < 0 or jz >= bz:
+                                continue
+                        if blk[jx, jy, jz] > best:
+                            best = blk[jx, jy, jz]
+                    tmp[ix, iy, iz] = best
+        blk, tmp = tmp, blk
     n = 0
     for j in range(m):
         if keep[j]:
-            cell_key[n] = cell_key[j]
+            key = cell_key[j]
+            iz = key % nz
+            iy = (key // nz) % ny
+            ix = key // (nz * ny)
+            near = blk[ix // block, iy // block, iz // block]
+            cell_key[n] = key
             cell_t[n] = cell_t[j]
-            cell_r[n] = max(cell_r[j], floor_r)
+            cell_r[n] = max(cell_r[j], h, near - 1.5 * s + h)
             n += 1
     return n
 
