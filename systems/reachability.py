@@ -601,7 +601,9 @@ class RobotSweepModel:
             if D_hi > D_lo:
                 grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,
                                                  speed, s, self.time_quantum)
-        if config.prune_interior:
+        if config.prune_interior and (
+                reference or not kernels.fill_enclosed_bottleneck(
+                    grid, self.time_levels)):
             kernels.fill_enclosed(grid, self.time_levels)
         return ReachabilityGrid(
             resolution=s, time_horizon=config.time_horizon, lower_index=lo,

@@ -393,6 +393,64 @@ def quantise_times(cell_t, m, quantum):
 
 
 @njit(cache=True)
+def _max_filter_line(buf, n, k, g, hh):
+    """buf[k : k + n] (zero-padded by k on both sides, values >= 0)
+    becomes the max over each window of 2 k + 1 (van Herk / Gil-Werman:
+    prefix and suffix maxima within blocks of the window's length)."""
+    width = 2 * k + 1
+    total = n + 2 * k
+    for i in range(total):
+        if i % width == 0 or buf[i] > g[i - 1]:
+            g[i] = buf[i]
+        else:
+            g[i] = g[i - 1]
+    for i in range(total - 1, -1, -1):
+        if i == total - 1 or (i + 1) % width == 0 or buf[i] > hh[i + 1]:
+            hh[i] = buf[i]
+        else:
+            hh[i] = hh[i + 1]
+    for i in range(n):
+        # Window [i, i + 2k] in padded indices = [i - k, i + k] unpadded.
+        a = hh[i]
+        b = g[i + 2 * k]
+        buf[k + i] = a if a > b else b
+
+
+@njit(cache=True)
+def _max_filter_3d(blk, k):
+    """In place: each entry becomes the max over the (2k+1)^3 box around
+    it (separable, clipped at the edges; entries >= 0)."""
+    shape = blk.shape
+    longest = max(shape[0], shape[1], shape[2]) + 2 * k
+    buf = np.zeros(longest)
+    g = np.empty(longest)
+    hh = np.empty(longest)
+    for axis in range(3):
+        n = shape[axis]
+        o1 = (axis + 1) % 3
+        o2 = (axis + 2) % 3
+        for u in range(shape[o1]):
+            for v in range(shape[o2]):
+                for i in range(n + 2 * k):
+                    buf[i] = 0.0
+                for i in range(n):
+                    if axis == 0:
+                        buf[k + i] = blk[i, u, v]
+                    elif axis == 1:
+                        buf[k + i] = blk[v, i, u]
+                    else:
+                        buf[k + i] = blk[u, v, i]
+                _max_filter_line(buf, n, k, g, hh)
+                for i in range(n):
+                    if axis == 0:
+                        blk[i, u, v] = buf[k + i]
+                    elif axis == 1:
+                        blk[v, i, u] = buf[k + i]
+                    else:
+                        blk[u, v, i] = buf[k + i]
+
+
+@njit(cache=True)
 def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s, block=0):
     """Keeps the cells that have a 26-neighbour missing or later than
     themselves; drops the rest (interior cells) and raises the kept radii
@@ -421,6 +479,12 @@ def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s, block=0):
     nz = dims[2]
     keep = np.zeros(m, np.bool_)
     dropped_r = 0.0
+    use_blocks = block > 0
+    bx = nx // block + 1 if use_blocks else 1
+    by = ny // block + 1 if use_blocks else 1
+    bz = nz // block + 1 if use_blocks else 1
+    blk = np.zeros((bx, by, bz))
+    block_of = np.zeros(m if use_blocks else 0, np.int64)
     for j in range(m):
         key = cell_key[j]
         iz = key % nz
@@ -453,6 +517,13 @@ def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s, block=0):
         keep[j] = not interior
         if interior and cell_r[j] > dropped_r:
             dropped_r = cell_r[j]
+        if use_blocks:
+            kx = ix // block
+            ky = iy // block
+            kz = iz // block
+            block_of[j] = (kx * by + ky) * bz + kz
+            if interior and cell_r[j] > blk[kx, ky, kz]:
+                blk[kx, ky, kz] = cell_r[j]
     h = 0.5 * math.sqrt(3.0) * s
     floor_r = max(h, dropped_r - 1.5 * s + h)
     if block <= 0 or dropped_r == 0.0:
@@ -467,55 +538,17 @@ def prune_interior(slot, lo, dims, cell_key, cell_t, cell_r, m, s, block=0):
     # Local floors: only dropped cells i with |c_i - c_j| <= r_i + h can
     # need kept cell j (see above), so within kc = floor((R + h) / s) cells
     # per axis (R: the largest dropped radius), i.e. within kb = kc // block
-    # + 1 blocks of block^3 cells. Per block the largest dropped radius,
-    # max-filtered over +-kb blocks per axis (separable), bounds them.
-    bx = nx // block + 1
-    by = ny // block + 1
-    bz = nz // block + 1
-    blk = np.zeros((bx, by, bz))
-    for j in range(m):
-        if not keep[j]:
-            key = cell_key[j]
-            iz = key % nz
-            iy = (key // nz) % ny
-            ix = key // (nz * ny)
-            b = blk[ix // block, iy // block, iz // block]
-            if cell_r[j] > b:
-                blk[ix // block, iy // block, iz // block] = cell_r[j]
+    # + 1 blocks of block^3 cells. Per block the largest dropped radius
+    # (blk, filled above), max-filtered over +-kb blocks per axis, bounds
+    # them.
     kb = int(math.floor((dropped_r + h) / s)) // block + 1
-    tmp = np.zeros((bx, by, bz))
-    for axis in range(3):
-        for ix in range(bx):
-            for iy in range(by):
-                for iz in range(bz):
-                    best = 0.0
-                    for k in range(-kb, kb + 1):
-                        jx, jy, jz = ix, iy, iz
-                        if axis == 0:
-                            jx += k
-                            if jx < 0 or jx >= bx:
-                                continue
-                        elif axis == 1:
-                            jy += k
-                            if jy < 0 or jy >= by:
-                                continue
-                        else:
-                            jz += k
-                            if jz < 0 or jz >= bz:
-                                continue
-                        if blk[jx, jy, jz] > best:
-                            best = blk[jx, jy, jz]
-                    tmp[ix, iy, iz] = best
-        blk, tmp = tmp, blk
+    _max_filter_3d(blk, kb)
+    flat_blk = blk.reshape(bx * by * bz)
     n = 0
     for j in range(m):
         if keep[j]:
-            key = cell_key[j]
-            iz = key % nz
-            iy = (key // nz) % ny
-            ix = key // (nz * ny)
-            near = blk[ix // block, iy // block, iz // block]
-            cell_key[n] = key
+            near = flat_blk[block_of[j]]
+            cell_key[n] = cell_key[j]
             cell_t[n] = cell_t[j]
             cell_r[n] = max(cell_r[j], h, near - 1.5 * s + h)
             n += 1
@@ -957,4 +990,90 @@ def mark_balls_levels(grid, lo, p, t, r, s, levels):
                     run += diff[k, gx, gy, gz]
                     if run > 0 and tk < grid[gx, gy, gz]:
                         grid[gx, gy, gz] = tk
+    return True
+
+
+@njit(cache=True)
+def fill_enclosed_bottleneck(grid, levels):
+    """Same result as ``fill_enclosed`` when every finite cell time is one
+    of ``levels`` (ascending), in one pass instead of one flood per level.
+
+    ``fill_enclosed`` gives a cell time tau iff it is not connected to the
+    border by a path of cells all later than tau (and it was later). Let
+    b(c) be the largest, over 6-connected paths from the corner cell to c,
+    of the smallest time on the path (c included; a widest-path value): c is
+    connected at tau iff b(c) > tau, so its filled time is the smallest
+    level >= b(c), which is b(c) itself (b(c) <= its own time, and b is a
+    level or inf). b is computed with one bucket queue per level, highest
+    first (each cell is final when popped). Returns False (grid untouched)
+    when some finite time is not a level; the caller then uses
+    ``fill_enclosed``."""
+    nx, ny, nz = grid.shape
+    n = nx * ny * nz
+    flat = grid.reshape(n)
+    n_levels = levels.shape[0]
+    top = n_levels  # bucket of inf
+    lev = np.empty(n, np.int32)
+    for key in range(n):
+        v = flat[key]
+        if v == np.inf:
+            lev[key] = top
+            continue
+        found = -1
+        for k in range(n_levels):
+            if levels[k] == v:
+                found = k
+                break
+        if found < 0:
+            return False
+        lev[key] = found
+    best = np.full(n, -1, np.int32)
+    done = np.zeros(n, np.bool_)
+    # Bucket k: cells pushed with value k; a cell enters each bucket at most
+    # once (its best value only increases), so n slots per bucket suffice.
+    queue = np.empty((n_levels + 1, n), np.int32)
+    count = np.zeros(n_levels + 1, np.int64)
+    best[0] = lev[0]
+    queue[lev[0], 0] = 0
+    count[lev[0]] = 1
+    for k in range(top, -1, -1):
+        head = 0
+        while head < count[k]:
+            key = queue[k, head]
+            head += 1
+            if done[key] or best[key] != k:
+                continue
+            done[key] = True
+            iz = key % nz
+            iy = (key // nz) % ny
+            ix = key // (nz * ny)
+            for step in range(6):
+                jx, jy, jz = ix, iy, iz
+                if step == 0:
+                    jx -= 1
+                elif step == 1:
+                    jx += 1
+                elif step == 2:
+                    jy -= 1
+                elif step == 3:
+                    jy += 1
+                elif step == 4:
+                    jz -= 1
+                else:
+                    jz += 1
+                if jx < 0 or jx >= nx or jy < 0 or jy >= ny or jz < 0 \
+                        or jz >= nz:
+                    continue
+                nkey = (jx * ny + jy) * nz + jz
+                if done[nkey]:
+                    continue
+                cand = min(k, lev[nkey])
+                if cand > best[nkey]:
+                    best[nkey] = cand
+                    queue[cand, count[cand]] = nkey
+                    count[cand] += 1
+    for key in range(n):
+        b = best[key]
+        if b < top:
+            flat[key] = levels[b]
     return True

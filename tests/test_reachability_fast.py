@@ -130,3 +130,15 @@ def test_prune_interior_local_floors_meet_the_proof_bound(block):
     assert np.all(local_r >= np.maximum.reduce([needs, np.full_like(own, h),
                                                 own]) - 1e-12)
     assert np.array_equal(local_t, times[[row[k] for k in local_key]])
+
+
+@pytest.mark.parametrize("k", [0, 1, 3, 7])
+def test_max_filter_3d_equals_scipy_maximum_filter(k):
+    from scipy.ndimage import maximum_filter
+    rng = np.random.default_rng(k)
+    values = rng.random((9, 13, 6)) * (rng.random((9, 13, 6)) < 0.1)
+    filtered = values.copy()
+    kernels._max_filter_3d(filtered, k)
+    expected = maximum_filter(values, size=2 * k + 1, mode="constant",
+                              cval=0.0)
+    assert np.array_equal(filtered, expected)
