@@ -115,6 +115,8 @@ class ReachabilityGridConfig:
         before the world grid is marked; 0: internal_resolution. Coarser
         (e.g. resolution / 2) marks fewer, larger balls: faster, a little
         looser.
+      world_sweep_spacing: ``sweep_spacing`` [m] of the last sweep (the
+        sweep roots' joints, into W); 0: sweep_spacing.
       margin: extra distance [m] added around every reachable point.
       time_levels: minimum times are rounded down to multiples of
         time_horizon / time_levels (a lower bound; it lets equal-time
@@ -135,6 +137,7 @@ class ReachabilityGridConfig:
     collapse_above_points: int = 4000
     sweep_polylines: bool = False
     world_collapse_resolution: float = 0.0
+    world_sweep_spacing: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
     prune_interior: bool = True
@@ -145,7 +148,8 @@ class ReachabilityGridConfig:
         require_positive(self, "time_horizon", "resolution",
                          "surface_sample_spacing", "internal_resolution",
                          "sweep_spacing")
-        require_non_negative(self, "margin", "world_collapse_resolution")
+        require_non_negative(self, "margin", "world_collapse_resolution",
+                             "world_sweep_spacing")
         require(isinstance(self.time_levels, int)
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
@@ -322,6 +326,9 @@ class RobotSweepModel:
             self.time_quantum = config.time_horizon / config.time_levels
             self.time_levels = self.time_quantum * np.arange(
                 config.time_levels + 1)
+        # Block edge [cells] of prune_interior's local radius floors (0:
+        # one global floor, the reference).
+        self.prune_block = _PRUNE_BLOCK
         self.max_own_radius = max(
             (float(link.r_Q.max()) for link in self.links if len(link.r_Q)),
             default=0.0)
@@ -449,23 +456,24 @@ class RobotSweepModel:
         raise ValueError("ReachabilityGridSystem: positions hold "
                          f"non-finite values {q!r}")
 
-    def _gather(self, parts, resolution=None):
+    def _gather(self, parts, resolution=None, spacing=None, prune_block=0):
         """Sweeps every part (cloud, joint, parent transform) into the
         parent frame; collapses the result into the internal grid when it
         holds more than ``collapse_above_points`` samples."""
         config = self.config
         s = resolution or config.internal_resolution
+        spacing = spacing or config.sweep_spacing
         total = 0
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
             if len(p):
                 total += kernels.count_samples(p, kind, o, a, d_lo, d_hi,
-                                               config.sweep_spacing)
+                                               spacing)
         if total == 0:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
         all_welds = all(part[3] == kernels.WELD for part in parts)
         if total <= config.collapse_above_points or all_welds:
             swept = [kernels.sweep_points(p, t, r, kind, o, a, d_lo, d_hi,
-                                          speed, config.sweep_spacing, R, x)
+                                          speed, spacing, R, x)
                      for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
                      if len(p)]
             return (np.vstack([c[0] for c in swept]),
@@ -484,13 +492,13 @@ class RobotSweepModel:
                 f"collapse grid of {dims.tolist()} cells is too large; use "
                 "a coarser internal_resolution")
         slot = np.full(int(np.prod(dims)), -1, np.int32)
-        bound = sum(kernels.count_segment_cells(
-            p, kind, o, a, d_lo, d_hi, config.sweep_spacing,
-            _MAX_SEGMENT_ANGLE, R, x, s)
-            for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
-            if len(p))
-        if not config.sweep_polylines:
-            bound = total
+        bound = total
+        if config.sweep_polylines:
+            bound = sum(kernels.count_segment_cells(
+                p, kind, o, a, d_lo, d_hi, spacing,
+                _MAX_SEGMENT_ANGLE, R, x, s)
+                for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
+                if len(p))
         capacity = min(2 * bound, int(np.prod(dims)))
         cell_key = np.empty(capacity, np.int64)
         cell_t = np.empty(capacity)
@@ -502,19 +510,19 @@ class RobotSweepModel:
             if config.sweep_polylines:
                 m = kernels.sweep_segments_into_grid(
                     p, t, r, kind, o, a, d_lo, d_hi, speed,
-                    config.sweep_spacing, _MAX_SEGMENT_ANGLE, R, x, s, lo,
+                    spacing, _MAX_SEGMENT_ANGLE, R, x, s, lo,
                     dims, slot, cell_key, cell_t, cell_r, m)
             else:
                 m = kernels.sweep_into_grid(
                     p, t, r, kind, o, a, d_lo, d_hi, speed,
-                    config.sweep_spacing, R, x, s, lo, dims, slot, cell_key,
+                    spacing, R, x, s, lo, dims, slot, cell_key,
                     cell_t, cell_r, m)
         kernels.quantise_times(cell_t, m, self.time_quantum)
         if config.prune_interior:
             m = kernels.close_holes(slot, lo, dims, cell_key, cell_t, cell_r,
                                     m, s)
             m = kernels.prune_interior(slot, lo, dims, cell_key, cell_t,
-                                       cell_r, m, s, _PRUNE_BLOCK)
+                                       cell_r, m, s, prune_block)
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
@@ -523,9 +531,12 @@ class RobotSweepModel:
         """The ReachabilityGrid for the plant positions in
         ``plant_context``.
 
-        ``reference=True`` runs the original (slower) kernels instead of the
-        fast paths; both give the same grid (tests/test_reachability_fast.py
-        checks it), it is kept for that comparison.
+        ``reference=True`` runs the previous implementation, kept for
+        comparison: the per-ball ``mark_balls``, the per-level
+        ``fill_enclosed`` and the global radius floor of
+        ``prune_interior``. With ``prune_block = 0`` the fast kernels give
+        exactly its grid (tests/test_reachability_fast.py); the local floors
+        (``prune_block`` > 0, the default) are tighter, with the same proof.
 
         ``inflate=False`` is for analysis only: it marks just the cells that
         hold the final cloud's points (the method as published, without the
@@ -533,6 +544,7 @@ class RobotSweepModel:
         uses it to show what the guarantee costs."""
         plant = self.plant
         config = self.config
+        prune_block = 0 if reference else self.prune_block
         q = plant.GetPositions(plant_context)
         X_W = [plant.EvalBodyPoseInWorld(plant_context,
                                          plant.get_body(link.body_index))
@@ -565,12 +577,13 @@ class RobotSweepModel:
                 X_PC = X_W[i].inverse() @ X_W[child]
                 parts.append(contribution(child, X_PC.rotation().matrix(),
                                           X_PC.translation()))
-            clouds[i] = self._gather(parts)
+            clouds[i] = self._gather(parts, prune_block=prune_block)
         world_parts = [contribution(i, X_W[i].rotation().matrix(),
                                     X_W[i].translation())
                        for i in self.sweep_roots]
         p, t, r = self._gather(world_parts, config.world_collapse_resolution
-                               or None)
+                               or None, config.world_sweep_spacing or None,
+                               prune_block)
         if not inflate:
             r = np.zeros_like(r)
         r = r + config.margin + 1e-9

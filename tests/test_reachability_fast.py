@@ -59,11 +59,23 @@ def test_compute_fast_path_equals_reference(robot_name, boolean_mode):
     for _ in range(3):
         context = robot.plant.CreateDefaultContext()
         robot.plant.SetPositions(context, robot.random_state(rng))
-        fast = model.compute(context)
         reference = model.compute(context, reference=True)
+        # The fast kernels alone (global prune floor): the very same grid.
+        model.prune_block = 0
+        fast = model.compute(context)
         assert np.array_equal(fast.lower_index, reference.lower_index)
         assert np.array_equal(fast.min_time, reference.min_time)
         assert fast.num_reachable_cells() > 1000  # a real grid
+        # The local floors (the default) only shrink radii, the same balls
+        # otherwise: a subset of the reference's cells, each no earlier.
+        # (Their conservativeness: the brute-force test below and the
+        # Monte Carlo tests.)
+        model.prune_block = 2
+        local = model.compute(context)
+        centres, times = local.reachable_cells()
+        assert np.all(times >= reference.min_time_at(centres))
+        assert 0.8 * reference.num_reachable_cells() \
+            < local.num_reachable_cells() <= reference.num_reachable_cells()
 
 
 def _occupied_cloud(rng, dims, s):
