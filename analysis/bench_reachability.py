@@ -3,23 +3,43 @@
 ``reachability_ms``: OmniRob + LWR (10 DoF), 0.09 m, 0.5 s horizon, minimum
 times, median over >= 20 random start states, one core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
-Baselines measured in the same process: the same robot in boolean mode, at
-0.045 m, without shell pruning (every collapsed cell swept), with polyline
-instead of sampled sweeps (tighter), and without the LeafSystem around it (its
-overhead).
+Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
+other users of the shared machine disturb much less than wall time.
+Baselines measured in the same process: the previous implementation
+(``RobotSweepModel.compute(reference=True)`` at its defaults: per-ball
+marking, per-level fills, one global prune floor, 0.03 m last collapse),
+the same robot in boolean mode, at 0.045 m, without shell pruning (every
+collapsed cell swept), with polyline instead of sampled sweeps (tighter),
+and without the LeafSystem around it (its overhead).
 
   python -m analysis.bench_reachability [--states 20]
 """
 
 import argparse
 import itertools
+import statistics
+import time
 
 import numpy as np
 
-from analysis.benchutil import median_time, print_table
+from analysis.benchutil import print_table
 from analysis.reachability_robots import make_robot
 from systems.reachability import ReachabilityGridConfig, \
     ReachabilityGridSystem
+
+
+def _median_times(fn, repeats, warmup):
+    """(median wall time, median CPU time) [s] of ``fn()`` over ``repeats``
+    calls after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def _timer(robot, config, states):
@@ -36,69 +56,78 @@ def _timer(robot, config, states):
     return compute
 
 
+def _direct_timer(robot, config, states, reference):
+    """RobotSweepModel.compute on pre-posed plant contexts (no LeafSystem)."""
+    system = ReachabilityGridSystem(robot.plant, robot.scene_graph,
+                                    [robot.instance], config)
+    plant_contexts = []
+    for q in states:
+        plant_context = robot.plant.CreateDefaultContext()
+        robot.plant.SetPositions(plant_context, q)
+        plant_contexts.append(plant_context)
+    cycle = itertools.cycle(plant_contexts)
+    return lambda: system.sweep_model.compute(next(cycle),
+                                              reference=reference)
+
+
 def run(num_states=20):
     rng = np.random.default_rng(2024)
     omnirob = make_robot("omnirob_lwr")
     lwr = make_robot("lwr")
     omnirob_states = [omnirob.random_state(rng) for _ in range(num_states)]
     lwr_states = [lwr.random_state(rng) for _ in range(num_states)]
+    default = ReachabilityGridConfig()
     cases = {
-        "reachability_ms": (omnirob, ReachabilityGridConfig(),
-                            omnirob_states),
-        "reachability_boolean_ms": (
+        "reachability_ms": _timer(omnirob, default, omnirob_states),
+        "reachability_reference_ms": _direct_timer(
+            omnirob, ReachabilityGridConfig(world_collapse_resolution=0.0),
+            omnirob_states, reference=True),
+        "reachability_boolean_ms": _timer(
             omnirob, ReachabilityGridConfig(boolean_mode=True),
             omnirob_states),
-        "reachability_lwr_ms": (lwr, ReachabilityGridConfig(), lwr_states),
-        "reachability_0045_ms": (
+        "reachability_lwr_ms": _timer(lwr, default, lwr_states),
+        "reachability_0045_ms": _timer(
             omnirob, ReachabilityGridConfig(resolution=0.045),
             omnirob_states),
-        "reachability_unpruned_ms": (
+        "reachability_unpruned_ms": _timer(
             omnirob, ReachabilityGridConfig(prune_interior=False),
             omnirob_states),
-        "reachability_polyline_ms": (
+        "reachability_polyline_ms": _timer(
             omnirob, ReachabilityGridConfig(sweep_polylines=True),
             omnirob_states),
+        # The LeafSystem's own overhead: the same states through
+        # RobotSweepModel.compute directly (plant context set outside).
+        "reachability_direct_ms": _direct_timer(
+            omnirob, default, omnirob_states, reference=False),
     }
     results = {}
-    for key, (robot, config, states) in cases.items():
-        results[key] = 1e3 * median_time(_timer(robot, config, states),
-                                         repeats=len(states), warmup=5)
-    # The LeafSystem's own overhead: the same states through
-    # RobotSweepModel.compute directly (plant context set outside the timer).
-    system = ReachabilityGridSystem(omnirob.plant, omnirob.scene_graph,
-                                    [omnirob.instance],
-                                    ReachabilityGridConfig())
-    plant_contexts = []
-    for q in omnirob_states:
-        plant_context = omnirob.plant.CreateDefaultContext()
-        omnirob.plant.SetPositions(plant_context, q)
-        plant_contexts.append(plant_context)
-    cycle = itertools.cycle(plant_contexts)
-    results["reachability_direct_ms"] = 1e3 * median_time(
-        lambda: system.sweep_model.compute(next(cycle)),
-        repeats=num_states, warmup=2)
-    base = results["reachability_ms"]
-    rows = [
-        ("OmniRob+LWR 0.09 m, min times [ms]", base, 120.0, base / 120.0),
-        ("OmniRob+LWR boolean mode [ms]", results["reachability_boolean_ms"],
-         base, results["reachability_boolean_ms"] / base),
-        ("LWR alone 0.09 m [ms]", results["reachability_lwr_ms"], base,
-         results["reachability_lwr_ms"] / base),
-        ("OmniRob+LWR 0.045 m [ms]", results["reachability_0045_ms"], base,
-         results["reachability_0045_ms"] / base),
-        ("OmniRob+LWR no shell pruning [ms]",
-         results["reachability_unpruned_ms"], base,
-         results["reachability_unpruned_ms"] / base),
-    ]
-    rows.append(("OmniRob+LWR polyline sweeps [ms]",
-                 results["reachability_polyline_ms"], base,
-                 results["reachability_polyline_ms"] / base))
-    rows.append(("OmniRob+LWR without the LeafSystem [ms]",
-                 results["reachability_direct_ms"], base,
-                 results["reachability_direct_ms"] / base))
-    print_table(f"Reachability grid, median of {num_states} random states "
-                "(first row's baseline: the seed's 120 ms; others: first "
-                "row)", rows)
+    for key, fn in cases.items():
+        wall, cpu = _median_times(fn, repeats=num_states, warmup=3)
+        results[key] = 1e3 * wall
+        results[key.replace("_ms", "_cpu_ms")] = 1e3 * cpu
+    labels = {
+        "reachability_ms": "OmniRob+LWR 0.09 m, min times",
+        "reachability_reference_ms": "previous implementation",
+        "reachability_boolean_ms": "boolean mode",
+        "reachability_lwr_ms": "LWR alone 0.09 m",
+        "reachability_0045_ms": "OmniRob+LWR 0.045 m",
+        "reachability_unpruned_ms": "no shell pruning",
+        "reachability_polyline_ms": "polyline sweeps",
+        "reachability_direct_ms": "without the LeafSystem",
+    }
+    base_cpu = results["reachability_cpu_ms"]
+    rows = [("OmniRob+LWR 0.09 m, min times: CPU [ms] vs the seed's 120",
+             base_cpu, 120.0, base_cpu / 120.0),
+            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs previous",
+             base_cpu, results["reachability_reference_cpu_ms"],
+             base_cpu / results["reachability_reference_cpu_ms"])]
+    for key, label in labels.items():
+        cpu = results[key.replace("_ms", "_cpu_ms")]
+        rows.append((f"{label}: CPU [ms] (wall {results[key]:.1f})", cpu,
+                     base_cpu, cpu / base_cpu))
+    print_table(f"Reachability grid, median of {num_states} random states, "
+                "one core (baseline: first row's CPU time unless named)",
+                rows)
     return results
 
 

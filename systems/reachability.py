@@ -113,8 +113,9 @@ class ReachabilityGridConfig:
         its collapse grid when it holds more points than this.
       world_collapse_resolution: cell edge [m] of the last collapse, in W,
         before the world grid is marked; 0: internal_resolution. Coarser
-        (e.g. resolution / 2) marks fewer, larger balls: faster, a little
-        looser.
+        marks fewer, larger balls: faster, a little looser. Default 0.06
+        (with the local prune floors as tight as 0.03 was without them, at
+        about 0.6 of the time).
       world_sweep_spacing: ``sweep_spacing`` [m] of the last sweep (the
         sweep roots' joints, into W); 0: sweep_spacing.
       margin: extra distance [m] added around every reachable point.
@@ -136,7 +137,7 @@ class ReachabilityGridConfig:
     sweep_spacing: float = 0.03
     collapse_above_points: int = 4000
     sweep_polylines: bool = False
-    world_collapse_resolution: float = 0.0
+    world_collapse_resolution: float = 0.06
     world_sweep_spacing: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
