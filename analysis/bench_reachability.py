@@ -8,8 +8,8 @@ other users of the shared machine disturb much less than wall time.
 Baselines measured in the same process: the previous implementation
 (``RobotSweepModel.compute(reference=True)`` at its defaults: per-ball
 marking, per-level fills, one global prune floor, 0.03 m last collapse),
-the same robot in boolean mode, at 0.045 m, without shell pruning (every
-collapsed cell swept), with polyline instead of sampled sweeps (tighter),
+the same robot in boolean mode (with and without shell pruning), at
+0.045 m, with shell pruning (off by default), with polyline instead of sampled sweeps (tighter),
 and without the LeafSystem around it (its overhead).
 
   python -m analysis.bench_reachability [--states 20]
@@ -89,8 +89,12 @@ def run(num_states=20):
         "reachability_0045_ms": _timer(
             omnirob, ReachabilityGridConfig(resolution=0.045),
             omnirob_states),
-        "reachability_unpruned_ms": _timer(
-            omnirob, ReachabilityGridConfig(prune_interior=False),
+        "reachability_boolean_pruned_ms": _timer(
+            omnirob, ReachabilityGridConfig(boolean_mode=True,
+                                            prune_interior=True),
+            omnirob_states),
+        "reachability_pruned_ms": _timer(
+            omnirob, ReachabilityGridConfig(prune_interior=True),
             omnirob_states),
         "reachability_polyline_ms": _timer(
             omnirob, ReachabilityGridConfig(sweep_polylines=True),
@@ -111,7 +115,8 @@ def run(num_states=20):
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
         "reachability_0045_ms": "OmniRob+LWR 0.045 m",
-        "reachability_unpruned_ms": "no shell pruning",
+        "reachability_boolean_pruned_ms": "boolean mode, shell pruning",
+        "reachability_pruned_ms": "shell pruning (prune_interior)",
         "reachability_polyline_ms": "polyline sweeps",
         "reachability_direct_ms": "without the LeafSystem",
     }

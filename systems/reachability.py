@@ -125,6 +125,10 @@ class ReachabilityGridConfig:
       prune_interior: sweep only the shell of each collapsed cloud and
         flood-fill the enclosed cells of the world grid (see
         ``reachability_kernels.prune_interior`` for why this is safe).
+        Off by default: with minimum times nearly every cell borders a
+        later one, so little is pruned, and the radius floors it needs make
+        the grid looser (2.6 vs 2.35 on the OmniRob) and no faster. In
+        boolean mode it pays: about 0.7 of the time, a little looser.
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
@@ -141,7 +145,7 @@ class ReachabilityGridConfig:
     world_sweep_spacing: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
-    prune_interior: bool = True
+    prune_interior: bool = False
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 

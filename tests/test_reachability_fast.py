@@ -49,12 +49,16 @@ def test_mark_balls_levels_refuses_times_off_the_levels():
     assert np.all(np.isinf(grid))  # untouched: the caller falls back
 
 
-@pytest.mark.parametrize("robot_name,boolean_mode", [
-    ("omnirob_lwr", False), ("omnirob_lwr", True), ("youbot", False)])
-def test_compute_fast_path_equals_reference(robot_name, boolean_mode):
+@pytest.mark.parametrize("robot_name,boolean_mode,prune_interior", [
+    ("omnirob_lwr", False, False), ("omnirob_lwr", False, True),
+    ("omnirob_lwr", True, True), ("youbot", False, True)])
+def test_compute_fast_path_equals_reference(robot_name, boolean_mode,
+                                            prune_interior):
     robot = make_robot(robot_name)
     model = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
-                            ReachabilityGridConfig(boolean_mode=boolean_mode))
+                            ReachabilityGridConfig(
+                                boolean_mode=boolean_mode,
+                                prune_interior=prune_interior))
     rng = np.random.default_rng(5)
     for _ in range(3):
         context = robot.plant.CreateDefaultContext()
@@ -76,6 +80,8 @@ def test_compute_fast_path_equals_reference(robot_name, boolean_mode):
         assert np.all(times >= reference.min_time_at(centres))
         assert 0.8 * reference.num_reachable_cells() \
             < local.num_reachable_cells() <= reference.num_reachable_cells()
+        if not prune_interior:  # nothing pruned: no floors to differ
+            assert np.array_equal(local.min_time, reference.min_time)
 
 
 def _occupied_cloud(rng, dims, s):
