@@ -49,18 +49,27 @@ Three refinements keep that bound:
   no sample gaps and no chord error (about 11 % less volume, about 2x
   the time; off by default to keep the seed's rate).
 
-* Shell pruning (``prune_interior``): after each collapse only the cells
+* Shell pruning (``prune_interior``, off by default; it pays in boolean
+  mode only): after each collapse only the cells
   with an empty or later 26-neighbour are kept (times are first rounded
   down to multiples of T / time_levels, and one-cell holes are closed);
   the world grid is then flood-filled per time level. The kept balls
   enclose the dropped ones (proof in ``reachability_kernels.
-  prune_interior``), and sweeping a solid's boundary bounds the boundary of
-  the swept solid, so the filled grid still contains every reached point.
+  prune_interior``; a kept ball's radius is raised only by the dropped
+  balls near enough to need it), and sweeping a solid's boundary bounds the
+  boundary of the swept solid, so the filled grid still contains every
+  reached point.
 * A mobile base's x, y joints (a root chain of geometry-free bodies on
   prismatic joints along world axes) are applied as exact cell translations
   of the world grid (``reachability_kernels.dilate_along_axis``): a point
   anywhere in cell i lands in cell i + k only for displacements within
   [(k - 1) s, (k + 1) s].
+
+Fast paths (``compute(reference=True)`` runs the previous kernels; the
+grids are identical, tests/test_reachability_fast.py): the final marking
+writes each ball's per-column z run as two entries of a per-level
+difference array (``mark_balls_levels``), and the per-level flood fills
+are one widest-path pass (``fill_enclosed_bottleneck``).
 
 The price of the guarantee is looseness: the radii add up along the chain
 (about 0.035 m per joint at the default internal resolution), see
