@@ -146,8 +146,8 @@ class ReachabilityGridConfig:
     resolution: float = 0.09
     boolean_mode: bool = False
     surface_sample_spacing: float = 0.04
-    internal_resolution: float = 0.03
-    sweep_spacing: float = 0.03
+    internal_resolution: float = 0.04
+    sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
     sweep_polylines: bool = False
     world_collapse_resolution: float = 0.06
