@@ -6,9 +6,11 @@ single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
 Baselines measured in the same process: the previous implementation
-(``RobotSweepModel.compute(reference=True)`` at its defaults: per-ball
-marking, per-level fills, one global prune floor, 0.03 m last collapse),
-the same robot in boolean mode (with and without shell pruning), at
+(``RobotSweepModel.compute(reference=True)`` at ``PREVIOUS_DEFAULTS``:
+per-ball marking, per-level fills, shell pruning with one global radius
+floor, 0.03 m internal cells, sweep spacing and last collapse),
+the tighter 0.03 m internal cells and sweep spacing, the same robot in
+boolean mode (with and without shell pruning), at
 0.045 m, with shell pruning (off by default), with polyline instead of sampled sweeps (tighter),
 and without the LeafSystem around it (its overhead).
 
@@ -26,6 +28,12 @@ from analysis.benchutil import print_table
 from analysis.reachability_robots import make_robot
 from systems.reachability import ReachabilityGridConfig, \
     ReachabilityGridSystem
+
+
+# The defaults before the performance pass.
+PREVIOUS_DEFAULTS = ReachabilityGridConfig(
+    internal_resolution=0.03, sweep_spacing=0.03,
+    world_collapse_resolution=0.0, prune_interior=True)
 
 
 def _median_times(fn, repeats, warmup):
@@ -80,8 +88,11 @@ def run(num_states=20):
     cases = {
         "reachability_ms": _timer(omnirob, default, omnirob_states),
         "reachability_reference_ms": _direct_timer(
-            omnirob, ReachabilityGridConfig(world_collapse_resolution=0.0),
-            omnirob_states, reference=True),
+            omnirob, PREVIOUS_DEFAULTS, omnirob_states, reference=True),
+        "reachability_internal003_ms": _timer(
+            omnirob, ReachabilityGridConfig(internal_resolution=0.03,
+                                            sweep_spacing=0.03),
+            omnirob_states),
         "reachability_boolean_ms": _timer(
             omnirob, ReachabilityGridConfig(boolean_mode=True),
             omnirob_states),
@@ -112,6 +123,7 @@ def run(num_states=20):
     labels = {
         "reachability_ms": "OmniRob+LWR 0.09 m, min times",
         "reachability_reference_ms": "previous implementation",
+        "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
         "reachability_0045_ms": "OmniRob+LWR 0.045 m",
