@@ -49,8 +49,8 @@ Three refinements keep that bound:
   no sample gaps and no chord error (about 11 % less volume, about 2x
   the time; off by default to keep the seed's rate).
 
-* Shell pruning (``prune_interior``, off by default; it pays in boolean
-  mode only): after each collapse only the cells
+* Shell pruning (``prune_interior``, off by default; it pays a little in
+  boolean mode only): after each collapse only the cells
   with an empty or later 26-neighbour are kept (times are first rounded
   down to multiples of T / time_levels, and one-cell holes are closed);
   the world grid is then flood-filled per time level. The kept balls
@@ -123,8 +123,7 @@ class ReachabilityGridConfig:
       world_collapse_resolution: cell edge [m] of the last collapse, in W,
         before the world grid is marked; 0: internal_resolution. Coarser
         marks fewer, larger balls: faster, a little looser. Default 0.06
-        (with the local prune floors as tight as 0.03 was without them, at
-        about 0.6 of the time).
+        (docs/reachability.md has the measured trade).
       world_sweep_spacing: ``sweep_spacing`` [m] of the last sweep (the
         sweep roots' joints, into W); 0: sweep_spacing.
       margin: extra distance [m] added around every reachable point.
@@ -137,7 +136,7 @@ class ReachabilityGridConfig:
         Off by default: with minimum times nearly every cell borders a
         later one, so little is pruned, and the radius floors it needs make
         the grid looser (2.6 vs 2.35 on the OmniRob) and no faster. In
-        boolean mode it pays: about 0.7 of the time, a little looser.
+        boolean mode it is a little faster and a little looser.
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
