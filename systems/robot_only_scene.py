@@ -15,6 +15,8 @@ instances are named, as ``plant.GetPositions(context, instance)`` returns
 them) onto the private plant's positions.
 """
 
+import functools
+
 import numpy as np
 from pydrake.geometry import (Box, Capsule, Convex, Cylinder, Ellipsoid,
                               Mesh, Role, SceneGraph, Sphere)
@@ -25,6 +27,8 @@ from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, JointIndex,
                                     RpyFloatingJoint, WeldJoint)
 from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+from scipy.spatial import ConvexHull
 
 from systems.config import ConfigError
 from systems.depth_camera import ensure_vtk_renderer
@@ -82,6 +86,90 @@ def inflate_shape(shape, padding):
                       f"{type(shape).__name__}")
 
 
+@functools.lru_cache(maxsize=None)
+def _unit_sphere_polytope(n):
+    """UV polyhedron with n latitude bands and 2n meridians, vertices on
+    the unit sphere (inscribed, as VTK tessellates a sphere): (V, 3)
+    vertices and the smallest distance of a face plane from the centre
+    (<= 1; scaling the vertices by its inverse gives a polyhedron that
+    contains the unit ball)."""
+    theta = np.pi * np.arange(1, n) / n
+    phi = 2.0 * np.pi * np.arange(2 * n) / (2 * n)
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    ring = np.stack([st * np.cos(phi), st * np.sin(phi),
+                     np.broadcast_to(ct, (n - 1, 2 * n))], axis=-1)
+    points = np.vstack([[[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]],
+                        ring.reshape(-1, 3)])
+    points.flags.writeable = False
+    # ConvexHull equations: unit outward normal n and offset b, n·x + b = 0.
+    return points, float((-ConvexHull(points).equations[:, 3]).min())
+
+
+def _sphere_polytope(radius, tolerance, contain):
+    """Vertices (V, 3) of a UV polyhedron for the ball of ``radius`` with
+    the fewest bands (>= 3) whose surface is within ``tolerance`` of the
+    sphere: outside it and containing the ball (``contain``), or inside it
+    with the vertices on the sphere."""
+    for n in range(3, 129):
+        points, d_min = _unit_sphere_polytope(n)
+        if contain and radius * (1.0 / d_min - 1.0) <= tolerance:
+            return radius / d_min * points
+        if not contain and radius * (1.0 - d_min) <= tolerance:
+            return radius * points
+    return radius * points / (d_min if contain else 1.0)
+
+
+def _polygon(radius, tolerance, contain):
+    """(sides, vertex radius) of the fewest-sided regular polygon (>= 6)
+    within ``tolerance`` of the circle of ``radius``: circumscribed
+    (``contain``) or inscribed."""
+    for n in range(6, 513):
+        c = np.cos(np.pi / n)
+        if contain and radius * (1.0 / c - 1.0) <= tolerance:
+            return n, radius / c
+        if not contain and radius * (1.0 - c) <= tolerance:
+            return n, radius
+    return n, radius / (c if contain else 1.0)
+
+
+def render_polytope(shape, tolerance, label="robot", contain=True):
+    """A coarse stand-in for a curved primitive, for fast rendering: a
+    Convex within ``tolerance`` [m] of the shape's surface that either
+    *contains* the shape (``contain``: lies outside it, for a padded robot
+    that must cover the robot) or is *inscribed* in it (vertices on the
+    surface, like VTK's own tessellation, never outside the robot).
+    Sphere, Ellipsoid: a UV polyhedron (an Ellipsoid's is the sphere's
+    mapped by the semi-axes, within max semi-axis × the unit error);
+    Capsule: that polyhedron swept along the axis (the hull of two copies:
+    Minkowski sum with the segment, same error); Cylinder: a regular prism.
+    VTK tessellates Drake's primitives finely (thousands of triangles per
+    sphere or capsule, ≈ 1 ms each per 640 × 480 render on llvmpipe); these
+    have tens to hundreds. Box, Mesh and Convex are returned unchanged, and
+    so is every shape when ``tolerance`` is 0."""
+    t = float(tolerance)
+    if t <= 0.0:
+        return shape
+    if isinstance(shape, Sphere):
+        points = _sphere_polytope(shape.radius(), t, contain)
+    elif isinstance(shape, Ellipsoid):
+        axes = np.array([shape.a(), shape.b(), shape.c()])
+        points = _sphere_polytope(axes.max(), t, contain) / axes.max() * axes
+    elif isinstance(shape, Capsule):
+        ball = _sphere_polytope(shape.radius(), t, contain)
+        half = np.array([0.0, 0.0, shape.length() / 2])
+        points = np.vstack([ball + half, ball - half])
+    elif isinstance(shape, Cylinder):
+        n, rim_radius = _polygon(shape.radius(), t, contain)
+        phi = 2.0 * np.pi * (np.arange(n) + 0.5) / n
+        rim = rim_radius * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        half = shape.length() / 2
+        points = np.vstack([np.c_[rim, np.full(n, half)],
+                            np.c_[rim, np.full(n, -half)]])
+    else:
+        return shape
+    return Convex(np.asfortranarray(points.T), label)
+
+
 class RobotOnlyScene:
     """The robot-only MultibodyPlant + SceneGraph of a self-filter.
 
@@ -97,8 +185,14 @@ class RobotOnlyScene:
     """
 
     def __init__(self, plant, scene_graph, robot_model_instances, padding,
-                 renderer_name, sensor_on_body=None):
-        """``sensor_on_body``: optional (source Body, p_BS) of a sensor
+                 renderer_name, sensor_on_body=None, facet_tolerance=0.0):
+        """``facet_tolerance`` [m] > 0 renders curved primitives as the
+        coarse polyhedra of :func:`render_polytope` (a fast render), within
+        that distance of the (padded) surface: containing it when
+        ``padding`` > 0 (the padded robot still covers the padded shapes),
+        inscribed when ``padding`` is 0 (never outside the robot, as VTK's
+        own tessellation); 0 renders Drake's primitives (VTK's fine
+        tessellation). ``sensor_on_body``: optional (source Body, p_BS) of a sensor
         rigidly attached to a robot body: geometries of that body whose
         *padded* shape contains the sensor origin S (a padded camera housing
         or mast would blind the virtual camera) are left out; their names
@@ -111,6 +205,7 @@ class RobotOnlyScene:
                               "at least one model instance")
         self.source_plant = plant
         self.padding = float(padding)
+        self.facet_tolerance = float(facet_tolerance)
         self.renderer_name = renderer_name
         inspector = scene_graph.model_inspector()
         self._source_instances = []
@@ -165,9 +260,11 @@ class RobotOnlyScene:
                 self.excluded_geometries.append(
                     inspector.GetName(geometry_id))
                 continue
+            name = inspector.GetName(geometry_id).replace("::", "_")
+            shape = render_polytope(shape, self.facet_tolerance, name,
+                                    contain=self.padding > 0)
             self.plant.RegisterVisualGeometry(
-                new_body, X_BG, shape,
-                inspector.GetName(geometry_id).replace("::", "_"),
+                new_body, X_BG, shape, name,
                 np.array([0.8, 0.8, 0.8, 1.0]))
 
     def _private_frame(self, frame):

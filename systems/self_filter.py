@@ -63,6 +63,14 @@ class SelfFilterConfig:
     tolerance: float = 0.01          # [m]
     tolerance_quadratic: float = 0.0072  # [1/m]
     behind_robot_is_robot: bool = False
+    # [m] With padding > 0, the padded virtual render draws the curved
+    # padded primitives (spheres, capsules, cylinders, ellipsoids) as
+    # coarse polyhedra that contain them and lie at most this far outside
+    # them (RobotOnlyScene / render_polytope): ≈ 3x cheaper renders on a
+    # CPU renderer. The padding grows by at most this much. The unpadded
+    # robot (and padding 0, the exact-robot mode) is never coarsened.
+    # 0: Drake's primitives as VTK tessellates them (the reference path).
+    render_facet_tolerance: float = 0.002
     renderer_name: str = "closerange_self_filter_vtk"
 
     def validate(self):
@@ -73,7 +81,9 @@ class SelfFilterConfig:
                 "robot_model_instances",
                 "must name at least one model instance")
         require_non_negative(self, "padding", "tolerance",
-                             "tolerance_quadratic")
+                             "tolerance_quadratic", "render_facet_tolerance")
+        require(self.render_facet_tolerance <= 0.02, self,
+                "render_facet_tolerance", "must be <= 0.02 m")
         require(self.padding <= 0.5, self, "padding", "must be <= 0.5 m")
 
 
@@ -446,7 +456,9 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
     scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
                              p, config.renderer_name,
-                             sensor_on_body=sensor_on_body)
+                             sensor_on_body=sensor_on_body,
+                             facet_tolerance=(config.render_facet_tolerance
+                                              if p > 0 else 0.0))
               for p in paddings]
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
