@@ -46,7 +46,14 @@ from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
 from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
-from systems.robot_only_scene import RobotOnlyScene
+from systems.primitive_raycast import (half_extents, on_any_surface,
+                                       primitive_parameters,
+                                       ray_slope_bounds)
+from systems.robot_only_scene import RobotOnlyScene, inflate_shape
+
+# [m] Growth of the unpadded primitives for ray casting (see _cast_geometry):
+# far below τ and VTK's own 50-facet tessellation error (0.002 r).
+CAST_GROWTH = 1e-4
 
 
 @dataclasses.dataclass
@@ -71,6 +78,12 @@ class SelfFilterConfig:
     # robot (and padding 0, the exact-robot mode) is never coarsened.
     # 0: Drake's primitives as VTK tessellates them (the reference path).
     render_facet_tolerance: float = 0.002
+    # With padding > 0, the unpadded robot's depth is needed only on pixels
+    # seen through the padded shell: true casts just those pixels' rays
+    # against the robot's primitives (exact, numba, systems.primitive_raycast)
+    # instead of a second full VTK render; false renders it (the reference
+    # path).
+    unpadded_by_ray_cast: bool = True
     renderer_name: str = "closerange_self_filter_vtk"
 
     def validate(self):
@@ -156,15 +169,10 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
 
 
 @njit(cache=True)
-def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
-                   behind_is_robot):
-    """One pass over the pixels: classes (the rules of _classify_depths),
-    Euclidean ranges (NaN where invalid), and the robot and obstacle points
-    in S as (3, n) float32 arrays (PointCloud layout)."""
-    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
-                               behind_is_robot)
+def _ranges_and_clouds(classes, flat_m, d, d_norm):
+    """Euclidean ranges (NaN where invalid) and the robot and obstacle
+    points in S as (3, n) float32 arrays (PointCloud layout)."""
     n = classes.size
-    flat_m = z_m.ravel()
     ranges = np.empty(n)
     n_robot = 0
     n_obstacle = 0
@@ -195,6 +203,81 @@ def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
             for a in range(3):
                 obstacle[a, i_o] = z * d[k, a]
             i_o += 1
+    return ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
+                   behind_is_robot):
+    """Classes (the rules of _classify_depths), Euclidean ranges (NaN where
+    invalid), and the robot and obstacle points in S as (3, n) float32
+    arrays (PointCloud layout)."""
+    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
+                               behind_is_robot)
+    ranges, robot, obstacle = _ranges_and_clouds(classes, z_m.ravel(), d,
+                                                 d_norm)
+    return classes, ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _classify_depths_cast(z_m, z_p, d, padding, tol0, tolq, behind_is_robot,
+                          kinds, params, R_GC, p_GC, near, far, slopes):
+    """:func:`_classify_depths` with the unpadded depth z_u ray-cast
+    against the unpadded robot's primitives (systems.primitive_raycast) on
+    just the pixels whose class depends on it (z_m behind the padded
+    shell). Same rules: robot if z_m <= z_p + 2·padding + τ, else (behind
+    the shell) robot iff z_m is within τ of the surface of *any* unpadded
+    primitive along the ray (the render's rule, |z_m − z_u| <= τ with z_u
+    the first surface, a superset: a grazing front primitive that the
+    sensor's renderer tessellates a little smaller, or that lags, does not
+    hide the robot surface the sensor sees behind it)."""
+    n = z_m.size
+    out = np.empty(n, dtype=np.uint8)
+    behind = np.empty(n, dtype=np.int64)    # pixels behind the shell
+    m = 0
+    for k in range(n):
+        zm = z_m[k]
+        if not (zm > 0.0 and zm < np.inf):
+            out[k] = 0
+            continue
+        zp = z_p[k]
+        if not (zp > 0.0 and zp < np.inf):
+            out[k] = 2
+            continue
+        tol = tol0 + tolq * zp * zp
+        if zm < zp - tol:
+            out[k] = 2
+        elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
+            out[k] = 1
+        else:
+            behind[m] = k
+            m += 1
+    rays = np.empty((m, 3))
+    z = np.empty(m)
+    tol = np.empty(m)
+    for j in range(m):
+        k = behind[j]
+        for a in range(3):
+            rays[j, a] = d[k, a]
+        z[j] = z_m[k]
+        tol[j] = tol0 + tolq * z_p[k] * z_p[k]
+    on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol, near,
+                              far, slopes)
+    for j in range(m):
+        out[behind[j]] = 1 if on_robot[j] else 2
+    return out
+
+
+@njit(cache=True)
+def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                        behind_is_robot, kinds, params, R_GC, p_GC, near,
+                        far, slopes):
+    """:func:`_filter_pixels` with z_u ray-cast where the rules read it
+    (:func:`_classify_depths_cast`). Same outputs."""
+    classes = _classify_depths_cast(z_m, z_p, d, padding, tol0, tolq,
+                                    behind_is_robot, kinds, params, R_GC,
+                                    p_GC, near, far, slopes)
+    ranges, robot, obstacle = _ranges_and_clouds(classes, z_m, d, d_norm)
     return classes, ranges, robot, obstacle
 
 
@@ -225,10 +308,15 @@ class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default, num_robot_positions):
+                 X_PC_default, num_robot_positions, cast_geometry=None):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
-        and, if padding > 0, the unpadded private scene."""
+        and, if padding > 0 and the unpadded robot is rendered, the
+        unpadded private scene. ``cast_geometry``: the unpadded robot for
+        ray casting instead, (kinds, params, frame ids in the padded scene,
+        X_FG, bounding-box half extents per geometry) (see
+        _cast_geometry)."""
         super().__init__()
+        self._cast = cast_geometry
         self._camera_config = camera_config
         self._config = config
         self._parent_frame_ids = parent_frame_ids
@@ -325,20 +413,51 @@ class _DepthClassifier(LeafSystem):
         measured = self._depth_port.Eval(context)
         check_depth_image(measured, cam.width, cam.height,
                           f"DepthSelfFilter({cam.name!r}).depth_image")
-        z_p = self._virtual_caches[0].Eval(context).data
-        z_u = self._virtual_caches[-1].Eval(context).data
+        z_m = np.ascontiguousarray(measured.data, dtype=np.float32).ravel()
+        z_p = np.ascontiguousarray(
+            self._virtual_caches[0].Eval(context).data).ravel()
         cfg = self._config
-        classes, ranges, robot, obstacle = _filter_pixels(
-            np.ascontiguousarray(measured.data, dtype=np.float32).ravel(),
-            np.ascontiguousarray(z_p).ravel(),
-            np.ascontiguousarray(z_u).ravel(), self._d_scaled, self._d_norm,
-            cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
-            cfg.behind_robot_is_robot)
+        if self._cast is None:
+            z_u = np.ascontiguousarray(
+                self._virtual_caches[-1].Eval(context).data).ravel()
+            classes, ranges, robot, obstacle = _filter_pixels(
+                z_m, z_p, z_u, self._d_scaled, self._d_norm,
+                cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
+                cfg.behind_robot_is_robot)
+        else:
+            classes, ranges, robot, obstacle = _filter_pixels_cast(
+                z_m, z_p, self._d_scaled, self._d_norm, cfg.padding,
+                cfg.tolerance, cfg.tolerance_quadratic,
+                cfg.behind_robot_is_robot, *self._cast_poses(context))
         # Fresh arrays every frame, shared read-only by the outputs.
         for a in (classes, ranges):
             a.flags.writeable = False
         abstract_value.set_value(_Classified(classes, ranges, robot,
                                              obstacle))
+
+    def _cast_poses(self, context):
+        """The ray-cast arguments of _filter_pixels_cast: the unpadded
+        primitives' kinds and parameters, their poses X_GC (posed by the
+        padded scene's frames: the same private bodies), the render's near
+        and far, and the ray-slope range that can meet each primitive."""
+        kinds, params, frame_ids, X_FGs, extents = self._cast
+        query = self._query_ports[0].Eval(context)
+        X_WC = query.GetPoseInWorld(self._parent_frame_ids[0]) @ \
+            self._X_PbC(context)
+        n = len(kinds)
+        R_GC = np.empty((n, 3, 3))
+        p_GC = np.empty((n, 3))
+        for g in range(n):
+            X_GC = (query.GetPoseInWorld(frame_ids[g]) @ X_FGs[g]) \
+                .InvertAndCompose(X_WC)
+            R_GC[g] = X_GC.rotation().matrix()
+            p_GC[g] = X_GC.translation()
+        near = self._render_camera.core().clipping().near()
+        far = self._render_camera.depth_range().max_depth()
+        R_CG = R_GC.transpose(0, 2, 1)
+        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
+        return (kinds, params, R_GC, p_GC, near, far,
+                ray_slope_bounds(R_CG, p_CG, extents, near))
 
     def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
@@ -429,10 +548,12 @@ class DepthSelfFilter(Diagram):
             builder, plant, scene_graph, config, camera_config.name,
             camera_config.parent_frame,
             camera_config.X_PC.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PC, n: _DepthClassifier(
+            lambda ids, X_PbP, X_PC, n, cast=None: _DepthClassifier(
                 camera_config, config, ids, X_PbP=X_PbP,
-                X_PC_default=X_PC, num_robot_positions=n),
+                X_PC_default=X_PC, num_robot_positions=n,
+                cast_geometry=cast),
             measurement_port="depth_image", pose_port="X_PC",
+            ray_cast_unpadded=config.unpadded_by_ray_cast,
             outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
                      "counts", "classified_rays", "virtual_depth_image"))
         self.robot_scene = self.robot_scenes[0]
@@ -441,11 +562,40 @@ class DepthSelfFilter(Diagram):
         self.set_name(f"self_filter_{camera_config.name}")
 
 
+def _cast_geometry(padded, unpadded):
+    """The unpadded scene's geometries for ray casting, posed by the padded
+    scene: (kinds, params, FrameIds of their bodies in the padded scene,
+    X_FG). Both scenes copy the same bodies in the same order."""
+    inspector = unpadded.scene_graph.model_inspector()
+    kinds, params, frame_ids, X_FGs = [], [], [], []
+    for geometry_id in inspector.GetAllGeometryIds():
+        body = unpadded.plant.GetBodyFromFrameId(
+            inspector.GetFrameId(geometry_id))
+        padded_body = padded.plant.get_body(body.index())
+        assert padded_body.name() == body.name()
+        # Grown by 0.1 mm: a ray that grazes an edge within float
+        # precision of a renderer's rasterisation (µm) still meets it, as
+        # it does in the sensor's render (e.g. a base box edge on the floor).
+        kind, prm = primitive_parameters(inflate_shape(
+            inspector.GetShape(geometry_id), CAST_GROWTH))
+        kinds.append(kind)
+        params.append(prm)
+        frame_ids.append(padded.plant.GetBodyFrameIdOrThrow(body.index()))
+        X_FGs.append(inspector.GetPoseInFrame(geometry_id))
+    extents = np.array([half_extents(k, p) for k, p in zip(kinds, params)]
+                       ).reshape(-1, 3)
+    return (np.array(kinds, dtype=np.int64),
+            np.array(params, dtype=float).reshape(-1, 3), frame_ids, X_FGs,
+            extents)
+
+
 def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
                   X_PS, make_classifier, measurement_port, pose_port,
-                  outputs):
+                  outputs, ray_cast_unpadded=False):
     """Adds the private robot scenes (padded, and unpadded when padding > 0)
-    and a classifier to ``builder`` and exports the filter's ports. The
+    and a classifier to ``builder`` and exports the filter's ports. With
+    ``ray_cast_unpadded`` the unpadded scene is not added to the diagram:
+    the classifier ray-casts its primitives (see _DepthClassifier). The
     sensor's parent frame P in a private scene is Pb (the copied robot
     body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
     Padded geometry of the sensor's own body that would enclose its origin
@@ -462,9 +612,16 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
               for p in paddings]
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
-    classifier = builder.AddSystem(make_classifier(
-        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
-        scenes[0].num_robot_positions))
+    if ray_cast_unpadded and len(scenes) == 2:
+        cast = _cast_geometry(scenes[0], scenes[1])
+        scenes, mounts = scenes[:1], mounts[:1]
+        classifier = builder.AddSystem(make_classifier(
+            [mounts[0][0]], X_PbS @ X_PS.inverse(), X_PS,
+            scenes[0].num_robot_positions, cast))
+    else:
+        classifier = builder.AddSystem(make_classifier(
+            [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
+            scenes[0].num_robot_positions))
     classifier.set_name(f"self_filter_classifier_{name}")
     builder.ExportInput(classifier.GetInputPort(measurement_port),
                         measurement_port)

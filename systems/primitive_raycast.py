@@ -1,0 +1,227 @@
+"""Exact ray casting against Drake primitives, per pixel, in numba.
+
+The depth self-filter needs the depth of the *unpadded* robot only on the
+few pixels seen through the padded robot's shell (z_m > z_p + 2·padding +
+τ, see :mod:`systems.self_filter`). Rendering the unpadded robot with VTK
+costs ≈ 10 ms per 640 × 480 frame on a CPU renderer (its finely tessellated
+capsules and spheres); casting just those pixels' rays against the robot's
+primitives costs well under a millisecond and is exact (VTK's tessellation
+lies up to r(1 − cos(π/50)) ≈ 0.002 r inside the true surface).
+
+Shapes (in their frame G, Drake's conventions): Box (half extents),
+Sphere, Ellipsoid (semi-axes), Cylinder and Capsule (radius, half length,
+along z). A ray is o + t·d with d's camera-frame z component 1, so t is
+the z depth.
+"""
+
+import numpy as np
+from numba import njit
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+
+from systems.config import ConfigError
+
+KIND_BOX, KIND_SPHERE, KIND_ELLIPSOID, KIND_CYLINDER, KIND_CAPSULE = range(5)
+
+
+def primitive_parameters(shape):
+    """(kind, (3,) parameters) of a primitive; ConfigError for a mesh or
+    any other shape (no exact ray cast)."""
+    if isinstance(shape, Box):
+        return KIND_BOX, 0.5 * np.array([shape.width(), shape.depth(),
+                                         shape.height()])
+    if isinstance(shape, Sphere):
+        return KIND_SPHERE, np.array([shape.radius(), 0.0, 0.0])
+    if isinstance(shape, Ellipsoid):
+        return KIND_ELLIPSOID, np.array([shape.a(), shape.b(), shape.c()])
+    if isinstance(shape, Cylinder):
+        return KIND_CYLINDER, np.array([shape.radius(),
+                                        0.5 * shape.length(), 0.0])
+    if isinstance(shape, Capsule):
+        return KIND_CAPSULE, np.array([shape.radius(),
+                                       0.5 * shape.length(), 0.0])
+    raise ConfigError(f"ray cast: unsupported shape {type(shape).__name__}")
+
+
+def half_extents(kind, prm):
+    """(3,) half extents of the primitive's bounding box in G."""
+    if kind == KIND_BOX or kind == KIND_ELLIPSOID:
+        return np.asarray(prm, dtype=float)
+    if kind == KIND_SPHERE:
+        return np.full(3, float(prm[0]))
+    if kind == KIND_CYLINDER:
+        return np.array([prm[0], prm[0], prm[1]], dtype=float)
+    return np.array([prm[0], prm[0], prm[0] + prm[1]], dtype=float)
+
+
+_CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                          for sz in (-1, 1)], dtype=float)
+
+
+def ray_slope_bounds(R_CG, p_CG, extents, near):
+    """(n, 4) [x/z min, x/z max, y/z min, y/z max] of the camera rays that
+    can meet each primitive's bounding box (R_CG (n, 3, 3), p_CG (n, 3),
+    half ``extents`` (n, 3)): the box's corners projected (a convex set
+    projects to the hull of its corners' projections), or all rays (±inf)
+    for a box not entirely beyond ``near``."""
+    corners_G = _CORNER_SIGNS[None, :, :] * extents[:, None, :]
+    corners_C = p_CG[:, None, :] + np.einsum("gij,gkj->gki", R_CG,
+                                             corners_G)
+    z = corners_C[:, :, 2]
+    bounds = np.empty((len(extents), 4))
+    bounds[:, [0, 2]] = -np.inf
+    bounds[:, [1, 3]] = np.inf
+    ahead = (z > near).all(axis=1)
+    if ahead.any():
+        sx = corners_C[ahead, :, 0] / z[ahead]
+        sy = corners_C[ahead, :, 1] / z[ahead]
+        bounds[ahead] = np.stack([sx.min(1), sx.max(1), sy.min(1),
+                                  sy.max(1)], axis=1)
+    return bounds
+
+
+@njit(cache=True)
+def _sphere_interval(ox, oy, oz, dx, dy, dz, r):
+    a = dx * dx + dy * dy + dz * dz
+    b = ox * dx + oy * dy + oz * dz
+    c = ox * ox + oy * oy + oz * oz - r * r
+    disc = b * b - a * c
+    if disc < 0.0:
+        return np.inf, -np.inf
+    s = np.sqrt(disc)
+    return (-b - s) / a, (-b + s) / a
+
+
+@njit(cache=True)
+def _tube_interval(ox, oy, dx, dy, r):
+    """Ray interval inside the infinite cylinder x² + y² <= r²."""
+    a = dx * dx + dy * dy
+    c = ox * ox + oy * oy - r * r
+    if a < 1e-300:
+        if c > 0.0:
+            return np.inf, -np.inf
+        return -np.inf, np.inf
+    b = ox * dx + oy * dy
+    disc = b * b - a * c
+    if disc < 0.0:
+        return np.inf, -np.inf
+    s = np.sqrt(disc)
+    return (-b - s) / a, (-b + s) / a
+
+
+@njit(cache=True)
+def _slab_interval(o, d, h):
+    """Ray interval inside |x| <= h along one axis."""
+    if abs(d) < 1e-300:
+        if abs(o) > h:
+            return np.inf, -np.inf
+        return -np.inf, np.inf
+    t0 = (-h - o) / d
+    t1 = (h - o) / d
+    if t0 > t1:
+        return t1, t0
+    return t0, t1
+
+
+@njit(cache=True)
+def ray_interval(kind, p0, p1, p2, ox, oy, oz, dx, dy, dz):
+    """(t_enter, t_exit) of the ray o + t d (in G) through the convex
+    primitive with parameters (p0, p1, p2) (see primitive_parameters);
+    t_enter > t_exit if it misses."""
+    if kind == KIND_BOX:
+        t0, t1 = _slab_interval(ox, dx, p0)
+        a0, a1 = _slab_interval(oy, dy, p1)
+        t0, t1 = max(t0, a0), min(t1, a1)
+        a0, a1 = _slab_interval(oz, dz, p2)
+        return max(t0, a0), min(t1, a1)
+    if kind == KIND_SPHERE:
+        return _sphere_interval(ox, oy, oz, dx, dy, dz, p0)
+    if kind == KIND_ELLIPSOID:
+        return _sphere_interval(ox / p0, oy / p1, oz / p2,
+                                dx / p0, dy / p1, dz / p2, 1.0)
+    r, h = p0, p1
+    t0, t1 = _tube_interval(ox, oy, dx, dy, r)
+    a0, a1 = _slab_interval(oz, dz, h)
+    t0, t1 = max(t0, a0), min(t1, a1)
+    if kind == KIND_CYLINDER:
+        return t0, t1
+    # Capsule: convex union of the tube section and the two end spheres.
+    for zc in (h, -h):
+        a0, a1 = _sphere_interval(ox, oy, oz - zc, dx, dy, dz, r)
+        if a0 <= a1:
+            if t0 > t1:
+                t0, t1 = a0, a1
+            else:
+                t0, t1 = min(t0, a0), max(t1, a1)
+    return t0, t1
+
+
+@njit(cache=True)
+def first_hit_depths(kinds, params, R_GC, p_GC, rays_C, near, far, slopes):
+    """(m,) z depths of the first surface of any primitive along each
+    camera ray ``rays_C`` (m, 3) (z component 1, from the camera origin),
+    surfaces closer than ``near`` clipped away (then the far side of a
+    shape the near plane cuts is what a renderer without culling shows);
+    +inf if none within ``far``. ``slopes``: per primitive the (x/z, y/z)
+    range of rays that can meet it (:func:`ray_slope_bounds`), to skip the
+    exact test. Primitives outer, rays inner: no per-ray call overhead."""
+    m = rays_C.shape[0]
+    best = np.full(m, np.inf)
+    for g in range(kinds.size):
+        kind = kinds[g]
+        p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
+        ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
+        r00, r01, r02 = R_GC[g, 0, 0], R_GC[g, 0, 1], R_GC[g, 0, 2]
+        r10, r11, r12 = R_GC[g, 1, 0], R_GC[g, 1, 1], R_GC[g, 1, 2]
+        r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
+        s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
+            slopes[g, 3]
+        for j in range(m):
+            ux, uy, uz = rays_C[j, 0], rays_C[j, 1], rays_C[j, 2]
+            if ux < s0 or ux > s1 or uy < s2 or uy > s3:
+                continue
+            t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,
+                                  r00 * ux + r01 * uy + r02 * uz,
+                                  r10 * ux + r11 * uy + r12 * uz,
+                                  r20 * ux + r21 * uy + r22 * uz)
+            if t0 > t1:
+                continue
+            t = t0 if t0 >= near else t1
+            if near <= t <= far and t < best[j]:
+                best[j] = t
+    return best
+
+
+@njit(cache=True)
+def on_any_surface(kinds, params, R_GC, p_GC, rays_C, z, tol, near, far,
+                   slopes):
+    """(m,) bool: the point at z depth ``z[j]`` on ray ``rays_C[j]`` is
+    within ``tol[j]`` (in z) of the near-side surface of *some* primitive
+    the ray meets (not only the first: see systems.self_filter). Rays,
+    ``near``, ``far``, ``slopes`` as for :func:`first_hit_depths`."""
+    m = rays_C.shape[0]
+    hit = np.zeros(m, dtype=np.bool_)
+    for g in range(kinds.size):
+        kind = kinds[g]
+        p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
+        ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
+        r00, r01, r02 = R_GC[g, 0, 0], R_GC[g, 0, 1], R_GC[g, 0, 2]
+        r10, r11, r12 = R_GC[g, 1, 0], R_GC[g, 1, 1], R_GC[g, 1, 2]
+        r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
+        s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
+            slopes[g, 3]
+        for j in range(m):
+            if hit[j]:
+                continue
+            ux, uy, uz = rays_C[j, 0], rays_C[j, 1], rays_C[j, 2]
+            if ux < s0 or ux > s1 or uy < s2 or uy > s3:
+                continue
+            t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,
+                                  r00 * ux + r01 * uy + r02 * uz,
+                                  r10 * ux + r11 * uy + r12 * uz,
+                                  r20 * ux + r21 * uy + r22 * uz)
+            if t0 > t1:
+                continue
+            t = t0 if t0 >= near else t1
+            if near <= t <= far and abs(z[j] - t) <= tol[j]:
+                hit[j] = True
+    return hit
