@@ -289,6 +289,18 @@ def _make_cloud_S(xyz):
     return cloud
 
 
+def _fill_cloud_S(output, xyz):
+    """Writes a (3, n) float32 array into the output's PointCloud in place
+    (no new cloud per frame: resize, then one copy)."""
+    cloud = output.get_mutable_value()
+    if cloud.fields() != Fields(BaseField.kXYZs):
+        output.set_value(_make_cloud_S(xyz))
+        return
+    cloud.resize(xyz.shape[1])
+    if xyz.shape[1]:
+        cloud.mutable_xyzs()[:] = xyz
+
+
 def _make_cloud(points):
     cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
     if len(points):
@@ -470,15 +482,17 @@ class _DepthClassifier(LeafSystem):
             self._camera_config.height, self._camera_config.width)
 
     def CalcObstacleCloud(self, context, output):
-        output.set_value(_make_cloud_S(self._cloud(context, OBSTACLE)))
+        _fill_cloud_S(output, self._cloud(context, OBSTACLE))
 
     def CalcRobotCloud(self, context, output):
-        output.set_value(_make_cloud_S(self._cloud(context, ROBOT)))
+        _fill_cloud_S(output, self._cloud(context, ROBOT))
 
     def CalcCounts(self, context, output):
+        # The clouds hold exactly the robot and obstacle pixels.
         c = self._class_cache.Eval(context)
-        output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
-                             .astype(float))
+        n_robot, n_obstacle = c.robot_S.shape[1], c.obstacle_S.shape[1]
+        output.SetFromVector([c.classes.size - n_robot - n_obstacle,
+                              n_robot, n_obstacle])
 
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
