@@ -8,9 +8,15 @@ served from a cache. Medians of 20 frames:
   whole scene (what RgbdSensor does per frame);
 * ``kinect_noise_ms``: the structured-light model on that image (normals,
   noise, quantisation, validity);
-* ``selffilter_ms``: the whole DepthSelfFilter per frame (2 cm padding):
-  both robot-only renders from the measured positions, classification,
-  obstacle and robot clouds and the ClassifiedRays;
+* ``selffilter_ms``: the whole DepthSelfFilter per frame (2 cm padding,
+  default config): the padded robot-only render (coarse polyhedra) from
+  the measured positions, the unpadded robot ray-cast on the pixels seen
+  through the padded shell, classification, obstacle and robot clouds,
+  counts and the ClassifiedRays;
+* ``selffilter_reference_ms``: the same with the reference path
+  (``render_facet_tolerance: 0``, ``unpadded_by_ray_cast: false``): Drake's
+  primitives rendered twice, padded and unpadded, by VTK;
+* ``selffilter_unpadded_ms``: padding 0 (one render of the exact robot);
 * ``laser_scan_ms``: one 541-beam 270° scan (3 stitched renders);
 * ``scan_selffilter_ms``: the beam-wise filter of that scan.
 
@@ -55,6 +61,26 @@ def median_cpu_time(fn, repeats=FRAMES, warmup=2):
 def timed(fn):
     """(wall median, CPU median) [s] of ``fn``."""
     return median_time(fn, repeats=FRAMES), median_cpu_time(fn)
+
+
+def interleaved(fn_a, fn_b, rounds=2):
+    """(wall, CPU) medians [s] of two functions measured in alternating
+    blocks of FRAMES/rounds frames (≥ FRAMES frames each), so that a load
+    change on the shared machine hits both alike."""
+    samples = {fn_a: ([], []), fn_b: ([], [])}
+    for fn in (fn_a, fn_b):
+        fn()
+        fn()
+    for _ in range(rounds):
+        for fn in (fn_a, fn_b):
+            wall, cpu = samples[fn]
+            for _ in range(FRAMES // rounds):
+                w0, c0 = time.perf_counter(), time.process_time()
+                fn()
+                wall.append(time.perf_counter() - w0)
+                cpu.append(time.process_time() - c0)
+    return tuple((statistics.median(samples[fn][0]),
+                  statistics.median(samples[fn][1])) for fn in (fn_a, fn_b))
 
 
 def run():
@@ -108,7 +134,25 @@ def run():
         for port in outputs:
             port.Eval(fc)
 
-    selffilter = timed(self_filter)
+    # The reference path in the same process (before/after on equal load).
+    h_ref = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
+        robot_model_instances=[ROBOT], padding=0.02,
+        render_facet_tolerance=0.0, unpadded_by_ray_cast=False))
+    f_ref = h_ref.filters[0]
+    fc_ref = f_ref.GetMyContextFromRoot(h_ref.context)
+    f_ref.GetInputPort("depth_image").FixValue(fc_ref, image)
+    outputs_ref = [f_ref.GetOutputPort(n) for n in
+                   ("classified_rays", "obstacle_cloud_S", "robot_cloud_S",
+                    "counts")]
+
+    def self_filter_reference():
+        f_ref.GetInputPort("robot_positions").FixValue(fc_ref, next_q())
+        for port in outputs_ref:
+            port.Eval(fc_ref)
+
+    # Interleaved halves, so both see the same machine load.
+    selffilter, selffilter_reference = interleaved(self_filter,
+                                                   self_filter_reference)
 
     # Padding 0: one robot-only render instead of two.
     h0 = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
@@ -168,6 +212,7 @@ def run():
         "camera_render": camera_render,
         "kinect_noise": kinect_noise,
         "selffilter": selffilter,
+        "selffilter_reference": selffilter_reference,
         "selffilter_unpadded": selffilter_unpadded,
         "laser_scan": laser_scan,
         "scan_selffilter": scan_selffilter,
@@ -186,6 +231,12 @@ def run():
                 f"(wall)", rows,
                 columns=("metric", "wall median", "CPU median", "baseline",
                          "ratio"))
+    print(f"selffilter: {results['selffilter_cpu_ms']:.1f} ms CPU vs "
+          f"{results['selffilter_reference_cpu_ms']:.1f} ms CPU for the "
+          f"two-render reference ("
+          f"{results['selffilter_reference_cpu_ms'] / results['selffilter_cpu_ms']:.1f}x); wall "
+          f"{results['selffilter_ms']:.1f} vs "
+          f"{results['selffilter_reference_ms']:.1f} ms")
     print(f"selffilter_ms vs the seed's 40 ms (GPU): "
           f"{results['selffilter_ms'] / 40.0:.2f}x; target <= 10 ms")
     return results

@@ -171,7 +171,8 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
 @njit(cache=True)
 def _ranges_and_clouds(classes, flat_m, d, d_norm):
     """Euclidean ranges (NaN where invalid) and the robot and obstacle
-    points in S as (3, n) float32 arrays (PointCloud layout)."""
+    points in S as (3, n) float32 arrays (transposed views of C-ordered
+    (n, 3) arrays: the memory layout of PointCloud's 3 × n xyzs)."""
     n = classes.size
     ranges = np.empty(n)
     n_robot = 0
@@ -186,8 +187,8 @@ def _ranges_and_clouds(classes, flat_m, d, d_norm):
                 n_robot += 1
             else:
                 n_obstacle += 1
-    robot = np.empty((3, n_robot), dtype=np.float32)
-    obstacle = np.empty((3, n_obstacle), dtype=np.float32)
+    robot = np.empty((n_robot, 3), dtype=np.float32)
+    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
     i_r = 0
     i_o = 0
     for k in range(n):
@@ -197,13 +198,13 @@ def _ranges_and_clouds(classes, flat_m, d, d_norm):
         z = flat_m[k]
         if c == 1:
             for a in range(3):
-                robot[a, i_r] = z * d[k, a]
+                robot[i_r, a] = z * d[k, a]
             i_r += 1
         else:
             for a in range(3):
-                obstacle[a, i_o] = z * d[k, a]
+                obstacle[i_o, a] = z * d[k, a]
             i_o += 1
-    return ranges, robot, obstacle
+    return ranges, robot.T, obstacle.T
 
 
 @njit(cache=True)
