@@ -169,10 +169,33 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
 
 
 @njit(cache=True)
+def _clouds(classes, flat_m, d, n_robot, n_obstacle):
+    """The robot and obstacle points in S as (3, n) float32 arrays
+    (transposed views of C-ordered (n, 3) arrays: the memory layout of
+    PointCloud's 3 × n xyzs)."""
+    robot = np.empty((n_robot, 3), dtype=np.float32)
+    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for k in range(classes.size):
+        c = classes[k]
+        if c == 0:
+            continue
+        z = flat_m[k]
+        if c == 1:
+            for a in range(3):
+                robot[i_r, a] = z * d[k, a]
+            i_r += 1
+        else:
+            for a in range(3):
+                obstacle[i_o, a] = z * d[k, a]
+            i_o += 1
+    return robot.T, obstacle.T
+
+
+@njit(cache=True)
 def _ranges_and_clouds(classes, flat_m, d, d_norm):
-    """Euclidean ranges (NaN where invalid) and the robot and obstacle
-    points in S as (3, n) float32 arrays (transposed views of C-ordered
-    (n, 3) arrays: the memory layout of PointCloud's 3 × n xyzs)."""
+    """Euclidean ranges (NaN where invalid) and the clouds (_clouds)."""
     n = classes.size
     ranges = np.empty(n)
     n_robot = 0
@@ -187,24 +210,8 @@ def _ranges_and_clouds(classes, flat_m, d, d_norm):
                 n_robot += 1
             else:
                 n_obstacle += 1
-    robot = np.empty((n_robot, 3), dtype=np.float32)
-    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
-    i_r = 0
-    i_o = 0
-    for k in range(n):
-        c = classes[k]
-        if c == 0:
-            continue
-        z = flat_m[k]
-        if c == 1:
-            for a in range(3):
-                robot[i_r, a] = z * d[k, a]
-            i_r += 1
-        else:
-            for a in range(3):
-                obstacle[i_o, a] = z * d[k, a]
-            i_o += 1
-    return ranges, robot.T, obstacle.T
+    robot, obstacle = _clouds(classes, flat_m, d, n_robot, n_obstacle)
+    return ranges, robot, obstacle
 
 
 @njit(cache=True)
@@ -221,64 +228,67 @@ def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
 
 
 @njit(cache=True)
-def _classify_depths_cast(z_m, z_p, d, padding, tol0, tolq, behind_is_robot,
-                          kinds, params, R_GC, p_GC, near, far, slopes):
-    """:func:`_classify_depths` with the unpadded depth z_u ray-cast
-    against the unpadded robot's primitives (systems.primitive_raycast) on
-    just the pixels whose class depends on it (z_m behind the padded
-    shell). Same rules: robot if z_m <= z_p + 2·padding + τ, else (behind
-    the shell) robot iff z_m is within τ of the surface of *any* unpadded
-    primitive along the ray (the render's rule, |z_m − z_u| <= τ with z_u
-    the first surface, a superset: a grazing front primitive that the
-    sensor's renderer tessellates a little smaller, or that lags, does not
-    hide the robot surface the sensor sees behind it)."""
+def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                        behind_is_robot, kinds, params, R_GC, p_GC, near,
+                        far, slopes):
+    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
+    unpadded robot's primitives (systems.primitive_raycast) on just the
+    pixels whose class depends on it (z_m behind the padded shell), ranges
+    and counts in the same pass. Same rules: robot if z_m <= z_p +
+    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
+    surface of *any* unpadded primitive along the ray (the render's rule,
+    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
+    front primitive that the sensor's renderer tessellates a little
+    smaller, or that lags, does not hide the robot surface the sensor sees
+    behind it)."""
     n = z_m.size
-    out = np.empty(n, dtype=np.uint8)
+    classes = np.empty(n, dtype=np.uint8)
+    ranges = np.empty(n)
     behind = np.empty(n, dtype=np.int64)    # pixels behind the shell
     m = 0
+    n_robot = 0
+    n_obstacle = 0
     for k in range(n):
         zm = z_m[k]
         if not (zm > 0.0 and zm < np.inf):
-            out[k] = 0
+            classes[k] = 0
+            ranges[k] = np.nan
             continue
+        ranges[k] = zm * d_norm[k]
         zp = z_p[k]
         if not (zp > 0.0 and zp < np.inf):
-            out[k] = 2
+            classes[k] = 2
+            n_obstacle += 1
             continue
         tol = tol0 + tolq * zp * zp
         if zm < zp - tol:
-            out[k] = 2
+            classes[k] = 2
+            n_obstacle += 1
         elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
-            out[k] = 1
+            classes[k] = 1
+            n_robot += 1
         else:
             behind[m] = k
             m += 1
     rays = np.empty((m, 3))
     z = np.empty(m)
-    tol = np.empty(m)
+    tol_b = np.empty(m)
     for j in range(m):
         k = behind[j]
         for a in range(3):
             rays[j, a] = d[k, a]
         z[j] = z_m[k]
-        tol[j] = tol0 + tolq * z_p[k] * z_p[k]
-    on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol, near,
-                              far, slopes)
+        tol_b[j] = tol0 + tolq * z_p[k] * z_p[k]
+    on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
+                              near, far, slopes)
     for j in range(m):
-        out[behind[j]] = 1 if on_robot[j] else 2
-    return out
-
-
-@njit(cache=True)
-def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
-                        behind_is_robot, kinds, params, R_GC, p_GC, near,
-                        far, slopes):
-    """:func:`_filter_pixels` with z_u ray-cast where the rules read it
-    (:func:`_classify_depths_cast`). Same outputs."""
-    classes = _classify_depths_cast(z_m, z_p, d, padding, tol0, tolq,
-                                    behind_is_robot, kinds, params, R_GC,
-                                    p_GC, near, far, slopes)
-    ranges, robot, obstacle = _ranges_and_clouds(classes, z_m, d, d_norm)
+        if on_robot[j]:
+            classes[behind[j]] = 1
+            n_robot += 1
+        else:
+            classes[behind[j]] = 2
+            n_obstacle += 1
+    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
     return classes, ranges, robot, obstacle
 
 
