@@ -9,14 +9,19 @@ all pixels into robot or other objects."
 (:class:`systems.robot_only_scene.RobotOnlyScene`, primitives inflated by
 ``padding``) posed from the *measured* robot positions, rendered with the
 camera's own intrinsics and pose, and a classifier. With padding p > 0 the
-filter renders twice: the padded robot (depth z_p) and the true robot (z_u);
-with p = 0 once (z_p = z_u). Per pixel, with measured depth z_m and tolerance
-τ = tolerance + tolerance_quadratic·z_p²:
+filter renders the padded robot (depth z_p; curved primitives drawn as
+coarse polyhedra containing them, ``render_facet_tolerance``) and needs the
+true robot's depth z_u only on the pixels seen through the padded shell:
+those rays are cast against the true primitives (``unpadded_by_ray_cast``;
+the reference path renders the true robot too). With p = 0 it renders the
+exact robot once (z_p = z_u). Per pixel, with measured depth z_m and
+tolerance τ = tolerance + tolerance_quadratic·z_p²:
 
 * z_m invalid (NaN, 0, ±inf)                          → INVALID;
 * no (padded) robot on the pixel                       → OBSTACLE;
 * z_m < z_p − τ (something in front of the padded robot) → OBSTACLE;
-* |z_m − z_u| ≤ τ (on the true robot surface)          → ROBOT;
+* |z_m − z_u| ≤ τ (on the true robot surface; ray cast:
+  within τ of any true primitive's surface on the ray)  → ROBOT;
 * z_m ≤ z_p + 2p + τ (inside the padding shell: a robot
   the measured state lags behind, a calibration error)  → ROBOT;
 * otherwise (seen *through* the robot, further than the
@@ -78,11 +83,12 @@ class SelfFilterConfig:
     # robot (and padding 0, the exact-robot mode) is never coarsened.
     # 0: Drake's primitives as VTK tessellates them (the reference path).
     render_facet_tolerance: float = 0.002
-    # With padding > 0, the unpadded robot's depth is needed only on pixels
-    # seen through the padded shell: true casts just those pixels' rays
-    # against the robot's primitives (exact, numba, systems.primitive_raycast)
-    # instead of a second full VTK render; false renders it (the reference
-    # path).
+    # Depth filter with padding > 0: the unpadded robot is needed only on
+    # pixels seen through the padded shell. true casts just those pixels'
+    # rays against the unpadded primitives (exact, numba,
+    # systems.primitive_raycast; robot if z_m is within τ of any of their
+    # surfaces along the ray) instead of a second full VTK render; false
+    # renders it (the reference path; the laser filter always renders).
     unpadded_by_ray_cast: bool = True
     renderer_name: str = "closerange_self_filter_vtk"
 
@@ -558,7 +564,8 @@ class DepthSelfFilter(Diagram):
       Its arrays are read-only (shared with the other outputs): copy to
       modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
-      the padded robot (+inf where no robot).
+      the padded robot (+inf where no robot), its curved primitives drawn
+      as polyhedra up to ``render_facet_tolerance`` larger.
     """
 
     def __init__(self, plant, scene_graph, camera_config: DepthCameraConfig,
