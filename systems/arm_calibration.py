@@ -88,7 +88,7 @@ class ArmCalibrationConfig:
     # points wins. num_starts = 0 runs from the initial pose only.
     num_starts: int = 3
     coarse_search_deg: float = 6.0
-    coarse_search_step_deg: float = 2.0
+    coarse_search_step_deg: float = 3.0
     coarse_search_gate: float = 0.02
     # Huber loss scale [m] (about the depth noise at the working range).
     huber_scale: float = 0.004
@@ -357,13 +357,14 @@ class _Problem:
     config: ArmCalibrationConfig
 
 
-def _icp(problem, R, t):
-    """Coarse-to-fine robust ICP from (R, t); returns (R, t, iterations)."""
+def _icp(problem, R, t, stages):
+    """Robust ICP from (R, t) through the correspondence gates ``stages``;
+    returns (R, t, iterations)."""
     config = problem.config
     tol_rot = np.radians(config.convergence_rotation_deg)
     iterations = 0
     center, scale_length = problem.center, problem.scale_length
-    for d_max in config.correspondence_distances:
+    for d_max in stages:
         for _ in range(config.iterations_per_stage):
             rows = _correspondences(problem.trees, problem.model_n,
                                     problem.measured_p, problem.measured_n,
@@ -422,8 +423,9 @@ def _coarse_rotation_starts(problem, R, t):
         R_try = R @ _rotation_from_vector(rotation_vector)
         score = 0
         for tree, p_C in zip(problem.trees, problem.measured_p):
+            # Every 4th point: the score only ranks grid rotations.
             distance, _ = tree.query(
-                p_C @ R_try.T + t,
+                p_C[::4] @ R_try.T + t,
                 distance_upper_bound=config.coarse_search_gate)
             score += int(np.count_nonzero(np.isfinite(distance)))
         scored.append((score, R_try))
@@ -501,16 +503,21 @@ def register_camera_to_arm(model_points_B, model_normals_B, measured_points_C,
     # origin on a coarse grid (a rotation error moves far points by more than
     # a link's width, which is a different local minimum for ICP; a
     # translation error of a few cm is within the basin).
+    # Every start runs the coarse stages (gates above point_to_point_above,
+    # at least the first); the one explaining most points runs the rest.
+    stages = list(config.correspondence_distances)
+    n_coarse = max(1, sum(d > config.point_to_point_above for d in stages))
     starts = [(R, t)] + _coarse_rotation_starts(problem, R, t)
     best = None
     iterations = 0
     for R0, t0 in starts:
-        R1, t1, n_iter = _icp(problem, R0, t0)
+        R1, t1, n_iter = _icp(problem, R0, t0, stages[:n_coarse])
         iterations += n_iter
-        score = _inlier_score(problem, R1, t1)
+        score = _inlier_score(problem, R1, t1, stages[n_coarse - 1] / 2)
         if best is None or score > best[0]:
             best = (score, R1, t1)
-    _, R, t = best
+    R, t, n_iter = _icp(problem, best[1], best[2], stages[n_coarse:])
+    iterations += n_iter
 
     # Final gated, trimmed correspondences at the smallest gate.
     d_final = config.correspondence_distances[-1]

@@ -158,3 +158,65 @@ def perturb(X, translation, angle, rng):
     R_err = RotationMatrix(AngleAxis(angle, axis))
     return RigidTransform(R_err @ X.rotation(),
                           X.translation() + translation * direction)
+
+
+def half_pixel_camera_info(camera_info):
+    """A CameraInfo for Drake's DepthImageToPointCloud whose back-projection
+    uses the renderer's pixel centres (u + 0.5, v + 0.5): shifts the principal
+    point by half a pixel."""
+    return CameraInfo(camera_info.width(), camera_info.height(),
+                      camera_info.focal_x(), camera_info.focal_y(),
+                      camera_info.center_x() - 0.5,
+                      camera_info.center_y() - 0.5)
+
+
+def build_stepping_diagram(builder, arm_poses, dwell, config, X_BC_initial,
+                           X_BC_true, width=160, height=120):
+    """Test arm + clutter stepping through ``arm_poses`` (held ``dwell`` s
+    each) -> SceneGraph -> RgbdSensor at X_BC_true -> DepthImageToPointCloud
+    -> ArmCameraCalibrator. Returns (diagram, calibrator)."""
+    from pydrake.perception import DepthImageToPointCloud
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+    from systems.arm_calibration import ArmCameraCalibrator
+    scene_graph = builder.AddSystem(SceneGraph())
+    plant = MultibodyPlant(0.0)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    parser = Parser(plant)
+    parser.AddModelsFromString(ARM_SDF, "sdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    clutter = parser.AddModelsFromString(CLUTTER_SDF, "sdf")[0]
+    plant.WeldFrames(plant.world_frame(),
+                     plant.GetFrameByName("box", clutter),
+                     RigidTransform([0.12, -0.42, 0.2]))
+    plant.Finalize()
+    scene_graph.AddRenderer("vtk",
+                            MakeRenderEngineVtk(RenderEngineVtkParams()))
+    times = np.arange(len(arm_poses) + 1) * dwell
+    samples = np.vstack([arm_poses, arm_poses[-1:]]).T
+    trajectory = PiecewisePolynomial.ZeroOrderHold(times, samples)
+    source = builder.AddSystem(TrajectorySource(trajectory))
+    to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant))
+    builder.Connect(source.get_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(),
+                    scene_graph.get_source_pose_port(plant.get_source_id()))
+    camera_info = CameraInfo(width, height, np.pi / 3)
+    core = RenderCameraCore("vtk", camera_info, ClippingRange(0.1, 8.0),
+                            RigidTransform())
+    camera = builder.AddSystem(RgbdSensor(
+        plant.GetBodyFrameIdOrThrow(plant.world_body().index()), X_BC_true,
+        DepthRenderCamera(core, DepthRange(0.2, 6.0))))
+    builder.Connect(scene_graph.get_query_output_port(),
+                    camera.query_object_input_port())
+    to_cloud = builder.AddSystem(DepthImageToPointCloud(
+        half_pixel_camera_info(camera_info)))
+    builder.Connect(camera.depth_image_32F_output_port(),
+                    to_cloud.depth_image_input_port())
+    calibrator = builder.AddSystem(ArmCameraCalibrator(
+        plant, scene_graph.model_inspector(), config, X_BC_initial,
+        camera_name="test_camera"))
+    builder.Connect(to_cloud.point_cloud_output_port(),
+                    calibrator.get_point_cloud_input_port())
+    builder.Connect(source.get_output_port(),
+                    calibrator.get_plant_positions_input_port())
+    return builder.Build(), calibrator
