@@ -694,9 +694,14 @@ class ArmCameraCalibrator(LeafSystem):
             state.get_mutable_abstract_state(self._result_index).set_value(
                 result)
 
-    def Calibrate(self, captures):
-        """Registers a list of (label, q, p_CQ) captures; returns the
-        CalibrationResult (raises CalibrationError)."""
+    def captures(self, context):
+        """The (label, q, p_CQ) captures held in ``context`` so far."""
+        return list(context.get_abstract_state(
+            self._captures_index).get_value())
+
+    def registration_inputs(self, captures):
+        """(model points, model normals, measured clouds, labels) of
+        captures, the arguments of :func:`register_camera_to_arm`."""
         plant_context = self._plant.CreateDefaultContext()
         model_p, model_n, measured, labels = [], [], [], []
         for label, q, p_CQ in captures:
@@ -707,6 +712,13 @@ class ArmCameraCalibrator(LeafSystem):
             model_n.append(n)
             measured.append(p_CQ)
             labels.append(label)
+        return model_p, model_n, measured, labels
+
+    def Calibrate(self, captures):
+        """Registers a list of (label, q, p_CQ) captures; returns the
+        CalibrationResult (raises CalibrationError)."""
+        model_p, model_n, measured, labels = self.registration_inputs(
+            captures)
         return register_camera_to_arm(model_p, model_n, measured,
                                       self._X_BC_initial,
                                       self._config.registration, labels)

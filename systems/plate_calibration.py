@@ -38,11 +38,13 @@ class PlateTargetConfig:
     crop_margin: float = 0.15
     ransac_iterations: int = 200
     plane_inlier_distance: float = 0.012
+    # Plate pixels lie within this of the fitted plane [m].
+    segmentation_band: float = 0.06
     seed: int = 0
 
     def validate(self):
         require_positive(self, "width", "height", "thickness", "crop_margin",
-                         "plane_inlier_distance")
+                         "plane_inlier_distance", "segmentation_band")
         require(isinstance(self.ransac_iterations, int)
                 and self.ransac_iterations >= 1, self, "ransac_iterations",
                 "must be an integer >= 1")
@@ -116,14 +118,21 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
     centroid, normal = _fit_plane(pts[inliers])
     if normal @ centroid > 0:  # the front face's normal points at the camera
         normal = -normal
+    # Segmentation: plate pixels are near the expected plate and within
+    # segmentation_band of the fitted plane (wider than the depth noise at
+    # the plate's range); its edge pixels are those with a 4-neighbour that
+    # is background, i.e. invalid or farther than the plane by the band
+    # (a depth silhouette, not a noisy interior pixel).
+    signed = np.full(H * W, np.nan)
+    signed[valid] = (flat[valid] - centroid) @ normal
+    band = config.segmentation_band
     plate_mask = np.zeros(H * W, bool)
-    plate_mask[candidates[inliers]] = True
+    plate_mask[candidates] = np.abs(signed[candidates]) < band
     plate_mask = plate_mask.reshape(H, W)
-    # Boundary pixels: plate pixels with a 4-neighbour that is not plate.
-    padded = np.pad(plate_mask, 1, constant_values=False)
-    interior = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & \
-        padded[1:-1, 2:]
-    boundary = plate_mask & ~interior
+    behind = (~valid | (signed < -band)).reshape(H, W)
+    padded = np.pad(behind, 1, constant_values=True)
+    boundary = plate_mask & (padded[:-2, 1:-1] | padded[2:, 1:-1]
+                             | padded[1:-1, :-2] | padded[1:-1, 2:])
     edge_points = P[boundary]
     if len(edge_points) < 20:
         raise ValueError(f"plate target: only {len(edge_points)} edge pixels")
@@ -153,6 +162,26 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
     x0 = np.array([0.0, (p_guess - centroid) @ e1, (p_guess - centroid) @ e2])
     fit = least_squares(residuals, x0, loss="soft_l1", f_scale=footprint)
     theta, cu, cv = fit.x
+    # Every side must be seen as a silhouette along most of its length (a
+    # plate partly occluded, or cut by the image border, would otherwise give
+    # a rectangle fitted to three sides: a silent error).
+    c, s_ = np.cos(theta), np.sin(theta)
+    d = uv - [cu, cv]
+    local = np.column_stack([c * d[:, 0] + s_ * d[:, 1],
+                             -s_ * d[:, 0] + c * d[:, 1]])
+    for axis, side_name in ((0, "x"), (1, "y")):
+        other = 1 - axis
+        for sign in (-1, 1):
+            near_side = (np.abs(local[:, axis] - sign * half[axis])
+                         < 2 * footprint) & \
+                (np.abs(local[:, other]) < half[other])
+            expected = 2 * half[other] / footprint
+            if np.count_nonzero(near_side) < 0.5 * expected:
+                raise ValueError(
+                    f"plate target: the {'+' if sign > 0 else '-'}{side_name}"
+                    f" edge is seen along only {np.count_nonzero(near_side)}"
+                    f" of ~{expected:.0f} pixels; the plate is occluded or "
+                    f"cut by the image border")
     on_edge = np.mean(np.abs(residuals(fit.x)) < 2 * footprint)
     if on_edge < 0.5:
         raise ValueError(

@@ -20,7 +20,7 @@ directives:
 - add_weld:
     parent: world
     child: table::table
-    X_PC: {translation: [1.5, -0.9, 0.0]}
+    X_PC: {translation: [1.2, -1.2, 0.0]}
 robot_instance: omnirob_lwr
 dwell: 0.5
 validation_poses: 4
@@ -31,10 +31,10 @@ cameras:
     parent_frame: omnirob_lwr::camera_left_mount
   mounting_error_xyz: [0.03, -0.02, 0.015]
   mounting_error_rpy_deg: [2.0, -1.5, 1.0]
-  plate_position_B: [1.9, 0.9, 1.0]
+  plate_position_B: [1.9, 0.8, 0.55]
 - camera:
     name: kinect_right
     parent_frame: omnirob_lwr::camera_right_mount
   mounting_error_xyz: [-0.02, 0.03, -0.02]
   mounting_error_rpy_deg: [-1.5, 2.0, -2.0]
-  plate_position_B: [1.9, -0.9, 1.0]
+  plate_position_B: [1.9, -0.5, 0.55]
