@@ -104,7 +104,7 @@ def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
                 plate_rows.append([np.nan] * 4)
         results[f"plate_{name}"] = np.array(plate_rows)
         after = log["t"] > float(log["validation_start"][0])
-        for variant in ("nominal", "calibrated"):
+        for variant in arm_calibration.FILTER_VARIANTS:
             s = log[f"selffilter_{variant}_{name}"][after]
             results[f"selffilter_{variant}_{name}"] = s
         results[f"nominal_{name}"] = log[f"errors_{name}"][0]
@@ -145,16 +145,20 @@ def markdown(scenario, results, trials, plates):
                 f"{np.nanmax(ang):.3f} | {np.nanmedian(ws):.2f} | "
                 f"{np.nanmax(wmax):.2f} | {ok}/{len(a)} |")
     lines += ["", "Self-filter on the same validation frames (robot pixels "
-              "by the label image; 'left as obstacle' = classified OBSTACLE):",
+              "by the label image; 'left as obstacle' = classified OBSTACLE; "
+              "'true' = the filter given the simulated true mount, its own "
+              "floor):",
               "", "| camera | filter's X_PC | robot pixels | left as obstacle "
-              "| share |", "|---|---|---|---|---|"]
+              "| share | other pixels swallowed as robot |",
+              "|---|---|---|---|---|---|"]
     for cam in scenario.cameras:
         name = cam.camera.name
-        for variant in ("nominal", "calibrated"):
+        for variant in arm_calibration.FILTER_VARIANTS:
             s = results[f"selffilter_{variant}_{name}"]
             total, left = s[:, 0].sum(), s[:, 1].sum()
             lines.append(f"| {name} | {variant} | {int(total)} | {int(left)} "
-                         f"| {left / max(total, 1):.1%} |")
+                         f"| {left / max(total, 1):.2%} | {int(s[:, 2].sum())}"
+                         f" |")
     t = np.concatenate([results[f"arm_{c.camera.name}"][:, 6]
                         for c in scenario.cameras])
     lines += ["", f"Registration wall time per run (2 shared cores): median "

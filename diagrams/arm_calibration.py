@@ -54,6 +54,8 @@ from systems.self_filter import DepthSelfFilter, SelfFilterConfig
 
 LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 LWR_BODIES = [f"lwr_link_{i}" for i in range(0, 8)]
+# Self-filter variants run on the same frames: the X_PC they are given.
+FILTER_VARIANTS = ("nominal", "calibrated", "true")
 
 
 @dataclasses.dataclass
@@ -302,8 +304,12 @@ def build(scenario, meshcat):
         calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = \
             calibrator.get_calibration_status_output_port()
-        # Self-filters on the same frames: nominal mount vs calibrated.
-        for variant in ("nominal", "calibrated"):
+        # Self-filters on the same frames: nominal mount, calibrated mount,
+        # and the true mount (the filter's own floor, for reference).
+        X_PC_true = X_BP.inverse() @ X_BC_true
+        true_source = builder.AddSystem(ConstantValueSource(
+            AbstractValue.Make(X_PC_true)))
+        for variant in FILTER_VARIANTS:
             filt = builder.AddSystem(DepthSelfFilter(
                 plant, scene.scene_graph, dataclasses.replace(
                     cam.camera, name=f"{cam.camera.name}_{variant}"),
@@ -314,6 +320,9 @@ def build(scenario, meshcat):
                             filt.GetInputPort("robot_positions"))
             if variant == "calibrated":
                 builder.Connect(to_parent.get_output_port(),
+                                filt.GetInputPort("X_PC"))
+            elif variant == "true":
+                builder.Connect(true_source.get_output_port(),
                                 filt.GetInputPort("X_PC"))
             score = builder.AddSystem(FilterScore(
                 cam.camera.width, cam.camera.height, robot_labels))
@@ -457,7 +466,7 @@ def print_summary(log, scenario):
     after = t > float(log["validation_start"][0])
     for cam in scenario.cameras:
         name = cam.camera.name
-        for variant in ("nominal", "calibrated"):
+        for variant in FILTER_VARIANTS:
             s = log[f"selffilter_{variant}_{name}"][after]
             print(f"{name}: self-filter with {variant} X_PC: robot pixels "
                   f"left as obstacle {int(s[:, 1].sum())} of "
@@ -475,7 +484,8 @@ def plot(log, out_dir):
                              squeeze=False, sharex=True)
     for ax, name in zip(axes[:, 0], names):
         for variant, color in (("nominal", "tab:red"),
-                               ("calibrated", "tab:green")):
+                               ("calibrated", "tab:green"),
+                               ("true", "tab:gray")):
             s = log[f"selffilter_{variant}_{name}"]
             ax.plot(t, s[:, 1], color=color,
                     label=f"robot pixels left as obstacle ({variant} X_PC)")
