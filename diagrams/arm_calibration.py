@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (ColorRenderCamera, MeshcatVisualizer,
+from pydrake.geometry import (MeshcatVisualizer,
                               MeshcatVisualizerParams, Role)
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, TrajectorySource
-from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
+from pydrake.systems.sensors import ImageLabel16I
 from pydrake.trajectories import PiecewisePolynomial
 
 from diagrams.runner import BuiltScenario

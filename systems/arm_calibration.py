@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from systems.config import (ConfigError, require, require_non_negative,
                             require_positive)
@@ -613,8 +613,10 @@ class ArmCameraCalibrator(LeafSystem):
         - calibration_status
 
     - ``point_cloud_C`` (abstract ``PointCloud``): the camera's cloud [m] in
-      its optical frame C (e.g. from ``DepthImageToPointCloud`` with no
-      camera pose); non-finite points are ignored.
+      its optical frame C (e.g. ``AddDepthCamera(...).point_cloud_port``);
+      non-finite points are ignored. The back-projection must match the
+      renderer's pixel centres (see docs/issue6.md: a half-pixel offset
+      becomes a rotation bias of X_BC).
     - ``plant_positions`` (vector, ``plant.num_positions()``): the full
       position vector q of ``plant`` [m, rad] at the time of capture.
     - ``X_BC`` (abstract ``RigidTransform``): the calibrated pose of C in the

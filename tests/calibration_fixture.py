@@ -7,7 +7,7 @@ import numpy as np
 from pydrake.geometry import (ClippingRange, DepthRange, DepthRenderCamera,
                               MakeRenderEngineVtk, RenderCameraCore,
                               RenderEngineVtkParams, SceneGraph)
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
