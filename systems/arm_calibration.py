@@ -242,11 +242,14 @@ def sample_arm_surface(plant, inspector, config):
                            [s.n_BQ for s in surfaces])
 
 
-def prepare_measured_cloud(p_CQ, config):
-    """Finite points, voxel-downsampled, with normals estimated by Drake.
+def prepare_measured_cloud(p_CQ, config, keep=None):
+    """Finite points, voxel-downsampled, optionally cropped, with normals
+    estimated by Drake.
 
-    Returns ``(p_CQ, n_CQ)`` (M, 3) each; points whose normal could not be
-    estimated are dropped (they have too few neighbours to be a surface).
+    ``keep``: optional ``f(points (M, 3)) -> mask (M,)`` applied to the
+    down-sampled points before the (costlier) normal estimation. Returns
+    ``(p_CQ, n_CQ)`` (M, 3) each; points whose normal could not be estimated
+    are dropped (they have too few neighbours to be a surface).
     """
     p_CQ = np.asarray(p_CQ, dtype=float)
     if p_CQ.ndim != 2 or p_CQ.shape[1] != 3:
@@ -257,13 +260,17 @@ def prepare_measured_cloud(p_CQ, config):
     cloud.mutable_xyzs()[:] = p_CQ.T
     if config.voxel_size > 0 and len(p_CQ) > 0:
         cloud = cloud.VoxelizedDownSample(config.voxel_size)
-    if cloud.size() == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    cloud.EstimateNormals(config.normal_radius, config.normal_neighbours)
     points = cloud.xyzs().T.copy()
+    if keep is not None and len(points):
+        points = points[keep(points)]
+    if len(points) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
+    cloud.mutable_xyzs()[:] = points.T
+    cloud.EstimateNormals(config.normal_radius, config.normal_neighbours)
     normals = cloud.normals().T.copy()
-    keep = np.all(np.isfinite(normals), axis=1)
-    return points[keep], normals[keep]
+    ok = np.all(np.isfinite(normals), axis=1)
+    return points[ok], normals[ok]
 
 
 def _rotation_from_vector(omega):
@@ -472,14 +479,21 @@ def register_camera_to_arm(model_points_B, model_normals_B, measured_points_C,
     # Measured side: finite, down-sampled, normals, cropped near the arm.
     measured_p, measured_n, cropped = [], [], []
     for k in range(K):
-        p_C, n_C = prepare_measured_cloud(measured_points_C[k], config)
-        if len(p_C):
-            distance, _ = trees[k].query(p_C @ R.T + t,
-                                         distance_upper_bound=config.crop_margin)
-            near = np.isfinite(distance)
-        else:
-            near = np.zeros(0, bool)
-        p_C, n_C = p_C[near], n_C[near]
+        # Crop to the expected arm (at the initial X_BC): first a box around
+        # it on the raw points, then the KD-tree distance after down-sampling.
+        raw = np.asarray(measured_points_C[k], dtype=float)
+        if raw.ndim == 2 and raw.shape[1] == 3 and len(raw):
+            model_C = (model_points_B[k] - t) @ R
+            lower = model_C.min(axis=0) - config.crop_margin
+            upper = model_C.max(axis=0) + config.crop_margin
+            with np.errstate(invalid="ignore"):
+                raw = raw[np.all((raw >= lower) & (raw <= upper), axis=1)]
+
+        def near_arm(points, tree=trees[k]):
+            distance, _ = tree.query(points @ R.T + t,
+                                     distance_upper_bound=config.crop_margin)
+            return np.isfinite(distance)
+        p_C, n_C = prepare_measured_cloud(raw, config, keep=near_arm)
         cropped.append(len(p_C))
         if len(p_C) < config.min_points_per_pose:
             raise CalibrationError(
