@@ -57,6 +57,7 @@ def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
     out_dir.mkdir(parents=True, exist_ok=True)
     log.update(built.finish(simulator, root, out_dir))
     sim_time = time.perf_counter() - start
+    print(f"simulated the procedure in {sim_time:.0f} s", flush=True)
 
     calibrators = {s.get_name(): s for s in built.diagram.GetSystems()}
     rng = np.random.default_rng(seed)
@@ -79,6 +80,11 @@ def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
                     labels)
                 e = arm_calibration.pose_errors(result.X_BC, X_BC_true,
                                                 workspace)
+                print(f"{name} trial {len(rows)}: start {dt0 * 1e3:.0f} mm "
+                      f"{np.degrees(angle0):.1f} deg -> "
+                      f"{e['translation_m'] * 1e3:.2f} mm "
+                      f"{np.degrees(e['rotation_rad']):.3f} deg "
+                      f"({time.perf_counter() - t0:.1f} s)", flush=True)
                 rows.append([dt0, np.degrees(angle0), e["translation_m"],
                              np.degrees(e["rotation_rad"]),
                              e["workspace_rms_m"], e["workspace_max_m"],

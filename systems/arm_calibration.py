@@ -66,6 +66,10 @@ class ArmCalibrationConfig:
     surface_spacing: float = 0.008
     # Measured clouds are voxel-downsampled to this size [m] (0 = off).
     voxel_size: float = 0.006
+    # At most this many measured points per pose (after cropping) enter the
+    # registration: a seeded random subset (0 = all). Thousands of points per
+    # pose already average the depth noise far below a millimetre.
+    max_points_per_pose: int = 2500
     # Drake PointCloud.EstimateNormals parameters for the measured cloud.
     normal_radius: float = 0.03
     normal_neighbours: int = 20
@@ -122,6 +126,9 @@ class ArmCalibrationConfig:
         require_positive(self, "coarse_search_step_deg", "coarse_search_gate")
         require(isinstance(self.num_starts, int) and self.num_starts >= 0,
                 self, "num_starts", "must be an integer >= 0")
+        require(isinstance(self.max_points_per_pose, int)
+                and self.max_points_per_pose >= 0, self,
+                "max_points_per_pose", "must be an integer >= 0")
         require(isinstance(self.normal_neighbours, int)
                 and self.normal_neighbours >= 3, self, "normal_neighbours",
                 "must be an integer >= 3")
@@ -495,6 +502,11 @@ def register_camera_to_arm(model_points_B, model_normals_B, measured_points_C,
             return np.isfinite(distance)
         p_C, n_C = prepare_measured_cloud(raw, config, keep=near_arm)
         cropped.append(len(p_C))
+        if config.max_points_per_pose and \
+                len(p_C) > config.max_points_per_pose:
+            subset = np.random.default_rng(k).choice(
+                len(p_C), config.max_points_per_pose, replace=False)
+            p_C, n_C = p_C[np.sort(subset)], n_C[np.sort(subset)]
         if len(p_C) < config.min_points_per_pose:
             raise CalibrationError(
                 f"{pose_labels[k]}: only {len(p_C)} measured points lie within "
