@@ -31,21 +31,24 @@ IMAGE = ROOT / "docs" / "images" / "issue6_calibration_errors.png"
 
 
 def random_initial(X_BC_true, rng, max_translation=0.05,
-                   max_angle=np.radians(5.0)):
+                   max_angle=np.radians(5.0), at_max=False):
     """X_BC_true with a random error: |translation| uniform in [0, 5 cm],
-    angle uniform in [0, 5 deg], both in random directions."""
+    angle uniform in [0, 5 deg] (``at_max``: exactly 5 cm and 5 deg), both
+    in random directions."""
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
-    angle = rng.uniform(0, max_angle)
-    translation = rng.uniform(0, max_translation)
+    angle = max_angle if at_max else rng.uniform(0, max_angle)
+    translation = max_translation if at_max else \
+        rng.uniform(0, max_translation)
     R = RotationMatrix(AngleAxis(angle, axis)) @ X_BC_true.rotation()
     X = RigidTransform(R, X_BC_true.translation() + translation * direction)
     return X, translation, angle
 
 
-def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
+def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration",
+              at_max=False):
     module, scenario = load_scenario(scenario_name)
     start = time.perf_counter()
     built = module.build(scenario, None)
@@ -72,7 +75,7 @@ def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
         workspace = np.vstack(model_p)
         rows = []
         for _ in range(trials):
-            X0, dt0, angle0 = random_initial(X_BC_true, rng)
+            X0, dt0, angle0 = random_initial(X_BC_true, rng, at_max=at_max)
             t0 = time.perf_counter()
             try:
                 result = register_camera_to_arm(
@@ -117,11 +120,12 @@ def run_study(trials=20, plates=5, seed=0, scenario_name="omnirob_calibration"):
     return scenario, results
 
 
-def markdown(scenario, results, trials, plates):
+def markdown(scenario, results, trials, plates, at_max=False):
+    spread = ("|Δt| = 5 cm and angle = 5° exactly" if at_max else
+              "|Δt| uniform in [0, 5] cm, angle uniform in [0, 5]°")
     lines = [
         f"Arm-as-target registration from {trials} random initial errors per "
-        f"camera (|Δt| uniform in [0, 5] cm, angle uniform in [0, 5]°, "
-        f"random directions), Kinect noise on, 640 × 480, "
+        f"camera ({spread}, random directions), Kinect noise on, 640 × 480, "
         f"{len(scenario.cameras)} cameras, K = "
         f"{scenario.pose_selection.num_poses} selected poses each. The plate "
         f"baseline: {plates} noise seeds, one depth image each. 'Workspace' "
@@ -206,9 +210,9 @@ def plot(scenario, results, path):
     plt.close(fig)
 
 
-def write_doc(table):
+def write_doc(table, marker="study"):
     text = DOC.read_text() if DOC.exists() else ""
-    begin, end = "<!-- study -->", "<!-- /study -->"
+    begin, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
     block = f"{begin}\n{table}\n{end}"
     if begin in text and end in text:
         text = text[:text.index(begin)] + block + text[text.index(end) +
@@ -223,15 +227,20 @@ def main(argv=None):
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--plates", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--at-max", action="store_true",
+                        help="initial errors exactly 5 cm and 5 deg")
     args = parser.parse_args(argv)
-    scenario, results = run_study(args.trials, args.plates, args.seed)
-    table = markdown(scenario, results, args.trials, args.plates)
+    scenario, results = run_study(args.trials, args.plates, args.seed,
+                                  at_max=args.at_max)
+    table = markdown(scenario, results, args.trials, args.plates,
+                     args.at_max)
     print(table)
-    plot(scenario, results, IMAGE)
-    write_doc(table)
+    suffix = "_at_max" if args.at_max else ""
+    plot(scenario, results, IMAGE.with_name(IMAGE.stem + suffix + ".png"))
+    write_doc(table, "study" + suffix.replace("_", "-"))
     out = ROOT / "out"
     out.mkdir(exist_ok=True)
-    np.savez_compressed(out / "calibration_study.npz", **{
+    np.savez_compressed(out / f"calibration_study{suffix}.npz", **{
         k: v for k, v in results.items() if isinstance(v, np.ndarray)})
     return 0
 

@@ -7,9 +7,10 @@ Timeline (kinematic scene, platform at rest):
      ArmCameraCalibrator captures its cloud in the middle of each of its own
      poses and, after the K-th, estimates X_BC;
   2. validation: the arm holds ``validation_poses`` (new random poses) while
-     two self-filters per camera classify the same frames, one with the
-     nominal mount (before calibration), one with the calibrated X_PC; a
-     scorer counts the robot pixels (label ground truth) left as obstacles.
+     four self-filters per camera classify the same frames, given the
+     nominal mount (before calibration), the plate baseline's mount, the
+     calibrated X_PC and the simulated true mount (the filter's own floor);
+     a scorer counts the robot pixels (label ground truth) left as obstacles.
 
 The simulated cameras sit at the nominal mount composed with a mounting error
 (``mounting_error_*``): that error is what the calibration must find. The
@@ -55,7 +56,7 @@ from systems.self_filter import DepthSelfFilter, SelfFilterConfig
 LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 LWR_BODIES = [f"lwr_link_{i}" for i in range(0, 8)]
 # Self-filter variants run on the same frames: the X_PC they are given.
-FILTER_VARIANTS = ("nominal", "calibrated", "true")
+FILTER_VARIANTS = ("nominal", "plate", "calibrated", "true")
 
 
 @dataclasses.dataclass
@@ -272,6 +273,7 @@ def build(scenario, meshcat):
                         plant.GetModelInstanceByName(i))]
     signals = {"q_robot": source.get_output_port()}
     calibrators = []
+    plate_results = []
     offset = 0
     for k, cam in enumerate(scenario.cameras):
         X_BC_nominal, X_BC_true, X_BP = nominal_and_true_X_BC(
@@ -309,6 +311,13 @@ def build(scenario, meshcat):
         X_PC_true = X_BP.inverse() @ X_BC_true
         true_source = builder.AddSystem(ConstantValueSource(
             AbstractValue.Make(X_PC_true)))
+        # The conventional baseline's mount, fitted before the run (its own
+        # render of the plate), so its filter sees the same frames too.
+        X_BC_plate, _ = plate_baseline(scenario, cam, X_BC_nominal, X_BC_true,
+                                       scenario.random_seed + 100 + k)
+        plate_results.append(X_BC_plate)
+        plate_source = builder.AddSystem(ConstantValueSource(
+            AbstractValue.Make(X_BP.inverse() @ X_BC_plate)))
         for variant in FILTER_VARIANTS:
             filt = builder.AddSystem(DepthSelfFilter(
                 plant, scene.scene_graph, dataclasses.replace(
@@ -323,6 +332,9 @@ def build(scenario, meshcat):
                                 filt.GetInputPort("X_PC"))
             elif variant == "true":
                 builder.Connect(true_source.get_output_port(),
+                                filt.GetInputPort("X_PC"))
+            elif variant == "plate":
+                builder.Connect(plate_source.get_output_port(),
                                 filt.GetInputPort("X_PC"))
             score = builder.AddSystem(FilterScore(
                 cam.camera.width, cam.camera.height, robot_labels))
@@ -342,7 +354,7 @@ def build(scenario, meshcat):
         return finish_calibration(scenario, plant, frame_B, surface,
                                   calibrators, per_camera_poses, robot,
                                   q_robot_default, root_context, out_dir,
-                                  validation_start)
+                                  validation_start, plate_results)
 
     built = BuiltScenario.from_builder(builder, scenario, signals, plot=plot,
                                        finish=finish, keep_alive=[plant])
@@ -409,7 +421,7 @@ def _errors_row(X_est, X_true, workspace):
 
 def finish_calibration(scenario, plant, frame_B, surface, calibrators,
                        per_camera_poses, robot, q_robot_default, root_context,
-                       out_dir, validation_start):
+                       out_dir, validation_start, plate_results):
     """Collects the estimates, the plate baseline and writes
     ``calibration.yaml`` (the calibrated X_PC of every camera)."""
     results = {}
@@ -423,8 +435,7 @@ def finish_calibration(scenario, plant, frame_B, surface, calibrators,
         workspace = workspace_points(plant, robot, scenario.arm_joints,
                                      surface, frame_B, per_camera_poses[k],
                                      q_robot_default)
-        X_BC_plate, _ = plate_baseline(scenario, cam, X_BC_nominal, X_BC_true,
-                                       scenario.random_seed + 100 + k)
+        X_BC_plate = plate_results[k]
         rows = np.array([_errors_row(X, X_BC_true, workspace)
                          for X in (X_BC_nominal, X_BC, X_BC_plate)])
         results[f"errors_{name}"] = rows
@@ -484,6 +495,7 @@ def plot(log, out_dir):
                              squeeze=False, sharex=True)
     for ax, name in zip(axes[:, 0], names):
         for variant, color in (("nominal", "tab:red"),
+                               ("plate", "tab:orange"),
                                ("calibrated", "tab:green"),
                                ("true", "tab:gray")):
             s = log[f"selffilter_{variant}_{name}"]
