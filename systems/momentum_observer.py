@@ -69,6 +69,12 @@ class MomentumObserverConfig:
       coriolis_method: "spatial" (1-DoF revolute/prismatic joints only;
         falls back to "autodiff" otherwise) or "autodiff" (any plant); see
         the module docstring.
+      model_terms: "numba" (default): p = M q̇, Cᵀq̇ and g(q) from one
+        compiled tree kernel per step, no pydrake call (needs the
+        "spatial" method and a plant passing the kernel's construction-time
+        check against Drake; otherwise the "drake" path is used, see
+        ``MomentumObserver.model_terms_method``); "drake": M and g from
+        pydrake each step (the reference).
       offset: time [s] of the first update (updates at offset + k·period).
         The torque read at an update must be the one applied from then
         over the next period. With a plant stepping at the period and a
@@ -84,6 +90,7 @@ class MomentumObserverConfig:
     integration: str = "trapezoidal"
     offset: float = 0.0
     coriolis_method: str = "spatial"
+    model_terms: str = "numba"
 
     def validate(self):
         require_positive(self, "period", "gain")
@@ -101,6 +108,8 @@ class MomentumObserverConfig:
                 "integration", "must be 'trapezoidal' or 'euler'")
         require(self.coriolis_method in ("spatial", "autodiff"), self,
                 "coriolis_method", "must be 'spatial' or 'autodiff'")
+        require(self.model_terms in ("numba", "drake"), self,
+                "model_terms", "must be 'numba' or 'drake'")
 
     def gain_vector(self, nv):
         if self.gains:
@@ -113,14 +122,21 @@ class MomentumObserverConfig:
 class DynamicsWorkspace:
     """Per-context scratch of the observer's model: a double and an AutoDiff
     plant context. Lives in a cache entry, never on the system; copying it
-    (context cloning) makes fresh contexts."""
+    (context cloning) makes fresh contexts.
+
+    ``model_terms``: "drake" (M, C q̇, g from pydrake each step: the
+    reference) or "numba" (p = M q̇, Cᵀq̇ and g from one compiled tree
+    kernel, no pydrake call per step; needs ``method="spatial"`` and a plant
+    that passes the kernel's construction-time checks, else the Drake path
+    is used). ``uses_kernel`` says which one runs."""
 
     def __init__(self, plant, plant_ad, parameter_context=None,
-                 method="autodiff"):
+                 method="autodiff", model_terms="drake"):
         self.plant = plant
         self.plant_ad = plant_ad
         self.parameter_context = parameter_context
         self.method = method
+        self.model_terms = model_terms
         if parameter_context is None:
             self.context = plant.CreateDefaultContext()
             self.context_ad = plant_ad.CreateDefaultContext()
@@ -132,10 +148,15 @@ class DynamicsWorkspace:
             self.context_ad.SetTimeStateAndParametersFrom(parameter_context)
         self.spatial = SpatialTreeData(plant, self.context) \
             if method == "spatial" else None
+        self.uses_kernel = model_terms == "numba" and \
+            self.spatial is not None and self.spatial.terms_ok
+        self.kernel_arguments = self.spatial.kernel_arguments() \
+            if self.uses_kernel else None
 
     def __deepcopy__(self, memo):
         return DynamicsWorkspace(self.plant, self.plant_ad,
-                                 self.parameter_context, self.method)
+                                 self.parameter_context, self.method,
+                                 self.model_terms)
 
     def __copy__(self):
         return self.__deepcopy__(None)
@@ -244,7 +265,60 @@ class SpatialTreeData:
                 if joint.num_velocities():
                     self.subtree[joint.velocity_start(), b] = 1.0
                 node = int(joint.parent_body().index())
+        # Per-body gravity [m/s²] (zero for instances with gravity off) and
+        # the reflected rotor inertia ρ² I_r that Drake adds to M's diagonal.
+        gravity = plant.gravity_field()
+        self.gravity_W = np.zeros((nb, 3))
+        for b, body in enumerate(bodies):
+            if gravity.is_enabled(body.model_instance()):
+                self.gravity_W[b] = gravity.gravity_vector()
+        self.reflected_inertia = np.zeros(nv)
+        for index in plant.GetJointActuatorIndices():
+            actuator = plant.get_joint_actuator(index)
+            joint = actuator.joint()
+            if joint.num_velocities() == 1:
+                self.reflected_inertia[joint.velocity_start()] += \
+                    actuator.rotor_inertia(context) * \
+                    actuator.gear_ratio(context) ** 2
         self.kinematics_ok = self._self_check(plant)
+        self.terms_ok = self.kinematics_ok and self._self_check_terms(
+            plant, context)
+
+    def kernel_arguments(self):
+        """The constant arrays of :func:`_model_terms_kernel` in order."""
+        return (self.parent, self.child_of_joint, self.kind, self.axis_F,
+                self.q_index, self.v_index, self.X_PF, self.X_MC,
+                self.X_FM_weld, self.mass, self.com_B, self.I_Bo_B,
+                self.subtree, self.joint_of_velocity, self.gravity_W,
+                self.reflected_inertia)
+
+    def model_terms(self, q, v):
+        """(M(q) v, Cᵀ(q, v) v, τ_g(q)) from the numba kernel; τ_g is
+        Drake's generalized gravity force (−g(q))."""
+        return _model_terms_kernel(np.asarray(q, dtype=float),
+                                   np.asarray(v, dtype=float),
+                                   *self.kernel_arguments())
+
+    def _self_check_terms(self, plant, context):
+        """M v and τ_g of the kernel against Drake's at random states
+        (with the parameters of ``context``): a plant the kernel does not
+        model (e.g. extra mass-matrix terms) is sent to the Drake path."""
+        rng = np.random.default_rng(1)
+        check = context.Clone()
+        for _ in range(2):
+            q = rng.uniform(-1, 1, plant.num_positions())
+            v = rng.uniform(-1, 1, plant.num_velocities())
+            plant.SetPositions(check, q)
+            plant.SetVelocities(check, v)
+            p, _, tau_g = self.model_terms(q, v)
+            M = plant.CalcMassMatrix(check)
+            g_ref = plant.CalcGravityGeneralizedForces(check)
+            scale_p = 1.0 + np.abs(M).max() * np.abs(v).max()
+            scale_g = 1.0 + np.abs(g_ref).max()
+            if not (np.allclose(p, M @ v, rtol=0, atol=1e-9 * scale_p) and
+                    np.allclose(tau_g, g_ref, rtol=0, atol=1e-9 * scale_g)):
+                return False
+        return True
 
     def _self_check(self, plant):
         """Compares the kernel's body poses and velocities with Drake's at a
@@ -421,7 +495,19 @@ def mass_matrix_derivative(workspace, q, v):
 def momentum_and_model_torque(workspace, q, v, damping):
     """Returns (p, γ, Cᵀq̇): generalized momentum p = M q̇ [kg m²/s] and the
     model torque γ = Cᵀ(q, q̇) q̇ − g(q) − D q̇ [N m] of the momentum dynamics
-    ṗ = τ + γ + τ_ext."""
+    ṗ = τ + γ + τ_ext. Numba kernel if ``workspace.uses_kernel``, else
+    :func:`momentum_and_model_torque_drake`."""
+    if workspace.uses_kernel:
+        p, Ct_v, tau_g = _model_terms_kernel(
+            np.asarray(q, dtype=float), np.asarray(v, dtype=float),
+            *workspace.kernel_arguments)
+        return p, Ct_v + tau_g - damping * v, Ct_v
+    return momentum_and_model_torque_drake(workspace, q, v, damping)
+
+
+def momentum_and_model_torque_drake(workspace, q, v, damping):
+    """The reference :func:`momentum_and_model_torque`: M and g from
+    pydrake, Cᵀq̇ by ``workspace.method`` (spatial kernel or AutoDiff)."""
     plant, context = workspace.plant, workspace.context
     if workspace.spatial is not None:
         plant.SetPositions(context, q)
@@ -459,6 +545,11 @@ def observer_step(state, q, v, tau, workspace, damping, gains, period,
     """One discrete observer update (pure function of its arguments except
     the scratch ``workspace``). ``state`` is the (4 nv + 2,) vector; returns
     the next one. Non-finite inputs: the state is held and ``valid`` = 0."""
+    if workspace.uses_kernel:
+        return _observer_step_kernel(
+            state, np.asarray(q, dtype=float), np.asarray(v, dtype=float),
+            np.asarray(tau, dtype=float), *workspace.kernel_arguments,
+            damping, gains, period, trapezoidal)
     if not (_all_finite(q) and _all_finite(v) and _all_finite(tau)):
         out = state.copy()
         out[4 * len(v) + 1] = 0.0
@@ -499,6 +590,222 @@ def _observer_update(state, p, gamma, tau, gains, period, trapezoidal):
     out[4 * nv] = 1.0
     out[4 * nv + 1] = 1.0
     return out
+
+
+@njit(cache=True)
+def _cross_s(ax, ay, az, bx, by, bz):
+    """a × b on scalars (a tuple: no heap allocation in the kernels)."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True)
+def _tree_poses_velocities(q, v, parent, child, kind, axis_F, q_index,
+                           v_index, X_PF, X_MC, X_FM_weld, num_bodies,
+                           R, p, w, vel, axis_W, origin_W):
+    """Allocation-free :func:`_tree_kinematics` into the given arrays, plus
+    each joint's axis a (in W) and the origin of its frame F (on the axis)."""
+    R[0] = 0.0
+    R[0, 0, 0] = R[0, 1, 1] = R[0, 2, 2] = 1.0
+    p[0] = 0.0
+    w[0] = 0.0
+    vel[0] = 0.0
+    R_F = np.empty((3, 3))
+    R_M = np.empty((3, 3))
+    A = np.empty((3, 3))
+    for n in range(parent.shape[0]):
+        P, C = parent[n], child[n]
+        for r in range(3):
+            for c in range(3):
+                R_F[r, c] = R[P, r, 0] * X_PF[n, 0, c] + \
+                    R[P, r, 1] * X_PF[n, 1, c] + R[P, r, 2] * X_PF[n, 2, c]
+        p_F = np.empty(3)
+        a_W = np.empty(3)
+        for r in range(3):
+            p_F[r] = p[P, r] + R[P, r, 0] * X_PF[n, 0, 3] + \
+                R[P, r, 1] * X_PF[n, 1, 3] + R[P, r, 2] * X_PF[n, 2, 3]
+            a_W[r] = R_F[r, 0] * axis_F[n, 0] + R_F[r, 1] * axis_F[n, 1] + \
+                R_F[r, 2] * axis_F[n, 2]
+            axis_W[n, r] = a_W[r]
+            origin_W[n, r] = p_F[r]
+        p_M0, p_M1, p_M2 = p_F[0], p_F[1], p_F[2]
+        if kind[n] == 1:
+            # Rodrigues: A = I + sin θ K + (1 − cos θ) K², K = [axis]×.
+            x, y, z = axis_F[n, 0], axis_F[n, 1], axis_F[n, 2]
+            s, c1 = np.sin(q[q_index[n]]), 1.0 - np.cos(q[q_index[n]])
+            A[0, 0] = 1.0 - c1 * (y * y + z * z)
+            A[1, 1] = 1.0 - c1 * (x * x + z * z)
+            A[2, 2] = 1.0 - c1 * (x * x + y * y)
+            A[0, 1] = -s * z + c1 * x * y
+            A[1, 0] = s * z + c1 * x * y
+            A[0, 2] = s * y + c1 * x * z
+            A[2, 0] = -s * y + c1 * x * z
+            A[1, 2] = -s * x + c1 * y * z
+            A[2, 1] = s * x + c1 * y * z
+        elif kind[n] == 2:
+            A[:, :] = 0.0
+            A[0, 0] = A[1, 1] = A[2, 2] = 1.0
+            d = q[q_index[n]]
+            p_M0 += a_W[0] * d
+            p_M1 += a_W[1] * d
+            p_M2 += a_W[2] * d
+        else:
+            A[:, :] = X_FM_weld[n, :, :3]
+            t0, t1, t2 = X_FM_weld[n, 0, 3], X_FM_weld[n, 1, 3], \
+                X_FM_weld[n, 2, 3]
+            p_M0 += R_F[0, 0] * t0 + R_F[0, 1] * t1 + R_F[0, 2] * t2
+            p_M1 += R_F[1, 0] * t0 + R_F[1, 1] * t1 + R_F[1, 2] * t2
+            p_M2 += R_F[2, 0] * t0 + R_F[2, 1] * t1 + R_F[2, 2] * t2
+        for r in range(3):
+            for c in range(3):
+                R_M[r, c] = R_F[r, 0] * A[0, c] + R_F[r, 1] * A[1, c] + \
+                    R_F[r, 2] * A[2, c]
+        p_M = (p_M0, p_M1, p_M2)
+        for r in range(3):
+            for c in range(3):
+                R[C, r, c] = R_M[r, 0] * X_MC[n, 0, c] + \
+                    R_M[r, 1] * X_MC[n, 1, c] + R_M[r, 2] * X_MC[n, 2, c]
+            p[C, r] = p_M[r] + R_M[r, 0] * X_MC[n, 0, 3] + \
+                R_M[r, 1] * X_MC[n, 1, 3] + R_M[r, 2] * X_MC[n, 2, 3]
+        d0, d1, d2 = p[C, 0] - p[P, 0], p[C, 1] - p[P, 1], p[C, 2] - p[P, 2]
+        e0, e1, e2 = _cross_s(w[P, 0], w[P, 1], w[P, 2], d0, d1, d2)
+        vel[C, 0] = vel[P, 0] + e0
+        vel[C, 1] = vel[P, 1] + e1
+        vel[C, 2] = vel[P, 2] + e2
+        w[C] = w[P]
+        if kind[n] == 1:
+            qd = v[v_index[n]]
+            f0, f1, f2 = _cross_s(a_W[0], a_W[1], a_W[2], p[C, 0] - p_M0,
+                                  p[C, 1] - p_M1, p[C, 2] - p_M2)
+            w[C, 0] += a_W[0] * qd
+            w[C, 1] += a_W[1] * qd
+            w[C, 2] += a_W[2] * qd
+            vel[C, 0] += f0 * qd
+            vel[C, 1] += f1 * qd
+            vel[C, 2] += f2 * qd
+        elif kind[n] == 2:
+            qd = v[v_index[n]]
+            vel[C, 0] += a_W[0] * qd
+            vel[C, 1] += a_W[1] * qd
+            vel[C, 2] += a_W[2] * qd
+
+
+@njit(cache=True)
+def _model_terms_kernel(q, v, parent, child, kind, axis_F, q_index, v_index,
+                        X_PF, X_MC, X_FM_weld, mass, com_B, I_Bo_B, subtree,
+                        joint_of_velocity, gravity_W, reflected_inertia):
+    """p = M(q) q̇, Cᵀ(q, q̇) q̇ and Drake's generalized gravity force τ_g
+    (= −g(q)) of a weld/revolute/prismatic tree, in one allocation-light
+    pass (tested against :func:`momentum_and_model_torque_drake`).
+
+    With the joint twist ξ_i = (a_i, o_i × a_i) about the world origin (a_i
+    the axis in W, o_i a point on it; (0, a_i) for a prismatic joint) and
+    the subtree's spatial momentum H_i and gravity wrench G_i about O:
+    p_i = ξ_iᵀ H_i (+ the reflected rotor inertia), τ_g,i = ξ_iᵀ G_i, and
+    Cᵀq̇_i = −H_iᵀ (ξ_i × V_i) (module docstring)."""
+    nb = mass.shape[0]
+    nj = parent.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    w = np.empty((nb, 3))
+    vel = np.empty((nb, 3))
+    axis_W = np.empty((nj, 3))
+    origin_W = np.empty((nj, 3))
+    _tree_poses_velocities(q, v, parent, child, kind, axis_F, q_index,
+                           v_index, X_PF, X_MC, X_FM_weld, nb, R, p, w, vel,
+                           axis_W, origin_W)
+    # Per body: spatial momentum (angular, linear) and gravity wrench
+    # (moment, force) about O, in W.
+    body = np.zeros((nb, 12))
+    for n in range(nb):
+        m = mass[n]
+        if m == 0.0:
+            continue
+        Rn = R[n]
+        c = np.empty(3)
+        wB = np.empty(3)
+        for r in range(3):
+            c[r] = Rn[r, 0] * com_B[n, 0] + Rn[r, 1] * com_B[n, 1] + \
+                Rn[r, 2] * com_B[n, 2]
+            wB[r] = Rn[0, r] * w[n, 0] + Rn[1, r] * w[n, 1] + \
+                Rn[2, r] * w[n, 2]
+        I = I_Bo_B[n]
+        h0 = I[0, 0] * wB[0] + I[0, 1] * wB[1] + I[0, 2] * wB[2]
+        h1 = I[1, 0] * wB[0] + I[1, 1] * wB[1] + I[1, 2] * wB[2]
+        h2 = I[2, 0] * wB[0] + I[2, 1] * wB[1] + I[2, 2] * wB[2]
+        x0, x1, x2 = _cross_s(w[n, 0], w[n, 1], w[n, 2], c[0], c[1], c[2])
+        l0 = m * (vel[n, 0] + x0)
+        l1 = m * (vel[n, 1] + x1)
+        l2 = m * (vel[n, 2] + x2)
+        y0, y1, y2 = _cross_s(c[0], c[1], c[2], vel[n, 0], vel[n, 1],
+                              vel[n, 2])
+        z0, z1, z2 = _cross_s(p[n, 0], p[n, 1], p[n, 2], l0, l1, l2)
+        for r in range(3):
+            body[n, r] = Rn[r, 0] * h0 + Rn[r, 1] * h1 + Rn[r, 2] * h2
+        body[n, 0] += m * y0 + z0
+        body[n, 1] += m * y1 + z1
+        body[n, 2] += m * y2 + z2
+        body[n, 3], body[n, 4], body[n, 5] = l0, l1, l2
+        f0, f1, f2 = m * gravity_W[n, 0], m * gravity_W[n, 1], \
+            m * gravity_W[n, 2]
+        g0, g1, g2 = _cross_s(p[n, 0] + c[0], p[n, 1] + c[1], p[n, 2] + c[2],
+                              f0, f1, f2)
+        body[n, 6], body[n, 7], body[n, 8] = g0, g1, g2
+        body[n, 9], body[n, 10], body[n, 11] = f0, f1, f2
+    nv = joint_of_velocity.shape[0]
+    momentum = np.empty(nv)
+    coriolis_t = np.empty(nv)
+    tau_g = np.empty(nv)
+    H = np.empty(12)
+    for i in range(nv):
+        H[:] = 0.0
+        for n in range(nb):
+            if subtree[i, n] != 0.0:
+                for k in range(12):
+                    H[k] += body[n, k]
+        j = joint_of_velocity[i]
+        kb = child[j]
+        a0, a1, a2 = axis_W[j, 0], axis_W[j, 1], axis_W[j, 2]
+        if kind[j] == 1:
+            b0, b1, b2 = _cross_s(origin_W[j, 0], origin_W[j, 1],
+                                  origin_W[j, 2], a0, a1, a2)
+        else:
+            b0, b1, b2 = a0, a1, a2
+            a0, a1, a2 = 0.0, 0.0, 0.0
+        o0, o1, o2 = w[kb, 0], w[kb, 1], w[kb, 2]
+        u0, u1, u2 = _cross_s(o0, o1, o2, p[kb, 0], p[kb, 1], p[kb, 2])
+        vO0, vO1, vO2 = vel[kb, 0] - u0, vel[kb, 1] - u1, vel[kb, 2] - u2
+        s0, s1, s2 = _cross_s(a0, a1, a2, o0, o1, o2)
+        t0, t1, t2 = _cross_s(a0, a1, a2, vO0, vO1, vO2)
+        r0, r1, r2 = _cross_s(b0, b1, b2, o0, o1, o2)
+        momentum[i] = reflected_inertia[i] * v[i] + \
+            a0 * H[0] + a1 * H[1] + a2 * H[2] + \
+            b0 * H[3] + b1 * H[4] + b2 * H[5]
+        coriolis_t[i] = -(H[0] * s0 + H[1] * s1 + H[2] * s2 +
+                          H[3] * (t0 + r0) + H[4] * (t1 + r1) +
+                          H[5] * (t2 + r2))
+        tau_g[i] = a0 * H[6] + a1 * H[7] + a2 * H[8] + \
+            b0 * H[9] + b1 * H[10] + b2 * H[11]
+    return momentum, coriolis_t, tau_g
+
+
+@njit(cache=True)
+def _observer_step_kernel(state, q, v, tau, parent, child, kind, axis_F,
+                          q_index, v_index, X_PF, X_MC, X_FM_weld, mass,
+                          com_B, I_Bo_B, subtree, joint_of_velocity,
+                          gravity_W, reflected_inertia, damping, gains,
+                          period, trapezoidal):
+    """:func:`observer_step` with the model terms from
+    :func:`_model_terms_kernel`: one compiled call per control step."""
+    if not (_all_finite(q) and _all_finite(v) and _all_finite(tau)):
+        out = state.copy()
+        out[4 * v.shape[0] + 1] = 0.0
+        return out
+    p, coriolis_t, tau_g = _model_terms_kernel(
+        q, v, parent, child, kind, axis_F, q_index, v_index, X_PF, X_MC,
+        X_FM_weld, mass, com_B, I_Bo_B, subtree, joint_of_velocity,
+        gravity_W, reflected_inertia)
+    gamma = coriolis_t + tau_g - damping * v
+    return _observer_update(state, p, gamma, tau, gains, period, trapezoidal)
 
 
 class MomentumObserver(LeafSystem):
@@ -560,7 +867,7 @@ class MomentumObserver(LeafSystem):
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(DynamicsWorkspace(
                     plant, self._plant_ad, self._model_context,
-                    self._method)),
+                    self._method, self._config.model_terms)),
                 calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(
@@ -578,6 +885,13 @@ class MomentumObserver(LeafSystem):
     @property
     def config(self):
         return self._config
+
+    @property
+    def model_terms_method(self):
+        """"numba" if the compiled kernel computes the model terms, "drake"
+        if pydrake does (requested, or the plant is not supported)."""
+        workspace = self.workspace(self.CreateDefaultContext())
+        return "numba" if workspace.uses_kernel else "drake"
 
     def workspace(self, context):
         """The per-context dynamics scratch (for benchmarks and tests)."""
