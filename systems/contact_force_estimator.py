@@ -10,16 +10,28 @@ stacked: (F̂_1; F̂_2; …) = (J_1ᵀ J_2ᵀ …)# r. Components of F_c in the 
 of J_cᵀ produce no joint torque and cannot be recovered: F̂ is the projection
 of the true force onto range(J_c), i.e. F̂ = (I − P_N) F_c with P_N the
 orthogonal projector onto N(J_cᵀ). The estimator reports P_N and the rank.
+
+Per step, the default ``jacobian: numba`` path computes J_c and the SVD in
+one compiled call from the tree data of
+:class:`systems.momentum_observer.SpatialTreeData` (1-DoF revolute/prismatic
+joints, checked against Drake's kinematics at construction); other plants,
+or ``jacobian: drake``, use pydrake's CalcJacobianTranslationalVelocity and
+numpy (the reference, :func:`stacked_contact_jacobian` +
+:func:`estimate_contact_forces`).
 """
 
 import dataclasses
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import require, require_positive
+from systems.momentum_observer import (SpatialTreeData,
+                                       _tree_poses_velocities,
+                                       spatial_method_supported)
 from systems.plant_scratch import declare_plant_scratch
 
 
@@ -48,9 +60,14 @@ class ContactForceEstimatorConfig:
       relative_singular_value_tolerance: singular values of J_cᵀ below this
         fraction of the largest are treated as zero (those directions are
         reported as unobservable instead of being amplified).
+      jacobian: "numba" (default): J_c and the pseudo-inverse in one
+        compiled call (plants of 1-DoF revolute/prismatic joints; others
+        fall back to "drake", see ``ContactForceEstimator.jacobian_method``);
+        "drake": pydrake's Jacobian and numpy's SVD (the reference).
     """
     max_contacts: int = 1
     relative_singular_value_tolerance: float = 1e-3
+    jacobian: str = "numba"
 
     def validate(self):
         require(isinstance(self.max_contacts, int) and self.max_contacts >= 1,
@@ -58,6 +75,8 @@ class ContactForceEstimatorConfig:
         require_positive(self, "relative_singular_value_tolerance")
         require(self.relative_singular_value_tolerance < 1, self,
                 "relative_singular_value_tolerance", "must be < 1")
+        require(self.jacobian in ("numba", "drake"), self, "jacobian",
+                "must be 'numba' or 'drake'")
 
 
 @dataclasses.dataclass
@@ -112,6 +131,76 @@ def estimate_contact_forces(J_c, residual, relative_tolerance=1e-3):
                                 singular_values=s)
 
 
+@njit(cache=True)
+def _contact_estimate_kernel(q, bodies, p_BoC_B, relative_tolerance, residual,
+                             parent, child, kind, axis_F, q_index, v_index,
+                             X_PF, X_MC, X_FM_weld, subtree,
+                             joint_of_velocity):
+    """Stacked translational J_c (3m, nv) of the points p_BoC_B (m, 3) on
+    bodies (m,), then :func:`estimate_contact_forces`'s SVD
+    pseudo-inverse. Returns (forces (3m,), P_N (3m, 3m), rank, s)."""
+    nb = subtree.shape[1]
+    nj = parent.shape[0]
+    nv = joint_of_velocity.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    w = np.empty((nb, 3))
+    vel = np.empty((nb, 3))
+    axis_W = np.empty((nj, 3))
+    origin_W = np.empty((nj, 3))
+    _tree_poses_velocities(q, np.zeros(nv), parent, child, kind, axis_F,
+                           q_index, v_index, X_PF, X_MC, X_FM_weld, nb, R, p,
+                           w, vel, axis_W, origin_W)
+    m = bodies.shape[0]
+    JT = np.zeros((nv, 3 * m))
+    for c in range(m):
+        B = bodies[c]
+        p_C = np.empty(3)
+        for r in range(3):
+            p_C[r] = p[B, r] + R[B, r, 0] * p_BoC_B[c, 0] + \
+                R[B, r, 1] * p_BoC_B[c, 1] + R[B, r, 2] * p_BoC_B[c, 2]
+        for i in range(nv):
+            if subtree[i, B] == 0.0:
+                continue
+            j = joint_of_velocity[i]
+            a0, a1, a2 = axis_W[j, 0], axis_W[j, 1], axis_W[j, 2]
+            if kind[j] == 1:
+                d0 = p_C[0] - origin_W[j, 0]
+                d1 = p_C[1] - origin_W[j, 1]
+                d2 = p_C[2] - origin_W[j, 2]
+                JT[i, 3 * c] = a1 * d2 - a2 * d1
+                JT[i, 3 * c + 1] = a2 * d0 - a0 * d2
+                JT[i, 3 * c + 2] = a0 * d1 - a1 * d0
+            else:
+                JT[i, 3 * c] = a0
+                JT[i, 3 * c + 1] = a1
+                JT[i, 3 * c + 2] = a2
+    U, s, Vt = np.linalg.svd(JT, full_matrices=nv < 3 * m)
+    cutoff = relative_tolerance * (s[0] if s.shape[0] > 0 and s[0] > 0
+                                   else 1.0)
+    rank = 0
+    for k in range(s.shape[0]):
+        if s[k] > cutoff:
+            rank += 1
+    n3 = 3 * m
+    s_full = np.zeros(n3)
+    s_full[:s.shape[0]] = s
+    forces = np.zeros(n3)
+    for k in range(rank):
+        coefficient = 0.0
+        for i in range(nv):
+            coefficient += U[i, k] * residual[i]
+        coefficient /= s[k]
+        for r in range(n3):
+            forces[r] += Vt[k, r] * coefficient
+    projector = np.zeros((n3, n3))
+    for k in range(rank, n3):
+        for r in range(n3):
+            for c in range(n3):
+                projector[r, c] += Vt[k, r] * Vt[k, c]
+    return forces, projector, rank, s_full
+
+
 class ContactForceEstimator(LeafSystem):
     """Estimated contact force(s) from the residual and located contacts.
 
@@ -159,6 +248,17 @@ class ContactForceEstimator(LeafSystem):
                 body_index=int(plant.world_body().index()),
                 p_BoC_B=np.zeros(3))]))
         self._plant_context = declare_plant_scratch(self, plant)
+        # Constant tree data of the compiled path (None: the Drake path).
+        self._tree = None
+        if self._config.jacobian == "numba" and \
+                spatial_method_supported(plant):
+            tree = SpatialTreeData(plant, plant.CreateDefaultContext())
+            if tree.kinematics_ok:
+                self._tree = tree
+                self._tree_arguments = (
+                    tree.parent, tree.child_of_joint, tree.kind, tree.axis_F,
+                    tree.q_index, tree.v_index, tree.X_PF, tree.X_MC,
+                    tree.X_FM_weld, tree.subtree, tree.joint_of_velocity)
         inputs = {self._position_port.ticket(), self._residual_port.ticket(),
                   self._contacts_port.ticket()}
         self._estimate = self.DeclareCacheEntry(
@@ -196,19 +296,48 @@ class ContactForceEstimator(LeafSystem):
         q = self._position_port.Eval(context)
         if contacts and np.all(np.isfinite(residual)) and \
                 np.all(np.isfinite(q)):
-            holder = self._plant_context.Eval(context)
-            self._plant.SetPositions(holder.context, q)
-            J_c = stacked_contact_jacobian(self._plant, holder.context,
-                                           contacts)
-            estimate = estimate_contact_forces(
-                J_c, residual,
-                self._config.relative_singular_value_tolerance)
+            if self._tree is not None:
+                estimate = self._estimate_compiled(q, residual, contacts)
+            else:
+                holder = self._plant_context.Eval(context)
+                self._plant.SetPositions(holder.context, q)
+                J_c = stacked_contact_jacobian(self._plant, holder.context,
+                                               contacts)
+                estimate = estimate_contact_forces(
+                    J_c, residual,
+                    self._config.relative_singular_value_tolerance)
             k = len(contacts)
             forces[:k] = estimate.forces_W
             projector[:3 * k, :3 * k] = estimate.unobservable_projector
             rank, singular_values = estimate.rank, estimate.singular_values
         value.set_value(ContactForceEstimate(forces, projector, rank,
                                              singular_values))
+
+    @property
+    def jacobian_method(self):
+        """"numba" if the compiled path runs, else "drake"."""
+        return "drake" if self._tree is None else "numba"
+
+    def _estimate_compiled(self, q, residual, contacts):
+        nb = self._plant.num_bodies()
+        bodies = np.empty(len(contacts), dtype=np.int64)
+        p_BoC_B = np.empty((len(contacts), 3))
+        for n, contact in enumerate(contacts):
+            if not 0 <= contact.body_index < nb:
+                raise RuntimeError(
+                    f"ContactForceEstimator: contact_locations[{n}]."
+                    f"body_index = {contact.body_index} is not a body of "
+                    f"the plant (0..{nb - 1})")
+            bodies[n] = contact.body_index
+            p_BoC_B[n] = contact.p_BoC_B
+        forces, projector, rank, s = _contact_estimate_kernel(
+            np.asarray(q, dtype=float), bodies, p_BoC_B,
+            self._config.relative_singular_value_tolerance,
+            np.asarray(residual, dtype=float), *self._tree_arguments)
+        return ContactForceEstimate(
+            forces_W=forces.reshape(len(contacts), 3),
+            unobservable_projector=projector, rank=int(rank),
+            singular_values=s)
 
     def CalcForceEstimate(self, context, output):
         output.SetFromVector(self._estimate.Eval(context).forces_W.ravel())

@@ -1,0 +1,94 @@
+"""The compiled contact-force path (``jacobian: numba``) against the
+reference (pydrake Jacobian + numpy SVD): same forces, projector, rank and
+singular values for one, two and three (more unknowns than joints)
+contacts, rank-deficient contacts, the LWR IV and a branching tree."""
+
+import numpy as np
+import pytest
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+
+from systems.contact_force_estimator import (ContactForceEstimator,
+                                             ContactForceEstimatorConfig,
+                                             ContactLocation)
+from tests.test_momentum_observer_kernel import (_link,
+                                                 lwr_plant, tree_plant)
+
+
+def _estimators(plant, max_contacts):
+    fast = ContactForceEstimator(plant, ContactForceEstimatorConfig(
+        max_contacts=max_contacts))
+    reference = ContactForceEstimator(plant, ContactForceEstimatorConfig(
+        max_contacts=max_contacts, jacobian="drake"))
+    assert fast.jacobian_method == "numba"
+    assert reference.jacobian_method == "drake"
+    return fast, reference
+
+
+def _compare(plant, bodies, rng, trials=8):
+    m = len(bodies)
+    systems = _estimators(plant, m)
+    contexts = [s.CreateDefaultContext() for s in systems]
+    for _ in range(trials):
+        q = rng.uniform(-2.5, 2.5, plant.num_positions())
+        r = rng.uniform(-10, 10, plant.num_velocities())
+        contacts = [ContactLocation(plant.GetBodyByName(b).index(),
+                                    rng.uniform(-0.1, 0.1, 3))
+                    for b in bodies]
+        outputs = []
+        for system, context in zip(systems, contexts):
+            system.GetInputPort("position").FixValue(context, q)
+            system.GetInputPort("residual").FixValue(context, r)
+            system.GetInputPort("contact_locations").FixValue(context,
+                                                              contacts)
+            outputs.append(system.GetOutputPort("estimate").Eval(context))
+        fast, ref = outputs
+        assert fast.rank == ref.rank
+        # Two SVDs of the same (well-scaled, entries O(0.1–1) m) matrix:
+        # rounding-level agreement; forces are O(10–100) N.
+        np.testing.assert_allclose(fast.singular_values, ref.singular_values,
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.forces_W, ref.forces_W, rtol=1e-9,
+                                   atol=1e-9)
+        np.testing.assert_allclose(fast.unobservable_projector,
+                                   ref.unobservable_projector, atol=1e-9)
+    return fast
+
+
+@pytest.mark.parametrize("bodies", [
+    ["lwr_link_6"], ["lwr_link_3", "lwr_link_7"],
+    ["lwr_link_2", "lwr_link_5", "lwr_link_7"], ["lwr_link_1"]])
+def test_compiled_estimate_equals_reference_lwr(bodies):
+    last = _compare(lwr_plant(), bodies, np.random.default_rng(len(bodies)))
+    if bodies == ["lwr_link_1"]:
+        # One joint moves link 1: only one force direction is seen.
+        assert last.rank == 1
+
+
+def test_compiled_estimate_equals_reference_tree():
+    # Contacts on both branches (prismatic joint in one), and on a body
+    # welded to a moving one.
+    _compare(tree_plant(), ["c", "e"], np.random.default_rng(3))
+    _compare(tree_plant(), ["a"], np.random.default_rng(4))
+
+
+def test_bad_body_index_is_named():
+    plant = lwr_plant()
+    fast, _ = _estimators(plant, 1)
+    context = fast.CreateDefaultContext()
+    fast.GetInputPort("position").FixValue(context, np.zeros(7))
+    fast.GetInputPort("residual").FixValue(context, np.ones(7))
+    fast.GetInputPort("contact_locations").FixValue(
+        context, [ContactLocation(999, np.zeros(3))])
+    with pytest.raises(RuntimeError, match="body_index = 999"):
+        fast.GetOutputPort("force_estimate_W").Eval(context)
+
+
+def test_floating_plant_uses_drake_path():
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(
+        '<?xml version="1.0"?><sdf version="1.9"><model name="f">' +
+        _link("a", 2.0, 0, 0, 0.2) + "</model></sdf>", "sdf")
+    plant.Finalize()
+    estimator = ContactForceEstimator(plant)
+    assert estimator.jacobian_method == "drake"
