@@ -1,33 +1,45 @@
 """Benchmark: momentum observer + contact force estimate per control step
 (issue 9: ``observer_step_us``, 7-DoF KUKA LWR IV, target ≤ 50 µs).
 
-Three numbers, all medians per step:
+All numbers are medians per step, wall time (``_us``) and CPU time of this
+process (``_cpu_us``: the 2-core machine is shared, so wall time is noisy):
 
 * ``observer_step_us``: the two Drake systems (MomentumObserver's discrete
   update + ContactForceEstimator's output) stepped by the Simulator at the
-  5 ms period with fixed inputs — what a control loop pays.
-* ``observer_compute_us``: the same arithmetic called directly (exact Cᵀq̇
-  by the subtree-momentum formula, M, gravity, contact Jacobian, SVD
-  pseudo-inverse), without the systems framework;
-  ``observer_compute_autodiff_us`` with Cᵀq̇ from one AutoDiff mass matrix.
-* baselines measured in the same process: ``drake_dynamics_terms_us``
-  (M, C q̇ and g evaluated in double through pydrake: the least any
-  Python observer must call) and ``python_leafsystem_step_us`` (a trivial
-  Python LeafSystem's discrete step, from analysis/bench_framework.py).
+  5 ms period with fixed inputs — what a control loop pays — with the
+  default compiled paths (``model_terms: numba``, ``jacobian: numba``).
+  ``observer_step_reference_us``: the same systems on the reference Drake
+  paths (``model_terms: drake``, ``jacobian: drake``: pydrake M, g and
+  Jacobian each step, the spatial Cᵀq̇ kernel, numpy SVD), measured in the
+  same process: the baseline of the ratio.
+* ``observer_compute_us``: the same arithmetic called directly, without
+  the systems framework (compiled paths); ``observer_compute_reference_us``
+  on the reference paths; ``observer_compute_autodiff_us`` with Cᵀq̇ from
+  one AutoDiff mass matrix.
+* baselines: ``drake_dynamics_terms_us`` (M, C q̇ and g evaluated in double
+  through pydrake) and ``python_leafsystem_step_us`` (a trivial Python
+  LeafSystem's discrete step, from analysis/bench_framework.py): the
+  framework's floor for each of our two Python systems.
 """
 
+import statistics
+import time
+
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
-from pydrake.common.value import AbstractValue
+from pydrake.systems.primitives import (ConstantValueSource,
+                                        ConstantVectorSource, VectorLogSink)
 
-from analysis.bench_framework import _PythonDiscreteGain, _simulator, \
-    _step_time
-from analysis.benchutil import median_time, print_table
+from analysis.bench_framework import _PythonDiscreteGain, _simulator
+from analysis.bench_framework import PERIOD as FRAMEWORK_PERIOD
+from analysis.bench_framework import STEPS as FRAMEWORK_STEPS
+from analysis.benchutil import print_table
 from systems.contact_force_estimator import (ContactForceEstimator,
+                                             ContactForceEstimatorConfig,
                                              ContactLocation,
                                              estimate_contact_forces,
                                              stacked_contact_jacobian)
@@ -50,53 +62,28 @@ def lwr_plant():
     return plant
 
 
-def run():
-    plant = lwr_plant()
-    rng = np.random.default_rng(0)
-    q = rng.uniform(-1, 1, 7)
-    v = rng.uniform(-1, 1, 7)
-    tau = rng.uniform(-5, 5, 7)
-    body = plant.GetBodyByName("lwr_link_6")
-    contacts = [ContactLocation(body.index(), np.array([0.0, 0.058, 0.0]))]
+def median_wall_cpu(fn, repeats=9, warmup=1):
+    """Medians of the wall and process-CPU time of ``fn()`` [s]."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return statistics.median(wall), statistics.median(cpu)
 
-    # Pure computation, with each exact Cᵀq̇ method.
-    plant_ad = plant.ToAutoDiffXd()
-    damping = joint_damping_vector(plant)
-    gains = np.full(7, 50.0)
 
-    def compute_time(method):
-        workspace = DynamicsWorkspace(plant, plant_ad, method=method)
-        state = observer_step(np.zeros(30), q, v, tau, workspace, damping,
-                              gains, PERIOD)
-
-        def compute():
-            new_state = observer_step(state, q, v, tau, workspace, damping,
-                                      gains, PERIOD)
-            plant.SetPositions(workspace.context, q)
-            J = stacked_contact_jacobian(plant, workspace.context, contacts)
-            estimate_contact_forces(J, new_state[7:14])
-
-        return median_time(lambda: [compute() for _ in range(100)],
-                           repeats=9, warmup=1) / 100, workspace
-
-    compute_s, workspace = compute_time("spatial")
-    compute_autodiff_s, _ = compute_time("autodiff")
-
-    def dynamics_terms():
-        plant.SetPositionsAndVelocities(workspace.context,
-                                        np.concatenate([q, v]))
-        plant.CalcMassMatrix(workspace.context)
-        plant.CalcBiasTerm(workspace.context)
-        plant.CalcGravityGeneralizedForces(workspace.context)
-
-    terms_s = median_time(lambda: [dynamics_terms() for _ in range(100)],
-                          repeats=9, warmup=1) / 100
-
-    # The systems, stepped by the Simulator.
+def _systems_simulator(plant, q, v, tau, contacts, fast):
+    terms = "numba" if fast else "drake"
     builder = DiagramBuilder()
     observer = builder.AddSystem(MomentumObserver(
-        plant, MomentumObserverConfig(period=PERIOD)))
-    estimator = builder.AddSystem(ContactForceEstimator(plant))
+        plant, MomentumObserverConfig(period=PERIOD, model_terms=terms)))
+    estimator = builder.AddSystem(ContactForceEstimator(
+        plant, ContactForceEstimatorConfig(jacobian=terms)))
+    assert observer.model_terms_method == terms
+    assert estimator.jacobian_method == terms
     for name, value in (("position", q), ("velocity", v), ("torque", tau)):
         source = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(source.get_output_port(),
@@ -111,7 +98,6 @@ def run():
     builder.Connect(contact_source.get_output_port(),
                     estimator.GetInputPort("contact_locations"))
     # The force estimate is pulled every step, as the admittance does.
-    from pydrake.systems.primitives import VectorLogSink
     sink = builder.AddSystem(VectorLogSink(3, PERIOD))
     builder.Connect(estimator.GetOutputPort("force_estimate_W"),
                     sink.get_input_port())
@@ -122,30 +108,119 @@ def run():
         context = simulator.get_mutable_context()
         simulator.AdvanceTo(context.get_time() + STEPS * PERIOD)
         sink.GetMutableLog(sink.GetMyContextFromRoot(context)).Clear()
+    return advance
 
-    step_s = median_time(advance, repeats=7, warmup=1) / STEPS
-    python_s = _step_time(_simulator(_PythonDiscreteGain))
+
+def run():
+    plant = lwr_plant()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, 7)
+    v = rng.uniform(-1, 1, 7)
+    tau = rng.uniform(-5, 5, 7)
+    body = plant.GetBodyByName("lwr_link_6")
+    contacts = [ContactLocation(body.index(), np.array([0.0, 0.058, 0.0]))]
+
+    # Pure computation.
+    plant_ad = plant.ToAutoDiffXd()
+    damping = joint_damping_vector(plant)
+    gains = np.full(7, 50.0)
+    estimator = ContactForceEstimator(plant)
+
+    def compute_time(method, model_terms):
+        workspace = DynamicsWorkspace(plant, plant_ad, method=method,
+                                      model_terms=model_terms)
+        state = observer_step(np.zeros(30), q, v, tau, workspace, damping,
+                              gains, PERIOD)
+
+        def compute():
+            new_state = observer_step(state, q, v, tau, workspace, damping,
+                                      gains, PERIOD)
+            if workspace.uses_kernel:
+                estimator._estimate_compiled(q, new_state[7:14], contacts)
+            else:
+                plant.SetPositions(workspace.context, q)
+                J = stacked_contact_jacobian(plant, workspace.context,
+                                             contacts)
+                estimate_contact_forces(J, new_state[7:14])
+
+        wall, cpu = median_wall_cpu(lambda: [compute() for _ in range(100)])
+        return wall / 100, cpu / 100, workspace
+
+    compute_s, compute_cpu_s, workspace = compute_time("spatial", "numba")
+    assert workspace.uses_kernel
+    ref_compute_s, ref_compute_cpu_s, ref_workspace = compute_time(
+        "spatial", "drake")
+    compute_autodiff_s, _, _ = compute_time("autodiff", "drake")
+
+    def dynamics_terms():
+        plant.SetPositionsAndVelocities(ref_workspace.context,
+                                        np.concatenate([q, v]))
+        plant.CalcMassMatrix(ref_workspace.context)
+        plant.CalcBiasTerm(ref_workspace.context)
+        plant.CalcGravityGeneralizedForces(ref_workspace.context)
+
+    terms_s, _ = median_wall_cpu(lambda: [dynamics_terms()
+                                          for _ in range(100)])
+    terms_s /= 100
+
+    # The systems, stepped by the Simulator, compiled and reference paths
+    # interleaved so that both see the same machine load.
+    fast = _systems_simulator(plant, q, v, tau, contacts, fast=True)
+    reference = _systems_simulator(plant, q, v, tau, contacts, fast=False)
+    samples = {"fast": [], "reference": []}
+    for _ in range(2):
+        for name, advance in (("fast", fast), ("reference", reference)):
+            samples[name].append(median_wall_cpu(advance, repeats=4))
+    step_s, step_cpu_s = (min(s[i] for s in samples["fast"]) / STEPS
+                          for i in (0, 1))
+    ref_step_s, ref_step_cpu_s = (
+        min(s[i] for s in samples["reference"]) / STEPS for i in (0, 1))
+
+    framework = _simulator(_PythonDiscreteGain)
+
+    def advance_framework():
+        context = framework.get_mutable_context()
+        framework.AdvanceTo(context.get_time() +
+                            FRAMEWORK_STEPS * FRAMEWORK_PERIOD)
+    python_s, python_cpu_s = (x / FRAMEWORK_STEPS for x in median_wall_cpu(
+        advance_framework, repeats=7))
 
     results = {
         "observer_step_us": step_s * 1e6,
+        "observer_step_cpu_us": step_cpu_s * 1e6,
+        "observer_step_reference_us": ref_step_s * 1e6,
+        "observer_step_reference_cpu_us": ref_step_cpu_s * 1e6,
         "observer_compute_us": compute_s * 1e6,
+        "observer_compute_cpu_us": compute_cpu_s * 1e6,
+        "observer_compute_reference_us": ref_compute_s * 1e6,
+        "observer_compute_reference_cpu_us": ref_compute_cpu_s * 1e6,
         "observer_compute_autodiff_us": compute_autodiff_s * 1e6,
         "drake_dynamics_terms_us": terms_s * 1e6,
         "python_leafsystem_step_us": python_s * 1e6,
+        "python_leafsystem_step_cpu_us": python_cpu_s * 1e6,
     }
     print_table("Momentum observer + force estimate, 7-DoF LWR (target "
                 "≤ 50 µs)", [
                     ("observer_step_us", step_s * 1e6,
-                     f"{terms_s * 1e6:.3g} (M, Cq̇, g in pydrake)",
-                     step_s / terms_s),
+                     f"{ref_step_s * 1e6:.3g} (reference Drake paths)",
+                     step_s / ref_step_s),
+                    ("observer_step_cpu_us", step_cpu_s * 1e6,
+                     f"{ref_step_cpu_s * 1e6:.3g} (reference Drake paths)",
+                     step_cpu_s / ref_step_cpu_s),
                     ("observer_compute_us", compute_s * 1e6,
-                     f"{terms_s * 1e6:.3g} (M, Cq̇, g in pydrake)",
-                     compute_s / terms_s),
+                     f"{ref_compute_s * 1e6:.3g} (reference Drake paths)",
+                     compute_s / ref_compute_s),
+                    ("observer_compute_cpu_us", compute_cpu_s * 1e6,
+                     f"{ref_compute_cpu_s * 1e6:.3g} (reference Drake "
+                     "paths)", compute_cpu_s / ref_compute_cpu_s),
                     ("observer_compute_autodiff_us",
                      compute_autodiff_s * 1e6,
-                     f"{compute_s * 1e6:.3g} (spatial Cᵀq̇)",
+                     f"{compute_s * 1e6:.3g} (compiled)",
                      compute_autodiff_s / compute_s),
+                    ("drake_dynamics_terms_us", terms_s * 1e6, "-", "-"),
                     ("python_leafsystem_step_us", python_s * 1e6, "-", "-"),
+                    ("python_leafsystem_step_cpu_us", python_cpu_s * 1e6,
+                     "-", "-"),
                 ])
     return results
 

@@ -29,7 +29,7 @@ from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import require, require_positive
-from systems.momentum_observer import (SpatialTreeData,
+from systems.momentum_observer import (SpatialTreeData, _all_finite,
                                        _tree_poses_velocities,
                                        spatial_method_supported)
 from systems.plant_scratch import declare_plant_scratch
@@ -50,6 +50,11 @@ class ContactLocation:
     def __post_init__(self):
         self.body_index = int(self.body_index)
         self.p_BoC_B = np.asarray(self.p_BoC_B, dtype=float).reshape(3)
+
+    def __deepcopy__(self, memo):
+        # Drake copies abstract values (e.g. a source's output) every step;
+        # this is ~10× cheaper than the generic dataclass deep copy.
+        return ContactLocation(self.body_index, self.p_BoC_B.copy())
 
 
 @dataclasses.dataclass
@@ -294,8 +299,7 @@ class ContactForceEstimator(LeafSystem):
         projector = np.eye(3 * m)
         rank, singular_values = 0, np.zeros(0)
         q = self._position_port.Eval(context)
-        if contacts and np.all(np.isfinite(residual)) and \
-                np.all(np.isfinite(q)):
+        if contacts and _all_finite(residual) and _all_finite(q):
             if self._tree is not None:
                 estimate = self._estimate_compiled(q, residual, contacts)
             else:
@@ -310,8 +314,12 @@ class ContactForceEstimator(LeafSystem):
             forces[:k] = estimate.forces_W
             projector[:3 * k, :3 * k] = estimate.unobservable_projector
             rank, singular_values = estimate.rank, estimate.singular_values
-        value.set_value(ContactForceEstimate(forces, projector, rank,
-                                             singular_values))
+        # Filled in place: set_value would deep-copy the dataclass.
+        result = value.get_mutable_value()
+        result.forces_W = forces
+        result.unobservable_projector = projector
+        result.rank = rank
+        result.singular_values = singular_values
 
     @property
     def jacobian_method(self):

@@ -870,6 +870,13 @@ class MomentumObserver(LeafSystem):
                     self._method, self._config.model_terms)),
                 calc=lambda context, value: None),
             prerequisites_of_calc={self.nothing_ticket()})
+        # The compiled path's constant model data (from the model context's
+        # parameters, the same for every context), or None: Drake path.
+        probe = DynamicsWorkspace(plant, self._plant_ad, self._model_context,
+                                  self._method, self._config.model_terms)
+        self._kernel_arguments = probe.kernel_arguments \
+            if probe.uses_kernel else None
+        self._trapezoidal = self._config.integration == "trapezoidal"
         self.DeclarePeriodicDiscreteUpdateEvent(
             self._config.period, self._config.offset, self._UpdateResidual)
         state_ticket = {self.discrete_state_ticket(self._state_index)}
@@ -890,8 +897,7 @@ class MomentumObserver(LeafSystem):
     def model_terms_method(self):
         """"numba" if the compiled kernel computes the model terms, "drake"
         if pydrake does (requested, or the plant is not supported)."""
-        workspace = self.workspace(self.CreateDefaultContext())
-        return "numba" if workspace.uses_kernel else "drake"
+        return "drake" if self._kernel_arguments is None else "numba"
 
     def workspace(self, context):
         """The per-context dynamics scratch (for benchmarks and tests)."""
@@ -899,6 +905,16 @@ class MomentumObserver(LeafSystem):
 
     def _UpdateResidual(self, context, discrete_state):
         state = context.get_discrete_state(self._state_index).get_value()
+        if self._kernel_arguments is not None:
+            # One compiled call per step (no workspace, no pydrake call).
+            discrete_state.get_mutable_vector(self._state_index) \
+                .SetFromVector(_observer_step_kernel(
+                    state, self._position_port.Eval(context),
+                    self._velocity_port.Eval(context),
+                    self._torque_port.Eval(context), *self._kernel_arguments,
+                    self._damping, self._gains, self._config.period,
+                    self._trapezoidal))
+            return
         new_state = observer_step(
             state, self._position_port.Eval(context),
             self._velocity_port.Eval(context), self._torque_port.Eval(context),
