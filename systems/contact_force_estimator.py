@@ -138,12 +138,13 @@ def estimate_contact_forces(J_c, residual, relative_tolerance=1e-3):
 
 @njit(cache=True)
 def _contact_estimate_kernel(q, bodies, p_BoC_B, relative_tolerance, residual,
-                             parent, child, kind, axis_F, q_index, v_index,
-                             X_PF, X_MC, X_FM_weld, subtree,
-                             joint_of_velocity):
+                             max_contacts, parent, child, kind, axis_F,
+                             q_index, v_index, X_PF, X_MC, X_FM_weld,
+                             subtree, joint_of_velocity):
     """Stacked translational J_c (3m, nv) of the points p_BoC_B (m, 3) on
     bodies (m,), then :func:`estimate_contact_forces`'s SVD
-    pseudo-inverse. Returns (forces (3m,), P_N (3m, 3m), rank, s)."""
+    pseudo-inverse (:func:`_pseudo_inverse_estimate`, padded to
+    ``max_contacts``)."""
     nb = subtree.shape[1]
     nj = parent.shape[0]
     nv = joint_of_velocity.shape[0]
@@ -180,30 +181,92 @@ def _contact_estimate_kernel(q, bodies, p_BoC_B, relative_tolerance, residual,
                 JT[i, 3 * c] = a0
                 JT[i, 3 * c + 1] = a1
                 JT[i, 3 * c + 2] = a2
-    U, s, Vt = np.linalg.svd(JT, full_matrices=nv < 3 * m)
-    cutoff = relative_tolerance * (s[0] if s.shape[0] > 0 and s[0] > 0
-                                   else 1.0)
+    return _pseudo_inverse_estimate(JT, residual, relative_tolerance,
+                                    max_contacts)
+
+
+@njit(cache=True)
+def _jacobi_svd(A):
+    """One-sided (Hestenes) Jacobi SVD of a small (r, n) matrix: returns
+    (W, s, V) with A V = W, the columns of W orthogonal with norms s
+    (descending), V (n, n) orthogonal. Accurate to rounding for the tiny
+    J_cᵀ here, and without LAPACK's call and workspace overhead."""
+    rows, n = A.shape
+    W = A.copy()
+    V = np.zeros((n, n))
+    for k in range(n):
+        V[k, k] = 1.0
+    for _ in range(60):
+        rotated = False
+        for a in range(n - 1):
+            for b in range(a + 1, n):
+                alpha = beta = gamma = 0.0
+                for i in range(rows):
+                    alpha += W[i, a] * W[i, a]
+                    beta += W[i, b] * W[i, b]
+                    gamma += W[i, a] * W[i, b]
+                if gamma == 0.0 or abs(gamma) <= 1e-15 * np.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0 else -1.0) / (
+                    abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(rows):
+                    wa, wb = W[i, a], W[i, b]
+                    W[i, a] = c * wa - s * wb
+                    W[i, b] = s * wa + c * wb
+                for i in range(n):
+                    va, vb = V[i, a], V[i, b]
+                    V[i, a] = c * va - s * vb
+                    V[i, b] = s * va + c * vb
+        if not rotated:
+            break
+    norms = np.empty(n)
+    for k in range(n):
+        total = 0.0
+        for i in range(rows):
+            total += W[i, k] * W[i, k]
+        norms[k] = np.sqrt(total)
+    order = np.argsort(-norms)
+    return W[:, order].copy(), norms[order].copy(), V[:, order].copy()
+
+
+@njit(cache=True)
+def _pseudo_inverse_estimate(JT, residual, relative_tolerance, max_contacts):
+    """:func:`estimate_contact_forces` on J_cᵀ (nv, 3m) by a Jacobi SVD,
+    padded to ``max_contacts``: (forces (3M,), P_N (3M, 3M) with identity
+    for unused slots, rank, singular values (3m,), zero-padded)."""
+    nv, n3 = JT.shape
+    W, s, V = _jacobi_svd(JT)
+    cutoff = relative_tolerance * (s[0] if n3 > 0 and s[0] > 0 else 1.0)
     rank = 0
-    for k in range(s.shape[0]):
+    for k in range(n3):
         if s[k] > cutoff:
             rank += 1
-    n3 = 3 * m
-    s_full = np.zeros(n3)
-    s_full[:s.shape[0]] = s
-    forces = np.zeros(n3)
+    # The SVD has min(nv, 3m) singular values; the rest are zero (as numpy's
+    # padded ones in estimate_contact_forces).
+    for k in range(min(nv, n3), n3):
+        s[k] = 0.0
+    big = 3 * max_contacts
+    forces = np.zeros(big)
     for k in range(rank):
+        # u_k · r / s_k with u_k = W[:, k] / s_k.
         coefficient = 0.0
         for i in range(nv):
-            coefficient += U[i, k] * residual[i]
-        coefficient /= s[k]
+            coefficient += W[i, k] * residual[i]
+        coefficient /= s[k] * s[k]
         for r in range(n3):
-            forces[r] += Vt[k, r] * coefficient
-    projector = np.zeros((n3, n3))
+            forces[r] += V[r, k] * coefficient
+    projector = np.zeros((big, big))
+    for k in range(n3, big):
+        projector[k, k] = 1.0
     for k in range(rank, n3):
         for r in range(n3):
             for c in range(n3):
-                projector[r, c] += Vt[k, r] * Vt[k, c]
-    return forces, projector, rank, s_full
+                projector[r, c] += V[r, k] * V[c, k]
+    return forces, projector, rank, s
 
 
 class ContactForceEstimator(LeafSystem):
@@ -295,22 +358,22 @@ class ContactForceEstimator(LeafSystem):
                 f"ContactForceEstimator: {len(contacts)} contact_locations, "
                 f"more than max_contacts = {m}")
         residual = self._residual_port.Eval(context)
-        forces = np.zeros((m, 3))
-        projector = np.eye(3 * m)
-        rank, singular_values = 0, np.zeros(0)
         q = self._position_port.Eval(context)
-        if contacts and _all_finite(residual) and _all_finite(q):
-            if self._tree is not None:
-                estimate = self._estimate_compiled(q, residual, contacts)
-            else:
-                holder = self._plant_context.Eval(context)
-                self._plant.SetPositions(holder.context, q)
-                J_c = stacked_contact_jacobian(self._plant, holder.context,
-                                               contacts)
-                estimate = estimate_contact_forces(
-                    J_c, residual,
-                    self._config.relative_singular_value_tolerance)
+        if not (contacts and _all_finite(residual) and _all_finite(q)):
+            forces, projector = np.zeros((m, 3)), np.eye(3 * m)
+            rank, singular_values = 0, np.zeros(0)
+        elif self._tree is not None:
+            forces, projector, rank, singular_values = \
+                self._estimate_compiled(q, residual, contacts)
+        else:
+            holder = self._plant_context.Eval(context)
+            self._plant.SetPositions(holder.context, q)
+            J_c = stacked_contact_jacobian(self._plant, holder.context,
+                                           contacts)
+            estimate = estimate_contact_forces(
+                J_c, residual, self._config.relative_singular_value_tolerance)
             k = len(contacts)
+            forces, projector = np.zeros((m, 3)), np.eye(3 * m)
             forces[:k] = estimate.forces_W
             projector[:3 * k, :3 * k] = estimate.unobservable_projector
             rank, singular_values = estimate.rank, estimate.singular_values
@@ -338,14 +401,12 @@ class ContactForceEstimator(LeafSystem):
                     f"the plant (0..{nb - 1})")
             bodies[n] = contact.body_index
             p_BoC_B[n] = contact.p_BoC_B
+        m = self._config.max_contacts
         forces, projector, rank, s = _contact_estimate_kernel(
             np.asarray(q, dtype=float), bodies, p_BoC_B,
             self._config.relative_singular_value_tolerance,
-            np.asarray(residual, dtype=float), *self._tree_arguments)
-        return ContactForceEstimate(
-            forces_W=forces.reshape(len(contacts), 3),
-            unobservable_projector=projector, rank=int(rank),
-            singular_values=s)
+            np.asarray(residual, dtype=float), m, *self._tree_arguments)
+        return forces.reshape(m, 3), projector, int(rank), s
 
     def CalcForceEstimate(self, context, output):
         output.SetFromVector(self._estimate.Eval(context).forces_W.ravel())

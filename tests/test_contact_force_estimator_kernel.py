@@ -25,9 +25,8 @@ def _estimators(plant, max_contacts):
     return fast, reference
 
 
-def _compare(plant, bodies, rng, trials=8):
-    m = len(bodies)
-    systems = _estimators(plant, m)
+def _compare(plant, bodies, rng, trials=8, max_contacts=None):
+    systems = _estimators(plant, max_contacts or len(bodies))
     contexts = [s.CreateDefaultContext() for s in systems]
     for _ in range(trials):
         q = rng.uniform(-2.5, 2.5, plant.num_positions())
@@ -43,6 +42,7 @@ def _compare(plant, bodies, rng, trials=8):
                                                               contacts)
             outputs.append(system.GetOutputPort("estimate").Eval(context))
         fast, ref = outputs
+        assert fast.forces_W.shape == ref.forces_W.shape
         assert fast.rank == ref.rank
         # Two SVDs of the same (well-scaled, entries O(0.1–1) m) matrix:
         # rounding-level agreement; forces are O(10–100) N.
@@ -63,6 +63,16 @@ def test_compiled_estimate_equals_reference_lwr(bodies):
     if bodies == ["lwr_link_1"]:
         # One joint moves link 1: only one force direction is seen.
         assert last.rank == 1
+
+
+def test_compiled_estimate_padded_slots_equal_reference():
+    # Fewer contacts than max_contacts: zero forces and identity P_N blocks
+    # in the unused slots, on both paths.
+    last = _compare(lwr_plant(), ["lwr_link_4"], np.random.default_rng(9),
+                    max_contacts=3)
+    np.testing.assert_array_equal(last.forces_W[1:], 0)
+    np.testing.assert_array_equal(last.unobservable_projector[3:, 3:],
+                                  np.eye(6))
 
 
 def test_compiled_estimate_equals_reference_tree():
