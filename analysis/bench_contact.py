@@ -16,6 +16,8 @@ process (``_cpu_us``: the 2-core machine is shared, so wall time is noisy):
   the systems framework (compiled paths); ``observer_compute_reference_us``
   on the reference paths; ``observer_compute_autodiff_us`` with Cᵀq̇ from
   one AutoDiff mass matrix.
+* ``observer_framework_cpu_us``: step minus compute CPU time, what the two
+  Python LeafSystems (ports, state copy, cache, output) add.
 * baselines: ``drake_dynamics_terms_us`` (M, C q̇ and g evaluated in double
   through pydrake) and ``python_leafsystem_step_us`` (a trivial Python
   LeafSystem's discrete step, from analysis/bench_framework.py): the
@@ -195,6 +197,8 @@ def run():
         "observer_compute_reference_us": ref_compute_s * 1e6,
         "observer_compute_reference_cpu_us": ref_compute_cpu_s * 1e6,
         "observer_compute_autodiff_us": compute_autodiff_s * 1e6,
+        # What the two Python systems cost around the compiled arithmetic.
+        "observer_framework_cpu_us": (step_cpu_s - compute_cpu_s) * 1e6,
         "drake_dynamics_terms_us": terms_s * 1e6,
         "python_leafsystem_step_us": python_s * 1e6,
         "python_leafsystem_step_cpu_us": python_cpu_s * 1e6,
@@ -217,6 +221,10 @@ def run():
                      compute_autodiff_s * 1e6,
                      f"{compute_s * 1e6:.3g} (compiled)",
                      compute_autodiff_s / compute_s),
+                    ("observer_framework_cpu_us",
+                     (step_cpu_s - compute_cpu_s) * 1e6,
+                     f"{python_cpu_s * 1e6:.3g} (trivial Python step)",
+                     (step_cpu_s - compute_cpu_s) / python_cpu_s),
                     ("drake_dynamics_terms_us", terms_s * 1e6, "-", "-"),
                     ("python_leafsystem_step_us", python_s * 1e6, "-", "-"),
                     ("python_leafsystem_step_cpu_us", python_cpu_s * 1e6,

@@ -22,9 +22,20 @@ Two exact ways are implemented (``coriolis_method``):
   −ξ_i × V_i (V_i the spatial velocity of joint i's child body), so
   ∂T/∂q_i = −H_iᵀ (ξ_i × V_i) with H_i the spatial momentum of the subtree
   (all about the world origin, in W). Only double-precision poses and
-  velocities: a few tens of µs.
+  velocities; a few µs in numba.
 
 The tests check both against finite differences of ∂T/∂q and of M.
+
+Model terms per step (``model_terms``): by default ("numba") one compiled
+kernel (:func:`_model_terms_kernel`) computes p = M q̇ = (ξ_iᵀ H_i)_i, the
+gravity force (ξ_iᵀ G_i)_i (G_i the subtree's gravity wrench) and the
+spatial Cᵀq̇ from the same tree kinematics and subtree momenta, with no
+pydrake call and no per-body Python object; a step of the observer is one
+compiled call (≈ 5 µs for the LWR). It is checked against Drake's
+CalcMassMatrix and CalcGravityGeneralizedForces at construction; plants it
+does not model (other joint types, or a failed check) use the "drake" path,
+which is also the reference the tests compare it with
+(:func:`momentum_and_model_torque_drake`).
 
 Discrete implementation at the control period h (default 5 ms): the torque τ
 sampled at t_k is the zero-order-hold command applied over [t_k, t_k + h)
