@@ -188,3 +188,34 @@ def test_model_terms_config():
     from systems.config import ConfigError, load_config
     with pytest.raises(ConfigError, match="model_terms"):
         load_config(MomentumObserverConfig, data="model_terms: fast")
+
+
+def test_kernel_gravity_field_settings():
+    """A non-default gravity vector, and gravity disabled for one model
+    instance, reach the kernel (τ_g against Drake's)."""
+    plant = MultibodyPlant(0.0)
+    parser = Parser(plant)
+    parser.SetAutoRenaming(True)
+    arm = parser.AddModelsFromString(serial_arm_sdf(), "sdf")[0]
+    other = parser.AddModelsFromString(
+        serial_arm_sdf(name="other").replace(
+            "<pose>0 0 0.1 0 0 0</pose>", "<pose>1 0 0.1 0 0 0</pose>"),
+        "sdf")[0]
+    plant.mutable_gravity_field().set_gravity_vector([0.5, -1.0, -9.0])
+    plant.mutable_gravity_field().set_enabled(other, False)
+    plant.Finalize()
+    fast, _ = _workspaces(plant)
+    assert fast.uses_kernel
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(6)
+    q = rng.uniform(-2, 2, plant.num_positions())
+    v = rng.uniform(-2, 2, plant.num_velocities())
+    plant.SetPositions(context, q)
+    _, _, tau_g = fast.spatial.model_terms(q, v)
+    reference = plant.CalcGravityGeneralizedForces(context)
+    # The disabled instance feels no gravity; the other does.
+    other_v = plant.GetVelocitiesFromArray(other, np.arange(14.0)).astype(int)
+    np.testing.assert_array_equal(reference[other_v], 0.0)
+    assert np.abs(reference[plant.GetVelocitiesFromArray(
+        arm, np.arange(14.0)).astype(int)]).max() > 0.1
+    np.testing.assert_allclose(tau_g, reference, rtol=0, atol=1e-9)
