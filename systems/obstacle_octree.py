@@ -1,0 +1,541 @@
+"""The obstacle octree of the robot's close range from several depth sensors.
+
+Seed §3.2 ("Obstacle octree"): for each sensor i, V_i (leaves in the field
+of view), P_i (leaves holding an obstacle point), O_i (leaves occupied or
+occluded by obstacle points), R_i (the same for robot points) and
+F_i = V_i \\ (O_i ∪ R_i); fused with the close range C(t) into
+
+    O(t) = ∪_i ( C(t) ∩ ( P_i ∪ O_i \\ ∪_{j≠i} F_j ) ).
+
+Representation: the tree T is a *dense* grid of leaves over the bounding box
+(in the robot base frame B) whose lower corner is snapped to a multiple of
+the leaf size, so every leaf is exactly an OctoMap leaf at the same
+resolution (the `.bt` export is a true octree). A dense grid makes every set
+a flag byte per leaf and the fusion one linear pass, which is faster than
+pointer chasing at these sizes (≤ 10^6 leaves).
+
+Assumptions made explicit:
+  * 2D laser scanners see one plane. As the seed does, we assume there are no
+    overhanging objects beside the platform: a laser hit marks the vertical
+    column of leaves through it (from ``floor_z`` to
+    ``floor_z + laser_column_height``) as occupied, while a free beam frees
+    only the leaves it crosses in its own plane.
+  * INVALID rays never create free space; by default (``invalid_rays:
+    occluded``) the leaves they cross count as occluded for that sensor,
+    the cautious choice; ``unobserved`` only withholds them from F_i.
+  * A sensor whose data is older than ``max_data_age`` (stale) keeps
+    contributing its last P_i and O_i but frees nothing; a sensor without
+    data (missing) contributes nothing. Both raise ``sensor_fault``.
+  * Without a close-range input, C(t) is the whole box (cautious), flagged.
+"""
+
+import dataclasses
+from dataclasses import field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from systems.classified_rays import ClassifiedRays
+from systems.config import ConfigError, require, require_positive
+from systems import voxel_raycast as vr
+
+# Leaf labels of the fused tree.
+UNKNOWN = np.uint8(0)
+FREE = np.uint8(1)
+OCCUPIED = np.uint8(2)
+OCCLUDED = np.uint8(3)
+OUTSIDE = np.uint8(255)   # label_at() of a point outside the box
+LABEL_NAMES = {0: "unknown", 1: "free", 2: "occupied", 3: "occluded",
+               255: "outside"}
+
+# sensor_fault codes
+SENSOR_OK = 0
+SENSOR_STALE = 1
+SENSOR_MISSING = 2
+
+
+@dataclasses.dataclass
+class OctreeSensorConfig:
+    """One sensor feeding the fuser.
+
+    name: port suffix (``rays_<name>``, ``X_WS_<name>``).
+    kind: ``camera`` (3D rays) or ``laser`` (planar scanner: column rule).
+    """
+    name: str = "camera"
+    kind: str = "camera"
+
+    def validate(self):
+        require(isinstance(self.name, str) and self.name.isidentifier(),
+                self, "name", "must be a non-empty identifier")
+        require(self.kind in ("camera", "laser"), self, "kind",
+                "must be 'camera' or 'laser'")
+
+
+@dataclasses.dataclass
+class ObstacleOctreeConfig:
+    """Configuration of :class:`ObstacleOctreeFuser` (SI units, frame B =
+    the robot base frame the tree lives in).
+
+    box_min_B, box_max_B: [m] bounding box of T in B: the box that holds the
+      close range over all robot states (the lower corner is snapped down to
+      a multiple of leaf_size).
+    leaf_size: [m] leaf edge (the seed: 0.09).
+    update_period: [s] fusion period (the cameras' 30 Hz by default).
+    invalid_rays: ``occluded`` (cautious default) or ``unobserved``.
+    max_data_age: [s] older sensor data is stale.
+    floor_z: [m] floor height in B (laser columns start here).
+    laser_column_height: [m] height of the column a laser hit marks.
+    sensors: the sensors, one input pair each.
+    """
+    box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
+    box_max_B: list[float] = field(default_factory=lambda: [2.0, 2.0, 2.2])
+    leaf_size: float = 0.09
+    update_period: float = 1.0 / 30.0
+    invalid_rays: str = "occluded"
+    max_data_age: float = 0.25
+    floor_z: float = 0.0
+    laser_column_height: float = 2.0
+    sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
+
+    def validate(self):
+        require_positive(self, "leaf_size", "update_period", "max_data_age",
+                         "laser_column_height")
+        for name in ("box_min_B", "box_max_B"):
+            value = getattr(self, name)
+            require(len(value) == 3 and all(np.isfinite(value)), self, name,
+                    "must be 3 finite numbers [m]")
+        require(all(b > a for a, b in zip(self.box_min_B, self.box_max_B)),
+                self, "box_max_B", "must exceed box_min_B on every axis")
+        require(self.invalid_rays in ("occluded", "unobserved"), self,
+                "invalid_rays", "must be 'occluded' or 'unobserved'")
+        require(len(self.sensors) >= 1, self, "sensors",
+                "needs at least one sensor")
+        names = [s.name for s in self.sensors]
+        require(len(set(names)) == len(names), self, "sensors",
+                f"sensor names must be unique, got {names}")
+        require(np.isfinite(self.floor_z), self, "floor_z", "must be finite")
+
+
+class LeafGrid:
+    """The leaves of T: a dense axis-aligned grid in frame B."""
+
+    def __init__(self, box_min_B, box_max_B, leaf_size):
+        h = float(leaf_size)
+        lo = np.floor(np.asarray(box_min_B, float) / h) * h
+        shape = np.ceil((np.asarray(box_max_B, float) - lo) / h - 1e-9)
+        self.leaf_size = h
+        self.shape = tuple(int(s) for s in shape)
+        self.lo_B = lo
+        self.hi_B = lo + h * np.array(self.shape)
+        self.n_leaves = int(np.prod(self.shape))
+
+    def centres_B(self, flat_indices=None):
+        """(N, 3) leaf centres in B, of all leaves or of ``flat_indices``."""
+        if flat_indices is None:
+            flat_indices = np.arange(self.n_leaves)
+        ijk = np.stack(np.unravel_index(flat_indices, self.shape), axis=1)
+        return self.lo_B + (ijk + 0.5) * self.leaf_size
+
+    def flat_index_B(self, p_B):
+        """Flat leaf index of each (N, 3) point in B; -1 outside the box."""
+        g = np.floor((np.asarray(p_B, float) - self.lo_B) / self.leaf_size)
+        g = g.astype(np.int64)
+        n = np.array(self.shape)
+        inside = np.all((g >= 0) & (g < n), axis=1)
+        flat = np.full(len(g), -1, np.int64)
+        gi = g[inside]
+        flat[inside] = (gi[:, 0] * n[1] + gi[:, 1]) * n[2] + gi[:, 2]
+        return flat
+
+
+class ObstacleOctree:
+    """The fused, labelled tree of one update (an abstract value).
+
+    Attributes:
+      grid: the :class:`LeafGrid` (frame B).
+      X_WB: pose of the tree frame B in the world at the update.
+      labels: (n_leaves,) uint8 UNKNOWN / FREE / OCCUPIED / OCCLUDED.
+      in_close_range: (n_leaves,) bool, C(t).
+      observed: (n_leaves,) bool, in some fresh V_i and not hidden by the
+        robot or an invalid ray.
+      sensor_flags: (n_sensors, n_leaves) uint8 per-sensor set flags
+        (``systems.voxel_raycast.FLAG_*``), for inspection.
+      sensor_fault: (n_sensors,) int SENSOR_OK / STALE / MISSING.
+      close_range_missing: C(t) was not given (the whole box was used).
+      time: [s] simulation time of the update.
+    """
+
+    def __init__(self, grid, X_WB, labels, in_close_range, observed,
+                 sensor_flags, sensor_fault, close_range_missing, time,
+                 sensor_names=()):
+        self.grid = grid
+        self.X_WB = X_WB
+        self.labels = labels
+        self.in_close_range = in_close_range
+        self.observed = observed
+        self.sensor_flags = sensor_flags
+        self.sensor_fault = sensor_fault
+        self.close_range_missing = close_range_missing
+        self.time = time
+        self.sensor_names = tuple(sensor_names)
+
+    @classmethod
+    def empty(cls, grid, n_sensors):
+        n = grid.n_leaves
+        return cls(grid, RigidTransform(), np.zeros(n, np.uint8),
+                   np.zeros(n, bool), np.zeros(n, bool),
+                   np.zeros((n_sensors, n), np.uint8),
+                   np.full(n_sensors, SENSOR_MISSING), True, -np.inf)
+
+    # Queries ---------------------------------------------------------------
+    def label_at(self, p_W):
+        """Label of the leaf holding each (N, 3) world point; OUTSIDE for
+        points outside the box."""
+        p_W = np.atleast_2d(np.asarray(p_W, float))
+        p_B = self.X_WB.inverse().multiply(p_W.T).T
+        flat = self.grid.flat_index_B(p_B)
+        out = np.full(len(flat), OUTSIDE, np.uint8)
+        out[flat >= 0] = self.labels[flat[flat >= 0]]
+        return out
+
+    def indices(self, label):
+        return np.flatnonzero(self.labels == label)
+
+    def obstacle_indices(self):
+        """Flat indices of O(t) (occupied and occluded leaves)."""
+        return np.flatnonzero(self.labels >= OCCUPIED)
+
+    def centres_W(self, label):
+        return self.X_WB.multiply(
+            self.grid.centres_B(self.indices(label)).T).T
+
+    def occupied_centres_W(self):
+        return self.centres_W(OCCUPIED)
+
+    def occluded_centres_W(self):
+        return self.centres_W(OCCLUDED)
+
+    @property
+    def n_occupied(self):
+        return int(np.count_nonzero(self.labels == OCCUPIED))
+
+    @property
+    def n_occluded(self):
+        return int(np.count_nonzero(self.labels == OCCLUDED))
+
+    @property
+    def n_free(self):
+        return int(np.count_nonzero(self.labels == FREE))
+
+    @property
+    def coverage(self):
+        """Share of C(t) that some fresh sensor observes."""
+        n_c = np.count_nonzero(self.in_close_range)
+        if n_c == 0:
+            return 1.0
+        return float(np.count_nonzero(self.in_close_range & self.observed)
+                     / n_c)
+
+    def write_bt(self, filename):
+        """Writes the tree as an OctoMap binary (``.bt``) file in frame B:
+        occupied = O(t), free = the free leaves (∪ F_i minus O(t)) inside
+        the box, everything else unknown. Needs ``octomap-python``."""
+        import octomap  # optional dependency, only for export
+        tree = octomap.OcTree(self.grid.leaf_size)
+        occupied = self.grid.centres_B(self.obstacle_indices())
+        free = self.grid.centres_B(self.indices(FREE))
+        if len(free):
+            tree.updateNodes(free, False)
+        if len(occupied):
+            tree.updateNodes(occupied, True)
+        tree.updateInnerOccupancy()
+        if not tree.writeBinary(str(filename).encode()):
+            raise OSError(f"ObstacleOctree.write_bt: cannot write {filename}")
+
+
+def close_range_mask(close_range, grid, X_WB):
+    """C(t) on the leaves: ``close_range`` is a bool array over the leaves
+    (flat or grid-shaped) or any object with ``reachable_at(p_W)``, which is
+    evaluated at the leaf centres. Returns (mask, missing)."""
+    if close_range is None:
+        return np.ones(grid.n_leaves, bool), True
+    if isinstance(close_range, np.ndarray):
+        if close_range.size != grid.n_leaves or close_range.dtype != bool:
+            raise ValueError(
+                f"close_range mask: shape {close_range.shape} dtype "
+                f"{close_range.dtype}, expected bool with {grid.n_leaves} "
+                f"leaves {grid.shape}")
+        return close_range.reshape(-1), False
+    p_W = X_WB.multiply(grid.centres_B().T).T
+    mask = np.asarray(close_range.reachable_at(p_W), bool).reshape(-1)
+    if mask.size != grid.n_leaves:
+        raise ValueError(f"close_range.reachable_at returned {mask.size} "
+                         f"values for {grid.n_leaves} points")
+    return mask, False
+
+
+class SensorFrameSets:
+    """Computes one sensor's flags for one frame (the per-sensor step)."""
+
+    def __init__(self, grid, kind, config):
+        self.grid = grid
+        self.kind = kind
+        self.invalid_as_occluded = config.invalid_rays == "occluded"
+        h = grid.leaf_size
+        self.k_bottom = int(np.clip(np.floor((config.floor_z - grid.lo_B[2])
+                                             / h), 0, grid.shape[2] - 1))
+        self.k_top = int(np.clip(np.floor(
+            (config.floor_z + config.laser_column_height - grid.lo_B[2]) / h
+            - 1e-9), 0, grid.shape[2] - 1))
+        # far_B: largest sensor-to-box distance (seed: points beyond it
+        # are certainly outside the box and need no tracing).
+
+    def view(self, rays, X_BS):
+        """V_i as flags (FLAG_VIEW), from the ray directions alone."""
+        g = self.grid
+        flags = np.zeros(g.n_leaves, np.uint8)
+        d_B = self._directions_B(rays, X_BS)
+        vr.trace_view(X_BS.translation(), d_B, float(rays.min_range),
+                      float(rays.max_range), g.lo_B, g.hi_B, g.leaf_size,
+                      *g.shape, flags)
+        return flags
+
+    def measurements(self, rays, X_BS, view_flags):
+        """V_i | P_i | O_i | R_i | invalid flags of one frame."""
+        g = self.grid
+        flags = view_flags.copy()
+        o_B = X_BS.translation()
+        corners = np.array(np.meshgrid(*zip(g.lo_B, g.hi_B))).reshape(3, -1).T
+        far = float(np.max(np.linalg.norm(corners - o_B, axis=1)))
+        ranges = rays.ranges
+        classes = rays.classes
+        # Seed: drop points farther than the farthest box corner before
+        # transforming (their rays are free throughout the box = V_i).
+        keep = (classes == 0) | (ranges <= far)
+        if not np.all(keep):
+            idx = np.flatnonzero(keep)
+            d_S = rays.directions_S[idx]
+            ranges = ranges[idx]
+            classes = classes[idx]
+        else:
+            d_S = rays.directions_S
+        d_B = d_S @ X_BS.rotation().matrix().T
+        vr.trace_measurements(o_B, d_B, np.nan_to_num(ranges, nan=0.0),
+                              classes, float(rays.min_range),
+                              float(rays.max_range), self.invalid_as_occluded,
+                              g.lo_B, g.hi_B, g.leaf_size, *g.shape, flags)
+        if self.kind == "laser":
+            vr.mark_columns(o_B, d_B, np.nan_to_num(ranges, nan=0.0), classes,
+                            g.lo_B, g.hi_B, g.leaf_size, *g.shape,
+                            self.k_bottom, self.k_top, flags)
+        return flags
+
+    @staticmethod
+    def _directions_B(rays, X_BS):
+        return np.ascontiguousarray(
+            rays.directions_S @ X_BS.rotation().matrix().T)
+
+
+def check_rays(rays, sensor_name):
+    """Raises ValueError naming the sensor for malformed ClassifiedRays."""
+    if not isinstance(rays, ClassifiedRays):
+        raise ValueError(f"rays_{sensor_name}: expected ClassifiedRays, got "
+                         f"{type(rays).__name__}")
+    valid = rays.classes != 0
+    r = rays.ranges[valid]
+    if np.any(~np.isfinite(r)) or np.any(r <= 0):
+        bad = r[~np.isfinite(r) | (r <= 0)][0]
+        raise ValueError(f"rays_{sensor_name}: a ROBOT/OBSTACLE ray has range "
+                         f"{bad!r}; such rays must be INVALID")
+    if not (0 <= rays.min_range < rays.max_range):
+        raise ValueError(f"rays_{sensor_name}: min_range {rays.min_range} / "
+                         f"max_range {rays.max_range} not 0 <= min < max")
+    if np.any(rays.classes > 2):
+        raise ValueError(f"rays_{sensor_name}: unknown ray class "
+                         f"{int(rays.classes.max())}")
+
+
+class ObstacleOctreeFuser(LeafSystem):
+    """Fuses the classified rays of any number of cameras and laser scanners
+    into the labelled obstacle tree of the close range (seed §3.2).
+
+    .. pydrake_system::
+
+        name: ObstacleOctreeFuser
+        input_ports:
+        - X_WB
+        - close_range
+        - rays_<sensor> (one per sensor)
+        - X_WS_<sensor> (one per sensor)
+        output_ports:
+        - octree
+        - occupied_centres_W
+        - occluded_centres_W
+        - n_occupied
+        - n_occluded
+        - coverage
+        - sensor_fault
+
+    Inputs:
+      X_WB: abstract RigidTransform, pose of the tree frame B (robot base)
+        in the world.
+      close_range: abstract, C(t): a bool array over the leaves, or any
+        object with ``reachable_at(p_W)`` (the reachability grid), or None.
+        Unconnected or None: the whole box (cautious) — see
+        ``ObstacleOctree.close_range_missing``.
+      rays_<sensor>: abstract ClassifiedRays in the sensor frame S (None or
+        unconnected = missing).
+      X_WS_<sensor>: abstract RigidTransform, pose of S in the world.
+
+    Outputs (all from the state written by the periodic update):
+      octree: abstract :class:`ObstacleOctree`.
+      occupied_centres_W, occluded_centres_W: abstract (N, 3) arrays [m].
+      n_occupied, n_occluded: [1] leaf counts of O(t).
+      coverage: [1] share of C(t) observed by some fresh sensor.
+      sensor_fault: [n_sensors] 0 ok, 1 stale (no free space), 2 missing.
+
+    V_i is traced once per sensor and reused while the sensor's pose in B
+    and its ray directions do not change (sensors on the platform); it is
+    recomputed when they do (a camera in the world with a moving base).
+    Sensors are processed one after another in numba (the per-sensor work is
+    a few ms; threads would only contend for the shared cores).
+    """
+
+    def __init__(self, config: ObstacleOctreeConfig):
+        super().__init__()
+        self._config = config
+        self.grid = LeafGrid(config.box_min_B, config.box_max_B,
+                             config.leaf_size)
+        n_s = len(config.sensors)
+        self._sensors = [SensorFrameSets(self.grid, s.kind, config)
+                         for s in config.sensors]
+        self._names = [s.name for s in config.sensors]
+        self._X_WB_port = self.DeclareAbstractInputPort(
+            "X_WB", AbstractValue.Make(RigidTransform()))
+        self._close_range_port = self.DeclareAbstractInputPort(
+            "close_range", AbstractValue.Make(object()))
+        self._rays_ports = []
+        self._X_WS_ports = []
+        for name in self._names:
+            self._rays_ports.append(self.DeclareAbstractInputPort(
+                f"rays_{name}", AbstractValue.Make(object())))
+            self._X_WS_ports.append(self.DeclareAbstractInputPort(
+                f"X_WS_{name}", AbstractValue.Make(RigidTransform())))
+        empty = ObstacleOctree.empty(self.grid, n_s)
+        empty.sensor_names = tuple(self._names)
+        self._octree_state = self.DeclareAbstractState(
+            AbstractValue.Make(empty))
+        # Per-sensor V_i cache: list of (X_BS matrix, directions, flags).
+        self._view_state = self.DeclareAbstractState(
+            AbstractValue.Make([None] * n_s))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            config.update_period, 0.0, self._UpdateOctree)
+        state_ticket = {self.abstract_state_ticket(self._octree_state)}
+        self.octree_port = self.DeclareAbstractOutputPort(
+            "octree", lambda: AbstractValue.Make(empty), self.CalcOctree,
+            prerequisites_of_calc=state_ticket)
+        self.DeclareAbstractOutputPort(
+            "occupied_centres_W", lambda: AbstractValue.Make(np.zeros((0, 3))),
+            lambda c, o: o.set_value(self._tree(c).occupied_centres_W()),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareAbstractOutputPort(
+            "occluded_centres_W", lambda: AbstractValue.Make(np.zeros((0, 3))),
+            lambda c, o: o.set_value(self._tree(c).occluded_centres_W()),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort(
+            "n_occupied", 1,
+            lambda c, o: o.SetAtIndex(0, self._tree(c).n_occupied),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort(
+            "n_occluded", 1,
+            lambda c, o: o.SetAtIndex(0, self._tree(c).n_occluded),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort(
+            "coverage", 1,
+            lambda c, o: o.SetAtIndex(0, self._tree(c).coverage),
+            prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort(
+            "sensor_fault", n_s,
+            lambda c, o: o.SetFromVector(
+                self._tree(c).sensor_fault.astype(float)),
+            prerequisites_of_calc=state_ticket)
+
+    @property
+    def config(self):
+        return self._config
+
+    def rays_input_port(self, name):
+        return self._rays_ports[self._names.index(name)]
+
+    def X_WS_input_port(self, name):
+        return self._X_WS_ports[self._names.index(name)]
+
+    def _tree(self, context):
+        return context.get_abstract_state(
+            int(self._octree_state)).get_value()
+
+    def CalcOctree(self, context, output):
+        output.set_value(self._tree(context))
+
+    def _UpdateOctree(self, context, state):
+        views = list(context.get_abstract_state(
+            int(self._view_state)).get_value())
+        tree = self.compute(context, views)
+        state.get_mutable_abstract_state(
+            int(self._octree_state)).set_value(tree)
+        state.get_mutable_abstract_state(
+            int(self._view_state)).set_value(views)
+
+    def compute(self, context, views=None):
+        """One fusion step from the inputs in ``context`` (also used by
+        benchmarks). ``views`` is the V_i cache list, updated in place."""
+        n_s = len(self._names)
+        if views is None:
+            views = [None] * n_s
+        t = context.get_time()
+        X_WB = (self._X_WB_port.Eval(context)
+                if self._X_WB_port.HasValue(context) else RigidTransform())
+        X_BW = X_WB.inverse()
+        flags = np.zeros((n_s, self.grid.n_leaves), np.uint8)
+        fault = np.zeros(n_s, np.int64)
+        for i, name in enumerate(self._names):
+            rays = (self._rays_ports[i].Eval(context)
+                    if self._rays_ports[i].HasValue(context) else None)
+            if rays is None or not self._X_WS_ports[i].HasValue(context):
+                fault[i] = SENSOR_MISSING
+                continue
+            check_rays(rays, name)
+            X_BS = X_BW.multiply(self._X_WS_ports[i].Eval(context))
+            flags[i] = self.sensor_flags(i, rays, X_BS, views)
+            if t - rays.time > self._config.max_data_age:
+                fault[i] = SENSOR_STALE
+        close_range = (self._close_range_port.Eval(context)
+                       if self._close_range_port.HasValue(context) else None)
+        C, missing = close_range_mask(close_range, self.grid, X_WB)
+        return self.fuse(flags, fault, C, missing, X_WB, t)
+
+    def sensor_flags(self, i, rays, X_BS, views):
+        """Flags of sensor i for one frame, reusing the cached V_i."""
+        cached = views[i]
+        X = X_BS.GetAsMatrix4()
+        if (cached is None or cached[1] is not rays.directions_S
+                and not np.array_equal(cached[1], rays.directions_S)
+                or not np.allclose(cached[0], X, rtol=0, atol=1e-9)
+                or cached[3] != (rays.min_range, rays.max_range)):
+            cached = (X, rays.directions_S,
+                      self._sensors[i].view(rays, X_BS),
+                      (rays.min_range, rays.max_range))
+            views[i] = cached
+        return self._sensors[i].measurements(rays, X_BS, cached[2])
+
+    def fuse(self, flags, fault, C, close_range_missing, X_WB, t):
+        """The fusion step: labels from per-sensor flags and C(t)."""
+        n = self.grid.n_leaves
+        labels = np.empty(n, np.uint8)
+        observed = np.empty(n, bool)
+        usable_free = fault == SENSOR_OK
+        vr.fuse(flags, usable_free, np.ascontiguousarray(C), labels, observed)
+        return ObstacleOctree(self.grid, X_WB, labels, C, observed, flags,
+                              fault, close_range_missing, t, self._names)
