@@ -21,7 +21,7 @@ GJK_TOLERANCE = 1e-8  # [m] upper bound on the distance error
 _MAX_ITERATIONS = 128
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _support_shape(kind, params, R, p, d):
     """Support point of a shape posed (R, p) in direction d."""
     dl = R.T @ d
@@ -47,7 +47,7 @@ def _support_shape(kind, params, R, p, d):
     return p + R @ s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _support_aabb(c, e, d):
     s = np.empty(3)
     for a in range(3):
@@ -55,7 +55,7 @@ def _support_aabb(c, e, d):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _closest_on_simplex(W, n, lam):
     """Closest point to the origin of conv(W[:n]); writes weights into lam
     (zero for dropped vertices). Brute force over the 2^n - 1 faces: the
@@ -115,7 +115,7 @@ def _closest_on_simplex(W, n, lam):
     return best_mask
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gjk_shape_aabb(kind, params, R, p, c, e):
     """(distance, p_A, p_B) between a posed primitive (its *core* for
     spheres and capsules) and the box c ± e; distance 0 if they overlap."""
@@ -177,7 +177,7 @@ def gjk_shape_aabb(kind, params, R, p, c, e):
     return np.sqrt(v @ v), pA, pB
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_aabb(q, c, e):
     r = np.empty(3)
     for a in range(3):
@@ -185,7 +185,7 @@ def _point_aabb(q, c, e):
     return r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_aabb_distance(kind, params, R, p, c, e):
     """(distance, p_on_shape, p_on_box); 0 when touching or overlapping."""
     if kind == SHAPE_SPHERE:
@@ -203,7 +203,7 @@ def shape_aabb_distance(kind, params, R, p, c, e):
     return dist, pA_core, pB
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def min_distance_to_leaves(kinds, params, Rs, ps, radii, centres, half):
     """Per geometry g: min distance to any leaf box (centre ± half).
 

@@ -289,53 +289,59 @@ class SensorFrameSets:
         self.k_top = int(np.clip(np.floor(
             (config.floor_z + config.laser_column_height - grid.lo_B[2]) / h
             - 1e-9), 0, grid.shape[2] - 1))
-        # far_B: largest sensor-to-box distance (seed: points beyond it
-        # are certainly outside the box and need no tracing).
 
     def view(self, rays, X_BS):
-        """V_i as flags (FLAG_VIEW), from the ray directions alone."""
+        """V_i of a sensor pose: a :class:`SensorView` (flags with
+        FLAG_VIEW, the rays in B and their in-box intervals)."""
         g = self.grid
         flags = np.zeros(g.n_leaves, np.uint8)
-        d_B = self._directions_B(rays, X_BS)
+        d_B = np.ascontiguousarray(
+            rays.directions_S @ X_BS.rotation().matrix().T)
+        n = len(d_B)
+        t_enter = np.empty(n)
+        t_exit = np.empty(n)
         vr.trace_view(X_BS.translation(), d_B, float(rays.min_range),
                       float(rays.max_range), g.lo_B, g.hi_B, g.leaf_size,
-                      *g.shape, flags)
-        return flags
+                      *g.shape, flags, t_enter, t_exit)
+        return SensorView(X_BS.GetAsMatrix4(), rays.directions_S,
+                          (float(rays.min_range), float(rays.max_range)),
+                          flags, d_B, t_enter, t_exit)
 
-    def measurements(self, rays, X_BS, view_flags):
+    def measurements(self, rays, X_BS, view):
         """V_i | P_i | O_i | R_i | invalid flags of one frame."""
         g = self.grid
-        flags = view_flags.copy()
+        flags = view.flags.copy()
         o_B = X_BS.translation()
-        corners = np.array(np.meshgrid(*zip(g.lo_B, g.hi_B))).reshape(3, -1).T
-        far = float(np.max(np.linalg.norm(corners - o_B, axis=1)))
-        ranges = rays.ranges
-        classes = rays.classes
-        # Seed: drop points farther than the farthest box corner before
-        # transforming (their rays are free throughout the box = V_i).
-        keep = (classes == 0) | (ranges <= far)
-        if not np.all(keep):
-            idx = np.flatnonzero(keep)
-            d_S = rays.directions_S[idx]
-            ranges = ranges[idx]
-            classes = classes[idx]
-        else:
-            d_S = rays.directions_S
-        d_B = d_S @ X_BS.rotation().matrix().T
-        vr.trace_measurements(o_B, d_B, np.nan_to_num(ranges, nan=0.0),
-                              classes, float(rays.min_range),
-                              float(rays.max_range), self.invalid_as_occluded,
-                              g.lo_B, g.hi_B, g.leaf_size, *g.shape, flags)
+        vr.trace_measurements(o_B, view.directions_B, view.t_enter,
+                              view.t_exit, rays.ranges, rays.classes,
+                              self.invalid_as_occluded, g.lo_B, g.leaf_size,
+                              *g.shape, flags)
         if self.kind == "laser":
-            vr.mark_columns(o_B, d_B, np.nan_to_num(ranges, nan=0.0), classes,
-                            g.lo_B, g.hi_B, g.leaf_size, *g.shape,
-                            self.k_bottom, self.k_top, flags)
+            vr.mark_columns(o_B, view.directions_B,
+                            np.nan_to_num(rays.ranges, nan=0.0),
+                            rays.classes, g.lo_B, g.hi_B, g.leaf_size,
+                            *g.shape, self.k_bottom, self.k_top, flags)
         return flags
 
-    @staticmethod
-    def _directions_B(rays, X_BS):
-        return np.ascontiguousarray(
-            rays.directions_S @ X_BS.rotation().matrix().T)
+
+@dataclasses.dataclass
+class SensorView:
+    """V_i of one sensor pose in B and what it lets each frame reuse."""
+    X_BS: np.ndarray          # 4x4 pose the view was traced for
+    directions_S: np.ndarray  # the ray directions it was traced for
+    ranges: tuple             # (min_range, max_range)
+    flags: np.ndarray         # FLAG_VIEW per leaf
+    directions_B: np.ndarray  # (N, 3) rays in B
+    t_enter: np.ndarray       # (N,) [m] in-box interval of each ray
+    t_exit: np.ndarray
+
+    def matches(self, rays, X_BS):
+        return ((self.directions_S is rays.directions_S
+                 or np.array_equal(self.directions_S, rays.directions_S))
+                and self.ranges == (float(rays.min_range),
+                                    float(rays.max_range))
+                and np.allclose(self.X_BS, X_BS.GetAsMatrix4(), rtol=0,
+                                atol=1e-9))
 
 
 def check_rays(rays, sensor_name):
@@ -518,17 +524,11 @@ class ObstacleOctreeFuser(LeafSystem):
 
     def sensor_flags(self, i, rays, X_BS, views):
         """Flags of sensor i for one frame, reusing the cached V_i."""
-        cached = views[i]
-        X = X_BS.GetAsMatrix4()
-        if (cached is None or cached[1] is not rays.directions_S
-                and not np.array_equal(cached[1], rays.directions_S)
-                or not np.allclose(cached[0], X, rtol=0, atol=1e-9)
-                or cached[3] != (rays.min_range, rays.max_range)):
-            cached = (X, rays.directions_S,
-                      self._sensors[i].view(rays, X_BS),
-                      (rays.min_range, rays.max_range))
-            views[i] = cached
-        return self._sensors[i].measurements(rays, X_BS, cached[2])
+        view = views[i]
+        if view is None or not view.matches(rays, X_BS):
+            view = self._sensors[i].view(rays, X_BS)
+            views[i] = view
+        return self._sensors[i].measurements(rays, X_BS, view)
 
     def fuse(self, flags, fault, C, close_range_missing, X_WB, t):
         """The fusion step: labels from per-sensor flags and C(t)."""

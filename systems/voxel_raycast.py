@@ -25,7 +25,7 @@ _CLASS_ROBOT = 1
 _CLASS_OBSTACLE = 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clip_to_box(o, d, t0, t1, lo, hi):
     """Slab clip of the segment o + d t, t in [t0, t1] against [lo, hi]."""
     for a in range(3):
@@ -45,113 +45,137 @@ def _clip_to_box(o, d, t0, t1, lo, hi):
     return t0, t1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
+def _axis_setup(o, d, t0, lo, h, n):
+    g = (o + d * t0 - lo) / h
+    c = int(np.floor(g))
+    if c < 0:
+        c = 0
+    if c > n - 1:
+        c = n - 1
+    if d > 0.0:
+        return c, 1, t0 + ((c + 1) - g) * h / d, h / d
+    if d < 0.0:
+        return c, -1, t0 + (c - g) * h / d, -h / d
+    return c, 0, np.inf, np.inf
+
+
+@njit(cache=True, error_model="numpy")
 def _walk(o, d, t0, t1, lo, h, nx, ny, nz, flags, bits):
     """ORs ``bits`` into every leaf that the segment o + d t, t in [t0, t1]
     (already clipped to the box) passes through."""
     if t1 < t0:
         return
-    n = (nx, ny, nz)
-    cell = np.empty(3, np.int64)
-    step = np.empty(3, np.int64)
-    t_max = np.empty(3)
-    t_delta = np.empty(3)
-    for a in range(3):
-        g = (o[a] + d[a] * t0 - lo[a]) / h
-        c = int(np.floor(g))
-        if c < 0:
-            c = 0
-        if c > n[a] - 1:
-            c = n[a] - 1
-        cell[a] = c
-        if d[a] > 0.0:
-            step[a] = 1
-            t_max[a] = t0 + ((c + 1) - g) * h / d[a]
-            t_delta[a] = h / d[a]
-        elif d[a] < 0.0:
-            step[a] = -1
-            t_max[a] = t0 + (c - g) * h / d[a]
-            t_delta[a] = -h / d[a]
-        else:
-            step[a] = 0
-            t_max[a] = np.inf
-            t_delta[a] = np.inf
+    ix, sx, tx, dx = _axis_setup(o[0], d[0], t0, lo[0], h, nx)
+    iy, sy, ty, dy = _axis_setup(o[1], d[1], t0, lo[1], h, ny)
+    iz, sz, tz, dz = _axis_setup(o[2], d[2], t0, lo[2], h, nz)
     while True:
-        flags[(cell[0] * ny + cell[1]) * nz + cell[2]] |= bits
-        a = 0
-        if t_max[1] < t_max[a]:
-            a = 1
-        if t_max[2] < t_max[a]:
-            a = 2
-        if t_max[a] >= t1:
-            return
-        cell[a] += step[a]
-        if cell[a] < 0 or cell[a] >= n[a]:
-            return
-        t_max[a] += t_delta[a]
+        flags[(ix * ny + iy) * nz + iz] |= bits
+        if tx <= ty and tx <= tz:
+            if tx >= t1:
+                return
+            ix += sx
+            if ix < 0 or ix >= nx:
+                return
+            tx += dx
+        elif ty <= tz:
+            if ty >= t1:
+                return
+            iy += sy
+            if iy < 0 or iy >= ny:
+                return
+            ty += dy
+        else:
+            if tz >= t1:
+                return
+            iz += sz
+            if iz < 0 or iz >= nz:
+                return
+            tz += dz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
+def _point_cell(x, lo, h, n):
+    """Cell of a coordinate, -1 outside; a point on the upper face belongs
+    to the last cell."""
+    c = int(np.floor((x - lo) / h))
+    if c == n:
+        c = n - 1
+    if c < 0 or c >= n:
+        return -1
+    return c
+
+
+@njit(cache=True, error_model="numpy")
 def trace_view(origin_B, directions_B, min_range, max_range, lo, hi, h,
-               nx, ny, nz, flags):
+               nx, ny, nz, flags, t_enter, t_exit):
     """V_i: marks FLAG_VIEW in every leaf crossed by a ray between
-    ``min_range`` and ``max_range`` (all rays, whatever their class)."""
+    ``min_range`` and ``max_range`` (all rays, whatever their class), and
+    stores each ray's in-box interval [t_enter, t_exit] (t_enter > t_exit
+    when the ray misses the box) for :func:`trace_measurements`."""
     for k in range(directions_B.shape[0]):
         d = directions_B[k]
         t0, t1 = _clip_to_box(origin_B, d, min_range, max_range, lo, hi)
+        t_enter[k] = t0
+        t_exit[k] = t1
         _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags, FLAG_VIEW)
 
 
-@njit(cache=True)
-def trace_measurements(origin_B, directions_B, ranges, classes, min_range,
-                       max_range, invalid_as_occluded, lo, hi, h, nx, ny, nz,
+@njit(cache=True, error_model="numpy")
+def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
+                       classes, invalid_as_occluded, lo, h, nx, ny, nz,
                        flags):
     """P_i, O_i, R_i and the invalid-ray leaves of one frame.
 
-    For an OBSTACLE ray with range r: the leaf holding the point gets
-    FLAG_POINT (if the point is in the box) and every leaf on the ray from r
-    to ``max_range`` gets FLAG_OCCLUDED (the point's own leaf included). A
-    ROBOT ray marks FLAG_ROBOT the same way. An INVALID ray marks
-    FLAG_INVALID on [min_range, max_range], and also FLAG_OCCLUDED when
-    ``invalid_as_occluded``. Rays are clipped to the box, so a point outside
-    the box still occludes the box space behind it; a ray whose point lies
-    beyond the box exit marks nothing (its in-box part is free: V_i)."""
+    ``t_enter``/``t_exit``: each ray's in-box part of [min_range,
+    max_range] from :func:`trace_view`. For an OBSTACLE ray with range r:
+    the leaf holding the point gets FLAG_POINT (if the point is in the box)
+    and every leaf on the ray from r to ``max_range`` gets FLAG_OCCLUDED (the
+    point's own leaf included). A ROBOT ray marks FLAG_ROBOT the same way.
+    An INVALID ray marks FLAG_INVALID on [min_range, max_range], and also
+    FLAG_OCCLUDED when ``invalid_as_occluded``. Rays are clipped to the box,
+    so a point outside the box still occludes the box space behind it. A
+    point beyond the ray's box exit (the seed's "farther than the box")
+    costs one comparison: its in-box part is free, which V_i already holds.
+    Returns the number of obstacle points inside the box."""
     n_points = 0
+    invalid_bits = FLAG_INVALID
+    if invalid_as_occluded:
+        invalid_bits |= FLAG_OCCLUDED
     for k in range(directions_B.shape[0]):
-        d = directions_B[k]
-        c = classes[k]
-        if c == _CLASS_INVALID:
-            t0, t1 = _clip_to_box(origin_B, d, min_range, max_range, lo, hi)
-            bits = FLAG_INVALID
-            if invalid_as_occluded:
-                bits |= FLAG_OCCLUDED
-            _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags, bits)
-            continue
-        r = ranges[k]
-        t0, t1 = _clip_to_box(origin_B, d, r, max_range, lo, hi)
+        t1 = t_exit[k]
+        t0 = t_enter[k]
         if t1 < t0:
             continue
-        bits = FLAG_OCCLUDED if c == _CLASS_OBSTACLE else FLAG_ROBOT
-        if c == _CLASS_OBSTACLE and t0 == r:
-            # The point itself is inside the box: mark its leaf P_i.
-            p = np.empty(3, np.int64)
-            inside = True
-            for a in range(3):
-                g = (origin_B[a] + d[a] * r - lo[a]) / h
-                ia = int(np.floor(g))
-                if ia == (nx, ny, nz)[a]:
-                    ia -= 1       # a point on the upper face
-                if ia < 0 or ia >= (nx, ny, nz)[a]:
-                    inside = False
-                p[a] = ia
-            if inside:
-                flags[(p[0] * ny + p[1]) * nz + p[2]] |= FLAG_POINT
-                n_points += 1
+        c = classes[k]
+        d = directions_B[k]
+        if c == _CLASS_INVALID:
+            _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags,
+                  invalid_bits)
+            continue
+        r = ranges[k]
+        if r > t1:
+            continue
+        if c == _CLASS_OBSTACLE:
+            bits = FLAG_OCCLUDED
+            if r >= t0:
+                # The point itself is inside the box: mark its leaf P_i.
+                t0 = r
+                i = _point_cell(origin_B[0] + d[0] * r, lo[0], h, nx)
+                j = _point_cell(origin_B[1] + d[1] * r, lo[1], h, ny)
+                kk = _point_cell(origin_B[2] + d[2] * r, lo[2], h, nz)
+                if i >= 0 and j >= 0 and kk >= 0:
+                    flags[(i * ny + j) * nz + kk] |= FLAG_POINT
+                    n_points += 1
+        else:
+            bits = FLAG_ROBOT
+            if r >= t0:
+                t0 = r
         _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags, bits)
     return n_points
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mark_columns(origin_B, directions_B, ranges, classes, lo, hi, h, nx, ny,
                  nz, k_bottom, k_top, flags):
     """Laser column rule: for every OBSTACLE beam whose point is in the box,
@@ -171,7 +195,7 @@ def mark_columns(origin_B, directions_B, ranges, classes, lo, hi, h, nx, ny,
             flags[base + kk] |= FLAG_POINT | FLAG_OCCLUDED
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fuse(flags, usable_free, C, labels, observed):
     """O(t) = U_i C ∩ (P_i ∪ O_i \\ U_{j≠i} F_j), F_i = V_i \\ (O_i ∪ R_i ∪ invalid).
 

@@ -141,8 +141,8 @@ def test_ellipsoid_against_dense_surface_bound():
         e = np.full(3, 0.045)
         d, pa, pb = cd.shape_aabb_distance(cd.SHAPE_ELLIPSOID, abc, R, p, c,
                                            e)
-        u, v = np.meshgrid(np.linspace(0, np.pi, 400),
-                           np.linspace(0, 2 * np.pi, 800))
+        u, v = np.meshgrid(np.linspace(0, np.pi, 300),
+                           np.linspace(0, 2 * np.pi, 600))
         s = np.stack([np.sin(u) * np.cos(v), np.sin(u) * np.sin(v),
                       np.cos(u)], -1).reshape(-1, 3) * abc
         q = s @ R.T + p

@@ -238,12 +238,12 @@ def test_view_cache_reused_for_platform_sensors_and_recomputed_otherwise():
     ctx1 = fixed_context(fuser, rays, {"cam_a": X_WB1.multiply(X_WA),
                                        "cam_b": X_WB_cam}, X_WB1)
     fuser.compute(ctx1, views)
-    V_a, V_b = views[0][2], views[1][2]
+    V_a, V_b = views[0], views[1]
     ctx2 = fixed_context(fuser, rays, {"cam_a": X_WB2.multiply(X_WA),
                                        "cam_b": X_WB_cam}, X_WB2)
     tree2 = fuser.compute(ctx2, views)
-    assert views[0][2] is V_a          # reused
-    assert views[1][2] is not V_b      # recomputed: pose in B changed
+    assert views[0] is V_a          # reused
+    assert views[1] is not V_b      # recomputed: pose in B changed
     fresh = fuser.compute(ctx2)        # no cache at all
     assert np.array_equal(fresh.labels, tree2.labels)
     assert np.array_equal(fresh.sensor_flags, tree2.sensor_flags)
