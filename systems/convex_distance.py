@@ -223,14 +223,18 @@ def min_distance_to_leaves(kinds, params, Rs, ps, radii, centres, half):
         if M == 0:
             continue
         lb = np.empty(M)
+        j0 = 0
         for j in range(M):
             dc = centres[j] - ps[g]
             lb[j] = np.sqrt(dc @ dc) - radii[g] - slack
-        order = np.argsort(lb)
-        for jj in range(M):
-            j = order[jj]
-            if lb[j] >= dist[g]:
-                break
+            if lb[j] < lb[j0]:
+                j0 = j
+        # Exact distance of the most promising leaf first, then every leaf
+        # whose lower bound is below the best so far.
+        for jj in range(M + 1):
+            j = j0 if jj == 0 else jj - 1
+            if (jj > 0 and j == j0) or lb[j] >= dist[g]:
+                continue
             d, a, b = shape_aabb_distance(kinds[g], params[g], Rs[g], ps[g],
                                           centres[j], e)
             if d < dist[g]:

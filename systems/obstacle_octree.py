@@ -87,6 +87,9 @@ class ObstacleOctreeConfig:
     max_data_age: [s] older sensor data is stale.
     floor_z: [m] floor height in B (laser columns start here).
     laser_column_height: [m] height of the column a laser hit marks.
+    floor_clearance: [m] points lower than floor_z + floor_clearance are the
+      floor: they mark no leaf (0 = off, the cautious default). Set it above
+      the depth noise at the floor; an object flatter than it is not seen.
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -97,6 +100,7 @@ class ObstacleOctreeConfig:
     max_data_age: float = 0.25
     floor_z: float = 0.0
     laser_column_height: float = 2.0
+    floor_clearance: float = 0.0
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):
@@ -116,6 +120,9 @@ class ObstacleOctreeConfig:
         require(len(set(names)) == len(names), self, "sensors",
                 f"sensor names must be unique, got {names}")
         require(np.isfinite(self.floor_z), self, "floor_z", "must be finite")
+        require(np.isfinite(self.floor_clearance)
+                and self.floor_clearance >= 0, self, "floor_clearance",
+                "must be a finite number >= 0 [m]")
 
 
 class LeafGrid:
@@ -180,6 +187,11 @@ class ObstacleOctree:
         self.close_range_missing = close_range_missing
         self.time = time
         self.sensor_names = tuple(sensor_names)
+
+    def __deepcopy__(self, memo):
+        # Never mutated after creation (Drake clones abstract state on every
+        # update; sharing the arrays keeps that cheap).
+        return self
 
     @classmethod
     def empty(cls, grid, n_sensors):
@@ -256,9 +268,15 @@ class ObstacleOctree:
 
 
 def close_range_mask(close_range, grid, X_WB):
-    """C(t) on the leaves: ``close_range`` is a bool array over the leaves
-    (flat or grid-shaped) or any object with ``reachable_at(p_W)``, which is
-    evaluated at the leaf centres. Returns (mask, missing)."""
+    """C(t) on the leaves. ``close_range`` is
+
+    * a bool array over the leaves (flat or grid-shaped);
+    * a reachability grid with ``reachable_cells()`` → (centres_W, times)
+      and ``resolution``: a leaf is in C(t) if it meets a reachable cell
+      (cautious: the cell's bounding box in B is used when B is rotated);
+    * any object with ``reachable_at(p_W)``, evaluated at the leaf centres.
+
+    Returns (mask, missing)."""
     if close_range is None:
         return np.ones(grid.n_leaves, bool), True
     if isinstance(close_range, np.ndarray):
@@ -268,6 +286,16 @@ def close_range_mask(close_range, grid, X_WB):
                 f"{close_range.dtype}, expected bool with {grid.n_leaves} "
                 f"leaves {grid.shape}")
         return close_range.reshape(-1), False
+    if hasattr(close_range, "reachable_cells") and hasattr(close_range,
+                                                           "resolution"):
+        centres_W = np.ascontiguousarray(close_range.reachable_cells()[0],
+                                         float).reshape(-1, 3)
+        X_BW = X_WB.inverse()
+        mask = np.zeros(grid.n_leaves, bool)
+        vr.mark_cells_in_leaves(centres_W, 0.5 * float(close_range.resolution),
+                                X_BW.rotation().matrix(), X_BW.translation(),
+                                grid.lo_B, grid.leaf_size, *grid.shape, mask)
+        return mask, False
     p_W = X_WB.multiply(grid.centres_B().T).T
     mask = np.asarray(close_range.reachable_at(p_W), bool).reshape(-1)
     if mask.size != grid.n_leaves:
@@ -283,6 +311,8 @@ class SensorFrameSets:
         self.grid = grid
         self.kind = kind
         self.invalid_as_occluded = config.invalid_rays == "occluded"
+        self.z_floor_points = (config.floor_z + config.floor_clearance
+                               if config.floor_clearance > 0 else -np.inf)
         h = grid.leaf_size
         self.k_bottom = int(np.clip(np.floor((config.floor_z - grid.lo_B[2])
                                              / h), 0, grid.shape[2] - 1))
@@ -314,8 +344,8 @@ class SensorFrameSets:
         o_B = X_BS.translation()
         vr.trace_measurements(o_B, view.directions_B, view.t_enter,
                               view.t_exit, rays.ranges, rays.classes,
-                              self.invalid_as_occluded, g.lo_B, g.leaf_size,
-                              *g.shape, flags)
+                              self.invalid_as_occluded, self.z_floor_points,
+                              g.lo_B, g.leaf_size, *g.shape, flags)
         if self.kind == "laser":
             vr.mark_columns(o_B, view.directions_B,
                             np.nan_to_num(rays.ranges, nan=0.0),
@@ -334,6 +364,9 @@ class SensorView:
     directions_B: np.ndarray  # (N, 3) rays in B
     t_enter: np.ndarray       # (N,) [m] in-box interval of each ray
     t_exit: np.ndarray
+
+    def __deepcopy__(self, memo):
+        return self   # never mutated after creation: share, don't copy
 
     def matches(self, rays, X_BS):
         return ((self.directions_S is rays.directions_S
@@ -539,3 +572,30 @@ class ObstacleOctreeFuser(LeafSystem):
         vr.fuse(flags, usable_free, np.ascontiguousarray(C), labels, observed)
         return ObstacleOctree(self.grid, X_WB, labels, C, observed, flags,
                               fault, close_range_missing, t, self._names)
+
+
+class OctreeRecorder(LeafSystem):
+    """Keeps every distinct fused tree (for a ``.bt`` per sensor frame).
+
+    .. pydrake_system::
+
+        name: OctreeRecorder
+        input_ports:
+        - octree
+        output_ports: []
+
+    Appends the input ObstacleOctree to ``frames`` (a list owned by the
+    caller) each ``period`` [s] when its update time changed.
+    """
+
+    def __init__(self, period, frames):
+        super().__init__()
+        self._frames = frames
+        self._port = self.DeclareAbstractInputPort(
+            "octree", AbstractValue.Make(object()))
+        self.DeclarePeriodicPublishEvent(period, period / 2, self._Record)
+
+    def _Record(self, context):
+        tree = self._port.Eval(context)
+        if not self._frames or self._frames[-1].time != tree.time:
+            self._frames.append(tree)

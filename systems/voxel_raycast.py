@@ -123,8 +123,8 @@ def trace_view(origin_B, directions_B, min_range, max_range, lo, hi, h,
 
 @njit(cache=True, error_model="numpy")
 def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
-                       classes, invalid_as_occluded, lo, h, nx, ny, nz,
-                       flags):
+                       classes, invalid_as_occluded, z_floor_points, lo, h,
+                       nx, ny, nz, flags):
     """P_i, O_i, R_i and the invalid-ray leaves of one frame.
 
     ``t_enter``/``t_exit``: each ray's in-box part of [min_range,
@@ -137,7 +137,9 @@ def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
     so a point outside the box still occludes the box space behind it. A
     point beyond the ray's box exit (the seed's "farther than the box")
     costs one comparison: its in-box part is free, which V_i already holds.
-    Returns the number of obstacle points inside the box."""
+    A point lower than ``z_floor_points`` (in B) is taken as the floor: it
+    marks nothing (the ray before it is free, the space below the floor is
+    not monitored). Returns the number of obstacle points inside the box."""
     n_points = 0
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
@@ -155,6 +157,8 @@ def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
             continue
         r = ranges[k]
         if r > t1:
+            continue
+        if origin_B[2] + d[2] * r < z_floor_points:
             continue
         if c == _CLASS_OBSTACLE:
             bits = FLAG_OCCLUDED
@@ -249,3 +253,38 @@ def fuse(flags, usable_free, C, labels, observed):
         elif lab == 1:
             n_free += 1
     return n_occ, n_ocl, n_free, n_c, n_c_obs
+
+
+@njit(cache=True, error_model="numpy")
+def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
+                         nz, mask):
+    """Marks every leaf that intersects the B-axis-aligned bounding box of
+    a world-aligned cube (centre c_W, half size ``half_cell``) — a cautious
+    (over-approximating) transfer of a world grid of reachable cells into
+    the leaves of the tree frame B."""
+    ext = np.empty(3)
+    for a in range(3):
+        # Shrunk by 1e-9 leaf: leaves that only touch a cell's face (a
+        # rounding artefact when the lattices coincide) are not marked.
+        ext[a] = half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1])
+                              + abs(R_BW[a, 2])) - 1e-9 * h
+    n = (nx, ny, nz)
+    for m in range(centres_W.shape[0]):
+        c = R_BW @ centres_W[m] + p_BW
+        i0 = np.empty(3, np.int64)
+        i1 = np.empty(3, np.int64)
+        skip = False
+        for a in range(3):
+            # Leaves whose open interior meets [c - ext, c + ext].
+            i0[a] = max(int(np.floor((c[a] - ext[a] - lo[a]) / h)), 0)
+            i1[a] = min(int(np.ceil((c[a] + ext[a] - lo[a]) / h)) - 1,
+                        n[a] - 1)
+            if i1[a] < i0[a]:
+                skip = True
+        if skip:
+            continue
+        for i in range(i0[0], i1[0] + 1):
+            for j in range(i0[1], i1[1] + 1):
+                base = (i * ny + j) * nz
+                for k in range(i0[2], i1[2] + 1):
+                    mask[base + k] = True

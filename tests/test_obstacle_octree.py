@@ -432,3 +432,53 @@ def test_periodic_update_in_a_diagram():
         tree.coverage)
     assert np.array_equal(fuser.GetOutputPort("sensor_fault").Eval(ctx),
                           [0, 0])
+
+
+def test_close_range_from_reachability_grid_cells():
+    from systems.obstacle_octree import close_range_mask
+    from systems.reachability import ReachabilityGrid
+    rng = np.random.default_rng(9)
+    h = 0.09
+    grid = LeafGrid([-1, -1, 0], [1, 1, 1.2], h)
+    times = np.where(rng.random((30, 30, 20)) < 0.3, 0.2, np.inf)
+    reach = ReachabilityGrid(resolution=h, time_horizon=0.5,
+                             lower_index=np.array([-14, -14, -2]),
+                             min_time=times)
+    # Same lattice (both anchored at multiples of h): exactly the cells.
+    mask, missing = close_range_mask(reach, grid, RigidTransform())
+    assert not missing
+    assert np.array_equal(mask, reach.reachable_at(grid.centres_B()))
+    # Rotated, shifted base, finer leaves: a superset of the centre test
+    # (cautious), and no leaf farther than a cell diagonal from a reachable
+    # cell centre.
+    grid5 = LeafGrid([-1, -1, 0], [1, 1, 1.2], 0.05)
+    X_WB = RigidTransform(RotationMatrix.MakeZRotation(0.4), [0.13, -0.2, 0])
+    mask5, _ = close_range_mask(reach, grid5, X_WB)
+    centres_W = X_WB.multiply(grid5.centres_B().T).T
+    assert np.all(mask5 >= reach.reachable_at(centres_W))
+    cells, _ = reach.reachable_cells()
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(cells).query(centres_W[mask5])
+    assert np.all(dist <= np.sqrt(3) * (h + 0.05) * 1.0 + 1e-9)
+
+
+def test_floor_clearance_drops_floor_points_only():
+    d = pinhole_directions(30, 20, 50, 40)
+    X_WS = look_at(np.array([-0.8, 0.0, 1.0]), [0.3, 0.0, 0.0])
+    scene = [Shape("plane_z", (0.01,)),
+             Shape("box", ((0.1, -0.2, 0.0), (0.3, 0.2, 0.3)))]
+    rays = cast(scene, X_WS, d, 0.1, 4.0, 0.0, "cam", (20, 30))
+    with_floor = make_fuser(sensors=(("cam", "camera"),))
+    no_floor = make_fuser(sensors=(("cam", "camera"),), floor_clearance=0.04)
+    t1 = with_floor.compute(fixed_context(with_floor, {"cam": rays},
+                                          {"cam": X_WS}))
+    t2 = no_floor.compute(fixed_context(no_floor, {"cam": rays},
+                                        {"cam": X_WS}))
+    z1 = with_floor.grid.centres_B(t1.indices(OCCUPIED))[:, 2]
+    z2 = no_floor.grid.centres_B(t2.indices(OCCUPIED))[:, 2]
+    assert np.any(z1 < 0.1)                 # the floor shows up at k = 0...
+    occ2 = no_floor.grid.centres_B(t2.indices(OCCUPIED))
+    # ...and is gone with the clearance, except under the box's own points.
+    assert np.all((occ2[:, 2] > 0.1) | ((occ2[:, 0] > 0.05)
+                                        & (occ2[:, 0] < 0.35)))
+    assert np.count_nonzero(z2 > 0.1) == np.count_nonzero(z1 > 0.1)

@@ -1,0 +1,209 @@
+"""Timing of the close-range monitor cycle, in the form of seed §3.3's list.
+
+The seed (2.8 GHz i7, 2013): reachability grid 120 ms, URDF filter 40 ms,
+occupied/occluded nodes of one Kinect 35 ms, of one laser 7 ms, nodes
+occluded by the robot 25 ms, fusion 7 ms (≈ 250 ms for 2 Kinects + 2
+lasers). Here: ≥ 20 consecutive camera frames of the demo scene
+(``close_range_monitor``, while the person reaches towards the arm), each
+step timed once per frame on that frame's data, medians over the frames;
+scene rendering (the cameras' own images) excluded, the self-filter's
+virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
+0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its 0.09 m.
+
+Baseline in the same process: ``octomap-python``'s ``insertPointCloud`` of
+the same Kinect cloud (world frame, same leaf size and max range) into an
+empty OcTree (``octomap_insert_ms``), against ``occupancy_kinect_ms`` +
+``robot_occlusion_ms`` (our whole per-camera ray work).
+
+  PYTHONPATH=. python -m analysis.bench_monitor [--frames 20]
+"""
+
+import argparse
+import dataclasses
+import statistics
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageDepth32F
+
+from analysis.benchutil import print_table
+from systems.classified_rays import INVALID, OBSTACLE, ROBOT, ClassifiedRays
+from systems.obstacle_octree import ObstacleOctreeFuser
+
+START_TIME = 2.8     # [s] the person is beside the robot, reaching
+N_FRAMES = 20
+
+
+def _timed(fn):
+    start = time.perf_counter()
+    result = fn()
+    return result, (time.perf_counter() - start) * 1e3
+
+
+def _only(rays, keep_class):
+    """The rays with every valid ray not of ``keep_class`` pushed beyond
+    the box (its in-box part becomes free: it costs one comparison, as a
+    point outside the box does), so one class's work is timed alone."""
+    ranges = rays.ranges.copy()
+    other = (rays.classes != INVALID) & (rays.classes != keep_class)
+    ranges[other] = 1e9
+    classes = rays.classes.copy()
+    if keep_class == ROBOT:
+        classes[classes == INVALID] = OBSTACLE   # invalid work belongs to
+        ranges[rays.classes == INVALID] = 1e9    # the obstacle step
+    return ClassifiedRays(rays.directions_S, ranges, classes, rays.min_range,
+                          rays.max_range, rays.time, rays.sensor_name,
+                          rays.image_shape)
+
+
+def _build(leaf_sizes):
+    from diagrams.runner import make_meshcat
+    from diagrams.scenario import load_scenario
+    module, scenario = load_scenario("close_range_monitor")
+    scenario.export_bt = "none"
+    built = module.build(scenario, make_meshcat())
+    fusers = {}
+    for h in leaf_sizes:
+        config = dataclasses.replace(scenario.octree, leaf_size=h)
+        fusers[h] = ObstacleOctreeFuser(config)
+    return scenario, built, fusers
+
+
+def run(n_frames=N_FRAMES):
+    import octomap
+    leaf_sizes = (0.09, 0.05)
+    scenario, built, fusers = _build(leaf_sizes)
+    diagram = built.diagram
+    sys_ = {s.get_name(): s for s in diagram.GetSystems()}
+    reach = sys_["reachability"]
+    fuser_demo = sys_["octree_fuser"]
+    distance = sys_["obstacle_distance"]
+    cameras = [c.name for c in scenario.cameras]
+    lasers = [s.name for s in scenario.lasers]
+    filters = {c: sys_[f"self_filter_{c}"] for c in cameras}
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    root.SetTime(START_TIME)
+    simulator.Initialize()
+    period = scenario.octree.update_period
+    views = {h: [None] * len(fusers[h].config.sensors) for h in leaf_sizes}
+    samples = {}
+
+    def add(key, value):
+        samples.setdefault(key, []).append(value)
+
+    for k in range(n_frames + 1):       # frame 0 warms caches and JIT
+        simulator.AdvanceTo(START_TIME + (k + 0.5) * period)
+        f_ctx = fuser_demo.GetMyContextFromRoot(root)
+        X_WB = fuser_demo.GetInputPort("X_WB").Eval(f_ctx)
+        X_BW = X_WB.inverse()
+        rays = {n: fuser_demo.rays_input_port(n).Eval(f_ctx)
+                for n in cameras + lasers}
+        X_WS = {n: fuser_demo.X_WS_input_port(n).Eval(f_ctx)
+                for n in cameras + lasers}
+        # Reachability grid (the close range C(t)).
+        r_ctx = reach.GetMyContextFromRoot(root)
+        plant_context = reach._plant_context_entry.Eval(r_ctx)
+        grid, t_reach = _timed(lambda: reach.sweep_model.compute(
+            plant_context, time=root.get_time()))
+        # Self-filter: virtual robot render(s) + classification.
+        t_filter = {}
+        for c in cameras:
+            classifier = filters[c].GetSubsystemByName(
+                f"self_filter_classifier_{c}")
+            c_ctx = classifier.GetMyContextFromRoot(root)
+            w, h_px = classifier._camera_config.width, \
+                classifier._camera_config.height
+            t = 0.0
+            for i in range(len(classifier._virtual_caches)):
+                value = AbstractValue.Make(ImageDepth32F(w, h_px))
+                t += _timed(lambda: classifier._CalcVirtual(c_ctx, value,
+                                                            i))[1]
+            holder = classifier._class_cache.Eval(c_ctx)
+            t += _timed(lambda: classifier._CalcClassified(
+                c_ctx, AbstractValue.Make(holder)))[1]
+            t_filter[c] = t
+        add("reachability_ms", t_reach)
+        add("selffilter_ms", t_filter[cameras[0]])
+        for h in leaf_sizes:
+            fuser = fusers[h]
+            suffix = "" if h == 0.09 else "_5cm"
+            names = [s.name for s in fuser.config.sensors]
+            flags = np.zeros((len(names), fuser.grid.n_leaves), np.uint8)
+            t_sets = 0.0
+            for i, n in enumerate(names):
+                X_BS = X_BW.multiply(X_WS[n])
+                # V_i is traced once (sensors fixed on the platform).
+                fuser.sensor_flags(i, rays[n], X_BS, views[h])
+                flags[i], t = _timed(lambda: fuser.sensor_flags(
+                    i, rays[n], X_BS, views[h]))
+                t_sets += t
+                if n == cameras[0]:
+                    sets = fuser._sensors[i]
+                    view = views[h][i]
+                    t_obst = _timed(lambda: sets.measurements(
+                        _only(rays[n], OBSTACLE), X_BS, view))[1]
+                    t_robot = _timed(lambda: sets.measurements(
+                        _only(rays[n], ROBOT), X_BS, view))[1]
+                    add(f"occupancy_kinect{suffix}_ms", t_obst)
+                    add(f"robot_occlusion{suffix}_ms", t_robot)
+                    add(f"kinect_sets{suffix}_ms", t)
+                if n == lasers[0]:
+                    add(f"occupancy_laser{suffix}_ms", t)
+            fault = np.zeros(len(names), np.int64)
+
+            def fuse():
+                from systems.obstacle_octree import close_range_mask
+                C, missing = close_range_mask(grid, fuser.grid, X_WB)
+                return fuser.fuse(flags, fault, C, missing, X_WB,
+                                  root.get_time())
+            tree, t_fuse = _timed(fuse)
+            add(f"fusion{suffix}_ms", t_fuse)
+            d_ctx = distance.GetMyContextFromRoot(root)
+            query = distance.GetInputPort("query_object").Eval(d_ctx)
+            X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
+            _, t_dist = _timed(lambda: distance.compute(tree, X_WG))
+            add(f"distance{suffix}_ms", t_dist)
+            add(f"cycle{suffix}_ms", t_reach + sum(t_filter.values())
+                + t_sets + t_fuse + t_dist)
+            # OctoMap baseline on the first camera's cloud, in W.
+            r0 = rays[cameras[0]]
+            valid = r0.classes != INVALID
+            p_S = r0.directions_S[valid] * r0.ranges[valid, None]
+            p_W = X_WS[cameras[0]].multiply(p_S.T).T
+            origin = X_WS[cameras[0]].translation()
+
+            def octomap_insert():
+                tree_om = octomap.OcTree(h)
+                tree_om.insertPointCloud(p_W, origin, maxrange=r0.max_range)
+            add(f"octomap_insert{suffix}_ms", _timed(octomap_insert)[1])
+        if k == 0:
+            samples = {}
+    result = {key: statistics.median(v) for key, v in samples.items()}
+    result["frames"] = float(n_frames)
+    rows = []
+    for suffix, label in (("", "0.09 m"), ("_5cm", "0.05 m")):
+        base = result[f"octomap_insert{suffix}_ms"]
+        for key in ("reachability_ms", "selffilter_ms",
+                    f"occupancy_kinect{suffix}_ms",
+                    f"robot_occlusion{suffix}_ms",
+                    f"kinect_sets{suffix}_ms",
+                    f"occupancy_laser{suffix}_ms", f"fusion{suffix}_ms",
+                    f"distance{suffix}_ms", f"cycle{suffix}_ms",
+                    f"octomap_insert{suffix}_ms"):
+            ratio = (result[key] / base
+                     if key.startswith("kinect_sets") else "")
+            rows.append((f"{key} ({label})", result[key],
+                         base if ratio != "" else "", ratio))
+    print_table(f"close-range monitor, median of {n_frames} frames "
+                f"(seed §3.3: 120 / 40 / 35 / 7 / 25 / 7 ms); ratio = ours / "
+                f"octomap insertPointCloud", rows)
+    return result
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=N_FRAMES)
+    run(parser.parse_args().frames)

@@ -1,0 +1,280 @@
+"""The close-range monitor (seed §3.2–3.3, Figures 5–7): depth sensors →
+self-filter → obstacle octree in the reachable close range → minimum
+robot–obstacle distance.
+
+The OmniRob + LWR moves along a scripted path in a room with static
+obstacles (the seed's Figure 5) while a person walks up beside it and
+reaches towards the arm (Figure 7). Two Kinect-like cameras on the platform's
+masts watch the arm's space and are self-filtered; two laser scanners near
+the floor watch the platform's sides. The reachability grid gives the close
+range C(t); the fuser builds O(t) from all four sensors; the distance system
+measures the robot's collision geometry against its occupied and occluded
+leaves. Meshcat shows the reachability grid, occupied (red) and occluded
+(orange) leaves and the shortest robot–obstacle segment.
+"""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ZeroOrderHold
+
+from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.runner import BuiltScenario
+from diagrams.scenario import ScenarioBase
+from diagrams.scene import add_kinematic_scene
+from systems.config import require
+from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
+                                  resolve_frame)
+from systems.laser_scanner import AddLaserScanner, LaserScannerConfig
+from systems.obstacle_distance import ObstacleDistance
+from systems.obstacle_octree import ObstacleOctreeConfig, ObstacleOctreeFuser
+from systems.octree_meshcat import CloseRangeMeshcatDrawer
+from systems.reachability import (ReachabilityGridConfig,
+                                  ReachabilityGridSystem)
+from systems.self_filter import AddDepthSelfFilter, SelfFilterConfig
+from systems.sensor_adapters import FramePoseInWorld, ScanToClassifiedRays
+from systems.true_distance import GroundTruthDistance
+
+
+@dataclasses.dataclass
+class Scenario(ScenarioBase):
+    """Close-range monitor scenario.
+
+    Attributes:
+      robot_instance: the robot model instance (moves along robot_motion).
+      robot_base_frame: scoped frame the octree lives in (the robot base B).
+      human_instance: the person (moves along human_motion).
+      robot_motion, human_motion: keyframed joint trajectories (SI units).
+      cameras: depth cameras; each name must be a camera sensor of octree.
+      lasers: laser scanners; each name must be a laser sensor of octree.
+      self_filter: the cameras' robot self-filter.
+      reachability: the close range C(t).
+      octree: the fuser (box in B, leaf size, sensors, policies).
+      ground_truth_obstacles: instances the true robot–obstacle distance is
+        measured against (the scene's obstacles; not the floor or walls).
+      reachability_period: [s] sampling period of the reachability grid
+        (held in between; the fuser sees the previous sample).
+      draw_period: [s] Meshcat redraw period of leaves and grid.
+      export_bt: "last" (one .bt at the end), "every_frame" (one per fusion,
+        in bt/), or "none".
+    """
+    robot_instance: str = "omnirob_lwr"
+    robot_base_frame: str = "omnirob_lwr::omnirob_base"
+    human_instance: str = "human"
+    robot_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+    human_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+    cameras: list[DepthCameraConfig] = dataclasses.field(
+        default_factory=list)
+    lasers: list[LaserScannerConfig] = dataclasses.field(
+        default_factory=list)
+    self_filter: SelfFilterConfig = dataclasses.field(
+        default_factory=SelfFilterConfig)
+    reachability: ReachabilityGridConfig = dataclasses.field(
+        default_factory=ReachabilityGridConfig)
+    octree: ObstacleOctreeConfig = dataclasses.field(
+        default_factory=ObstacleOctreeConfig)
+    ground_truth_obstacles: list[str] = dataclasses.field(
+        default_factory=lambda: ["human"])
+    reachability_period: float = 0.1
+    draw_period: float = 0.1
+    export_bt: str = "last"
+
+    def validate(self):
+        super().validate()
+        require(self.export_bt in ("last", "every_frame", "none"), self,
+                "export_bt", "must be 'last', 'every_frame' or 'none'")
+        kinds = {s.name: s.kind for s in self.octree.sensors}
+        for c in self.cameras:
+            require(kinds.get(c.name) == "camera", self, "cameras",
+                    f"camera {c.name!r} needs an octree sensor of kind "
+                    f"camera with that name (octree.sensors: {kinds})")
+        for s in self.lasers:
+            require(kinds.get(s.name) == "laser", self, "lasers",
+                    f"laser {s.name!r} needs an octree sensor of kind "
+                    f"laser with that name (octree.sensors: {kinds})")
+        require(self.draw_period > 0, self, "draw_period", "must be > 0 s")
+        require(self.reachability_period > 0, self, "reachability_period",
+                "must be > 0 s")
+
+
+def build(scenario, meshcat):
+    builder = DiagramBuilder()
+    scene = add_kinematic_scene(
+        builder, scenario.directives,
+        moving_instances=[scenario.robot_instance, scenario.human_instance])
+    plant, scene_graph = scene.plant, scene.scene_graph
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    human = plant.GetModelInstanceByName(scenario.human_instance)
+    query_port = scene.query_output_port()
+
+    # Scripted motion: the robot's path and the person walking up.
+    robot_source = add_keyframe_source(builder, plant, robot,
+                                       scenario.robot_motion)
+    human_source = add_keyframe_source(builder, plant, human,
+                                       scenario.human_motion)
+    builder.Connect(robot_source.get_output_port(),
+                    scene.position_input(scenario.robot_instance))
+    builder.Connect(human_source.get_output_port(),
+                    scene.position_input(scenario.human_instance))
+
+    # The close range C(t) from the full position vector, sampled every
+    # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
+    # and the drawing share one grid per cycle.
+    reach = builder.AddSystem(ReachabilityGridSystem(
+        plant, scene_graph, [robot], scenario.reachability))
+    reach.set_name("reachability")
+    builder.Connect(scene.position_mux.get_output_port(),
+                    reach.get_positions_input_port())
+    grid_hold = builder.AddSystem(ZeroOrderHold(
+        scenario.reachability_period,
+        reach.get_reachability_grid_output_port().Allocate()))
+    grid_hold.set_name("reachability_hold")
+    builder.Connect(reach.get_reachability_grid_output_port(),
+                    grid_hold.get_input_port())
+
+    # The octree fuser, in the robot base frame B.
+    fuser = builder.AddSystem(ObstacleOctreeFuser(scenario.octree))
+    fuser.set_name("octree_fuser")
+    base = builder.AddSystem(FramePoseInWorld(
+        plant, resolve_frame(plant, scenario.robot_base_frame)))
+    base.set_name("X_WB")
+    builder.Connect(query_port, base.get_input_port())
+    builder.Connect(base.get_output_port(), fuser.GetInputPort("X_WB"))
+    builder.Connect(grid_hold.get_output_port(),
+                    fuser.GetInputPort("close_range"))
+
+    # Cameras + self-filter (the measured robot state is the true one here).
+    for cam_config in scenario.cameras:
+        camera = AddDepthCamera(builder, plant, scene_graph, cam_config,
+                                render_label_image=False)
+        filt = AddDepthSelfFilter(builder, plant, scene_graph, camera,
+                                  scenario.self_filter)
+        builder.Connect(robot_source.get_output_port(),
+                        filt.GetInputPort("robot_positions"))
+        pose = builder.AddSystem(FramePoseInWorld(
+            plant, camera.parent_frame, camera.X_PC))
+        pose.set_name(f"X_WS_{cam_config.name}")
+        builder.Connect(query_port, pose.get_input_port())
+        builder.Connect(filt.GetOutputPort("classified_rays"),
+                        fuser.rays_input_port(cam_config.name))
+        builder.Connect(pose.get_output_port(),
+                        fuser.X_WS_input_port(cam_config.name))
+
+    # Laser scanners near the floor (their plane does not cut the robot).
+    for laser_config in scenario.lasers:
+        scanner = AddLaserScanner(builder, plant, scene_graph, laser_config)
+        to_rays = builder.AddSystem(ScanToClassifiedRays(
+            laser_config.beam_directions_S(), laser_config.min_range,
+            laser_config.max_range, laser_config.rate_hz, laser_config.name))
+        to_rays.set_name(f"scan_rays_{laser_config.name}")
+        builder.Connect(scanner.GetOutputPort("ranges"),
+                        to_rays.get_input_port())
+        builder.Connect(to_rays.get_output_port(),
+                        fuser.rays_input_port(laser_config.name))
+        builder.Connect(scanner.GetOutputPort("X_WS"),
+                        fuser.X_WS_input_port(laser_config.name))
+
+    # Minimum distance robot ↔ O(t), and the truth for comparison.
+    distance = builder.AddSystem(ObstacleDistance(
+        plant, scene_graph.model_inspector(), [robot]))
+    distance.set_name("obstacle_distance")
+    builder.Connect(query_port, distance.GetInputPort("query_object"))
+    builder.Connect(fuser.octree_port, distance.GetInputPort("octree"))
+    truth = builder.AddSystem(GroundTruthDistance(
+        plant, [robot], [plant.GetModelInstanceByName(n)
+                         for n in scenario.ground_truth_obstacles]))
+    truth.set_name("true_distance")
+    builder.Connect(query_port, truth.get_input_port())
+
+    MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat,
+        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    drawer = builder.AddSystem(CloseRangeMeshcatDrawer(
+        meshcat, scenario.draw_period))
+    builder.Connect(fuser.octree_port, drawer.GetInputPort("octree"))
+    builder.Connect(grid_hold.get_output_port(),
+                    drawer.GetInputPort("reachability_grid"))
+    builder.Connect(distance.GetOutputPort("closest_points_W"),
+                    drawer.GetInputPort("closest_points_W"))
+
+    bt_frames = []
+    if scenario.export_bt == "every_frame":
+        from systems.obstacle_octree import OctreeRecorder
+        recorder = builder.AddSystem(OctreeRecorder(
+            scenario.octree.update_period, bt_frames))
+        builder.Connect(fuser.octree_port, recorder.get_input_port())
+
+    signals = {
+        "min_distance": distance.GetOutputPort("min_distance"),
+        "closest_body": distance.GetOutputPort("closest_body"),
+        "closest_points_W": distance.GetOutputPort("closest_points_W"),
+        "per_body_distance": distance.GetOutputPort("per_body_distance"),
+        "true_distance": truth.GetOutputPort("min_distance"),
+        "n_occupied": fuser.GetOutputPort("n_occupied"),
+        "n_occluded": fuser.GetOutputPort("n_occluded"),
+        "coverage": fuser.GetOutputPort("coverage"),
+        "sensor_fault": fuser.GetOutputPort("sensor_fault"),
+        "q_robot": robot_source.get_output_port(),
+        "q_human": human_source.get_output_port(),
+    }
+    def finish(simulator, root_context, out_dir):
+        tree = fuser.octree_port.Eval(
+            fuser.GetMyContextFromRoot(root_context))
+        if scenario.export_bt != "none":
+            tree.write_bt(Path(out_dir) / "octree_last.bt")
+        if bt_frames:
+            bt_dir = Path(out_dir) / "bt"
+            bt_dir.mkdir(exist_ok=True)
+            for k, frame in enumerate(bt_frames):
+                frame.write_bt(bt_dir / f"octree_{k:04d}_{frame.time:.3f}.bt")
+        return {"per_body_names": np.array(distance.body_names),
+                "sensor_names": np.array(
+                    [s.name for s in scenario.octree.sensors]),
+                "body_indices": np.array(distance.body_indices)}
+
+    return BuiltScenario.from_builder(
+        builder, scenario, signals, plot=plot, finish=finish,
+        keep_alive=[plant])
+
+
+def plot(log, out_dir):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    d = np.where(np.isfinite(log["min_distance"][:, 0]),
+                 log["min_distance"][:, 0], np.nan)
+    axes[0].plot(t, d, color="tab:red", label="robot – O(t) (octree)")
+    axes[0].plot(t, log["true_distance"][:, 0], color="k", lw=1,
+                 label="robot – obstacles (ground truth)")
+    axes[0].set_ylabel("min distance [m]")
+    axes[0].legend(loc="upper right")
+    axes[0].set_title("Close-range monitor")
+    axes[1].plot(t, log["n_occupied"][:, 0], color="tab:red",
+                 label="occupied")
+    axes[1].plot(t, log["n_occluded"][:, 0], color="tab:orange",
+                 label="occluded")
+    axes[1].set_ylabel("leaves in O(t)")
+    axes[1].legend(loc="upper right")
+    axes[2].plot(t, log["coverage"][:, 0], color="tab:green",
+                 label="coverage of C(t)")
+    faults = np.any(log["sensor_fault"] > 0, axis=1).astype(float)
+    axes[2].plot(t, faults, color="tab:gray", ls="--", label="sensor fault")
+    axes[2].set_ylim(-0.05, 1.05)
+    axes[2].set_ylabel("share / flag")
+    axes[2].set_xlabel("time [s]")
+    axes[2].legend(loc="lower right")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(out_dir) / "close_range_distance.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
