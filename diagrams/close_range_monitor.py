@@ -232,7 +232,10 @@ def build(scenario, meshcat):
             bt_dir.mkdir(exist_ok=True)
             for k, frame in enumerate(bt_frames):
                 frame.write_bt(bt_dir / f"octree_{k:04d}_{frame.time:.3f}.bt")
-        return {"per_body_names": np.array(distance.body_names),
+        return {"final_tree_time": np.array([tree.time]),
+                "final_n_obstacle_leaves": np.array(
+                    [len(tree.obstacle_indices())]),
+                "per_body_names": np.array(distance.body_names),
                 "sensor_names": np.array(
                     [s.name for s in scenario.octree.sensors]),
                 "body_indices": np.array(distance.body_indices)}

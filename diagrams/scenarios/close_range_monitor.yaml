@@ -68,6 +68,10 @@ lasers:
 - {name: laser_rear, parent_frame: "omnirob_lwr::laser_rear_mount", max_range: 10.0}
 self_filter:
   robot_model_instances: [omnirob_lwr]
+  # Inflating the primitives by a padding grows the mast camera housing
+  # over the lens in the robot-only render (all-zero virtual depth), so
+  # the demo relies on the depth tolerance alone.
+  padding: 0.0
 reachability:
   time_horizon: 0.5
   resolution: 0.09

@@ -1,0 +1,39 @@
+"""The close_range_monitor scenario end to end (short run): it builds from
+its YAML, logs the documented keys, and its .bt export holds O(t)."""
+
+import numpy as np
+import pytest
+
+from diagrams.runner import run_scenario
+
+KEYS = ("t", "min_distance", "closest_body", "closest_points_W",
+        "per_body_distance", "true_distance", "n_occupied", "n_occluded",
+        "coverage", "sensor_fault", "q_robot", "q_human", "per_body_names",
+        "sensor_names", "body_indices")
+
+
+def test_scenario_runs_logs_keys_and_exports_bt(tmp_path):
+    octomap = pytest.importorskip("octomap")
+    result = run_scenario("close_range_monitor", tmp_path, duration=0.12,
+                          progress=False, plots=True)
+    log = result.log
+    for key in KEYS:
+        assert key in log, key
+    n = len(log["t"])
+    assert log["sensor_fault"].shape == (n, 4)
+    # After the first fusion every sensor has fresh data.
+    assert np.all(log["sensor_fault"][log["t"] > 0.05] == 0)
+    assert np.all(log["n_occupied"][log["t"] > 0.05] > 0)
+    d = log["min_distance"][log["t"] > 0.05, 0]
+    assert np.all(np.isfinite(d)) and np.all(d >= 0)
+    # The closest point pair is as far apart as the reported distance.
+    p = log["closest_points_W"][log["t"] > 0.05]
+    np.testing.assert_allclose(np.linalg.norm(p[:, :3] - p[:, 3:], axis=1),
+                               d, atol=1e-6)
+    tree = octomap.OcTree(0.1)
+    assert tree.readBinary(str(tmp_path / "octree_last.bt").encode())
+    occupied = sum(1 for leaf in tree.begin_leafs()
+                   if tree.isNodeOccupied(leaf)
+                   for _ in range(int(round(leaf.getSize() / 0.09)) ** 3))
+    assert occupied == log["final_n_obstacle_leaves"][0] > 0
+    assert (tmp_path / "close_range_distance.png").exists()
