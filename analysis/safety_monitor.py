@@ -45,6 +45,8 @@ from systems.obstacle_octree import (OCCUPIED, ObstacleOctreeConfig,
 from systems.reachability import ReachabilityGridConfig, RobotSweepModel
 
 RENDERER = "safety_vtk"
+BEGIN = "<!-- safety:begin -->"
+END = "<!-- safety:end -->"
 PROPS = ("crate", "column", "table", "box")
 ROOM = [((2.75, 1.5), 90), ((2.75, -1.5), 90), ((-2.6, 1.5), 90),
         ((-2.6, -1.5), 90), ((1.2, 2.45), 0), ((-1.8, 2.45), 0),
@@ -408,18 +410,22 @@ def main():
     table = "| quantity | value |\n|---|---|\n" + "\n".join(lines)
     print(table)
     if args.write_docs:
-        path = Path(__file__).resolve().parents[1] / "docs" / \
-            "issue5_safety.md"
-        path.parent.mkdir(exist_ok=True)
-        path.write_text(
-            "<!-- written by `PYTHONPATH=. python -m analysis.safety_monitor "
-            f"--scenes {args.scenes} --write-docs` -->\n"
-            f"Randomized scenes: {args.scenes}, cameras {args.width}×"
+        path = Path(__file__).resolve().parents[1] / "docs" / "issue5.md"
+        block = (
+            f"{BEGIN}\n<!-- written by `PYTHONPATH=. python -m "
+            f"analysis.safety_monitor --scenes {args.scenes} --write-docs` "
+            f"-->\nRandomized scenes: {args.scenes}, cameras {args.width}×"
             f"{args.height}, leaf {study.leaf_size} m, floor clearance "
-            f"{study.floor_clearance} m, Kinect σ(z) noise and laser σ = "
-            f"{study.laser_sigma} m in the noisy run.\n\n" + table + "\n")
+            f"{study.floor_clearance} m; noisy run: Kinect σ(z) = 0.0012 + "
+            f"0.0019 (z − 0.4)² m, laser σ = {study.laser_sigma} m.\n\n"
+            + table + f"\n{END}")
+        text = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
+        if BEGIN not in text:
+            text += f"\n{BEGIN}\n{END}\n"
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        path.write_text(head + block + tail)
         print(f"wrote {path}")
-
 
 if __name__ == "__main__":
     main()

@@ -61,17 +61,17 @@ human_motion:
   - {time: 4.5, positions: {human_x: 0.5, human_y: 1.05, human_yaw: -1.57, shoulder_r_pitch: 1.4, elbow_r: 0.1}}
   - {time: 6.0, positions: {human_x: 0.3, human_y: 1.5, human_yaw: -1.57, shoulder_r_pitch: 0.2, elbow_r: 0.0}}
 cameras:
-- {name: kinect_left, parent_frame: "omnirob_lwr::camera_left_mount"}
-- {name: kinect_right, parent_frame: "omnirob_lwr::camera_right_mount"}
+# The lens sits 3 cm in front of the mount frame: the self-filter inflates
+# every robot primitive by its padding, and the housing behind the mount
+# frame would otherwise cover the lens in the robot-only render.
+- {name: kinect_left, parent_frame: "omnirob_lwr::camera_left_mount", X_PC: {translation: [0, 0, 0.03]}}
+- {name: kinect_right, parent_frame: "omnirob_lwr::camera_right_mount", X_PC: {translation: [0, 0, 0.03]}}
 lasers:
 - {name: laser_front, parent_frame: "omnirob_lwr::laser_front_mount", max_range: 10.0}
 - {name: laser_rear, parent_frame: "omnirob_lwr::laser_rear_mount", max_range: 10.0}
 self_filter:
   robot_model_instances: [omnirob_lwr]
-  # Inflating the primitives by a padding grows the mast camera housing
-  # over the lens in the robot-only render (all-zero virtual depth), so
-  # the demo relies on the depth tolerance alone.
-  padding: 0.0
+  padding: 0.02
 reachability:
   time_horizon: 0.5
   resolution: 0.09
