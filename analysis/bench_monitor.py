@@ -66,8 +66,11 @@ def _build(leaf_sizes):
     built = module.build(scenario, make_meshcat())
     fusers = {}
     for h in leaf_sizes:
-        config = dataclasses.replace(scenario.octree, leaf_size=h)
+        config = dataclasses.replace(scenario.octree, leaf_size=h,
+                                     ray_threads=1)
         fusers[h] = ObstacleOctreeFuser(config)
+        fusers[(h, "threads")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, ray_threads=2))
     return scenario, built, fusers
 
 
@@ -88,7 +91,7 @@ def run(n_frames=N_FRAMES):
     root.SetTime(START_TIME)
     simulator.Initialize()
     period = scenario.octree.update_period
-    views = {h: [None] * len(fusers[h].config.sensors) for h in leaf_sizes}
+    views = {key: [None] * len(f.config.sensors) for key, f in fusers.items()}
     samples = {}
 
     def add(key, value):
@@ -150,6 +153,11 @@ def run(n_frames=N_FRAMES):
                     add(f"occupancy_kinect{suffix}_ms", t_obst)
                     add(f"robot_occlusion{suffix}_ms", t_robot)
                     add(f"kinect_sets{suffix}_ms", t)
+                    par = fusers[(h, "threads")]
+                    par.sensor_flags(i, rays[n], X_BS, views[(h, "threads")])
+                    add(f"kinect_sets_2threads{suffix}_ms", _timed(
+                        lambda: par.sensor_flags(
+                            i, rays[n], X_BS, views[(h, "threads")]))[1])
                 if n == lasers[0]:
                     add(f"occupancy_laser{suffix}_ms", t)
             fault = np.zeros(len(names), np.int64)
@@ -190,11 +198,14 @@ def run(n_frames=N_FRAMES):
                     f"occupancy_kinect{suffix}_ms",
                     f"robot_occlusion{suffix}_ms",
                     f"kinect_sets{suffix}_ms",
+                    f"kinect_sets_2threads{suffix}_ms",
                     f"occupancy_laser{suffix}_ms", f"fusion{suffix}_ms",
                     f"distance{suffix}_ms", f"cycle{suffix}_ms",
                     f"octomap_insert{suffix}_ms"):
             ratio = (result[key] / base
                      if key.startswith("kinect_sets") else "")
+            if key.startswith("octomap"):
+                ratio = ""
             rows.append((f"{key} ({label})", result[key],
                          base if ratio != "" else "", ratio))
     print_table(f"close-range monitor, median of {n_frames} frames "

@@ -32,6 +32,7 @@ Assumptions made explicit:
 import dataclasses
 from dataclasses import field
 
+import numba
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -90,6 +91,8 @@ class ObstacleOctreeConfig:
     floor_clearance: [m] points lower than floor_z + floor_clearance are the
       floor: they mark no leaf (0 = off, the cautious default). Set it above
       the depth noise at the floor; an object flatter than it is not seen.
+    ray_threads: threads for one camera's rays (0 = numba's thread count;
+      1 = serial). Rays are split into chunks marking private flag copies.
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -101,6 +104,7 @@ class ObstacleOctreeConfig:
     floor_z: float = 0.0
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
+    ray_threads: int = 1
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):
@@ -114,6 +118,8 @@ class ObstacleOctreeConfig:
                 self, "box_max_B", "must exceed box_min_B on every axis")
         require(self.invalid_rays in ("occluded", "unobserved"), self,
                 "invalid_rays", "must be 'occluded' or 'unobserved'")
+        require(isinstance(self.ray_threads, int) and self.ray_threads >= 0,
+                self, "ray_threads", "must be an integer >= 0")
         require(len(self.sensors) >= 1, self, "sensors",
                 "needs at least one sensor")
         names = [s.name for s in self.sensors]
@@ -311,6 +317,8 @@ class SensorFrameSets:
         self.grid = grid
         self.kind = kind
         self.invalid_as_occluded = config.invalid_rays == "occluded"
+        self.ray_threads = (config.ray_threads if config.ray_threads > 0
+                            else numba.get_num_threads())
         self.z_floor_points = (config.floor_z + config.floor_clearance
                                if config.floor_clearance > 0 else -np.inf)
         h = grid.leaf_size
@@ -342,10 +350,13 @@ class SensorFrameSets:
         g = self.grid
         flags = view.flags.copy()
         o_B = X_BS.translation()
-        vr.trace_measurements(o_B, view.directions_B, view.t_enter,
-                              view.t_exit, rays.ranges, rays.classes,
-                              self.invalid_as_occluded, self.z_floor_points,
-                              g.lo_B, g.leaf_size, *g.shape, flags)
+        args = (o_B, view.directions_B, view.t_enter, view.t_exit,
+                rays.ranges, rays.classes, self.invalid_as_occluded,
+                self.z_floor_points, g.lo_B, g.leaf_size, *g.shape, flags)
+        if self.ray_threads > 1 and len(rays.ranges) >= 20000:
+            vr.trace_measurements_parallel(*args, self.ray_threads)
+        else:
+            vr.trace_measurements(*args)
         if self.kind == "laser":
             vr.mark_columns(o_B, view.directions_B,
                             np.nan_to_num(rays.ranges, nan=0.0),

@@ -11,7 +11,7 @@ uint8 holds the bit flags below.
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # Per-sensor leaf flags (bits of one uint8).
 FLAG_VIEW = np.uint8(1)       # V_i: crossed by a ray within [min, max] range
@@ -125,6 +125,41 @@ def trace_view(origin_B, directions_B, min_range, max_range, lo, hi, h,
 def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
                        classes, invalid_as_occluded, z_floor_points, lo, h,
                        nx, ny, nz, flags):
+    """P_i, O_i, R_i of one frame (all rays); see :func:`_trace_rays`."""
+    return _trace_rays(origin_B, directions_B, t_enter, t_exit, ranges,
+                       classes, invalid_as_occluded, z_floor_points, lo, h,
+                       nx, ny, nz, flags, 0, directions_B.shape[0])
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def trace_measurements_parallel(origin_B, directions_B, t_enter, t_exit,
+                                ranges, classes, invalid_as_occluded,
+                                z_floor_points, lo, h, nx, ny, nz, flags,
+                                n_chunks):
+    """As :func:`trace_measurements`, the rays split into ``n_chunks``
+    threads, each marking its own copy of the flags, OR-ed at the end (the
+    same result: OR is order independent)."""
+    n = directions_B.shape[0]
+    buffers = np.zeros((n_chunks, flags.shape[0]), np.uint8)
+    counts = np.zeros(n_chunks, np.int64)
+    for c in prange(n_chunks):
+        counts[c] = _trace_rays(origin_B, directions_B, t_enter, t_exit,
+                                ranges, classes, invalid_as_occluded,
+                                z_floor_points, lo, h, nx, ny, nz,
+                                buffers[c], c * n // n_chunks,
+                                (c + 1) * n // n_chunks)
+    for v in prange(flags.shape[0]):
+        f = flags[v]
+        for c in range(n_chunks):
+            f |= buffers[c, v]
+        flags[v] = f
+    return counts.sum()
+
+
+@njit(cache=True, error_model="numpy")
+def _trace_rays(origin_B, directions_B, t_enter, t_exit, ranges,
+                classes, invalid_as_occluded, z_floor_points, lo, h,
+                nx, ny, nz, flags, k_begin, k_end):
     """P_i, O_i, R_i and the invalid-ray leaves of one frame.
 
     ``t_enter``/``t_exit``: each ray's in-box part of [min_range,
@@ -144,7 +179,7 @@ def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
         invalid_bits |= FLAG_OCCLUDED
-    for k in range(directions_B.shape[0]):
+    for k in range(k_begin, k_end):
         t1 = t_exit[k]
         t0 = t_enter[k]
         if t1 < t0:

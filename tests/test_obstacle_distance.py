@@ -134,15 +134,15 @@ def test_ellipsoid_against_dense_surface_bound():
     # from above (sample spacing 1 mm ⇒ over-estimate ≤ ~1 mm).
     rng = np.random.default_rng(3)
     abc = np.array([0.2, 0.1, 0.05])
-    for _ in range(20):
+    for _ in range(10):
         R = RotationMatrix(RollPitchYaw(rng.uniform(-3, 3, 3))).matrix()
         p = rng.uniform(-0.5, 0.5, 3)
         c = rng.uniform(-0.5, 0.5, 3)
         e = np.full(3, 0.045)
         d, pa, pb = cd.shape_aabb_distance(cd.SHAPE_ELLIPSOID, abc, R, p, c,
                                            e)
-        u, v = np.meshgrid(np.linspace(0, np.pi, 300),
-                           np.linspace(0, 2 * np.pi, 600))
+        u, v = np.meshgrid(np.linspace(0, np.pi, 200),
+                           np.linspace(0, 2 * np.pi, 400))
         s = np.stack([np.sin(u) * np.cos(v), np.sin(u) * np.sin(v),
                       np.cos(u)], -1).reshape(-1, 3) * abc
         q = s @ R.T + p

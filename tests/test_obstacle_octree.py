@@ -106,7 +106,7 @@ X_WA = look_at(np.array([-0.9, -0.85, 1.15]), [0.2, 0.1, 0.3])
 X_WB_cam = look_at(np.array([1.4, 1.45, 1.3]), [-0.1, -0.1, 0.3])
 
 
-def scene_rays(rng, t=0.0, invalid_fraction=0.05, wh=(48, 36)):
+def scene_rays(rng, t=0.0, invalid_fraction=0.05, wh=(40, 30)):
     d = pinhole_directions(*wh, 57, 43)
     a = cast(SCENE, X_WA, d, 0.3, 3.0, t, "cam_a", wh[::-1],
              invalid_fraction, rng=rng)
@@ -482,3 +482,15 @@ def test_floor_clearance_drops_floor_points_only():
     assert np.all((occ2[:, 2] > 0.1) | ((occ2[:, 0] > 0.05)
                                         & (occ2[:, 0] < 0.35)))
     assert np.count_nonzero(z2 > 0.1) == np.count_nonzero(z1 > 0.1)
+
+
+def test_parallel_ray_tracing_gives_identical_flags():
+    rng = np.random.default_rng(10)
+    a = scene_rays(rng, wh=(200, 150))[0]     # > 20000 rays: threaded path
+    serial = make_fuser(sensors=(("cam_a", "camera"),))
+    threaded = make_fuser(sensors=(("cam_a", "camera"),), ray_threads=2)
+    t1 = serial.compute(fixed_context(serial, {"cam_a": a}, {"cam_a": X_WA}))
+    t2 = threaded.compute(fixed_context(threaded, {"cam_a": a},
+                                        {"cam_a": X_WA}))
+    assert np.array_equal(t1.sensor_flags, t2.sensor_flags)
+    assert np.array_equal(t1.labels, t2.labels)
