@@ -148,13 +148,21 @@ def build(scenario, meshcat):
     builder.Connect(grid_hold.get_output_port(),
                     fuser.GetInputPort("close_range"))
 
-    # Cameras + self-filter (the measured robot state is the true one here).
+    # Cameras + self-filter. The measured robot state is the true one,
+    # sampled when the camera captures (the camera holds its image for a
+    # frame; filtering it against the robot of a later instant would turn
+    # the moving arm's trail into obstacles).
     for cam_config in scenario.cameras:
         camera = AddDepthCamera(builder, plant, scene_graph, cam_config,
                                 render_label_image=False)
         filt = AddDepthSelfFilter(builder, plant, scene_graph, camera,
                                   scenario.self_filter)
+        robot_at_capture = builder.AddSystem(ZeroOrderHold(
+            1.0 / cam_config.rate_hz, plant.num_positions(robot)))
+        robot_at_capture.set_name(f"robot_positions_at_{cam_config.name}")
         builder.Connect(robot_source.get_output_port(),
+                        robot_at_capture.get_input_port())
+        builder.Connect(robot_at_capture.get_output_port(),
                         filt.GetInputPort("robot_positions"))
         pose = builder.AddSystem(FramePoseInWorld(
             plant, camera.parent_frame, camera.X_PC))
