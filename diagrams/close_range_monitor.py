@@ -34,8 +34,9 @@ from systems.obstacle_octree import ObstacleOctreeConfig, ObstacleOctreeFuser
 from systems.octree_meshcat import CloseRangeMeshcatDrawer
 from systems.reachability import (ReachabilityGridConfig,
                                   ReachabilityGridSystem)
-from systems.self_filter import AddDepthSelfFilter, SelfFilterConfig
-from systems.sensor_adapters import FramePoseInWorld, ScanToClassifiedRays
+from systems.self_filter import (AddDepthSelfFilter, AddScanSelfFilter,
+                                 SelfFilterConfig)
+from systems.sensor_adapters import FramePoseInWorld
 from systems.true_distance import GroundTruthDistance
 
 
@@ -173,16 +174,19 @@ def build(scenario, meshcat):
         builder.Connect(pose.get_output_port(),
                         fuser.X_WS_input_port(cam_config.name))
 
-    # Laser scanners near the floor (their plane does not cut the robot).
+    # Laser scanners near the floor, self-filtered beam-wise.
     for laser_config in scenario.lasers:
         scanner = AddLaserScanner(builder, plant, scene_graph, laser_config)
-        to_rays = builder.AddSystem(ScanToClassifiedRays(
-            laser_config.beam_directions_S(), laser_config.min_range,
-            laser_config.max_range, laser_config.rate_hz, laser_config.name))
-        to_rays.set_name(f"scan_rays_{laser_config.name}")
-        builder.Connect(scanner.GetOutputPort("ranges"),
-                        to_rays.get_input_port())
-        builder.Connect(to_rays.get_output_port(),
+        filt = AddScanSelfFilter(builder, plant, scene_graph, scanner,
+                                 scenario.self_filter)
+        robot_at_scan = builder.AddSystem(ZeroOrderHold(
+            1.0 / laser_config.rate_hz, plant.num_positions(robot)))
+        robot_at_scan.set_name(f"robot_positions_at_{laser_config.name}")
+        builder.Connect(robot_source.get_output_port(),
+                        robot_at_scan.get_input_port())
+        builder.Connect(robot_at_scan.get_output_port(),
+                        filt.GetInputPort("robot_positions"))
+        builder.Connect(filt.GetOutputPort("classified_rays"),
                         fuser.rays_input_port(laser_config.name))
         builder.Connect(scanner.GetOutputPort("X_WS"),
                         fuser.X_WS_input_port(laser_config.name))
