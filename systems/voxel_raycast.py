@@ -303,23 +303,22 @@ def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
         # rounding artefact when the lattices coincide) are not marked.
         ext[a] = half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1])
                               + abs(R_BW[a, 2])) - 1e-9 * h
-    n = (nx, ny, nz)
     for m in range(centres_W.shape[0]):
-        c = R_BW @ centres_W[m] + p_BW
-        i0 = np.empty(3, np.int64)
-        i1 = np.empty(3, np.int64)
-        skip = False
-        for a in range(3):
-            # Leaves whose open interior meets [c - ext, c + ext].
-            i0[a] = max(int(np.floor((c[a] - ext[a] - lo[a]) / h)), 0)
-            i1[a] = min(int(np.ceil((c[a] + ext[a] - lo[a]) / h)) - 1,
-                        n[a] - 1)
-            if i1[a] < i0[a]:
-                skip = True
-        if skip:
-            continue
-        for i in range(i0[0], i1[0] + 1):
-            for j in range(i0[1], i1[1] + 1):
+        c0 = (R_BW[0, 0] * centres_W[m, 0] + R_BW[0, 1] * centres_W[m, 1]
+              + R_BW[0, 2] * centres_W[m, 2] + p_BW[0])
+        c1 = (R_BW[1, 0] * centres_W[m, 0] + R_BW[1, 1] * centres_W[m, 1]
+              + R_BW[1, 2] * centres_W[m, 2] + p_BW[1])
+        c2 = (R_BW[2, 0] * centres_W[m, 0] + R_BW[2, 1] * centres_W[m, 1]
+              + R_BW[2, 2] * centres_W[m, 2] + p_BW[2])
+        # Leaves whose open interior meets [c - ext, c + ext].
+        i0 = max(int(np.floor((c0 - ext[0] - lo[0]) / h)), 0)
+        i1 = min(int(np.ceil((c0 + ext[0] - lo[0]) / h)) - 1, nx - 1)
+        j0 = max(int(np.floor((c1 - ext[1] - lo[1]) / h)), 0)
+        j1 = min(int(np.ceil((c1 + ext[1] - lo[1]) / h)) - 1, ny - 1)
+        k0 = max(int(np.floor((c2 - ext[2] - lo[2]) / h)), 0)
+        k1 = min(int(np.ceil((c2 + ext[2] - lo[2]) / h)) - 1, nz - 1)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
                 base = (i * ny + j) * nz
-                for k in range(i0[2], i1[2] + 1):
+                for k in range(k0, k1 + 1):
                     mask[base + k] = True
