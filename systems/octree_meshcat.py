@@ -23,6 +23,51 @@ _CUBE_FACES = np.array([
     [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
 
 
+def surface_mesh(mask, lo_B, h, X_WB):
+    """(vertices (V, 3) in W, faces (F, 3)) of the outer surface of the
+    union of the leaves in ``mask`` (a 3D bool grid over the lattice with
+    corner ``lo_B`` and spacing ``h`` in B): only faces between a masked
+    and an unmasked leaf, sharing lattice vertices, so a recording stays
+    small."""
+    n = np.array(mask.shape)
+    padded = np.pad(mask, 1)
+    quads = []
+    # For each axis and side: exposed faces and their 4 lattice corners.
+    for axis in range(3):
+        for side in (-1, 1):
+            neighbour = np.roll(padded, -side, axis=axis)[1:-1, 1:-1, 1:-1]
+            exposed = np.argwhere(mask & ~neighbour)
+            if len(exposed) == 0:
+                continue
+            base = exposed.copy()
+            if side == 1:
+                base[:, axis] += 1
+            u, v = [a for a in range(3) if a != axis]
+            corners = np.repeat(base[:, None, :], 4, axis=1)
+            corners[:, 1, u] += 1
+            corners[:, 2, u] += 1
+            corners[:, 2, v] += 1
+            corners[:, 3, v] += 1
+            # Wind each quad so that its normal points out of the leaves
+            # (e_u × e_v is +x, −y, +z for axis 0, 1, 2).
+            if (1 if axis != 1 else -1) != side:
+                corners = corners[:, ::-1]
+            quads.append(corners)
+    if not quads:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int32)
+    corners = np.concatenate(quads)                      # (Q, 4, 3)
+    m = n + 1
+    flat = (corners[..., 0] * m[1] + corners[..., 1]) * m[2] + corners[..., 2]
+    used, inverse = np.unique(flat.reshape(-1), return_inverse=True)
+    quad_vertices = inverse.reshape(-1, 4)
+    faces = np.concatenate([quad_vertices[:, [0, 1, 2]],
+                            quad_vertices[:, [0, 2, 3]]]).astype(np.int32)
+    ijk = np.stack(np.unravel_index(used, tuple(m)), axis=1)
+    vertices_B = lo_B + ijk * h
+    vertices_W = X_WB.multiply(vertices_B.T).T
+    return vertices_W, faces
+
+
 def cubes_mesh(centres_W, R_WB, half):
     """(vertices (V, 3), faces (F, 3)) of axis-aligned-in-B cubes."""
     n = len(centres_W)
@@ -45,17 +90,18 @@ class CloseRangeMeshcatDrawer(LeafSystem):
         - closest_points_W (optional)
         output_ports: []
 
-    ``octree``: ObstacleOctree; occupied leaves red, occluded orange.
+    ``octree``: ObstacleOctree; occupied leaves red, occluded orange (the
+    outer surface of each set, in the tree frame's orientation).
     ``reachability_grid``: any object with ``reachable_cells()`` →
     (centres_W, min_times); drawn as a point cloud coloured from green
     (reached now) to blue (at the horizon). ``closest_points_W``: [6] the
     shortest robot–obstacle segment, drawn as a black line.
     """
 
-    def __init__(self, meshcat, period, prefix="close_range", shrink=0.9):
+    def __init__(self, meshcat, period, prefix="close_range",
+                 reachability_period=0.5):
         super().__init__()
         self._meshcat = meshcat
-        self._shrink = shrink
         self._octree = self.DeclareAbstractInputPort(
             "octree", AbstractValue.Make(object()))
         self._grid = self.DeclareAbstractInputPort(
@@ -64,8 +110,9 @@ class CloseRangeMeshcatDrawer(LeafSystem):
         self._layers = {
             "occupied": TimedMeshcatObject(meshcat, f"{prefix}/occupied"),
             "occluded": TimedMeshcatObject(meshcat, f"{prefix}/occluded"),
-            "reachability": TimedMeshcatObject(meshcat,
-                                               f"{prefix}/reachability"),
+            "reachability": TimedMeshcatObject(
+                meshcat, f"{prefix}/reachability",
+                min_period=reachability_period - 1e-9),
             "segment": TimedMeshcatObject(meshcat, f"{prefix}/segment"),
         }
         self.DeclarePeriodicPublishEvent(period, period / 2, self._Draw)
@@ -73,23 +120,22 @@ class CloseRangeMeshcatDrawer(LeafSystem):
     def _Draw(self, context):
         t = context.get_time()
         tree = self._octree.Eval(context)
-        half = tree.grid.leaf_size / 2 * self._shrink
-        R_WB = tree.X_WB.rotation().matrix()
+        g = tree.grid
         for name, label, rgba in (("occupied", OCCUPIED, Rgba(0.9, 0.1, 0.1,
                                                                0.9)),
                                   ("occluded", OCCLUDED, Rgba(1.0, 0.55, 0.0,
                                                               0.6))):
             path = self._layers[name].begin_frame(t)
-            centres = tree.centres_W(label)
-            if len(centres) == 0:
+            mask = (tree.labels == label).reshape(g.shape)
+            if not mask.any():
                 continue
-            v, f = cubes_mesh(centres, R_WB, half)
-            self._meshcat.SetTriangleMesh(path, v.T, f.T.astype(np.int32),
-                                          rgba)
+            v, f = surface_mesh(mask, g.lo_B, g.leaf_size, tree.X_WB)
+            self._meshcat.SetTriangleMesh(path, v.T, f.T, rgba)
         if self._grid.HasValue(context):
             grid = self._grid.Eval(context)
-            centres, times = grid.reachable_cells()
             path = self._layers["reachability"].begin_frame(t)
+            centres, times = (grid.reachable_cells() if path is not None
+                              else (np.zeros((0, 3)), np.zeros(0)))
             if len(centres):
                 from pydrake.perception import BaseField, Fields, PointCloud
                 cloud = PointCloud(len(centres), Fields(BaseField.kXYZs

@@ -88,5 +88,5 @@ octree:
   - {name: kinect_right, kind: camera}
   - {name: laser_front, kind: laser}
   - {name: laser_rear, kind: laser}
-draw_period: 0.1
+draw_period: 0.2
 export_bt: last
