@@ -17,9 +17,6 @@ import math
 import numpy as np
 from numba import njit
 
-# Dense collapse grids larger than this fall back to sort-based collapse.
-_MAX_DENSE_CELLS = 1 << 25
-
 
 @njit(cache=True)
 def _bin_min_abs(b0, b1):
@@ -27,200 +24,6 @@ def _bin_min_abs(b0, b1):
     if b0 <= 0.0 <= b1:
         return 0.0
     return min(abs(b0), abs(b1))
-
-
-@njit(cache=True)
-def sweep_revolute(p, t, r, o, a, d_lo, d_hi, speed, spacing):
-    """Rotates each point about the axis (origin ``o``, unit direction ``a``)
-    by every angle in [d_lo, d_hi] [rad] (d_lo <= 0 <= d_hi).
-
-    The interval is cut, per point, into k bins of width w with
-    k = ceil((d_hi - d_lo) * rho / spacing) (rho: distance to the axis); each
-    bin emits the point rotated by the bin centre, with time
-    max(t, min |d| over the bin / speed) and radius r + 2 rho sin(w / 4), the
-    largest chord between the bin centre and any angle of the bin.
-    """
-    n = p.shape[0]
-    span = d_hi - d_lo
-    counts = np.empty(n, np.int64)
-    total = 0
-    for i in range(n):
-        vx = p[i, 0] - o[0]
-        vy = p[i, 1] - o[1]
-        vz = p[i, 2] - o[2]
-        along = vx * a[0] + vy * a[1] + vz * a[2]
-        wx = vx - along * a[0]
-        wy = vy - along * a[1]
-        wz = vz - along * a[2]
-        rho = math.sqrt(wx * wx + wy * wy + wz * wz)
-        k = int(math.ceil(span * rho / spacing))
-        if k < 1:
-            k = 1
-        counts[i] = k
-        total += k
-    out_p = np.empty((total, 3))
-    out_t = np.empty(total)
-    out_r = np.empty(total)
-    m = 0
-    for i in range(n):
-        k = counts[i]
-        w = span / k
-        vx = p[i, 0] - o[0]
-        vy = p[i, 1] - o[1]
-        vz = p[i, 2] - o[2]
-        along = vx * a[0] + vy * a[1] + vz * a[2]
-        ux = a[1] * vz - a[2] * vy
-        uy = a[2] * vx - a[0] * vz
-        uz = a[0] * vy - a[1] * vx
-        wx = vx - along * a[0]
-        wy = vy - along * a[1]
-        wz = vz - along * a[2]
-        rho = math.sqrt(wx * wx + wy * wy + wz * wz)
-        chord = 2.0 * rho * math.sin(0.25 * w)
-        for j in range(k):
-            b0 = d_lo + j * w
-            b1 = b0 + w
-            c = b0 + 0.5 * w
-            cs = math.cos(c)
-            sn = math.sin(c)
-            f = (1.0 - cs) * along
-            out_p[m, 0] = o[0] + cs * vx + sn * ux + f * a[0]
-            out_p[m, 1] = o[1] + cs * vy + sn * uy + f * a[1]
-            out_p[m, 2] = o[2] + cs * vz + sn * uz + f * a[2]
-            out_t[m] = max(t[i], _bin_min_abs(b0, b1) / speed)
-            out_r[m] = r[i] + chord
-            m += 1
-    return out_p, out_t, out_r
-
-
-@njit(cache=True)
-def sweep_prismatic(p, t, r, a, d_lo, d_hi, speed, spacing):
-    """Translates each point along unit ``a`` by every d in [d_lo, d_hi] [m]
-    (d_lo <= 0 <= d_hi): k = ceil((d_hi - d_lo) / spacing) bins of width w,
-    each emitting the bin centre with time max(t, min |d| over the bin /
-    speed) and radius r + w / 2."""
-    n = p.shape[0]
-    span = d_hi - d_lo
-    k = int(math.ceil(span / spacing))
-    if k < 1:
-        k = 1
-    w = span / k
-    out_p = np.empty((n * k, 3))
-    out_t = np.empty(n * k)
-    out_r = np.empty(n * k)
-    m = 0
-    for j in range(k):
-        b0 = d_lo + j * w
-        b1 = b0 + w
-        c = b0 + 0.5 * w
-        dt = _bin_min_abs(b0, b1) / speed
-        for i in range(n):
-            out_p[m, 0] = p[i, 0] + c * a[0]
-            out_p[m, 1] = p[i, 1] + c * a[1]
-            out_p[m, 2] = p[i, 2] + c * a[2]
-            out_t[m] = max(t[i], dt)
-            out_r[m] = r[i] + 0.5 * w
-            m += 1
-    return out_p, out_t, out_r
-
-
-@njit(cache=True)
-def transform(p, R, x):
-    """R @ p_i + x for every row."""
-    n = p.shape[0]
-    out = np.empty((n, 3))
-    for i in range(n):
-        for row in range(3):
-            out[i, row] = (R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1]
-                           + R[row, 2] * p[i, 2] + x[row])
-    return out
-
-
-@njit(cache=True)
-def _cell_index_range(p, s):
-    lo = np.empty(3, np.int64)
-    hi = np.empty(3, np.int64)
-    for axis in range(3):
-        lo[axis] = np.int64(math.floor(p[0, axis] / s))
-        hi[axis] = lo[axis]
-    for i in range(1, p.shape[0]):
-        for axis in range(3):
-            c = np.int64(math.floor(p[i, axis] / s))
-            if c < lo[axis]:
-                lo[axis] = c
-            if c > hi[axis]:
-                hi[axis] = c
-    return lo, hi
-
-
-@njit(cache=True)
-def collapse(p, t, r, s):
-    """Collapses the cloud into the cells [i s, (i+1) s)^3 of its own frame:
-    one point per occupied cell, at the cell centre c, with the members'
-    minimum time and radius max over members of (|p_i - c| + r_i).
-
-    Returns (centres, times, radii); cells in first-touched order.
-    """
-    n = p.shape[0]
-    if n == 0:
-        return p.copy(), t.copy(), r.copy()
-    lo, hi = _cell_index_range(p, s)
-    nx = hi[0] - lo[0] + 1
-    ny = hi[1] - lo[1] + 1
-    nz = hi[2] - lo[2] + 1
-    keys = np.empty(n, np.int64)
-    for i in range(n):
-        ix = np.int64(math.floor(p[i, 0] / s)) - lo[0]
-        iy = np.int64(math.floor(p[i, 1] / s)) - lo[1]
-        iz = np.int64(math.floor(p[i, 2] / s)) - lo[2]
-        keys[i] = (ix * ny + iy) * nz + iz
-    if nx * ny * nz <= _MAX_DENSE_CELLS:
-        slot = np.full(nx * ny * nz, -1, np.int64)
-        cell_key = np.empty(n, np.int64)
-        m = 0
-        member_slot = np.empty(n, np.int64)
-        for i in range(n):
-            key = keys[i]
-            if slot[key] < 0:
-                slot[key] = m
-                cell_key[m] = key
-                m += 1
-            member_slot[i] = slot[key]
-    else:
-        order = np.argsort(keys)
-        cell_key = np.empty(n, np.int64)
-        member_slot = np.empty(n, np.int64)
-        m = 0
-        previous = np.int64(-1)
-        for idx in range(n):
-            i = order[idx]
-            if idx == 0 or keys[i] != previous:
-                cell_key[m] = keys[i]
-                m += 1
-                previous = keys[i]
-            member_slot[i] = m - 1
-    centres = np.empty((m, 3))
-    times = np.full(m, np.inf)
-    radii = np.zeros(m)
-    for j in range(m):
-        key = cell_key[j]
-        iz = key % nz
-        iy = (key // nz) % ny
-        ix = key // (nz * ny)
-        centres[j, 0] = (lo[0] + ix + 0.5) * s
-        centres[j, 1] = (lo[1] + iy + 0.5) * s
-        centres[j, 2] = (lo[2] + iz + 0.5) * s
-    for i in range(n):
-        j = member_slot[i]
-        dx = p[i, 0] - centres[j, 0]
-        dy = p[i, 1] - centres[j, 1]
-        dz = p[i, 2] - centres[j, 2]
-        reach = math.sqrt(dx * dx + dy * dy + dz * dz) + r[i]
-        if reach > radii[j]:
-            radii[j] = reach
-        if t[i] < times[j]:
-            times[j] = t[i]
-    return centres, times, radii
 
 
 @njit(cache=True)
@@ -350,39 +153,22 @@ def _rho(p0, p1, p2, o, a):
 
 
 @njit(cache=True)
-def swept_extent(p, r, kind, o, a, d_lo, d_hi, spacing, R, x, s, lo, hi):
-    """Widens the cell index range [lo, hi] (in place) to every sample the
-    fused sweep of (p, r) would emit. Returns the number of samples."""
-    span = d_hi - d_lo
-    out = np.empty(3)
-    total = 0
-    for i in range(p.shape[0]):
-        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
-            else 0.0
-        k = _num_bins(kind, span, rho, spacing)
-        w = span / k
-        total += k
-        for j in range(k):
-            c = d_lo + (j + 0.5) * w if kind != WELD else 0.0
-            _swept_sample(kind, p[i, 0], p[i, 1], p[i, 2], o, a, c, R, x,
-                          out)
-            for axis in range(3):
-                cell = np.int64(math.floor(out[axis] / s))
-                if cell < lo[axis]:
-                    lo[axis] = cell
-                if cell > hi[axis]:
-                    hi[axis] = cell
-    return total
-
-
-@njit(cache=True)
 def sweep_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed, spacing, R, x,
                     s, lo, dims, slot, cell_key, cell_t, cell_r, m):
-    """Sweeps (p, t, r) about / along its joint (see sweep_revolute,
-    sweep_prismatic; ``kind`` WELD: no motion), maps the samples by (R, x)
-    into the parent frame and collapses them into the parent's cells
-    [i s, (i+1) s)^3 (index offset ``lo``, shape ``dims``): per cell the
-    minimum time and the radius max(|sample - centre| + sample radius).
+    """Sweeps (p, t, r) about / along its joint (``kind`` WELD: no motion).
+
+    Revolute (axis through ``o`` along unit ``a``, angles [d_lo, d_hi] with
+    d_lo <= 0 <= d_hi): per point, k = ceil((d_hi - d_lo) rho / spacing)
+    bins of width w (rho: distance to the axis); each bin emits the point
+    rotated by the bin centre, with time max(t, min |d| over the bin /
+    speed) and radius r + 2 rho sin(w / 4), the largest chord between the
+    bin centre and any angle of the bin. Prismatic: k = ceil((d_hi - d_lo) /
+    spacing) bins, radius r + w / 2.
+
+    Then it maps the samples by (R, x) into the parent frame and collapses
+    them into the parent's cells [i s, (i+1) s)^3 (index offset ``lo``,
+    shape ``dims``): per cell the minimum time and the radius
+    max(|sample - centre| + sample radius).
     ``slot`` (prod(dims),) int32 maps a cell to its row in cell_* (-1:
     empty); returns the new number of occupied cells m."""
     span = d_hi - d_lo
@@ -845,4 +631,191 @@ def close_holes(slot, lo, dims, cell_key, cell_t, cell_r, m, s):
                 cell_t[m] = t_max
                 cell_r[m] = h
                 m += 1
+    return m
+
+
+@njit(cache=True)
+def _axis_setup(a, b, s):
+    """DDA set-up along one axis: (cell, step, t_max, t_delta)."""
+    cell = np.int64(math.floor(a / s))
+    d = b - a
+    if d > 0:
+        return cell, 1, ((cell + 1) * s - a) / d, s / d
+    if d < 0:
+        return cell, -1, (cell * s - a) / d, -s / d
+    return cell, 0, np.inf, np.inf
+
+
+@njit(cache=True)
+def _visit_segment(a0, a1, a2, b0, b1, b2, s, lo, ny, nz, slot, cell_key,
+                   cell_t, cell_r, m, t_seg, t0, d_a, d_b, exact_time, extra,
+                   speed):
+    """Visits every cell [i s, (i+1) s)^3 that the segment a -> b passes
+    through (3-D DDA, face-connected), updating per cell the minimum time
+    and the radius max(distance from the cell centre to the segment's part
+    in the cell) + ``extra``. Time: ``t_seg`` for the whole segment, or,
+    when ``exact_time``, max(t0, min |d| / speed) over the part, with the
+    displacement d running linearly from d_a to d_b along the segment."""
+    cx, sx, tx, dx = _axis_setup(a0, b0, s)
+    cy, sy, ty, dy = _axis_setup(a1, b1, s)
+    cz, sz, tz, dz = _axis_setup(a2, b2, s)
+    e0 = b0 - a0
+    e1 = b1 - a1
+    e2 = b2 - a2
+    lam_in = 0.0
+    while True:
+        lam_out = min(tx, ty, tz, 1.0)
+        # Distance from the centre to the part [lam_in, lam_out]: convex,
+        # so largest at an end.
+        mx = (cx + 0.5) * s - a0
+        my = (cy + 0.5) * s - a1
+        mz = (cz + 0.5) * s - a2
+        q0 = lam_in * e0 - mx
+        q1 = lam_in * e1 - my
+        q2 = lam_in * e2 - mz
+        d_in = q0 * q0 + q1 * q1 + q2 * q2
+        q0 = lam_out * e0 - mx
+        q1 = lam_out * e1 - my
+        q2 = lam_out * e2 - mz
+        d_out = q0 * q0 + q1 * q1 + q2 * q2
+        reach = math.sqrt(max(d_in, d_out)) + extra
+        if exact_time:
+            u = d_a + lam_in * (d_b - d_a)
+            v = d_a + lam_out * (d_b - d_a)
+            time = max(t0, _bin_min_abs(min(u, v), max(u, v)) / speed)
+        else:
+            time = t_seg
+        key = ((cx - lo[0]) * ny + (cy - lo[1])) * nz + (cz - lo[2])
+        row = slot[key]
+        if row < 0:
+            slot[key] = m
+            cell_key[m] = key
+            cell_t[m] = time
+            cell_r[m] = reach
+            m += 1
+        else:
+            if time < cell_t[row]:
+                cell_t[row] = time
+            if reach > cell_r[row]:
+                cell_r[row] = reach
+        if lam_out >= 1.0:
+            break
+        if tx <= ty and tx <= tz:
+            cx += sx
+            lam_in = tx
+            tx += dx
+        elif ty <= tz:
+            cy += sy
+            lam_in = ty
+            ty += dy
+        else:
+            cz += sz
+            lam_in = tz
+            tz += dz
+    return m
+
+
+@njit(cache=True)
+def count_segment_cells(p, kind, o, a, d_lo, d_hi, spacing, max_angle, R, x,
+                        s):
+    """Upper bound on the cells ``sweep_segments_into_grid`` visits."""
+    span = d_hi - d_lo
+    total = 0
+    for i in range(p.shape[0]):
+        rho = _rho(p[i, 0], p[i, 1], p[i, 2], o, a) if kind == REVOLUTE \
+            else 0.0
+        if kind == REVOLUTE:
+            k = max(_num_bins(kind, span, rho, spacing),
+                    int(math.ceil(span / max_angle)))
+            total += k * (int(math.ceil(3.0 * spacing / s)) + 4)
+        elif kind == PRISMATIC:
+            total += int(math.ceil(3.0 * span / s)) + 4
+        else:
+            total += 1
+    return total
+
+
+@njit(cache=True)
+def sweep_segments_into_grid(p, t, r, kind, o, a, d_lo, d_hi, speed,
+                             spacing, max_angle, R, x, s, lo, dims, slot,
+                             cell_key, cell_t, cell_r, m):
+    """Like ``sweep_into_grid``, but the swept path of each point is kept as
+    a polyline, not as samples: every cell the polyline passes through is
+    marked (so there are no gaps), with radius = the largest distance from
+    the cell centre to the polyline's part in it + the point's radius + the
+    arc's sagitta rho (1 - cos(w / 2)) (the arc between two polyline
+    vertices lies within that of the chord).
+
+    Revolute: vertices at the bin edges d_lo + j w, w <= min(spacing / rho,
+    max_angle); a segment's time is max(t, min |d| over its bin / speed).
+    Prismatic: one segment over [d_lo, d_hi], each cell's time exact from
+    the displacement interval of the part in it (no sagitta). Weld: the
+    point itself."""
+    span = d_hi - d_lo
+    ny = dims[1]
+    nz = dims[2]
+    a_P = np.empty(3)
+    o_P = np.empty(3)
+    for row in range(3):
+        a_P[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+        o_P[row] = R[row, 0] * o[0] + R[row, 1] * o[1] + R[row, 2] * o[2] \
+            + x[row]
+    q = np.empty(3)
+    base = np.empty(3)
+    wv = np.empty(3)
+    uv = np.empty(3)
+    A = np.empty(3)
+    B = np.empty(3)
+    for i in range(p.shape[0]):
+        for row in range(3):
+            q[row] = R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1] \
+                + R[row, 2] * p[i, 2] + x[row]
+        if kind == WELD:
+            m = _visit_segment(q[0], q[1], q[2], q[0], q[1], q[2], s, lo, ny,
+                               nz, slot, cell_key, cell_t, cell_r, m, t[i],
+                               t[i], 0.0, 0.0, False, r[i], speed)
+            continue
+        if kind == PRISMATIC:
+            m = _visit_segment(
+                q[0] + d_lo * a_P[0], q[1] + d_lo * a_P[1],
+                q[2] + d_lo * a_P[2], q[0] + d_hi * a_P[0],
+                q[1] + d_hi * a_P[1], q[2] + d_hi * a_P[2], s, lo, ny, nz,
+                slot, cell_key, cell_t, cell_r, m, 0.0, t[i], d_lo, d_hi,
+                True, r[i], speed)
+            continue
+        vx = q[0] - o_P[0]
+        vy = q[1] - o_P[1]
+        vz = q[2] - o_P[2]
+        along = vx * a_P[0] + vy * a_P[1] + vz * a_P[2]
+        for row in range(3):
+            base[row] = o_P[row] + along * a_P[row]
+        wv[0] = vx - along * a_P[0]
+        wv[1] = vy - along * a_P[1]
+        wv[2] = vz - along * a_P[2]
+        uv[0] = a_P[1] * vz - a_P[2] * vy
+        uv[1] = a_P[2] * vx - a_P[0] * vz
+        uv[2] = a_P[0] * vy - a_P[1] * vx
+        rho = math.sqrt(wv[0] ** 2 + wv[1] ** 2 + wv[2] ** 2)
+        k = max(_num_bins(kind, span, rho, spacing),
+                int(math.ceil(span / max_angle)))
+        w = span / k
+        sagitta = rho * (1.0 - math.cos(0.5 * w))
+        cs = math.cos(d_lo)
+        sn = math.sin(d_lo)
+        cw = math.cos(w)
+        sw = math.sin(w)
+        for row in range(3):
+            A[row] = base[row] + cs * wv[row] + sn * uv[row]
+        for j in range(k):
+            cs, sn = cs * cw - sn * sw, sn * cw + cs * sw
+            for row in range(3):
+                B[row] = base[row] + cs * wv[row] + sn * uv[row]
+            b0 = d_lo + j * w
+            seg_time = max(t[i], _bin_min_abs(b0, b0 + w) / speed)
+            m = _visit_segment(A[0], A[1], A[2], B[0], B[1], B[2], s, lo,
+                               ny, nz, slot, cell_key, cell_t, cell_r, m,
+                               seg_time, t[i], 0.0, 0.0, False,
+                               r[i] + sagitta, speed)
+            for row in range(3):
+                A[row] = B[row]
     return m
