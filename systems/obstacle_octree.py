@@ -430,9 +430,12 @@ class ObstacleOctreeFuser(LeafSystem):
 
     Inputs:
       X_WB: abstract RigidTransform, pose of the tree frame B (robot base)
-        in the world.
-      close_range: abstract, C(t): a bool array over the leaves, or any
-        object with ``reachable_at(p_W)`` (the reachability grid), or None.
+        in the world (unconnected: identity, for a robot whose base is the
+        world frame).
+      close_range: abstract, C(t): a bool array over the leaves, a
+        reachability grid (``reachable_cells()`` + ``resolution``: leaves
+        meeting a reachable cell), any object with ``reachable_at(p_W)``
+        (evaluated at leaf centres), or None.
         Unconnected or None: the whole box (cautious) — see
         ``ObstacleOctree.close_range_missing``.
       rays_<sensor>: abstract ClassifiedRays in the sensor frame S (None or
