@@ -401,6 +401,10 @@ class ContactForceEstimator(LeafSystem):
                     f"the plant (0..{nb - 1})")
             bodies[n] = contact.body_index
             p_BoC_B[n] = contact.p_BoC_B
+        if not _all_finite(p_BoC_B.ravel()):
+            raise RuntimeError(
+                f"ContactForceEstimator: contact_locations p_BoC_B = "
+                f"{p_BoC_B.tolist()} is not finite")
         m = self._config.max_contacts
         forces, projector, rank, s = _contact_estimate_kernel(
             np.asarray(q, dtype=float), bodies, p_BoC_B,

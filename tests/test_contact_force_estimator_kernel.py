@@ -92,6 +92,19 @@ def test_bad_body_index_is_named():
         context, [ContactLocation(999, np.zeros(3))])
     with pytest.raises(RuntimeError, match="body_index = 999"):
         fast.GetOutputPort("force_estimate_W").Eval(context)
+    # A non-finite contact point is an error too (numpy's SVD on the
+    # reference path raises on it as well), not a silent NaN estimate.
+    fast.GetInputPort("contact_locations").FixValue(
+        context, [ContactLocation(plant.GetBodyByName("lwr_link_6").index(),
+                                  np.array([0.0, np.nan, 0.0]))])
+    with pytest.raises(RuntimeError, match="p_BoC_B"):
+        fast.GetOutputPort("force_estimate_W").Eval(context)
+
+
+def test_jacobian_config_validated():
+    from systems.config import ConfigError, load_config
+    with pytest.raises(ConfigError, match="jacobian"):
+        load_config(ContactForceEstimatorConfig, data="jacobian: fast")
 
 
 def test_floating_plant_uses_drake_path():
