@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v pyenv >/dev/null 2>&1 && pyenv which python3.12 2>/
 VENV := .venv
 STAMP := $(VENV)/.installed
 OUT ?= out
-DEMO ?= walkby_demo
+DEMO ?= close_range_monitor
 
 .PHONY: demo test bench clean
 

@@ -410,7 +410,7 @@ def main():
     table = "| quantity | value |\n|---|---|\n" + "\n".join(lines)
     print(table)
     if args.write_docs:
-        path = Path(__file__).resolve().parents[1] / "docs" / "issue5.md"
+        path = Path(__file__).resolve().parents[1] / "docs" / "close_range_monitor.md"
         block = (
             f"{BEGIN}\n<!-- written by `PYTHONPATH=. python -m "
             f"analysis.safety_monitor --scenes {args.scenes} --write-docs` "

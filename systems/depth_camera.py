@@ -43,6 +43,7 @@ from pydrake.geometry import (ClippingRange, DepthRange, DepthRenderCamera,
                               RenderEngineVtkParams)
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, DepthImageToPointCloud
+from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import (CameraInfo, ImageDepth32F, PixelType,
                                      RgbdSensor, RgbdSensorDiscrete)
@@ -367,6 +368,17 @@ class KinectNoise(LeafSystem):
                           / z.size)
 
 
+class SimulationClock(LeafSystem):
+    """Outputs the simulation time [s] as a 1-vector (port ``time``)."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorOutputPort(
+            "time", 1, lambda context, output: output.SetAtIndex(
+                0, context.get_time()),
+            prerequisites_of_calc={self.time_ticket()})
+
+
 def ensure_vtk_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
     """Adds a RenderEngineVtk named ``renderer_name`` unless present."""
     if not scene_graph.HasRenderer(renderer_name):
@@ -382,7 +394,8 @@ class DepthCamera:
     (the render), ``label_image_port`` (body index of each pixel, ground
     truth), ``point_cloud_port`` (PointCloud in C, NaN where invalid),
     ``X_WC_port`` (RigidTransform of C in the world, the sensor's
-    body_pose_in_world)."""
+    body_pose_in_world), ``capture_time_port`` (BasicVector(1) [s], when
+    the held image was captured)."""
     config: DepthCameraConfig
     sensor: RgbdSensorDiscrete
     noise: KinectNoise
@@ -394,6 +407,7 @@ class DepthCamera:
     label_image_port: object
     point_cloud_port: object
     X_WC_port: object
+    capture_time_port: object = None
 
     def camera_info(self):
         return self.config.camera_info()
@@ -450,6 +464,14 @@ def AddDepthCamera(builder, plant, scene_graph, config: DepthCameraConfig,
     to_cloud.set_name(f"depth_to_cloud_{config.name}")
     builder.Connect(noise.GetOutputPort("depth_image"),
                     to_cloud.depth_image_input_port())
+    # Capture time of the held image: the clock sampled by a hold with the
+    # sensor's own period (Drake 1.58's RgbdSensorDiscrete.image_time port
+    # carries a RigidTransform from Python, so it cannot be used here).
+    clock = builder.AddSystem(SimulationClock())
+    clock.set_name(f"clock_{config.name}")
+    capture_hold = builder.AddSystem(ZeroOrderHold(1.0 / config.rate_hz, 1))
+    capture_hold.set_name(f"capture_time_{config.name}")
+    builder.Connect(clock.get_output_port(), capture_hold.get_input_port())
     return DepthCamera(
         config=config, sensor=sensor, noise=noise, to_cloud=to_cloud,
         parent_frame=frame, X_PC=X_PC,
@@ -458,4 +480,5 @@ def AddDepthCamera(builder, plant, scene_graph, config: DepthCameraConfig,
         label_image_port=(sensor.label_image_output_port()
                           if render_label_image else None),
         point_cloud_port=to_cloud.point_cloud_output_port(),
-        X_WC_port=sensor.body_pose_in_world_output_port())
+        X_WC_port=sensor.body_pose_in_world_output_port(),
+        capture_time_port=capture_hold.get_output_port())

@@ -222,10 +222,12 @@ class LaserScanner(LeafSystem):
         - query_object
         output_ports:
         - ranges
+        - scan_time
         - point_cloud_S
         - X_WS
 
     * ``query_object``: the SceneGraph query port of the scene.
+    * ``scan_time``: BasicVector(1) [s], when the held scan was taken.
     * ``ranges``: BasicVector(N) [m], per beam (angles
       ``config.beam_angles()``), Euclidean distance from the origin of S;
       NaN where invalid (no return, out of range). Sampled at ``rate_hz``
@@ -249,10 +251,13 @@ class LaserScanner(LeafSystem):
         self._query_port = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject()))
         self._state = self.DeclareDiscreteState(np.full(n, np.nan))
+        # Time [s] the held scan was taken (-inf before the first one).
+        self._scan_time = self.DeclareDiscreteState([-np.inf])
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / config.rate_hz, 0.0,
                                                 self.UpdateScan)
         self.DeclareInitializationDiscreteUpdateEvent(self.UpdateScan)
         self.DeclareStateOutputPort("ranges", self._state)
+        self.DeclareStateOutputPort("scan_time", self._scan_time)
         self.DeclareAbstractOutputPort(
             "point_cloud_S", lambda: AbstractValue.Make(
                 PointCloud(n, Fields(BaseField.kXYZs))),
@@ -280,6 +285,7 @@ class LaserScanner(LeafSystem):
         query = self._query_port.Eval(context)
         discrete_state.set_value(self._state,
                                  self.measure(query, context.get_time()))
+        discrete_state.set_value(self._scan_time, [context.get_time()])
 
     def CalcPointCloud(self, context, output):
         r = context.get_discrete_state(self._state).get_value()

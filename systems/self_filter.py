@@ -247,6 +247,8 @@ class _DepthClassifier(LeafSystem):
             "depth_image", AbstractValue.Make(ImageDepth32F(w, h)))
         self._pose_port = self.DeclareAbstractInputPort(
             "X_PC", AbstractValue.Make(RigidTransform()))
+        self._capture_time_port = self.DeclareVectorInputPort(
+            "capture_time", 1)
         self._virtual_caches = [self.DeclareCacheEntry(
             f"virtual depth {k}", ValueProducer(
                 allocate=lambda: AbstractValue.Make(ImageDepth32F(w, h)),
@@ -351,13 +353,21 @@ class _DepthClassifier(LeafSystem):
         output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
                              .astype(float))
 
+    def _capture_time(self, context):
+        """When the measurement was taken: the sensor's ``capture_time``
+        input if connected (so a held frame shows its true age to the
+        fuser's staleness check), else the current time."""
+        if self._capture_time_port.HasValue(context):
+            return float(self._capture_time_port.Eval(context)[0])
+        return context.get_time()
+
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
         cam = self._camera_config
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges,
             classes=c.classes, min_range=cam.min_range,
-            max_range=cam.max_range, time=context.get_time(),
+            max_range=cam.max_range, time=self._capture_time(context),
             sensor_name=cam.name, image_shape=(cam.height, cam.width)))
 
     def CalcVirtualDepthImage(self, context, output):
@@ -374,6 +384,7 @@ class DepthSelfFilter(Diagram):
         - depth_image
         - robot_positions
         - X_PC (optional)
+        - capture_time (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -391,6 +402,9 @@ class DepthSelfFilter(Diagram):
       the depth image was captured (a discrete camera holds its image for a
       frame: sample the positions with a ZeroOrderHold of the camera's
       period, or the mismatch acts as latency). Non-finite → ValueError.
+    * ``capture_time``: BasicVector(1) [s], when the depth image was
+      captured (``DepthCamera.capture_time_port``); stamps
+      ``classified_rays.time``. Unconnected: the current time.
     * ``X_PC``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PC. Not a proper rigid transform → ValueError.
@@ -468,6 +482,8 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     builder.ConnectInput("robot_positions",
                          classifier.GetInputPort("robot_positions"))
     builder.ExportInput(classifier.GetInputPort(pose_port), pose_port)
+    builder.ExportInput(classifier.GetInputPort("capture_time"),
+                        "capture_time")
     for output in outputs:
         builder.ExportOutput(classifier.GetOutputPort(output), output)
     return scenes, classifier
@@ -500,6 +516,8 @@ class _ScanClassifier(LeafSystem):
         self._ranges_port = self.DeclareVectorInputPort("ranges", n)
         self._pose_port = self.DeclareAbstractInputPort(
             "X_PS", AbstractValue.Make(RigidTransform()))
+        self._capture_time_port = self.DeclareVectorInputPort(
+            "capture_time", 1)
         self._virtual_caches = [self.DeclareCacheEntry(
             f"virtual ranges {k}", ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(n)),
@@ -577,13 +595,21 @@ class _ScanClassifier(LeafSystem):
         output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
                              .astype(float))
 
+    def _capture_time(self, context):
+        """When the measurement was taken: the sensor's ``capture_time``
+        input if connected (so a held frame shows its true age to the
+        fuser's staleness check), else the current time."""
+        if self._capture_time_port.HasValue(context):
+            return float(self._capture_time_port.Eval(context)[0])
+        return context.get_time()
+
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
         cfg = self._laser_config
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges.copy(),
             classes=c.classes.copy(), min_range=cfg.min_range,
-            max_range=cfg.max_range, time=context.get_time(),
+            max_range=cfg.max_range, time=self._capture_time(context),
             sensor_name=cfg.name, image_shape=(1, self._n)))
 
 
@@ -598,6 +624,7 @@ class ScanSelfFilter(Diagram):
         - ranges
         - robot_positions
         - X_PS (optional)
+        - capture_time (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -609,6 +636,9 @@ class ScanSelfFilter(Diagram):
     * ``ranges``: BasicVector(N) [m], the measured ranges of the scanner
       (``LaserScanner.ranges``), NaN where invalid.
     * ``robot_positions``: measured robot positions, as for DepthSelfFilter.
+    * ``capture_time``: BasicVector(1) [s], when the scan was taken
+      (``LaserScanner.scan_time``); stamps ``classified_rays.time``.
+      Unconnected: the current time.
     * ``X_PS``: RigidTransform of the scanner in its parent frame
       (unconnected: the laser config's X_PS; improper → ValueError).
     * ``classes``: BasicVector(N), per beam 0 invalid, 1 robot, 2 obstacle.
@@ -648,6 +678,8 @@ def AddDepthSelfFilter(builder, plant, scene_graph, camera,
     filt = builder.AddSystem(DepthSelfFilter(plant, scene_graph,
                                              camera.config, config))
     builder.Connect(camera.depth_image_port, filt.GetInputPort("depth_image"))
+    builder.Connect(camera.capture_time_port,
+                    filt.GetInputPort("capture_time"))
     return filt
 
 
@@ -658,4 +690,6 @@ def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
                                             scanner.config, config))
     builder.Connect(scanner.GetOutputPort("ranges"),
                     filt.GetInputPort("ranges"))
+    builder.Connect(scanner.GetOutputPort("scan_time"),
+                    filt.GetInputPort("capture_time"))
     return filt

@@ -144,3 +144,21 @@ def test_lagging_base_yaw_leaves_robot_beams_as_obstacle_without_padding():
                                          & (out["classes"] == OBSTACLE))
     assert lost[0.0] >= 5
     assert lost[0.06] < 0.3 * lost[0.0]
+
+
+def test_classified_rays_carry_the_scan_time_so_held_frames_age():
+    # A scan is held between scanner updates (12.5 Hz: every 0.08 s). The
+    # fuser judges staleness by ClassifiedRays.time, so it must be the time
+    # the scan was taken, not the time the output is read.
+    scene = build((0.8, 0.9), padding=0.02)
+    diagram, plant, bot, scanner, filt, cfg = scene
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("q_measured").FixValue(
+        context, plant.GetPositions(plant.GetMyContextFromRoot(context), bot))
+    period = 1.0 / cfg.rate_hz
+    simulator.AdvanceTo(2.5 * period)
+    rays = filt.GetOutputPort("classified_rays").Eval(
+        filt.GetMyContextFromRoot(context))
+    assert rays.time == pytest.approx(2 * period)
+    assert context.get_time() - rays.time == pytest.approx(0.5 * period)

@@ -323,3 +323,28 @@ def test_wrong_image_size_and_bad_config():
     with pytest.raises(ConfigError, match="no model instance 'robot'"):
         DepthSelfFilter(plant, sg, cam, SelfFilterConfig(
             robot_model_instances=["robot"]))
+
+
+def test_classified_rays_carry_the_image_capture_time():
+    # The camera holds its image for a frame; the rays must say when it was
+    # captured (RgbdSensorDiscrete's image_time), so the fuser can see age.
+    from systems.self_filter import AddDepthSelfFilter
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    bot = add_bot(plant)
+    plant.Finalize()
+    camera_config = camera_on_base()
+    camera = AddDepthCamera(builder, plant, scene_graph, camera_config)
+    filt = AddDepthSelfFilter(builder, plant, scene_graph, camera,
+                              SelfFilterConfig(robot_model_instances=["bot"]))
+    builder.ExportInput(filt.GetInputPort("robot_positions"), "q")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("q").FixValue(
+        context, plant.GetPositions(plant.GetMyContextFromRoot(context), bot))
+    period = 1.0 / camera_config.rate_hz
+    simulator.AdvanceTo(1.5 * period)
+    rays = filt.GetOutputPort("classified_rays").Eval(
+        filt.GetMyContextFromRoot(context))
+    assert rays.time == pytest.approx(period)
