@@ -58,9 +58,11 @@ class _Echo(LeafSystem):
         output.SetFromVector(self._u.Eval(context))
 
 
-def _pipeline(scenario_name="nsb_case4"):
+def _pipeline(scenario_name="nsb_case4", fast=True):
     """The scenario's scene + sensors + buffer + controller, with the robot
-    positions and the path as fixed inputs (no integrator, no Meshcat)."""
+    positions and the path as fixed inputs (no integrator, no Meshcat).
+    ``fast=False`` builds the reference implementation (Drake kinematics
+    through the bindings in the buffer and the controller)."""
     from diagrams import nsb_place_task as task
     _, scenario = load_scenario(scenario_name)
     builder = DiagramBuilder()
@@ -73,9 +75,11 @@ def _pipeline(scenario_name="nsb_case4"):
     builder.Connect(scene.query_output_port(),
                     sensors.get_geometry_query_input_port())
     buffer = builder.AddSystem(ProtectiveBuffer(plant, ir_config.sensors,
-                                                scenario.buffer))
+                                                scenario.buffer,
+                                                fast_kinematics=fast))
     controller = builder.AddSystem(NsbController(plant, scenario.controller,
-                                                 len(ir_config.sensors)))
+                                                 len(ir_config.sensors),
+                                                 fast_kinematics=fast))
     positions = scene.position_mux.get_output_port()
     builder.Connect(sensors.get_output("distance"),
                     buffer.GetInputPort("distance"))

@@ -34,6 +34,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import ConfigError, require, require_non_negative, \
     require_positive
+from systems.tree_kinematics import TreeKinematics
 
 LAMBDA_TYPES = ("switch", "sigmoid", "ramp")
 
@@ -268,9 +269,16 @@ class NsbController(LeafSystem):
       joints_at_limit: (1,) number of joints frozen at a position limit.
 
     A non-finite input raises (no command is safer than a wrong one).
+
+    Kinematics: k(q) and J_g come from
+    :class:`systems.tree_kinematics.TreeKinematics` (one numba kernel from
+    q, checked against Drake at construction) when the task frame's chain
+    has only weld / revolute / prismatic joints, else (or with
+    ``fast_kinematics=False``) from the plant's CalcPointsPositions and
+    CalcJacobianTranslationalVelocity.
     """
 
-    def __init__(self, plant, config, num_sensors):
+    def __init__(self, plant, config, num_sensors, fast_kinematics=True):
         super().__init__()
         self._plant = plant
         self._config = config
@@ -316,6 +324,9 @@ class NsbController(LeafSystem):
                 f"NsbControllerConfig.task_frame = {config.task_frame!r} not "
                 f"found: {e}") from e
         self._p_EQ = np.array(config.p_EQ, dtype=float)
+        self._kinematics = (TreeKinematics.create(plant, [self._task_frame],
+                                                  [self._p_EQ])
+                            if fast_kinematics else None)
         n = len(config.joints)
         self._n = n
         self._weights = (np.array(config.joint_weights, dtype=float)
@@ -360,6 +371,10 @@ class NsbController(LeafSystem):
             self.DeclareVectorOutputPort(name, size, self._output(name),
                                          prerequisites_of_calc=deps)
 
+    def uses_fast_kinematics(self):
+        """True when the numba TreeKinematics path is in use."""
+        return self._kinematics is not None
+
     def controlled_velocity_indices(self):
         return self._velocity_indices.copy()
 
@@ -388,19 +403,25 @@ class NsbController(LeafSystem):
                 f"NsbController: non-finite input: x_d={x_d}, "
                 f"xdot_d={xdot_d}, sigma={sigma}, J_o={J_o_full}, "
                 f"distance={distance}")
-        plant_context = self._plant_context_cache.Eval(context)
-        world = plant.world_frame()
-        x = plant.CalcPointsPositions(plant_context, self._task_frame,
-                                      self._p_EQ, world).ravel()
-        J_g = plant.CalcJacobianTranslationalVelocity(
-            plant_context, JacobianWrtVariable.kV, self._task_frame,
-            self._p_EQ, world, world)[:, self._velocity_indices]
+        q_full = self._positions_port.Eval(context)
+        if self._kinematics is not None:
+            p_WQ, Jv_WQ = self._kinematics.points_and_jacobians(q_full)
+            x = p_WQ[0]
+            J_g = Jv_WQ[0][:, self._velocity_indices]
+        else:
+            plant_context = self._plant_context_cache.Eval(context)
+            world = plant.world_frame()
+            x = plant.CalcPointsPositions(plant_context, self._task_frame,
+                                          self._p_EQ, world).ravel()
+            J_g = plant.CalcJacobianTranslationalVelocity(
+                plant_context, JacobianWrtVariable.kV, self._task_frame,
+                self._p_EQ, world, world)[:, self._velocity_indices]
         J_o = J_o_full[self._velocity_indices]
         d_min = closest_obstacle_distance(distance, self._idle_threshold,
                                           self._idle_distance)
         lam = self._weighting(d_min) if config.avoidance_enabled else 0.0
         error = x_d - x
-        q = self._positions_port.Eval(context)[self._position_indices]
+        q = q_full[self._position_indices]
         qdot, saturated, frozen = nsb_command(
             J_g, error, xdot_d, self._weights, J_o, sigma, lam,
             config.gamma_g, config.gamma_o, config.damping, q, self._lower,

@@ -28,6 +28,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import ConfigError, require
 from systems.ir_proximity import SENSOR_TYPES, IrProximitySensors
+from systems.tree_kinematics import TreeKinematics
 
 DEFAULT_REST_LENGTH = {"GP2Y0A21YK": 0.30, "GP2D120XJ00F": 0.15}  # [m]
 
@@ -98,9 +99,16 @@ class ProtectiveBuffer(LeafSystem):
 
     Bad input fails towards caution: a NaN distance or direction raises
     (the buffer cannot say the robot is safe without it).
+
+    Kinematics: the sensor-point Jacobians come from
+    :class:`systems.tree_kinematics.TreeKinematics` (one numba kernel from
+    q, checked against Drake at construction) when the sensors' chains have
+    only weld / revolute / prismatic joints, else (or with
+    ``fast_kinematics=False``) from the plant's
+    CalcJacobianTranslationalVelocity (:meth:`sensor_jacobians`).
     """
 
-    def __init__(self, plant, sensors, config):
+    def __init__(self, plant, sensors, config, fast_kinematics=True):
         super().__init__()
         self._plant = plant
         n = len(sensors)
@@ -129,6 +137,9 @@ class ProtectiveBuffer(LeafSystem):
         for s in sensors:
             body = IrProximitySensors._find_body(plant, s)
             self._frames.append(body.body_frame())
+        self._kinematics = (TreeKinematics.create(plant, self._frames,
+                                                  self._p_BS)
+                            if fast_kinematics else None)
 
         self._distance_port = self.DeclareVectorInputPort("distance", n)
         self._direction_port = self.DeclareVectorInputPort(
@@ -159,6 +170,10 @@ class ProtectiveBuffer(LeafSystem):
         self._energies_port = self.DeclareVectorOutputPort(
             "energies", n, self.CalcEnergies,
             prerequisites_of_calc={self._result_cache.ticket()})
+
+    def uses_fast_kinematics(self):
+        """True when the numba TreeKinematics path is in use."""
+        return self._kinematics is not None
 
     def rest_lengths(self):
         return self._rest.copy()
@@ -192,7 +207,10 @@ class ProtectiveBuffer(LeafSystem):
         # Only compressed springs (d_k <= r_k) contribute to J_o (5.7):
         # skip the other sensors' Jacobians.
         compressed = distance <= self._rest
-        if compressed.any():
+        if compressed.any() and self._kinematics is not None:
+            J = self._kinematics.points_and_jacobians(
+                self._positions_port.Eval(context), compressed)[1]
+        elif compressed.any():
             J = self.sensor_jacobians(
                 self._plant_context_cache.Eval(context), compressed)
         else:

@@ -1,0 +1,108 @@
+"""The fast paths of the NSB pipeline (numba TreeKinematics in the buffer
+and the controller) against the reference implementation (Drake's
+kinematics through the bindings), on the benchmark's own inputs: the
+nsb_case4 scene (the most cluttered) along a drive past the obstacles.
+
+Tolerance 1e-12 (absolute, on outputs of O(1)): the two paths evaluate the
+same kinematics in a different order of floating-point operations (we see
+~1e-15); a wrong axis, sign or index would give errors O(0.1..1)."""
+
+import numpy as np
+import pytest
+
+from systems.model_paths import MODELS_DIR
+from tests.test_protective_buffer import SENSORS, small_mobile_manipulator
+from systems.protective_buffer import ProtectiveBuffer, ProtectiveBufferConfig
+from systems.nsb_controller import NsbController, NsbControllerConfig
+
+TOL = 1e-12
+
+
+def _run(fast, steps=60):
+    from analysis import bench_nsb
+    diagram, plant, robot, sensors, buffer, controller, _ = \
+        bench_nsb._pipeline(fast=fast)
+    assert buffer.uses_fast_kinematics() == fast
+    assert controller.uses_fast_kinematics() == fast
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("x_d").FixValue(context, [1.0, 0.0, 0.3])
+    diagram.GetInputPort("xdot_d").FixValue(context, [0.1, 0.0, 0.0])
+    sensors_context = sensors.GetMyMutableContextFromRoot(context)
+    buffer_context = buffer.GetMyContextFromRoot(context)
+    controller_context = controller.GetMyContextFromRoot(context)
+    out = {key: [] for key in ("distance", "direction_W", "sigma", "J_o",
+                               "qdot", "x", "lambda")}
+    for q in bench_nsb._configurations(plant, robot, steps):
+        diagram.GetInputPort("q").FixValue(context, q)
+        sensors_context.SetDiscreteState(
+            sensors.EvalUniquePeriodicDiscreteUpdate(sensors_context))
+        for key in ("distance", "direction_W"):
+            out[key].append(sensors.get_output(key).Eval(sensors_context))
+        for key in ("sigma", "J_o"):
+            out[key].append(buffer.GetOutputPort(key).Eval(buffer_context))
+        for key in ("qdot", "x", "lambda"):
+            out[key].append(
+                controller.GetOutputPort(key).Eval(controller_context))
+    return {key: np.array(v) for key, v in out.items()}
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "youbot" / "youbot.sdf").exists(),
+                    reason="youBot model not on this branch")
+def test_pipeline_fast_path_equals_reference_on_the_benchmark_drive():
+    fast, reference = _run(True), _run(False)
+    # The drive must exercise the buffer (some springs compressed) and the
+    # avoidance (lambda > 0), else the comparison would be vacuous.
+    assert reference["sigma"].max() > 0
+    assert np.abs(reference["J_o"]).max() > 1e-4
+    assert reference["lambda"].max() > 0.1
+    for key in reference:
+        np.testing.assert_allclose(fast[key], reference[key], rtol=0,
+                                   atol=TOL, err_msg=key)
+
+
+def test_buffer_fast_path_equals_reference_on_a_small_robot():
+    rng = np.random.default_rng(3)
+    plant = small_mobile_manipulator()
+    systems = [ProtectiveBuffer(plant, SENSORS, ProtectiveBufferConfig(),
+                                fast_kinematics=f) for f in (True, False)]
+    assert [s.uses_fast_kinematics() for s in systems] == [True, False]
+    contexts = [s.CreateDefaultContext() for s in systems]
+    r = systems[0].rest_lengths()
+    for _ in range(10):
+        q = rng.uniform(-2, 2, plant.num_positions())
+        d = r * rng.uniform(0.2, 1.5, len(r))
+        v = rng.normal(size=(len(r), 3))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        results = []
+        for s, c in zip(systems, contexts):
+            s.GetInputPort("distance").FixValue(c, d)
+            s.GetInputPort("direction_W").FixValue(c, v.ravel())
+            s.GetInputPort("positions").FixValue(c, q)
+            results.append(np.concatenate([
+                s.GetOutputPort(k).Eval(c) for k in ("sigma", "J_o",
+                                                     "energies")]))
+        np.testing.assert_allclose(results[0], results[1], rtol=0, atol=TOL)
+
+
+def test_controller_fast_path_equals_reference_on_a_small_robot():
+    rng = np.random.default_rng(4)
+    plant = small_mobile_manipulator()
+    config = NsbControllerConfig(joints=["jx", "jy", "jyaw", "j1", "j2"],
+                                 task_frame="l2", p_EQ=[0.3, 0.05, -0.1])
+    systems = [NsbController(plant, config, 2, fast_kinematics=f)
+               for f in (True, False)]
+    assert [s.uses_fast_kinematics() for s in systems] == [True, False]
+    contexts = [s.CreateDefaultContext() for s in systems]
+    for _ in range(10):
+        inputs = dict(positions=rng.uniform(-2, 2, 5),
+                      x_d=rng.normal(size=3), xdot_d=rng.normal(size=3),
+                      sigma=[0.01], J_o=rng.normal(size=5),
+                      distance=rng.uniform(0.05, 0.5, 2))
+        results = []
+        for s, c in zip(systems, contexts):
+            for name, value in inputs.items():
+                s.GetInputPort(name).FixValue(c, value)
+            results.append(np.concatenate([
+                s.GetOutputPort(k).Eval(c) for k in ("qdot", "x",
+                                                     "ee_error", "lambda")]))
+        np.testing.assert_allclose(results[0], results[1], rtol=0, atol=TOL)
