@@ -6,7 +6,12 @@ Sharp curve, ADC) + the protective buffer (sigma, J_o) + the NSB controller
 youBot in the nsb_case4 scene (the most cluttered). The sensors publish at
 about 300 Hz; the target is <= 200 us per step.
 
-Baselines measured in this process:
+Baselines measured in this process (interleaved with the fast path):
+  - ``nsb_step_reference_us`` (and ``_sensors_`` / ``_buffer_controller_``):
+    the reference implementation of the same step, i.e. every frame posed
+    through a QueryObject call, Drake kinematics through the bindings in the
+    buffer and the controller (``fast_kinematics=False``), what the
+    pipeline was before issue #8's performance pass;
   - ``truth_distance_us``: the exact robot-obstacle distance from SceneGraph
     (``GroundTruthDistance``, all geometry pairs), the obvious Drake-native
     alternative to the sensor model (and what the controller may not see);
@@ -20,7 +25,7 @@ Run: ``python -m analysis.bench_nsb``.
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from analysis.benchutil import median_time, print_table
+from analysis.benchutil import print_table
 from diagrams.scenario import load_scenario
 from diagrams.scene import add_kinematic_scene
 from systems.ir_proximity import IrProximitySensors
@@ -29,21 +34,6 @@ from systems.protective_buffer import ProtectiveBuffer
 from systems.true_distance import GroundTruthDistance
 
 STEPS = 300  # one second of sensor samples
-
-
-def _median_cpu_time(fn, repeats, warmup=1):
-    """Median process CPU time of ``fn()`` [s]: on a shared machine the wall
-    time (``median_time``) includes waiting for a core; this does not."""
-    import statistics
-    import time
-    for _ in range(warmup):
-        fn()
-    samples = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        samples.append(time.process_time() - start)
-    return statistics.median(samples)
 
 
 class _Echo(LeafSystem):
@@ -71,7 +61,8 @@ def _pipeline(scenario_name="nsb_case4", fast=True):
     plant = scene.plant
     ir_config = task._sensor_config(scenario)
     sensors = builder.AddSystem(IrProximitySensors(plant, scene.scene_graph,
-                                                   ir_config))
+                                                   ir_config,
+                                                   fast_kinematics=fast))
     builder.Connect(scene.query_output_port(),
                     sensors.get_geometry_query_input_port())
     buffer = builder.AddSystem(ProtectiveBuffer(plant, ir_config.sensors,
@@ -81,6 +72,8 @@ def _pipeline(scenario_name="nsb_case4", fast=True):
                                                  len(ir_config.sensors),
                                                  fast_kinematics=fast))
     positions = scene.position_mux.get_output_port()
+    if fast:
+        builder.Connect(positions, sensors.get_positions_input_port())
     builder.Connect(sensors.get_output("distance"),
                     buffer.GetInputPort("distance"))
     builder.Connect(sensors.get_output("direction_W"),
@@ -117,8 +110,12 @@ def _configurations(plant, robot, count, seed=0):
     return qs
 
 
-def run():
-    diagram, plant, robot, sensors, buffer, controller, truth = _pipeline()
+def _step_functions(fast):
+    """Timed loops over STEPS configurations of the fast or the reference
+    pipeline: the whole step, the sensors alone, buffer + controller alone,
+    and the SceneGraph truth distance."""
+    diagram, plant, robot, sensors, buffer, controller, truth = _pipeline(
+        fast=fast)
     context = diagram.CreateDefaultContext()
     q_port = diagram.GetInputPort("q")
     diagram.GetInputPort("x_d").FixValue(context, [1.0, 0.0, 0.3])
@@ -151,47 +148,82 @@ def run():
             q_port.FixValue(context, q)
             port.Eval(truth_context)
 
-    echo_builder = DiagramBuilder()
-    echo = echo_builder.AddSystem(_Echo(8))
-    echo_context = echo.CreateDefaultContext()
-
-    def echo_steps():
-        for q in qs:
-            echo.get_input_port().FixValue(echo_context, q[:8])
-            echo.get_output_port().Eval(echo_context)
-
     def buffer_controller_only():
         for q in qs:
             q_port.FixValue(context, q)
             qdot_port.Eval(controller_context)
 
-    repeats = 5
-    timed = {}
-    for key, fn in [("nsb_step", all_steps), ("nsb_sensors", sensors_only),
-                    ("nsb_buffer_controller", buffer_controller_only),
-                    ("truth_distance", truth_only),
-                    ("python_leafsystem_eval", echo_steps)]:
-        timed[key] = (median_time(fn, repeats=repeats, warmup=1) / STEPS * 1e6,
-                      _median_cpu_time(fn, repeats) / STEPS * 1e6)
+    return dict(nsb_step=all_steps, nsb_sensors=sensors_only,
+                nsb_buffer_controller=buffer_controller_only,
+                truth_distance=truth_only), sensors
+
+
+def _interleaved_medians(fns, repeats):
+    """{key: (median wall [s], median process CPU [s])} of each fn, the
+    keys interleaved round by round so that a change of machine load hits
+    all of them alike (wall = perf_counter, as in benchutil.median_time)."""
+    import statistics
+    import time
+    for fn in fns.values():
+        fn()  # warm-up (JIT, caches)
+    samples = {key: [] for key in fns}
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            fn()
+            samples[key].append((time.perf_counter() - wall,
+                                 time.process_time() - cpu))
+    return {key: (statistics.median(w for w, _ in v),
+                  statistics.median(c for _, c in v))
+            for key, v in samples.items()}
+
+
+def run():
+    fast, sensors = _step_functions(True)
+    reference, _ = _step_functions(False)
+    echo_builder = DiagramBuilder()
+    echo = echo_builder.AddSystem(_Echo(8))
+    echo_context = echo.CreateDefaultContext()
+    qs = np.zeros((STEPS, 8))
+
+    def echo_steps():
+        for q in qs:
+            echo.get_input_port().FixValue(echo_context, q)
+            echo.get_output_port().Eval(echo_context)
+
+    fns = dict(fast)
+    for key in ("nsb_step", "nsb_sensors", "nsb_buffer_controller"):
+        fns[f"{key}_reference"] = reference[key]
+    fns["python_leafsystem_eval"] = echo_steps
+    repeats = 7
+    timed = {key: (wall / STEPS * 1e6, cpu / STEPS * 1e6) for key, (wall, cpu)
+             in _interleaved_medians(fns, repeats).items()}
     results = {}
     for key, (wall, cpu) in timed.items():
         results[f"{key}_us"] = wall
         results[f"{key}_cpu_us"] = cpu
     n_geometry = len(sensors._kinds)
+    rows = []
+    for key in ("nsb_step", "nsb_sensors", "nsb_buffer_controller"):
+        wall, cpu = timed[key]
+        ref_wall, ref_cpu = timed[f"{key}_reference"]
+        rows.append((f"{key}_us", wall, cpu,
+                     f"{ref_wall:.4g} / {ref_cpu:.4g} (reference path)",
+                     f"{wall / ref_wall:.3g} / {cpu / ref_cpu:.3g}"))
     step_wall, step_cpu = timed["nsb_step"]
     truth_wall, truth_cpu = timed["truth_distance"]
-    rows = [("nsb_step_us", step_wall, step_cpu,
-             f"{truth_wall:.4g} / {truth_cpu:.4g} (SceneGraph truth)",
-             step_wall / truth_wall)]
-    for key in ("nsb_sensors", "nsb_buffer_controller",
-                "python_leafsystem_eval"):
-        rows.append((f"{key}_us", *timed[key], "", ""))
+    rows.append(("nsb_step_us", step_wall, step_cpu,
+                 f"{truth_wall:.4g} / {truth_cpu:.4g} (SceneGraph truth)",
+                 f"{step_wall / truth_wall:.3g} / {step_cpu / truth_cpu:.3g}"))
+    rows.append(("python_leafsystem_eval_us",
+                 *timed["python_leafsystem_eval"], "", ""))
     rows.append(("budget: 200 us (300 Hz sensors)", 200.0, 200.0, "",
                  f"{step_wall / 200:.3g} / {step_cpu / 200:.3g}"))
     print_table(
         f"NSB pipeline step (10 IR sensors x {len(sensors._ray_dirs_S)} "
         f"rays, {n_geometry} primitives, 8 DoF; median of {repeats} x "
-        f"{STEPS} steps; wall = median_time, cpu = process time)", rows,
+        f"{STEPS} steps, interleaved; wall = perf_counter, cpu = process "
+        "time; ratio = wall / cpu)", rows,
         columns=("metric", "wall_us", "cpu_us", "baseline wall / cpu",
                  "ratio"))
     return results

@@ -58,6 +58,7 @@ from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem
 
 from systems.config import ConfigError, load_config, require, require_positive
+from systems.tree_kinematics import TreeKinematics
 
 # Sensor types: range [m] and the curve V = a/(d + b) + c with d in m.
 #   GP2Y0A21YK: a/(0.10+b) = 2.3, a/(0.80+b) = 0.4 -> b = 0.0474, a = 0.339.
@@ -309,14 +310,25 @@ def _ray_cylinder(o, u, r, half_length, t_max):
 
 
 @njit(cache=True)
+def _ray_sphere_at(o0, o1, o2, u, r, t_max):
+    # _ray_sphere with the origin as three scalars (no allocation).
+    b = o0 * u[0] + o1 * u[1] + o2 * u[2]
+    c = o0 * o0 + o1 * o1 + o2 * o2 - r * r
+    if c <= 0.0:
+        return 0.0
+    disc = b * b - c
+    if disc < 0.0 or b > 0.0:
+        return np.inf
+    t = -b - math.sqrt(disc)
+    return t if t <= t_max else np.inf
+
+
+@njit(cache=True)
 def _ray_capsule(o, u, r, half_length, t_max):
     t = _ray_cylinder(o, u, r, half_length, t_max)
-    cap = np.empty(3)
     for sign in (-1.0, 1.0):
-        cap[0] = o[0]
-        cap[1] = o[1]
-        cap[2] = o[2] - sign * half_length
-        ts = _ray_sphere(cap, u, r, t_max)
+        ts = _ray_sphere_at(o[0], o[1], o[2] - sign * half_length, u, r,
+                            t_max)
         if ts < t:
             t = ts
     return t
@@ -356,6 +368,120 @@ def _ray_halfspace(o, u, t_max):
 def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
                geometry_body, sensor_body, bounding_radius, cone_half_angle):
     """Nearest hit of each sensor's ray fan.
+
+    Args:
+      p_WS: (N, 3) sensor points in W [m]; R_WS: (N, 3, 3) sensor frames
+        (z = optical axis); ray_dirs_S: (M, 3) unit rays in S;
+      max_range: (N,) [m]; kinds: (G,) primitive kinds; params: (G, 3);
+      R_WG, p_WG: (G, 3, 3), (G, 3) primitive poses;
+      geometry_body: (G,) an integer body id per primitive;
+      sensor_body: (N,) the sensor's body id (its geometry is skipped);
+      bounding_radius: (G,) radius of a sphere about G's origin enclosing
+        the primitive (inf for half spaces) [m], for culling;
+      cone_half_angle: [rad].
+    Returns:
+      distance (N,) (inf if nothing within range), direction_W (N, 3).
+
+    Culling (exact, it only skips primitives that cannot be hit): a
+    primitive whose bounding sphere lies wholly outside the beam's cone
+    (lateral distance bound d_perp cos(beta) - t sin(beta) > r, which never
+    exceeds the true distance to the cone) or beyond its range (t > range +
+    r) or behind the sensor (t < -r) is skipped for the whole sensor; per
+    ray, one whose bounding sphere the ray misses (or only meets beyond the
+    best hit so far) is skipped. Same hits as
+    :func:`cast_beams_reference`, fewer candidates.
+    """
+    n_sensors = p_WS.shape[0]
+    n_rays = ray_dirs_S.shape[0]
+    n_geom = kinds.shape[0]
+    distance = np.full(n_sensors, np.inf)
+    direction = np.zeros((n_sensors, 3))
+    o_G = np.empty(3)
+    u_G = np.empty(3)
+    u_W = np.empty(3)
+    d_G = np.empty(3)
+    candidates = np.empty(n_geom, dtype=np.int64)
+    cos_beta = math.cos(cone_half_angle)
+    sin_beta = math.sin(cone_half_angle)
+    for k in range(n_sensors):
+        reach = max_range[k]
+        n_candidates = 0
+        for g in range(n_geom):
+            if geometry_body[g] == sensor_body[k]:
+                continue
+            if kinds[g] != 5:
+                # Bounding sphere (centre c = p_WG, radius r) vs the cone.
+                r = bounding_radius[g]
+                t = 0.0
+                norm2 = 0.0
+                for i in range(3):
+                    c = p_WG[g, i] - p_WS[k, i]
+                    t += c * R_WS[k, i, 2]
+                    norm2 += c * c
+                if t > reach + r or t < -r:
+                    continue
+                d_perp = math.sqrt(max(norm2 - t * t, 0.0))
+                if d_perp * cos_beta - t * sin_beta > r:
+                    continue
+            candidates[n_candidates] = g
+            n_candidates += 1
+        if n_candidates == 0:
+            continue
+        for m in range(n_rays):
+            for i in range(3):
+                u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
+                          + R_WS[k, i, 1] * ray_dirs_S[m, 1]
+                          + R_WS[k, i, 2] * ray_dirs_S[m, 2])
+            best = min(distance[k], reach)
+            for j in range(n_candidates):
+                g = candidates[j]
+                for i in range(3):
+                    d_G[i] = p_WS[k, i] - p_WG[g, i]
+                kind = kinds[g]
+                if kind != 5:
+                    # Ray vs the bounding sphere (d_G = origin - centre).
+                    tc = -(d_G[0] * u_W[0] + d_G[1] * u_W[1]
+                           + d_G[2] * u_W[2])
+                    r = bounding_radius[g]
+                    miss2 = (d_G[0] * d_G[0] + d_G[1] * d_G[1]
+                             + d_G[2] * d_G[2] - tc * tc)
+                    if miss2 > r * r or tc + r < 0.0 or tc - r > best:
+                        continue
+                # Express origin and direction in G: R_GW = R_WG^T.
+                for i in range(3):
+                    o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
+                              + R_WG[g, 2, i] * d_G[2])
+                    u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
+                              + R_WG[g, 2, i] * u_W[2])
+                if kind == 0:
+                    t = _ray_sphere(o_G, u_G, params[g, 0], best)
+                elif kind == 1:
+                    t = _ray_box(o_G, u_G, params[g], best)
+                elif kind == 2:
+                    t = _ray_cylinder(o_G, u_G, params[g, 0], params[g, 1],
+                                      best)
+                elif kind == 3:
+                    t = _ray_capsule(o_G, u_G, params[g, 0], params[g, 1],
+                                     best)
+                elif kind == 4:
+                    t = _ray_ellipsoid(o_G, u_G, params[g], best)
+                else:
+                    t = _ray_halfspace(o_G, u_G, best)
+                if t < distance[k] and t <= reach:
+                    distance[k] = t
+                    best = t
+                    for i in range(3):
+                        direction[k, i] = u_W[i]
+    return distance, direction
+
+
+@njit(cache=True)
+def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
+               geometry_body, sensor_body, bounding_radius, cone_half_angle):
+    """The previous implementation of :func:`cast_beams` (culling by the
+    beam's bounding sphere), kept as its reference in the tests.
+
+    Nearest hit of each sensor's ray fan.
 
     Args:
       p_WS: (N, 3) sensor points in W [m]; R_WS: (N, 3, 3) sensor frames
@@ -565,6 +691,7 @@ class IrProximitySensors(LeafSystem):
         name: IrProximitySensors
         input_ports:
         - geometry_query
+        - positions (optional)
         output_ports:
         - distance
         - direction_W
@@ -576,6 +703,16 @@ class IrProximitySensors(LeafSystem):
 
     Ports (N sensors, in the config's order):
       geometry_query: the SceneGraph QueryObject (poses of all geometry).
+      positions: optional, (plant.num_positions(),) the plant's full q
+        [m, rad] that poses the SceneGraph (e.g. the kinematic scene's
+        position mux). When connected, the frames of the plant's moving
+        bodies are posed from q by one numba kernel
+        (:class:`systems.tree_kinematics.TreeKinematics`, equal to the
+        SceneGraph poses to ~1e-15, tested) instead of one QueryObject call
+        per frame through the bindings; geometry of other SceneGraph sources
+        is still posed from the query. Unconnected, or for plants whose
+        chains have joints other than weld / revolute / prismatic, or with
+        ``fast_kinematics=False``: everything from the query.
       distance: (N,) d_k [m] from the noisy ADC through the inverse curve,
         clamped to [min_range, max_range]; max_range when nothing is seen.
       direction_W: (3N,) v_dk, unit, in W, sensor k at [3k:3k+3]; the optical
@@ -593,7 +730,7 @@ class IrProximitySensors(LeafSystem):
     (meshes) raise at construction.
     """
 
-    def __init__(self, plant, scene_graph, config):
+    def __init__(self, plant, scene_graph, config, fast_kinematics=True):
         super().__init__()
         self._config = config
         require(len(config.sensors) > 0, config, "sensors",
@@ -692,6 +829,25 @@ class IrProximitySensors(LeafSystem):
         self._dynamic_slots = np.array(dynamic, dtype=np.int64)
         self._dynamic_frame_ids = [self._frame_ids[i] for i in dynamic]
         self._dynamic_frames = list(zip(dynamic, self._dynamic_frame_ids))
+        # Fast path (positions connected): plant-body frames from q.
+        fk_slots, fk_frames = [], []
+        self._query_only_frames = []
+        for slot, fid in self._dynamic_frames:
+            body = frame_of_body.get(fid)
+            if body is not None:
+                fk_slots.append(slot)
+                fk_frames.append(body.body_frame())
+            else:
+                self._query_only_frames.append((slot, fid))
+        self._kinematics = None
+        if fast_kinematics and fk_frames:
+            self._kinematics = TreeKinematics.create(
+                plant, fk_frames, [np.zeros(3)] * len(fk_frames))
+        if self._kinematics is None:
+            self._query_only_frames = list(self._dynamic_frames)
+        self._fk_slots = np.array(fk_slots, dtype=np.int64)
+        self._static_R_WF = np.ascontiguousarray(self._static_X_WF[:, :, :3])
+        self._static_p_WF = np.ascontiguousarray(self._static_X_WF[:, :, 3])
         # Seeded ADC noise, indexed by the sample number.
         rng = np.random.default_rng(config.random_seed)
         self._noise = config.adc_noise_std_counts * rng.standard_normal(
@@ -703,6 +859,8 @@ class IrProximitySensors(LeafSystem):
 
         self._query_port = self.DeclareAbstractInputPort(
             "geometry_query", AbstractValue.Make(QueryObject()))
+        self._positions_port = self.DeclareVectorInputPort(
+            "positions", plant.num_positions())
         # State layout: distance, direction(3N), beam_distance, detected,
         # voltage, adc, normalized.
         self._slices = {}
@@ -758,6 +916,17 @@ class IrProximitySensors(LeafSystem):
     def get_geometry_query_input_port(self):
         return self._query_port
 
+    def get_positions_input_port(self):
+        """The optional ``positions`` input (see the class docstring)."""
+        return self._positions_port
+
+    def uses_fast_kinematics(self, context=None):
+        """True when plant-body frames can be posed from ``positions`` (and,
+        given a context, when that port is connected in it)."""
+        if self._kinematics is None:
+            return False
+        return context is None or self._positions_port.HasValue(context)
+
     def get_output(self, name):
         """The output port ``name`` (see the class docstring)."""
         return self._ports[name]
@@ -776,10 +945,31 @@ class IrProximitySensors(LeafSystem):
         return np.ascontiguousarray(X[:, :, :3]), np.ascontiguousarray(
             X[:, :, 3])
 
-    def compute_beams(self, query_object):
+    def frame_poses_from_positions(self, positions, query_object=None):
+        """:meth:`frame_poses` with the plant-body frames posed from the
+        plant's full q (requires :meth:`uses_fast_kinematics`); the query
+        is used only for frames of other SceneGraph sources."""
+        R_WF = self._static_R_WF.copy()
+        p_WF = self._static_p_WF.copy()
+        R, p = self._kinematics.body_poses(positions)
+        R_WF[self._fk_slots] = R
+        p_WF[self._fk_slots] = p
+        for slot, fid in self._query_only_frames:
+            X = query_object.GetPoseInWorld(fid).GetAsMatrix34()
+            R_WF[slot] = X[:, :3]
+            p_WF[slot] = X[:, 3]
+        return R_WF, p_WF
+
+    def compute_beams(self, query_object, positions=None):
         """Noiseless beam distances (N,) [m] (inf if nothing within range),
-        directions (N, 3) in W and the sensor points p_WS (N, 3)."""
-        R_WF, p_WF = self.frame_poses(query_object)
+        directions (N, 3) in W and the sensor points p_WS (N, 3). With
+        ``positions`` (the plant's full q) and :meth:`uses_fast_kinematics`,
+        plant-body frames are posed from q."""
+        if positions is not None and self._kinematics is not None:
+            R_WF, p_WF = self.frame_poses_from_positions(positions,
+                                                         query_object)
+        else:
+            R_WF, p_WF = self.frame_poses(query_object)
         R_WG, p_WG, R_WS, p_WS = compose_poses(
             R_WF, p_WF, self._frame_slot, self._R_FG, self._p_FG,
             self._sensor_slot, self._R_BS, self._p_BS)
@@ -794,8 +984,13 @@ class IrProximitySensors(LeafSystem):
         return distance, direction, p_WS
 
     def _update_readings(self, context, discrete_state):
-        query = self._query_port.Eval(context)
-        beam, direction, _ = self.compute_beams(query)
+        positions = None
+        if (self._kinematics is not None
+                and self._positions_port.HasValue(context)):
+            positions = self._positions_port.Eval(context)
+        query = (self._query_port.Eval(context)
+                 if positions is None or self._query_only_frames else None)
+        beam, direction, _ = self.compute_beams(query, positions)
         sample = int(round(context.get_time() / self._publish_period))
         r = analog_readings(beam, self._max_range, self._min_range,
                             self._curve_a, self._curve_b, self._curve_c,

@@ -43,8 +43,9 @@ _R_PF, _P_PF, _R_MC, _P_MC, _AXIS = (slice(0, 9), slice(9, 12),
 
 
 @njit(cache=True)
-def chain_points_and_jacobians(q, ints, reals, point_body, p_BQ, want_J, nv):
-    """FK of the chain and the points' positions and Jacobians.
+def chain_forward_kinematics(q, ints, reals):
+    """X_WB of every chain body, plus each joint's axis a_W and a point on
+    it (the origin of the joint's M frame) in W.
 
     Args:
       q: the plant's full position vector.
@@ -52,11 +53,8 @@ def chain_points_and_jacobians(q, ints, reals, point_body, p_BQ, want_J, nv):
         position index, velocity index], parents before children.
       reals: (n, 27) see the module layout (R_PF, p_PF, R_MC, p_MC, axis_F;
         for welds X_PF already includes X_FM).
-      point_body: (m,) chain slot of each point's body; p_BQ: (m, 3).
-      want_J: (m,) bool, rows whose Jacobian is wanted (others stay 0).
-      nv: the plant's number of velocities.
     Returns:
-      p_WQ (m, 3), Jv_WQ (m, 3, nv).
+      R_WB (n, 3, 3), p_WB (n, 3), axis_W (n, 3), origin_W (n, 3).
     """
     n = ints.shape[0]
     R_WB = np.empty((n, 3, 3))
@@ -139,6 +137,35 @@ def chain_points_and_jacobians(q, ints, reals, point_body, p_BQ, want_J, nv):
                 for l in range(3):
                     acc += R_WM[i, l] * reals[b, 12 + 3 * l + j]
                 R_WB[b, i, j] = acc
+    return R_WB, p_WB, axis_W, origin_W
+
+
+@njit(cache=True)
+def chain_body_poses(q, ints, reals, slots):
+    """(R_WB (m, 3, 3), p_WB (m, 3)) of the chain bodies ``slots``."""
+    R_all, p_all, _, _ = chain_forward_kinematics(q, ints, reals)
+    m = slots.shape[0]
+    R_WB = np.empty((m, 3, 3))
+    p_WB = np.empty((m, 3))
+    for k in range(m):
+        R_WB[k] = R_all[slots[k]]
+        p_WB[k] = p_all[slots[k]]
+    return R_WB, p_WB
+
+
+@njit(cache=True)
+def chain_points_and_jacobians(q, ints, reals, point_body, p_BQ, want_J, nv):
+    """FK of the chain and the points' positions and Jacobians.
+
+    Args:
+      q, ints, reals: see :func:`chain_forward_kinematics`.
+      point_body: (m,) chain slot of each point's body; p_BQ: (m, 3).
+      want_J: (m,) bool, rows whose Jacobian is wanted (others stay 0).
+      nv: the plant's number of velocities.
+    Returns:
+      p_WQ (m, 3), Jv_WQ (m, 3, nv).
+    """
+    R_WB, p_WB, axis_W, origin_W = chain_forward_kinematics(q, ints, reals)
     m = point_body.shape[0]
     p_WQ = np.empty((m, 3))
     J = np.zeros((m, 3, nv))
@@ -232,6 +259,7 @@ class TreeKinematics:
             X_BF = frame.GetFixedPoseInBodyFrame()
             point_body.append(add(int(frame.body().index())))
             p_BQ.append(X_BF.multiply(np.asarray(p, dtype=float)))
+        self._bodies = [frame.body() for frame in frames]
         if any(b < 0 for b in point_body):
             # A point on the world body: give it a fixed "weld" slot.
             for k, b in enumerate(point_body):
@@ -268,8 +296,12 @@ class TreeKinematics:
             plant.SetPositions(context, q)
             p_ref, J_ref = kin.reference(context)
             p, J = kin.points_and_jacobians(q)
+            R_ref, pB_ref = kin.reference_body_poses(context)
+            R, pB = kin.body_poses(q)
             if not (np.abs(p - p_ref).max() <= check_tolerance
-                    and np.abs(J - J_ref).max() <= check_tolerance):
+                    and np.abs(J - J_ref).max() <= check_tolerance
+                    and np.abs(R - R_ref).max() <= check_tolerance
+                    and np.abs(pB - pB_ref).max() <= check_tolerance):
                 return None
         return kin
 
@@ -282,6 +314,18 @@ class TreeKinematics:
         return chain_points_and_jacobians(
             q, self._ints, self._reals, self._point_body, self._p_BQ,
             self._all if which is None else which, self._nv)
+
+    def body_poses(self, q):
+        """(R_WB (m, 3, 3), p_WB (m, 3)): the pose in W of the body of each
+        point's frame, for the plant's full q."""
+        return chain_body_poses(q, self._ints, self._reals, self._point_body)
+
+    def reference_body_poses(self, plant_context):
+        """:meth:`body_poses` from Drake's EvalBodyPoseInWorld."""
+        X = [self._plant.EvalBodyPoseInWorld(plant_context, body)
+             for body in self._bodies]
+        return (np.array([x.rotation().matrix() for x in X]).reshape(-1, 3, 3),
+                np.array([x.translation() for x in X]).reshape(-1, 3))
 
     def reference(self, plant_context):
         """The same quantities from Drake (CalcPointsPositions and

@@ -1,7 +1,9 @@
-"""The fast paths of the NSB pipeline (numba TreeKinematics in the buffer
-and the controller) against the reference implementation (Drake's
-kinematics through the bindings), on the benchmark's own inputs: the
-nsb_case4 scene (the most cluttered) along a drive past the obstacles.
+"""The fast paths of the NSB pipeline (numba TreeKinematics in the
+sensors, the buffer and the controller; cone culling in the ray caster)
+against the reference implementation (poses from the QueryObject, Drake's
+kinematics through the bindings, bounding-sphere culling), on the
+benchmark's own inputs: the nsb_case4 scene (the most cluttered) along a
+drive past the obstacles.
 
 Tolerance 1e-12 (absolute, on outputs of O(1)): the two paths evaluate the
 same kinematics in a different order of floating-point operations (we see
@@ -30,13 +32,16 @@ def _run(fast, steps=60):
     sensors_context = sensors.GetMyMutableContextFromRoot(context)
     buffer_context = buffer.GetMyContextFromRoot(context)
     controller_context = controller.GetMyContextFromRoot(context)
-    out = {key: [] for key in ("distance", "direction_W", "sigma", "J_o",
-                               "qdot", "x", "lambda")}
+    sensor_keys = ("distance", "direction_W", "beam_distance", "detected",
+                   "voltage", "adc_counts", "normalized_output")
+    out = {key: [] for key in sensor_keys + ("sigma", "J_o", "qdot", "x",
+                                             "lambda")}
     for q in bench_nsb._configurations(plant, robot, steps):
         diagram.GetInputPort("q").FixValue(context, q)
+        assert sensors.uses_fast_kinematics(sensors_context) == fast
         sensors_context.SetDiscreteState(
             sensors.EvalUniquePeriodicDiscreteUpdate(sensors_context))
-        for key in ("distance", "direction_W"):
+        for key in sensor_keys:
             out[key].append(sensors.get_output(key).Eval(sensors_context))
         for key in ("sigma", "J_o"):
             out[key].append(buffer.GetOutputPort(key).Eval(buffer_context))
@@ -44,6 +49,37 @@ def _run(fast, steps=60):
             out[key].append(
                 controller.GetOutputPort(key).Eval(controller_context))
     return {key: np.array(v) for key, v in out.items()}
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "youbot" / "youbot.sdf").exists(),
+                    reason="youBot model not on this branch")
+def test_cone_culling_gives_the_same_hits_as_the_reference_caster():
+    """cast_beams (cone culling) == cast_beams_reference (bounding-sphere
+    culling), bit for bit: culling only skips primitives that cannot be
+    hit, and the surviving ones are tested in the same order."""
+    from analysis import bench_nsb
+    from systems.ir_proximity import (cast_beams, cast_beams_reference,
+                                      compose_poses)
+    diagram, plant, robot, s, _, _, _ = bench_nsb._pipeline(fast=False)
+    context = diagram.CreateDefaultContext()
+    s_context = s.GetMyContextFromRoot(context)
+    hits = 0
+    for q in bench_nsb._configurations(plant, robot, 100):
+        diagram.GetInputPort("q").FixValue(context, q)
+        R_WF, p_WF = s.frame_poses(
+            s.get_geometry_query_input_port().Eval(s_context))
+        R_WG, p_WG, R_WS, p_WS = compose_poses(
+            R_WF, p_WF, s._frame_slot, s._R_FG, s._p_FG, s._sensor_slot,
+            s._R_BS, s._p_BS)
+        args = (p_WS, R_WS, s._ray_dirs_S, s._max_range, s._kinds,
+                s._params, R_WG, p_WG, s._geometry_body, s._sensor_body_ids,
+                s._bounding_radius, s._cone_half_angle)
+        d, v = cast_beams(*args)
+        d_ref, v_ref = cast_beams_reference(*args)
+        np.testing.assert_array_equal(d, d_ref)
+        np.testing.assert_array_equal(v, v_ref)
+        hits += np.isfinite(d_ref).sum()
+    assert hits > 100  # the drive sees obstacles: not vacuous
 
 
 @pytest.mark.skipif(not (MODELS_DIR / "youbot" / "youbot.sdf").exists(),

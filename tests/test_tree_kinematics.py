@@ -29,7 +29,10 @@ def _check(plant, kin, rng, trials=20):
         plant.SetPositions(context, q)
         p_ref, J_ref = kin.reference(context)
         p, J = kin.points_and_jacobians(q)
-        worst = max(worst, np.abs(p - p_ref).max(), np.abs(J - J_ref).max())
+        R_ref, pB_ref = kin.reference_body_poses(context)
+        R, pB = kin.body_poses(q)
+        worst = max(worst, np.abs(p - p_ref).max(), np.abs(J - J_ref).max(),
+                    np.abs(R - R_ref).max(), np.abs(pB - pB_ref).max())
         # The mask leaves unwanted rows zero and the wanted ones exact.
         which = rng.random(kin.num_points()) < 0.5
         p2, J2 = kin.points_and_jacobians(q, which)
