@@ -234,6 +234,8 @@ def build(scenario, meshcat):
     sensors.set_name("ir_sensors")
     builder.Connect(scene.query_output_port(),
                     sensors.get_geometry_query_input_port())
+    # The q that poses the SceneGraph: plant-body frames posed in numba.
+    builder.Connect(positions, sensors.get_positions_input_port())
     buffer = builder.AddSystem(ProtectiveBuffer(plant, ir_config.sensors,
                                                 scenario.buffer))
     buffer.set_name("protective_buffer")

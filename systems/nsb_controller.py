@@ -34,6 +34,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.config import ConfigError, require, require_non_negative, \
     require_positive
+from systems.protective_buffer import all_finite
 from systems.tree_kinematics import TreeKinematics
 
 LAMBDA_TYPES = ("switch", "sigmoid", "ramp")
@@ -396,9 +397,9 @@ class NsbController(LeafSystem):
         sigma = float(self._sigma_port.Eval(context)[0])
         J_o_full = self._J_o_port.Eval(context)
         distance = self._distance_port.Eval(context)
-        if not (np.isfinite(x_d).all() and np.isfinite(xdot_d).all()
-                and np.isfinite(sigma) and np.isfinite(J_o_full).all()
-                and np.isfinite(distance).all()):
+        if not (all_finite(x_d) and all_finite(xdot_d)
+                and math.isfinite(sigma) and all_finite(J_o_full)
+                and all_finite(distance)):
             raise ValueError(
                 f"NsbController: non-finite input: x_d={x_d}, "
                 f"xdot_d={xdot_d}, sigma={sigma}, J_o={J_o_full}, "

@@ -19,9 +19,11 @@ plant (revolute and prismatic joints, as on the youBot), which load checks.
 """
 
 import dataclasses
+import math
 from dataclasses import field
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -71,6 +73,38 @@ def buffer_energy_and_gradient(distance, direction_W, rest_length, Jv_WS):
     # -(d_k - r_k) v_dk^T Jv_k, zero where d_k > r_k (stretch = 0).
     J_o = -np.einsum("k,ki,kin->n", stretch, direction_W, Jv_WS)
     return float(energies.sum()), J_o, energies
+
+
+@njit(cache=True)
+def all_finite(values):
+    """True iff every entry of the 1-D array is finite (numba)."""
+    for i in range(values.shape[0]):
+        if not math.isfinite(values[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def buffer_energy_and_gradient_kernel(distance, direction_W, rest_length,
+                                      Jv_WS):
+    """:func:`buffer_energy_and_gradient` in numba (the hot path; the
+    numpy function is its reference). ``direction_W`` flat (3N,)."""
+    n = distance.shape[0]
+    nv = Jv_WS.shape[2]
+    energies = np.empty(n)
+    J_o = np.zeros(nv)
+    sigma = 0.0
+    for k in range(n):
+        stretch = min(distance[k] - rest_length[k], 0.0)
+        energies[k] = 0.5 * stretch * stretch
+        sigma += energies[k]
+        if stretch == 0.0:
+            continue
+        for i in range(3):
+            c = -stretch * direction_W[3 * k + i]
+            for j in range(nv):
+                J_o[j] += c * Jv_WS[k, i, j]
+    return sigma, J_o, energies
 
 
 class ProtectiveBuffer(LeafSystem):
@@ -140,6 +174,7 @@ class ProtectiveBuffer(LeafSystem):
         self._kinematics = (TreeKinematics.create(plant, self._frames,
                                                   self._p_BS)
                             if fast_kinematics else None)
+        self._no_jacobians = np.zeros((n, 3, plant.num_velocities()))
 
         self._distance_port = self.DeclareVectorInputPort("distance", n)
         self._direction_port = self.DeclareVectorInputPort(
@@ -198,25 +233,30 @@ class ProtectiveBuffer(LeafSystem):
 
     def _calc_result(self, context, abstract_value):
         distance = self._distance_port.Eval(context)
-        direction = self._direction_port.Eval(context).reshape(self._n, 3)
-        if not (np.all(np.isfinite(distance))
-                and np.all(np.isfinite(direction))):
+        direction_flat = self._direction_port.Eval(context)
+        if not (all_finite(distance) and all_finite(direction_flat)):
             raise ValueError(
                 f"ProtectiveBuffer: non-finite input distance={distance}, "
-                f"direction_W={direction.ravel()}")
+                f"direction_W={direction_flat}")
         # Only compressed springs (d_k <= r_k) contribute to J_o (5.7):
         # skip the other sensors' Jacobians.
         compressed = distance <= self._rest
-        if compressed.any() and self._kinematics is not None:
-            J = self._kinematics.points_and_jacobians(
-                self._positions_port.Eval(context), compressed)[1]
-        elif compressed.any():
+        if self._kinematics is not None:
+            if compressed.any():
+                J = self._kinematics.points_and_jacobians(
+                    self._positions_port.Eval(context), compressed)[1]
+            else:
+                J = self._no_jacobians
+            abstract_value.set_value(buffer_energy_and_gradient_kernel(
+                distance, direction_flat, self._rest, J))
+            return
+        if compressed.any():
             J = self.sensor_jacobians(
                 self._plant_context_cache.Eval(context), compressed)
         else:
             J = np.zeros((self._n, 3, self._plant.num_velocities()))
         abstract_value.set_value(buffer_energy_and_gradient(
-            distance, direction, self._rest, J))
+            distance, direction_flat.reshape(self._n, 3), self._rest, J))
 
     def CalcSigma(self, context, output):
         output.SetAtIndex(0, self._result_cache.Eval(context)[0])
