@@ -48,11 +48,13 @@ class _Echo(LeafSystem):
         output.SetFromVector(self._u.Eval(context))
 
 
-def _pipeline(scenario_name="nsb_case4", fast=True):
+def _pipeline(scenario_name="nsb_case4", fast=True, sensor_positions=None):
     """The scenario's scene + sensors + buffer + controller, with the robot
     positions and the path as fixed inputs (no integrator, no Meshcat).
     ``fast=False`` builds the reference implementation (Drake kinematics
-    through the bindings in the buffer and the controller)."""
+    through the bindings in the buffer and the controller).
+    ``sensor_positions`` (default: ``fast``) connects q to the sensors'
+    optional positions input."""
     from diagrams import nsb_place_task as task
     _, scenario = load_scenario(scenario_name)
     builder = DiagramBuilder()
@@ -72,7 +74,7 @@ def _pipeline(scenario_name="nsb_case4", fast=True):
                                                  len(ir_config.sensors),
                                                  fast_kinematics=fast))
     positions = scene.position_mux.get_output_port()
-    if fast:
+    if fast if sensor_positions is None else sensor_positions:
         builder.Connect(positions, sensors.get_positions_input_port())
     builder.Connect(sensors.get_output("distance"),
                     buffer.GetInputPort("distance"))

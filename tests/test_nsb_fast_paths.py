@@ -20,10 +20,11 @@ from systems.nsb_controller import NsbController, NsbControllerConfig
 TOL = 1e-12
 
 
-def _run(fast, steps=60):
+def _run(fast, steps=60, sensor_positions=None):
     from analysis import bench_nsb
     diagram, plant, robot, sensors, buffer, controller, _ = \
-        bench_nsb._pipeline(fast=fast)
+        bench_nsb._pipeline(fast=fast, sensor_positions=sensor_positions)
+    sensors_fast = fast if sensor_positions is None else sensor_positions
     assert buffer.uses_fast_kinematics() == fast
     assert controller.uses_fast_kinematics() == fast
     context = diagram.CreateDefaultContext()
@@ -38,7 +39,7 @@ def _run(fast, steps=60):
                                              "lambda")}
     for q in bench_nsb._configurations(plant, robot, steps):
         diagram.GetInputPort("q").FixValue(context, q)
-        assert sensors.uses_fast_kinematics(sensors_context) == fast
+        assert sensors.uses_fast_kinematics(sensors_context) == sensors_fast
         sensors_context.SetDiscreteState(
             sensors.EvalUniquePeriodicDiscreteUpdate(sensors_context))
         for key in sensor_keys:
@@ -91,8 +92,13 @@ def test_pipeline_fast_path_equals_reference_on_the_benchmark_drive():
     assert reference["sigma"].max() > 0
     assert np.abs(reference["J_o"]).max() > 1e-4
     assert reference["lambda"].max() > 0.1
+    # Fast systems with the sensors' positions input left unconnected: the
+    # sensors fall back to the QueryObject poses.
+    unconnected = _run(True, sensor_positions=False)
     for key in reference:
         np.testing.assert_allclose(fast[key], reference[key], rtol=0,
+                                   atol=TOL, err_msg=key)
+        np.testing.assert_allclose(unconnected[key], reference[key], rtol=0,
                                    atol=TOL, err_msg=key)
 
 
