@@ -58,7 +58,7 @@ from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem
 
 from systems.config import ConfigError, load_config, require, require_positive
-from systems.tree_kinematics import TreeKinematics
+from systems.tree_kinematics import TreeKinematics, chain_forward_kinematics
 
 # Sensor types: range [m] and the curve V = a/(d + b) + c with d in m.
 #   GP2Y0A21YK: a/(0.10+b) = 2.3, a/(0.80+b) = 0.4 -> b = 0.0474, a = 0.339.
@@ -615,6 +615,44 @@ def compose_poses(R_WF, p_WF, frame_slot, R_FG, p_FG, sensor_slot, R_BS,
 
 
 @njit(cache=True)
+def beams_from_frame_poses(R_WF, p_WF, frame_slot, R_FG, p_FG, sensor_slot,
+                           R_BS, p_BS, ray_dirs_S, max_range, kinds, params,
+                           geometry_body, sensor_body, bounding_radius,
+                           cone_half_angle):
+    """:func:`compose_poses` then :func:`cast_beams` in one call; sensors
+    that see nothing get their optical axis as direction. Returns
+    (distance (N,), direction_W (N, 3), p_WS (N, 3))."""
+    R_WG, p_WG, R_WS, p_WS = compose_poses(R_WF, p_WF, frame_slot, R_FG,
+                                           p_FG, sensor_slot, R_BS, p_BS)
+    distance, direction = cast_beams(
+        p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
+        geometry_body, sensor_body, bounding_radius, cone_half_angle)
+    for k in range(distance.shape[0]):
+        if not math.isfinite(distance[k]):
+            for i in range(3):
+                direction[k, i] = R_WS[k, i, 2]
+    return distance, direction, p_WS
+
+
+@njit(cache=True)
+def frame_poses_from_chain(q, ints, reals, chain_slot, frame_slot, R_base,
+                           p_base):
+    """Copies of (R_base, p_base) with the frames ``frame_slot[j]`` set to
+    the pose of chain body ``chain_slot[j]`` (tree_kinematics FK from q)."""
+    R_all, p_all, _, _ = chain_forward_kinematics(q, ints, reals)
+    R_WF = R_base.copy()
+    p_WF = p_base.copy()
+    for j in range(frame_slot.shape[0]):
+        f = frame_slot[j]
+        c = chain_slot[j]
+        for i in range(3):
+            p_WF[f, i] = p_all[c, i]
+            for l in range(3):
+                R_WF[f, i, l] = R_all[c, i, l]
+    return R_WF, p_WF
+
+
+@njit(cache=True)
 def analog_readings(beam, max_range, min_range, a, b, c, noise_counts,
                     adc_at_min):
     """The Sharp curve, the 10-bit ADC with noise and the inverse curve.
@@ -949,11 +987,10 @@ class IrProximitySensors(LeafSystem):
         """:meth:`frame_poses` with the plant-body frames posed from the
         plant's full q (requires :meth:`uses_fast_kinematics`); the query
         is used only for frames of other SceneGraph sources."""
-        R_WF = self._static_R_WF.copy()
-        p_WF = self._static_p_WF.copy()
-        R, p = self._kinematics.body_poses(positions)
-        R_WF[self._fk_slots] = R
-        p_WF[self._fk_slots] = p
+        kin = self._kinematics
+        R_WF, p_WF = frame_poses_from_chain(
+            positions, kin._ints, kin._reals, kin._point_body,
+            self._fk_slots, self._static_R_WF, self._static_p_WF)
         for slot, fid in self._query_only_frames:
             X = query_object.GetPoseInWorld(fid).GetAsMatrix34()
             R_WF[slot] = X[:, :3]
@@ -970,18 +1007,12 @@ class IrProximitySensors(LeafSystem):
                                                          query_object)
         else:
             R_WF, p_WF = self.frame_poses(query_object)
-        R_WG, p_WG, R_WS, p_WS = compose_poses(
+        return beams_from_frame_poses(
             R_WF, p_WF, self._frame_slot, self._R_FG, self._p_FG,
-            self._sensor_slot, self._R_BS, self._p_BS)
-        distance, direction = cast_beams(
-            p_WS, R_WS, self._ray_dirs_S, self._max_range, self._kinds,
-            self._params, R_WG, p_WG, self._geometry_body,
+            self._sensor_slot, self._R_BS, self._p_BS, self._ray_dirs_S,
+            self._max_range, self._kinds, self._params, self._geometry_body,
             self._sensor_body_ids, self._bounding_radius,
             self._cone_half_angle)
-        missed = ~np.isfinite(distance)
-        if missed.any():
-            direction[missed] = R_WS[missed, :, 2]
-        return distance, direction, p_WS
 
     def _update_readings(self, context, discrete_state):
         positions = None
