@@ -24,8 +24,10 @@ but between rays can be missed, and for a plane tilted by more than beta the
 reported distance along the nearest outer ray exceeds the exact cone minimum
 by at most the factor cos(beta - alpha_max) / cos(beta) where alpha_max is
 half the azimuth spacing of the outer ring (tested in tests/test_ir_proximity).
-Geometry on the world frame is posed once per update like every other frame
-(we do not assume it is static).
+Frames of the world and of bodies welded to it are posed once at
+construction; every other frame every update, from the QueryObject or, when
+the optional ``positions`` input is connected, from q by one numba kernel
+(systems/tree_kinematics.py; same poses, tested).
 
 Analog output
 -------------
