@@ -60,7 +60,7 @@ from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem
 
 from systems.config import ConfigError, load_config, require, require_positive
-from systems.tree_kinematics import TreeKinematics, chain_forward_kinematics
+from systems.tree_kinematics import TreeKinematics, frame_poses_from_chain
 
 # Sensor types: range [m] and the curve V = a/(d + b) + c with d in m.
 #   GP2Y0A21YK: a/(0.10+b) = 2.3, a/(0.80+b) = 0.4 -> b = 0.0474, a = 0.339.
@@ -634,24 +634,6 @@ def beams_from_frame_poses(R_WF, p_WF, frame_slot, R_FG, p_FG, sensor_slot,
             for i in range(3):
                 direction[k, i] = R_WS[k, i, 2]
     return distance, direction, p_WS
-
-
-@njit(cache=True)
-def frame_poses_from_chain(q, ints, reals, chain_slot, frame_slot, R_base,
-                           p_base):
-    """Copies of (R_base, p_base) with the frames ``frame_slot[j]`` set to
-    the pose of chain body ``chain_slot[j]`` (tree_kinematics FK from q)."""
-    R_all, p_all, _, _ = chain_forward_kinematics(q, ints, reals)
-    R_WF = R_base.copy()
-    p_WF = p_base.copy()
-    for j in range(frame_slot.shape[0]):
-        f = frame_slot[j]
-        c = chain_slot[j]
-        for i in range(3):
-            p_WF[f, i] = p_all[c, i]
-            for l in range(3):
-                R_WF[f, i, l] = R_all[c, i, l]
-    return R_WF, p_WF
 
 
 @njit(cache=True)

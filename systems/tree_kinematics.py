@@ -154,6 +154,26 @@ def chain_body_poses(q, ints, reals, slots):
 
 
 @njit(cache=True)
+def frame_poses_from_chain(q, ints, reals, chain_slot, frame_slot, R_base,
+                           p_base):
+    """Copies of (R_base, p_base) with the frames ``frame_slot[j]`` set to
+    the pose of chain body ``chain_slot[j]`` (FK from q). Kept in this
+    module, next to the FK it calls: numba's cache only tracks changes in a
+    cached function's own file."""
+    R_all, p_all, _, _ = chain_forward_kinematics(q, ints, reals)
+    R_WF = R_base.copy()
+    p_WF = p_base.copy()
+    for j in range(frame_slot.shape[0]):
+        f = frame_slot[j]
+        c = chain_slot[j]
+        for i in range(3):
+            p_WF[f, i] = p_all[c, i]
+            for l in range(3):
+                R_WF[f, i, l] = R_all[c, i, l]
+    return R_WF, p_WF
+
+
+@njit(cache=True)
 def chain_points_and_jacobians(q, ints, reals, point_body, p_BQ, want_J, nv):
     """FK of the chain and the points' positions and Jacobians.
 
