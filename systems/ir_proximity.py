@@ -734,7 +734,8 @@ class IrProximitySensors(LeafSystem):
         per frame through the bindings; geometry of other SceneGraph sources
         is still posed from the query. Unconnected, or for plants whose
         chains have joints other than weld / revolute / prismatic, or with
-        ``fast_kinematics=False``: everything from the query.
+        ``fast_kinematics=False``: everything from the query. A non-finite
+        q raises (NaN poses would read as "nothing in the beam").
       distance: (N,) d_k [m] from the noisy ADC through the inverse curve,
         clamped to [min_range, max_range]; max_range when nothing is seen.
       direction_W: (3N,) v_dk, unit, in W, sensor k at [3k:3k+3]; the optical
@@ -1003,6 +1004,11 @@ class IrProximitySensors(LeafSystem):
         if (self._kinematics is not None
                 and self._positions_port.HasValue(context)):
             positions = self._positions_port.Eval(context)
+            if not np.isfinite(positions).all():
+                # NaN poses would make every ray miss: "nothing seen".
+                raise ValueError(
+                    f"IrProximitySensors: non-finite positions input "
+                    f"{positions}")
         query = (self._query_port.Eval(context)
                  if positions is None or self._query_only_frames else None)
         beam, direction, _ = self.compute_beams(query, positions)

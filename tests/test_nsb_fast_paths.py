@@ -54,6 +54,21 @@ def _run(fast, steps=60, sensor_positions=None):
 
 @pytest.mark.skipif(not (MODELS_DIR / "youbot" / "youbot.sdf").exists(),
                     reason="youBot model not on this branch")
+def test_sensors_refuse_non_finite_positions():
+    """NaN poses would make every ray miss ("nothing seen"): raise."""
+    from analysis import bench_nsb
+    diagram, plant, robot, sensors, _, _, _ = bench_nsb._pipeline()
+    context = diagram.CreateDefaultContext()
+    q = bench_nsb._configurations(plant, robot, 1)[0]
+    q[4] = np.nan
+    diagram.GetInputPort("q").FixValue(context, q)
+    with pytest.raises(ValueError, match="non-finite positions"):
+        sensors.EvalUniquePeriodicDiscreteUpdate(
+            sensors.GetMyContextFromRoot(context))
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "youbot" / "youbot.sdf").exists(),
+                    reason="youBot model not on this branch")
 def test_cone_culling_gives_the_same_hits_as_the_reference_caster():
     """cast_beams (cone culling) == cast_beams_reference (bounding-sphere
     culling), bit for bit: culling only skips primitives that cannot be
