@@ -2,7 +2,7 @@
 as ground truth, the measured state possibly lagging the true one.
 
 Used by ``analysis/selffilter_evidence.py`` (the accuracy-vs-padding/latency
-table in docs/issue3.md), ``analysis/bench_perception.py`` and
+table in docs/perception.md), ``analysis/bench_perception.py`` and
 ``tests/test_self_filter_models.py``.
 
 A :class:`FilterHarness` builds a kinematic scene from model directives, one
@@ -24,7 +24,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageDepth32F
 
 from diagrams.scene import add_kinematic_scene
-from systems.classified_rays import INVALID, OBSTACLE, ROBOT
+from systems.classified_rays import OBSTACLE, ROBOT
 from systems.depth_camera import (DepthCameraConfig, KinectNoise,
                                   ensure_vtk_renderer, resolve_frame)
 from systems.self_filter import DepthSelfFilter, SelfFilterConfig

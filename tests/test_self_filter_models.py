@@ -33,16 +33,15 @@ VIEWS = {
 
 PADDING = 0.02
 # A swallowed point lies within the padded shell's depth band: at most
-# padding + (2 padding + tolerance(z ≈ 3 m)) · |ray| ≈ 0.02 + 0.13·1.2 from
+# padding + (2 padding + tolerance(z ≈ 3 m)) · |ray| ≈ 0.02 + 0.115·1.2 from
 # the true robot surface. Looser than the shell, but it fails for any
 # swallowed pixel that is not next to the robot.
-BOUND = PADDING + (2 * PADDING + 0.03 + 0.006 * 3.0**2) * 1.2
+BOUND = PADDING + (2 * PADDING + 0.01 + 0.0072 * 3.0**2) * 1.2
 
 
 def max_distance_to_robot(h, robot, mask):
     """Largest distance [m] from the measured points of ``mask`` pixels to
     the robot's proximity geometry (independent of the renderer)."""
-    from pydrake.geometry import Role
     from systems.depth_camera import pixel_ray_directions
     if not mask.any():
         return 0.0
@@ -105,7 +104,7 @@ def test_filter_on_model(robot):
         valid += n
     assert robot_pixels > 300   # the robot is really in view
     # At this low resolution the floor rim around a base is ~1 % of the
-    # valid pixels; docs/issue3.md reports the 640 x 480 numbers.
+    # valid pixels; docs/perception.md reports the 640 x 480 numbers.
     assert correct / valid >= 0.98
 
 

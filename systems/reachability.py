@@ -1,0 +1,723 @@
+"""The reachability grid: the robot's close range C(t) over a time horizon.
+
+Seed §3.2 (after Anderson-Sprecher & Simmons, ICRA 2012, extended to mobile
+platforms): the close range is the space that some part of the robot can
+reach within a time horizon T from the current state at maximum joint (and
+platform) speeds. Each link is a point cloud sampled on its collision
+geometry. Starting at the leaves (the end effector), the accumulated cloud is
+swept about (revolute) or along (prismatic) the link's joint through the
+range reachable within T, bounded by the joint limits and speed; every swept
+point keeps the minimum time to reach it. The swept cloud is collapsed into
+a voxel grid keeping the per-cell minimum time, attached to the parent
+link's cloud, and the process repeats down to the root. A mobile base
+modelled as x, y prismatic + yaw revolute joints (the OmniRob and youBot
+models) is just three more joints of the chain.
+
+Over-approximations (all on the safe side):
+
+* Accelerations are ignored: every joint may move at its speed limit from
+  t = 0 (infinite acceleration), so the true reachable set at time t is a
+  subset of the computed one.
+* Joints move independently: a configuration q + d is reached at time
+  max_j |d_j| / v_j (all joints move together), self-collisions and joint
+  coupling are not considered.
+
+Conservativeness of the discretisation (why the Monte Carlo test has zero
+misses). Every cloud point carries a covering radius r_i besides its time
+t_i, with the invariant: *for every truly reachable surface point x, reached
+at time t_x, that the cloud stands for, some cloud point i has
+|x - p_i| <= r_i and t_i <= t_x*. It holds for the link samples with r_i the
+sampling's covering radius (measured against a sampling eight times denser,
+plus that spacing). A sweep bin of angular width w emits the point rotated
+by the bin centre; every angle of the bin is within w / 2 of it, so the
+radius grows by the chord 2 rho sin(w / 4) (rho: distance to the axis) and
+the time is the bin's smallest |d| / v; a prismatic bin adds w / 2. Rigid
+motions keep distances, so the invariant passes through the parent
+transforms. Collapsing a cell replaces its members by the centre c with the
+members' minimum time and radius max(|p_i - c| + r_i). Finally every world
+cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
+reached point lies in a cell whose ``min_time_at`` is <= its time; the
+radii are exact bounds, not tuned tolerances.
+
+Three refinements keep that bound:
+
+* Polyline sweeps (``sweep_polylines``, optional): when a cloud is collapsed,
+  each point's swept arc is kept as a polyline through the bin edges and
+  every cell it passes through is marked, with radius the distance from
+  the cell centre to the polyline's part in the cell plus the arc's
+  sagitta rho (1 - cos(w / 2)) (the arc lies that close to its chord):
+  no sample gaps and no chord error (about 11 % less volume, about 2x
+  the time; off by default to keep the seed's rate).
+
+* Shell pruning (``prune_interior``): after each collapse only the cells
+  with an empty or later 26-neighbour are kept (times are first rounded
+  down to multiples of T / time_levels, and one-cell holes are closed);
+  the world grid is then flood-filled per time level. The kept balls
+  enclose the dropped ones (proof in ``reachability_kernels.
+  prune_interior``), and sweeping a solid's boundary bounds the boundary of
+  the swept solid, so the filled grid still contains every reached point.
+* A mobile base's x, y joints (a root chain of geometry-free bodies on
+  prismatic joints along world axes) are applied as exact cell translations
+  of the world grid (``reachability_kernels.dilate_along_axis``): a point
+  anywhere in cell i lands in cell i + k only for displacements within
+  [(k - 1) s, (k + 1) s].
+
+The price of the guarantee is looseness: the radii add up along the chain
+(about 0.035 m per joint at the default internal resolution), see
+docs/reachability.md for the measured tightness.
+
+Boolean mode (seed: "the computational load can be further reduced") keeps
+no times: a reachable cell reports 0 s, a valid lower bound.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, WeldJoint
+from pydrake.systems.framework import LeafSystem, ValueProducer
+from scipy.spatial import cKDTree
+
+from systems import reachability_kernels as kernels
+from systems.config import ConfigError, require, require_non_negative, \
+    require_positive
+from systems.surface_sampling import sample_shape_surface
+
+
+# Largest angle [rad] between two vertices of a swept point's polyline.
+_MAX_SEGMENT_ANGLE = 0.5
+# A collapse grid (dense int32 slots) larger than this is refused (1 GB).
+_MAX_COLLAPSE_CELLS = 1 << 28
+
+
+@dataclasses.dataclass
+class ReachabilityGridConfig:
+    """Configuration of :class:`ReachabilityGridSystem` (all SI).
+
+    Attributes:
+      time_horizon: T [s]; seed: 0.5 s.
+      resolution: edge of the world grid's cubic cells [m]; seed: 0.09 m.
+      boolean_mode: keep only reachable / not reachable (reachable cells
+        report 0 s) instead of minimum times.
+      surface_sample_spacing: spacing of the link surface samples [m].
+      internal_resolution: cell edge [m] of the per-link collapse grids.
+      sweep_spacing: largest arc [m] between two sweep samples of a point.
+      sweep_polylines: collapse each swept point's path as a polyline
+        (every cell it passes through, radius grown by the arc's sagitta
+        only) instead of as samples (radius grown by half the sample chord):
+        tighter, about 1.5-2x slower.
+      collapse_above_points: a link's accumulated cloud is collapsed into
+        its collapse grid when it holds more points than this.
+      world_collapse_resolution: cell edge [m] of the last collapse, in W,
+        before the world grid is marked; 0: internal_resolution. Coarser
+        (e.g. resolution / 2) marks fewer, larger balls: faster, a little
+        looser.
+      margin: extra distance [m] added around every reachable point.
+      time_levels: minimum times are rounded down to multiples of
+        time_horizon / time_levels (a lower bound; it lets equal-time
+        interior cells be pruned).
+      prune_interior: sweep only the shell of each collapsed cloud and
+        flood-fill the enclosed cells of the world grid (see
+        ``reachability_kernels.prune_interior`` for why this is safe).
+      velocity_limits: per-joint speed limit override, joint name ->
+        [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
+        are used otherwise and must be finite.
+    """
+    time_horizon: float = 0.5
+    resolution: float = 0.09
+    boolean_mode: bool = False
+    surface_sample_spacing: float = 0.04
+    internal_resolution: float = 0.03
+    sweep_spacing: float = 0.03
+    collapse_above_points: int = 4000
+    sweep_polylines: bool = False
+    world_collapse_resolution: float = 0.0
+    margin: float = 0.0
+    time_levels: int = 10
+    prune_interior: bool = True
+    velocity_limits: dict[str, float] = dataclasses.field(
+        default_factory=dict)
+
+    def validate(self):
+        require_positive(self, "time_horizon", "resolution",
+                         "surface_sample_spacing", "internal_resolution",
+                         "sweep_spacing")
+        require_non_negative(self, "margin", "world_collapse_resolution")
+        require(isinstance(self.time_levels, int)
+                and not isinstance(self.time_levels, bool)
+                and self.time_levels >= 1, self, "time_levels",
+                "must be an integer >= 1")
+        require(isinstance(self.collapse_above_points, int)
+                and not isinstance(self.collapse_above_points, bool)
+                and self.collapse_above_points >= 1, self,
+                "collapse_above_points", "must be an integer >= 1")
+        for name, speed in self.velocity_limits.items():
+            require(isinstance(speed, (int, float)) and math.isfinite(speed)
+                    and speed > 0, self, "velocity_limits",
+                    f"joint {name!r}: speed must be a finite number > 0")
+
+
+@dataclasses.dataclass
+class ReachabilityGrid:
+    """Cells of the world frame W reachable by the robot within a horizon.
+
+    The cells are the cubes [i s, (i+1) s) x [j s, (j+1) s) x [k s, (k+1) s)
+    of W (s = ``resolution``), i.e. the lattice is anchored at W's origin, so
+    grids of different times share cells. ``min_time`` holds, for the block
+    of cells starting at index ``lower_index``, a lower bound on the time [s]
+    at which any part of the robot can reach the cell (``inf``: not within
+    ``time_horizon``).
+
+    Attributes:
+      resolution: cell edge s [m].
+      time_horizon: T [s].
+      lower_index: (3,) int64 world index of cell ``min_time[0, 0, 0]``.
+      min_time: (nx, ny, nz) float64 [s].
+      boolean_mode: times are 0 in every reachable cell.
+      covering_radius: largest dilation [m] used (diagnostics).
+      time: simulation time [s] of the robot state it was computed from.
+    """
+    resolution: float
+    time_horizon: float
+    lower_index: np.ndarray
+    min_time: np.ndarray
+    boolean_mode: bool = False
+    covering_radius: float = 0.0
+    time: float = 0.0
+
+    @property
+    def bounds(self):
+        """(lower, upper) corners [m] in W of the stored block of cells.
+        Points outside are outside the close range."""
+        lower = self.lower_index * self.resolution
+        upper = (self.lower_index + np.array(self.min_time.shape)) \
+            * self.resolution
+        return lower.astype(float), upper.astype(float)
+
+    def cell_index(self, p_W):
+        """(N, 3) int64 world cell indices of points p_W (N, 3) [m]."""
+        return np.floor(np.asarray(p_W, float) / self.resolution).astype(
+            np.int64)
+
+    def min_time_at(self, p_W):
+        """Lower bound on the time [s] at which the robot can reach the cell
+        of each point of ``p_W`` (N, 3) [m] in W; ``inf`` if not within the
+        horizon (which includes every point outside ``bounds``)."""
+        p_W = np.asarray(p_W, float).reshape(-1, 3)
+        index = self.cell_index(p_W) - self.lower_index
+        shape = np.array(self.min_time.shape)
+        inside = np.all((index >= 0) & (index < shape), axis=1)
+        result = np.full(len(p_W), np.inf)
+        i = index[inside]
+        result[inside] = self.min_time[i[:, 0], i[:, 1], i[:, 2]]
+        return result
+
+    def reachable_at(self, p_W):
+        """(N,) bool: the robot can reach the cell of each point within the
+        horizon."""
+        return np.isfinite(self.min_time_at(p_W))
+
+    def reachable_cells(self):
+        """(centres_W (M, 3) [m], min_times (M,) [s]) of reachable cells."""
+        index = np.argwhere(np.isfinite(self.min_time))
+        times = self.min_time[index[:, 0], index[:, 1], index[:, 2]]
+        centres = (index + self.lower_index + 0.5) * self.resolution
+        return centres, times
+
+    def num_reachable_cells(self):
+        return int(np.count_nonzero(np.isfinite(self.min_time)))
+
+    def reachable_volume(self):
+        """Volume [m^3] of the reachable cells."""
+        return self.num_reachable_cells() * self.resolution ** 3
+
+
+@dataclasses.dataclass
+class _Link:
+    """One robot body and the joint to its parent, for the sweep."""
+    body_index: object
+    name: str
+    parent_index: int          # position in the links list; -1: root
+    parent_body_index: object  # the joint's parent body (may be outside)
+    joint_name: str
+    joint_kind: str            # "revolute", "prismatic", "weld"
+    q_index: int               # index into the plant's positions, or -1
+    axis_C: np.ndarray         # unit joint axis in the child body frame C
+    origin_C: np.ndarray       # a point of the axis in C [m]
+    lower: float
+    upper: float
+    speed: float
+    p_CQ: np.ndarray           # own surface samples in C
+    r_Q: np.ndarray            # their covering radii [m]
+    children: list = dataclasses.field(default_factory=list)
+
+
+def surface_covering_radius(shape, spacing):
+    """Largest distance [m] from any point of ``shape``'s surface to the
+    nearest sample of ``sample_shape_surface(shape, spacing)``: the nearest-
+    sample distance of a sampling eight times denser, plus that denser
+    spacing (which bounds how far the dense samples leave any point)."""
+    coarse, _ = sample_shape_surface(shape, spacing)
+    dense, _ = sample_shape_surface(shape, spacing / 8)
+    distance, _ = cKDTree(coarse).query(dense)
+    return float(distance.max() + spacing / 8)
+
+
+class RobotSweepModel:
+    """The robot's kinematic tree and link clouds, as the sweep needs them.
+
+    Built once from a finalized ``plant`` (registered with ``scene_graph``)
+    and the robot's model instances: every body of those instances, its
+    joint to its parent (revolute, prismatic or weld; any other joint type
+    raises), position and speed limits, and its collision surface samples.
+    """
+
+    def __init__(self, plant, scene_graph, robot_model_instances, config):
+        self.plant = plant
+        self.config = config
+        inspector = scene_graph.model_inspector()
+        body_indices = []
+        for instance in robot_model_instances:
+            body_indices.extend(plant.GetBodyIndices(instance))
+        if not body_indices:
+            raise ValueError("ReachabilityGridSystem: robot_model_instances "
+                             f"{list(robot_model_instances)} hold no bodies")
+        body_set = set(body_indices)
+        joint_of_child = {}
+        for joint_index in plant.GetJointIndices():
+            joint = plant.get_joint(joint_index)
+            joint_of_child[joint.child_body().index()] = joint
+        world = plant.world_body().index()
+        self.links = []
+        position_of = {}
+        # Bodies in topological order (parents before children).
+        ordered = sorted(body_indices, key=lambda b: self._depth(
+            plant, joint_of_child, b, world))
+        for body_index in ordered:
+            body = plant.get_body(body_index)
+            joint = joint_of_child.get(body_index)
+            if joint is None:
+                raise ValueError(
+                    f"ReachabilityGridSystem: body {body.name()!r} has no "
+                    "joint to a parent (a free body); give it a joint")
+            link = self._make_link(plant, inspector, body, joint, config)
+            parent_body = joint.parent_body().index()
+            if parent_body in body_set:
+                link.parent_index = position_of[parent_body]
+                self.links[link.parent_index].children.append(len(self.links))
+            position_of[body_index] = len(self.links)
+            self.links.append(link)
+        # Leaves first: reverse topological order.
+        self.post_order = list(range(len(self.links)))[::-1]
+        self.roots = [i for i, link in enumerate(self.links)
+                      if link.parent_index < 0]
+        self._find_grid_translations()
+        if config.boolean_mode:
+            self.time_quantum = 2.0 * config.time_horizon
+            self.time_levels = np.zeros(1)
+        else:
+            self.time_quantum = config.time_horizon / config.time_levels
+            self.time_levels = self.time_quantum * np.arange(
+                config.time_levels + 1)
+        self.max_own_radius = max(
+            (float(link.r_Q.max()) for link in self.links if len(link.r_Q)),
+            default=0.0)
+
+    def _find_grid_translations(self):
+        """A root chain of geometry-free bodies on prismatic (or weld)
+        joints whose axes are world axes (a mobile base's x, y) is applied
+        as exact cell translations of the world grid instead of sweeps:
+        ``self.grid_translations`` lists (link index, world axis, sign) and
+        ``self.sweep_roots`` the links whose clouds go to the world grid."""
+        plant = self.plant
+        context = plant.CreateDefaultContext()
+        self.grid_translations = []
+        self.sweep_roots = []
+        for root in self.roots:
+            i = root
+            while True:
+                link = self.links[i]
+                if (link.joint_kind not in ("prismatic", "weld")
+                        or len(link.p_CQ) or len(link.children) != 1):
+                    break
+                if link.joint_kind == "prismatic":
+                    R_WC = plant.EvalBodyPoseInWorld(
+                        context, plant.get_body(link.body_index)
+                    ).rotation().matrix()
+                    axis_W = R_WC @ link.axis_C
+                    axis = int(np.argmax(np.abs(axis_W)))
+                    if abs(abs(axis_W[axis]) - 1.0) > 1e-12:
+                        break
+                    self.grid_translations.append(
+                        (i, axis, float(np.sign(axis_W[axis]))))
+                i = link.children[0]
+            self.sweep_roots.append(i)
+        self.chain_links = set()
+        for root, sweep_root in zip(self.roots, self.sweep_roots):
+            i = sweep_root
+            while self.links[i].parent_index >= 0:
+                i = self.links[i].parent_index
+                self.chain_links.add(i)
+        # The rotations of these chains are constant: the bodies above a
+        # sweep root only translate, so the test above holds at every q.
+
+    @staticmethod
+    def _depth(plant, joint_of_child, body_index, world):
+        depth = 0
+        while body_index != world and body_index in joint_of_child:
+            body_index = joint_of_child[body_index].parent_body().index()
+            depth += 1
+        return depth
+
+    @staticmethod
+    def _make_link(plant, inspector, body, joint, config):
+        X_CM = joint.frame_on_child().GetFixedPoseInBodyFrame()
+        axis_C = np.zeros(3)
+        origin_C = X_CM.translation().copy()
+        lower, upper, speed, q_index = 0.0, 0.0, 1.0, -1
+        if isinstance(joint, (RevoluteJoint, PrismaticJoint)):
+            kind = "revolute" if isinstance(joint, RevoluteJoint) \
+                else "prismatic"
+            axis_M = (joint.revolute_axis() if kind == "revolute"
+                      else joint.translation_axis())
+            axis_C = X_CM.rotation().matrix() @ np.asarray(axis_M, float)
+            axis_C /= np.linalg.norm(axis_C)
+            lower = float(joint.position_lower_limit())
+            upper = float(joint.position_upper_limit())
+            speed = config.velocity_limits.get(joint.name())
+            if speed is None:
+                speed = max(abs(float(joint.velocity_lower_limit())),
+                            abs(float(joint.velocity_upper_limit())))
+            if not (math.isfinite(speed) and speed > 0):
+                raise ConfigError(
+                    f"ReachabilityGridConfig.velocity_limits: joint "
+                    f"{joint.name()!r} has speed limit {speed!r} in the "
+                    "plant; give a finite speed > 0 in velocity_limits")
+            q_index = joint.position_start()
+        elif isinstance(joint, WeldJoint):
+            kind = "weld"
+        else:
+            raise ValueError(
+                f"ReachabilityGridSystem: joint {joint.name()!r} is a "
+                f"{joint.type_name()}; only revolute, prismatic and weld "
+                "joints are supported (model a mobile base as x, y "
+                "prismatic + yaw revolute)")
+        points, radii = [], []
+        for geometry_id in plant.GetCollisionGeometriesForBody(body):
+            shape = inspector.GetShape(geometry_id)
+            p_GQ, _ = sample_shape_surface(shape,
+                                           config.surface_sample_spacing)
+            X_CG = inspector.GetPoseInFrame(geometry_id)
+            points.append(p_GQ @ X_CG.rotation().matrix().T
+                          + X_CG.translation())
+            radii.append(np.full(len(p_GQ), surface_covering_radius(
+                shape, config.surface_sample_spacing)))
+        p_CQ = np.vstack(points) if points else np.zeros((0, 3))
+        r_Q = np.concatenate(radii) if radii else np.zeros(0)
+        return _Link(body_index=body.index(), name=body.name(),
+                     parent_index=-1,
+                     parent_body_index=joint.parent_body().index(),
+                     joint_name=joint.name(), joint_kind=kind,
+                     q_index=q_index, axis_C=axis_C, origin_C=origin_C,
+                     lower=lower, upper=upper, speed=float(speed),
+                     p_CQ=p_CQ, r_Q=r_Q)
+
+    def displacement_range(self, link, q):
+        """[d_lo, d_hi] of the joint displacement reachable within the
+        horizon from position q: |d| <= v T, within the limits (a position
+        already beyond a limit may stay where it is)."""
+        reach = link.speed * self.config.time_horizon
+        d_lo = max(min(link.lower - q, 0.0), -reach)
+        d_hi = min(max(link.upper - q, 0.0), reach)
+        if link.joint_kind == "revolute" and d_hi - d_lo > 2 * math.pi:
+            d_lo, d_hi = -math.pi, math.pi
+        return d_lo, d_hi
+
+    def check_positions(self, q):
+        """Raises ValueError naming the first robot joint whose position in
+        the plant position vector ``q`` is not finite."""
+        if np.all(np.isfinite(q)):
+            return
+        for link in self.links:
+            if link.q_index >= 0 and not math.isfinite(q[link.q_index]):
+                raise ValueError(
+                    f"ReachabilityGridSystem: joint {link.joint_name!r} "
+                    f"position is {q[link.q_index]!r}")
+        raise ValueError("ReachabilityGridSystem: positions hold "
+                         f"non-finite values {q!r}")
+
+    def _gather(self, parts, resolution=None):
+        """Sweeps every part (cloud, joint, parent transform) into the
+        parent frame; collapses the result into the internal grid when it
+        holds more than ``collapse_above_points`` samples."""
+        config = self.config
+        s = resolution or config.internal_resolution
+        total = 0
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                total += kernels.count_samples(p, kind, o, a, d_lo, d_hi,
+                                               config.sweep_spacing)
+        if total == 0:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+        all_welds = all(part[3] == kernels.WELD for part in parts)
+        if total <= config.collapse_above_points or all_welds:
+            swept = [kernels.sweep_points(p, t, r, kind, o, a, d_lo, d_hi,
+                                          speed, config.sweep_spacing, R, x)
+                     for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
+                     if len(p)]
+            return (np.vstack([c[0] for c in swept]),
+                    np.concatenate([c[1] for c in swept]),
+                    np.concatenate([c[2] for c in swept]))
+        lo = np.full(3, np.iinfo(np.int64).max, np.int64)
+        hi = np.full(3, np.iinfo(np.int64).min, np.int64)
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                kernels.swept_bounds(p, r, kind, o, a, d_lo, d_hi, R, x, s,
+                                     lo, hi)
+        dims = hi - lo + 1
+        if int(np.prod(dims)) > _MAX_COLLAPSE_CELLS:
+            raise ConfigError(
+                f"ReachabilityGridConfig.internal_resolution = {s!r}: a "
+                f"collapse grid of {dims.tolist()} cells is too large; use "
+                "a coarser internal_resolution")
+        slot = np.full(int(np.prod(dims)), -1, np.int32)
+        bound = sum(kernels.count_segment_cells(
+            p, kind, o, a, d_lo, d_hi, config.sweep_spacing,
+            _MAX_SEGMENT_ANGLE, R, x, s)
+            for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts
+            if len(p))
+        if not config.sweep_polylines:
+            bound = total
+        capacity = min(2 * bound, int(np.prod(dims)))
+        cell_key = np.empty(capacity, np.int64)
+        cell_t = np.empty(capacity)
+        cell_r = np.empty(capacity)
+        m = 0
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if not len(p):
+                continue
+            if config.sweep_polylines:
+                m = kernels.sweep_segments_into_grid(
+                    p, t, r, kind, o, a, d_lo, d_hi, speed,
+                    config.sweep_spacing, _MAX_SEGMENT_ANGLE, R, x, s, lo,
+                    dims, slot, cell_key, cell_t, cell_r, m)
+            else:
+                m = kernels.sweep_into_grid(
+                    p, t, r, kind, o, a, d_lo, d_hi, speed,
+                    config.sweep_spacing, R, x, s, lo, dims, slot, cell_key,
+                    cell_t, cell_r, m)
+        kernels.quantise_times(cell_t, m, self.time_quantum)
+        if config.prune_interior:
+            m = kernels.close_holes(slot, lo, dims, cell_key, cell_t, cell_r,
+                                    m, s)
+            m = kernels.prune_interior(slot, lo, dims, cell_key, cell_t,
+                                       cell_r, m, s)
+        return (kernels.cell_centres(cell_key, m, lo, dims, s),
+                cell_t[:m].copy(), cell_r[:m].copy())
+
+    def compute(self, plant_context, time=0.0, inflate=True):
+        """The ReachabilityGrid for the plant positions in
+        ``plant_context``.
+
+        ``inflate=False`` is for analysis only: it marks just the cells that
+        hold the final cloud's points (the method as published, without the
+        covering radii), which is NOT conservative; the tightness script
+        uses it to show what the guarantee costs."""
+        plant = self.plant
+        config = self.config
+        q = plant.GetPositions(plant_context)
+        X_W = [plant.EvalBodyPoseInWorld(plant_context,
+                                         plant.get_body(link.body_index))
+               for link in self.links]
+        identity_R, zero = np.eye(3), np.zeros(3)
+        clouds = [None] * len(self.links)
+
+        def contribution(child, R_PC, p_PC):
+            """The child's cloud swept about its joint, mapped into P."""
+            link = self.links[child]
+            p, t, r = clouds[child]
+            clouds[child] = None
+            kind, d_lo, d_hi = kernels.WELD, 0.0, 0.0
+            if link.joint_kind != "weld":
+                d_lo, d_hi = self.displacement_range(link, q[link.q_index])
+                if d_hi > d_lo:
+                    kind = (kernels.REVOLUTE if link.joint_kind == "revolute"
+                            else kernels.PRISMATIC)
+            return (p, t, r, kind, link.origin_C, link.axis_C, d_lo, d_hi,
+                    link.speed, R_PC, p_PC)
+
+        for i in self.post_order:
+            if i in self.chain_links:
+                continue
+            link = self.links[i]
+            parts = [(link.p_CQ, np.zeros(len(link.p_CQ)), link.r_Q,
+                      kernels.WELD, zero, zero, 0.0, 0.0, 1.0, identity_R,
+                      zero)]
+            for child in link.children:
+                X_PC = X_W[i].inverse() @ X_W[child]
+                parts.append(contribution(child, X_PC.rotation().matrix(),
+                                          X_PC.translation()))
+            clouds[i] = self._gather(parts)
+        world_parts = [contribution(i, X_W[i].rotation().matrix(),
+                                    X_W[i].translation())
+                       for i in self.sweep_roots]
+        p, t, r = self._gather(world_parts, config.world_collapse_resolution
+                               or None)
+        if not inflate:
+            r = np.zeros_like(r)
+        r = r + config.margin + 1e-9
+        if config.boolean_mode:
+            t = np.zeros_like(t)
+        s = config.resolution
+        if len(p) == 0:
+            return ReachabilityGrid(
+                resolution=s, time_horizon=config.time_horizon,
+                lower_index=np.zeros(3, np.int64),
+                min_time=np.full((0, 0, 0), np.inf),
+                boolean_mode=config.boolean_mode, time=time)
+        lo, hi = kernels.grid_index_bounds(p, r, s)
+        shifts = []
+        for i, axis, sign in self.grid_translations:
+            link = self.links[i]
+            d_lo, d_hi = self.displacement_range(link, q[link.q_index])
+            D_lo, D_hi = sorted((sign * d_lo, sign * d_hi))
+            shifts.append((axis, D_lo, D_hi, link.speed))
+            lo[axis] += int(np.floor(D_lo / s)) - 1
+            hi[axis] += int(np.ceil(D_hi / s)) + 1
+        lo, hi = lo - 1, hi + 1  # an unreachable border layer for the fill
+        grid = np.full(tuple(hi - lo + 1), np.inf)
+        kernels.mark_balls(grid, lo, p, t, r, s)
+        for axis, D_lo, D_hi, speed in shifts:
+            if D_hi > D_lo:
+                grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,
+                                                 speed, s, self.time_quantum)
+        if config.prune_interior:
+            kernels.fill_enclosed(grid, self.time_levels)
+        return ReachabilityGrid(
+            resolution=s, time_horizon=config.time_horizon, lower_index=lo,
+            min_time=grid, boolean_mode=config.boolean_mode,
+            covering_radius=float(r.max()), time=time)
+
+
+class ReachabilityGridSystem(LeafSystem):
+    """Computes the robot's reachability grid (its close range, seed §3.2)
+    from the plant positions.
+
+    .. pydrake_system::
+
+        name: ReachabilityGridSystem
+        input_ports:
+        - positions
+        output_ports:
+        - reachability_grid
+
+    Input ``positions``: the full position vector q of ``plant``
+    (``plant.num_positions()``; rad for revolute, m for prismatic joints),
+    e.g. the vector a kinematic scene feeds ``MultibodyPositionToGeometryPose``
+    or the first ``num_positions`` entries of a plant's state. Velocities are
+    not needed: accelerations are taken as infinite.
+
+    Output ``reachability_grid``: AbstractValue of :class:`ReachabilityGrid`,
+    axis-aligned cells in the world frame W with the minimum time [s] to
+    reach each within ``config.time_horizon``.
+
+    The robot is every body of ``robot_model_instances``; its joints must be
+    revolute, prismatic or weld (a mobile base as x, y prismatic + yaw
+    revolute). A body whose joint parent is outside the robot (e.g. the
+    world) is a root: it is swept about its own joint and posed by the plant;
+    a parent outside the robot is taken as fixed, so list every moving
+    instance (e.g. the arm and a separately modelled base).
+    Positions outside the joint limits are allowed to stay where they are;
+    NaN positions raise naming the joint.
+    """
+
+    def __init__(self, plant, scene_graph, robot_model_instances,
+                 config=None):
+        super().__init__()
+        self._config = config if config is not None \
+            else ReachabilityGridConfig()
+        self._config.validate()
+        self._plant = plant
+        self._model = RobotSweepModel(plant, scene_graph,
+                                      robot_model_instances, self._config)
+        self._positions_port = self.DeclareVectorInputPort(
+            "positions", plant.num_positions())
+        self._plant_context_entry = self.DeclareCacheEntry(
+            description="plant context posed at the input positions",
+            value_producer=ValueProducer(
+                allocate=lambda: AbstractValue.Make(
+                    plant.CreateDefaultContext()),
+                calc=self._CalcPlantContext),
+            prerequisites_of_calc={self.input_port_ticket(
+                self._positions_port.get_index())})
+        self._grid_port = self.DeclareAbstractOutputPort(
+            "reachability_grid",
+            lambda: AbstractValue.Make(ReachabilityGrid(
+                resolution=self._config.resolution,
+                time_horizon=self._config.time_horizon,
+                lower_index=np.zeros(3, np.int64),
+                min_time=np.full((0, 0, 0), np.inf))),
+            self.CalcReachabilityGrid,
+            prerequisites_of_calc={self.input_port_ticket(
+                self._positions_port.get_index())})
+
+    @property
+    def sweep_model(self):
+        return self._model
+
+    def get_positions_input_port(self):
+        return self._positions_port
+
+    def get_reachability_grid_output_port(self):
+        return self._grid_port
+
+    def _CalcPlantContext(self, context, abstract_value):
+        plant_context = abstract_value.get_mutable_value()
+        q = self._positions_port.Eval(context)
+        self._model.check_positions(q)
+        self._plant.SetPositions(plant_context, q)
+
+    def CalcReachabilityGrid(self, context, output):
+        plant_context = self._plant_context_entry.Eval(context)
+        output.set_value(self._model.compute(plant_context,
+                                             time=context.get_time()))
+
+
+class ReachabilityGridSummary(LeafSystem):
+    """Vector summary of a ReachabilityGrid, for logging.
+
+    .. pydrake_system::
+
+        name: ReachabilityGridSummary
+        input_ports:
+        - reachability_grid
+        output_ports:
+        - summary
+
+    Output ``summary`` (4,): [reachable volume [m^3], number of reachable
+    cells, largest covering radius used [m], mean minimum time over the
+    reachable cells [s]].
+    """
+
+    def __init__(self):
+        super().__init__()
+        self._grid_port = self.DeclareAbstractInputPort(
+            "reachability_grid", AbstractValue.Make(ReachabilityGrid(
+                resolution=1.0, time_horizon=1.0,
+                lower_index=np.zeros(3, np.int64),
+                min_time=np.full((0, 0, 0), np.inf))))
+        self.DeclareVectorOutputPort(
+            "summary", 4, self.CalcSummary,
+            prerequisites_of_calc={self.input_port_ticket(
+                self._grid_port.get_index())})
+
+    def get_reachability_grid_input_port(self):
+        return self._grid_port
+
+    def CalcSummary(self, context, output):
+        grid = self._grid_port.Eval(context)
+        _, times = grid.reachable_cells()
+        output.SetFromVector([grid.reachable_volume(), len(times),
+                              grid.covering_radius,
+                              float(times.mean()) if len(times) else 0.0])
