@@ -4,7 +4,7 @@ Runs the ``omnirob_calibration`` scenario once (two Kinects mounted off their
 nominal mounts, Kinect noise on), then, on the captured clouds of each
 camera, re-runs the joint registration from >= 20 random initial errors (up to
 5 cm and 5 deg, uniform magnitudes, random directions), and the plate baseline
-over several noise seeds. Writes a markdown table into docs/issue6.md (between
+over several noise seeds. Writes a markdown table into docs/calibration.md (between
 the ``<!-- study -->`` markers), a plot into docs/images/ and the raw numbers
 into out/calibration_study.npz.
 
@@ -26,7 +26,7 @@ from diagrams.scenario import load_scenario
 from systems.arm_calibration import CalibrationError, register_camera_to_arm
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "issue6.md"
+DOC = ROOT / "docs" / "calibration.md"
 IMAGE = ROOT / "docs" / "images" / "issue6_calibration_errors.png"
 
 

@@ -641,7 +641,7 @@ class ArmCameraCalibrator(LeafSystem):
     - ``point_cloud_C`` (abstract ``PointCloud``): the camera's cloud [m] in
       its optical frame C (e.g. ``AddDepthCamera(...).point_cloud_port``);
       non-finite points are ignored. The back-projection must match the
-      renderer's pixel centres (see docs/issue6.md: a half-pixel offset
+      renderer's pixel centres (see docs/calibration.md: a half-pixel offset
       becomes a rotation bias of X_BC).
     - ``plant_positions`` (vector, ``plant.num_positions()``): the full
       position vector q of ``plant`` [m, rad] at the time of capture.
