@@ -1,0 +1,324 @@
+"""Ray traversal of a dense voxel grid (Amanatides & Woo 3D DDA, numba).
+
+The per-sensor sets of the seed's §3.2 (V_i, P_i, O_i, R_i) are computed by
+walking each sensor ray through the leaves of the bounding box. This module
+holds the hot loops; :mod:`systems.obstacle_octree` holds the semantics.
+
+Grid convention: leaf (i, j, k) is the box
+``[lo + (i, j, k) * h, lo + (i + 1, j + 1, k + 1) * h)`` in the tree frame B,
+flattened C-order, ``flat = (i * ny + j) * nz + k``. Per leaf and sensor one
+uint8 holds the bit flags below.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+# Per-sensor leaf flags (bits of one uint8).
+FLAG_VIEW = np.uint8(1)       # V_i: crossed by a ray within [min, max] range
+FLAG_POINT = np.uint8(2)      # P_i: holds an obstacle point
+FLAG_OCCLUDED = np.uint8(4)   # O_i: obstacle point or behind one on its ray
+FLAG_ROBOT = np.uint8(8)      # R_i: robot point or behind one on its ray
+FLAG_INVALID = np.uint8(16)   # crossed by an INVALID ray (no information)
+
+_CLASS_INVALID = 0
+_CLASS_ROBOT = 1
+_CLASS_OBSTACLE = 2
+
+
+@njit(cache=True, error_model="numpy")
+def _clip_to_box(o, d, t0, t1, lo, hi):
+    """Slab clip of the segment o + d t, t in [t0, t1] against [lo, hi]."""
+    for a in range(3):
+        if d[a] == 0.0:
+            if o[a] < lo[a] or o[a] > hi[a]:
+                return 1.0, 0.0
+        else:
+            inv = 1.0 / d[a]
+            ta = (lo[a] - o[a]) * inv
+            tb = (hi[a] - o[a]) * inv
+            if ta > tb:
+                ta, tb = tb, ta
+            if ta > t0:
+                t0 = ta
+            if tb < t1:
+                t1 = tb
+    return t0, t1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _axis_setup(o, d, t0, lo, h, n):
+    g = (o + d * t0 - lo) / h
+    c = int(np.floor(g))
+    if c < 0:
+        c = 0
+    if c > n - 1:
+        c = n - 1
+    if d > 0.0:
+        return c, 1, t0 + ((c + 1) - g) * h / d, h / d
+    if d < 0.0:
+        return c, -1, t0 + (c - g) * h / d, -h / d
+    return c, 0, np.inf, np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _walk(o, d, t0, t1, lo, h, nx, ny, nz, flags, bits):
+    """ORs ``bits`` into every leaf that the segment o + d t, t in [t0, t1]
+    (already clipped to the box) passes through."""
+    if t1 < t0:
+        return
+    ix, sx, tx, dx = _axis_setup(o[0], d[0], t0, lo[0], h, nx)
+    iy, sy, ty, dy = _axis_setup(o[1], d[1], t0, lo[1], h, ny)
+    iz, sz, tz, dz = _axis_setup(o[2], d[2], t0, lo[2], h, nz)
+    while True:
+        flags[(ix * ny + iy) * nz + iz] |= bits
+        if tx <= ty and tx <= tz:
+            if tx >= t1:
+                return
+            ix += sx
+            if ix < 0 or ix >= nx:
+                return
+            tx += dx
+        elif ty <= tz:
+            if ty >= t1:
+                return
+            iy += sy
+            if iy < 0 or iy >= ny:
+                return
+            ty += dy
+        else:
+            if tz >= t1:
+                return
+            iz += sz
+            if iz < 0 or iz >= nz:
+                return
+            tz += dz
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _point_cell(x, lo, h, n):
+    """Cell of a coordinate, -1 outside; a point on the upper face belongs
+    to the last cell."""
+    c = int(np.floor((x - lo) / h))
+    if c == n:
+        c = n - 1
+    if c < 0 or c >= n:
+        return -1
+    return c
+
+
+@njit(cache=True, error_model="numpy")
+def trace_view(origin_B, directions_B, min_range, max_range, lo, hi, h,
+               nx, ny, nz, flags, t_enter, t_exit):
+    """V_i: marks FLAG_VIEW in every leaf crossed by a ray between
+    ``min_range`` and ``max_range`` (all rays, whatever their class), and
+    stores each ray's in-box interval [t_enter, t_exit] (t_enter > t_exit
+    when the ray misses the box) for :func:`trace_measurements`."""
+    for k in range(directions_B.shape[0]):
+        d = directions_B[k]
+        t0, t1 = _clip_to_box(origin_B, d, min_range, max_range, lo, hi)
+        t_enter[k] = t0
+        t_exit[k] = t1
+        _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags, FLAG_VIEW)
+
+
+@njit(cache=True, error_model="numpy")
+def trace_measurements(origin_B, directions_B, t_enter, t_exit, ranges,
+                       classes, invalid_as_occluded, z_floor_points, lo, h,
+                       nx, ny, nz, flags):
+    """P_i, O_i, R_i of one frame (all rays); see :func:`_trace_rays`."""
+    return _trace_rays(origin_B, directions_B, t_enter, t_exit, ranges,
+                       classes, invalid_as_occluded, z_floor_points, lo, h,
+                       nx, ny, nz, flags, 0, directions_B.shape[0])
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def trace_measurements_parallel(origin_B, directions_B, t_enter, t_exit,
+                                ranges, classes, invalid_as_occluded,
+                                z_floor_points, lo, h, nx, ny, nz, flags,
+                                n_chunks):
+    """As :func:`trace_measurements`, the rays split into ``n_chunks``
+    threads, each marking its own copy of the flags, OR-ed at the end (the
+    same result: OR is order independent)."""
+    n = directions_B.shape[0]
+    buffers = np.zeros((n_chunks, flags.shape[0]), np.uint8)
+    counts = np.zeros(n_chunks, np.int64)
+    for c in prange(n_chunks):
+        counts[c] = _trace_rays(origin_B, directions_B, t_enter, t_exit,
+                                ranges, classes, invalid_as_occluded,
+                                z_floor_points, lo, h, nx, ny, nz,
+                                buffers[c], c * n // n_chunks,
+                                (c + 1) * n // n_chunks)
+    for v in prange(flags.shape[0]):
+        f = flags[v]
+        for c in range(n_chunks):
+            f |= buffers[c, v]
+        flags[v] = f
+    return counts.sum()
+
+
+@njit(cache=True, error_model="numpy")
+def _trace_rays(origin_B, directions_B, t_enter, t_exit, ranges,
+                classes, invalid_as_occluded, z_floor_points, lo, h,
+                nx, ny, nz, flags, k_begin, k_end):
+    """P_i, O_i, R_i and the invalid-ray leaves of one frame.
+
+    ``t_enter``/``t_exit``: each ray's in-box part of [min_range,
+    max_range] from :func:`trace_view`. For an OBSTACLE ray with range r:
+    the leaf holding the point gets FLAG_POINT (if the point is in the box)
+    and every leaf on the ray from r to ``max_range`` gets FLAG_OCCLUDED (the
+    point's own leaf included). A ROBOT ray marks FLAG_ROBOT the same way.
+    An INVALID ray marks FLAG_INVALID on [min_range, max_range], and also
+    FLAG_OCCLUDED when ``invalid_as_occluded``. Rays are clipped to the box,
+    so a point outside the box still occludes the box space behind it. A
+    point beyond the ray's box exit (the seed's "farther than the box")
+    costs one comparison: its in-box part is free, which V_i already holds.
+    A point lower than ``z_floor_points`` (in B) is taken as the floor: it
+    marks nothing (the ray before it is free, the space below the floor is
+    not monitored). Returns the number of obstacle points inside the box."""
+    n_points = 0
+    invalid_bits = FLAG_INVALID
+    if invalid_as_occluded:
+        invalid_bits |= FLAG_OCCLUDED
+    for k in range(k_begin, k_end):
+        t1 = t_exit[k]
+        t0 = t_enter[k]
+        if t1 < t0:
+            continue
+        c = classes[k]
+        d = directions_B[k]
+        if c == _CLASS_INVALID:
+            _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags,
+                  invalid_bits)
+            continue
+        r = ranges[k]
+        if r > t1:
+            continue
+        if origin_B[2] + d[2] * r < z_floor_points:
+            continue
+        if c == _CLASS_OBSTACLE:
+            bits = FLAG_OCCLUDED
+            if r >= t0:
+                # The point itself is inside the box: mark its leaf P_i.
+                t0 = r
+                i = _point_cell(origin_B[0] + d[0] * r, lo[0], h, nx)
+                j = _point_cell(origin_B[1] + d[1] * r, lo[1], h, ny)
+                kk = _point_cell(origin_B[2] + d[2] * r, lo[2], h, nz)
+                if i >= 0 and j >= 0 and kk >= 0:
+                    flags[(i * ny + j) * nz + kk] |= FLAG_POINT
+                    n_points += 1
+        else:
+            bits = FLAG_ROBOT
+            if r >= t0:
+                t0 = r
+        _walk(origin_B, d, t0, t1, lo, h, nx, ny, nz, flags, bits)
+    return n_points
+
+
+@njit(cache=True, error_model="numpy")
+def mark_columns(origin_B, directions_B, ranges, classes, lo, hi, h, nx, ny,
+                 nz, k_bottom, k_top, flags):
+    """Laser column rule: for every OBSTACLE beam whose point is in the box,
+    marks FLAG_POINT | FLAG_OCCLUDED in the vertical column of leaves
+    k_bottom..k_top (inclusive) through the point's (i, j)."""
+    for k in range(directions_B.shape[0]):
+        if classes[k] != _CLASS_OBSTACLE:
+            continue
+        r = ranges[k]
+        i = int(np.floor((origin_B[0] + directions_B[k, 0] * r - lo[0]) / h))
+        j = int(np.floor((origin_B[1] + directions_B[k, 1] * r - lo[1]) / h))
+        z = origin_B[2] + directions_B[k, 2] * r
+        if i < 0 or i >= nx or j < 0 or j >= ny or z < lo[2] or z > hi[2]:
+            continue
+        base = (i * ny + j) * nz
+        for kk in range(k_bottom, k_top + 1):
+            flags[base + kk] |= FLAG_POINT | FLAG_OCCLUDED
+
+
+@njit(cache=True, error_model="numpy")
+def fuse(flags, usable_free, C, labels, observed):
+    """O(t) = U_i C ∩ (P_i ∪ O_i \\ U_{j≠i} F_j), F_i = V_i \\ (O_i ∪ R_i ∪ invalid).
+
+    flags: (n_sensors, n_leaves) uint8; usable_free[i]: sensor i may free
+    space (fresh data); C: (n_leaves,) bool close range. Writes labels
+    (0 unknown, 1 free, 2 occupied, 3 occluded) and observed (bool: in some
+    usable V_i and not hidden by the robot or an invalid ray). Because
+    F_i ∩ O_i = ∅, "not freed by any other sensor" equals "not freed by any
+    sensor", so one pass suffices. Returns (n_occupied, n_occluded, n_free,
+    n_close_range, n_close_range_observed)."""
+    n_s, n = flags.shape
+    n_occ = 0
+    n_ocl = 0
+    n_free = 0
+    n_c = 0
+    n_c_obs = 0
+    blocked = FLAG_OCCLUDED | FLAG_ROBOT | FLAG_INVALID
+    for v in range(n):
+        any_p = False
+        any_o = False
+        any_f = False
+        obs = False
+        for s in range(n_s):
+            f = flags[s, v]
+            if f & FLAG_POINT:
+                any_p = True
+            if f & FLAG_OCCLUDED:
+                any_o = True
+            if usable_free[s] and (f & FLAG_VIEW):
+                if not (f & blocked):
+                    any_f = True
+                if not (f & (FLAG_ROBOT | FLAG_INVALID)):
+                    obs = True
+        observed[v] = obs
+        lab = 0
+        if C[v]:
+            n_c += 1
+            if obs:
+                n_c_obs += 1
+            if any_p:
+                lab = 2
+            elif any_o and not any_f:
+                lab = 3
+        if lab == 0 and any_f:
+            lab = 1
+        labels[v] = lab
+        if lab == 2:
+            n_occ += 1
+        elif lab == 3:
+            n_ocl += 1
+        elif lab == 1:
+            n_free += 1
+    return n_occ, n_ocl, n_free, n_c, n_c_obs
+
+
+@njit(cache=True, error_model="numpy")
+def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
+                         nz, mask):
+    """Marks every leaf that intersects the B-axis-aligned bounding box of
+    a world-aligned cube (centre c_W, half size ``half_cell``) — a cautious
+    (over-approximating) transfer of a world grid of reachable cells into
+    the leaves of the tree frame B."""
+    ext = np.empty(3)
+    for a in range(3):
+        # Shrunk by 1e-9 leaf: leaves that only touch a cell's face (a
+        # rounding artefact when the lattices coincide) are not marked.
+        ext[a] = half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1])
+                              + abs(R_BW[a, 2])) - 1e-9 * h
+    for m in range(centres_W.shape[0]):
+        c0 = (R_BW[0, 0] * centres_W[m, 0] + R_BW[0, 1] * centres_W[m, 1]
+              + R_BW[0, 2] * centres_W[m, 2] + p_BW[0])
+        c1 = (R_BW[1, 0] * centres_W[m, 0] + R_BW[1, 1] * centres_W[m, 1]
+              + R_BW[1, 2] * centres_W[m, 2] + p_BW[1])
+        c2 = (R_BW[2, 0] * centres_W[m, 0] + R_BW[2, 1] * centres_W[m, 1]
+              + R_BW[2, 2] * centres_W[m, 2] + p_BW[2])
+        # Leaves whose open interior meets [c - ext, c + ext].
+        i0 = max(int(np.floor((c0 - ext[0] - lo[0]) / h)), 0)
+        i1 = min(int(np.ceil((c0 + ext[0] - lo[0]) / h)) - 1, nx - 1)
+        j0 = max(int(np.floor((c1 - ext[1] - lo[1]) / h)), 0)
+        j1 = min(int(np.ceil((c1 + ext[1] - lo[1]) / h)) - 1, ny - 1)
+        k0 = max(int(np.floor((c2 - ext[2] - lo[2]) / h)), 0)
+        k1 = min(int(np.ceil((c2 + ext[2] - lo[2]) / h)) - 1, nz - 1)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                base = (i * ny + j) * nz
+                for k in range(k0, k1 + 1):
+                    mask[base + k] = True
