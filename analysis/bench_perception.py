@@ -231,10 +231,10 @@ def run():
                 f"(wall)", rows,
                 columns=("metric", "wall median", "CPU median", "baseline",
                          "ratio"))
-    print(f"selffilter: {results['selffilter_cpu_ms']:.1f} ms CPU vs "
-          f"{results['selffilter_reference_cpu_ms']:.1f} ms CPU for the "
-          f"two-render reference ("
-          f"{results['selffilter_reference_cpu_ms'] / results['selffilter_cpu_ms']:.1f}x); wall "
+    fast_cpu = results["selffilter_cpu_ms"]
+    ref_cpu = results["selffilter_reference_cpu_ms"]
+    print(f"selffilter: {fast_cpu:.1f} ms CPU vs {ref_cpu:.1f} ms CPU for "
+          f"the two-render reference ({ref_cpu / fast_cpu:.1f}x); wall "
           f"{results['selffilter_ms']:.1f} vs "
           f"{results['selffilter_reference_ms']:.1f} ms")
     print(f"selffilter_ms vs the seed's 40 ms (GPU): "

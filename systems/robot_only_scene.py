@@ -192,7 +192,9 @@ class RobotOnlyScene:
         ``padding`` > 0 (the padded robot still covers the padded shapes),
         inscribed when ``padding`` is 0 (never outside the robot, as VTK's
         own tessellation); 0 renders Drake's primitives (VTK's fine
-        tessellation). ``sensor_on_body``: optional (source Body, p_BS) of a sensor
+        tessellation).
+
+        ``sensor_on_body``: optional (source Body, p_BS) of a sensor
         rigidly attached to a robot body: geometries of that body whose
         *padded* shape contains the sensor origin S (a padded camera housing
         or mast would blind the virtual camera) are left out; their names
