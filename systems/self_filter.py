@@ -9,14 +9,19 @@ all pixels into robot or other objects."
 (:class:`systems.robot_only_scene.RobotOnlyScene`, primitives inflated by
 ``padding``) posed from the *measured* robot positions, rendered with the
 camera's own intrinsics and pose, and a classifier. With padding p > 0 the
-filter renders twice: the padded robot (depth z_p) and the true robot (z_u);
-with p = 0 once (z_p = z_u). Per pixel, with measured depth z_m and tolerance
-τ = tolerance + tolerance_quadratic·z_p²:
+filter renders the padded robot (depth z_p; curved primitives drawn as
+coarse polyhedra containing them, ``render_facet_tolerance``) and needs the
+true robot's depth z_u only on the pixels seen through the padded shell:
+those rays are cast against the true primitives (``unpadded_by_ray_cast``;
+the reference path renders the true robot too). With p = 0 it renders the
+exact robot once (z_p = z_u). Per pixel, with measured depth z_m and
+tolerance τ = tolerance + tolerance_quadratic·z_p²:
 
 * z_m invalid (NaN, 0, ±inf)                          → INVALID;
 * no (padded) robot on the pixel                       → OBSTACLE;
 * z_m < z_p − τ (something in front of the padded robot) → OBSTACLE;
-* |z_m − z_u| ≤ τ (on the true robot surface)          → ROBOT;
+* |z_m − z_u| ≤ τ (on the true robot surface; ray cast:
+  within τ of any true primitive's surface on the ray)  → ROBOT;
 * z_m ≤ z_p + 2p + τ (inside the padding shell: a robot
   the measured state lags behind, a calibration error)  → ROBOT;
 * otherwise (seen *through* the robot, further than the
@@ -46,7 +51,14 @@ from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
 from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
-from systems.robot_only_scene import RobotOnlyScene
+from systems.primitive_raycast import (half_extents, on_any_surface,
+                                       primitive_parameters,
+                                       ray_slope_bounds)
+from systems.robot_only_scene import RobotOnlyScene, inflate_shape
+
+# [m] Growth of the unpadded primitives for ray casting (see _cast_geometry):
+# far below τ and VTK's own 50-facet tessellation error (0.002 r).
+CAST_GROWTH = 1e-4
 
 
 @dataclasses.dataclass
@@ -63,6 +75,21 @@ class SelfFilterConfig:
     tolerance: float = 0.01          # [m]
     tolerance_quadratic: float = 0.0072  # [1/m]
     behind_robot_is_robot: bool = False
+    # [m] With padding > 0, the padded virtual render draws the curved
+    # padded primitives (spheres, capsules, cylinders, ellipsoids) as
+    # coarse polyhedra that contain them and lie at most this far outside
+    # them (RobotOnlyScene / render_polytope): ≈ 3x cheaper renders on a
+    # CPU renderer. The padding grows by at most this much. The unpadded
+    # robot (and padding 0, the exact-robot mode) is never coarsened.
+    # 0: Drake's primitives as VTK tessellates them (the reference path).
+    render_facet_tolerance: float = 0.002
+    # Depth filter with padding > 0: the unpadded robot is needed only on
+    # pixels seen through the padded shell. true casts just those pixels'
+    # rays against the unpadded primitives (exact, numba,
+    # systems.primitive_raycast; robot if z_m is within τ of any of their
+    # surfaces along the ray) instead of a second full VTK render; false
+    # renders it (the reference path; the laser filter always renders).
+    unpadded_by_ray_cast: bool = True
     renderer_name: str = "closerange_self_filter_vtk"
 
     def validate(self):
@@ -73,7 +100,9 @@ class SelfFilterConfig:
                 "robot_model_instances",
                 "must name at least one model instance")
         require_non_negative(self, "padding", "tolerance",
-                             "tolerance_quadratic")
+                             "tolerance_quadratic", "render_facet_tolerance")
+        require(self.render_facet_tolerance <= 0.02, self,
+                "render_facet_tolerance", "must be <= 0.02 m")
         require(self.padding <= 0.5, self, "padding", "must be <= 0.5 m")
 
 
@@ -146,15 +175,34 @@ def classify_depths(z_measured, z_padded, config: SelfFilterConfig,
 
 
 @njit(cache=True)
-def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
-                   behind_is_robot):
-    """One pass over the pixels: classes (the rules of _classify_depths),
-    Euclidean ranges (NaN where invalid), and the robot and obstacle points
-    in S as (3, n) float32 arrays (PointCloud layout)."""
-    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
-                               behind_is_robot)
+def _clouds(classes, flat_m, d, n_robot, n_obstacle):
+    """The robot and obstacle points in S as (3, n) float32 arrays
+    (transposed views of C-ordered (n, 3) arrays: the memory layout of
+    PointCloud's 3 × n xyzs)."""
+    robot = np.empty((n_robot, 3), dtype=np.float32)
+    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for k in range(classes.size):
+        c = classes[k]
+        if c == 0:
+            continue
+        z = flat_m[k]
+        if c == 1:
+            for a in range(3):
+                robot[i_r, a] = z * d[k, a]
+            i_r += 1
+        else:
+            for a in range(3):
+                obstacle[i_o, a] = z * d[k, a]
+            i_o += 1
+    return robot.T, obstacle.T
+
+
+@njit(cache=True)
+def _ranges_and_clouds(classes, flat_m, d, d_norm):
+    """Euclidean ranges (NaN where invalid) and the clouds (_clouds)."""
     n = classes.size
-    flat_m = z_m.ravel()
     ranges = np.empty(n)
     n_robot = 0
     n_obstacle = 0
@@ -168,23 +216,85 @@ def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
                 n_robot += 1
             else:
                 n_obstacle += 1
-    robot = np.empty((3, n_robot), dtype=np.float32)
-    obstacle = np.empty((3, n_obstacle), dtype=np.float32)
-    i_r = 0
-    i_o = 0
+    robot, obstacle = _clouds(classes, flat_m, d, n_robot, n_obstacle)
+    return ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
+                   behind_is_robot):
+    """Classes (the rules of _classify_depths), Euclidean ranges (NaN where
+    invalid), and the robot and obstacle points in S as (3, n) float32
+    arrays (PointCloud layout)."""
+    classes = _classify_depths(z_m, z_p, z_u, padding, tol0, tolq,
+                               behind_is_robot)
+    ranges, robot, obstacle = _ranges_and_clouds(classes, z_m.ravel(), d,
+                                                 d_norm)
+    return classes, ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                        behind_is_robot, kinds, params, R_GC, p_GC, near,
+                        far, slopes):
+    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
+    unpadded robot's primitives (systems.primitive_raycast) on just the
+    pixels whose class depends on it (z_m behind the padded shell), ranges
+    and counts in the same pass. Same rules: robot if z_m <= z_p +
+    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
+    surface of *any* unpadded primitive along the ray (the render's rule,
+    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
+    front primitive that the sensor's renderer tessellates a little
+    smaller, or that lags, does not hide the robot surface the sensor sees
+    behind it)."""
+    n = z_m.size
+    classes = np.empty(n, dtype=np.uint8)
+    ranges = np.empty(n)
+    behind = np.empty(n, dtype=np.int64)    # pixels behind the shell
+    m = 0
+    n_robot = 0
+    n_obstacle = 0
     for k in range(n):
-        c = classes[k]
-        if c == 0:
+        zm = z_m[k]
+        if not (zm > 0.0 and zm < np.inf):
+            classes[k] = 0
+            ranges[k] = np.nan
             continue
-        z = flat_m[k]
-        if c == 1:
-            for a in range(3):
-                robot[a, i_r] = z * d[k, a]
-            i_r += 1
+        ranges[k] = zm * d_norm[k]
+        zp = z_p[k]
+        if not (zp > 0.0 and zp < np.inf):
+            classes[k] = 2
+            n_obstacle += 1
+            continue
+        tol = tol0 + tolq * zp * zp
+        if zm < zp - tol:
+            classes[k] = 2
+            n_obstacle += 1
+        elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
+            classes[k] = 1
+            n_robot += 1
         else:
-            for a in range(3):
-                obstacle[a, i_o] = z * d[k, a]
-            i_o += 1
+            behind[m] = k
+            m += 1
+    rays = np.empty((m, 3))
+    z = np.empty(m)
+    tol_b = np.empty(m)
+    for j in range(m):
+        k = behind[j]
+        for a in range(3):
+            rays[j, a] = d[k, a]
+        z[j] = z_m[k]
+        tol_b[j] = tol0 + tolq * z_p[k] * z_p[k]
+    on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
+                              near, far, slopes)
+    for j in range(m):
+        if on_robot[j]:
+            classes[behind[j]] = 1
+            n_robot += 1
+        else:
+            classes[behind[j]] = 2
+            n_obstacle += 1
+    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
     return classes, ranges, robot, obstacle
 
 
@@ -194,6 +304,18 @@ def _make_cloud_S(xyz):
     if xyz.shape[1]:
         cloud.mutable_xyzs()[:] = xyz
     return cloud
+
+
+def _fill_cloud_S(output, xyz):
+    """Writes a (3, n) float32 array into the output's PointCloud in place
+    (no new cloud per frame: resize, then one copy)."""
+    cloud = output.get_mutable_value()
+    if cloud.fields() != Fields(BaseField.kXYZs):
+        output.set_value(_make_cloud_S(xyz))
+        return
+    cloud.resize(xyz.shape[1])
+    if xyz.shape[1]:
+        cloud.mutable_xyzs()[:] = xyz
 
 
 def _make_cloud(points):
@@ -215,10 +337,15 @@ class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default, num_robot_positions):
+                 X_PC_default, num_robot_positions, cast_geometry=None):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
-        and, if padding > 0, the unpadded private scene."""
+        and, if padding > 0 and the unpadded robot is rendered, the
+        unpadded private scene. ``cast_geometry``: the unpadded robot for
+        ray casting instead, (kinds, params, frame ids in the padded scene,
+        X_FG, bounding-box half extents per geometry) (see
+        _cast_geometry)."""
         super().__init__()
+        self._cast = cast_geometry
         self._camera_config = camera_config
         self._config = config
         self._parent_frame_ids = parent_frame_ids
@@ -247,6 +374,8 @@ class _DepthClassifier(LeafSystem):
             "depth_image", AbstractValue.Make(ImageDepth32F(w, h)))
         self._pose_port = self.DeclareAbstractInputPort(
             "X_PC", AbstractValue.Make(RigidTransform()))
+        self._capture_time_port = self.DeclareVectorInputPort(
+            "capture_time", 1)
         self._virtual_caches = [self.DeclareCacheEntry(
             f"virtual depth {k}", ValueProducer(
                 allocate=lambda: AbstractValue.Make(ImageDepth32F(w, h)),
@@ -315,20 +444,51 @@ class _DepthClassifier(LeafSystem):
         measured = self._depth_port.Eval(context)
         check_depth_image(measured, cam.width, cam.height,
                           f"DepthSelfFilter({cam.name!r}).depth_image")
-        z_p = self._virtual_caches[0].Eval(context).data
-        z_u = self._virtual_caches[-1].Eval(context).data
+        z_m = np.ascontiguousarray(measured.data, dtype=np.float32).ravel()
+        z_p = np.ascontiguousarray(
+            self._virtual_caches[0].Eval(context).data).ravel()
         cfg = self._config
-        classes, ranges, robot, obstacle = _filter_pixels(
-            np.ascontiguousarray(measured.data, dtype=np.float32).ravel(),
-            np.ascontiguousarray(z_p).ravel(),
-            np.ascontiguousarray(z_u).ravel(), self._d_scaled, self._d_norm,
-            cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
-            cfg.behind_robot_is_robot)
+        if self._cast is None:
+            z_u = np.ascontiguousarray(
+                self._virtual_caches[-1].Eval(context).data).ravel()
+            classes, ranges, robot, obstacle = _filter_pixels(
+                z_m, z_p, z_u, self._d_scaled, self._d_norm,
+                cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
+                cfg.behind_robot_is_robot)
+        else:
+            classes, ranges, robot, obstacle = _filter_pixels_cast(
+                z_m, z_p, self._d_scaled, self._d_norm, cfg.padding,
+                cfg.tolerance, cfg.tolerance_quadratic,
+                cfg.behind_robot_is_robot, *self._cast_poses(context))
         # Fresh arrays every frame, shared read-only by the outputs.
         for a in (classes, ranges):
             a.flags.writeable = False
         abstract_value.set_value(_Classified(classes, ranges, robot,
                                              obstacle))
+
+    def _cast_poses(self, context):
+        """The ray-cast arguments of _filter_pixels_cast: the unpadded
+        primitives' kinds and parameters, their poses X_GC (posed by the
+        padded scene's frames: the same private bodies), the render's near
+        and far, and the ray-slope range that can meet each primitive."""
+        kinds, params, frame_ids, X_FGs, extents = self._cast
+        query = self._query_ports[0].Eval(context)
+        X_WC = query.GetPoseInWorld(self._parent_frame_ids[0]) @ \
+            self._X_PbC(context)
+        n = len(kinds)
+        R_GC = np.empty((n, 3, 3))
+        p_GC = np.empty((n, 3))
+        for g in range(n):
+            X_GC = (query.GetPoseInWorld(frame_ids[g]) @ X_FGs[g]) \
+                .InvertAndCompose(X_WC)
+            R_GC[g] = X_GC.rotation().matrix()
+            p_GC[g] = X_GC.translation()
+        near = self._render_camera.core().clipping().near()
+        far = self._render_camera.depth_range().max_depth()
+        R_CG = R_GC.transpose(0, 2, 1)
+        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
+        return (kinds, params, R_GC, p_GC, near, far,
+                ray_slope_bounds(R_CG, p_CG, extents, near))
 
     def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
@@ -341,15 +501,25 @@ class _DepthClassifier(LeafSystem):
             self._camera_config.height, self._camera_config.width)
 
     def CalcObstacleCloud(self, context, output):
-        output.set_value(_make_cloud_S(self._cloud(context, OBSTACLE)))
+        _fill_cloud_S(output, self._cloud(context, OBSTACLE))
 
     def CalcRobotCloud(self, context, output):
-        output.set_value(_make_cloud_S(self._cloud(context, ROBOT)))
+        _fill_cloud_S(output, self._cloud(context, ROBOT))
 
     def CalcCounts(self, context, output):
+        # The clouds hold exactly the robot and obstacle pixels.
         c = self._class_cache.Eval(context)
-        output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
-                             .astype(float))
+        n_robot, n_obstacle = c.robot_S.shape[1], c.obstacle_S.shape[1]
+        output.SetFromVector([c.classes.size - n_robot - n_obstacle,
+                              n_robot, n_obstacle])
+
+    def _capture_time(self, context):
+        """When the measurement was taken: the sensor's ``capture_time``
+        input if connected (so a held frame shows its true age to the
+        fuser's staleness check), else the current time."""
+        if self._capture_time_port.HasValue(context):
+            return float(self._capture_time_port.Eval(context)[0])
+        return context.get_time()
 
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
@@ -357,7 +527,7 @@ class _DepthClassifier(LeafSystem):
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges,
             classes=c.classes, min_range=cam.min_range,
-            max_range=cam.max_range, time=context.get_time(),
+            max_range=cam.max_range, time=self._capture_time(context),
             sensor_name=cam.name, image_shape=(cam.height, cam.width)))
 
     def CalcVirtualDepthImage(self, context, output):
@@ -374,6 +544,7 @@ class DepthSelfFilter(Diagram):
         - depth_image
         - robot_positions
         - X_PC (optional)
+        - capture_time (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -391,6 +562,9 @@ class DepthSelfFilter(Diagram):
       the depth image was captured (a discrete camera holds its image for a
       frame: sample the positions with a ZeroOrderHold of the camera's
       period, or the mismatch acts as latency). Non-finite → ValueError.
+    * ``capture_time``: BasicVector(1) [s], when the depth image was
+      captured (``DepthCamera.capture_time_port``); stamps
+      ``classified_rays.time``. Unconnected: the current time.
     * ``X_PC``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PC. Not a proper rigid transform → ValueError.
@@ -404,7 +578,8 @@ class DepthSelfFilter(Diagram):
       Its arrays are read-only (shared with the other outputs): copy to
       modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
-      the padded robot (+inf where no robot).
+      the padded robot (+inf where no robot), its curved primitives drawn
+      as polyhedra up to ``render_facet_tolerance`` larger.
     """
 
     def __init__(self, plant, scene_graph, camera_config: DepthCameraConfig,
@@ -419,10 +594,12 @@ class DepthSelfFilter(Diagram):
             builder, plant, scene_graph, config, camera_config.name,
             camera_config.parent_frame,
             camera_config.X_PC.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PC, n: _DepthClassifier(
+            lambda ids, X_PbP, X_PC, n, cast=None: _DepthClassifier(
                 camera_config, config, ids, X_PbP=X_PbP,
-                X_PC_default=X_PC, num_robot_positions=n),
+                X_PC_default=X_PC, num_robot_positions=n,
+                cast_geometry=cast),
             measurement_port="depth_image", pose_port="X_PC",
+            ray_cast_unpadded=config.unpadded_by_ray_cast,
             outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
                      "counts", "classified_rays", "virtual_depth_image"))
         self.robot_scene = self.robot_scenes[0]
@@ -431,11 +608,40 @@ class DepthSelfFilter(Diagram):
         self.set_name(f"self_filter_{camera_config.name}")
 
 
+def _cast_geometry(padded, unpadded):
+    """The unpadded scene's geometries for ray casting, posed by the padded
+    scene: (kinds, params, FrameIds of their bodies in the padded scene,
+    X_FG). Both scenes copy the same bodies in the same order."""
+    inspector = unpadded.scene_graph.model_inspector()
+    kinds, params, frame_ids, X_FGs = [], [], [], []
+    for geometry_id in inspector.GetAllGeometryIds():
+        body = unpadded.plant.GetBodyFromFrameId(
+            inspector.GetFrameId(geometry_id))
+        padded_body = padded.plant.get_body(body.index())
+        assert padded_body.name() == body.name()
+        # Grown by 0.1 mm: a ray that grazes an edge within float
+        # precision of a renderer's rasterisation (µm) still meets it, as
+        # it does in the sensor's render (e.g. a base box edge on the floor).
+        kind, prm = primitive_parameters(inflate_shape(
+            inspector.GetShape(geometry_id), CAST_GROWTH))
+        kinds.append(kind)
+        params.append(prm)
+        frame_ids.append(padded.plant.GetBodyFrameIdOrThrow(body.index()))
+        X_FGs.append(inspector.GetPoseInFrame(geometry_id))
+    extents = np.array([half_extents(k, p) for k, p in zip(kinds, params)]
+                       ).reshape(-1, 3)
+    return (np.array(kinds, dtype=np.int64),
+            np.array(params, dtype=float).reshape(-1, 3), frame_ids, X_FGs,
+            extents)
+
+
 def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
                   X_PS, make_classifier, measurement_port, pose_port,
-                  outputs):
+                  outputs, ray_cast_unpadded=False):
     """Adds the private robot scenes (padded, and unpadded when padding > 0)
-    and a classifier to ``builder`` and exports the filter's ports. The
+    and a classifier to ``builder`` and exports the filter's ports. With
+    ``ray_cast_unpadded`` the unpadded scene is not added to the diagram:
+    the classifier ray-casts its primitives (see _DepthClassifier). The
     sensor's parent frame P in a private scene is Pb (the copied robot
     body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
     Padded geometry of the sensor's own body that would enclose its origin
@@ -446,13 +652,22 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
     scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
                              p, config.renderer_name,
-                             sensor_on_body=sensor_on_body)
+                             sensor_on_body=sensor_on_body,
+                             facet_tolerance=(config.render_facet_tolerance
+                                              if p > 0 else 0.0))
               for p in paddings]
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
-    classifier = builder.AddSystem(make_classifier(
-        [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
-        scenes[0].num_robot_positions))
+    if ray_cast_unpadded and len(scenes) == 2:
+        cast = _cast_geometry(scenes[0], scenes[1])
+        scenes, mounts = scenes[:1], mounts[:1]
+        classifier = builder.AddSystem(make_classifier(
+            [mounts[0][0]], X_PbS @ X_PS.inverse(), X_PS,
+            scenes[0].num_robot_positions, cast))
+    else:
+        classifier = builder.AddSystem(make_classifier(
+            [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
+            scenes[0].num_robot_positions))
     classifier.set_name(f"self_filter_classifier_{name}")
     builder.ExportInput(classifier.GetInputPort(measurement_port),
                         measurement_port)
@@ -468,6 +683,8 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     builder.ConnectInput("robot_positions",
                          classifier.GetInputPort("robot_positions"))
     builder.ExportInput(classifier.GetInputPort(pose_port), pose_port)
+    builder.ExportInput(classifier.GetInputPort("capture_time"),
+                        "capture_time")
     for output in outputs:
         builder.ExportOutput(classifier.GetOutputPort(output), output)
     return scenes, classifier
@@ -500,6 +717,8 @@ class _ScanClassifier(LeafSystem):
         self._ranges_port = self.DeclareVectorInputPort("ranges", n)
         self._pose_port = self.DeclareAbstractInputPort(
             "X_PS", AbstractValue.Make(RigidTransform()))
+        self._capture_time_port = self.DeclareVectorInputPort(
+            "capture_time", 1)
         self._virtual_caches = [self.DeclareCacheEntry(
             f"virtual ranges {k}", ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(n)),
@@ -577,13 +796,21 @@ class _ScanClassifier(LeafSystem):
         output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
                              .astype(float))
 
+    def _capture_time(self, context):
+        """When the measurement was taken: the sensor's ``capture_time``
+        input if connected (so a held frame shows its true age to the
+        fuser's staleness check), else the current time."""
+        if self._capture_time_port.HasValue(context):
+            return float(self._capture_time_port.Eval(context)[0])
+        return context.get_time()
+
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
         cfg = self._laser_config
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges.copy(),
             classes=c.classes.copy(), min_range=cfg.min_range,
-            max_range=cfg.max_range, time=context.get_time(),
+            max_range=cfg.max_range, time=self._capture_time(context),
             sensor_name=cfg.name, image_shape=(1, self._n)))
 
 
@@ -598,6 +825,7 @@ class ScanSelfFilter(Diagram):
         - ranges
         - robot_positions
         - X_PS (optional)
+        - capture_time (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -609,6 +837,9 @@ class ScanSelfFilter(Diagram):
     * ``ranges``: BasicVector(N) [m], the measured ranges of the scanner
       (``LaserScanner.ranges``), NaN where invalid.
     * ``robot_positions``: measured robot positions, as for DepthSelfFilter.
+    * ``capture_time``: BasicVector(1) [s], when the scan was taken
+      (``LaserScanner.scan_time``); stamps ``classified_rays.time``.
+      Unconnected: the current time.
     * ``X_PS``: RigidTransform of the scanner in its parent frame
       (unconnected: the laser config's X_PS; improper → ValueError).
     * ``classes``: BasicVector(N), per beam 0 invalid, 1 robot, 2 obstacle.
@@ -648,6 +879,8 @@ def AddDepthSelfFilter(builder, plant, scene_graph, camera,
     filt = builder.AddSystem(DepthSelfFilter(plant, scene_graph,
                                              camera.config, config))
     builder.Connect(camera.depth_image_port, filt.GetInputPort("depth_image"))
+    builder.Connect(camera.capture_time_port,
+                    filt.GetInputPort("capture_time"))
     return filt
 
 
@@ -658,4 +891,6 @@ def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
                                             scanner.config, config))
     builder.Connect(scanner.GetOutputPort("ranges"),
                     filt.GetInputPort("ranges"))
+    builder.Connect(scanner.GetOutputPort("scan_time"),
+                    filt.GetInputPort("capture_time"))
     return filt
