@@ -72,7 +72,7 @@ difference array (``mark_balls_levels``), and the per-level flood fills
 are one widest-path pass (``fill_enclosed_bottleneck``).
 
 The price of the guarantee is looseness: the radii add up along the chain
-(about 0.035 m per joint at the default internal resolution), see
+(about 0.035-0.045 m per joint at the default internal resolution), see
 docs/reachability.md for the measured tightness.
 
 Boolean mode (seed: "the computational load can be further reduced") keeps
