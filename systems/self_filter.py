@@ -61,6 +61,15 @@ from systems.robot_only_scene import RobotOnlyScene, inflate_shape
 CAST_GROWTH = 1e-4
 
 
+def _capture_time(capture_time_port, context):
+    """When the measurement was taken: the sensor's ``capture_time`` input
+    if connected (so a held frame shows its true age to the fuser's
+    staleness check), else the current time."""
+    if capture_time_port.HasValue(context):
+        return float(capture_time_port.Eval(context)[0])
+    return context.get_time()
+
+
 @dataclasses.dataclass
 class SelfFilterConfig:
     """Which model instances are the robot and how pixels are classified."""
@@ -513,21 +522,13 @@ class _DepthClassifier(LeafSystem):
         output.SetFromVector([c.classes.size - n_robot - n_obstacle,
                               n_robot, n_obstacle])
 
-    def _capture_time(self, context):
-        """When the measurement was taken: the sensor's ``capture_time``
-        input if connected (so a held frame shows its true age to the
-        fuser's staleness check), else the current time."""
-        if self._capture_time_port.HasValue(context):
-            return float(self._capture_time_port.Eval(context)[0])
-        return context.get_time()
-
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
         cam = self._camera_config
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges,
             classes=c.classes, min_range=cam.min_range,
-            max_range=cam.max_range, time=self._capture_time(context),
+            max_range=cam.max_range, time=_capture_time(self._capture_time_port, context),
             sensor_name=cam.name, image_shape=(cam.height, cam.width)))
 
     def CalcVirtualDepthImage(self, context, output):
@@ -796,21 +797,13 @@ class _ScanClassifier(LeafSystem):
         output.SetFromVector(np.bincount(c.classes, minlength=3)[:3]
                              .astype(float))
 
-    def _capture_time(self, context):
-        """When the measurement was taken: the sensor's ``capture_time``
-        input if connected (so a held frame shows its true age to the
-        fuser's staleness check), else the current time."""
-        if self._capture_time_port.HasValue(context):
-            return float(self._capture_time_port.Eval(context)[0])
-        return context.get_time()
-
     def CalcClassifiedRays(self, context, output):
         c = self._class_cache.Eval(context)
         cfg = self._laser_config
         output.set_value(ClassifiedRays(
             directions_S=self._directions, ranges=c.ranges.copy(),
             classes=c.classes.copy(), min_range=cfg.min_range,
-            max_range=cfg.max_range, time=self._capture_time(context),
+            max_range=cfg.max_range, time=_capture_time(self._capture_time_port, context),
             sensor_name=cfg.name, image_shape=(1, self._n)))
 
 
