@@ -17,14 +17,13 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 
-from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.keyframes import KeyframeMotion, add_scripted_motion
 from diagrams.runner import BuiltScenario
 from diagrams.scenario import ScenarioBase
-from diagrams.scene import add_kinematic_scene
+from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.config import require
 from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
                                   resolve_frame)
@@ -110,18 +109,13 @@ def build(scenario, meshcat):
         moving_instances=[scenario.robot_instance, scenario.human_instance])
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
-    human = plant.GetModelInstanceByName(scenario.human_instance)
     query_port = scene.query_output_port()
 
     # Scripted motion: the robot's path and the person walking up.
-    robot_source = add_keyframe_source(builder, plant, robot,
+    robot_source = add_scripted_motion(builder, scene, scenario.robot_instance,
                                        scenario.robot_motion)
-    human_source = add_keyframe_source(builder, plant, human,
+    human_source = add_scripted_motion(builder, scene, scenario.human_instance,
                                        scenario.human_motion)
-    builder.Connect(robot_source.get_output_port(),
-                    scene.position_input(scenario.robot_instance))
-    builder.Connect(human_source.get_output_port(),
-                    scene.position_input(scenario.human_instance))
 
     # The close range C(t) from the full position vector, sampled every
     # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
@@ -203,9 +197,7 @@ def build(scenario, meshcat):
     truth.set_name("true_distance")
     builder.Connect(query_port, truth.get_input_port())
 
-    MeshcatVisualizer.AddToBuilder(
-        builder, scene_graph, meshcat,
-        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    add_meshcat_visualizers(builder, scene_graph, meshcat)
     drawer = builder.AddSystem(CloseRangeMeshcatDrawer(
         meshcat, scenario.draw_period))
     builder.Connect(fuser.octree_port, drawer.GetInputPort("octree"))

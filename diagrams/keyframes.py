@@ -104,3 +104,16 @@ def add_keyframe_source(builder, plant, model_instance, motion):
         zero_derivatives_beyond_limits=True))
     source.set_name(f"{plant.GetModelInstanceName(model_instance)}_motion")
     return source
+
+
+def add_scripted_motion(builder, scene, model_instance_name, motion):
+    """Adds the keyframe source of one instance of a kinematic ``scene``
+    (``diagrams.scene.KinematicScene``) and connects it to the scene's
+    position input of that instance. Returns the source."""
+    plant = scene.plant
+    source = add_keyframe_source(
+        builder, plant, plant.GetModelInstanceByName(model_instance_name),
+        motion)
+    builder.Connect(source.get_output_port(),
+                    scene.position_input(model_instance_name))
+    return source

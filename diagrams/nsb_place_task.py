@@ -25,7 +25,6 @@ from dataclasses import field
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.primitives import (AffineSystem, Demultiplexer,
@@ -33,10 +32,11 @@ from pydrake.systems.primitives import (AffineSystem, Demultiplexer,
                                         TrajectorySource)
 from pydrake.trajectories import PiecewisePolynomial
 
-from diagrams.keyframes import Keyframe, KeyframeMotion, add_keyframe_source
+from diagrams.keyframes import (Keyframe, KeyframeMotion, add_keyframe_source,
+                                add_scripted_motion)
 from diagrams.runner import BuiltScenario
 from diagrams.scenario import ScenarioBase
-from diagrams.scene import add_kinematic_scene
+from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.config import ConfigError, require
 from systems.ir_proximity import (SENSOR_TYPES, IrProximityConfig, IrProximitySensors,
                                   load_sensor_array)
@@ -220,11 +220,8 @@ def build(scenario, meshcat):
                     q_controlled.get_input_port())
 
     if scenario.human_instance:
-        human = plant.GetModelInstanceByName(scenario.human_instance)
-        human_source = add_keyframe_source(builder, plant, human,
-                                           scenario.human_motion)
-        builder.Connect(human_source.get_output_port(),
-                        scene.position_input(scenario.human_instance))
+        add_scripted_motion(builder, scene, scenario.human_instance,
+                            scenario.human_motion)
 
     positions = scene.position_mux.get_output_port()
 
@@ -295,14 +292,8 @@ def build(scenario, meshcat):
     truth.set_name("true_distance")
     builder.Connect(scene.query_output_port(), truth.get_input_port())
 
-    MeshcatVisualizer.AddToBuilder(
-        builder, scene.scene_graph, meshcat,
-        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
-    if scenario.show_collision:
-        MeshcatVisualizer.AddToBuilder(
-            builder, scene.scene_graph, meshcat,
-            MeshcatVisualizerParams(role=Role.kProximity, prefix="collision",
-                                    visible_by_default=False))
+    add_meshcat_visualizers(builder, scene.scene_graph, meshcat,
+                            scenario.show_collision)
 
     signals = {
         "sigma": buffer.GetOutputPort("sigma"),

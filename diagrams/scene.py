@@ -13,7 +13,8 @@ the same SceneGraph, and systems needing kinematics use ``scene.plant``.
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import SceneGraph
+from pydrake.geometry import (
+    MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph)
 from pydrake.multibody.parsing import (
     ModelDirectives, Parser, ProcessModelDirectives)
 from pydrake.multibody.plant import MultibodyPlant
@@ -138,3 +139,18 @@ def add_kinematic_scene(builder, directives, moving_instances=None):
                     scene_graph.get_source_pose_port(plant.get_source_id()))
     return KinematicScene(plant=plant, scene_graph=scene_graph,
                           position_mux=mux, to_pose=to_pose)
+
+
+def add_meshcat_visualizers(builder, scene_graph, meshcat,
+                            show_collision=False):
+    """Draws the scene's illustration geometry in Meshcat (path
+    ``visual``) and, if asked, its collision geometry (``collision``,
+    hidden until switched on in the Meshcat controls)."""
+    MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat,
+        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    if show_collision:
+        MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(role=Role.kProximity, prefix="collision",
+                                    visible_by_default=False))

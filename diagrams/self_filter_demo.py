@@ -15,8 +15,7 @@ right against the camera's label image.
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import (MeshcatVisualizer, MeshcatVisualizerParams,
-                              Rgba, Role)
+from pydrake.geometry import Rgba
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -24,10 +23,10 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 from pydrake.systems.sensors import ImageGrey8U, ImageLabel16I
 
-from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.keyframes import KeyframeMotion, add_scripted_motion
 from diagrams.runner import BuiltScenario
 from diagrams.scenario import ScenarioBase
-from diagrams.scene import add_kinematic_scene
+from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.classified_rays import OBSTACLE, ROBOT
 from systems.config import require, require_non_negative
 from systems.depth_camera import AddDepthCamera, DepthCameraConfig
@@ -171,17 +170,12 @@ def build(scenario, meshcat):
         moving_instances=[scenario.robot_instance, scenario.human_instance])
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
-    human = plant.GetModelInstanceByName(scenario.human_instance)
 
     # Scripted motion of the robot and the person.
-    robot_source = add_keyframe_source(builder, plant, robot,
+    robot_source = add_scripted_motion(builder, scene, scenario.robot_instance,
                                        scenario.robot_motion)
-    human_source = add_keyframe_source(builder, plant, human,
-                                       scenario.human_motion)
-    builder.Connect(robot_source.get_output_port(),
-                    scene.position_input(scenario.robot_instance))
-    builder.Connect(human_source.get_output_port(),
-                    scene.position_input(scenario.human_instance))
+    add_scripted_motion(builder, scene, scenario.human_instance,
+                        scenario.human_motion)
 
     # The measured robot positions: the true ones, optionally delayed.
     measured = robot_source.get_output_port()
@@ -257,9 +251,7 @@ def build(scenario, meshcat):
                         drawer.GetInputPort("X_WS"))
         signals[f"{laser_config.name}_counts"] = filt.GetOutputPort("counts")
 
-    MeshcatVisualizer.AddToBuilder(
-        builder, scene_graph, meshcat,
-        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    add_meshcat_visualizers(builder, scene_graph, meshcat)
     signals["q_robot"] = robot_source.get_output_port()
     signals["q_robot_measured"] = measured
     return BuiltScenario.from_builder(builder, scenario, signals, plot=plot,

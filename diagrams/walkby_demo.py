@@ -10,13 +10,12 @@ its sensors and monitors on the same pattern.
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import DiagramBuilder
 
-from diagrams.keyframes import KeyframeMotion, add_keyframe_source
+from diagrams.keyframes import KeyframeMotion, add_scripted_motion
 from diagrams.runner import BuiltScenario
 from diagrams.scenario import ScenarioBase
-from diagrams.scene import add_kinematic_scene
+from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.config import require
 from systems.true_distance import GroundTruthDistance
 
@@ -53,28 +52,17 @@ def build(scenario, meshcat):
     plant = scene.plant
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     human = plant.GetModelInstanceByName(scenario.human_instance)
-
-    robot_source = add_keyframe_source(builder, plant, robot,
+    robot_source = add_scripted_motion(builder, scene, scenario.robot_instance,
                                        scenario.robot_motion)
-    human_source = add_keyframe_source(builder, plant, human,
+    human_source = add_scripted_motion(builder, scene, scenario.human_instance,
                                        scenario.human_motion)
-    builder.Connect(robot_source.get_output_port(),
-                    scene.position_input(scenario.robot_instance))
-    builder.Connect(human_source.get_output_port(),
-                    scene.position_input(scenario.human_instance))
 
     distance = builder.AddSystem(GroundTruthDistance(plant, [robot], [human]))
     distance.set_name("robot_human_distance")
     builder.Connect(scene.query_output_port(), distance.get_input_port())
 
-    MeshcatVisualizer.AddToBuilder(
-        builder, scene.scene_graph, meshcat,
-        MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
-    if scenario.show_collision:
-        MeshcatVisualizer.AddToBuilder(
-            builder, scene.scene_graph, meshcat,
-            MeshcatVisualizerParams(role=Role.kProximity, prefix="collision",
-                                    visible_by_default=False))
+    add_meshcat_visualizers(builder, scene.scene_graph, meshcat,
+                            scenario.show_collision)
 
     signals = {
         "q_robot": robot_source.get_output_port(),
