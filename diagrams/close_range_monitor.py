@@ -20,9 +20,9 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 
-from diagrams.keyframes import KeyframeMotion, add_scripted_motion
+from diagrams.keyframes import add_scripted_motion
 from diagrams.runner import BuiltScenario
-from diagrams.scenario import ScenarioBase
+from diagrams.scenario import ScriptedScenario
 from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.config import require
 from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
@@ -40,14 +40,12 @@ from systems.true_distance import GroundTruthDistance
 
 
 @dataclasses.dataclass
-class Scenario(ScenarioBase):
-    """Close-range monitor scenario.
+class Scenario(ScriptedScenario):
+    """Close-range monitor scenario (robot and person fields:
+    ScriptedScenario).
 
     Attributes:
-      robot_instance: the robot model instance (moves along robot_motion).
       robot_base_frame: scoped frame the octree lives in (the robot base B).
-      human_instance: the person (moves along human_motion).
-      robot_motion, human_motion: keyframed joint trajectories (SI units).
       cameras: depth cameras; each name must be a camera sensor of octree.
       lasers: laser scanners; each name must be a laser sensor of octree.
       self_filter: the cameras' robot self-filter.
@@ -61,13 +59,7 @@ class Scenario(ScenarioBase):
       export_bt: "last" (one .bt at the end), "every_frame" (one per fusion,
         in bt/), or "none".
     """
-    robot_instance: str = "omnirob_lwr"
     robot_base_frame: str = "omnirob_lwr::omnirob_base"
-    human_instance: str = "human"
-    robot_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
-    human_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
     cameras: list[DepthCameraConfig] = dataclasses.field(
         default_factory=list)
     lasers: list[LaserScannerConfig] = dataclasses.field(

@@ -15,6 +15,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load
 from pydrake.multibody.parsing import ModelDirective
 
+from diagrams.keyframes import KeyframeMotion
 from systems.config import ConfigError, load_config, require
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -56,6 +57,30 @@ class ScenarioBase:
         for name in ("camera_position", "camera_target"):
             require(len(getattr(self, name)) == 3, self, name,
                     "must be [x, y, z] in metres")
+
+
+@dataclasses.dataclass
+class ScriptedScenario(ScenarioBase):
+    """A scenario whose robot and person follow keyframed joint paths.
+
+    Attributes:
+      robot_instance: the robot model instance (moves along robot_motion).
+      human_instance: the person's model instance (moves along
+        human_motion).
+      robot_motion, human_motion: keyframed joint trajectories (SI units),
+        see ``diagrams.keyframes``.
+    """
+    robot_instance: str = "omnirob_lwr"
+    human_instance: str = "human"
+    robot_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+    human_motion: KeyframeMotion = dataclasses.field(
+        default_factory=KeyframeMotion)
+
+    def validate(self):
+        super().validate()
+        require(bool(self.robot_instance), self, "robot_instance",
+                "must name a model instance")
 
 
 def scenario_names():

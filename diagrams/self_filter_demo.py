@@ -23,9 +23,9 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 from pydrake.systems.sensors import ImageGrey8U, ImageLabel16I
 
-from diagrams.keyframes import KeyframeMotion, add_scripted_motion
+from diagrams.keyframes import add_scripted_motion
 from diagrams.runner import BuiltScenario
-from diagrams.scenario import ScenarioBase
+from diagrams.scenario import ScriptedScenario
 from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
 from systems.classified_rays import OBSTACLE, ROBOT
 from systems.config import require, require_non_negative
@@ -37,12 +37,10 @@ from systems.self_filter import (AddDepthSelfFilter, AddScanSelfFilter,
 
 
 @dataclasses.dataclass
-class Scenario(ScenarioBase):
-    """Self-filter demo.
+class Scenario(ScriptedScenario):
+    """Self-filter demo (robot and person fields: ScriptedScenario).
 
     Attributes:
-      robot_instance, human_instance: model instances to move.
-      robot_motion, human_motion: keyframed joint trajectories (SI).
       cameras: depth cameras (``parent_frame`` on the robot's mounts).
       lasers: planar laser scanners.
       self_filter: the filter config (robot instances, padding, tolerance).
@@ -52,12 +50,6 @@ class Scenario(ScenarioBase):
       draw_period: how often [s] the clouds are drawn into Meshcat.
       draw_stride: draw every n-th point (keeps replay.html small).
     """
-    robot_instance: str = "omnirob_lwr"
-    human_instance: str = "human"
-    robot_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
-    human_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
     cameras: list[DepthCameraConfig] = dataclasses.field(
         default_factory=list)
     lasers: list[LaserScannerConfig] = dataclasses.field(

@@ -12,36 +12,21 @@ import dataclasses
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from diagrams.keyframes import KeyframeMotion, add_scripted_motion
+from diagrams.keyframes import add_scripted_motion
 from diagrams.runner import BuiltScenario
-from diagrams.scenario import ScenarioBase
+from diagrams.scenario import ScriptedScenario
 from diagrams.scene import add_kinematic_scene, add_meshcat_visualizers
-from systems.config import require
 from systems.true_distance import GroundTruthDistance
 
 
 @dataclasses.dataclass
-class Scenario(ScenarioBase):
-    """Walk-by demo scenario.
+class Scenario(ScriptedScenario):
+    """Walk-by demo scenario (robot and person fields: ScriptedScenario).
 
     Attributes:
-      robot_instance: the model instance that moves along ``robot_motion``.
-      human_instance: the model instance that moves along ``human_motion``.
-      robot_motion, human_motion: keyframed joint trajectories (SI units).
       show_collision: draw collision geometry in Meshcat as well.
     """
-    robot_instance: str = "omnirob_lwr"
-    human_instance: str = "human"
-    robot_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
-    human_motion: KeyframeMotion = dataclasses.field(
-        default_factory=KeyframeMotion)
     show_collision: bool = False
-
-    def validate(self):
-        super().validate()
-        require(bool(self.robot_instance), self, "robot_instance",
-                "must name a model instance")
 
 
 def build(scenario, meshcat):
