@@ -24,8 +24,6 @@ process (``_cpu_us``: the 2-core machine is shared, so wall time is noisy):
   framework's floor for each of our two Python systems.
 """
 
-import statistics
-import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -39,7 +37,7 @@ from pydrake.systems.primitives import (ConstantValueSource,
 from analysis.bench_framework import _PythonDiscreteGain, _simulator
 from analysis.bench_framework import PERIOD as FRAMEWORK_PERIOD
 from analysis.bench_framework import STEPS as FRAMEWORK_STEPS
-from analysis.benchutil import print_table
+from analysis.benchutil import median_wall_cpu, print_table
 from systems.contact_force_estimator import (ContactForceEstimator,
                                              ContactForceEstimatorConfig,
                                              ContactLocation,
@@ -62,19 +60,6 @@ def lwr_plant():
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("lwr_link_0"))
     plant.Finalize()
     return plant
-
-
-def median_wall_cpu(fn, repeats=9, warmup=1):
-    """Medians of the wall and process-CPU time of ``fn()`` [s]."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
-    return statistics.median(wall), statistics.median(cpu)
 
 
 def _systems_simulator(plant, q, v, tau, contacts, fast):

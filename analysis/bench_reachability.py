@@ -19,12 +19,10 @@ and without the LeafSystem around it (its overhead).
 
 import argparse
 import itertools
-import statistics
-import time
 
 import numpy as np
 
-from analysis.benchutil import print_table
+from analysis.benchutil import median_wall_cpu, print_table
 from analysis.reachability_robots import make_robot
 from systems.reachability import ReachabilityGridConfig, \
     ReachabilityGridSystem
@@ -34,20 +32,6 @@ from systems.reachability import ReachabilityGridConfig, \
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
     world_collapse_resolution=0.0, prune_interior=True)
-
-
-def _median_times(fn, repeats, warmup):
-    """(median wall time, median CPU time) [s] of ``fn()`` over ``repeats``
-    calls after ``warmup`` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
-    return statistics.median(wall), statistics.median(cpu)
 
 
 def _timer(robot, config, states):
@@ -117,7 +101,7 @@ def run(num_states=20):
     }
     results = {}
     for key, fn in cases.items():
-        wall, cpu = _median_times(fn, repeats=num_states, warmup=3)
+        wall, cpu = median_wall_cpu(fn, repeats=num_states, warmup=3)
         results[key] = 1e3 * wall
         results[key.replace("_ms", "_cpu_ms")] = 1e3 * cpu
     labels = {

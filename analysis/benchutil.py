@@ -17,6 +17,21 @@ def median_time(fn, repeats=20, warmup=2):
     return statistics.median(samples)
 
 
+def median_wall_cpu(fn, repeats=9, warmup=1):
+    """(median wall time, median process CPU time) [s] of ``fn()`` over
+    ``repeats`` calls after ``warmup`` untimed ones. CPU time is the steadier
+    number on a shared machine; wall time is what a control loop sees."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def print_table(title, rows, columns=("metric", "median", "baseline",
                                       "ratio")):
     """Prints rows (tuples) under a title as an aligned text table."""
