@@ -9,7 +9,8 @@ Baselines measured in the same process: the previous implementation
 (``RobotSweepModel.compute(reference=True)`` at ``PREVIOUS_DEFAULTS``:
 per-ball marking, per-level fills, shell pruning with one global radius
 floor, 0.03 m internal cells, sweep spacing and last collapse),
-the tighter 0.03 m internal cells and sweep spacing, the same robot in
+today's defaults with the sampled sweeps that the polar sweeps replaced
+(``compute(previous=True)``, key ``reachability_sampled_ms``), the tighter 0.03 m internal cells and sweep spacing, the same robot in
 boolean mode (with and without shell pruning), at
 0.045 m, with shell pruning (off by default), with polyline instead of sampled sweeps (tighter),
 and without the LeafSystem around it (its overhead).
@@ -31,7 +32,7 @@ from systems.reachability import ReachabilityGridConfig, \
 # The defaults before the performance pass.
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
-    world_collapse_resolution=0.0, prune_interior=True)
+    world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False)
 
 
 def _timer(robot, config, states):
@@ -48,7 +49,7 @@ def _timer(robot, config, states):
     return compute
 
 
-def _direct_timer(robot, config, states, reference):
+def _direct_timer(robot, config, states, reference, previous=False):
     """RobotSweepModel.compute on pre-posed plant contexts (no LeafSystem)."""
     system = ReachabilityGridSystem(robot.plant, robot.scene_graph,
                                     [robot.instance], config)
@@ -59,7 +60,8 @@ def _direct_timer(robot, config, states, reference):
         plant_contexts.append(plant_context)
     cycle = itertools.cycle(plant_contexts)
     return lambda: system.sweep_model.compute(next(cycle),
-                                              reference=reference)
+                                              reference=reference,
+                                              previous=previous)
 
 
 def run(num_states=20):
@@ -73,6 +75,11 @@ def run(num_states=20):
         "reachability_ms": _timer(omnirob, default, omnirob_states),
         "reachability_reference_ms": _direct_timer(
             omnirob, PREVIOUS_DEFAULTS, omnirob_states, reference=True),
+        # Today's defaults with the sampled sweeps of the first performance
+        # pass (compute(previous=True)), without the LeafSystem.
+        "reachability_sampled_ms": _direct_timer(
+            omnirob, default, omnirob_states, reference=False,
+            previous=True),
         "reachability_internal003_ms": _timer(
             omnirob, ReachabilityGridConfig(internal_resolution=0.03,
                                             sweep_spacing=0.03),
@@ -107,6 +114,7 @@ def run(num_states=20):
     labels = {
         "reachability_ms": "OmniRob+LWR 0.09 m, min times",
         "reachability_reference_ms": "previous implementation",
+        "reachability_sampled_ms": "sampled sweeps (first perf pass)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
@@ -121,7 +129,10 @@ def run(num_states=20):
              base_cpu, 120.0, base_cpu / 120.0),
             ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs previous",
              base_cpu, results["reachability_reference_cpu_ms"],
-             base_cpu / results["reachability_reference_cpu_ms"])]
+             base_cpu / results["reachability_reference_cpu_ms"]),
+            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs sampled sweeps",
+             base_cpu, results["reachability_sampled_cpu_ms"],
+             base_cpu / results["reachability_sampled_cpu_ms"])]
     for key, label in labels.items():
         cpu = results[key.replace("_ms", "_cpu_ms")]
         rows.append((f"{label}: CPU [ms] (wall {results[key]:.1f})", cpu,

@@ -137,6 +137,17 @@ class ReachabilityGridConfig:
         later one, so little is pruned, and the radius floors it needs make
         the grid looser (2.6 vs 2.35 on the OmniRob) and no faster. In
         boolean mode it is a little faster and a little looser.
+      polar_sweeps: sweep each collapsed cloud about a revolute joint
+        straight into that joint's polar grid (rings x slabs x angular
+        bins of about ``internal_resolution``, or
+        ``world_collapse_resolution`` for the last sweep;
+        ``reachability_kernels.polar_sweep_collapse``) instead of emitting
+        samples every ``sweep_spacing`` and collapsing them into Cartesian
+        cells: no sample chord in the radii (tighter) and no per-sample
+        work (faster). Not used with ``sweep_polylines`` or
+        ``prune_interior``, or for a gather with a prismatic joint (the
+        sampled path is). ``sweep_spacing`` then only sets, with
+        ``collapse_above_points``, which clouds are collapsed.
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
@@ -154,6 +165,7 @@ class ReachabilityGridConfig:
     margin: float = 0.0
     time_levels: int = 10
     prune_interior: bool = False
+    polar_sweeps: bool = True
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -469,10 +481,13 @@ class RobotSweepModel:
         raise ValueError("ReachabilityGridSystem: positions hold "
                          f"non-finite values {q!r}")
 
-    def _gather(self, parts, resolution=None, spacing=None, prune_block=0):
+    def _gather(self, parts, resolution=None, spacing=None, prune_block=0,
+                previous=False):
         """Sweeps every part (cloud, joint, parent transform) into the
         parent frame; collapses the result into the internal grid when it
-        holds more than ``collapse_above_points`` samples."""
+        holds more than ``collapse_above_points`` samples: into each
+        revolute joint's polar grid (``polar_sweeps``, the default, unless
+        ``previous``) or into one Cartesian grid (sampled sweeps)."""
         config = self.config
         s = resolution or config.internal_resolution
         spacing = spacing or config.sweep_spacing
@@ -492,6 +507,10 @@ class RobotSweepModel:
             return (np.vstack([c[0] for c in swept]),
                     np.concatenate([c[1] for c in swept]),
                     np.concatenate([c[2] for c in swept]))
+        if (config.polar_sweeps and not previous
+                and not config.sweep_polylines and not config.prune_interior
+                and all(part[3] != kernels.PRISMATIC for part in parts)):
+            return self._gather_polar(parts, s)
         lo = np.full(3, np.iinfo(np.int64).max, np.int64)
         hi = np.full(3, np.iinfo(np.int64).min, np.int64)
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
@@ -539,8 +558,29 @@ class RobotSweepModel:
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
+    def _gather_polar(self, parts, s):
+        """The collapsing ``_gather`` with polar sweeps: each revolute
+        part is swept and collapsed in its own axis' polar grid of cell
+        size ``s`` (``kernels.polar_sweep_collapse``: no sample chord);
+        weld parts are mapped into the parent frame unchanged. Times are
+        rounded down to ``time_quantum``."""
+        clouds = []
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if not len(p):
+                continue
+            if kind == kernels.REVOLUTE:
+                clouds.append(kernels.polar_sweep_collapse(
+                    p, t, r, o, a, d_lo, d_hi, speed, R, x, s))
+            else:
+                clouds.append((p @ R.T + x, t, r))
+        p = np.vstack([c[0] for c in clouds])
+        t = np.concatenate([c[1] for c in clouds])
+        r = np.concatenate([c[2] for c in clouds])
+        kernels.quantise_times(t, len(t), self.time_quantum)
+        return p, t, r
+
     def compute(self, plant_context, time=0.0, inflate=True,
-                reference=False):
+                reference=False, previous=False):
         """The ReachabilityGrid for the plant positions in
         ``plant_context``.
 
@@ -550,6 +590,11 @@ class RobotSweepModel:
         ``prune_interior``. With ``prune_block = 0`` the fast kernels give
         exactly its grid (tests/test_reachability_fast.py); the local floors
         (``prune_block`` > 0, the default) are tighter, with the same proof.
+
+        ``previous=True`` runs the sweeps as before the polar sweeps (the
+        sampled sweeps collapsed into Cartesian cells, whatever
+        ``polar_sweeps`` says), kept to time and test against; the two
+        flags combine (``reference`` alone keeps the configured sweeps).
 
         ``inflate=False`` is for analysis only: it marks just the cells that
         hold the final cloud's points (the method as published, without the
@@ -590,13 +635,14 @@ class RobotSweepModel:
                 X_PC = X_W[i].inverse() @ X_W[child]
                 parts.append(contribution(child, X_PC.rotation().matrix(),
                                           X_PC.translation()))
-            clouds[i] = self._gather(parts, prune_block=prune_block)
+            clouds[i] = self._gather(parts, prune_block=prune_block,
+                                     previous=previous)
         world_parts = [contribution(i, X_W[i].rotation().matrix(),
                                     X_W[i].translation())
                        for i in self.sweep_roots]
         p, t, r = self._gather(world_parts, config.world_collapse_resolution
                                or None, config.world_sweep_spacing or None,
-                               prune_block)
+                               prune_block, previous)
         if not inflate:
             r = np.zeros_like(r)
         r = r + config.margin + 1e-9

@@ -1077,3 +1077,187 @@ def fill_enclosed_bottleneck(grid, levels):
         if b < top:
             flat[key] = levels[b]
     return True
+
+
+@njit(cache=True)
+def _polar_frame(a):
+    """Unit vectors e1, e2 with (e1, e2, a) right-handed orthonormal."""
+    ax, ay, az = a[0], a[1], a[2]
+    if abs(ax) < 0.9:
+        hx, hy, hz = 1.0, 0.0, 0.0
+    else:
+        hx, hy, hz = 0.0, 1.0, 0.0
+    # e1 = normalise(h - (h.a) a); e2 = a x e1.
+    d = hx * ax + hy * ay + hz * az
+    e1 = np.empty(3)
+    e1[0] = hx - d * ax
+    e1[1] = hy - d * ay
+    e1[2] = hz - d * az
+    n = math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+    for row in range(3):
+        e1[row] /= n
+    e2 = np.empty(3)
+    e2[0] = ay * e1[2] - az * e1[1]
+    e2[1] = az * e1[0] - ax * e1[2]
+    e2[2] = ax * e1[1] - ay * e1[0]
+    return e1, e2
+
+
+@njit(cache=True)
+def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s):
+    """Sweeps (p, t, r) about the revolute axis through ``o`` along unit
+    ``a`` (child frame) by every angle d in [d_lo, d_hi] (d_lo <= 0 <= d_hi,
+    d_hi - d_lo <= 2 pi) and collapses the swept arcs into a polar grid of
+    the axis in the parent frame (after mapping by (R, x)), in one pass with
+    no sweep samples. Returns (centres (m, 3), times (m,), radii (m,)) of
+    the occupied polar cells.
+
+    The polar cells about the axis (in the parent frame: origin o_P, axis
+    a_P, perpendicular unit vectors e1, e2) are rings j (rho in [j s,
+    (j+1) s)) x slabs k (along in [z0 + k s, z0 + (k+1) s)) x n_j angular
+    bins of width dphi_j = 2 pi / n_j, n_j = ceil(2 pi rho_m / s) (rho_m =
+    (j + 1/2) s: an arc of at most s at the ring's middle). A point keeps
+    its rho_i and along_i under the rotation, so its arc lies in one ring
+    and slab; every bin b the angles phi_i + [d_lo, d_hi] meet gets
+
+    * time max(t_i, min |d| over the part of [d_lo, d_hi] whose angle lies
+      in the bin / speed): every swept position in that bin is reached no
+      earlier;
+    * radius r_i + sqrt((along_i - z_m)^2 + (rho_i - rho_m)^2 + 4 rho_i
+      rho_m sin^2(dphi / 4)): the largest distance from the cell's centre
+      c = o_P + z_m a_P + rho_m (cos theta_m e1 + sin theta_m e2) (theta_m
+      the bin's middle angle) to any point at (rho_i, along_i, theta) with
+      |theta - theta_m| <= dphi / 2 (the law of cosines: |y - c|^2 =
+      dz^2 + rho_i^2 + rho_m^2 - 2 rho_i rho_m cos(theta - theta_m), largest
+      at the largest angle), plus r_i.
+
+    So every swept position of point i, and the points within r_i of it,
+    lie in a ball of a cell no later than it: the invariant of the module,
+    with no sample chord (unlike ``sweep_into_grid``'s bins, whose samples
+    cover their arcs only up to 2 rho sin(w / 4)). Per cell the minimum
+    time and the maximum radius over the arcs that meet it are kept."""
+    n = p.shape[0]
+    two_pi = 2.0 * math.pi
+    a_P = np.empty(3)
+    o_P = np.empty(3)
+    for row in range(3):
+        a_P[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+        o_P[row] = R[row, 0] * o[0] + R[row, 1] * o[1] + R[row, 2] * o[2] \
+            + x[row]
+    e1, e2 = _polar_frame(a_P)
+    rho = np.empty(n)
+    along = np.empty(n)
+    phi = np.empty(n)
+    z_min = np.inf
+    z_max = -np.inf
+    rho_max = 0.0
+    for i in range(n):
+        vx = R[0, 0] * p[i, 0] + R[0, 1] * p[i, 1] + R[0, 2] * p[i, 2] \
+            + x[0] - o_P[0]
+        vy = R[1, 0] * p[i, 0] + R[1, 1] * p[i, 1] + R[1, 2] * p[i, 2] \
+            + x[1] - o_P[1]
+        vz = R[2, 0] * p[i, 0] + R[2, 1] * p[i, 1] + R[2, 2] * p[i, 2] \
+            + x[2] - o_P[2]
+        z = vx * a_P[0] + vy * a_P[1] + vz * a_P[2]
+        u1 = vx * e1[0] + vy * e1[1] + vz * e1[2]
+        u2 = vx * e2[0] + vy * e2[1] + vz * e2[2]
+        along[i] = z
+        rho[i] = math.sqrt(u1 * u1 + u2 * u2)
+        f = math.atan2(u2, u1)
+        if f < 0.0:
+            f += two_pi
+        phi[i] = f
+        if z < z_min:
+            z_min = z
+        if z > z_max:
+            z_max = z
+        if rho[i] > rho_max:
+            rho_max = rho[i]
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    k0 = np.int64(math.floor(z_min / s))
+    n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
+    n_rings = np.int64(math.floor(rho_max / s)) + 1
+    bins = np.empty(n_rings, np.int64)
+    dphis = np.empty(n_rings)
+    sin_quarter = np.empty(n_rings)
+    offset = np.empty(n_rings + 1, np.int64)
+    ring_bin = np.empty(n_rings + 1, np.int64)  # first bin of a ring
+    offset[0] = 0
+    ring_bin[0] = 0
+    for j in range(n_rings):
+        rho_m = (j + 0.5) * s
+        bins[j] = max(1, np.int64(math.ceil(two_pi * rho_m / s)))
+        dphis[j] = two_pi / bins[j]
+        sin_quarter[j] = math.sin(0.25 * dphis[j])
+        offset[j + 1] = offset[j] + n_slabs * bins[j]
+        ring_bin[j + 1] = ring_bin[j] + bins[j]
+    slot = np.full(offset[n_rings], -1, np.int32)
+    # cos, sin of each bin's middle angle, computed when first needed.
+    bin_cos = np.full(ring_bin[n_rings], np.nan)
+    bin_sin = np.empty(ring_bin[n_rings])
+    # At most one row per polar cell (np.empty: untouched rows cost no
+    # memory traffic).
+    capacity = offset[n_rings]
+    cell_p = np.empty((capacity, 3))
+    cell_t = np.empty(capacity)
+    cell_r = np.empty(capacity)
+    inv_speed = 1.0 / speed
+    m = 0
+    for i in range(n):
+        j = min(np.int64(math.floor(rho[i] / s)), n_rings - 1)
+        k = np.int64(math.floor(along[i] / s)) - k0
+        if k < 0:
+            k = 0
+        if k > n_slabs - 1:
+            k = n_slabs - 1
+        nb = bins[j]
+        dphi = dphis[j]
+        rho_m = (j + 0.5) * s
+        z_m = (k0 + k + 0.5) * s
+        dz = along[i] - z_m
+        dr = rho[i] - rho_m
+        sq = sin_quarter[j]
+        reach = math.sqrt(dz * dz + dr * dr + 4.0 * rho[i] * rho_m * sq * sq) \
+            + r[i]
+        base_key = offset[j] + k * nb
+        f = phi[i]
+        b_lo = np.int64(math.floor((f + d_lo) / dphi))
+        b_hi = np.int64(math.floor((f + d_hi) / dphi))
+        bb = b_lo % nb
+        if bb < 0:
+            bb += nb
+        t_i = t[i]
+        for b in range(b_lo, b_hi + 1):
+            u = max(d_lo, b * dphi - f)
+            v = min(d_hi, (b + 1) * dphi - f)
+            if u <= 0.0 <= v:
+                d_min = 0.0
+            else:
+                d_min = min(abs(u), abs(v))
+            time = max(t_i, d_min * inv_speed)
+            key = base_key + bb
+            row = slot[key]
+            if row < 0:
+                slot[key] = m
+                g = ring_bin[j] + bb
+                if math.isnan(bin_cos[g]):
+                    theta = (bb + 0.5) * dphi
+                    bin_cos[g] = math.cos(theta)
+                    bin_sin[g] = math.sin(theta)
+                c1 = rho_m * bin_cos[g]
+                c2 = rho_m * bin_sin[g]
+                for ax in range(3):
+                    cell_p[m, ax] = o_P[ax] + z_m * a_P[ax] + c1 * e1[ax] \
+                        + c2 * e2[ax]
+                cell_t[m] = time
+                cell_r[m] = reach
+                m += 1
+            else:
+                # Branch-free min / max: the comparisons are unpredictable.
+                cell_t[row] = min(cell_t[row], time)
+                cell_r[row] = max(cell_r[row], reach)
+            bb += 1
+            if bb == nb:
+                bb = 0
+    return cell_p[:m], cell_t[:m], cell_r[:m]

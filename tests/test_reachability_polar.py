@@ -1,0 +1,107 @@
+"""The polar sweeps of the reachability grid (second performance pass of
+issue 4): ``polar_sweep_collapse`` must keep the module's covering
+invariant, checked by brute force against densely sampled true arcs, and the
+whole grid with polar sweeps must be no looser than the sampled sweeps it
+replaces (``compute(previous=True)``, which must still equal a model
+configured with ``polar_sweeps: false``)."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from analysis.reachability_robots import make_robot
+from systems import reachability_kernels as kernels
+from systems.reachability import ReachabilityGridConfig, RobotSweepModel
+
+
+def _rotate(p, o, a, d):
+    """Rodrigues: points p (N, 3) rotated by angle d about the axis through
+    o along unit a."""
+    v = p - o
+    c, s = np.cos(d), np.sin(d)
+    return o + c * v + s * np.cross(a, v) + (1 - c) * (v @ a)[:, None] * a
+
+
+@pytest.mark.parametrize("case", ["generic", "one_sided", "full_turn",
+                                  "on_axis", "zero_span"])
+def test_polar_sweep_covers_every_swept_position(case):
+    # Invariant (systems/reachability.py): every swept position y of point
+    # i, reached at max(t_i, |d| / v), and every point within r_i of it, lie
+    # in the ball of an output cell c no later: |y - c| + r_i <= r_c and
+    # t_c <= max(t_i, |d| / v). The true arcs are sampled every ~1 mrad (far
+    # denser than the cells); the 1e-12 is float rounding only.
+    rng = np.random.default_rng(["generic", "one_sided", "full_turn",
+                                 "on_axis", "zero_span"].index(case))
+    n = 150
+    p = rng.uniform(-0.6, 0.6, (n, 3))
+    r = rng.uniform(0.0, 0.05, n)
+    t = rng.choice([0.0, 0.05, 0.1, 0.2], n)
+    a = rng.normal(size=3)
+    a /= np.linalg.norm(a)
+    o = rng.uniform(-0.3, 0.3, 3)
+    if case == "on_axis":  # points on and next to the axis: ring 0
+        p[:50] = o + np.outer(rng.uniform(-0.5, 0.5, 50), a) \
+            + rng.normal(scale=1e-3, size=(50, 3)) * (rng.random((50, 1))
+                                                      < 0.5)
+    R = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+    x = rng.uniform(-1.0, 1.0, 3)
+    d_lo, d_hi = -rng.uniform(0.2, 1.5), rng.uniform(0.2, 1.5)
+    if case == "one_sided":
+        d_lo = 0.0
+    elif case == "full_turn":
+        d_lo, d_hi = -np.pi, np.pi
+    elif case == "zero_span":
+        d_lo = d_hi = 0.0
+    speed = rng.uniform(0.5, 3.0)
+    s = 0.05
+    centres, times, radii = kernels.polar_sweep_collapse(
+        p, t, r, o, a, d_lo, d_hi, speed, R, x, s)
+    assert len(centres) > 0
+    # Each cell's radius exceeds its members' by at most the polar cell's
+    # half diagonal (rho, along and arc of about s): no sample chord.
+    assert radii.max() <= r.max() + 0.5 * np.sqrt(3.0) * s * 1.2
+    angles = np.linspace(d_lo, d_hi, max(2, int((d_hi - d_lo) / 1e-3)))
+    y = np.vstack([_rotate(p, o, a, d) @ R.T + x for d in angles])
+    t_y = np.concatenate([np.maximum(t, abs(d) / speed) for d in angles])
+    r_y = np.tile(r, len(angles))
+    tree = cKDTree(centres)
+    # The 16 nearest centres first (vectorised); every point they leave
+    # uncovered is checked against all centres within the largest radius.
+    dist, index = tree.query(y, k=min(16, len(centres)))
+    dist, index = dist.reshape(len(y), -1), index.reshape(len(y), -1)
+    covered = np.any((dist + r_y[:, None] <= radii[index] + 1e-12)
+                     & (times[index] <= t_y[:, None] + 1e-12), axis=1)
+    misses = 0
+    for k in np.flatnonzero(~covered):
+        near = np.asarray(tree.query_ball_point(y[k], radii.max()), int)
+        gap = np.linalg.norm(centres[near] - y[k], axis=1)
+        if not np.any((gap + r_y[k] <= radii[near] + 1e-12)
+                      & (times[near] <= t_y[k] + 1e-12)):
+            misses += 1
+    assert misses == 0
+
+
+@pytest.mark.parametrize("robot_name", ["omnirob_lwr", "youbot"])
+def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
+    robot = make_robot(robot_name)
+    model = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
+                            ReachabilityGridConfig())
+    sampled = RobotSweepModel(robot.plant, robot.scene_graph,
+                              [robot.instance],
+                              ReachabilityGridConfig(polar_sweeps=False))
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        context = robot.plant.CreateDefaultContext()
+        robot.plant.SetPositions(context, robot.random_state(rng))
+        polar = model.compute(context)
+        previous = model.compute(context, previous=True)
+        # previous=True is exactly the configuration without polar sweeps.
+        other = sampled.compute(context)
+        assert np.array_equal(previous.lower_index, other.lower_index)
+        assert np.array_equal(previous.min_time, other.min_time)
+        # Polar sweeps drop the sample chord from every radius: a smaller
+        # largest radius and fewer cells (about 10 % on these robots).
+        assert polar.covering_radius < previous.covering_radius
+        assert 0.7 * previous.num_reachable_cells() \
+            < polar.num_reachable_cells() < previous.num_reachable_cells()
