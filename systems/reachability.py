@@ -569,8 +569,17 @@ class RobotSweepModel:
             if not len(p):
                 continue
             if kind == kernels.REVOLUTE:
-                clouds.append(kernels.polar_sweep_collapse(
-                    p, t, r, o, a, d_lo, d_hi, speed, R, x, s))
+                try:
+                    clouds.append(kernels.polar_sweep_collapse(
+                        p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
+                        _MAX_COLLAPSE_CELLS))
+                except ValueError:
+                    raise ConfigError(
+                        f"ReachabilityGridConfig: a polar collapse grid of "
+                        f"cell size {s!r} (internal_resolution or "
+                        "world_collapse_resolution) holds more than "
+                        f"{_MAX_COLLAPSE_CELLS} cells; use a coarser one"
+                    ) from None
             else:
                 clouds.append((p @ R.T + x, t, r))
         p = np.vstack([c[0] for c in clouds])

@@ -1104,7 +1104,8 @@ def _polar_frame(a):
 
 
 @njit(cache=True)
-def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s):
+def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
+                         max_cells=1 << 28):
     """Sweeps (p, t, r) about the revolute axis through ``o`` along unit
     ``a`` (child frame) by every angle d in [d_lo, d_hi] (d_lo <= 0 <= d_hi,
     d_hi - d_lo <= 2 pi) and collapses the swept arcs into a polar grid of
@@ -1135,7 +1136,9 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s):
     lie in a ball of a cell no later than it: the invariant of the module,
     with no sample chord (unlike ``sweep_into_grid``'s bins, whose samples
     cover their arcs only up to 2 rho sin(w / 4)). Per cell the minimum
-    time and the maximum radius over the arcs that meet it are kept."""
+    time and the maximum radius over the arcs that meet it are kept.
+    Raises ValueError when the polar grid would hold more than
+    ``max_cells`` cells."""
     n = p.shape[0]
     two_pi = 2.0 * math.pi
     a_P = np.empty(3)
@@ -1192,6 +1195,9 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s):
         sin_quarter[j] = math.sin(0.25 * dphis[j])
         offset[j + 1] = offset[j] + n_slabs * bins[j]
         ring_bin[j + 1] = ring_bin[j] + bins[j]
+    if offset[n_rings] > max_cells:
+        raise ValueError("polar_sweep_collapse: polar grid larger than "
+                         "max_cells")
     slot = np.full(offset[n_rings], -1, np.int32)
     # cos, sin of each bin's middle angle, computed when first needed.
     bin_cos = np.full(ring_bin[n_rings], np.nan)
@@ -1224,9 +1230,12 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s):
         f = phi[i]
         b_lo = np.int64(math.floor((f + d_lo) / dphi))
         b_hi = np.int64(math.floor((f + d_hi) / dphi))
-        bb = b_lo % nb
-        if bb < 0:
+        # f in [0, 2 pi) and |d_lo| <= 2 pi: b_lo in [-nb, 2 nb).
+        bb = b_lo
+        while bb < 0:
             bb += nb
+        while bb >= nb:
+            bb -= nb
         t_i = t[i]
         for b in range(b_lo, b_hi + 1):
             u = max(d_lo, b * dphi - f)

@@ -105,3 +105,17 @@ def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
         assert polar.covering_radius < previous.covering_radius
         assert 0.7 * previous.num_reachable_cells() \
             < polar.num_reachable_cells() < previous.num_reachable_cells()
+
+
+def test_polar_collapse_grid_too_large_raises_naming_the_resolution():
+    # A 10 m arm at 1 mm polar cells: about 3e8 ring bins x slabs.
+    p = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="max_cells"):
+        kernels.polar_sweep_collapse(
+            p, np.zeros(2), np.zeros(2), np.zeros(3), np.array([0, 0, 1.0]),
+            -1.0, 1.0, 1.0, np.eye(3), np.zeros(3), 0.001, 10 ** 6)
+    # Within the limit the same call works.
+    centres, _, _ = kernels.polar_sweep_collapse(
+        p, np.zeros(2), np.zeros(2), np.zeros(3), np.array([0, 0, 1.0]),
+        -1.0, 1.0, 1.0, np.eye(3), np.zeros(3), 0.1, 10 ** 6)
+    assert len(centres) > 0
