@@ -39,8 +39,18 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
-Three refinements keep that bound:
+Four refinements keep that bound:
 
+* Polar sweeps (``polar_sweeps``, the default): a cloud that is to be
+  collapsed after a revolute sweep is swept straight into that joint's
+  polar grid (rings x slabs x angular bins of about the collapse cell
+  size, ``reachability_kernels.polar_sweep_collapse``). A point keeps its
+  distance rho_i to the axis and its position along it, so its arc stays in
+  one ring and slab; each angular bin the arc meets gets the smallest |d|
+  over the arc's part in the bin (time) and, as radius, r_i plus the
+  largest distance from the bin's centre to any point of that ring, slab
+  and bin at rho_i (law of cosines). No samples, so no chord term: the
+  radii grow by the polar cell's half diagonal only.
 * Polyline sweeps (``sweep_polylines``, optional): when a cloud is collapsed,
   each point's swept arc is kept as a polyline through the bin edges and
   every cell it passes through is marked, with radius the distance from
@@ -65,15 +75,18 @@ Three refinements keep that bound:
   anywhere in cell i lands in cell i + k only for displacements within
   [(k - 1) s, (k + 1) s].
 
-Fast paths (``compute(reference=True)`` runs the previous kernels; the
-grids are identical, tests/test_reachability_fast.py): the final marking
+Fast paths (``compute(previous=True)`` runs the sampled sweeps instead of
+the polar ones, tests/test_reachability_polar.py; ``compute(reference=
+True)`` runs the previous marking and fill kernels; those grids are
+identical, tests/test_reachability_fast.py): the final marking
 writes each ball's per-column z run as two entries of a per-level
 difference array (``mark_balls_levels``), and the per-level flood fills
 are one widest-path pass (``fill_enclosed_bottleneck``).
 
 The price of the guarantee is looseness: the radii add up along the chain
-(about 0.035-0.045 m per joint at the default internal resolution), see
-docs/reachability.md for the measured tightness.
+(about 0.03 m per joint at the default internal resolution with polar
+sweeps, 0.035-0.045 m with sampled ones), see docs/reachability.md for the
+measured tightness.
 
 Boolean mode (seed: "the computational load can be further reduced") keeps
 no times: a reachable cell reports 0 s, a valid lower bound.
