@@ -608,8 +608,8 @@ class RobotSweepModel:
 
         ``reference=True`` runs the previous implementation, kept for
         comparison: the per-ball ``mark_balls``, the per-level
-        ``fill_enclosed`` and the global radius floor of
-        ``prune_interior``. With ``prune_block = 0`` the fast kernels give
+        ``fill_enclosed``, the cell-wise ``dilate_along_axis_cellwise`` and
+        the global radius floor of ``prune_interior``. With ``prune_block = 0`` the fast kernels give
         exactly its grid (tests/test_reachability_fast.py); the local floors
         (``prune_block`` > 0, the default) are tighter, with the same proof.
 
@@ -691,10 +691,12 @@ class RobotSweepModel:
         if reference or not kernels.mark_balls_levels(
                 grid, lo, p, t, r, s, self.time_levels):
             kernels.mark_balls(grid, lo, p, t, r, s)
+        dilate = (kernels.dilate_along_axis_cellwise if reference
+                  else kernels.dilate_along_axis)
         for axis, D_lo, D_hi, speed in shifts:
             if D_hi > D_lo:
-                grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,
-                                                 speed, s, self.time_quantum)
+                grid = dilate(grid, axis, D_lo, D_hi, speed, s,
+                              self.time_quantum)
         if config.prune_interior and (
                 reference or not kernels.fill_enclosed_bottleneck(
                     grid, self.time_levels)):

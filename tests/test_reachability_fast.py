@@ -160,3 +160,24 @@ def test_max_filter_3d_equals_scipy_maximum_filter(k):
     expected = maximum_filter(values, size=2 * k + 1, mode="constant",
                               cval=0.0)
     assert np.array_equal(filtered, expected)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_dilate_along_axis_equals_the_cellwise_reference(axis):
+    # Row-ordered loops (second performance pass) against the cell-wise
+    # kernel: the very same grid, on random sparse grids of time levels,
+    # asymmetric displacement ranges and an empty range.
+    rng = np.random.default_rng(20 + axis)
+    quantum = 0.05
+    for D_lo, D_hi in [(-0.2, 0.31), (0.0, 0.5), (-0.45, 0.0), (0.0, 0.0)]:
+        grid = np.where(rng.random((13, 11, 9)) < 0.3,
+                        quantum * rng.integers(0, 10, (13, 11, 9)), np.inf)
+        fast = kernels.dilate_along_axis(grid, axis, D_lo, D_hi, 0.8, 0.09,
+                                         quantum)
+        reference = kernels.dilate_along_axis_cellwise(
+            grid, axis, D_lo, D_hi, 0.8, 0.09, quantum)
+        assert np.array_equal(fast, reference)
+        assert np.all(fast <= grid)  # a dilation only adds or lowers
+        if D_hi > D_lo:
+            assert np.count_nonzero(np.isfinite(fast)) \
+                > np.count_nonzero(np.isfinite(grid))
