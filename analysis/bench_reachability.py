@@ -5,15 +5,16 @@ times, median over >= 20 random start states, one core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
-Baselines measured in the same process: the previous implementation
+Baselines measured in the same process: the implementation before the
+second performance pass (``compute(previous=True)`` at today's defaults:
+sampled sweeps instead of polar ones, cell-wise x/y dilation; key
+``reachability_sampled_ms``), the previous implementation
 (``RobotSweepModel.compute(reference=True)`` at ``PREVIOUS_DEFAULTS``:
 per-ball marking, per-level fills, shell pruning with one global radius
-floor, 0.03 m internal cells, sweep spacing and last collapse),
-today's defaults with the sampled sweeps that the polar sweeps replaced
-(``compute(previous=True)``, key ``reachability_sampled_ms``), the tighter 0.03 m internal cells and sweep spacing, the same robot in
-boolean mode (with and without shell pruning), at
-0.045 m, with shell pruning (off by default), with polyline instead of sampled sweeps (tighter),
-and without the LeafSystem around it (its overhead).
+floor, 0.03 m internal cells, sweep spacing and last collapse), the tighter
+0.03 m internal cells, the same robot in boolean mode (with and without
+shell pruning), at 0.045 m, with shell pruning (off by default), with
+polyline sweeps, and without the LeafSystem around it (its overhead).
 
   python -m analysis.bench_reachability [--states 20]
 """
@@ -75,8 +76,9 @@ def run(num_states=20):
         "reachability_ms": _timer(omnirob, default, omnirob_states),
         "reachability_reference_ms": _direct_timer(
             omnirob, PREVIOUS_DEFAULTS, omnirob_states, reference=True),
-        # Today's defaults with the sampled sweeps of the first performance
-        # pass (compute(previous=True)), without the LeafSystem.
+        # Today's defaults before the second performance pass (sampled
+        # sweeps, cell-wise dilation: compute(previous=True)), without the
+        # LeafSystem.
         "reachability_sampled_ms": _direct_timer(
             omnirob, default, omnirob_states, reference=False,
             previous=True),
@@ -114,7 +116,7 @@ def run(num_states=20):
     labels = {
         "reachability_ms": "OmniRob+LWR 0.09 m, min times",
         "reachability_reference_ms": "previous implementation",
-        "reachability_sampled_ms": "sampled sweeps (first perf pass)",
+        "reachability_sampled_ms": "before this pass (sampled sweeps)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
@@ -130,7 +132,7 @@ def run(num_states=20):
             ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs previous",
              base_cpu, results["reachability_reference_cpu_ms"],
              base_cpu / results["reachability_reference_cpu_ms"]),
-            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs sampled sweeps",
+            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs before this pass",
              base_cpu, results["reachability_sampled_cpu_ms"],
              base_cpu / results["reachability_sampled_cpu_ms"])]
     for key, label in labels.items():

@@ -613,10 +613,12 @@ class RobotSweepModel:
         exactly its grid (tests/test_reachability_fast.py); the local floors
         (``prune_block`` > 0, the default) are tighter, with the same proof.
 
-        ``previous=True`` runs the sweeps as before the polar sweeps (the
-        sampled sweeps collapsed into Cartesian cells, whatever
-        ``polar_sweeps`` says), kept to time and test against; the two
-        flags combine (``reference`` alone keeps the configured sweeps).
+        ``previous=True`` runs the implementation before the second
+        performance pass, kept to time and test against: the sampled sweeps
+        collapsed into Cartesian cells (whatever ``polar_sweeps`` says) and
+        the cell-wise dilation (the same grid as the row-ordered one). The
+        two flags combine; ``reference`` alone keeps the configured
+        sweeps.
 
         ``inflate=False`` is for analysis only: it marks just the cells that
         hold the final cloud's points (the method as published, without the
@@ -691,8 +693,8 @@ class RobotSweepModel:
         if reference or not kernels.mark_balls_levels(
                 grid, lo, p, t, r, s, self.time_levels):
             kernels.mark_balls(grid, lo, p, t, r, s)
-        dilate = (kernels.dilate_along_axis_cellwise if reference
-                  else kernels.dilate_along_axis)
+        dilate = (kernels.dilate_along_axis_cellwise
+                  if reference or previous else kernels.dilate_along_axis)
         for axis, D_lo, D_hi, speed in shifts:
             if D_hi > D_lo:
                 grid = dilate(grid, axis, D_lo, D_hi, speed, s,

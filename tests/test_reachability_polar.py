@@ -96,7 +96,8 @@ def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
         robot.plant.SetPositions(context, robot.random_state(rng))
         polar = model.compute(context)
         previous = model.compute(context, previous=True)
-        # previous=True is exactly the configuration without polar sweeps.
+        # previous=True (sampled sweeps, cell-wise dilation) gives exactly
+        # the grid of the configuration without polar sweeps.
         other = sampled.compute(context)
         assert np.array_equal(previous.lower_index, other.lower_index)
         assert np.array_equal(previous.min_time, other.min_time)
