@@ -14,14 +14,17 @@ coarse polyhedra containing them, ``render_facet_tolerance``) and needs the
 true robot's depth z_u only on the pixels seen through the padded shell:
 those rays are cast against the true primitives (``unpadded_by_ray_cast``;
 the reference path renders the true robot too). With p = 0 it renders the
-exact robot once (z_p = z_u). Per pixel, with measured depth z_m and
-tolerance τ = tolerance + tolerance_quadratic·z_p²:
+exact robot once (z_p = z_u). Per pixel, with measured depth z_m and the
+depth tolerance τ(z) = tolerance + tolerance_quadratic·z² (the sensor's
+noise at depth z; τ = τ(z_p) against the padded shell, τ(z_m) against the
+true surface, whose depth the measurement itself estimates):
 
 * z_m invalid (NaN, 0, ±inf)                          → INVALID;
 * no (padded) robot on the pixel                       → OBSTACLE;
 * z_m < z_p − τ (something in front of the padded robot) → OBSTACLE;
-* |z_m − z_u| ≤ τ (on the true robot surface; ray cast:
-  within τ of any true primitive's surface on the ray)  → ROBOT;
+* |z_m − z_u| ≤ τ(z_m) (on the true robot surface; ray
+  cast: within τ(z_m) of any true primitive's surface on
+  the ray)                                              → ROBOT;
 * z_m ≤ z_p + 2p + τ (inside the padding shell: a robot
   the measured state lags behind, a calibration error)  → ROBOT;
 * otherwise (seen *through* the robot, further than the
@@ -161,7 +164,7 @@ def _classify_depths(z_m, z_p, z_u, padding, tol0, tolq, behind_is_robot):
         zu = flat_u[k]
         if zm < zp - tol:
             out[k] = 2
-        elif behind_is_robot or abs(zm - zu) <= tol or \
+        elif behind_is_robot or abs(zm - zu) <= tol0 + tolq * zm * zm or \
                 zm <= zp + 2.0 * padding + tol:
             out[k] = 1
         else:
@@ -293,7 +296,7 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         for a in range(3):
             rays[j, a] = d[k, a]
         z[j] = z_m[k]
-        tol_b[j] = tol0 + tolq * z_p[k] * z_p[k]
+        tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
     on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
                               near, far, slopes)
     for j in range(m):

@@ -17,6 +17,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from systems.classified_rays import INVALID, OBSTACLE, ROBOT
 from systems.config import ConfigError, load_config
 from systems.depth_camera import (AddDepthCamera, DepthCameraConfig,
+                                  KinectNoiseConfig,
                                   pixel_ray_directions)
 from systems.self_filter import (DepthSelfFilter, SelfFilterConfig,
                                  classify_depths)
@@ -235,6 +236,30 @@ def test_tolerance_band_rules():
     np.testing.assert_array_equal(
         classify_depths(z_m, z_p, cfg, z_unpadded=z_u),
         [ROBOT, OBSTACLE, ROBOT, OBSTACLE, ROBOT, OBSTACLE])
+
+
+def test_robot_seen_through_a_near_shell_gets_the_noise_of_its_own_depth():
+    """A link 0.33 m from the camera pads a wide band of pixels; through
+    it the camera sees the platform deck at 1.3 m. That measurement carries
+    the sensor's noise at 1.3 m, not at the shell's 0.33 m: a deck pixel
+    off by 4σ(z) + half a quantisation step (the Kinect model's error at
+    1.3 m; beyond 4σ falls 1 draw in 16 000, ~20 pixels of a 640 × 480
+    frame) is robot, a point off by more than the band is obstacle.
+    (The demo's 0 m false alarms came from the band taken at z_p.)"""
+    cfg = SelfFilterConfig(robot_model_instances=["x"], padding=0.02)
+    noise = KinectNoiseConfig()
+    z_deck = 1.3
+    err = 4 * noise.sigma(z_deck) + 0.5 * noise.quantization_q * z_deck**2
+    band_shell = cfg.tolerance + cfg.tolerance_quadratic * 0.33**2
+    band_deck = cfg.tolerance + cfg.tolerance_quadratic * z_deck**2
+    assert band_shell < err < band_deck   # the case the old rule got wrong
+    z_p = np.full(4, 0.33, np.float32)
+    z_u = np.full(4, z_deck, np.float32)
+    z_m = np.array([z_deck + err, z_deck - err, z_deck + 1.5 * band_deck,
+                    z_deck - 1.5 * band_deck], np.float32)
+    np.testing.assert_array_equal(
+        classify_depths(z_m, z_p, cfg, z_unpadded=z_u),
+        [ROBOT, ROBOT, OBSTACLE, OBSTACLE])
 
 
 def test_latency_turns_robot_pixels_into_obstacle_and_padding_absorbs_it():
