@@ -54,12 +54,16 @@ from dataclasses import field
 import numpy as np
 from numba import njit
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Box, Capsule, Cylinder, Ellipsoid, HalfSpace,
-                              QueryObject, Role, Sphere)
+from pydrake.geometry import HalfSpace, QueryObject, Role
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem
 
 from systems.config import ConfigError, load_config, require, require_positive
+from systems.primitive_raycast import (KIND_BOX, KIND_CAPSULE, KIND_CYLINDER,
+                                      KIND_ELLIPSOID, KIND_SPHERE,
+                                      ray_interval)
+from systems.primitive_raycast import \
+    primitive_parameters as convex_primitive_parameters
 from systems.tree_kinematics import TreeKinematics, frame_poses_from_chain
 
 # Sensor types: range [m] and the curve V = a/(d + b) + c with d in m.
@@ -74,9 +78,10 @@ ADC_BITS = 10
 ADC_REFERENCE_VOLTAGE = 5.0
 ADC_MAX_COUNTS = 2 ** ADC_BITS - 1
 
-# Primitive kinds for the numba kernel.
-KIND_SPHERE, KIND_BOX, KIND_CYLINDER, KIND_CAPSULE, KIND_ELLIPSOID, \
-    KIND_HALFSPACE = range(6)
+# Primitive kinds for the numba kernel: primitive_raycast's convex kinds
+# plus Drake's HalfSpace (z <= 0 in its frame), which an IR beam can meet
+# (a floor or a wall).
+KIND_HALFSPACE = 5
 
 
 @dataclasses.dataclass
@@ -229,141 +234,70 @@ def rotation_axis_to_z(axis):
     return np.column_stack([x, y, z])
 
 
-# ---------------------------------------------------------------------------
-# Ray casting kernels (numba). Every function returns the smallest t >= 0 at
-# which origin + t * u is in the primitive (0 if the origin is inside), or
-# inf when the ray misses within [0, t_max].
-
 @njit(cache=True)
-def _ray_sphere(o, u, r, t_max):
-    b = o[0] * u[0] + o[1] * u[1] + o[2] * u[2]
-    c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - r * r
-    if c <= 0.0:
-        return 0.0
-    disc = b * b - c
-    if disc < 0.0 or b > 0.0:
+def _first_hit(kind, params, o, u, t_max):
+    """Smallest t >= 0 at which o + t u (in the primitive's frame G) is in
+    the primitive (0 if o is inside), or inf when the ray misses it within
+    [0, t_max]. Convex kinds: primitive_raycast.ray_interval."""
+    if kind == KIND_HALFSPACE:
+        if o[2] <= 0.0:
+            return 0.0
+        if u[2] >= 0.0:
+            return np.inf
+        t = -o[2] / u[2]
+        return t if t <= t_max else np.inf
+    t0, t1 = ray_interval(kind, params[0], params[1], params[2],
+                          o[0], o[1], o[2], u[0], u[1], u[2])
+    if t0 > t1 or t1 < 0.0:
         return np.inf
-    t = -b - math.sqrt(disc)
+    t = max(t0, 0.0)
     return t if t <= t_max else np.inf
 
 
 @njit(cache=True)
-def _ray_box(o, u, half, t_max):
-    t0 = 0.0
-    t1 = t_max
-    for i in range(3):
-        if abs(u[i]) < 1e-15:
-            if o[i] < -half[i] or o[i] > half[i]:
-                return np.inf
-        else:
-            inv = 1.0 / u[i]
-            ta = (-half[i] - o[i]) * inv
-            tb = (half[i] - o[i]) * inv
-            if ta > tb:
-                ta, tb = tb, ta
-            if ta > t0:
-                t0 = ta
-            if tb < t1:
-                t1 = tb
-            if t0 > t1:
-                return np.inf
-    return t0
-
-
-@njit(cache=True)
-def _ray_cylinder(o, u, r, half_length, t_max):
-    # Infinite cylinder x^2 + y^2 <= r^2 intersected with the slab |z| <= h.
-    t0 = 0.0
-    t1 = t_max
-    a = u[0] * u[0] + u[1] * u[1]
-    b = o[0] * u[0] + o[1] * u[1]
-    c = o[0] * o[0] + o[1] * o[1] - r * r
-    if a < 1e-15:
-        if c > 0.0:
-            return np.inf
-    else:
-        disc = b * b - a * c
-        if disc < 0.0:
-            return np.inf
-        s = math.sqrt(disc)
-        ta = (-b - s) / a
-        tb = (-b + s) / a
-        if ta > t0:
-            t0 = ta
-        if tb < t1:
-            t1 = tb
-        if t0 > t1:
-            return np.inf
-    if abs(u[2]) < 1e-15:
-        if abs(o[2]) > half_length:
-            return np.inf
-    else:
-        ta = (-half_length - o[2]) / u[2]
-        tb = (half_length - o[2]) / u[2]
-        if ta > tb:
-            ta, tb = tb, ta
-        if ta > t0:
-            t0 = ta
-        if tb < t1:
-            t1 = tb
-        if t0 > t1:
-            return np.inf
-    return t0
-
-
-@njit(cache=True)
-def _ray_sphere_at(o0, o1, o2, u, r, t_max):
-    # _ray_sphere with the origin as three scalars (no allocation).
-    b = o0 * u[0] + o1 * u[1] + o2 * u[2]
-    c = o0 * o0 + o1 * o1 + o2 * o2 - r * r
-    if c <= 0.0:
-        return 0.0
-    disc = b * b - c
-    if disc < 0.0 or b > 0.0:
-        return np.inf
-    t = -b - math.sqrt(disc)
-    return t if t <= t_max else np.inf
-
-
-@njit(cache=True)
-def _ray_capsule(o, u, r, half_length, t_max):
-    t = _ray_cylinder(o, u, r, half_length, t_max)
-    for sign in (-1.0, 1.0):
-        ts = _ray_sphere_at(o[0], o[1], o[2] - sign * half_length, u, r,
-                            t_max)
-        if ts < t:
-            t = ts
-    return t
-
-
-@njit(cache=True)
-def _ray_ellipsoid(o, u, abc, t_max):
-    os_ = np.empty(3)
-    us = np.empty(3)
-    for i in range(3):
-        os_[i] = o[i] / abc[i]
-        us[i] = u[i] / abc[i]
-    a = us[0] * us[0] + us[1] * us[1] + us[2] * us[2]
-    b = os_[0] * us[0] + os_[1] * us[1] + os_[2] * us[2]
-    c = os_[0] * os_[0] + os_[1] * os_[1] + os_[2] * os_[2] - 1.0
-    if c <= 0.0:
-        return 0.0
-    disc = b * b - a * c
-    if disc < 0.0 or b > 0.0:
-        return np.inf
-    t = (-b - math.sqrt(disc)) / a
-    return t if t <= t_max else np.inf
-
-
-@njit(cache=True)
-def _ray_halfspace(o, u, t_max):
-    # Drake's HalfSpace: z <= 0 in its frame.
-    if o[2] <= 0.0:
-        return 0.0
-    if u[2] >= 0.0:
-        return np.inf
-    t = -o[2] / u[2]
-    return t if t <= t_max else np.inf
+def _nearest_hits_of_fans(p_WS, R_WS, ray_dirs_S, max_range, kinds, params,
+                          R_WG, p_WG, bounding_radius, k, candidates,
+                          n_candidates, distance, direction):
+    """Sensor k's nearest hit over its ray fan among the ``candidates``
+    (their first ``n_candidates``), written into distance[k] and
+    direction[k]. Per ray, a primitive whose bounding sphere the ray misses
+    (or meets only beyond the best hit so far) is skipped: exact culling."""
+    o_G = np.empty(3)
+    u_G = np.empty(3)
+    u_W = np.empty(3)
+    d_G = np.empty(3)
+    reach = max_range[k]
+    for m in range(ray_dirs_S.shape[0]):
+        for i in range(3):
+            u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
+                      + R_WS[k, i, 1] * ray_dirs_S[m, 1]
+                      + R_WS[k, i, 2] * ray_dirs_S[m, 2])
+        best = min(distance[k], reach)
+        for j in range(n_candidates):
+            g = candidates[j]
+            for i in range(3):
+                d_G[i] = p_WS[k, i] - p_WG[g, i]
+            kind = kinds[g]
+            if kind != KIND_HALFSPACE:
+                # Ray vs the bounding sphere (d_G = origin - centre).
+                tc = -(d_G[0] * u_W[0] + d_G[1] * u_W[1] + d_G[2] * u_W[2])
+                r = bounding_radius[g]
+                miss2 = (d_G[0] * d_G[0] + d_G[1] * d_G[1]
+                         + d_G[2] * d_G[2] - tc * tc)
+                if miss2 > r * r or tc + r < 0.0 or tc - r > best:
+                    continue
+            # Express origin and direction in G: R_GW = R_WG^T.
+            for i in range(3):
+                o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
+                          + R_WG[g, 2, i] * d_G[2])
+                u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
+                          + R_WG[g, 2, i] * u_W[2])
+            t = _first_hit(kind, params[g], o_G, u_G, best)
+            if t < distance[k] and t <= reach:
+                distance[k] = t
+                best = t
+                for i in range(3):
+                    direction[k, i] = u_W[i]
 
 
 @njit(cache=True)
@@ -394,14 +328,9 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
     :func:`cast_beams_reference`, fewer candidates.
     """
     n_sensors = p_WS.shape[0]
-    n_rays = ray_dirs_S.shape[0]
     n_geom = kinds.shape[0]
     distance = np.full(n_sensors, np.inf)
     direction = np.zeros((n_sensors, 3))
-    o_G = np.empty(3)
-    u_G = np.empty(3)
-    u_W = np.empty(3)
-    d_G = np.empty(3)
     candidates = np.empty(n_geom, dtype=np.int64)
     cos_beta = math.cos(cone_half_angle)
     sin_beta = math.sin(cone_half_angle)
@@ -411,7 +340,7 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
         for g in range(n_geom):
             if geometry_body[g] == sensor_body[k]:
                 continue
-            if kinds[g] != 5:
+            if kinds[g] != KIND_HALFSPACE:
                 # Bounding sphere (centre c = p_WG, radius r) vs the cone.
                 r = bounding_radius[g]
                 t = 0.0
@@ -427,59 +356,16 @@ def cast_beams(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
                     continue
             candidates[n_candidates] = g
             n_candidates += 1
-        if n_candidates == 0:
-            continue
-        for m in range(n_rays):
-            for i in range(3):
-                u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
-                          + R_WS[k, i, 1] * ray_dirs_S[m, 1]
-                          + R_WS[k, i, 2] * ray_dirs_S[m, 2])
-            best = min(distance[k], reach)
-            for j in range(n_candidates):
-                g = candidates[j]
-                for i in range(3):
-                    d_G[i] = p_WS[k, i] - p_WG[g, i]
-                kind = kinds[g]
-                if kind != 5:
-                    # Ray vs the bounding sphere (d_G = origin - centre).
-                    tc = -(d_G[0] * u_W[0] + d_G[1] * u_W[1]
-                           + d_G[2] * u_W[2])
-                    r = bounding_radius[g]
-                    miss2 = (d_G[0] * d_G[0] + d_G[1] * d_G[1]
-                             + d_G[2] * d_G[2] - tc * tc)
-                    if miss2 > r * r or tc + r < 0.0 or tc - r > best:
-                        continue
-                # Express origin and direction in G: R_GW = R_WG^T.
-                for i in range(3):
-                    o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
-                              + R_WG[g, 2, i] * d_G[2])
-                    u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
-                              + R_WG[g, 2, i] * u_W[2])
-                if kind == 0:
-                    t = _ray_sphere(o_G, u_G, params[g, 0], best)
-                elif kind == 1:
-                    t = _ray_box(o_G, u_G, params[g], best)
-                elif kind == 2:
-                    t = _ray_cylinder(o_G, u_G, params[g, 0], params[g, 1],
-                                      best)
-                elif kind == 3:
-                    t = _ray_capsule(o_G, u_G, params[g, 0], params[g, 1],
-                                     best)
-                elif kind == 4:
-                    t = _ray_ellipsoid(o_G, u_G, params[g], best)
-                else:
-                    t = _ray_halfspace(o_G, u_G, best)
-                if t < distance[k] and t <= reach:
-                    distance[k] = t
-                    best = t
-                    for i in range(3):
-                        direction[k, i] = u_W[i]
+        _nearest_hits_of_fans(p_WS, R_WS, ray_dirs_S, max_range, kinds,
+                              params, R_WG, p_WG, bounding_radius, k,
+                              candidates, n_candidates, distance, direction)
     return distance, direction
 
 
 @njit(cache=True)
-def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG, p_WG,
-               geometry_body, sensor_body, bounding_radius, cone_half_angle):
+def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds,
+                         params, R_WG, p_WG, geometry_body, sensor_body,
+                         bounding_radius, cone_half_angle):
     """The previous implementation of :func:`cast_beams` (culling by the
     beam's bounding sphere), kept as its reference in the tests.
 
@@ -504,14 +390,9 @@ def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG,
     misses (or only meets beyond the best hit so far) is skipped.
     """
     n_sensors = p_WS.shape[0]
-    n_rays = ray_dirs_S.shape[0]
     n_geom = kinds.shape[0]
     distance = np.full(n_sensors, np.inf)
     direction = np.zeros((n_sensors, 3))
-    o_G = np.empty(3)
-    u_G = np.empty(3)
-    u_W = np.empty(3)
-    d_G = np.empty(3)
     candidates = np.empty(n_geom, dtype=np.int64)
     spread = math.sqrt(0.25 + math.tan(cone_half_angle) ** 2)
     for k in range(n_sensors):
@@ -522,7 +403,7 @@ def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG,
         for g in range(n_geom):
             if geometry_body[g] == sensor_body[k]:
                 continue
-            if kinds[g] != 5:
+            if kinds[g] != KIND_HALFSPACE:
                 dist2 = 0.0
                 for i in range(3):
                     c = p_WS[k, i] + 0.5 * reach * R_WS[k, i, 2] - p_WG[g, i]
@@ -532,53 +413,9 @@ def cast_beams_reference(p_WS, R_WS, ray_dirs_S, max_range, kinds, params, R_WG,
                     continue
             candidates[n_candidates] = g
             n_candidates += 1
-        if n_candidates == 0:
-            continue
-        for m in range(n_rays):
-            for i in range(3):
-                u_W[i] = (R_WS[k, i, 0] * ray_dirs_S[m, 0]
-                          + R_WS[k, i, 1] * ray_dirs_S[m, 1]
-                          + R_WS[k, i, 2] * ray_dirs_S[m, 2])
-            best = min(distance[k], reach)
-            for j in range(n_candidates):
-                g = candidates[j]
-                for i in range(3):
-                    d_G[i] = p_WS[k, i] - p_WG[g, i]
-                kind = kinds[g]
-                if kind != 5:
-                    # Ray vs the bounding sphere (d_G = origin - centre).
-                    tc = -(d_G[0] * u_W[0] + d_G[1] * u_W[1]
-                           + d_G[2] * u_W[2])
-                    r = bounding_radius[g]
-                    miss2 = (d_G[0] * d_G[0] + d_G[1] * d_G[1]
-                             + d_G[2] * d_G[2] - tc * tc)
-                    if miss2 > r * r or tc + r < 0.0 or tc - r > best:
-                        continue
-                # Express origin and direction in G: R_GW = R_WG^T.
-                for i in range(3):
-                    o_G[i] = (R_WG[g, 0, i] * d_G[0] + R_WG[g, 1, i] * d_G[1]
-                              + R_WG[g, 2, i] * d_G[2])
-                    u_G[i] = (R_WG[g, 0, i] * u_W[0] + R_WG[g, 1, i] * u_W[1]
-                              + R_WG[g, 2, i] * u_W[2])
-                if kind == 0:
-                    t = _ray_sphere(o_G, u_G, params[g, 0], best)
-                elif kind == 1:
-                    t = _ray_box(o_G, u_G, params[g], best)
-                elif kind == 2:
-                    t = _ray_cylinder(o_G, u_G, params[g, 0], params[g, 1],
-                                      best)
-                elif kind == 3:
-                    t = _ray_capsule(o_G, u_G, params[g, 0], params[g, 1],
-                                     best)
-                elif kind == 4:
-                    t = _ray_ellipsoid(o_G, u_G, params[g], best)
-                else:
-                    t = _ray_halfspace(o_G, u_G, best)
-                if t < distance[k] and t <= reach:
-                    distance[k] = t
-                    best = t
-                    for i in range(3):
-                        direction[k, i] = u_W[i]
+        _nearest_hits_of_fans(p_WS, R_WS, ray_dirs_S, max_range, kinds,
+                              params, R_WG, p_WG, bounding_radius, k,
+                              candidates, n_candidates, distance, direction)
     return distance, direction
 
 
@@ -683,23 +520,17 @@ def bounding_radius(kind, params):
 def primitive_parameters(shape):
     """(kind, params[3]) of a Drake shape for :func:`cast_beams`. Raises
     ConfigError for shapes the analytic beam model does not support."""
-    if isinstance(shape, Sphere):
-        return KIND_SPHERE, [shape.radius(), 0.0, 0.0]
-    if isinstance(shape, Box):
-        return KIND_BOX, [shape.width() / 2, shape.depth() / 2,
-                          shape.height() / 2]
-    if isinstance(shape, Cylinder):
-        return KIND_CYLINDER, [shape.radius(), shape.length() / 2, 0.0]
-    if isinstance(shape, Capsule):
-        return KIND_CAPSULE, [shape.radius(), shape.length() / 2, 0.0]
-    if isinstance(shape, Ellipsoid):
-        return KIND_ELLIPSOID, [shape.a(), shape.b(), shape.c()]
     if isinstance(shape, HalfSpace):
         return KIND_HALFSPACE, [0.0, 0.0, 0.0]
-    raise ConfigError(f"IrProximitySensors: shape {type(shape).__name__} is "
-                      "not supported by the analytic beam model; give the "
-                      "obstacle primitive proximity geometry (Box, Sphere, "
-                      "Cylinder, Capsule, Ellipsoid, HalfSpace)")
+    try:
+        kind, params = convex_primitive_parameters(shape)
+    except ConfigError:
+        raise ConfigError(
+            f"IrProximitySensors: shape {type(shape).__name__} is not "
+            "supported by the analytic beam model; give the obstacle "
+            "primitive proximity geometry (Box, Sphere, Cylinder, Capsule, "
+            "Ellipsoid, HalfSpace)") from None
+    return kind, list(params)
 
 
 class IrProximitySensors(LeafSystem):
