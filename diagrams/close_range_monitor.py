@@ -49,12 +49,17 @@ class Scenario(ScriptedScenario):
       cameras: depth cameras; each name must be a camera sensor of octree.
       lasers: laser scanners; each name must be a laser sensor of octree.
       self_filter: the cameras' robot self-filter.
-      reachability: the close range C(t).
+      reachability: the close range C(t); ``time_horizon`` is the horizon
+        every instant must be covered for (see reachability_period).
       octree: the fuser (box in B, leaf size, sensors, policies).
       ground_truth_obstacles: instances the true robot–obstacle distance is
         measured against (the scene's obstacles; not the floor or walls).
-      reachability_period: [s] sampling period of the reachability grid
-        (held in between; the fuser sees the previous sample).
+      reachability_period: [s] sampling period P of the reachability grid
+        (held in between; the fuser sees a sample up to P old). The grid is
+        computed with the horizon T + P, so that the held grid still holds
+        everything the robot can reach within T of every instant it is
+        used at (a grid from t0 used at t0 + P would otherwise cover only
+        T − P ahead).
       draw_period: [s] Meshcat redraw period of leaves and grid.
       export_bt: "last" (one .bt at the end), "every_frame" (one per fusion,
         in bt/), or "none".
@@ -112,8 +117,13 @@ def build(scenario, meshcat):
     # The close range C(t) from the full position vector, sampled every
     # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
     # and the drawing share one grid per cycle.
+    # Held for up to one period: extend the horizon by it (see Scenario).
+    reach_config = dataclasses.replace(
+        scenario.reachability,
+        time_horizon=(scenario.reachability.time_horizon
+                      + scenario.reachability_period))
     reach = builder.AddSystem(ReachabilityGridSystem(
-        plant, scene_graph, [robot], scenario.reachability))
+        plant, scene_graph, [robot], reach_config))
     reach.set_name("reachability")
     builder.Connect(scene.position_mux.get_output_port(),
                     reach.get_positions_input_port())

@@ -37,3 +37,28 @@ def test_scenario_runs_logs_keys_and_exports_bt(tmp_path):
                    for _ in range(int(round(leaf.getSize() / 0.09)) ** 3))
     assert occupied == log["final_n_obstacle_leaves"][0] > 0
     assert (tmp_path / "close_range_distance.png").exists()
+
+
+def test_held_close_range_covers_the_full_horizon_at_every_fusion():
+    """The fuser reads a reachability grid up to one reachability_period
+    old; that grid must still reach T = reachability.time_horizon beyond
+    the instant it is used at: grid.time + grid.time_horizon >= t + T."""
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.runner import make_meshcat
+    from diagrams.scenario import load_scenario
+    module, scenario = load_scenario("close_range_monitor")
+    scenario.export_bt = "none"
+    built = module.build(scenario, make_meshcat())
+    fuser = built.diagram.GetSubsystemByName("octree_fuser")
+    simulator = Simulator(built.diagram)
+    root = simulator.get_mutable_context()
+    T = scenario.reachability.time_horizon
+    ages = []
+    for t in np.arange(0.02, 0.35, 1 / 30):   # between and at grid samples
+        simulator.AdvanceTo(t)
+        grid = fuser.GetInputPort("close_range").Eval(
+            fuser.GetMyContextFromRoot(root))
+        ages.append(t - grid.time)
+        assert grid.time + grid.time_horizon >= t + T - 1e-9, (t, grid.time)
+    assert max(ages) > 0.5 * scenario.reachability_period   # grids were held
