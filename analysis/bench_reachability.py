@@ -1,13 +1,15 @@
 """Benchmark of the reachability grid (seed §3.2, issue 4).
 
 ``reachability_ms``: OmniRob + LWR (10 DoF), 0.09 m, 0.5 s horizon, minimum
-times, median over >= 20 random start states, one core (numba kernels are
+times, median over >= 20 random start states (each timed three times), one
+core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
 Baselines measured in the same process: the implementation before the
-second performance pass (``compute(previous=True)`` at today's defaults:
-sampled sweeps instead of polar ones, cell-wise x/y dilation; key
+second performance pass (``compute(previous=True)`` at its defaults,
+``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
+samples, cell-wise x/y dilation; key
 ``reachability_sampled_ms``), the previous implementation
 (``RobotSweepModel.compute(reference=True)`` at ``PREVIOUS_DEFAULTS``:
 per-ball marking, per-level fills, shell pruning with one global radius
@@ -33,7 +35,12 @@ from systems.reachability import ReachabilityGridConfig, \
 # The defaults before the performance pass.
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
-    world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False)
+    world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False,
+    surface_sample_spacing=0.04)
+# The defaults before the second performance pass (run with
+# compute(previous=True)).
+BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
+                                          surface_sample_spacing=0.04)
 
 
 def _timer(robot, config, states):
@@ -80,7 +87,7 @@ def run(num_states=20):
         # sweeps, cell-wise dilation: compute(previous=True)), without the
         # LeafSystem.
         "reachability_sampled_ms": _direct_timer(
-            omnirob, default, omnirob_states, reference=False,
+            omnirob, BEFORE_THIS_PASS, omnirob_states, reference=False,
             previous=True),
         "reachability_internal003_ms": _timer(
             omnirob, ReachabilityGridConfig(internal_resolution=0.03,
@@ -110,7 +117,9 @@ def run(num_states=20):
     }
     results = {}
     for key, fn in cases.items():
-        wall, cpu = median_wall_cpu(fn, repeats=num_states, warmup=3)
+        # Each state three times (in turn): a steadier median on the shared
+        # machine.
+        wall, cpu = median_wall_cpu(fn, repeats=3 * num_states, warmup=3)
         results[key] = 1e3 * wall
         results[key.replace("_ms", "_cpu_ms")] = 1e3 * cpu
     labels = {

@@ -80,11 +80,13 @@ def main(argv=None):
                                   surface_sample_spacing=0.015,
                                   sweep_polylines=True)
     polyline = ReachabilityGridConfig(sweep_polylines=True)
-    sampled = ReachabilityGridConfig(polar_sweeps=False)
+    # The defaults before the second performance pass.
+    sampled = ReachabilityGridConfig(polar_sweeps=False,
+                                     surface_sample_spacing=0.04)
     internal003 = ReachabilityGridConfig(internal_resolution=0.03,
                                          sweep_spacing=0.03)
     extra = {name: [("0.09 m, polyline sweeps", polyline),
-                    ("0.09 m, sampled sweeps (polar_sweeps: false)", sampled),
+                    ("0.09 m, before this pass (sampled sweeps)", sampled),
                     ("0.09 m, 0.03 m internals", internal003)]
              for name in args.robots}
     extra.setdefault("lwr", []).append(("0.09 m, fine internals", fine))

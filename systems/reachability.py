@@ -124,7 +124,9 @@ class ReachabilityGridConfig:
       resolution: edge of the world grid's cubic cells [m]; seed: 0.09 m.
       boolean_mode: keep only reachable / not reachable (reachable cells
         report 0 s) instead of minimum times.
-      surface_sample_spacing: spacing of the link surface samples [m].
+      surface_sample_spacing: spacing of the link surface samples [m]
+        (default 0.03: with polar sweeps about 1-2 % fewer cells than 0.04
+        for about 0.1 ms; docs/reachability.md).
       internal_resolution: cell edge [m] of the per-link collapse grids.
       sweep_spacing: largest arc [m] between two sweep samples of a point.
       sweep_polylines: collapse each swept point's path as a polyline
@@ -168,7 +170,7 @@ class ReachabilityGridConfig:
     time_horizon: float = 0.5
     resolution: float = 0.09
     boolean_mode: bool = False
-    surface_sample_spacing: float = 0.04
+    surface_sample_spacing: float = 0.03
     internal_resolution: float = 0.04
     sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
