@@ -5,8 +5,15 @@ occluded by obstacles within the reachable area, the minimum distance
 between the robot and obstacles is computed." The seed used MoveIt; here each
 robot collision geometry is measured exactly against every occupied and
 occluded leaf (as a box) with the numba kernels of
-:mod:`systems.convex_distance`, pruned by a bounding-sphere lower bound that
-never discards the true minimum.
+:mod:`systems.convex_distance` (``min_distance_per_body``): per robot body,
+every (geometry, leaf) pair gets a core lower bound (leaf centre to the
+shape's point / segment / box core, minus its radius about it and the leaf's
+half diagonal); pairs are measured exactly in increasing bound order until
+the bound reaches the body's best, so the result equals the exhaustive
+minimum. Spheres and capsules are measured in closed form, cylinders, boxes
+and ellipsoids by GJK behind a second bound (enclosing capsule, separating
+axes). ``compute(..., reference=True)`` runs the previous kernel
+(per-geometry bounding spheres, GJK for every candidate).
 """
 
 import numpy as np
@@ -139,8 +146,13 @@ class ObstacleDistance(LeafSystem):
         X_WG = [query.GetPoseInWorld(gid) for gid in self._ids]
         cache_value.set_value(self.compute(tree, X_WG))
 
-    def compute(self, tree, X_WG):
-        """Distance result for a tree and the robot geometry poses X_WG."""
+    def compute(self, tree, X_WG, reference=False):
+        """Distance result for a tree and the robot geometry poses X_WG.
+
+        ``reference``: the previous kernel (per geometry, bounding-sphere
+        pruning about the geometry origin, GJK for every candidate), kept
+        for equivalence tests and the same-process benchmark
+        (``analysis.bench_distance``); same results up to GJK_TOLERANCE."""
         if not isinstance(tree, ObstacleOctree):
             raise ValueError(f"ObstacleDistance.octree: expected "
                              f"ObstacleOctree, got {type(tree).__name__}")
@@ -152,18 +164,30 @@ class ObstacleDistance(LeafSystem):
             X_BG = X_BW.multiply(X)
             Rs[g] = X_BG.rotation().matrix()
             ps[g] = X_BG.translation()
-        centres_B = tree.grid.centres_B(tree.obstacle_indices())
-        dist, pa, pb, _ = cd.min_distance_to_leaves(
-            self._kinds, self._params, Rs, ps, self._radii,
-            np.ascontiguousarray(centres_B), tree.grid.leaf_size / 2)
-        per_body = np.full(len(self.body_indices), np.inf)
-        np.minimum.at(per_body, self._owner, dist)
-        g = int(np.argmin(dist))
-        if not np.isfinite(dist[g]):
+        centres_B = np.ascontiguousarray(
+            tree.grid.centres_B(tree.obstacle_indices()))
+        half = tree.grid.leaf_size / 2
+        n_b = len(self.body_indices)
+        if reference:
+            dist_g, pa_g, pb_g, _ = cd.min_distance_to_leaves(
+                self._kinds, self._params, Rs, ps, self._radii, centres_B,
+                half)
+            per_body = np.full(n_b, np.inf)
+            np.minimum.at(per_body, self._owner, dist_g)
+            g = int(np.argmin(dist_g))
+            dist, pa, pb = dist_g[g], pa_g[g], pb_g[g]
+            body = int(self._owner[g])
+        else:
+            per_body, pa_k, pb_k, _, _ = cd.min_distance_per_body(
+                self._kinds, self._params, Rs, ps, self._owner, n_b,
+                centres_B, half)
+            body = int(np.argmin(per_body))
+            dist, pa, pb = per_body[body], pa_k[body], pb_k[body]
+        if not np.isfinite(dist):
             return {"distance": np.inf, "points_W": np.full(6, np.nan),
                     "body": -1.0, "per_body": per_body}
         X_WB = tree.X_WB
-        points_W = np.concatenate([X_WB.multiply(pa[g]), X_WB.multiply(pb[g])])
-        return {"distance": float(dist[g]), "points_W": points_W,
-                "body": float(self.body_indices[self._owner[g]]),
+        points_W = np.concatenate([X_WB.multiply(pa), X_WB.multiply(pb)])
+        return {"distance": float(dist), "points_W": points_W,
+                "body": float(self.body_indices[body]),
                 "per_body": per_body}
