@@ -192,6 +192,52 @@ def first_hit_depths(kinds, params, R_GC, p_GC, rays_C, near, far, slopes):
 
 
 @njit(cache=True)
+def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
+                     far, min_depth, slopes):
+    """Ray-casts primitives into the H × W float32 depth image ``z`` in
+    place, keeping per pixel the nearer of its value and the primitives'
+    first surface (:func:`first_hit_depths`' semantics: surfaces closer
+    than the clipping ``near`` clipped away, none beyond ``far``), written
+    as a renderer's depth image writes it: 0 (too close) below
+    ``min_depth``. Pixel (v, u) casts the ray (ray_x[u], ray_y[v], 1).
+    Each primitive visits only the pixel rectangle of its ``slopes``
+    (:func:`ray_slope_bounds`), so the cost is its screen area, not the
+    image's."""
+    H = ray_y.size
+    W = ray_x.size
+    for g in range(kinds.size):
+        kind = kinds[g]
+        p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
+        ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
+        r00, r01, r02 = R_GC[g, 0, 0], R_GC[g, 0, 1], R_GC[g, 0, 2]
+        r10, r11, r12 = R_GC[g, 1, 0], R_GC[g, 1, 1], R_GC[g, 1, 2]
+        r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
+        s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
+            slopes[g, 3]
+        # ray_x, ray_y increase with u, v: the rectangle by bisection.
+        u0 = np.searchsorted(ray_x, s0) if s0 > -np.inf else 0
+        u1 = np.searchsorted(ray_x, s1, side="right") if s1 < np.inf else W
+        v0 = np.searchsorted(ray_y, s2) if s2 > -np.inf else 0
+        v1 = np.searchsorted(ray_y, s3, side="right") if s3 < np.inf else H
+        for v in range(v0, v1):
+            uy = ray_y[v]
+            for u in range(u0, u1):
+                ux = ray_x[u]
+                t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,
+                                      r00 * ux + r01 * uy + r02,
+                                      r10 * ux + r11 * uy + r12,
+                                      r20 * ux + r21 * uy + r22)
+                if t0 > t1:
+                    continue
+                t = t0 if t0 >= near else t1
+                if near <= t <= far:
+                    value = np.float32(t) if t >= min_depth else \
+                        np.float32(0.0)
+                    if value < z[v, u]:
+                        z[v, u] = value
+
+
+@njit(cache=True)
 def on_any_surface(kinds, params, R_GC, p_GC, rays_C, z, tol, near, far,
                    slopes):
     """(m,) bool: the point at z depth ``z[j]`` on ray ``rays_C[j]`` is

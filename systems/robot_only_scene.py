@@ -185,7 +185,8 @@ class RobotOnlyScene:
     """
 
     def __init__(self, plant, scene_graph, robot_model_instances, padding,
-                 renderer_name, sensor_on_body=None, facet_tolerance=0.0):
+                 renderer_name, sensor_on_body=None, facet_tolerance=0.0,
+                 render_bodies=None):
         """``facet_tolerance`` [m] > 0 renders curved primitives as the
         coarse polyhedra of :func:`render_polytope` (a fast render), within
         that distance of the (padded) surface: containing it when
@@ -198,7 +199,14 @@ class RobotOnlyScene:
         rigidly attached to a robot body: geometries of that body whose
         *padded* shape contains the sensor origin S (a padded camera housing
         or mast would blind the virtual camera) are left out; their names
-        are in ``excluded_geometries``."""
+        are in ``excluded_geometries``.
+
+        ``render_bodies``: optional set of source-plant BodyIndex values
+        whose geometry is registered for rendering; the (padded) perception
+        geometries of the other robot bodies are not registered but listed
+        in ``unrendered_geometries`` as (source BodyIndex, padded shape,
+        X_BG, name), for a caller that draws them itself (the depth
+        self-filter ray-casts them). None: every body's geometry."""
         if not plant.is_finalized():
             raise ConfigError("self-filter: the source plant must be "
                               "finalized")
@@ -219,7 +227,10 @@ class RobotOnlyScene:
             self._source_instances.append(plant.GetModelInstanceByName(name))
         self._source_context = plant.CreateDefaultContext()
         self._sensor_on_body = sensor_on_body
+        self._render_bodies = (None if render_bodies is None else
+                               {int(b) for b in render_bodies})
         self.excluded_geometries = []
+        self.unrendered_geometries = []
 
         self.plant = MultibodyPlant(0.0)
         self.scene_graph = SceneGraph()
@@ -263,6 +274,11 @@ class RobotOnlyScene:
                     inspector.GetName(geometry_id))
                 continue
             name = inspector.GetName(geometry_id).replace("::", "_")
+            if self._render_bodies is not None and \
+                    int(body.index()) not in self._render_bodies:
+                self.unrendered_geometries.append(
+                    (body.index(), shape, X_BG, name))
+                continue
             shape = render_polytope(shape, self.facet_tolerance, name,
                                     contain=self.padding > 0)
             self.plant.RegisterVisualGeometry(
@@ -392,6 +408,11 @@ class RobotOnlyScene:
         X_WB = self._world_fixed_pose(body.body_frame())
         world_id = self.scene_graph.model_inspector().world_frame_id()
         return world_id, X_WB @ X_BC
+
+    def private_body_frame_id(self, source_body_index):
+        """FrameId in the private SceneGraph of the copy of a robot body."""
+        return self.plant.GetBodyFrameIdOrThrow(
+            self._bodies[source_body_index].index())
 
     def robot_body_indices(self):
         """Source-plant BodyIndex values of the robot's bodies."""

@@ -51,8 +51,8 @@ from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
 from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
-from systems.primitive_raycast import (half_extents, on_any_surface,
-                                       primitive_parameters,
+from systems.primitive_raycast import (cast_depth_image, half_extents,
+                                       on_any_surface, primitive_parameters,
                                        ray_slope_bounds)
 from systems.robot_only_scene import RobotOnlyScene, inflate_shape
 
@@ -99,6 +99,17 @@ class SelfFilterConfig:
     # surfaces along the ray) instead of a second full VTK render; false
     # renders it (the reference path; the laser filter always renders).
     unpadded_by_ray_cast: bool = True
+    # Depth filter with padding > 0: the padded robot geometry rigidly
+    # attached to the camera (the robot bodies welded to the camera's
+    # parent body, e.g. a mobile base and its masts; for a world-fixed
+    # camera, those welded to the world) looks the same in every frame: it
+    # is rendered by VTK once per camera pose X_PC and cached, and the rest
+    # of the padded robot (the arm) is ray-cast exactly into that image per
+    # frame (systems.primitive_raycast.cast_depth_image; exact padded
+    # primitives instead of render_facet_tolerance polyhedra). false:
+    # the whole padded robot rendered by VTK every frame (the previous
+    # path).
+    static_render_cache: bool = True
     renderer_name: str = "closerange_self_filter_vtk"
 
     def validate(self):
@@ -346,15 +357,19 @@ class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default, num_robot_positions, cast_geometry=None):
+                 X_PC_default, num_robot_positions, cast_geometry=None,
+                 moving_geometry=None):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
         and, if padding > 0 and the unpadded robot is rendered, the
         unpadded private scene. ``cast_geometry``: the unpadded robot for
         ray casting instead, (kinds, params, frame ids in the padded scene,
         X_FG, bounding-box half extents per geometry) (see
-        _cast_geometry)."""
+        _cast_geometry). ``moving_geometry``: the padded robot geometry
+        that the padded scene does not render, in the same form, ray-cast
+        into the cached render of the rest (static_render_cache)."""
         super().__init__()
         self._cast = cast_geometry
+        self._moving = moving_geometry
         self._camera_config = camera_config
         self._config = config
         self._parent_frame_ids = parent_frame_ids
@@ -396,6 +411,18 @@ class _DepthClassifier(LeafSystem):
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._virtual_cache = self._virtual_caches[0]
+        if moving_geometry is not None:
+            info = cam.camera_info()
+            self._ray_x = (np.arange(w) - info.center_x()) / info.focal_x()
+            self._ray_y = (np.arange(h) - info.center_y()) / info.focal_y()
+            # Rendered once per camera pose: the robot positions are not a
+            # prerequisite (this geometry is rigid with the camera).
+            self._static_cache = self.DeclareCacheEntry(
+                "static virtual depth", ValueProducer(
+                    allocate=lambda: AbstractValue.Make(ImageDepth32F(w, h)),
+                    calc=self._CalcStatic),
+                prerequisites_of_calc={
+                    self.input_port_ticket(self._pose_port.get_index())})
         self._class_cache = self.DeclareCacheEntry(
             "classification", ValueProducer(
                 allocate=lambda: AbstractValue.Make(_Classified(
@@ -441,7 +468,29 @@ class _DepthClassifier(LeafSystem):
                              f".X_PC")
         return self._X_PbP @ X_PC
 
+    def _CalcStatic(self, context, abstract_value):
+        query = self._query_ports[0].Eval(context)
+        abstract_value.set_value(query.RenderDepthImage(
+            self._render_camera, self._parent_frame_ids[0],
+            self._X_PbC(context)))
+
     def _CalcVirtual(self, context, abstract_value, k):
+        if k == 0 and self._moving is not None:
+            # The cached render of the geometry rigid with the camera, and
+            # the moving padded primitives ray-cast into a copy of it.
+            static = self._static_cache.Eval(context)
+            image = abstract_value.get_mutable_value()
+            z = image.mutable_data[:, :, 0]
+            z[:] = static.data[:, :, 0]
+            kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
+                context, self._moving)
+            depth_range = self._render_camera.depth_range()
+            cast_depth_image(z, self._ray_x, self._ray_y, kinds, params,
+                             R_GC, p_GC,
+                             self._render_camera.core().clipping().near(),
+                             depth_range.max_depth(),
+                             depth_range.min_depth(), slopes)
+            return
         query = self._query_ports[k].Eval(context)
         image = query.RenderDepthImage(self._render_camera,
                                        self._parent_frame_ids[k],
@@ -474,6 +523,26 @@ class _DepthClassifier(LeafSystem):
             a.flags.writeable = False
         abstract_value.set_value(_Classified(classes, ranges, robot,
                                              obstacle))
+
+    def _geometry_in_camera(self, context, geometry):
+        """(kinds, params, R_GC, p_GC, slopes) of ray-cast geometry
+        (kinds, params, frame ids in the padded scene, X_FG as (n, 4, 4),
+        extents) posed by the padded scene for the current camera pose."""
+        kinds, params, frame_ids, X_FG, extents = geometry
+        query = self._query_ports[0].Eval(context)
+        X_WC = (query.GetPoseInWorld(self._parent_frame_ids[0])
+                @ self._X_PbC(context)).GetAsMatrix4()
+        X_WF = np.array([query.GetPoseInWorld(f).GetAsMatrix4()
+                         for f in frame_ids]).reshape(-1, 4, 4)
+        X_WG = X_WF @ X_FG
+        R_GW = X_WG[:, :3, :3].transpose(0, 2, 1)
+        R_GC = R_GW @ X_WC[:3, :3]
+        p_GC = np.einsum("gij,gj->gi", R_GW, X_WC[:3, 3] - X_WG[:, :3, 3])
+        R_CG = R_GC.transpose(0, 2, 1)
+        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
+        near = self._render_camera.core().clipping().near()
+        return (kinds, params, R_GC, p_GC,
+                ray_slope_bounds(R_CG, p_CG, extents, near))
 
     def _cast_poses(self, context):
         """The ray-cast arguments of _filter_pixels_cast: the unpadded
@@ -595,12 +664,14 @@ class DepthSelfFilter(Diagram):
             builder, plant, scene_graph, config, camera_config.name,
             camera_config.parent_frame,
             camera_config.X_PC.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PC, n, cast=None: _DepthClassifier(
+            lambda ids, X_PbP, X_PC, n, cast=None, moving=None:
+            _DepthClassifier(
                 camera_config, config, ids, X_PbP=X_PbP,
                 X_PC_default=X_PC, num_robot_positions=n,
-                cast_geometry=cast),
+                cast_geometry=cast, moving_geometry=moving),
             measurement_port="depth_image", pose_port="X_PC",
             ray_cast_unpadded=config.unpadded_by_ray_cast,
+            cache_static=config.static_render_cache,
             outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
                      "counts", "classified_rays", "virtual_depth_image"))
         self.robot_scene = self.robot_scenes[0]
@@ -636,9 +707,28 @@ def _cast_geometry(padded, unpadded):
             extents)
 
 
+def _moving_geometry(scene):
+    """The padded scene's unrendered geometries (RobotOnlyScene
+    ``unrendered_geometries``) in the classifier's ray-cast form: (kinds,
+    params, FrameIds of their bodies in that scene, X_FG (n, 4, 4),
+    bounding-box half extents (n, 3))."""
+    kinds, params, frame_ids, X_FG = [], [], [], []
+    for body_index, shape, X_BG, _ in scene.unrendered_geometries:
+        kind, prm = primitive_parameters(shape)
+        kinds.append(kind)
+        params.append(prm)
+        frame_ids.append(scene.private_body_frame_id(body_index))
+        X_FG.append(X_BG.GetAsMatrix4())
+    extents = np.array([half_extents(k, p) for k, p in zip(kinds, params)]
+                       ).reshape(-1, 3)
+    return (np.array(kinds, dtype=np.int64),
+            np.array(params, dtype=float).reshape(-1, 3), frame_ids,
+            np.array(X_FG).reshape(-1, 4, 4), extents)
+
+
 def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
                   X_PS, make_classifier, measurement_port, pose_port,
-                  outputs, ray_cast_unpadded=False):
+                  outputs, ray_cast_unpadded=False, cache_static=False):
     """Adds the private robot scenes (padded, and unpadded when padding > 0)
     and a classifier to ``builder`` and exports the filter's ports. With
     ``ray_cast_unpadded`` the unpadded scene is not added to the diagram:
@@ -646,17 +736,26 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     sensor's parent frame P in a private scene is Pb (the copied robot
     body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
     Padded geometry of the sensor's own body that would enclose its origin
-    (a housing, a mast) is left out."""
+    (a housing, a mast) is left out. With ``cache_static`` and padding > 0
+    the padded scene renders only the robot bodies welded to the sensor's
+    body (rigid with the sensor: the classifier renders them once per
+    sensor pose) and hands the other bodies' padded primitives to the
+    classifier to ray-cast (see SelfFilterConfig.static_render_cache)."""
     frame = resolve_frame(plant, parent_frame)
     sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
                                      @ X_PS).translation())
     paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
+    split = cache_static and config.padding > 0
+    rigid = {int(b.index()) for b in plant.GetBodiesWeldedTo(frame.body())}
     scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
                              p, config.renderer_name,
                              sensor_on_body=sensor_on_body,
                              facet_tolerance=(config.render_facet_tolerance
-                                              if p > 0 else 0.0))
-              for p in paddings]
+                                              if p > 0 else 0.0),
+                             render_bodies=rigid if split and k == 0
+                             else None)
+              for k, p in enumerate(paddings)]
+    moving = {"moving": _moving_geometry(scenes[0])} if split else {}
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
     if ray_cast_unpadded and len(scenes) == 2:
@@ -664,11 +763,11 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
         scenes, mounts = scenes[:1], mounts[:1]
         classifier = builder.AddSystem(make_classifier(
             [mounts[0][0]], X_PbS @ X_PS.inverse(), X_PS,
-            scenes[0].num_robot_positions, cast))
+            scenes[0].num_robot_positions, cast, **moving))
     else:
         classifier = builder.AddSystem(make_classifier(
             [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
-            scenes[0].num_robot_positions))
+            scenes[0].num_robot_positions, **moving))
     classifier.set_name(f"self_filter_classifier_{name}")
     builder.ExportInput(classifier.GetInputPort(measurement_port),
                         measurement_port)
