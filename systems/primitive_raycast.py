@@ -191,18 +191,68 @@ def first_hit_depths(kinds, params, R_GC, p_GC, rays_C, near, far, slopes):
     return best
 
 
+def cover_spheres(kind, prm):
+    """(k, 4) spheres (centre in G, radius) whose union contains the
+    primitive: a capsule or cylinder (inside the capsule of its axis) as k
+    balls of radius r + L/k along its axis (every point is within r of an
+    axis point, that within L/k of a centre), k ≈ 2L/r (≤ 8); a sphere
+    itself; a box or an ellipsoid its bounding ball."""
+    if kind == KIND_CAPSULE or kind == KIND_CYLINDER:
+        r, L = float(prm[0]), float(prm[1])
+        k = int(min(8, max(1, np.ceil(2.0 * L / max(r, 1e-9)))))
+        z = -L + (2 * np.arange(k) + 1) * L / k
+        return np.column_stack([np.zeros(k), np.zeros(k), z,
+                                np.full(k, r + L / k)])
+    if kind == KIND_SPHERE:
+        return np.array([[0.0, 0.0, 0.0, float(prm[0])]])
+    if kind == KIND_ELLIPSOID:
+        return np.array([[0.0, 0.0, 0.0, float(np.max(prm))]])
+    return np.array([[0.0, 0.0, 0.0, float(np.linalg.norm(prm))]])
+
+
+@njit(cache=True)
+def _row_span(spheres_C, lo, hi, y):
+    """[x_lo, x_hi] hull of the x = x/z slopes of the camera rays
+    (x, y, 1) whose lines meet any of the balls (centre in C, radius),
+    clipped to [lo, hi]; x_lo > x_hi if none. A ray's line meets the ball
+    iff (c·d)² ≥ (|c|² − ρ²)|d|², a quadratic in x; the camera inside a
+    ball (or an unbounded solution) gives the whole row."""
+    x_lo = np.inf
+    x_hi = -np.inf
+    e = y * y + 1.0
+    for i in range(spheres_C.shape[0]):
+        cx, cy, cz, rho = spheres_C[i, 0], spheres_C[i, 1], \
+            spheres_C[i, 2], spheres_C[i, 3]
+        A = cx * cx + cy * cy + cz * cz - rho * rho
+        alpha = cx * cx - A
+        if A <= 0.0 or alpha >= 0.0:
+            return lo, hi
+        b = cy * y + cz
+        beta = cx * b
+        gamma = b * b - A * e
+        disc = beta * beta - alpha * gamma
+        if disc < 0.0:
+            continue
+        sq = np.sqrt(disc)
+        x_lo = min(x_lo, (-beta + sq) / alpha)
+        x_hi = max(x_hi, (-beta - sq) / alpha)
+    return max(x_lo, lo), min(x_hi, hi)
+
+
 @njit(cache=True)
 def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
-                     far, min_depth, slopes):
+                     far, min_depth, slopes, spheres_C, sphere_start):
     """Ray-casts primitives into the H × W float32 depth image ``z`` in
     place, keeping per pixel the nearer of its value and the primitives'
     first surface (:func:`first_hit_depths`' semantics: surfaces closer
     than the clipping ``near`` clipped away, none beyond ``far``), written
     as a renderer's depth image writes it: 0 (too close) below
-    ``min_depth``. Pixel (v, u) casts the ray (ray_x[u], ray_y[v], 1).
-    Each primitive visits only the pixel rectangle of its ``slopes``
-    (:func:`ray_slope_bounds`), so the cost is its screen area, not the
-    image's."""
+    ``min_depth``. Pixel (v, u) casts the ray (ray_x[u], ray_y[v], 1)
+    (ray_x, ray_y increasing). Primitive g visits only the pixels of its
+    ``slopes`` rectangle (:func:`ray_slope_bounds`) whose rays' lines meet
+    one of its cover balls spheres_C[sphere_start[g]:sphere_start[g + 1]]
+    (centre in C, radius; :func:`cover_spheres`), a per-row span: the cost
+    is about its screen area, not the image's."""
     H = ray_y.size
     W = ray_x.size
     for g in range(kinds.size):
@@ -214,13 +264,17 @@ def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
         r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
             slopes[g, 3]
-        # ray_x, ray_y increase with u, v: the rectangle by bisection.
-        u0 = np.searchsorted(ray_x, s0) if s0 > -np.inf else 0
-        u1 = np.searchsorted(ray_x, s1, side="right") if s1 < np.inf else W
+        balls = spheres_C[sphere_start[g]:sphere_start[g + 1]]
         v0 = np.searchsorted(ray_y, s2) if s2 > -np.inf else 0
         v1 = np.searchsorted(ray_y, s3, side="right") if s3 < np.inf else H
         for v in range(v0, v1):
             uy = ray_y[v]
+            x_lo, x_hi = _row_span(balls, s0, s1, uy)
+            if x_lo > x_hi:
+                continue
+            u0 = np.searchsorted(ray_x, x_lo) if x_lo > -np.inf else 0
+            u1 = np.searchsorted(ray_x, x_hi, side="right") \
+                if x_hi < np.inf else W
             for u in range(u0, u1):
                 ux = ray_x[u]
                 t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,

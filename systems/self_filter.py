@@ -51,7 +51,8 @@ from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
 from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
-from systems.primitive_raycast import (cast_depth_image, half_extents,
+from systems.primitive_raycast import (cast_depth_image, cover_spheres,
+                                       half_extents,
                                        on_any_surface, primitive_parameters,
                                        ray_slope_bounds)
 from systems.robot_only_scene import RobotOnlyScene, inflate_shape
@@ -368,8 +369,14 @@ class _DepthClassifier(LeafSystem):
         that the padded scene does not render, in the same form, ray-cast
         into the cached render of the rest (static_render_cache)."""
         super().__init__()
+        if cast_geometry is not None:   # X_FG as (n, 4, 4) matrices
+            kinds, params, frame_ids, X_FGs, extents = cast_geometry
+            cast_geometry = (kinds, params, frame_ids, np.array(
+                [X.GetAsMatrix4() for X in X_FGs]).reshape(-1, 4, 4),
+                extents)
         self._cast = cast_geometry
         self._moving = moving_geometry
+        self.num_static_renders = 0
         self._camera_config = camera_config
         self._config = config
         self._parent_frame_ids = parent_frame_ids
@@ -415,6 +422,10 @@ class _DepthClassifier(LeafSystem):
             info = cam.camera_info()
             self._ray_x = (np.arange(w) - info.center_x()) / info.focal_x()
             self._ray_y = (np.arange(h) - info.center_y()) / info.focal_y()
+            balls = [cover_spheres(k, p) for k, p in
+                     zip(moving_geometry[0], moving_geometry[1])]
+            self._balls_G = np.vstack(balls) if balls else np.zeros((0, 4))
+            self._ball_start = np.cumsum([0] + [len(b) for b in balls])
             # Rendered once per camera pose: the robot positions are not a
             # prerequisite (this geometry is rigid with the camera).
             self._static_cache = self.DeclareCacheEntry(
@@ -469,6 +480,7 @@ class _DepthClassifier(LeafSystem):
         return self._X_PbP @ X_PC
 
     def _CalcStatic(self, context, abstract_value):
+        self.num_static_renders += 1     # diagnostics (tests, benchmarks)
         query = self._query_ports[0].Eval(context)
         abstract_value.set_value(query.RenderDepthImage(
             self._render_camera, self._parent_frame_ids[0],
@@ -484,12 +496,20 @@ class _DepthClassifier(LeafSystem):
             z[:] = static.data[:, :, 0]
             kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
                 context, self._moving)
+            # Cover-ball centres in C: p_C = R_CG (p_G − p_GC).
+            owner = np.repeat(np.arange(len(kinds)),
+                              np.diff(self._ball_start))
+            balls_C = self._balls_G.copy()
+            balls_C[:, :3] = np.einsum(
+                "gji,gj->gi", R_GC[owner],
+                self._balls_G[:, :3] - p_GC[owner])
             depth_range = self._render_camera.depth_range()
             cast_depth_image(z, self._ray_x, self._ray_y, kinds, params,
                              R_GC, p_GC,
                              self._render_camera.core().clipping().near(),
                              depth_range.max_depth(),
-                             depth_range.min_depth(), slopes)
+                             depth_range.min_depth(), slopes, balls_C,
+                             self._ball_start)
             return
         query = self._query_ports[k].Eval(context)
         image = query.RenderDepthImage(self._render_camera,
@@ -549,24 +569,11 @@ class _DepthClassifier(LeafSystem):
         primitives' kinds and parameters, their poses X_GC (posed by the
         padded scene's frames: the same private bodies), the render's near
         and far, and the ray-slope range that can meet each primitive."""
-        kinds, params, frame_ids, X_FGs, extents = self._cast
-        query = self._query_ports[0].Eval(context)
-        X_WC = query.GetPoseInWorld(self._parent_frame_ids[0]) @ \
-            self._X_PbC(context)
-        n = len(kinds)
-        R_GC = np.empty((n, 3, 3))
-        p_GC = np.empty((n, 3))
-        for g in range(n):
-            X_GC = (query.GetPoseInWorld(frame_ids[g]) @ X_FGs[g]) \
-                .InvertAndCompose(X_WC)
-            R_GC[g] = X_GC.rotation().matrix()
-            p_GC[g] = X_GC.translation()
+        kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
+            context, self._cast)
         near = self._render_camera.core().clipping().near()
         far = self._render_camera.depth_range().max_depth()
-        R_CG = R_GC.transpose(0, 2, 1)
-        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
-        return (kinds, params, R_GC, p_GC, near, far,
-                ray_slope_bounds(R_CG, p_CG, extents, near))
+        return kinds, params, R_GC, p_GC, near, far, slopes
 
     def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
