@@ -9,10 +9,14 @@ served from a cache. Medians of 20 frames:
 * ``kinect_noise_ms``: the structured-light model on that image (normals,
   noise, quantisation, validity);
 * ``selffilter_ms``: the whole DepthSelfFilter per frame (2 cm padding,
-  default config): the padded robot-only render (coarse polyhedra) from
-  the measured positions, the unpadded robot ray-cast on the pixels seen
-  through the padded shell, classification, obstacle and robot clouds,
-  counts and the ClassifiedRays;
+  default config): the padded robot-only depth from the measured positions
+  (the geometry rigid with the camera rendered once and cached, the arm's
+  padded primitives ray-cast into it), the unpadded robot ray-cast on the
+  pixels seen through the padded shell, classification, obstacle and robot
+  clouds, counts and the ClassifiedRays;
+* ``selffilter_full_render_ms``: the same with ``static_render_cache:
+  false`` (the previous default): the whole padded robot rendered by VTK
+  (coarse polyhedra) every frame;
 * ``selffilter_reference_ms``: the same with the reference path
   (``render_facet_tolerance: 0``, ``unpadded_by_ray_cast: false``): Drake's
   primitives rendered twice, padded and unpadded, by VTK;
@@ -63,16 +67,16 @@ def timed(fn):
     return median_time(fn, repeats=FRAMES), median_cpu_time(fn)
 
 
-def interleaved(fn_a, fn_b, rounds=2):
-    """(wall, CPU) medians [s] of two functions measured in alternating
+def interleaved(*fns, rounds=2):
+    """(wall, CPU) medians [s] of functions measured in alternating
     blocks of FRAMES/rounds frames (≥ FRAMES frames each), so that a load
-    change on the shared machine hits both alike."""
-    samples = {fn_a: ([], []), fn_b: ([], [])}
-    for fn in (fn_a, fn_b):
+    change on the shared machine hits them alike."""
+    samples = {fn: ([], []) for fn in fns}
+    for fn in fns:
         fn()
         fn()
     for _ in range(rounds):
-        for fn in (fn_a, fn_b):
+        for fn in fns:
             wall, cpu = samples[fn]
             for _ in range(FRAMES // rounds):
                 w0, c0 = time.perf_counter(), time.process_time()
@@ -80,7 +84,7 @@ def interleaved(fn_a, fn_b, rounds=2):
                 wall.append(time.perf_counter() - w0)
                 cpu.append(time.process_time() - c0)
     return tuple((statistics.median(samples[fn][0]),
-                  statistics.median(samples[fn][1])) for fn in (fn_a, fn_b))
+                  statistics.median(samples[fn][1])) for fn in fns)
 
 
 def run():
@@ -150,9 +154,26 @@ def run():
         for port in outputs_ref:
             port.Eval(fc_ref)
 
-    # Interleaved halves, so both see the same machine load.
-    selffilter, selffilter_reference = interleaved(self_filter,
-                                                   self_filter_reference)
+    # The previous default in the same process: static_render_cache off
+    # (the whole padded robot rendered by VTK every frame).
+    h_full = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
+        robot_model_instances=[ROBOT], padding=0.02,
+        static_render_cache=False))
+    f_full = h_full.filters[0]
+    fc_full = f_full.GetMyContextFromRoot(h_full.context)
+    f_full.GetInputPort("depth_image").FixValue(fc_full, image)
+    outputs_full = [f_full.GetOutputPort(n) for n in
+                    ("classified_rays", "obstacle_cloud_S", "robot_cloud_S",
+                     "counts")]
+
+    def self_filter_full_render():
+        f_full.GetInputPort("robot_positions").FixValue(fc_full, next_q())
+        for port in outputs_full:
+            port.Eval(fc_full)
+
+    # Interleaved blocks, so all see the same machine load.
+    selffilter, selffilter_full_render, selffilter_reference = interleaved(
+        self_filter, self_filter_full_render, self_filter_reference)
 
     # Padding 0: one robot-only render instead of two.
     h0 = FilterHarness(directives, [ROBOT], [cam], SelfFilterConfig(
@@ -212,6 +233,7 @@ def run():
         "camera_render": camera_render,
         "kinect_noise": kinect_noise,
         "selffilter": selffilter,
+        "selffilter_full_render": selffilter_full_render,
         "selffilter_reference": selffilter_reference,
         "selffilter_unpadded": selffilter_unpadded,
         "laser_scan": laser_scan,
@@ -237,6 +259,11 @@ def run():
           f"the two-render reference ({ref_cpu / fast_cpu:.1f}x); wall "
           f"{results['selffilter_ms']:.1f} vs "
           f"{results['selffilter_reference_ms']:.1f} ms")
+    full_cpu = results["selffilter_full_render_cpu_ms"]
+    print(f"selffilter: {fast_cpu:.1f} ms CPU vs {full_cpu:.1f} ms CPU with "
+          f"static_render_cache off ({full_cpu / fast_cpu:.1f}x); wall "
+          f"{results['selffilter_ms']:.1f} vs "
+          f"{results['selffilter_full_render_ms']:.1f} ms")
     print(f"selffilter_ms vs the seed's 40 ms (GPU): "
           f"{results['selffilter_ms'] / 40.0:.2f}x; target <= 10 ms")
     return results

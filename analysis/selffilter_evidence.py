@@ -137,12 +137,12 @@ def joint_velocity(plant, rng):
 
 def run(n_configs=20, paddings=(0.0, 0.01, 0.02, 0.03, 0.05),
         latencies_ms=(0, 10, 33, 67, 100, 200), seed=3, width=640,
-        height=480, verbose=True):
+        height=480, verbose=True, filter_options=None):
     directives = directives_from_yaml(ROBOT_DIRECTIVES[ROBOT]) + \
         directives_from_yaml(SCENE_DIRECTIVES)
     cams = omnirob_cameras(width, height, noise=True, seed=seed)
     harnesses = {p: FilterHarness(directives, [ROBOT], cams, SelfFilterConfig(
-        robot_model_instances=[ROBOT], padding=p),
+        robot_model_instances=[ROBOT], padding=p, **(filter_options or {})),
         )
         for p in paddings}
     truth = harnesses[paddings[0]]
@@ -277,12 +277,30 @@ def figures(stats, example):
     plt.close(fig)
 
 
+def compare_static_cache(n_configs=20, latencies_ms=(0, 33, 67)):
+    """Accuracy at the default 2 cm padding with static_render_cache on
+    (the default) and off (the whole padded robot rendered every frame), on
+    the same configurations and frames; prints both tables."""
+    for on in (True, False):
+        stats, configs, _ = run(n_configs, paddings=(0.02,),
+                                latencies_ms=latencies_ms, verbose=False,
+                                filter_options={"static_render_cache": on})
+        print(f"static_render_cache: {str(on).lower()}")
+        print(table(stats, len(configs)))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--configs", type=int, default=20)
+    parser.add_argument("--compare-static-cache", action="store_true",
+                        help="2 cm padding, static_render_cache on vs off "
+                             "(prints, writes nothing)")
     parser.add_argument("--quick", action="store_true",
                         help="3 configurations, 2 paddings, 3 latencies")
     args = parser.parse_args()
+    if args.compare_static_cache:
+        compare_static_cache(args.configs)
+        return
     if args.quick:
         stats, configs, example = run(3, paddings=(0.0, 0.02),
                                       latencies_ms=(0, 33, 100))
