@@ -191,6 +191,33 @@ def first_hit_depths(kinds, params, R_GC, p_GC, rays_C, near, far, slopes):
     return best
 
 
+@njit(cache=True)
+def _capsule_entry(r, h, ox, oy, oz, dx, dy, dz):
+    """(t, ok): where the ray o + t d (in G) enters the capsule (axis z,
+    half length h, radius r) when that is its first surface, as
+    ray_interval's t_enter: if the ray enters the infinite tube within
+    |z| <= h that is the entry (the end balls lie inside the tube); above
+    (below) it, the entry is the top (bottom) ball's. ok false: missed, or
+    a ray along the axis (ask ray_interval)."""
+    a = dx * dx + dy * dy
+    if a < 1e-300:
+        return np.nan, False
+    b = ox * dx + oy * dy
+    c = ox * ox + oy * oy - r * r
+    disc = b * b - a * c
+    if disc < 0.0:
+        return np.inf, False
+    t = (-b - np.sqrt(disc)) / a
+    z = oz + t * dz
+    if abs(z) <= h:
+        return t, True
+    zc = h if z > h else -h
+    s0, s1 = _sphere_interval(ox, oy, oz - zc, dx, dy, dz, r)
+    if s0 > s1:
+        return np.inf, False
+    return s0, True
+
+
 def cover_spheres(kind, prm):
     """(k, 4) spheres (centre in G, radius) whose union contains the
     primitive: a capsule or cylinder (inside the capsule of its axis) as k
@@ -277,13 +304,23 @@ def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
                 if x_hi < np.inf else W
             for u in range(u0, u1):
                 ux = ray_x[u]
-                t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,
-                                      r00 * ux + r01 * uy + r02,
-                                      r10 * ux + r11 * uy + r12,
-                                      r20 * ux + r21 * uy + r22)
-                if t0 > t1:
-                    continue
-                t = t0 if t0 >= near else t1
+                dx = r00 * ux + r01 * uy + r02
+                dy = r10 * ux + r11 * uy + r12
+                dz = r20 * ux + r21 * uy + r22
+                t = np.nan
+                if kind == KIND_CAPSULE:
+                    # The common case in closed form: the entry alone.
+                    t_in, ok = _capsule_entry(p0, p1, ox, oy, oz, dx, dy, dz)
+                    if ok and t_in >= near:
+                        t = t_in
+                    elif not ok and t_in == np.inf:
+                        continue
+                if np.isnan(t):
+                    t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz, dx,
+                                          dy, dz)
+                    if t0 > t1:
+                        continue
+                    t = t0 if t0 >= near else t1
                 if near <= t <= far:
                     value = np.float32(t) if t >= min_depth else \
                         np.float32(0.0)
