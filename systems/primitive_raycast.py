@@ -329,6 +329,63 @@ def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
 
 
 @njit(cache=True)
+def on_any_surface_image(pixels, ray_x, ray_y, z, tol, kinds, params, R_GC,
+                         p_GC, near, far, slopes, spheres_C, sphere_start):
+    """:func:`on_any_surface` for the pixels ``pixels`` (m,) (row-major
+    flat indices into the H × W image whose pixel (v, u) casts the ray
+    (ray_x[u], ray_y[v], 1), sorted ascending), culled as in
+    :func:`cast_depth_image`: primitive g visits only the listed pixels of
+    its slope rectangle whose rays' lines meet one of its cover balls.
+    Same result, element for element."""
+    H = ray_y.size
+    W = ray_x.size
+    m = pixels.size
+    hit = np.zeros(m, dtype=np.bool_)
+    # row_start[v]: first listed pixel of row v.
+    row_start = np.searchsorted(pixels, np.arange(H + 1) * W)
+    for g in range(kinds.size):
+        kind = kinds[g]
+        p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
+        ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
+        r00, r01, r02 = R_GC[g, 0, 0], R_GC[g, 0, 1], R_GC[g, 0, 2]
+        r10, r11, r12 = R_GC[g, 1, 0], R_GC[g, 1, 1], R_GC[g, 1, 2]
+        r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
+        s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
+            slopes[g, 3]
+        balls = spheres_C[sphere_start[g]:sphere_start[g + 1]]
+        v0 = np.searchsorted(ray_y, s2) if s2 > -np.inf else 0
+        v1 = np.searchsorted(ray_y, s3, side="right") if s3 < np.inf else H
+        for v in range(v0, v1):
+            j0 = row_start[v]
+            j1 = row_start[v + 1]
+            if j0 == j1:
+                continue
+            uy = ray_y[v]
+            x_lo, x_hi = _row_span(balls, s0, s1, uy)
+            if x_lo > x_hi:
+                continue
+            u0 = np.searchsorted(ray_x, x_lo) if x_lo > -np.inf else 0
+            u1 = np.searchsorted(ray_x, x_hi, side="right") \
+                if x_hi < np.inf else W
+            ja = j0 + np.searchsorted(pixels[j0:j1], v * W + u0)
+            jb = j0 + np.searchsorted(pixels[j0:j1], v * W + u1)
+            for j in range(ja, jb):
+                if hit[j]:
+                    continue
+                ux = ray_x[pixels[j] - v * W]
+                t0, t1 = ray_interval(kind, p0, p1, p2, ox, oy, oz,
+                                      r00 * ux + r01 * uy + r02,
+                                      r10 * ux + r11 * uy + r12,
+                                      r20 * ux + r21 * uy + r22)
+                if t0 > t1:
+                    continue
+                t = t0 if t0 >= near else t1
+                if near <= t <= far and abs(z[j] - t) <= tol[j]:
+                    hit[j] = True
+    return hit
+
+
+@njit(cache=True)
 def on_any_surface(kinds, params, R_GC, p_GC, rays_C, z, tol, near, far,
                    slopes):
     """(m,) bool: the point at z depth ``z[j]`` on ray ``rays_C[j]`` is

@@ -55,8 +55,9 @@ from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
 from systems.primitive_raycast import (cast_depth_image, cover_spheres,
-                                       half_extents,
-                                       on_any_surface, primitive_parameters,
+                                       half_extents, on_any_surface,
+                                       on_any_surface_image,
+                                       primitive_parameters,
                                        ray_slope_bounds)
 from systems.robot_only_scene import RobotOnlyScene, inflate_shape
 
@@ -258,19 +259,10 @@ def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
 
 
 @njit(cache=True)
-def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
-                        behind_is_robot, kinds, params, R_GC, p_GC, near,
-                        far, slopes):
-    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
-    unpadded robot's primitives (systems.primitive_raycast) on just the
-    pixels whose class depends on it (z_m behind the padded shell), ranges
-    and counts in the same pass. Same rules: robot if z_m <= z_p +
-    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
-    surface of *any* unpadded primitive along the ray (the render's rule,
-    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
-    front primitive that the sensor's renderer tessellates a little
-    smaller, or that lags, does not hide the robot surface the sensor sees
-    behind it)."""
+def _filter_pass(z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot):
+    """First pass of :func:`_filter_pixels_cast`: classes and ranges of
+    every pixel not behind the padded shell, the (ascending) list of those
+    behind it and the counts so far."""
     n = z_m.size
     classes = np.empty(n, dtype=np.uint8)
     ranges = np.empty(n)
@@ -300,6 +292,42 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         else:
             behind[m] = k
             m += 1
+    return classes, ranges, behind[:m], n_robot, n_obstacle
+
+
+@njit(cache=True)
+def _filter_finish(classes, z_m, d, behind, on_robot, n_robot, n_obstacle):
+    """Last pass of :func:`_filter_pixels_cast`: the behind-the-shell
+    pixels' classes from the ray cast, and the clouds."""
+    m = behind.size
+    for j in range(m):
+        if on_robot[j]:
+            classes[behind[j]] = 1
+            n_robot += 1
+        else:
+            classes[behind[j]] = 2
+            n_obstacle += 1
+    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
+    return robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                        behind_is_robot, kinds, params, R_GC, p_GC, near,
+                        far, slopes):
+    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
+    unpadded robot's primitives (systems.primitive_raycast) on just the
+    pixels whose class depends on it (z_m behind the padded shell), ranges
+    and counts in the same pass. Same rules: robot if z_m <= z_p +
+    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
+    surface of *any* unpadded primitive along the ray (the render's rule,
+    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
+    front primitive that the sensor's renderer tessellates a little
+    smaller, or that lags, does not hide the robot surface the sensor sees
+    behind it)."""
+    classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
+        z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot)
+    m = behind.size
     rays = np.empty((m, 3))
     z = np.empty(m)
     tol_b = np.empty(m)
@@ -311,14 +339,33 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
     on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
                               near, far, slopes)
+    robot, obstacle = _filter_finish(classes, z_m, d, behind, on_robot,
+                                     n_robot, n_obstacle)
+    return classes, ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _filter_image_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                       behind_is_robot, kinds, params, R_GC, p_GC, near,
+                       far, slopes, ray_x, ray_y, spheres_C, sphere_start):
+    """:func:`_filter_pixels_cast` with the behind-the-shell pixels cast
+    by :func:`on_any_surface_image` (per-row cover-ball culling over the
+    image's rows instead of every primitive testing every such pixel):
+    the same outputs, element for element."""
+    classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
+        z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot)
+    m = behind.size
+    z = np.empty(m)
+    tol_b = np.empty(m)
     for j in range(m):
-        if on_robot[j]:
-            classes[behind[j]] = 1
-            n_robot += 1
-        else:
-            classes[behind[j]] = 2
-            n_obstacle += 1
-    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
+        k = behind[j]
+        z[j] = z_m[k]
+        tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
+    on_robot = on_any_surface_image(behind, ray_x, ray_y, z, tol_b, kinds,
+                                    params, R_GC, p_GC, near, far, slopes,
+                                    spheres_C, sphere_start)
+    robot, obstacle = _filter_finish(classes, z_m, d, behind, on_robot,
+                                     n_robot, n_obstacle)
     return classes, ranges, robot, obstacle
 
 
@@ -355,6 +402,25 @@ class _Classified:
     ranges: np.ndarray      # (N,) float64, NaN where invalid
     robot_S: np.ndarray = None      # (3, n) float32 robot points in S
     obstacle_S: np.ndarray = None   # (3, m) float32 obstacle points in S
+
+
+def _cover_balls(geometry):
+    """(balls in G (n_balls, 4), start (n + 1,)) of ray-cast geometry
+    (kinds, params, ...): primitive g's cover balls (cover_spheres) are
+    rows start[g]:start[g + 1]."""
+    balls = [cover_spheres(k, p) for k, p in zip(geometry[0], geometry[1])]
+    return (np.vstack(balls) if balls else np.zeros((0, 4)),
+            np.cumsum([0] + [len(b) for b in balls]).astype(np.int64))
+
+
+def _balls_in_camera(balls, R_GC, p_GC):
+    """(balls in C, start): centres p_C = R_CG (p_G − p_GC)."""
+    balls_G, start = balls
+    owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
+    balls_C = balls_G.copy()
+    balls_C[:, :3] = np.einsum("gji,gj->gi", R_GC[owner],
+                               balls_G[:, :3] - p_GC[owner])
+    return balls_C, start
 
 
 class _DepthClassifier(LeafSystem):
@@ -421,14 +487,14 @@ class _DepthClassifier(LeafSystem):
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._virtual_cache = self._virtual_caches[0]
+        # Pixel rays (ray_x[u], ray_y[v], 1): the rows and columns of d.
+        info = cam.camera_info()
+        self._ray_x = (np.arange(w) - info.center_x()) / info.focal_x()
+        self._ray_y = (np.arange(h) - info.center_y()) / info.focal_y()
+        if cast_geometry is not None:
+            self._cast_balls = _cover_balls(cast_geometry)
         if moving_geometry is not None:
-            info = cam.camera_info()
-            self._ray_x = (np.arange(w) - info.center_x()) / info.focal_x()
-            self._ray_y = (np.arange(h) - info.center_y()) / info.focal_y()
-            balls = [cover_spheres(k, p) for k, p in
-                     zip(moving_geometry[0], moving_geometry[1])]
-            self._balls_G = np.vstack(balls) if balls else np.zeros((0, 4))
-            self._ball_start = np.cumsum([0] + [len(b) for b in balls])
+            self._moving_balls = _cover_balls(moving_geometry)
             # Rendered once per camera pose: the robot positions are not a
             # prerequisite (this geometry is rigid with the camera).
             self._static_cache = self.DeclareCacheEntry(
@@ -499,20 +565,14 @@ class _DepthClassifier(LeafSystem):
             z[:] = static.data[:, :, 0]
             kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
                 context, self._moving)
-            # Cover-ball centres in C: p_C = R_CG (p_G − p_GC).
-            owner = np.repeat(np.arange(len(kinds)),
-                              np.diff(self._ball_start))
-            balls_C = self._balls_G.copy()
-            balls_C[:, :3] = np.einsum(
-                "gji,gj->gi", R_GC[owner],
-                self._balls_G[:, :3] - p_GC[owner])
             depth_range = self._render_camera.depth_range()
             cast_depth_image(z, self._ray_x, self._ray_y, kinds, params,
                              R_GC, p_GC,
                              self._render_camera.core().clipping().near(),
                              depth_range.max_depth(),
-                             depth_range.min_depth(), slopes, balls_C,
-                             self._ball_start)
+                             depth_range.min_depth(), slopes,
+                             *_balls_in_camera(self._moving_balls, R_GC,
+                                               p_GC))
             return
         query = self._query_ports[k].Eval(context)
         image = query.RenderDepthImage(self._render_camera,
@@ -537,10 +597,12 @@ class _DepthClassifier(LeafSystem):
                 cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
                 cfg.behind_robot_is_robot)
         else:
-            classes, ranges, robot, obstacle = _filter_pixels_cast(
+            cast = self._cast_poses(context)
+            classes, ranges, robot, obstacle = _filter_image_cast(
                 z_m, z_p, self._d_scaled, self._d_norm, cfg.padding,
                 cfg.tolerance, cfg.tolerance_quadratic,
-                cfg.behind_robot_is_robot, *self._cast_poses(context))
+                cfg.behind_robot_is_robot, *cast, self._ray_x, self._ray_y,
+                *_balls_in_camera(self._cast_balls, cast[2], cast[3]))
         # Fresh arrays every frame, shared read-only by the outputs.
         for a in (classes, ranges):
             a.flags.writeable = False

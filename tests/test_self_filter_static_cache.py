@@ -21,6 +21,7 @@ from analysis.selffilter_evidence import touching_configurations
 from systems.depth_camera import pixel_ray_directions
 from systems.primitive_raycast import (cast_depth_image, cover_spheres,
                                        first_hit_depths, half_extents,
+                                       on_any_surface, on_any_surface_image,
                                        primitive_parameters,
                                        ray_slope_bounds)
 from systems.self_filter import SelfFilterConfig
@@ -90,6 +91,22 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
         np.testing.assert_array_equal(
             z, np.minimum(background, exhaustive.reshape(H, W)))
     assert np.isfinite(exhaustive).sum() > 500
+    # The culled "on any surface" test on a random subset of pixels, with
+    # depths on (half of them) or off the surfaces: the same as the
+    # exhaustive one, element for element.
+    pixels = np.sort(rng.choice(W * H, 3000, replace=False))
+    z_hit = exhaustive[pixels].astype(float)
+    z = np.where(np.isfinite(z_hit) & (rng.random(len(pixels)) < 0.5),
+                 z_hit + rng.uniform(-0.02, 0.02, len(pixels)),
+                 rng.uniform(0.3, 4.0, len(pixels)))
+    tol = rng.uniform(0.005, 0.03, len(pixels))
+    reference = on_any_surface(kinds, params, R_GC, p_GC, rays[pixels], z,
+                               tol, near, far, slopes)
+    culled = on_any_surface_image(pixels, ray_x, ray_y, z, tol, kinds,
+                                  params, R_GC, p_GC, near, far, slopes,
+                                  balls_C, start)
+    np.testing.assert_array_equal(culled, reference)
+    assert 100 < np.count_nonzero(reference) < len(pixels)
 
 
 def _inside_mask(kind, prm, q):
@@ -197,3 +214,36 @@ def test_static_render_follows_the_camera_pose_input():
     assert classifier.num_static_renders == 3
     assert np.count_nonzero(renders[0] != renders[1]) > 100
     np.testing.assert_array_equal(renders[0], renders[2])
+
+
+def test_culled_classification_kernel_equals_reference_kernel():
+    # The classifier's kernel (_filter_image_cast) against the previous one
+    # (_filter_pixels_cast, every primitive against every pixel behind the
+    # shell) on the demo robot's mast-camera frames: identical outputs.
+    from systems import self_filter as sf
+    cached, _ = _harnesses(160, 120)
+    rng = np.random.default_rng(9)
+    for c, (q, q_human, _) in enumerate(touching_configurations(cached, 3,
+                                                                rng)):
+        cached.set_positions({"omnirob_lwr": q, "human": q_human})
+        for k in range(2):
+            depth, _ = cached.measure(k, time=c / 30.0, seed=3)
+            cached.classify(k, depth, q)
+            f = cached.filters[k]
+            clf = f.GetSubsystemByName(
+                "self_filter_classifier_" + cached.cameras[k].name)
+            ctx = clf.GetMyContextFromRoot(cached.context)
+            z_m = np.ascontiguousarray(depth, np.float32).ravel()
+            z_p = np.ascontiguousarray(
+                clf._virtual_caches[0].Eval(ctx).data).ravel()
+            cfg = clf._config
+            cast = clf._cast_poses(ctx)
+            args = (z_m, z_p, clf._d_scaled, clf._d_norm, cfg.padding,
+                    cfg.tolerance, cfg.tolerance_quadratic,
+                    cfg.behind_robot_is_robot, *cast)
+            new = sf._filter_image_cast(
+                *args, clf._ray_x, clf._ray_y,
+                *sf._balls_in_camera(clf._cast_balls, cast[2], cast[3]))
+            ref = sf._filter_pixels_cast(*args)
+            for a, b in zip(new, ref):
+                np.testing.assert_array_equal(a, b)
