@@ -14,8 +14,12 @@ coarse polyhedra containing them, ``render_facet_tolerance``) and needs the
 true robot's depth z_u only on the pixels seen through the padded shell:
 those rays are cast against the true primitives (``unpadded_by_ray_cast``;
 the reference path renders the true robot too). With p = 0 it renders the
-exact robot once (z_p = z_u). Per pixel, with measured depth z_m and the
-depth tolerance τ(z) = tolerance + tolerance_quadratic·z² (the sensor's
+exact robot once (z_p = z_u). With ``static_render_cache`` (default) the
+padded render is split: the robot bodies welded to the camera's body are
+rendered once per camera pose and cached, the moving bodies' padded
+primitives are ray-cast exactly into it every frame
+(``systems.primitive_raycast.cast_depth_image``). Per pixel, with
+measured depth z_m and the depth tolerance τ(z) = tolerance + tolerance_quadratic·z² (the sensor's
 noise at depth z; τ = τ(z_p) against the padded shell, τ(z_m) against the
 true surface, whose depth the measurement itself estimates):
 
@@ -721,7 +725,10 @@ class DepthSelfFilter(Diagram):
       modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
       the padded robot (+inf where no robot), its curved primitives drawn
-      as polyhedra up to ``render_facet_tolerance`` larger.
+      as polyhedra up to ``render_facet_tolerance`` larger; with
+      ``static_render_cache`` only those of the bodies welded to the
+      camera's body (rendered once per X_PC), the other padded primitives
+      ray-cast exactly.
     """
 
     def __init__(self, plant, scene_graph, camera_config: DepthCameraConfig,
