@@ -247,3 +247,46 @@ def test_culled_classification_kernel_equals_reference_kernel():
             ref = sf._filter_pixels_cast(*args)
             for a, b in zip(new, ref):
                 np.testing.assert_array_equal(a, b)
+
+
+def test_world_fixed_camera_casts_every_moving_body():
+    # A camera fixed in the world looking at a mobile robot: no robot body
+    # is welded to the world, so the whole padded robot is ray-cast (the
+    # cached render is empty). Against the full render, as above.
+    from pydrake.common.schema import Transform
+    from pydrake.systems.sensors import ImageDepth32F
+
+    from systems.depth_camera import DepthCameraConfig
+    from tests.test_self_filter import build_scene
+    R = RotationMatrix(np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float))
+    X_WC = RigidTransform(RotationMatrix.MakeYRotation(0.4) @ R,
+                          [-1.5, 0.3, 1.5])
+    cam = DepthCameraConfig(width=120, height=90, min_range=0.3,
+                            X_PC=Transform(X_WC))
+    cam.noise.enabled = False
+    virtual = []
+    for cache in (True, False):
+        diagram, plant, camera, filt, bot, hand = build_scene(
+            cam, SelfFilterConfig(robot_model_instances=["bot"],
+                                  padding=0.02, static_render_cache=cache),
+            hand=False)
+        classifier = filt.GetSubsystemByName("self_filter_classifier_" +
+                                             cam.name)
+        assert (classifier._moving is not None) == cache
+        if cache:
+            assert len(classifier._moving[0]) == 4   # every bot primitive
+        ctx = filt.CreateDefaultContext()
+        filt.GetInputPort("depth_image").FixValue(ctx, ImageDepth32F(120, 90))
+        frames = []
+        for q in ([0.2, 0.1, -0.3, 0.6, 0.3], [0.0, -0.2, 0.4, 0.2, 1.0]):
+            filt.GetInputPort("robot_positions").FixValue(ctx, np.array(q))
+            frames.append(filt.GetOutputPort("virtual_depth_image").Eval(
+                ctx).data[:, :, 0].copy())
+        virtual.append(frames)
+    for zc, zf in zip(*virtual):
+        assert np.count_nonzero(np.isfinite(zf)) > 300
+        both = np.isfinite(zc) & np.isfinite(zf)
+        assert np.count_nonzero(np.isfinite(zc) != np.isfinite(zf)) <= \
+            0.02 * np.count_nonzero(np.isfinite(zf))
+        assert (zf[both] - zc[both]).max() <= 1e-5
+        assert np.quantile(zc[both] - zf[both], 0.99) <= 0.006
