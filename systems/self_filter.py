@@ -349,15 +349,94 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
 
 
 @njit(cache=True)
-def _filter_image_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
-                       behind_is_robot, kinds, params, R_GC, p_GC, near,
-                       far, slopes, ray_x, ray_y, spheres_C, sphere_start):
+def _filter_pass_rays(z_m, z_p, ray_x, ray_y, padding, tol0, tolq,
+                      behind_is_robot):
+    """:func:`_filter_pass` for a row-major H × W image whose pixel (v, u)
+    casts the ray (ray_x[u], ray_y[v], 1): the ray norms formed on the fly
+    (the same value as the row norms of the (N, 3) ray array) instead of
+    read from an (N,) array."""
+    H = ray_y.size
+    W = ray_x.size
+    n = z_m.size
+    classes = np.empty(n, dtype=np.uint8)
+    ranges = np.empty(n)
+    behind = np.empty(n, dtype=np.int64)    # pixels behind the shell
+    m = 0
+    n_robot = 0
+    n_obstacle = 0
+    for v in range(H):
+        yy = ray_y[v] * ray_y[v]
+        for u in range(W):
+            k = v * W + u
+            zm = z_m[k]
+            if not (zm > 0.0 and zm < np.inf):
+                classes[k] = 0
+                ranges[k] = np.nan
+                continue
+            x = ray_x[u]
+            ranges[k] = zm * np.sqrt(x * x + yy + 1.0)
+            zp = z_p[k]
+            if not (zp > 0.0 and zp < np.inf):
+                classes[k] = 2
+                n_obstacle += 1
+                continue
+            tol = tol0 + tolq * zp * zp
+            if zm < zp - tol:
+                classes[k] = 2
+                n_obstacle += 1
+            elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
+                classes[k] = 1
+                n_robot += 1
+            else:
+                behind[m] = k
+                m += 1
+    return classes, ranges, behind[:m], n_robot, n_obstacle
+
+
+@njit(cache=True)
+def _clouds_rays(classes, z_m, ray_x, ray_y, n_robot, n_obstacle):
+    """:func:`_clouds` with the rays (ray_x[u], ray_y[v], 1) formed on the
+    fly instead of read from an (N, 3) array."""
+    H = ray_y.size
+    W = ray_x.size
+    robot = np.empty((n_robot, 3), dtype=np.float32)
+    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for v in range(H):
+        y = ray_y[v]
+        for u in range(W):
+            k = v * W + u
+            c = classes[k]
+            if c == 0:
+                continue
+            z = z_m[k]
+            if c == 1:
+                robot[i_r, 0] = z * ray_x[u]
+                robot[i_r, 1] = z * y
+                robot[i_r, 2] = z * 1.0
+                i_r += 1
+            else:
+                obstacle[i_o, 0] = z * ray_x[u]
+                obstacle[i_o, 1] = z * y
+                obstacle[i_o, 2] = z * 1.0
+                i_o += 1
+    return robot.T, obstacle.T
+
+
+@njit(cache=True)
+def _filter_image_cast(z_m, z_p, padding, tol0, tolq, behind_is_robot,
+                       kinds, params, R_GC, p_GC, near, far, slopes, ray_x,
+                       ray_y, spheres_C, sphere_start):
     """:func:`_filter_pixels_cast` with the behind-the-shell pixels cast
     by :func:`on_any_surface_image` (per-row cover-ball culling over the
-    image's rows instead of every primitive testing every such pixel):
-    the same outputs, element for element."""
-    classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
-        z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot)
+    image's rows instead of every primitive testing every such pixel),
+    and the pixel rays (ray_x[u], ray_y[v], 1) formed on the fly instead of
+    read from the (N, 3) and (N,) ray arrays (≈ 10 MB less memory traffic
+    per 640 × 480 frame, which counts when the caches are cold, as between
+    a monitor cycle's systems): the same outputs, element for element."""
+    classes, ranges, behind, n_robot, n_obstacle = _filter_pass_rays(
+        z_m, z_p, ray_x, ray_y, padding, tol0, tolq, behind_is_robot)
     m = behind.size
     z = np.empty(m)
     tol_b = np.empty(m)
@@ -368,8 +447,15 @@ def _filter_image_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
     on_robot = on_any_surface_image(behind, ray_x, ray_y, z, tol_b, kinds,
                                     params, R_GC, p_GC, near, far, slopes,
                                     spheres_C, sphere_start)
-    robot, obstacle = _filter_finish(classes, z_m, d, behind, on_robot,
-                                     n_robot, n_obstacle)
+    for j in range(m):
+        if on_robot[j]:
+            classes[behind[j]] = 1
+            n_robot += 1
+        else:
+            classes[behind[j]] = 2
+            n_obstacle += 1
+    robot, obstacle = _clouds_rays(classes, z_m, ray_x, ray_y, n_robot,
+                                   n_obstacle)
     return classes, ranges, robot, obstacle
 
 
@@ -603,9 +689,9 @@ class _DepthClassifier(LeafSystem):
         else:
             cast = self._cast_poses(context)
             classes, ranges, robot, obstacle = _filter_image_cast(
-                z_m, z_p, self._d_scaled, self._d_norm, cfg.padding,
-                cfg.tolerance, cfg.tolerance_quadratic,
-                cfg.behind_robot_is_robot, *cast, self._ray_x, self._ray_y,
+                z_m, z_p, cfg.padding, cfg.tolerance,
+                cfg.tolerance_quadratic, cfg.behind_robot_is_robot, *cast,
+                self._ray_x, self._ray_y,
                 *_balls_in_camera(self._cast_balls, cast[2], cast[3]))
         # Fresh arrays every frame, shared read-only by the outputs.
         for a in (classes, ranges):

@@ -218,8 +218,9 @@ def test_static_render_follows_the_camera_pose_input():
 
 def test_culled_classification_kernel_equals_reference_kernel():
     # The classifier's kernel (_filter_image_cast) against the previous one
-    # (_filter_pixels_cast, every primitive against every pixel behind the
-    # shell) on the demo robot's mast-camera frames: identical outputs.
+    # (_filter_pixels_cast: every primitive against every pixel behind the
+    # shell, rays read from the (N, 3) array) on the demo robot's
+    # mast-camera frames: identical outputs.
     from systems import self_filter as sf
     cached, _ = _harnesses(160, 120)
     rng = np.random.default_rng(9)
@@ -238,13 +239,13 @@ def test_culled_classification_kernel_equals_reference_kernel():
                 clf._virtual_caches[0].Eval(ctx).data).ravel()
             cfg = clf._config
             cast = clf._cast_poses(ctx)
-            args = (z_m, z_p, clf._d_scaled, clf._d_norm, cfg.padding,
-                    cfg.tolerance, cfg.tolerance_quadratic,
-                    cfg.behind_robot_is_robot, *cast)
+            rules = (cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
+                     cfg.behind_robot_is_robot)
             new = sf._filter_image_cast(
-                *args, clf._ray_x, clf._ray_y,
+                z_m, z_p, *rules, *cast, clf._ray_x, clf._ray_y,
                 *sf._balls_in_camera(clf._cast_balls, cast[2], cast[3]))
-            ref = sf._filter_pixels_cast(*args)
+            ref = sf._filter_pixels_cast(z_m, z_p, clf._d_scaled,
+                                         clf._d_norm, *rules, *cast)
             for a, b in zip(new, ref):
                 np.testing.assert_array_equal(a, b)
 
