@@ -14,8 +14,12 @@ coarse polyhedra containing them, ``render_facet_tolerance``) and needs the
 true robot's depth z_u only on the pixels seen through the padded shell:
 those rays are cast against the true primitives (``unpadded_by_ray_cast``;
 the reference path renders the true robot too). With p = 0 it renders the
-exact robot once (z_p = z_u). Per pixel, with measured depth z_m and the
-depth tolerance τ(z) = tolerance + tolerance_quadratic·z² (the sensor's
+exact robot once (z_p = z_u). With ``static_render_cache`` (default) the
+padded render is split: the robot bodies welded to the camera's body are
+rendered once per camera pose and cached, the moving bodies' padded
+primitives are ray-cast exactly into it every frame
+(``systems.primitive_raycast.cast_depth_image``). Per pixel, with
+measured depth z_m and the depth tolerance τ(z) = tolerance + tolerance_quadratic·z² (the sensor's
 noise at depth z; τ = τ(z_p) against the padded shell, τ(z_m) against the
 true surface, whose depth the measurement itself estimates):
 
@@ -54,7 +58,9 @@ from systems.classified_rays import (INVALID, OBSTACLE, ROBOT,
 from systems.config import require, require_non_negative
 from systems.depth_camera import (DepthCameraConfig, check_depth_image,
                                   pixel_ray_directions, resolve_frame)
-from systems.primitive_raycast import (half_extents, on_any_surface,
+from systems.primitive_raycast import (cast_depth_image, cover_spheres,
+                                       half_extents, on_any_surface,
+                                       on_any_surface_image,
                                        primitive_parameters,
                                        ray_slope_bounds)
 from systems.robot_only_scene import RobotOnlyScene, inflate_shape
@@ -102,6 +108,17 @@ class SelfFilterConfig:
     # surfaces along the ray) instead of a second full VTK render; false
     # renders it (the reference path; the laser filter always renders).
     unpadded_by_ray_cast: bool = True
+    # Depth filter with padding > 0: the padded robot geometry rigidly
+    # attached to the camera (the robot bodies welded to the camera's
+    # parent body, e.g. a mobile base and its masts; for a world-fixed
+    # camera, those welded to the world) looks the same in every frame: it
+    # is rendered by VTK once per camera pose X_PC and cached, and the rest
+    # of the padded robot (the arm) is ray-cast exactly into that image per
+    # frame (systems.primitive_raycast.cast_depth_image; exact padded
+    # primitives instead of render_facet_tolerance polyhedra). false:
+    # the whole padded robot rendered by VTK every frame (the previous
+    # path).
+    static_render_cache: bool = True
     renderer_name: str = "closerange_self_filter_vtk"
 
     def validate(self):
@@ -246,19 +263,10 @@ def _filter_pixels(z_m, z_p, z_u, d, d_norm, padding, tol0, tolq,
 
 
 @njit(cache=True)
-def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
-                        behind_is_robot, kinds, params, R_GC, p_GC, near,
-                        far, slopes):
-    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
-    unpadded robot's primitives (systems.primitive_raycast) on just the
-    pixels whose class depends on it (z_m behind the padded shell), ranges
-    and counts in the same pass. Same rules: robot if z_m <= z_p +
-    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
-    surface of *any* unpadded primitive along the ray (the render's rule,
-    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
-    front primitive that the sensor's renderer tessellates a little
-    smaller, or that lags, does not hide the robot surface the sensor sees
-    behind it)."""
+def _filter_pass(z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot):
+    """First pass of :func:`_filter_pixels_cast`: classes and ranges of
+    every pixel not behind the padded shell, the (ascending) list of those
+    behind it and the counts so far."""
     n = z_m.size
     classes = np.empty(n, dtype=np.uint8)
     ranges = np.empty(n)
@@ -288,6 +296,42 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         else:
             behind[m] = k
             m += 1
+    return classes, ranges, behind[:m], n_robot, n_obstacle
+
+
+@njit(cache=True)
+def _filter_finish(classes, z_m, d, behind, on_robot, n_robot, n_obstacle):
+    """Last pass of :func:`_filter_pixels_cast`: the behind-the-shell
+    pixels' classes from the ray cast, and the clouds."""
+    m = behind.size
+    for j in range(m):
+        if on_robot[j]:
+            classes[behind[j]] = 1
+            n_robot += 1
+        else:
+            classes[behind[j]] = 2
+            n_obstacle += 1
+    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
+    return robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
+                        behind_is_robot, kinds, params, R_GC, p_GC, near,
+                        far, slopes):
+    """:func:`_filter_pixels` with the unpadded depth ray-cast against the
+    unpadded robot's primitives (systems.primitive_raycast) on just the
+    pixels whose class depends on it (z_m behind the padded shell), ranges
+    and counts in the same pass. Same rules: robot if z_m <= z_p +
+    2·padding + τ, else (behind the shell) robot iff z_m is within τ of the
+    surface of *any* unpadded primitive along the ray (the render's rule,
+    |z_m − z_u| <= τ with z_u the first surface, a superset: a grazing
+    front primitive that the sensor's renderer tessellates a little
+    smaller, or that lags, does not hide the robot surface the sensor sees
+    behind it)."""
+    classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
+        z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot)
+    m = behind.size
     rays = np.empty((m, 3))
     z = np.empty(m)
     tol_b = np.empty(m)
@@ -299,6 +343,110 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
     on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
                               near, far, slopes)
+    robot, obstacle = _filter_finish(classes, z_m, d, behind, on_robot,
+                                     n_robot, n_obstacle)
+    return classes, ranges, robot, obstacle
+
+
+@njit(cache=True)
+def _filter_pass_rays(z_m, z_p, ray_x, ray_y, padding, tol0, tolq,
+                      behind_is_robot):
+    """:func:`_filter_pass` for a row-major H × W image whose pixel (v, u)
+    casts the ray (ray_x[u], ray_y[v], 1): the ray norms formed on the fly
+    (the same value as the row norms of the (N, 3) ray array) instead of
+    read from an (N,) array."""
+    H = ray_y.size
+    W = ray_x.size
+    n = z_m.size
+    classes = np.empty(n, dtype=np.uint8)
+    ranges = np.empty(n)
+    behind = np.empty(n, dtype=np.int64)    # pixels behind the shell
+    m = 0
+    n_robot = 0
+    n_obstacle = 0
+    for v in range(H):
+        yy = ray_y[v] * ray_y[v]
+        for u in range(W):
+            k = v * W + u
+            zm = z_m[k]
+            if not (zm > 0.0 and zm < np.inf):
+                classes[k] = 0
+                ranges[k] = np.nan
+                continue
+            x = ray_x[u]
+            ranges[k] = zm * np.sqrt(x * x + yy + 1.0)
+            zp = z_p[k]
+            if not (zp > 0.0 and zp < np.inf):
+                classes[k] = 2
+                n_obstacle += 1
+                continue
+            tol = tol0 + tolq * zp * zp
+            if zm < zp - tol:
+                classes[k] = 2
+                n_obstacle += 1
+            elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
+                classes[k] = 1
+                n_robot += 1
+            else:
+                behind[m] = k
+                m += 1
+    return classes, ranges, behind[:m], n_robot, n_obstacle
+
+
+@njit(cache=True)
+def _clouds_rays(classes, z_m, ray_x, ray_y, n_robot, n_obstacle):
+    """:func:`_clouds` with the rays (ray_x[u], ray_y[v], 1) formed on the
+    fly instead of read from an (N, 3) array."""
+    H = ray_y.size
+    W = ray_x.size
+    robot = np.empty((n_robot, 3), dtype=np.float32)
+    obstacle = np.empty((n_obstacle, 3), dtype=np.float32)
+    i_r = 0
+    i_o = 0
+    for v in range(H):
+        y = ray_y[v]
+        for u in range(W):
+            k = v * W + u
+            c = classes[k]
+            if c == 0:
+                continue
+            z = z_m[k]
+            if c == 1:
+                robot[i_r, 0] = z * ray_x[u]
+                robot[i_r, 1] = z * y
+                robot[i_r, 2] = z * 1.0
+                i_r += 1
+            else:
+                obstacle[i_o, 0] = z * ray_x[u]
+                obstacle[i_o, 1] = z * y
+                obstacle[i_o, 2] = z * 1.0
+                i_o += 1
+    return robot.T, obstacle.T
+
+
+@njit(cache=True)
+def _filter_image_cast(z_m, z_p, padding, tol0, tolq, behind_is_robot,
+                       kinds, params, R_GC, p_GC, near, far, slopes, ray_x,
+                       ray_y, spheres_C, sphere_start):
+    """:func:`_filter_pixels_cast` with the behind-the-shell pixels cast
+    by :func:`on_any_surface_image` (per-row cover-ball culling over the
+    image's rows instead of every primitive testing every such pixel),
+    and the pixel rays (ray_x[u], ray_y[v], 1) formed on the fly instead of
+    read from the (N, 3) and (N,) ray arrays (≈ 10 MB less memory traffic
+    per 640 × 480 frame, which counts when the caches are cold, as between
+    a monitor cycle's systems): the same outputs, element for element."""
+    classes, ranges, behind, n_robot, n_obstacle = _filter_pass_rays(
+        z_m, z_p, ray_x, ray_y, padding, tol0, tolq, behind_is_robot)
+    m = behind.size
+    z = np.empty(m)
+    tol_b = np.empty(m)
+    for j in range(m):
+        k = behind[j]
+        z[j] = z_m[k]
+        tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
+    on_robot = on_any_surface_image(behind, ray_x, ray_y, z, tol_b, kinds,
+                                    params, R_GC, p_GC, near, far, slopes,
+                                    spheres_C, sphere_start)
     for j in range(m):
         if on_robot[j]:
             classes[behind[j]] = 1
@@ -306,7 +454,8 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         else:
             classes[behind[j]] = 2
             n_obstacle += 1
-    robot, obstacle = _clouds(classes, z_m, d, n_robot, n_obstacle)
+    robot, obstacle = _clouds_rays(classes, z_m, ray_x, ray_y, n_robot,
+                                   n_obstacle)
     return classes, ranges, robot, obstacle
 
 
@@ -345,19 +494,48 @@ class _Classified:
     obstacle_S: np.ndarray = None   # (3, m) float32 obstacle points in S
 
 
+def _cover_balls(geometry):
+    """(balls in G (n_balls, 4), start (n + 1,)) of ray-cast geometry
+    (kinds, params, ...): primitive g's cover balls (cover_spheres) are
+    rows start[g]:start[g + 1]."""
+    balls = [cover_spheres(k, p) for k, p in zip(geometry[0], geometry[1])]
+    return (np.vstack(balls) if balls else np.zeros((0, 4)),
+            np.cumsum([0] + [len(b) for b in balls]).astype(np.int64))
+
+
+def _balls_in_camera(balls, R_GC, p_GC):
+    """(balls in C, start): centres p_C = R_CG (p_G − p_GC)."""
+    balls_G, start = balls
+    owner = np.repeat(np.arange(len(start) - 1), np.diff(start))
+    balls_C = balls_G.copy()
+    balls_C[:, :3] = np.einsum("gji,gj->gi", R_GC[owner],
+                               balls_G[:, :3] - p_GC[owner])
+    return balls_C, start
+
+
 class _DepthClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` (see there)."""
 
     def __init__(self, camera_config, config, parent_frame_ids, X_PbP,
-                 X_PC_default, num_robot_positions, cast_geometry=None):
+                 X_PC_default, num_robot_positions, cast_geometry=None,
+                 moving_geometry=None):
         """``parent_frame_ids``: the camera parent's FrameId in the padded
         and, if padding > 0 and the unpadded robot is rendered, the
         unpadded private scene. ``cast_geometry``: the unpadded robot for
         ray casting instead, (kinds, params, frame ids in the padded scene,
         X_FG, bounding-box half extents per geometry) (see
-        _cast_geometry)."""
+        _cast_geometry). ``moving_geometry``: the padded robot geometry
+        that the padded scene does not render, in the same form, ray-cast
+        into the cached render of the rest (static_render_cache)."""
         super().__init__()
+        if cast_geometry is not None:   # X_FG as (n, 4, 4) matrices
+            kinds, params, frame_ids, X_FGs, extents = cast_geometry
+            cast_geometry = (kinds, params, frame_ids, np.array(
+                [X.GetAsMatrix4() for X in X_FGs]).reshape(-1, 4, 4),
+                extents)
         self._cast = cast_geometry
+        self._moving = moving_geometry
+        self.num_static_renders = 0
         self._camera_config = camera_config
         self._config = config
         self._parent_frame_ids = parent_frame_ids
@@ -399,6 +577,22 @@ class _DepthClassifier(LeafSystem):
                 self.input_port_ticket(self._pose_port.get_index())})
             for k, port in enumerate(self._query_ports)]
         self._virtual_cache = self._virtual_caches[0]
+        # Pixel rays (ray_x[u], ray_y[v], 1): the rows and columns of d.
+        info = cam.camera_info()
+        self._ray_x = (np.arange(w) - info.center_x()) / info.focal_x()
+        self._ray_y = (np.arange(h) - info.center_y()) / info.focal_y()
+        if cast_geometry is not None:
+            self._cast_balls = _cover_balls(cast_geometry)
+        if moving_geometry is not None:
+            self._moving_balls = _cover_balls(moving_geometry)
+            # Rendered once per camera pose: the robot positions are not a
+            # prerequisite (this geometry is rigid with the camera).
+            self._static_cache = self.DeclareCacheEntry(
+                "static virtual depth", ValueProducer(
+                    allocate=lambda: AbstractValue.Make(ImageDepth32F(w, h)),
+                    calc=self._CalcStatic),
+                prerequisites_of_calc={
+                    self.input_port_ticket(self._pose_port.get_index())})
         self._class_cache = self.DeclareCacheEntry(
             "classification", ValueProducer(
                 allocate=lambda: AbstractValue.Make(_Classified(
@@ -444,7 +638,32 @@ class _DepthClassifier(LeafSystem):
                              f".X_PC")
         return self._X_PbP @ X_PC
 
+    def _CalcStatic(self, context, abstract_value):
+        self.num_static_renders += 1     # diagnostics (tests, benchmarks)
+        query = self._query_ports[0].Eval(context)
+        abstract_value.set_value(query.RenderDepthImage(
+            self._render_camera, self._parent_frame_ids[0],
+            self._X_PbC(context)))
+
     def _CalcVirtual(self, context, abstract_value, k):
+        if k == 0 and self._moving is not None:
+            # The cached render of the geometry rigid with the camera, and
+            # the moving padded primitives ray-cast into a copy of it.
+            static = self._static_cache.Eval(context)
+            image = abstract_value.get_mutable_value()
+            z = image.mutable_data[:, :, 0]
+            z[:] = static.data[:, :, 0]
+            kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
+                context, self._moving)
+            depth_range = self._render_camera.depth_range()
+            cast_depth_image(z, self._ray_x, self._ray_y, kinds, params,
+                             R_GC, p_GC,
+                             self._render_camera.core().clipping().near(),
+                             depth_range.max_depth(),
+                             depth_range.min_depth(), slopes,
+                             *_balls_in_camera(self._moving_balls, R_GC,
+                                               p_GC))
+            return
         query = self._query_ports[k].Eval(context)
         image = query.RenderDepthImage(self._render_camera,
                                        self._parent_frame_ids[k],
@@ -468,39 +687,48 @@ class _DepthClassifier(LeafSystem):
                 cfg.padding, cfg.tolerance, cfg.tolerance_quadratic,
                 cfg.behind_robot_is_robot)
         else:
-            classes, ranges, robot, obstacle = _filter_pixels_cast(
-                z_m, z_p, self._d_scaled, self._d_norm, cfg.padding,
-                cfg.tolerance, cfg.tolerance_quadratic,
-                cfg.behind_robot_is_robot, *self._cast_poses(context))
+            cast = self._cast_poses(context)
+            classes, ranges, robot, obstacle = _filter_image_cast(
+                z_m, z_p, cfg.padding, cfg.tolerance,
+                cfg.tolerance_quadratic, cfg.behind_robot_is_robot, *cast,
+                self._ray_x, self._ray_y,
+                *_balls_in_camera(self._cast_balls, cast[2], cast[3]))
         # Fresh arrays every frame, shared read-only by the outputs.
         for a in (classes, ranges):
             a.flags.writeable = False
         abstract_value.set_value(_Classified(classes, ranges, robot,
                                              obstacle))
 
+    def _geometry_in_camera(self, context, geometry):
+        """(kinds, params, R_GC, p_GC, slopes) of ray-cast geometry
+        (kinds, params, frame ids in the padded scene, X_FG as (n, 4, 4),
+        extents) posed by the padded scene for the current camera pose."""
+        kinds, params, frame_ids, X_FG, extents = geometry
+        query = self._query_ports[0].Eval(context)
+        X_WC = (query.GetPoseInWorld(self._parent_frame_ids[0])
+                @ self._X_PbC(context)).GetAsMatrix4()
+        X_WF = np.array([query.GetPoseInWorld(f).GetAsMatrix4()
+                         for f in frame_ids]).reshape(-1, 4, 4)
+        X_WG = X_WF @ X_FG
+        R_GW = X_WG[:, :3, :3].transpose(0, 2, 1)
+        R_GC = R_GW @ X_WC[:3, :3]
+        p_GC = np.einsum("gij,gj->gi", R_GW, X_WC[:3, 3] - X_WG[:, :3, 3])
+        R_CG = R_GC.transpose(0, 2, 1)
+        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
+        near = self._render_camera.core().clipping().near()
+        return (kinds, params, R_GC, p_GC,
+                ray_slope_bounds(R_CG, p_CG, extents, near))
+
     def _cast_poses(self, context):
         """The ray-cast arguments of _filter_pixels_cast: the unpadded
         primitives' kinds and parameters, their poses X_GC (posed by the
         padded scene's frames: the same private bodies), the render's near
         and far, and the ray-slope range that can meet each primitive."""
-        kinds, params, frame_ids, X_FGs, extents = self._cast
-        query = self._query_ports[0].Eval(context)
-        X_WC = query.GetPoseInWorld(self._parent_frame_ids[0]) @ \
-            self._X_PbC(context)
-        n = len(kinds)
-        R_GC = np.empty((n, 3, 3))
-        p_GC = np.empty((n, 3))
-        for g in range(n):
-            X_GC = (query.GetPoseInWorld(frame_ids[g]) @ X_FGs[g]) \
-                .InvertAndCompose(X_WC)
-            R_GC[g] = X_GC.rotation().matrix()
-            p_GC[g] = X_GC.translation()
+        kinds, params, R_GC, p_GC, slopes = self._geometry_in_camera(
+            context, self._cast)
         near = self._render_camera.core().clipping().near()
         far = self._render_camera.depth_range().max_depth()
-        R_CG = R_GC.transpose(0, 2, 1)
-        p_CG = -np.einsum("gij,gj->gi", R_CG, p_GC)
-        return (kinds, params, R_GC, p_GC, near, far,
-                ray_slope_bounds(R_CG, p_CG, extents, near))
+        return kinds, params, R_GC, p_GC, near, far, slopes
 
     def _cloud(self, context, ray_class):
         c = self._class_cache.Eval(context)
@@ -583,7 +811,10 @@ class DepthSelfFilter(Diagram):
       modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only render of
       the padded robot (+inf where no robot), its curved primitives drawn
-      as polyhedra up to ``render_facet_tolerance`` larger.
+      as polyhedra up to ``render_facet_tolerance`` larger; with
+      ``static_render_cache`` only those of the bodies welded to the
+      camera's body (rendered once per X_PC), the other padded primitives
+      ray-cast exactly.
     """
 
     def __init__(self, plant, scene_graph, camera_config: DepthCameraConfig,
@@ -598,12 +829,14 @@ class DepthSelfFilter(Diagram):
             builder, plant, scene_graph, config, camera_config.name,
             camera_config.parent_frame,
             camera_config.X_PC.GetDeterministicValue(),
-            lambda ids, X_PbP, X_PC, n, cast=None: _DepthClassifier(
+            lambda ids, X_PbP, X_PC, n, cast=None, moving=None:
+            _DepthClassifier(
                 camera_config, config, ids, X_PbP=X_PbP,
                 X_PC_default=X_PC, num_robot_positions=n,
-                cast_geometry=cast),
+                cast_geometry=cast, moving_geometry=moving),
             measurement_port="depth_image", pose_port="X_PC",
             ray_cast_unpadded=config.unpadded_by_ray_cast,
+            cache_static=config.static_render_cache,
             outputs=("obstacle_cloud_S", "robot_cloud_S", "class_image",
                      "counts", "classified_rays", "virtual_depth_image"))
         self.robot_scene = self.robot_scenes[0]
@@ -639,9 +872,28 @@ def _cast_geometry(padded, unpadded):
             extents)
 
 
+def _moving_geometry(scene):
+    """The padded scene's unrendered geometries (RobotOnlyScene
+    ``unrendered_geometries``) in the classifier's ray-cast form: (kinds,
+    params, FrameIds of their bodies in that scene, X_FG (n, 4, 4),
+    bounding-box half extents (n, 3))."""
+    kinds, params, frame_ids, X_FG = [], [], [], []
+    for body_index, shape, X_BG, _ in scene.unrendered_geometries:
+        kind, prm = primitive_parameters(shape)
+        kinds.append(kind)
+        params.append(prm)
+        frame_ids.append(scene.private_body_frame_id(body_index))
+        X_FG.append(X_BG.GetAsMatrix4())
+    extents = np.array([half_extents(k, p) for k, p in zip(kinds, params)]
+                       ).reshape(-1, 3)
+    return (np.array(kinds, dtype=np.int64),
+            np.array(params, dtype=float).reshape(-1, 3), frame_ids,
+            np.array(X_FG).reshape(-1, 4, 4), extents)
+
+
 def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
                   X_PS, make_classifier, measurement_port, pose_port,
-                  outputs, ray_cast_unpadded=False):
+                  outputs, ray_cast_unpadded=False, cache_static=False):
     """Adds the private robot scenes (padded, and unpadded when padding > 0)
     and a classifier to ``builder`` and exports the filter's ports. With
     ``ray_cast_unpadded`` the unpadded scene is not added to the diagram:
@@ -649,17 +901,26 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
     sensor's parent frame P in a private scene is Pb (the copied robot
     body's frame, or the world for a world-fixed mount): X_PbS = X_PbP X_PS.
     Padded geometry of the sensor's own body that would enclose its origin
-    (a housing, a mast) is left out."""
+    (a housing, a mast) is left out. With ``cache_static`` and padding > 0
+    the padded scene renders only the robot bodies welded to the sensor's
+    body (rigid with the sensor: the classifier renders them once per
+    sensor pose) and hands the other bodies' padded primitives to the
+    classifier to ray-cast (see SelfFilterConfig.static_render_cache)."""
     frame = resolve_frame(plant, parent_frame)
     sensor_on_body = (frame.body(), (frame.GetFixedPoseInBodyFrame()
                                      @ X_PS).translation())
     paddings = [config.padding] + ([0.0] if config.padding > 0 else [])
+    split = cache_static and config.padding > 0
+    rigid = {int(b.index()) for b in plant.GetBodiesWeldedTo(frame.body())}
     scenes = [RobotOnlyScene(plant, scene_graph, config.robot_model_instances,
                              p, config.renderer_name,
                              sensor_on_body=sensor_on_body,
                              facet_tolerance=(config.render_facet_tolerance
-                                              if p > 0 else 0.0))
-              for p in paddings]
+                                              if p > 0 else 0.0),
+                             render_bodies=rigid if split and k == 0
+                             else None)
+              for k, p in enumerate(paddings)]
+    moving = {"moving": _moving_geometry(scenes[0])} if split else {}
     mounts = [scene.camera_mount(frame, X_PS) for scene in scenes]
     X_PbS = mounts[0][1]
     if ray_cast_unpadded and len(scenes) == 2:
@@ -667,11 +928,11 @@ def _build_filter(builder, plant, scene_graph, config, name, parent_frame,
         scenes, mounts = scenes[:1], mounts[:1]
         classifier = builder.AddSystem(make_classifier(
             [mounts[0][0]], X_PbS @ X_PS.inverse(), X_PS,
-            scenes[0].num_robot_positions, cast))
+            scenes[0].num_robot_positions, cast, **moving))
     else:
         classifier = builder.AddSystem(make_classifier(
             [m[0] for m in mounts], X_PbS @ X_PS.inverse(), X_PS,
-            scenes[0].num_robot_positions))
+            scenes[0].num_robot_positions, **moving))
     classifier.set_name(f"self_filter_classifier_{name}")
     builder.ExportInput(classifier.GetInputPort(measurement_port),
                         measurement_port)
