@@ -181,6 +181,10 @@ class ReachabilityGridConfig:
     time_levels: int = 10
     prune_interior: bool = False
     polar_sweeps: bool = True
+    polar_cell_budget: int = 20000
+    polar_min_resolution: float = 0.01
+    polar_fit_centres: bool = True
+    world_polar_cell_budget: int = -1
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -194,6 +198,12 @@ class ReachabilityGridConfig:
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
                 "must be an integer >= 1")
+        for name in ("polar_cell_budget", "world_polar_cell_budget"):
+            value = getattr(self, name)
+            require(isinstance(value, int) and not isinstance(value, bool)
+                    and value >= (0 if name == "polar_cell_budget" else -1),
+                    self, name, "must be an integer >= 0 (world: >= -1)")
+        require_positive(self, "polar_min_resolution")
         require(isinstance(self.collapse_above_points, int)
                 and not isinstance(self.collapse_above_points, bool)
                 and self.collapse_above_points >= 1, self,
@@ -497,7 +507,7 @@ class RobotSweepModel:
                          f"non-finite values {q!r}")
 
     def _gather(self, parts, resolution=None, spacing=None, prune_block=0,
-                previous=False):
+                previous=False, world=False):
         """Sweeps every part (cloud, joint, parent transform) into the
         parent frame; collapses the result into the internal grid when it
         holds more than ``collapse_above_points`` samples: into each
@@ -514,6 +524,16 @@ class RobotSweepModel:
         if total == 0:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
         all_welds = all(part[3] == kernels.WELD for part in parts)
+        polar = (config.polar_sweeps and not previous
+                 and not config.sweep_polylines and not config.prune_interior
+                 and all(part[3] != kernels.PRISMATIC for part in parts))
+        budget = config.polar_cell_budget
+        if world and config.world_polar_cell_budget >= 0:
+            budget = config.world_polar_cell_budget
+        if polar and not all_welds and (budget > 0
+                                         or config.polar_fit_centres):
+            # Adaptive polar cells: every revolute sweep is collapsed.
+            return self._gather_polar(parts, s, budget)
         if total <= config.collapse_above_points or all_welds:
             swept = [kernels.sweep_points(p, t, r, kind, o, a, d_lo, d_hi,
                                           speed, spacing, R, x)
@@ -573,7 +593,7 @@ class RobotSweepModel:
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
-    def _gather_polar(self, parts, s):
+    def _gather_polar(self, parts, s, budget=None):
         """The collapsing ``_gather`` with polar sweeps: each revolute
         part is swept and collapsed in its own axis' polar grid of cell
         size ``s`` (``kernels.polar_sweep_collapse``: no sample chord);
@@ -585,9 +605,16 @@ class RobotSweepModel:
                 continue
             if kind == kernels.REVOLUTE:
                 try:
-                    clouds.append(kernels.polar_sweep_collapse(
-                        p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
-                        _MAX_COLLAPSE_CELLS))
+                    if budget is None:
+                        clouds.append(kernels.polar_sweep_collapse(
+                            p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
+                            _MAX_COLLAPSE_CELLS))
+                    else:
+                        clouds.append(kernels.polar_sweep_collapse_adaptive(
+                            p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
+                            min(s, self.config.polar_min_resolution),
+                            budget, self.config.polar_fit_centres,
+                            _MAX_COLLAPSE_CELLS)[:3])
                 except ValueError:
                     raise ConfigError(
                         f"ReachabilityGridConfig: a polar collapse grid of "
@@ -668,7 +695,7 @@ class RobotSweepModel:
                        for i in self.sweep_roots]
         p, t, r = self._gather(world_parts, config.world_collapse_resolution
                                or None, config.world_sweep_spacing or None,
-                               prune_block, previous)
+                               prune_block, previous, world=True)
         if not inflate:
             r = np.zeros_like(r)
         r = r + config.margin + 1e-9

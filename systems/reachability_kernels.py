@@ -1349,3 +1349,226 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
             if bb == nb:
                 bb = 0
     return cell_p[:m], cell_t[:m], cell_r[:m]
+
+
+@njit(cache=True)
+def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
+                                  s_max, s_min, budget, fit,
+                                  max_cells=1 << 28):
+    """``polar_sweep_collapse`` with an adaptive cell size and (``fit``)
+    fitted cell representatives. Returns (centres (m, 3), times (m,),
+    radii (m,), s) with s the polar cell size used.
+
+    Cell size: the sweep visits about sum_i (span rho_i / s + 2) + span n /
+    2 (ring, slab, bin) cells (span = d_hi - d_lo); s is the smallest size
+    for which that estimate is <= ``budget``, clamped to [s_min, s_max]
+    (``budget`` <= 0: s = s_max). Any s > 0 keeps the invariant; the budget
+    only trades time for tightness.
+
+    Representatives (``fit``): instead of the polar cell's middle, each
+    cell's representative sits at the bin's middle angle theta_m and at the
+    middle rho_c = (rho_lo + rho_hi) / 2, z_c = (z_lo + z_hi) / 2 of the
+    rho and along ranges of the arcs that met the cell, with radius r_max +
+    sqrt(h_z^2 + h_rho^2 + 4 rho_hi rho_c sin^2(dphi / 4)) (h_z = (z_hi -
+    z_lo) / 2, h_rho likewise, r_max the largest member radius). A swept
+    position y of member i (rho_i, z_i, angle theta within dphi / 2 of
+    theta_m) has, by the law of cosines, |y - c|^2 = (z_i - z_c)^2 + (rho_i
+    - rho_c)^2 + 4 rho_i rho_c sin^2((theta - theta_m) / 2), and each term
+    is at most its counterpart above, so |y - c| + r_i <= radius: the
+    invariant. A cell met by arcs of one rho and z (surface-like clouds)
+    gets only the arc term, about s / 2, instead of the half diagonal.
+    Without ``fit`` the representative and radii are those of
+    ``polar_sweep_collapse`` (same cells, same bound).
+
+    Only the (ring, slab) pairs that hold points get bin slots, so a fine s
+    on a large extent costs memory only where the cloud is. Raises
+    ValueError when the polar grid would hold more than ``max_cells``
+    slots."""
+    n = p.shape[0]
+    two_pi = 2.0 * math.pi
+    a_P = np.empty(3)
+    o_P = np.empty(3)
+    for row in range(3):
+        a_P[row] = R[row, 0] * a[0] + R[row, 1] * a[1] + R[row, 2] * a[2]
+        o_P[row] = R[row, 0] * o[0] + R[row, 1] * o[1] + R[row, 2] * o[2] \
+            + x[row]
+    e1, e2 = _polar_frame(a_P)
+    rho = np.empty(n)
+    along = np.empty(n)
+    phi = np.empty(n)
+    z_min = np.inf
+    z_max = -np.inf
+    rho_max = 0.0
+    rho_sum = 0.0
+    for i in range(n):
+        vx = R[0, 0] * p[i, 0] + R[0, 1] * p[i, 1] + R[0, 2] * p[i, 2] \
+            + x[0] - o_P[0]
+        vy = R[1, 0] * p[i, 0] + R[1, 1] * p[i, 1] + R[1, 2] * p[i, 2] \
+            + x[1] - o_P[1]
+        vz = R[2, 0] * p[i, 0] + R[2, 1] * p[i, 1] + R[2, 2] * p[i, 2] \
+            + x[2] - o_P[2]
+        z = vx * a_P[0] + vy * a_P[1] + vz * a_P[2]
+        u1 = vx * e1[0] + vy * e1[1] + vz * e1[2]
+        u2 = vx * e2[0] + vy * e2[1] + vz * e2[2]
+        along[i] = z
+        rho[i] = math.sqrt(u1 * u1 + u2 * u2)
+        rho_sum += rho[i]
+        f = math.atan2(u2, u1)
+        if f < 0.0:
+            f += two_pi
+        phi[i] = f
+        if z < z_min:
+            z_min = z
+        if z > z_max:
+            z_max = z
+        if rho[i] > rho_max:
+            rho_max = rho[i]
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0), s_max
+    span = d_hi - d_lo
+    s = s_max
+    if budget > 0:
+        room = budget - 2.0 * n - 0.5 * span * n
+        if room > 0.0:
+            s = span * rho_sum / room
+        s = max(s_min, min(s_max, s))
+    k0 = np.int64(math.floor(z_min / s))
+    n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
+    n_rings = np.int64(math.floor(rho_max / s)) + 1
+    if n_rings * n_slabs > max_cells:
+        raise ValueError("polar_sweep_collapse: polar grid larger than "
+                         "max_cells")
+    bins = np.empty(n_rings, np.int64)
+    dphis = np.empty(n_rings)
+    sin_quarter = np.empty(n_rings)
+    ring_bin = np.empty(n_rings + 1, np.int64)  # first bin of a ring
+    ring_bin[0] = 0
+    for j in range(n_rings):
+        rho_m = (j + 0.5) * s
+        bins[j] = max(1, np.int64(math.ceil(two_pi * rho_m / s)))
+        dphis[j] = two_pi / bins[j]
+        sin_quarter[j] = math.sin(0.25 * dphis[j])
+        ring_bin[j + 1] = ring_bin[j] + bins[j]
+    # Slots only for the occupied (ring, slab) pairs.
+    ring_of = np.empty(n, np.int64)
+    slab_of = np.empty(n, np.int64)
+    pair = np.full(n_rings * n_slabs, -1, np.int64)
+    for i in range(n):
+        j = min(np.int64(math.floor(rho[i] / s)), n_rings - 1)
+        k = np.int64(math.floor(along[i] / s)) - k0
+        if k < 0:
+            k = 0
+        if k > n_slabs - 1:
+            k = n_slabs - 1
+        ring_of[i] = j
+        slab_of[i] = k
+        pair[j * n_slabs + k] = 0
+    total = np.int64(0)
+    for j in range(n_rings):
+        for k in range(n_slabs):
+            if pair[j * n_slabs + k] == 0:
+                pair[j * n_slabs + k] = total
+                total += bins[j]
+    if total > max_cells:
+        raise ValueError("polar_sweep_collapse: polar grid larger than "
+                         "max_cells")
+    slot = np.full(total, -1, np.int32)
+    # Upper bound on the occupied cells: the bins every arc meets.
+    capacity = np.int64(0)
+    for i in range(n):
+        dphi = dphis[ring_of[i]]
+        capacity += np.int64(math.floor((phi[i] + d_hi) / dphi)) \
+            - np.int64(math.floor((phi[i] + d_lo) / dphi)) + 1
+    capacity = min(capacity, total)
+    cell_j = np.empty(capacity, np.int64)
+    cell_k = np.empty(capacity, np.int64)
+    cell_b = np.empty(capacity, np.int64)
+    cell_t = np.empty(capacity)
+    cell_r = np.empty(capacity)
+    cell_rho_lo = np.empty(capacity)
+    cell_rho_hi = np.empty(capacity)
+    cell_z_lo = np.empty(capacity)
+    cell_z_hi = np.empty(capacity)
+    inv_speed = 1.0 / speed
+    m = 0
+    for i in range(n):
+        j = ring_of[i]
+        k = slab_of[i]
+        nb = bins[j]
+        dphi = dphis[j]
+        if fit:
+            reach = r[i]
+        else:
+            rho_m = (j + 0.5) * s
+            z_m = (k0 + k + 0.5) * s
+            dz = along[i] - z_m
+            dr = rho[i] - rho_m
+            sq = sin_quarter[j]
+            reach = math.sqrt(dz * dz + dr * dr
+                              + 4.0 * rho[i] * rho_m * sq * sq) + r[i]
+        base_key = pair[j * n_slabs + k]
+        f = phi[i]
+        b_lo = np.int64(math.floor((f + d_lo) / dphi))
+        b_hi = np.int64(math.floor((f + d_hi) / dphi))
+        bb = b_lo
+        while bb < 0:
+            bb += nb
+        while bb >= nb:
+            bb -= nb
+        t_i = t[i]
+        rho_i = rho[i]
+        z_i = along[i]
+        for b in range(b_lo, b_hi + 1):
+            u = max(d_lo, b * dphi - f)
+            v = min(d_hi, (b + 1) * dphi - f)
+            if u <= 0.0 <= v:
+                d_min = 0.0
+            else:
+                d_min = min(abs(u), abs(v))
+            time = max(t_i, d_min * inv_speed)
+            key = base_key + bb
+            row = slot[key]
+            if row < 0:
+                slot[key] = m
+                cell_j[m] = j
+                cell_k[m] = k
+                cell_b[m] = bb
+                cell_t[m] = time
+                cell_r[m] = reach
+                cell_rho_lo[m] = rho_i
+                cell_rho_hi[m] = rho_i
+                cell_z_lo[m] = z_i
+                cell_z_hi[m] = z_i
+                m += 1
+            else:
+                cell_t[row] = min(cell_t[row], time)
+                cell_r[row] = max(cell_r[row], reach)
+                cell_rho_lo[row] = min(cell_rho_lo[row], rho_i)
+                cell_rho_hi[row] = max(cell_rho_hi[row], rho_i)
+                cell_z_lo[row] = min(cell_z_lo[row], z_i)
+                cell_z_hi[row] = max(cell_z_hi[row], z_i)
+            bb += 1
+            if bb == nb:
+                bb = 0
+    cell_p = np.empty((m, 3))
+    for c in range(m):
+        j = cell_j[c]
+        dphi = dphis[j]
+        theta = (cell_b[c] + 0.5) * dphi
+        if fit:
+            rho_c = 0.5 * (cell_rho_lo[c] + cell_rho_hi[c])
+            z_c = 0.5 * (cell_z_lo[c] + cell_z_hi[c])
+            h_r = 0.5 * (cell_rho_hi[c] - cell_rho_lo[c])
+            h_z = 0.5 * (cell_z_hi[c] - cell_z_lo[c])
+            sq = sin_quarter[j]
+            cell_r[c] += math.sqrt(h_z * h_z + h_r * h_r + 4.0
+                                   * cell_rho_hi[c] * rho_c * sq * sq)
+        else:
+            rho_c = (j + 0.5) * s
+            z_c = (k0 + cell_k[c] + 0.5) * s
+        c1 = rho_c * math.cos(theta)
+        c2 = rho_c * math.sin(theta)
+        for ax in range(3):
+            cell_p[c, ax] = o_P[ax] + z_c * a_P[ax] + c1 * e1[ax] \
+                + c2 * e2[ax]
+    return cell_p, cell_t[:m].copy(), cell_r[:m].copy(), s

@@ -85,8 +85,11 @@ def test_polar_sweep_covers_every_swept_position(case):
 @pytest.mark.parametrize("robot_name", ["omnirob_lwr", "youbot"])
 def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
     robot = make_robot(robot_name)
+    # The fixed polar cells of the second pass (the third pass's adaptive
+    # cells are tested in tests/test_reachability_adaptive.py).
     model = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
-                            ReachabilityGridConfig())
+                            ReachabilityGridConfig(polar_cell_budget=0,
+                                                   polar_fit_centres=False))
     sampled = RobotSweepModel(robot.plant, robot.scene_graph,
                               [robot.instance],
                               ReachabilityGridConfig(polar_sweeps=False))

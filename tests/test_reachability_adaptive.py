@@ -1,0 +1,145 @@
+"""Adaptive polar cells and fitted representatives of the reachability grid
+(third pass of issue 4, ``polar_sweep_collapse_adaptive``): the covering
+invariant checked by brute force against densely sampled true arcs, the
+fixed-cell mode equal to ``polar_sweep_collapse``, and the whole grid
+conservative against a Monte Carlo of the real robots."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from analysis.reachability_montecarlo import monte_carlo_reached_points
+from analysis.reachability_robots import make_robot
+from systems import reachability_kernels as kernels
+from systems.config import ConfigError
+from systems.reachability import ReachabilityGridConfig, RobotSweepModel
+
+
+def _rotate(p, o, a, d):
+    v = p - o
+    c, s = np.cos(d), np.sin(d)
+    return o + c * v + s * np.cross(a, v) + (1 - c) * (v @ a)[:, None] * a
+
+
+def _case(seed, n=150, spread=0.6):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-spread, spread, (n, 3))
+    r = rng.uniform(0.0, 0.05, n)
+    t = rng.choice([0.0, 0.05, 0.1, 0.2], n)
+    a = rng.normal(size=3)
+    a /= np.linalg.norm(a)
+    o = rng.uniform(-0.3, 0.3, 3)
+    R = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+    x = rng.uniform(-1.0, 1.0, 3)
+    d_lo, d_hi = -rng.uniform(0.2, 1.5), rng.uniform(0.2, 1.5)
+    return p, t, r, o, a, R, x, d_lo, d_hi, rng.uniform(0.5, 3.0)
+
+
+def _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times, radii):
+    """Swept positions (every ~1 mrad) with their member radius not inside
+    an output ball of no later time; 1e-12 is float rounding only."""
+    angles = np.linspace(d_lo, d_hi, max(2, int((d_hi - d_lo) / 1e-3)))
+    y = np.vstack([_rotate(p, o, a, d) @ R.T + x for d in angles])
+    t_y = np.concatenate([np.maximum(t, abs(d) / speed) for d in angles])
+    r_y = np.tile(r, len(angles))
+    tree = cKDTree(centres)
+    dist, index = tree.query(y, k=min(16, len(centres)))
+    dist, index = dist.reshape(len(y), -1), index.reshape(len(y), -1)
+    covered = np.any((dist + r_y[:, None] <= radii[index] + 1e-12)
+                     & (times[index] <= t_y[:, None] + 1e-12), axis=1)
+    misses = 0
+    for k in np.flatnonzero(~covered):
+        near = np.asarray(tree.query_ball_point(y[k], radii.max()), int)
+        gap = np.linalg.norm(centres[near] - y[k], axis=1)
+        misses += not np.any((gap + r_y[k] <= radii[near] + 1e-12)
+                             & (times[near] <= t_y[k] + 1e-12))
+    return misses
+
+
+@pytest.mark.parametrize("fit", [False, True])
+@pytest.mark.parametrize("budget,seed", [(0, 0), (3000, 1), (30000, 2),
+                                         (10 ** 7, 3)])
+def test_adaptive_polar_sweep_covers_every_swept_position(fit, budget, seed):
+    p, t, r, o, a, R, x, d_lo, d_hi, speed = _case(seed)
+    if seed == 3:  # a surface-like cloud: points on a few rho, z values
+        p[:, 2] = np.round(p[:, 2], 1)
+        d_lo, d_hi = -np.pi, np.pi
+    centres, times, radii, s = kernels.polar_sweep_collapse_adaptive(
+        p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, budget, fit)
+    assert 0.01 <= s <= 0.05
+    if budget == 0:
+        assert s == 0.05   # no budget: the largest
+    if budget == 10 ** 7:
+        assert s == 0.01   # a huge budget: the smallest
+    assert _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
+                   radii) == 0
+
+
+def test_fixed_cells_equal_polar_sweep_collapse():
+    # budget 0, no fit: the very cells, times and radii of the kernel of
+    # the second pass (in another order).
+    for seed in range(3):
+        p, t, r, o, a, R, x, d_lo, d_hi, speed = _case(seed)
+        old = kernels.polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed,
+                                           R, x, 0.05)
+        new = kernels.polar_sweep_collapse_adaptive(
+            p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 0, False)
+        key_old = np.lexsort(np.round(old[0], 9).T)
+        key_new = np.lexsort(np.round(new[0], 9).T)
+        np.testing.assert_allclose(old[0][key_old], new[0][key_new],
+                                   atol=1e-12)
+        np.testing.assert_array_equal(old[1][key_old], new[1][key_new])
+        np.testing.assert_allclose(old[2][key_old], new[2][key_new],
+                                   rtol=1e-12)
+
+
+def test_fitted_representatives_shrink_surface_like_cells():
+    # All points on one ring and slab: a fitted cell's radius exceeds its
+    # members' by the arc term only (about s / 2 < the half diagonal).
+    n = 200
+    theta = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    p = np.column_stack([0.333 * np.cos(theta), 0.333 * np.sin(theta),
+                         np.full(n, 0.117)])
+    args = (p, np.zeros(n), np.zeros(n), np.zeros(3), np.array([0, 0, 1.0]),
+            -0.5, 0.5, 1.0, np.eye(3), np.zeros(3), 0.05, 0.01, 0)
+    fitted = kernels.polar_sweep_collapse_adaptive(*args, True)
+    centred = kernels.polar_sweep_collapse_adaptive(*args, False)
+    # ring 6 (rho_m 0.325): 41 bins; arc term 2 rho sin(dphi / 4), about
+    # s / 2, against sqrt(dz^2 + drho^2 + arc^2) for the centred cells.
+    dphi = 2 * np.pi / np.ceil(2 * np.pi * 0.325 / 0.05)
+    np.testing.assert_allclose(fitted[2], 2 * 0.333 * np.sin(dphi / 4),
+                               rtol=1e-9)
+    assert centred[2].max() > fitted[2].max()
+
+
+def test_adaptive_config_validation():
+    with pytest.raises(ConfigError, match="polar_cell_budget"):
+        ReachabilityGridConfig(polar_cell_budget=-1).validate()
+    with pytest.raises(ConfigError, match="polar_min_resolution"):
+        ReachabilityGridConfig(polar_min_resolution=0.0).validate()
+    with pytest.raises(ConfigError, match="world_polar_cell_budget"):
+        ReachabilityGridConfig(world_polar_cell_budget=-2).validate()
+
+
+@pytest.mark.parametrize("robot_name", ["lwr", "omnirob_lwr", "youbot"])
+def test_adaptive_grid_conservative_and_tighter(robot_name):
+    # Zero Monte Carlo misses on the real robots, and fewer cells than the
+    # fixed polar cells of the second pass (polar_cell_budget 0, no fit).
+    robot = make_robot(robot_name)
+    adaptive = RobotSweepModel(robot.plant, robot.scene_graph,
+                               [robot.instance], ReachabilityGridConfig())
+    fixed = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
+                            ReachabilityGridConfig(polar_cell_budget=0,
+                                                   polar_fit_centres=False))
+    rng = np.random.default_rng(21)
+    q0 = robot.random_state(rng)
+    p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
+                                        [robot.instance], q0, 0.5, 1500, 4,
+                                        rng)
+    context = robot.plant.CreateDefaultContext()
+    robot.plant.SetPositions(context, q0)
+    grid = adaptive.compute(context)
+    assert np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12) == 0
+    assert grid.num_reachable_cells() < 0.95 * fixed.compute(
+        context).num_reachable_cells()
