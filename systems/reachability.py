@@ -111,6 +111,9 @@ from systems.surface_sampling import sample_shape_surface
 _MAX_SEGMENT_ANGLE = 0.5
 # A collapse grid (dense int32 slots) larger than this is refused (1 GB).
 _MAX_COLLAPSE_CELLS = 1 << 28
+# polar_representative -> polar_sweep_collapse_adaptive's fit.
+_POLAR_REPRESENTATIVES = {"centre": 0, "cell_fit": 1, "slab_fit": 2,
+                          "best_fit": 3}
 # Block edge [cells] of prune_interior's local radius floors (0: global).
 _PRUNE_BLOCK = 2
 
@@ -183,8 +186,9 @@ class ReachabilityGridConfig:
     polar_sweeps: bool = True
     polar_cell_budget: int = 20000
     polar_min_resolution: float = 0.01
-    polar_fit_centres: bool = True
+    polar_representative: str = "best_fit"
     world_polar_cell_budget: int = -1
+    polar_arc_ratio: float = 1.0
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -203,7 +207,10 @@ class ReachabilityGridConfig:
             require(isinstance(value, int) and not isinstance(value, bool)
                     and value >= (0 if name == "polar_cell_budget" else -1),
                     self, name, "must be an integer >= 0 (world: >= -1)")
-        require_positive(self, "polar_min_resolution")
+        require_positive(self, "polar_min_resolution", "polar_arc_ratio")
+        require(self.polar_representative in _POLAR_REPRESENTATIVES, self,
+                "polar_representative",
+                f"must be one of {sorted(_POLAR_REPRESENTATIVES)}")
         require(isinstance(self.collapse_above_points, int)
                 and not isinstance(self.collapse_above_points, bool)
                 and self.collapse_above_points >= 1, self,
@@ -530,8 +537,8 @@ class RobotSweepModel:
         budget = config.polar_cell_budget
         if world and config.world_polar_cell_budget >= 0:
             budget = config.world_polar_cell_budget
-        if polar and not all_welds and (budget > 0
-                                         or config.polar_fit_centres):
+        if polar and not all_welds and (
+                budget > 0 or config.polar_representative != "centre"):
             # Adaptive polar cells: every revolute sweep is collapsed.
             return self._gather_polar(parts, s, budget)
         if total <= config.collapse_above_points or all_welds:
@@ -613,8 +620,10 @@ class RobotSweepModel:
                         clouds.append(kernels.polar_sweep_collapse_adaptive(
                             p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
                             min(s, self.config.polar_min_resolution),
-                            budget, self.config.polar_fit_centres,
-                            _MAX_COLLAPSE_CELLS)[:3])
+                            budget, _POLAR_REPRESENTATIVES[
+                                self.config.polar_representative],
+                            _MAX_COLLAPSE_CELLS,
+                            self.config.polar_arc_ratio)[:3])
                 except ValueError:
                     raise ConfigError(
                         f"ReachabilityGridConfig: a polar collapse grid of "

@@ -1354,7 +1354,7 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
 @njit(cache=True)
 def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
                                   s_max, s_min, budget, fit,
-                                  max_cells=1 << 28):
+                                  max_cells=1 << 28, arc_ratio=1.0):
     """``polar_sweep_collapse`` with an adaptive cell size and (``fit``)
     fitted cell representatives. Returns (centres (m, 3), times (m,),
     radii (m,), s) with s the polar cell size used.
@@ -1430,7 +1430,7 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
     if budget > 0:
         room = budget - 2.0 * n - 0.5 * span * n
         if room > 0.0:
-            s = span * rho_sum / room
+            s = span * rho_sum / (arc_ratio * room)
         s = max(s_min, min(s_max, s))
     k0 = np.int64(math.floor(z_min / s))
     n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
@@ -1445,7 +1445,8 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
     ring_bin[0] = 0
     for j in range(n_rings):
         rho_m = (j + 0.5) * s
-        bins[j] = max(1, np.int64(math.ceil(two_pi * rho_m / s)))
+        bins[j] = max(1, np.int64(math.ceil(two_pi * rho_m
+                                            / (arc_ratio * s))))
         dphis[j] = two_pi / bins[j]
         sin_quarter[j] = math.sin(0.25 * dphis[j])
         ring_bin[j + 1] = ring_bin[j] + bins[j]
@@ -1463,6 +1464,30 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
         ring_of[i] = j
         slab_of[i] = k
         pair[j * n_slabs + k] = 0
+    # fit == 2: one representative rho_c, z_c per (ring, slab) pair, the
+    # middle of its members' rho and along ranges.
+    pair_rho = np.zeros(n_rings * n_slabs)
+    pair_z = np.zeros(n_rings * n_slabs)
+    if fit >= 2:
+        lo_r = np.full(n_rings * n_slabs, np.inf)
+        hi_r = np.full(n_rings * n_slabs, -np.inf)
+        lo_z = np.full(n_rings * n_slabs, np.inf)
+        hi_z = np.full(n_rings * n_slabs, -np.inf)
+        for i in range(n):
+            q = ring_of[i] * n_slabs + slab_of[i]
+            lo_r[q] = min(lo_r[q], rho[i])
+            hi_r[q] = max(hi_r[q], rho[i])
+            lo_z[q] = min(lo_z[q], along[i])
+            hi_z[q] = max(hi_z[q], along[i])
+        for q in range(n_rings * n_slabs):
+            if pair[q] == 0:
+                pair_rho[q] = 0.5 * (lo_r[q] + hi_r[q])
+                pair_z[q] = 0.5 * (lo_z[q] + hi_z[q])
+    else:
+        for j in range(n_rings):
+            for k in range(n_slabs):
+                pair_rho[j * n_slabs + k] = (j + 0.5) * s
+                pair_z[j * n_slabs + k] = (k0 + k + 0.5) * s
     total = np.int64(0)
     for j in range(n_rings):
         for k in range(n_slabs):
@@ -1483,12 +1508,9 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
     cell_j = np.empty(capacity, np.int64)
     cell_k = np.empty(capacity, np.int64)
     cell_b = np.empty(capacity, np.int64)
-    cell_t = np.empty(capacity)
-    cell_r = np.empty(capacity)
-    cell_rho_lo = np.empty(capacity)
-    cell_rho_hi = np.empty(capacity)
-    cell_z_lo = np.empty(capacity)
-    cell_z_hi = np.empty(capacity)
+    # Per cell, in one row (one cache line): time, radius, rho_lo, -rho_hi,
+    # z_lo, -z_hi (negated maxima: every update is a min).
+    cell = np.empty((capacity, 7))
     inv_speed = 1.0 / speed
     m = 0
     for i in range(n):
@@ -1496,16 +1518,20 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
         k = slab_of[i]
         nb = bins[j]
         dphi = dphis[j]
-        if fit:
+        if fit == 1:
             reach = r[i]
+            reach_b = 0.0
         else:
-            rho_m = (j + 0.5) * s
-            z_m = (k0 + k + 0.5) * s
+            rho_m = pair_rho[j * n_slabs + k]
+            z_m = pair_z[j * n_slabs + k]
             dz = along[i] - z_m
             dr = rho[i] - rho_m
             sq = sin_quarter[j]
             reach = math.sqrt(dz * dz + dr * dr
                               + 4.0 * rho[i] * rho_m * sq * sq) + r[i]
+            reach_b = reach
+            if fit == 3:
+                reach = r[i]
         base_key = pair[j * n_slabs + k]
         f = phi[i]
         b_lo = np.int64(math.floor((f + d_lo) / dphi))
@@ -1533,42 +1559,65 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
                 cell_j[m] = j
                 cell_k[m] = k
                 cell_b[m] = bb
-                cell_t[m] = time
-                cell_r[m] = reach
-                cell_rho_lo[m] = rho_i
-                cell_rho_hi[m] = rho_i
-                cell_z_lo[m] = z_i
-                cell_z_hi[m] = z_i
+                cell[m, 0] = time
+                cell[m, 1] = -reach
+                cell[m, 2] = rho_i
+                cell[m, 3] = -rho_i
+                cell[m, 4] = z_i
+                cell[m, 5] = -z_i
+                cell[m, 6] = -reach_b
                 m += 1
+            elif fit == 0 or fit == 2:
+                cell[row, 0] = min(cell[row, 0], time)
+                cell[row, 1] = min(cell[row, 1], -reach)
             else:
-                cell_t[row] = min(cell_t[row], time)
-                cell_r[row] = max(cell_r[row], reach)
-                cell_rho_lo[row] = min(cell_rho_lo[row], rho_i)
-                cell_rho_hi[row] = max(cell_rho_hi[row], rho_i)
-                cell_z_lo[row] = min(cell_z_lo[row], z_i)
-                cell_z_hi[row] = max(cell_z_hi[row], z_i)
+                cell[row, 0] = min(cell[row, 0], time)
+                cell[row, 1] = min(cell[row, 1], -reach)
+                cell[row, 2] = min(cell[row, 2], rho_i)
+                cell[row, 3] = min(cell[row, 3], -rho_i)
+                cell[row, 4] = min(cell[row, 4], z_i)
+                cell[row, 5] = min(cell[row, 5], -z_i)
+                cell[row, 6] = min(cell[row, 6], -reach_b)
             bb += 1
             if bb == nb:
                 bb = 0
+    # cos, sin of each bin's middle angle, computed when first needed.
+    bin_cos = np.full(ring_bin[n_rings], np.nan)
+    bin_sin = np.empty(ring_bin[n_rings])
     cell_p = np.empty((m, 3))
+    cell_t = np.empty(m)
+    cell_r = np.empty(m)
     for c in range(m):
         j = cell_j[c]
         dphi = dphis[j]
         theta = (cell_b[c] + 0.5) * dphi
-        if fit:
-            rho_c = 0.5 * (cell_rho_lo[c] + cell_rho_hi[c])
-            z_c = 0.5 * (cell_z_lo[c] + cell_z_hi[c])
-            h_r = 0.5 * (cell_rho_hi[c] - cell_rho_lo[c])
-            h_z = 0.5 * (cell_z_hi[c] - cell_z_lo[c])
+        cell_t[c] = cell[c, 0]
+        cell_r[c] = -cell[c, 1]
+        if fit == 1 or fit == 3:
+            rho_lo, rho_hi = cell[c, 2], -cell[c, 3]
+            z_lo, z_hi = cell[c, 4], -cell[c, 5]
+            rho_c = 0.5 * (rho_lo + rho_hi)
+            z_c = 0.5 * (z_lo + z_hi)
+            h_r = 0.5 * (rho_hi - rho_lo)
+            h_z = 0.5 * (z_hi - z_lo)
             sq = sin_quarter[j]
             cell_r[c] += math.sqrt(h_z * h_z + h_r * h_r + 4.0
-                                   * cell_rho_hi[c] * rho_c * sq * sq)
+                                   * rho_hi * rho_c * sq * sq)
+            if fit == 3 and -cell[c, 6] < cell_r[c]:
+                # The (ring, slab) representative bounds this cell tighter.
+                cell_r[c] = -cell[c, 6]
+                rho_c = pair_rho[j * n_slabs + cell_k[c]]
+                z_c = pair_z[j * n_slabs + cell_k[c]]
         else:
-            rho_c = (j + 0.5) * s
-            z_c = (k0 + cell_k[c] + 0.5) * s
-        c1 = rho_c * math.cos(theta)
-        c2 = rho_c * math.sin(theta)
+            rho_c = pair_rho[j * n_slabs + cell_k[c]]
+            z_c = pair_z[j * n_slabs + cell_k[c]]
+        g = ring_bin[j] + cell_b[c]
+        if math.isnan(bin_cos[g]):
+            bin_cos[g] = math.cos(theta)
+            bin_sin[g] = math.sin(theta)
+        c1 = rho_c * bin_cos[g]
+        c2 = rho_c * bin_sin[g]
         for ax in range(3):
             cell_p[c, ax] = o_P[ax] + z_c * a_P[ax] + c1 * e1[ax] \
                 + c2 * e2[ax]
-    return cell_p, cell_t[:m].copy(), cell_r[:m].copy(), s
+    return cell_p, cell_t, cell_r, s

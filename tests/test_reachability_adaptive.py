@@ -57,7 +57,7 @@ def _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times, radii):
     return misses
 
 
-@pytest.mark.parametrize("fit", [False, True])
+@pytest.mark.parametrize("fit", [0, 1, 2, 3])
 @pytest.mark.parametrize("budget,seed", [(0, 0), (3000, 1), (30000, 2),
                                          (10 ** 7, 3)])
 def test_adaptive_polar_sweep_covers_every_swept_position(fit, budget, seed):
@@ -84,7 +84,7 @@ def test_fixed_cells_equal_polar_sweep_collapse():
         old = kernels.polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed,
                                            R, x, 0.05)
         new = kernels.polar_sweep_collapse_adaptive(
-            p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 0, False)
+            p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 0, 0)
         key_old = np.lexsort(np.round(old[0], 9).T)
         key_new = np.lexsort(np.round(new[0], 9).T)
         np.testing.assert_allclose(old[0][key_old], new[0][key_new],
@@ -103,13 +103,15 @@ def test_fitted_representatives_shrink_surface_like_cells():
                          np.full(n, 0.117)])
     args = (p, np.zeros(n), np.zeros(n), np.zeros(3), np.array([0, 0, 1.0]),
             -0.5, 0.5, 1.0, np.eye(3), np.zeros(3), 0.05, 0.01, 0)
-    fitted = kernels.polar_sweep_collapse_adaptive(*args, True)
-    centred = kernels.polar_sweep_collapse_adaptive(*args, False)
+    fitted = kernels.polar_sweep_collapse_adaptive(*args, 1)
+    slab_fitted = kernels.polar_sweep_collapse_adaptive(*args, 2)
+    centred = kernels.polar_sweep_collapse_adaptive(*args, 0)
     # ring 6 (rho_m 0.325): 41 bins; arc term 2 rho sin(dphi / 4), about
     # s / 2, against sqrt(dz^2 + drho^2 + arc^2) for the centred cells.
     dphi = 2 * np.pi / np.ceil(2 * np.pi * 0.325 / 0.05)
     np.testing.assert_allclose(fitted[2], 2 * 0.333 * np.sin(dphi / 4),
                                rtol=1e-9)
+    np.testing.assert_allclose(slab_fitted[2], fitted[2], rtol=1e-9)
     assert centred[2].max() > fitted[2].max()
 
 
@@ -118,6 +120,8 @@ def test_adaptive_config_validation():
         ReachabilityGridConfig(polar_cell_budget=-1).validate()
     with pytest.raises(ConfigError, match="polar_min_resolution"):
         ReachabilityGridConfig(polar_min_resolution=0.0).validate()
+    with pytest.raises(ConfigError, match="polar_representative"):
+        ReachabilityGridConfig(polar_representative="mean").validate()
     with pytest.raises(ConfigError, match="world_polar_cell_budget"):
         ReachabilityGridConfig(world_polar_cell_budget=-2).validate()
 
@@ -131,7 +135,7 @@ def test_adaptive_grid_conservative_and_tighter(robot_name):
                                [robot.instance], ReachabilityGridConfig())
     fixed = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
                             ReachabilityGridConfig(polar_cell_budget=0,
-                                                   polar_fit_centres=False))
+                                                   polar_representative="centre"))
     rng = np.random.default_rng(21)
     q0 = robot.random_state(rng)
     p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
