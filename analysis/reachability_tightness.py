@@ -85,7 +85,14 @@ def main(argv=None):
                                      surface_sample_spacing=0.04)
     internal003 = ReachabilityGridConfig(internal_resolution=0.03,
                                          sweep_spacing=0.03)
-    extra = {name: [("0.09 m, polyline sweeps", polyline),
+    # The defaults of the second performance pass: fixed polar cells
+    # centred in their cells.
+    fixed_polar = ReachabilityGridConfig(polar_cell_budget=0,
+                                         polar_representative="centre")
+    budget40k = ReachabilityGridConfig(polar_cell_budget=40000)
+    extra = {name: [("0.09 m, second pass (fixed polar cells)", fixed_polar),
+                    ("0.09 m, polar_cell_budget 40000", budget40k),
+                    ("0.09 m, polyline sweeps", polyline),
                     ("0.09 m, before this pass (sampled sweeps)", sampled),
                     ("0.09 m, 0.03 m internals", internal003)]
              for name in args.robots}

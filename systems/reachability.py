@@ -39,7 +39,23 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
-Four refinements keep that bound:
+Five refinements keep that bound:
+
+* Adaptive polar cells (``polar_cell_budget``, the default since the
+  third pass, ``reachability_kernels.polar_sweep_collapse_adaptive``): each
+  revolute sweep picks its own polar cell size s_j in [polar_min_resolution,
+  internal_resolution] from a budget of arc-bin visits, so the small distal
+  clouds (the wrist) get cells of 0.01-0.02 m while LWR joint 1 and the
+  platform yaw keep the coarse ones, and every revolute sweep is collapsed
+  (no sample chord anywhere). The argument below holds for any s_j > 0, so
+  the radius sum is sum_j (growth at s_j), smaller where the cells are
+  finer. Cell representatives are fitted (``polar_representative``): a
+  cell's point sits at the middle of the rho / along ranges of the arcs
+  that met it (radius r_max + sqrt(h_z^2 + h_rho^2 + 4 rho_hi rho_c
+  sin^2(dphi / 4))) or at its (ring, slab) pair's fitted point (each
+  member's exact law-of-cosines distance), whichever bound is smaller; each
+  term of the law of cosines is bounded separately, so every swept
+  position of every member lies in the cell's ball.
 
 * Polar sweeps (``polar_sweeps``, the default): a cloud that is to be
   collapsed after a revolute sweep is swept straight into that joint's
@@ -166,6 +182,34 @@ class ReachabilityGridConfig:
         ``prune_interior``, or for a gather with a prismatic joint (the
         sampled path is). ``sweep_spacing`` then only sets, with
         ``collapse_above_points``, which clouds are collapsed.
+      polar_cell_budget: adaptive polar cells (third performance pass):
+        each revolute sweep's polar cell size is the smallest in
+        [polar_min_resolution, internal_resolution] (the last sweep:
+        world_collapse_resolution) whose estimated arc-bin visits stay
+        within this budget (``reachability_kernels.
+        polar_sweep_collapse_adaptive``), and every revolute sweep is
+        collapsed (``collapse_above_points`` no longer applies to polar
+        gathers), so small distal clouds get fine cells. Default 20000:
+        15-25 % fewer cells than fixed cells at about the same time. 0 (with
+        ``polar_representative: centre``): the fixed cells of the second
+        pass.
+      polar_min_resolution: smallest adaptive polar cell [m] (0.01).
+      world_polar_cell_budget: ``polar_cell_budget`` of the last sweep (into
+        W); -1 (default): ``polar_cell_budget``.
+      polar_visit_budget: 0 (default): the budget above counts estimated
+        visits. > 0: ``polar_cell_budget`` bounds the estimated occupied
+        polar cells and this the estimated visits, and the cell size is
+        searched (s_max 0.85^k): tighter on the youBot (about 9 %), about
+        1 % on the LWR arms, and slower.
+      polar_arc_ratio: angular bin arc / polar cell size (1.0). Smaller
+        values give finer angular bins; measured: no gain for the time.
+      polar_representative: where a polar cell's representative sits:
+        ``centre`` (the cell's middle, the second pass), ``cell_fit`` (the
+        middle of the rho and along ranges of the arcs that met the cell),
+        ``slab_fit`` (the middle of the (ring, slab) pair's members, with
+        each member's exact distance) or ``best_fit`` (default: per cell the
+        tighter of the two fits). All keep the bound (proof in
+        ``polar_sweep_collapse_adaptive``).
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
@@ -189,6 +233,7 @@ class ReachabilityGridConfig:
     polar_representative: str = "best_fit"
     world_polar_cell_budget: int = -1
     polar_arc_ratio: float = 1.0
+    polar_visit_budget: int = 0
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -202,6 +247,10 @@ class ReachabilityGridConfig:
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
                 "must be an integer >= 1")
+        require(isinstance(self.polar_visit_budget, int)
+                and not isinstance(self.polar_visit_budget, bool)
+                and self.polar_visit_budget >= 0, self, "polar_visit_budget",
+                "must be an integer >= 0")
         for name in ("polar_cell_budget", "world_polar_cell_budget"):
             value = getattr(self, name)
             require(isinstance(value, int) and not isinstance(value, bool)
@@ -623,7 +672,8 @@ class RobotSweepModel:
                             budget, _POLAR_REPRESENTATIVES[
                                 self.config.polar_representative],
                             _MAX_COLLAPSE_CELLS,
-                            self.config.polar_arc_ratio)[:3])
+                            self.config.polar_arc_ratio,
+                            self.config.polar_visit_budget)[:3])
                 except ValueError:
                     raise ConfigError(
                         f"ReachabilityGridConfig: a polar collapse grid of "

@@ -1352,9 +1352,51 @@ def polar_sweep_collapse(p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
 
 
 @njit(cache=True)
+def _polar_cost(rho, along, phi, span, s, arc_ratio):
+    """(estimated occupied cells, estimated arc-bin visits) of a polar
+    sweep of cell size s: per occupied (ring, slab) pair, the bins its
+    members' angles plus the span can meet (at most the ring's bins); per
+    point, the bins its arc meets."""
+    n = rho.shape[0]
+    two_pi = 2.0 * math.pi
+    z_min = np.inf
+    z_max = -np.inf
+    rho_max = 0.0
+    for i in range(n):
+        z_min = min(z_min, along[i])
+        z_max = max(z_max, along[i])
+        rho_max = max(rho_max, rho[i])
+    k0 = np.int64(math.floor(z_min / s))
+    n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
+    n_rings = np.int64(math.floor(rho_max / s)) + 1
+    if n_rings * n_slabs > 1 << 24:
+        return np.inf, np.inf
+    lo = np.full(n_rings * n_slabs, np.inf)
+    hi = np.full(n_rings * n_slabs, -np.inf)
+    visits = 0.0
+    for i in range(n):
+        j = min(np.int64(math.floor(rho[i] / s)), n_rings - 1)
+        k = min(max(np.int64(math.floor(along[i] / s)) - k0, 0), n_slabs - 1)
+        q = j * n_slabs + k
+        lo[q] = min(lo[q], phi[i])
+        hi[q] = max(hi[q], phi[i])
+        nb = max(1, math.ceil(two_pi * (j + 0.5) / arc_ratio))
+        visits += span * nb / two_pi + 1.0
+    cells = 0.0
+    for j in range(n_rings):
+        nb = max(1, math.ceil(two_pi * (j + 0.5) / arc_ratio))
+        for k in range(n_slabs):
+            q = j * n_slabs + k
+            if lo[q] <= hi[q]:
+                cells += min(nb, (hi[q] - lo[q] + span) * nb / two_pi + 2.0)
+    return cells, visits
+
+
+@njit(cache=True)
 def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
                                   s_max, s_min, budget, fit,
-                                  max_cells=1 << 28, arc_ratio=1.0):
+                                  max_cells=1 << 28, arc_ratio=1.0,
+                                  visit_budget=0):
     """``polar_sweep_collapse`` with an adaptive cell size and (``fit``)
     fitted cell representatives. Returns (centres (m, 3), times (m,),
     radii (m,), s) with s the polar cell size used.
@@ -1427,11 +1469,24 @@ def polar_sweep_collapse_adaptive(p, t, r, o, a, d_lo, d_hi, speed, R, x,
         return np.zeros((0, 3)), np.zeros(0), np.zeros(0), s_max
     span = d_hi - d_lo
     s = s_max
-    if budget > 0:
+    if budget > 0 and visit_budget <= 0:
         room = budget - 2.0 * n - 0.5 * span * n
         if room > 0.0:
             s = span * rho_sum / (arc_ratio * room)
         s = max(s_min, min(s_max, s))
+    elif budget > 0:
+        # The smallest s of the sequence s_max 0.85^k (and s_min) whose
+        # estimated occupied cells and visits are within the budgets.
+        trial = s_max
+        while True:
+            cells, visits = _polar_cost(rho, along, phi, span, trial,
+                                        arc_ratio)
+            if cells > budget or visits > visit_budget:
+                break
+            s = trial
+            if trial <= s_min:
+                break
+            trial = max(s_min, 0.85 * trial)
     k0 = np.int64(math.floor(z_min / s))
     n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
     n_rings = np.int64(math.floor(rho_max / s)) + 1

@@ -76,6 +76,26 @@ def test_adaptive_polar_sweep_covers_every_swept_position(fit, budget, seed):
                    radii) == 0
 
 
+@pytest.mark.parametrize("fit", [1, 3])
+def test_searched_cell_size_covers_every_swept_position(fit):
+    # polar_visit_budget > 0: the cell size is searched on estimated cells
+    # and visits; any size keeps the invariant.
+    p, t, r, o, a, R, x, d_lo, d_hi, speed = _case(7 + fit)
+    centres, times, radii, s = kernels.polar_sweep_collapse_adaptive(
+        p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 2000, fit,
+        1 << 28, 1.0, 20000)
+    assert 0.01 <= s <= 0.05
+    # Huge budgets: the smallest size; tiny ones: the largest.
+    assert kernels.polar_sweep_collapse_adaptive(
+        p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 10 ** 9, fit,
+        1 << 28, 1.0, 10 ** 9)[3] == 0.01
+    assert kernels.polar_sweep_collapse_adaptive(
+        p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 1, fit,
+        1 << 28, 1.0, 1)[3] == 0.05
+    assert _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
+                   radii) == 0
+
+
 def test_fixed_cells_equal_polar_sweep_collapse():
     # budget 0, no fit: the very cells, times and radii of the kernel of
     # the second pass (in another order).
