@@ -6,7 +6,10 @@ core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
-Baselines measured in the same process: the implementation before the
+Baselines measured in the same process: the second pass's defaults
+(``SECOND_PASS``: fixed polar cells centred in their cells, key
+``reachability_fixed_polar_ms``; ``reachability_budget40k_ms`` is the
+tighter ``polar_cell_budget: 40000``), the implementation before the
 second performance pass (``compute(previous=True)`` at its defaults,
 ``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
 samples, cell-wise x/y dilation; key
@@ -41,6 +44,10 @@ PREVIOUS_DEFAULTS = ReachabilityGridConfig(
 # compute(previous=True)).
 BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
                                           surface_sample_spacing=0.04)
+# The defaults of the second performance pass (fixed polar cells centred in
+# their cells), before the third (tightness) pass.
+SECOND_PASS = ReachabilityGridConfig(polar_cell_budget=0,
+                                     polar_representative="centre")
 
 
 def _timer(robot, config, states):
@@ -89,6 +96,11 @@ def run(num_states=20):
         "reachability_sampled_ms": _direct_timer(
             omnirob, BEFORE_THIS_PASS, omnirob_states, reference=False,
             previous=True),
+        "reachability_fixed_polar_ms": _timer(omnirob, SECOND_PASS,
+                                              omnirob_states),
+        "reachability_budget40k_ms": _timer(
+            omnirob, ReachabilityGridConfig(polar_cell_budget=40000),
+            omnirob_states),
         "reachability_internal003_ms": _timer(
             omnirob, ReachabilityGridConfig(internal_resolution=0.03,
                                             sweep_spacing=0.03),
@@ -126,6 +138,8 @@ def run(num_states=20):
         "reachability_ms": "OmniRob+LWR 0.09 m, min times",
         "reachability_reference_ms": "previous implementation",
         "reachability_sampled_ms": "before this pass (sampled sweeps)",
+        "reachability_fixed_polar_ms": "second pass (fixed polar cells)",
+        "reachability_budget40k_ms": "polar_cell_budget 40000 (tighter)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
@@ -143,7 +157,10 @@ def run(num_states=20):
              base_cpu / results["reachability_reference_cpu_ms"]),
             ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs before this pass",
              base_cpu, results["reachability_sampled_cpu_ms"],
-             base_cpu / results["reachability_sampled_cpu_ms"])]
+             base_cpu / results["reachability_sampled_cpu_ms"]),
+            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs the second pass",
+             base_cpu, results["reachability_fixed_polar_cpu_ms"],
+             base_cpu / results["reachability_fixed_polar_cpu_ms"])]
     for key, label in labels.items():
         cpu = results[key.replace("_ms", "_cpu_ms")]
         rows.append((f"{label}: CPU [ms] (wall {results[key]:.1f})", cpu,

@@ -93,7 +93,8 @@ def main(argv=None):
     extra = {name: [("0.09 m, second pass (fixed polar cells)", fixed_polar),
                     ("0.09 m, polar_cell_budget 40000", budget40k),
                     ("0.09 m, polyline sweeps", polyline),
-                    ("0.09 m, before this pass (sampled sweeps)", sampled),
+                    ("0.09 m, before the second pass (sampled sweeps)",
+                     sampled),
                     ("0.09 m, 0.03 m internals", internal003)]
              for name in args.robots}
     extra.setdefault("lwr", []).append(("0.09 m, fine internals", fine))

@@ -100,9 +100,10 @@ difference array (``mark_balls_levels``), and the per-level flood fills
 are one widest-path pass (``fill_enclosed_bottleneck``).
 
 The price of the guarantee is looseness: the radii add up along the chain
-(about 0.03 m per joint at the default internal resolution with polar
-sweeps, 0.035-0.045 m with sampled ones), see docs/reachability.md for the
-measured tightness.
+(with the adaptive cells 0.006-0.016 m per wrist joint and about 0.03 m
+for the big sweeps at 0.04 m cells; about 0.03 m per joint with fixed polar
+cells, 0.035-0.045 m with sampled sweeps), see docs/reachability.md for the
+measured tightness and the time / tightness trade-off.
 
 Boolean mode (seed: "the computational load can be further reduced") keeps
 no times: a reachable cell reports 0 s, a valid lower bound.
@@ -153,7 +154,8 @@ class ReachabilityGridConfig:
         only) instead of as samples (radius grown by half the sample chord):
         tighter, about 1.5-2x slower.
       collapse_above_points: a link's accumulated cloud is collapsed into
-        its collapse grid when it holds more points than this.
+        its collapse grid when it holds more points than this (with
+        ``polar_cell_budget`` > 0 every revolute polar gather is collapsed).
       world_collapse_resolution: cell edge [m] of the last collapse, in W,
         before the world grid is marked; 0: internal_resolution. Coarser
         marks fewer, larger balls: faster, a little looser. Default 0.06

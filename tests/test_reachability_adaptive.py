@@ -154,8 +154,9 @@ def test_adaptive_grid_conservative_and_tighter(robot_name):
     adaptive = RobotSweepModel(robot.plant, robot.scene_graph,
                                [robot.instance], ReachabilityGridConfig())
     fixed = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
-                            ReachabilityGridConfig(polar_cell_budget=0,
-                                                   polar_representative="centre"))
+                            ReachabilityGridConfig(
+                                polar_cell_budget=0,
+                                polar_representative="centre"))
     rng = np.random.default_rng(21)
     q0 = robot.random_state(rng)
     p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,

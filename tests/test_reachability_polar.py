@@ -88,8 +88,9 @@ def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
     # The fixed polar cells of the second pass (the third pass's adaptive
     # cells are tested in tests/test_reachability_adaptive.py).
     model = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
-                            ReachabilityGridConfig(polar_cell_budget=0,
-                                                   polar_representative="centre"))
+                            ReachabilityGridConfig(
+                                polar_cell_budget=0,
+                                polar_representative="centre"))
     sampled = RobotSweepModel(robot.plant, robot.scene_graph,
                               [robot.instance],
                               ReachabilityGridConfig(polar_sweeps=False))
