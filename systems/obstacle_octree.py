@@ -93,6 +93,15 @@ class ObstacleOctreeConfig:
       the depth noise at the floor; an object flatter than it is not seen.
     ray_threads: threads for one camera's rays (0 = numba's thread count;
       1 = serial). Rays are split into chunks marking private flag copies.
+    ray_tile_px: camera pixel tile edge s for O_i / R_i / invalid leaves
+      (P_i and V_i are always per ray, exact). 1 = the exact per-ray path
+      (the reference); s > 1 = each s×s tile of the image is traced as one
+      conservative tube per class around its centre ray (a superset of the
+      exact sets: never frees a leaf the exact path keeps occluded); 0 =
+      auto: the largest s whose neighbouring tile centre rays are at most
+      ``ray_tile_spacing`` leaves apart at the sensor's largest in-box
+      range. Lasers are always traced per ray.
+    ray_tile_spacing: [leaves] the auto rule's spacing bound (> 0).
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -105,6 +114,8 @@ class ObstacleOctreeConfig:
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
     ray_threads: int = 1
+    ray_tile_px: int = 0
+    ray_tile_spacing: float = 1.0
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):
@@ -120,6 +131,11 @@ class ObstacleOctreeConfig:
                 "invalid_rays", "must be 'occluded' or 'unobserved'")
         require(isinstance(self.ray_threads, int) and self.ray_threads >= 0,
                 self, "ray_threads", "must be an integer >= 0")
+        require(isinstance(self.ray_tile_px, int) and self.ray_tile_px >= 0,
+                self, "ray_tile_px", "must be an integer >= 0 (0 = auto)")
+        require(np.isfinite(self.ray_tile_spacing)
+                and self.ray_tile_spacing > 0, self, "ray_tile_spacing",
+                "must be a finite number > 0 [leaves]")
         require(len(self.sensors) >= 1, self, "sensors",
                 "needs at least one sensor")
         names = [s.name for s in self.sensors]
@@ -321,6 +337,8 @@ class SensorFrameSets:
                             else numba.get_num_threads())
         self.z_floor_points = (config.floor_z + config.floor_clearance
                                if config.floor_clearance > 0 else -np.inf)
+        self.ray_tile_px = config.ray_tile_px
+        self.ray_tile_spacing = config.ray_tile_spacing
         h = grid.leaf_size
         self.k_bottom = int(np.clip(np.floor((config.floor_z - grid.lo_B[2])
                                              / h), 0, grid.shape[2] - 1))
@@ -341,9 +359,32 @@ class SensorFrameSets:
         vr.trace_view(X_BS.translation(), d_B, float(rays.min_range),
                       float(rays.max_range), g.lo_B, g.hi_B, g.leaf_size,
                       *g.shape, flags, t_enter, t_exit)
-        return SensorView(X_BS.GetAsMatrix4(), rays.directions_S,
+        view = SensorView(X_BS.GetAsMatrix4(), rays.directions_S,
                           (float(rays.min_range), float(rays.max_range)),
                           flags, d_B, t_enter, t_exit)
+        s = self.tile_px(rays, X_BS)
+        if s > 1:
+            height, width = (int(v) for v in rays.image_shape)
+            n_t = ((height + s - 1) // s) * ((width + s - 1) // s)
+            view.tile_px = s
+            view.tile_dirs = np.empty((n_t, 3))
+            view.tile_beta = np.empty(n_t)
+            vr.tile_setup(d_B, height, width, s, view.tile_dirs,
+                          view.tile_beta)
+        return view
+
+    def tile_px(self, rays, X_BS):
+        """The pixel tile edge s used for this camera and pose (1 = exact
+        per-ray path): ``ray_tile_px`` if set, else the auto rule."""
+        shape = tuple(int(v) for v in rays.image_shape)
+        if (self.kind != "camera" or len(shape) != 2 or shape[0] < 2
+                or shape[1] < 2 or shape[0] * shape[1] != len(rays.ranges)):
+            return 1
+        if self.ray_tile_px >= 1:
+            return min(self.ray_tile_px, max(shape))
+        return auto_tile_px(rays.directions_S.reshape(*shape, 3),
+                            X_BS.translation(), self.grid,
+                            float(rays.max_range), self.ray_tile_spacing)
 
     def measurements(self, rays, X_BS, view):
         """V_i | P_i | O_i | R_i | invalid flags of one frame."""
@@ -353,7 +394,18 @@ class SensorFrameSets:
         args = (o_B, view.directions_B, view.t_enter, view.t_exit,
                 rays.ranges, rays.classes, self.invalid_as_occluded,
                 self.z_floor_points, g.lo_B, g.leaf_size, *g.shape, flags)
-        if self.ray_threads > 1 and len(rays.ranges) >= 20000:
+        if view.tile_px > 1:
+            height, width = (int(v) for v in rays.image_shape)
+            args = (o_B, view.directions_B, view.t_enter, view.t_exit,
+                    rays.ranges, rays.classes, self.invalid_as_occluded,
+                    self.z_floor_points, height, width, view.tile_px,
+                    view.tile_dirs, view.tile_beta, g.lo_B, g.hi_B,
+                    g.leaf_size, *g.shape, flags)
+            if self.ray_threads > 1 and len(view.tile_beta) >= 4000:
+                vr.trace_tiles_parallel(*args, self.ray_threads)
+            else:
+                vr.trace_tiles(*args)
+        elif self.ray_threads > 1 and len(rays.ranges) >= 20000:
             vr.trace_measurements_parallel(*args, self.ray_threads)
         else:
             vr.trace_measurements(*args)
@@ -375,6 +427,9 @@ class SensorView:
     directions_B: np.ndarray  # (N, 3) rays in B
     t_enter: np.ndarray       # (N,) [m] in-box interval of each ray
     t_exit: np.ndarray
+    tile_px: int = 1          # pixel tile edge s (1: exact per-ray path)
+    tile_dirs: np.ndarray = None   # (n_tiles, 3) tile centre rays in B
+    tile_beta: np.ndarray = None   # (n_tiles,) max |d_k - d_c| per tile
 
     def __deepcopy__(self, memo):
         return self   # never mutated after creation: share, don't copy
@@ -386,6 +441,26 @@ class SensorView:
                                     float(rays.max_range))
                 and np.allclose(self.X_BS, X_BS.GetAsMatrix4(), rtol=0,
                                 atol=1e-9))
+
+
+def auto_tile_px(directions_img, p_BS, grid, max_range, spacing):
+    """Auto tile edge: the largest s >= 1 with s * alpha * R <= spacing * h,
+    where alpha is the largest chord between neighbouring pixel rays (rows
+    and columns of the (H, W, 3) image of unit directions, ≈ the angle
+    [rad]), R the largest in-box range (max_range, or the farthest box
+    corner if nearer) and h the leaf size: neighbouring tile centre rays are
+    then at most ``spacing`` leaves apart wherever they are in the box."""
+    d = np.asarray(directions_img, float)
+    alpha = max(float(np.max(np.linalg.norm(np.diff(d, axis=0), axis=2))),
+                float(np.max(np.linalg.norm(np.diff(d, axis=1), axis=2))))
+    corners = np.array([[x, y, z] for x in (grid.lo_B[0], grid.hi_B[0])
+                        for y in (grid.lo_B[1], grid.hi_B[1])
+                        for z in (grid.lo_B[2], grid.hi_B[2])])
+    R = min(max_range, float(np.max(np.linalg.norm(corners - p_BS, axis=1))))
+    if alpha <= 0 or R <= 0:
+        return 1
+    s = int(np.floor(spacing * grid.leaf_size / (alpha * R) + 1e-9))
+    return int(np.clip(s, 1, min(d.shape[0], d.shape[1])))
 
 
 def check_rays(rays, sensor_name):

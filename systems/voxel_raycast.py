@@ -322,3 +322,249 @@ def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
                 base = (i * ny + j) * nz
                 for k in range(k0, k1 + 1):
                     mask[base + k] = True
+
+
+# ---------------------------------------------------------------------------
+# Tiled (decimated) traversal with a conservative tube: the fast default path
+# for dense cameras. See :func:`trace_tiles`.
+
+@njit(cache=True, error_model="numpy")
+def tile_setup(directions_B, height, width, s, tile_dirs, tile_beta):
+    """Per s×s pixel tile of a row-major (height, width) image: the unit
+    centre direction (normalised mean of the tile's ray directions) and
+    ``beta`` = max |d_k − d_c| over the tile's rays, so that every ray point
+    o + d_k t lies within ``beta * t`` of the centre ray point o + d_c t.
+    Tiles at the right/bottom edge hold the remaining pixels."""
+    ntx = (width + s - 1) // s
+    nty = (height + s - 1) // s
+    for ty in range(nty):
+        for tx in range(ntx):
+            m = ty * ntx + tx
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            for row in range(ty * s, min(ty * s + s, height)):
+                for col in range(tx * s, min(tx * s + s, width)):
+                    k = row * width + col
+                    sx += directions_B[k, 0]
+                    sy += directions_B[k, 1]
+                    sz += directions_B[k, 2]
+            nrm = np.sqrt(sx * sx + sy * sy + sz * sz)
+            sx /= nrm
+            sy /= nrm
+            sz /= nrm
+            tile_dirs[m, 0] = sx
+            tile_dirs[m, 1] = sy
+            tile_dirs[m, 2] = sz
+            b = 0.0
+            for row in range(ty * s, min(ty * s + s, height)):
+                for col in range(tx * s, min(tx * s + s, width)):
+                    k = row * width + col
+                    ex = directions_B[k, 0] - sx
+                    ey = directions_B[k, 1] - sy
+                    ez = directions_B[k, 2] - sz
+                    e = np.sqrt(ex * ex + ey * ey + ez * ez)
+                    if e > b:
+                        b = e
+            tile_beta[m] = b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cell_range(a, b, eps, lo, inv_h, n):
+    """Cells [i0, i1] (clamped to the grid) meeting [min(a,b) − eps,
+    max(a,b) + eps]; i0 > i1 when none."""
+    if a > b:
+        a, b = b, a
+    i0 = int(np.floor((a - eps - lo) * inv_h))
+    i1 = int(np.floor((b + eps - lo) * inv_h))
+    if i0 < 0:
+        i0 = 0
+    if i1 > n - 1:
+        i1 = n - 1
+    return i0, i1
+
+
+@njit(cache=True, error_model="numpy")
+def _walk_tube(o, d, t0, t1, eps, lo, hi, h, nx, ny, nz, flags, bits):
+    """ORs ``bits`` into every leaf meeting the tube of radius ``eps``
+    around the segment o + d t, t in [t0, t1] — more precisely the union
+    over the segment's per-cell pieces of their bounding boxes grown by
+    ``eps`` (a superset of the tube). The centre line is walked with the
+    same DDA as :func:`_walk` on the grid padded by ceil(eps / h) cells."""
+    t0, t1 = _clip_to_box(o, d, t0, t1, lo - eps, hi + eps)
+    if t1 < t0:
+        return
+    pad = int(eps / h) + 1
+    inv_h = 1.0 / h
+    lx = lo[0] - pad * h
+    ly = lo[1] - pad * h
+    lz = lo[2] - pad * h
+    px = nx + 2 * pad
+    py = ny + 2 * pad
+    pz = nz + 2 * pad
+    ix, sx, tx, dx = _axis_setup(o[0], d[0], t0, lx, h, px)
+    iy, sy, ty, dy = _axis_setup(o[1], d[1], t0, ly, h, py)
+    iz, sz, tz, dz = _axis_setup(o[2], d[2], t0, lz, h, pz)
+    ta = t0
+    while True:
+        tn = tx
+        if ty < tn:
+            tn = ty
+        if tz < tn:
+            tn = tz
+        tb = tn if tn < t1 else t1
+        i0, i1 = _cell_range(o[0] + d[0] * ta, o[0] + d[0] * tb, eps,
+                             lo[0], inv_h, nx)
+        j0, j1 = _cell_range(o[1] + d[1] * ta, o[1] + d[1] * tb, eps,
+                             lo[1], inv_h, ny)
+        k0, k1 = _cell_range(o[2] + d[2] * ta, o[2] + d[2] * tb, eps,
+                             lo[2], inv_h, nz)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                base = (i * ny + j) * nz
+                for k in range(k0, k1 + 1):
+                    flags[base + k] |= bits
+        if tn >= t1:
+            return
+        ta = tn
+        if tx <= ty and tx <= tz:
+            ix += sx
+            if ix < 0 or ix >= px:
+                return
+            tx += dx
+        elif ty <= tz:
+            iy += sy
+            if iy < 0 or iy >= py:
+                return
+            ty += dy
+        else:
+            iz += sz
+            if iz < 0 or iz >= pz:
+                return
+            tz += dz
+
+
+@njit(cache=True, error_model="numpy")
+def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
+                 invalid_as_occluded, z_floor_points, height, width, s,
+                 tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
+                 m_begin, m_end):
+    """P_i exact, O_i / R_i / invalid leaves by one conservative tube per
+    s×s pixel tile and class (tiles m_begin..m_end-1).
+
+    Per pixel exactly as :func:`_trace_rays` decides it: the in-box interval
+    a pixel's ray would mark, [max(r, t_enter), t_exit] for an OBSTACLE or
+    ROBOT point that is not beyond the box exit nor a floor point (an
+    OBSTACLE point inside the box also marks its own leaf FLAG_POINT, per
+    pixel, exactly), [t_enter, t_exit] for an INVALID ray. Per tile and
+    class: [t_a, t_b] = [min of the starts, max of the ends]; the tube of
+    radius tile_beta * t_b around the tile's centre ray over [t_a, t_b]
+    holds every such pixel segment (a pixel point at t is within
+    tile_beta * t of the centre ray point at t), so the marked leaves are a
+    superset of the exact per-ray ones: the tiles never free a leaf that
+    the exact path keeps occluded, robot-hidden or invalid."""
+    n_points = 0
+    invalid_bits = FLAG_INVALID
+    if invalid_as_occluded:
+        invalid_bits |= FLAG_OCCLUDED
+    ntx = (width + s - 1) // s
+    for m in range(m_begin, m_end):
+        ty = m // ntx
+        tx = m - ty * ntx
+        o_a = np.inf
+        o_b = -np.inf
+        r_a = np.inf
+        r_b = -np.inf
+        i_a = np.inf
+        i_b = -np.inf
+        for row in range(ty * s, min(ty * s + s, height)):
+            for col in range(tx * s, min(tx * s + s, width)):
+                k = row * width + col
+                t1 = t_exit[k]
+                t0 = t_enter[k]
+                if t1 < t0:
+                    continue
+                c = classes[k]
+                if c == _CLASS_INVALID:
+                    if t0 < i_a:
+                        i_a = t0
+                    if t1 > i_b:
+                        i_b = t1
+                    continue
+                r = ranges[k]
+                if r > t1:
+                    continue
+                zr = origin_B[2] + directions_B[k, 2] * r
+                if zr < z_floor_points:
+                    continue
+                if r >= t0:
+                    t0 = r
+                if c == _CLASS_OBSTACLE:
+                    if r >= t_enter[k]:
+                        i = _point_cell(origin_B[0] + directions_B[k, 0] * r,
+                                        lo[0], h, nx)
+                        j = _point_cell(origin_B[1] + directions_B[k, 1] * r,
+                                        lo[1], h, ny)
+                        kk = _point_cell(zr, lo[2], h, nz)
+                        if i >= 0 and j >= 0 and kk >= 0:
+                            flags[(i * ny + j) * nz + kk] |= FLAG_POINT
+                            n_points += 1
+                    if t0 < o_a:
+                        o_a = t0
+                    if t1 > o_b:
+                        o_b = t1
+                else:
+                    if t0 < r_a:
+                        r_a = t0
+                    if t1 > r_b:
+                        r_b = t1
+        d = tile_dirs[m]
+        beta = tile_beta[m]
+        # 1e-9 m: float rounding of the DDA boundary crossings (cf. _walk).
+        if o_a <= o_b:
+            _walk_tube(origin_B, d, o_a, o_b, beta * o_b + 1e-9, lo, hi, h,
+                       nx, ny, nz, flags, FLAG_OCCLUDED)
+        if r_a <= r_b:
+            _walk_tube(origin_B, d, r_a, r_b, beta * r_b + 1e-9, lo, hi, h,
+                       nx, ny, nz, flags, FLAG_ROBOT)
+        if i_a <= i_b:
+            _walk_tube(origin_B, d, i_a, i_b, beta * i_b + 1e-9, lo, hi, h,
+                       nx, ny, nz, flags, invalid_bits)
+    return n_points
+
+
+@njit(cache=True, error_model="numpy")
+def trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
+                invalid_as_occluded, z_floor_points, height, width, s,
+                tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags):
+    """P_i, O_i, R_i of one camera frame by tiles; see :func:`_trace_tiles`.
+    Returns the number of obstacle points inside the box."""
+    return _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges,
+                        classes, invalid_as_occluded, z_floor_points, height,
+                        width, s, tile_dirs, tile_beta, lo, hi, h, nx, ny,
+                        nz, flags, 0, tile_dirs.shape[0])
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def trace_tiles_parallel(origin_B, directions_B, t_enter, t_exit, ranges,
+                         classes, invalid_as_occluded, z_floor_points,
+                         height, width, s, tile_dirs, tile_beta, lo, hi, h,
+                         nx, ny, nz, flags, n_chunks):
+    """As :func:`trace_tiles`, the tiles split into ``n_chunks`` threads
+    with private flag copies OR-ed at the end (identical result)."""
+    n = tile_dirs.shape[0]
+    buffers = np.zeros((n_chunks, flags.shape[0]), np.uint8)
+    counts = np.zeros(n_chunks, np.int64)
+    for c in prange(n_chunks):
+        counts[c] = _trace_tiles(origin_B, directions_B, t_enter, t_exit,
+                                 ranges, classes, invalid_as_occluded,
+                                 z_floor_points, height, width, s, tile_dirs,
+                                 tile_beta, lo, hi, h, nx, ny, nz,
+                                 buffers[c], c * n // n_chunks,
+                                 (c + 1) * n // n_chunks)
+    for v in prange(flags.shape[0]):
+        f = flags[v]
+        for c in range(n_chunks):
+            f |= buffers[c, v]
+        flags[v] = f
+    return counts.sum()
