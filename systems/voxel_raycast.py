@@ -385,12 +385,15 @@ def _cell_range(a, b, eps, lo, inv_h, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _walk_tube(o, d, t0, t1, eps, lo, hi, h, nx, ny, nz, flags, bits):
-    """ORs ``bits`` into every leaf meeting the tube of radius ``eps``
-    around the segment o + d t, t in [t0, t1] — more precisely the union
-    over the segment's per-cell pieces of their bounding boxes grown by
-    ``eps`` (a superset of the tube). The centre line is walked with the
-    same DDA as :func:`_walk` on the grid padded by ceil(eps / h) cells."""
+def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
+               bits):
+    """ORs ``bits`` into every leaf meeting the cone-shaped tube of radius
+    eps(t) = beta * t + margin around the segment o + d t, t in [t0, t1]
+    (t0 >= 0) — more precisely the union over the segment's per-cell pieces
+    [ta, tb] of their bounding boxes grown by eps(tb) (a superset of the
+    tube). The centre line is walked with the same DDA as :func:`_walk` on
+    the grid padded by ceil(eps(t1) / h) cells."""
+    eps = beta * t1 + margin
     t0, t1 = _clip_to_box(o, d, t0, t1, lo - eps, hi + eps)
     if t1 < t0:
         return
@@ -413,6 +416,7 @@ def _walk_tube(o, d, t0, t1, eps, lo, hi, h, nx, ny, nz, flags, bits):
         if tz < tn:
             tn = tz
         tb = tn if tn < t1 else t1
+        eps = beta * tb + margin
         i0, i1 = _cell_range(o[0] + d[0] * ta, o[0] + d[0] * tb, eps,
                              lo[0], inv_h, nx)
         j0, j1 = _cell_range(o[1] + d[1] * ta, o[1] + d[1] * tb, eps,
@@ -458,7 +462,7 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
     OBSTACLE point inside the box also marks its own leaf FLAG_POINT, per
     pixel, exactly), [t_enter, t_exit] for an INVALID ray. Per tile and
     class: [t_a, t_b] = [min of the starts, max of the ends]; the tube of
-    radius tile_beta * t_b around the tile's centre ray over [t_a, t_b]
+    radius tile_beta * t around the tile's centre ray over [t_a, t_b]
     holds every such pixel segment (a pixel point at t is within
     tile_beta * t of the centre ray point at t), so the marked leaves are a
     superset of the exact per-ray ones: the tiles never free a leaf that
@@ -522,13 +526,13 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
         beta = tile_beta[m]
         # 1e-9 m: float rounding of the DDA boundary crossings (cf. _walk).
         if o_a <= o_b:
-            _walk_tube(origin_B, d, o_a, o_b, beta * o_b + 1e-9, lo, hi, h,
+            _walk_tube(origin_B, d, o_a, o_b, beta, 1e-9, lo, hi, h,
                        nx, ny, nz, flags, FLAG_OCCLUDED)
         if r_a <= r_b:
-            _walk_tube(origin_B, d, r_a, r_b, beta * r_b + 1e-9, lo, hi, h,
+            _walk_tube(origin_B, d, r_a, r_b, beta, 1e-9, lo, hi, h,
                        nx, ny, nz, flags, FLAG_ROBOT)
         if i_a <= i_b:
-            _walk_tube(origin_B, d, i_a, i_b, beta * i_b + 1e-9, lo, hi, h,
+            _walk_tube(origin_B, d, i_a, i_b, beta, 1e-9, lo, hi, h,
                        nx, ny, nz, flags, invalid_bits)
     return n_points
 
