@@ -31,6 +31,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from analysis.benchutil import print_table
 from systems.classified_rays import INVALID, OBSTACLE, ROBOT, ClassifiedRays
 from systems.obstacle_octree import ObstacleOctreeFuser
+from systems.voxel_raycast import FLAG_INVALID, FLAG_OCCLUDED, FLAG_ROBOT
 
 START_TIME = 2.8     # [s] the person is beside the robot, reaching
 N_FRAMES = 20
@@ -40,6 +41,14 @@ def _timed(fn):
     start = time.perf_counter()
     result = fn()
     return result, (time.perf_counter() - start) * 1e3
+
+
+def _timed_cpu(fn):
+    """(result, wall ms, process CPU ms) of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    result = fn()
+    return (result, (time.perf_counter() - w0) * 1e3,
+            (time.process_time() - c0) * 1e3)
 
 
 def _only(rays, keep_class):
@@ -71,6 +80,9 @@ def _build(leaf_sizes):
         fusers[h] = ObstacleOctreeFuser(config)
         fusers[(h, "threads")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_threads=2))
+        # The exact per-ray reference path (ray_tile_px: 1).
+        fusers[(h, "exact")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, ray_tile_px=1))
     return scenario, built, fusers
 
 
@@ -135,6 +147,7 @@ def run(n_frames=N_FRAMES):
             suffix = "" if h == 0.09 else "_5cm"
             names = [s.name for s in fuser.config.sensors]
             flags = np.zeros((len(names), fuser.grid.n_leaves), np.uint8)
+            flags_exact = flags.copy()
             t_sets = 0.0
             for i, n in enumerate(names):
                 X_BS = X_BW.multiply(X_WS[n])
@@ -143,16 +156,53 @@ def run(n_frames=N_FRAMES):
                 flags[i], t = _timed(lambda: fuser.sensor_flags(
                     i, rays[n], X_BS, views[h]))
                 t_sets += t
+                if n not in cameras:
+                    flags_exact[i] = flags[i]     # lasers: always per beam
+                if n in cameras:
+                    # The exact per-ray path on the same data: leaves the
+                    # tiles add (cautious) and free (unsafe: must be 0).
+                    ex = fusers[(h, "exact")]
+                    ex.sensor_flags(i, rays[n], X_BS, views[(h, "exact")])
+                    f_ex = ex.sensor_flags(i, rays[n], X_BS,
+                                           views[(h, "exact")])
+                    flags_exact[i] = f_ex
+                    for bit, name in ((FLAG_OCCLUDED, "O"),
+                                      (FLAG_ROBOT, "R"),
+                                      (FLAG_INVALID, "I")):
+                        a, b = flags[i] & bit > 0, f_ex & bit > 0
+                        add(f"tile_extra_{name}{suffix}",
+                            float(np.count_nonzero(a & ~b)))
+                        add(f"exact_{name}{suffix}",
+                            float(np.count_nonzero(b)))
+                        add(f"tile_unsafe_{name}{suffix}",
+                            float(np.count_nonzero(b & ~a)))
                 if n == cameras[0]:
+                    add(f"tile_px{suffix}", float(views[h][i].tile_px))
                     sets = fuser._sensors[i]
                     view = views[h][i]
-                    t_obst = _timed(lambda: sets.measurements(
-                        _only(rays[n], OBSTACLE), X_BS, view))[1]
-                    t_robot = _timed(lambda: sets.measurements(
-                        _only(rays[n], ROBOT), X_BS, view))[1]
+                    o_rays = _only(rays[n], OBSTACLE)
+                    r_rays = _only(rays[n], ROBOT)
+                    _, t_obst, c_obst = _timed_cpu(
+                        lambda: sets.measurements(o_rays, X_BS, view))
+                    _, t_robot, c_robot = _timed_cpu(
+                        lambda: sets.measurements(r_rays, X_BS, view))
+                    _, t_all, c_all = _timed_cpu(
+                        lambda: sets.measurements(rays[n], X_BS, view))
                     add(f"occupancy_kinect{suffix}_ms", t_obst)
                     add(f"robot_occlusion{suffix}_ms", t_robot)
                     add(f"kinect_sets{suffix}_ms", t)
+                    add(f"occupancy_kinect{suffix}_cpu_ms", c_obst)
+                    add(f"robot_occlusion{suffix}_cpu_ms", c_robot)
+                    add(f"kinect_sets{suffix}_cpu_ms", c_all)
+                    e_sets = ex._sensors[i]
+                    e_view = views[(h, "exact")][i]
+                    for key, rr in (("occupancy_kinect", o_rays),
+                                    ("robot_occlusion", r_rays),
+                                    ("kinect_sets", rays[n])):
+                        _, tw, tc = _timed_cpu(
+                            lambda: e_sets.measurements(rr, X_BS, e_view))
+                        add(f"{key}_exact{suffix}_ms", tw)
+                        add(f"{key}_exact{suffix}_cpu_ms", tc)
                     par = fusers[(h, "threads")]
                     par.sensor_flags(i, rays[n], X_BS, views[(h, "threads")])
                     add(f"kinect_sets_2threads{suffix}_ms", _timed(
@@ -169,6 +219,15 @@ def run(n_frames=N_FRAMES):
                                   root.get_time())
             tree, t_fuse = _timed(fuse)
             add(f"fusion{suffix}_ms", t_fuse)
+            # Fused O(t) of the exact path on the same C(t) and data.
+            tree_ex = fuser.fuse(flags_exact, fault, tree.in_close_range,
+                                 False, X_WB, root.get_time())
+            O_t, O_e = tree.labels >= 2, tree_ex.labels >= 2
+            add(f"Ot_exact{suffix}", float(np.count_nonzero(O_e)))
+            add(f"Ot_tile_extra{suffix}", float(np.count_nonzero(O_t & ~O_e)))
+            add(f"Ot_tile_unsafe{suffix}", float(np.count_nonzero(O_e & ~O_t)))
+            add(f"coverage{suffix}", tree.coverage)
+            add(f"coverage_exact{suffix}", tree_ex.coverage)
             d_ctx = distance.GetMyContextFromRoot(root)
             query = distance.GetInputPort("query_object").Eval(d_ctx)
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
@@ -190,6 +249,10 @@ def run(n_frames=N_FRAMES):
         if k == 0:
             samples = {}
     result = {key: statistics.median(v) for key, v in samples.items()}
+    maxima = {key: max(v) for key, v in samples.items()}
+    for key in list(result):
+        if "unsafe" in key:
+            result[key] = maxima[key]     # the unsafe counts: the worst frame
     result["frames"] = float(n_frames)
     rows = []
     for suffix, label in (("", "0.09 m"), ("_5cm", "0.05 m")):
@@ -208,9 +271,37 @@ def run(n_frames=N_FRAMES):
                 ratio = ""
             rows.append((f"{key} ({label})", result[key],
                          base if ratio != "" else "", ratio))
+        # Tiled default against the exact per-ray path (same frames).
+        for key in ("occupancy_kinect", "robot_occlusion", "kinect_sets"):
+            for cpu in ("", "_cpu"):
+                new = result[f"{key}{suffix}{cpu}_ms"]
+                old = result[f"{key}_exact{suffix}{cpu}_ms"]
+                rows.append((f"{key}{suffix}{cpu}_ms vs exact ({label})",
+                             new, old, new / old))
+        for key in ("O", "R", "I"):
+            rows.append((f"tile_extra_{key}{suffix} / exact_{key}{suffix} "
+                         f"({label})", result[f"tile_extra_{key}{suffix}"],
+                         result[f"exact_{key}{suffix}"],
+                         result[f"tile_extra_{key}{suffix}"]
+                         / max(result[f"exact_{key}{suffix}"], 1)))
+        rows.append((f"Ot_tile_extra{suffix} / Ot_exact{suffix} ({label})",
+                     result[f"Ot_tile_extra{suffix}"],
+                     result[f"Ot_exact{suffix}"],
+                     result[f"Ot_tile_extra{suffix}"]
+                     / max(result[f"Ot_exact{suffix}"], 1)))
+        rows.append((f"coverage{suffix} / coverage_exact{suffix} ({label})",
+                     result[f"coverage{suffix}"],
+                     result[f"coverage_exact{suffix}"],
+                     result[f"coverage{suffix}"]
+                     / max(result[f"coverage_exact{suffix}"], 1e-9)))
+        for key in ("tile_px", "tile_unsafe_O", "tile_unsafe_R",
+                    "tile_unsafe_I", "Ot_tile_unsafe"):
+            rows.append((f"{key}{suffix} ({label}, max)",
+                         maxima[f"{key}{suffix}"], "", ""))
     print_table(f"close-range monitor, median of {n_frames} frames "
                 f"(seed §3.3: 120 / 40 / 35 / 7 / 25 / 7 ms); ratio = ours / "
-                f"octomap insertPointCloud", rows)
+                f"octomap insertPointCloud, or tiled default / exact per-ray "
+                f"path (ray_tile_px: 1) on the same frames", rows)
     return result
 
 

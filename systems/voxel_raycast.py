@@ -328,6 +328,9 @@ def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
 # Tiled (decimated) traversal with a conservative tube: the fast default path
 # for dense cameras. See :func:`trace_tiles`.
 
+# A tile class with at most this many pixels is walked per ray (exactly).
+TILE_EXACT_RAYS = 4
+
 @njit(cache=True, error_model="numpy")
 def tile_setup(directions_B, height, width, s, tile_dirs, tile_beta):
     """Per s×s pixel tile of a row-major (height, width) image: the unit
@@ -453,34 +456,45 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
                  invalid_as_occluded, z_floor_points, height, width, s,
                  tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
                  m_begin, m_end):
-    """P_i exact, O_i / R_i / invalid leaves by one conservative tube per
-    s×s pixel tile and class (tiles m_begin..m_end-1).
+    """P_i exact, O_i / R_i / invalid leaves by s×s pixel tiles (tiles
+    m_begin..m_end-1).
 
     Per pixel exactly as :func:`_trace_rays` decides it: the in-box interval
     a pixel's ray would mark, [max(r, t_enter), t_exit] for an OBSTACLE or
     ROBOT point that is not beyond the box exit nor a floor point (an
     OBSTACLE point inside the box also marks its own leaf FLAG_POINT, per
     pixel, exactly), [t_enter, t_exit] for an INVALID ray. Per tile and
-    class: [t_a, t_b] = [min of the starts, max of the ends]; the tube of
-    radius tile_beta * t around the tile's centre ray over [t_a, t_b]
-    holds every such pixel segment (a pixel point at t is within
-    tile_beta * t of the centre ray point at t), so the marked leaves are a
-    superset of the exact per-ray ones: the tiles never free a leaf that
-    the exact path keeps occluded, robot-hidden or invalid."""
+    class: when at most TILE_EXACT_RAYS pixels of the tile mark that class,
+    they are walked one by one exactly as the per-ray path does (as cheap as
+    one tube, and exact: scattered invalid pixels, silhouettes); otherwise
+    [t_a, t_b] = [min of the starts, max of the ends] and the tube of radius
+    tile_beta * t around the tile's centre ray over [t_a, t_b] holds every
+    such pixel segment (a pixel point at t is within tile_beta * t of the
+    centre ray point at t). Either way the marked leaves are a superset of
+    the exact per-ray ones: the tiles never free a leaf that the exact path
+    keeps occluded, robot-hidden or invalid."""
     n_points = 0
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
         invalid_bits |= FLAG_OCCLUDED
+    K = TILE_EXACT_RAYS
+    few_k = np.empty((3, K), np.int64)      # per class: pixel indices
+    few_t = np.empty((3, K, 2))             # and their [start, end]
+    cls_bits = np.empty(3, np.uint8)
+    cls_bits[0] = invalid_bits
+    cls_bits[1] = FLAG_ROBOT
+    cls_bits[2] = FLAG_OCCLUDED
+    t_a = np.empty(3)
+    t_b = np.empty(3)
+    cnt = np.empty(3, np.int64)
     ntx = (width + s - 1) // s
     for m in range(m_begin, m_end):
         ty = m // ntx
         tx = m - ty * ntx
-        o_a = np.inf
-        o_b = -np.inf
-        r_a = np.inf
-        r_b = -np.inf
-        i_a = np.inf
-        i_b = -np.inf
+        for c in range(3):
+            t_a[c] = np.inf
+            t_b[c] = -np.inf
+            cnt[c] = 0
         for row in range(ty * s, min(ty * s + s, height)):
             for col in range(tx * s, min(tx * s + s, width)):
                 k = row * width + col
@@ -489,51 +503,50 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
                 if t1 < t0:
                     continue
                 c = classes[k]
-                if c == _CLASS_INVALID:
-                    if t0 < i_a:
-                        i_a = t0
-                    if t1 > i_b:
-                        i_b = t1
-                    continue
-                r = ranges[k]
-                if r > t1:
-                    continue
-                zr = origin_B[2] + directions_B[k, 2] * r
-                if zr < z_floor_points:
-                    continue
-                if r >= t0:
-                    t0 = r
-                if c == _CLASS_OBSTACLE:
-                    if r >= t_enter[k]:
-                        i = _point_cell(origin_B[0] + directions_B[k, 0] * r,
-                                        lo[0], h, nx)
-                        j = _point_cell(origin_B[1] + directions_B[k, 1] * r,
-                                        lo[1], h, ny)
-                        kk = _point_cell(zr, lo[2], h, nz)
-                        if i >= 0 and j >= 0 and kk >= 0:
-                            flags[(i * ny + j) * nz + kk] |= FLAG_POINT
-                            n_points += 1
-                    if t0 < o_a:
-                        o_a = t0
-                    if t1 > o_b:
-                        o_b = t1
-                else:
-                    if t0 < r_a:
-                        r_a = t0
-                    if t1 > r_b:
-                        r_b = t1
-        d = tile_dirs[m]
-        beta = tile_beta[m]
-        # 1e-9 m: float rounding of the DDA boundary crossings (cf. _walk).
-        if o_a <= o_b:
-            _walk_tube(origin_B, d, o_a, o_b, beta, 1e-9, lo, hi, h,
-                       nx, ny, nz, flags, FLAG_OCCLUDED)
-        if r_a <= r_b:
-            _walk_tube(origin_B, d, r_a, r_b, beta, 1e-9, lo, hi, h,
-                       nx, ny, nz, flags, FLAG_ROBOT)
-        if i_a <= i_b:
-            _walk_tube(origin_B, d, i_a, i_b, beta, 1e-9, lo, hi, h,
-                       nx, ny, nz, flags, invalid_bits)
+                if c != _CLASS_INVALID:
+                    r = ranges[k]
+                    if r > t1:
+                        continue
+                    zr = origin_B[2] + directions_B[k, 2] * r
+                    if zr < z_floor_points:
+                        continue
+                    if r >= t0:
+                        t0 = r
+                        if c == _CLASS_OBSTACLE:
+                            i = _point_cell(
+                                origin_B[0] + directions_B[k, 0] * r,
+                                lo[0], h, nx)
+                            j = _point_cell(
+                                origin_B[1] + directions_B[k, 1] * r,
+                                lo[1], h, ny)
+                            kk = _point_cell(zr, lo[2], h, nz)
+                            if i >= 0 and j >= 0 and kk >= 0:
+                                flags[(i * ny + j) * nz + kk] |= FLAG_POINT
+                                n_points += 1
+                if t0 < t_a[c]:
+                    t_a[c] = t0
+                if t1 > t_b[c]:
+                    t_b[c] = t1
+                n_c = cnt[c]
+                if n_c < K:
+                    few_k[c, n_c] = k
+                    few_t[c, n_c, 0] = t0
+                    few_t[c, n_c, 1] = t1
+                cnt[c] = n_c + 1
+        for c in range(3):
+            n_c = cnt[c]
+            if n_c == 0:
+                continue
+            if n_c <= K:
+                for q in range(n_c):
+                    _walk(origin_B, directions_B[few_k[c, q]], few_t[c, q, 0],
+                          few_t[c, q, 1], lo, h, nx, ny, nz, flags,
+                          cls_bits[c])
+            else:
+                # 1e-9 m: float rounding of the DDA boundary crossings.
+                _walk_tube(origin_B, tile_dirs[m], t_a[c], t_b[c],
+                           tile_beta[m], 1e-9, lo, hi, h, nx, ny, nz, flags,
+                           cls_bits[c])
     return n_points
 
 
