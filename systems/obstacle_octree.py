@@ -102,6 +102,11 @@ class ObstacleOctreeConfig:
       ``ray_tile_spacing`` leaves apart at the sensor's largest in-box
       range. Lasers are always traced per ray.
     ray_tile_spacing: [leaves] the auto rule's spacing bound (> 0).
+    ray_tile_levels: quadtree levels a tile is split into where a class
+      does not fill it or its depths spread over more than two leaves
+      (silhouettes, depth edges); 0 = one tube per tile and class (fastest,
+      widest boundary layer). A node class of at most 4 pixels is always
+      walked per ray.
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -116,6 +121,7 @@ class ObstacleOctreeConfig:
     ray_threads: int = 1
     ray_tile_px: int = 0
     ray_tile_spacing: float = 1.0
+    ray_tile_levels: int = 3
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):
@@ -133,6 +139,9 @@ class ObstacleOctreeConfig:
                 self, "ray_threads", "must be an integer >= 0")
         require(isinstance(self.ray_tile_px, int) and self.ray_tile_px >= 0,
                 self, "ray_tile_px", "must be an integer >= 0 (0 = auto)")
+        require(isinstance(self.ray_tile_levels, int)
+                and 0 <= self.ray_tile_levels <= 16, self, "ray_tile_levels",
+                "must be an integer in [0, 16]")
         require(np.isfinite(self.ray_tile_spacing)
                 and self.ray_tile_spacing > 0, self, "ray_tile_spacing",
                 "must be a finite number > 0 [leaves]")
@@ -339,6 +348,7 @@ class SensorFrameSets:
                                if config.floor_clearance > 0 else -np.inf)
         self.ray_tile_px = config.ray_tile_px
         self.ray_tile_spacing = config.ray_tile_spacing
+        self.ray_tile_levels = config.ray_tile_levels
         h = grid.leaf_size
         self.k_bottom = int(np.clip(np.floor((config.floor_z - grid.lo_B[2])
                                              / h), 0, grid.shape[2] - 1))
@@ -400,7 +410,7 @@ class SensorFrameSets:
                     rays.ranges, rays.classes, self.invalid_as_occluded,
                     self.z_floor_points, height, width, view.tile_px,
                     view.tile_dirs, view.tile_beta, g.lo_B, g.hi_B,
-                    g.leaf_size, *g.shape, flags)
+                    g.leaf_size, *g.shape, flags, self.ray_tile_levels)
             if self.ray_threads > 1 and len(view.tile_beta) >= 4000:
                 vr.trace_tiles_parallel(*args, self.ray_threads)
             else:

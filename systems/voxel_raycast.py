@@ -328,8 +328,12 @@ def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, lo, h, nx, ny,
 # Tiled (decimated) traversal with a conservative tube: the fast default path
 # for dense cameras. See :func:`trace_tiles`.
 
-# A tile class with at most this many pixels is walked per ray (exactly).
+# A tile node's class with at most this many pixels is walked per ray
+# (exactly); a uniform node whose starts spread over at most this many
+# leaves is one tube (a tightness / speed trade, not a safety one: the tube
+# starts at the node's nearest point either way).
 TILE_EXACT_RAYS = 4
+TILE_SPREAD_LEAVES = 2.0
 
 @njit(cache=True, error_model="numpy")
 def tile_setup(directions_B, height, width, s, tile_dirs, tile_beta):
@@ -387,6 +391,22 @@ def _cell_range(a, b, eps, lo, inv_h, n):
     return i0, i1
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _near_range(a, b, eps, c, lo_c, h, n):
+    """Cells [c - 1 or c, c or c + 1] (clamped to the grid) that the
+    interval [min(a,b) − eps, max(a,b) + eps] meets, for an interval inside
+    cell c = [lo_c, lo_c + h] and eps < h."""
+    if a > b:
+        a, b = b, a
+    i0 = c - 1 if a - eps < lo_c else c
+    i1 = c + 1 if b + eps > lo_c + h else c
+    if i0 < 0:
+        i0 = 0
+    if i1 > n - 1:
+        i1 = n - 1
+    return i0, i1
+
+
 @njit(cache=True, error_model="numpy")
 def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
                bits):
@@ -397,9 +417,26 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
     tube). The centre line is walked with the same DDA as :func:`_walk` on
     the grid padded by ceil(eps(t1) / h) cells."""
     eps = beta * t1 + margin
-    t0, t1 = _clip_to_box(o, d, t0, t1, lo - eps, hi + eps)
+    # Clip to the box grown by eps (scalar slabs: no temporaries).
+    for a in range(3):
+        la = lo[a] - eps
+        ha = hi[a] + eps
+        if d[a] == 0.0:
+            if o[a] < la or o[a] > ha:
+                return
+        else:
+            inv = 1.0 / d[a]
+            ta_ = (la - o[a]) * inv
+            tb_ = (ha - o[a]) * inv
+            if ta_ > tb_:
+                ta_, tb_ = tb_, ta_
+            if ta_ > t0:
+                t0 = ta_
+            if tb_ < t1:
+                t1 = tb_
     if t1 < t0:
         return
+    small = eps < h
     pad = int(eps / h) + 1
     inv_h = 1.0 / h
     lx = lo[0] - pad * h
@@ -411,7 +448,9 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
     ix, sx, tx, dx = _axis_setup(o[0], d[0], t0, lx, h, px)
     iy, sy, ty, dy = _axis_setup(o[1], d[1], t0, ly, h, py)
     iz, sz, tz, dz = _axis_setup(o[2], d[2], t0, lz, h, pz)
-    ta = t0
+    xa = o[0] + d[0] * t0
+    ya = o[1] + d[1] * t0
+    za = o[2] + d[2] * t0
     while True:
         tn = tx
         if ty < tn:
@@ -420,12 +459,22 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
             tn = tz
         tb = tn if tn < t1 else t1
         eps = beta * tb + margin
-        i0, i1 = _cell_range(o[0] + d[0] * ta, o[0] + d[0] * tb, eps,
-                             lo[0], inv_h, nx)
-        j0, j1 = _cell_range(o[1] + d[1] * ta, o[1] + d[1] * tb, eps,
-                             lo[1], inv_h, ny)
-        k0, k1 = _cell_range(o[2] + d[2] * ta, o[2] + d[2] * tb, eps,
-                             lo[2], inv_h, nz)
+        xb = o[0] + d[0] * tb
+        yb = o[1] + d[1] * tb
+        zb = o[2] + d[2] * tb
+        if small:
+            # The piece lies in cell (ix, iy, iz) - pad: only its faces'
+            # neighbours can be within eps.
+            ci = ix - pad
+            cj = iy - pad
+            ck = iz - pad
+            i0, i1 = _near_range(xa, xb, eps, ci, lx + ix * h, h, nx)
+            j0, j1 = _near_range(ya, yb, eps, cj, ly + iy * h, h, ny)
+            k0, k1 = _near_range(za, zb, eps, ck, lz + iz * h, h, nz)
+        else:
+            i0, i1 = _cell_range(xa, xb, eps, lo[0], inv_h, nx)
+            j0, j1 = _cell_range(ya, yb, eps, lo[1], inv_h, ny)
+            k0, k1 = _cell_range(za, zb, eps, lo[2], inv_h, nz)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 base = (i * ny + j) * nz
@@ -433,7 +482,9 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
                     flags[base + k] |= bits
         if tn >= t1:
             return
-        ta = tn
+        xa = xb
+        ya = yb
+        za = zb
         if tx <= ty and tx <= tz:
             ix += sx
             if ix < 0 or ix >= px:
@@ -451,122 +502,247 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
             tz += dz
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _pixel_segment(t0, t1, c, r, z_point, z_floor_points):
+    """What one pixel's ray marks, exactly as :func:`_trace_rays` decides it
+    (scalars: its in-box interval [t0, t1], class, range and the height of
+    its point): (class, start, end) with class -1 when it marks nothing
+    (misses the box, point beyond the box exit, floor point);
+    [max(r, t0), t1] for an OBSTACLE or ROBOT point, [t0, t1] for an
+    INVALID ray."""
+    if t1 < t0:
+        return -1, t0, t1
+    if c == _CLASS_INVALID:
+        return 0, t0, t1
+    if r > t1 or z_point < z_floor_points:
+        return -1, t0, t1
+    if r >= t0:
+        t0 = r
+    return int(c), t0, t1
+
+
+@njit(cache=True, error_model="numpy")
+def _node_cone(directions_B, width, r0, r1, c0, c1, d_out):
+    """Unit mean direction of the pixels [r0, r1) x [c0, c1) into d_out;
+    returns max |d_k - d_c| over them."""
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for row in range(r0, r1):
+        for col in range(c0, c1):
+            k = row * width + col
+            sx += directions_B[k, 0]
+            sy += directions_B[k, 1]
+            sz += directions_B[k, 2]
+    nrm = np.sqrt(sx * sx + sy * sy + sz * sz)
+    sx /= nrm
+    sy /= nrm
+    sz /= nrm
+    d_out[0] = sx
+    d_out[1] = sy
+    d_out[2] = sz
+    b = 0.0
+    for row in range(r0, r1):
+        for col in range(c0, c1):
+            k = row * width + col
+            ex = directions_B[k, 0] - sx
+            ey = directions_B[k, 1] - sy
+            ez = directions_B[k, 2] - sz
+            e = np.sqrt(ex * ex + ey * ey + ez * ez)
+            if e > b:
+                b = e
+    return b
+
+
 @njit(cache=True, error_model="numpy")
 def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
                  invalid_as_occluded, z_floor_points, height, width, s,
                  tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
-                 m_begin, m_end):
+                 m_begin, m_end, k_exact, spread_tol, max_depth):
     """P_i exact, O_i / R_i / invalid leaves by s×s pixel tiles (tiles
-    m_begin..m_end-1).
+    m_begin..m_end-1), refined like a quadtree where a tile is not uniform.
 
-    Per pixel exactly as :func:`_trace_rays` decides it: the in-box interval
-    a pixel's ray would mark, [max(r, t_enter), t_exit] for an OBSTACLE or
-    ROBOT point that is not beyond the box exit nor a floor point (an
-    OBSTACLE point inside the box also marks its own leaf FLAG_POINT, per
-    pixel, exactly), [t_enter, t_exit] for an INVALID ray. Per tile and
-    class: when at most TILE_EXACT_RAYS pixels of the tile mark that class,
-    they are walked one by one exactly as the per-ray path does (as cheap as
-    one tube, and exact: scattered invalid pixels, silhouettes); otherwise
-    [t_a, t_b] = [min of the starts, max of the ends] and the tube of radius
-    tile_beta * t around the tile's centre ray over [t_a, t_b] holds every
-    such pixel segment (a pixel point at t is within tile_beta * t of the
-    centre ray point at t). Either way the marked leaves are a superset of
-    the exact per-ray ones: the tiles never free a leaf that the exact path
-    keeps occluded, robot-hidden or invalid."""
+    Each pixel's ray marks a segment of one class (or nothing), exactly as
+    :func:`_pixel_segment` says; an OBSTACLE point inside the box marks its
+    own leaf FLAG_POINT, per pixel. Per tile (then per quadrant, …) and
+    class c:
+
+    * at most TILE_EXACT_RAYS pixels mark c: they are walked one by one
+      exactly as the per-ray path does (scattered invalid pixels, thin
+      silhouettes);
+    * every pixel of the node marks c and their starts lie within one leaf
+      size of each other: one tube of radius beta * t around the node's
+      centre ray over [min start, max end], beta = max |d_k − d_c| over the
+      node (a pixel point at t is within beta * t of the centre ray point at
+      t, so the tube holds every pixel segment);
+    * otherwise the node is split into its four quadrants.
+
+    The marked leaves are a superset of the exact per-ray ones (the tiles
+    never free a leaf that the exact path keeps occluded, robot-hidden or
+    invalid); the surplus is the tubes' fattening and, in front of a node's
+    points, at most one leaf of depth spread."""
     n_points = 0
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
         invalid_bits |= FLAG_OCCLUDED
-    K = TILE_EXACT_RAYS
-    few_k = np.empty((3, K), np.int64)      # per class: pixel indices
-    few_t = np.empty((3, K, 2))             # and their [start, end]
+    K = k_exact
     cls_bits = np.empty(3, np.uint8)
     cls_bits[0] = invalid_bits
     cls_bits[1] = FLAG_ROBOT
     cls_bits[2] = FLAG_OCCLUDED
     t_a = np.empty(3)
     t_b = np.empty(3)
+    t_s = np.empty(3)          # largest start
     cnt = np.empty(3, np.int64)
+    stack = np.empty((256, 6), np.int64)   # r0, r1, c0, c1, classes, depth
+    d_node = np.empty(3)
+    # Per-tile scratch (stays in L1): each pixel's marked class and segment.
+    seg_c = np.empty(s * s, np.int64)
+    seg_a = np.empty(s * s)
+    seg_b = np.empty(s * s)
     ntx = (width + s - 1) // s
     for m in range(m_begin, m_end):
         ty = m // ntx
         tx = m - ty * ntx
-        for c in range(3):
-            t_a[c] = np.inf
-            t_b[c] = -np.inf
-            cnt[c] = 0
-        for row in range(ty * s, min(ty * s + s, height)):
-            for col in range(tx * s, min(tx * s + s, width)):
+        R0 = ty * s
+        C0 = tx * s
+        R1 = min(R0 + s, height)
+        C1 = min(C0 + s, width)
+        any_mark = False
+        for row in range(R0, R1):
+            for col in range(C0, C1):
                 k = row * width + col
-                t1 = t_exit[k]
-                t0 = t_enter[k]
-                if t1 < t0:
+                r = ranges[k]
+                c, t0, t1 = _pixel_segment(
+                    t_enter[k], t_exit[k], classes[k], r,
+                    origin_B[2] + directions_B[k, 2] * r, z_floor_points)
+                l = (row - R0) * s + (col - C0)
+                seg_c[l] = c
+                seg_a[l] = t0
+                seg_b[l] = t1
+                if c < 0:
                     continue
-                c = classes[k]
-                if c != _CLASS_INVALID:
-                    r = ranges[k]
-                    if r > t1:
+                any_mark = True
+                if c == _CLASS_OBSTACLE and r >= t_enter[k]:
+                    i = _point_cell(origin_B[0] + directions_B[k, 0] * r,
+                                    lo[0], h, nx)
+                    j = _point_cell(origin_B[1] + directions_B[k, 1] * r,
+                                    lo[1], h, ny)
+                    kk = _point_cell(origin_B[2] + directions_B[k, 2] * r,
+                                     lo[2], h, nz)
+                    if i >= 0 and j >= 0 and kk >= 0:
+                        flags[(i * ny + j) * nz + kk] |= FLAG_POINT
+                        n_points += 1
+        if not any_mark:
+            continue
+        stack[0, 0] = R0
+        stack[0, 1] = R1
+        stack[0, 2] = C0
+        stack[0, 3] = C1
+        stack[0, 4] = 7
+        stack[0, 5] = 0
+        top = 1
+        root = True
+        while top > 0:
+            top -= 1
+            r0 = stack[top, 0]
+            r1 = stack[top, 1]
+            c0 = stack[top, 2]
+            c1 = stack[top, 3]
+            mask = stack[top, 4]
+            depth = stack[top, 5]
+            n_pix = (r1 - r0) * (c1 - c0)
+            for c in range(3):
+                t_a[c] = np.inf
+                t_b[c] = -np.inf
+                t_s[c] = -np.inf
+                cnt[c] = 0
+            for row in range(r0, r1):
+                for col in range(c0, c1):
+                    l = (row - R0) * s + (col - C0)
+                    c = seg_c[l]
+                    if c < 0:
                         continue
-                    zr = origin_B[2] + directions_B[k, 2] * r
-                    if zr < z_floor_points:
-                        continue
-                    if r >= t0:
-                        t0 = r
-                        if c == _CLASS_OBSTACLE:
-                            i = _point_cell(
-                                origin_B[0] + directions_B[k, 0] * r,
-                                lo[0], h, nx)
-                            j = _point_cell(
-                                origin_B[1] + directions_B[k, 1] * r,
-                                lo[1], h, ny)
-                            kk = _point_cell(zr, lo[2], h, nz)
-                            if i >= 0 and j >= 0 and kk >= 0:
-                                flags[(i * ny + j) * nz + kk] |= FLAG_POINT
-                                n_points += 1
-                if t0 < t_a[c]:
-                    t_a[c] = t0
-                if t1 > t_b[c]:
-                    t_b[c] = t1
+                    t0 = seg_a[l]
+                    t1 = seg_b[l]
+                    if t0 < t_a[c]:
+                        t_a[c] = t0
+                    if t0 > t_s[c]:
+                        t_s[c] = t0
+                    if t1 > t_b[c]:
+                        t_b[c] = t1
+                    cnt[c] += 1
+            split = 0
+            have_cone = False
+            beta = 0.0
+            for c in range(3):
                 n_c = cnt[c]
-                if n_c < K:
-                    few_k[c, n_c] = k
-                    few_t[c, n_c, 0] = t0
-                    few_t[c, n_c, 1] = t1
-                cnt[c] = n_c + 1
-        for c in range(3):
-            n_c = cnt[c]
-            if n_c == 0:
-                continue
-            if n_c <= K:
-                for q in range(n_c):
-                    _walk(origin_B, directions_B[few_k[c, q]], few_t[c, q, 0],
-                          few_t[c, q, 1], lo, h, nx, ny, nz, flags,
-                          cls_bits[c])
-            else:
-                # 1e-9 m: float rounding of the DDA boundary crossings.
-                _walk_tube(origin_B, tile_dirs[m], t_a[c], t_b[c],
-                           tile_beta[m], 1e-9, lo, hi, h, nx, ny, nz, flags,
-                           cls_bits[c])
+                if n_c == 0 or not (mask >> c) & 1:
+                    continue
+                if n_c <= K or n_pix <= K or top + 4 > stack.shape[0]:
+                    for row in range(r0, r1):
+                        for col in range(c0, c1):
+                            l = (row - R0) * s + (col - C0)
+                            if seg_c[l] == c:
+                                _walk(origin_B, directions_B[row * width + col],
+                                      seg_a[l], seg_b[l], lo, h, nx, ny, nz,
+                                      flags, cls_bits[c])
+                elif depth >= max_depth or (
+                        n_c == n_pix and t_s[c] - t_a[c] <= spread_tol):
+                    if not have_cone:
+                        if root:
+                            d_node[0] = tile_dirs[m, 0]
+                            d_node[1] = tile_dirs[m, 1]
+                            d_node[2] = tile_dirs[m, 2]
+                            beta = tile_beta[m]
+                        else:
+                            beta = _node_cone(directions_B, width, r0, r1,
+                                              c0, c1, d_node)
+                        have_cone = True
+                    # 1e-9 m: float rounding of the DDA boundary crossings.
+                    _walk_tube(origin_B, d_node, t_a[c], t_b[c], beta, 1e-9,
+                               lo, hi, h, nx, ny, nz, flags, cls_bits[c])
+                else:
+                    split |= 1 << c
+            root = False
+            if split:
+                rm = (r0 + r1) // 2
+                cm = (c0 + c1) // 2
+                for q in range(4):
+                    a0 = r0 if q < 2 else rm
+                    a1 = rm if q < 2 else r1
+                    b0 = c0 if q % 2 == 0 else cm
+                    b1 = cm if q % 2 == 0 else c1
+                    if a1 > a0 and b1 > b0:
+                        stack[top, 0] = a0
+                        stack[top, 1] = a1
+                        stack[top, 2] = b0
+                        stack[top, 3] = b1
+                        stack[top, 4] = split
+                        stack[top, 5] = depth + 1
+                        top += 1
     return n_points
 
 
 @njit(cache=True, error_model="numpy")
 def trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
                 invalid_as_occluded, z_floor_points, height, width, s,
-                tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags):
+                tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
+                max_depth):
     """P_i, O_i, R_i of one camera frame by tiles; see :func:`_trace_tiles`.
     Returns the number of obstacle points inside the box."""
     return _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges,
                         classes, invalid_as_occluded, z_floor_points, height,
                         width, s, tile_dirs, tile_beta, lo, hi, h, nx, ny,
-                        nz, flags, 0, tile_dirs.shape[0])
+                        nz, flags, 0, tile_dirs.shape[0], TILE_EXACT_RAYS,
+                        TILE_SPREAD_LEAVES * h, max_depth)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def trace_tiles_parallel(origin_B, directions_B, t_enter, t_exit, ranges,
                          classes, invalid_as_occluded, z_floor_points,
                          height, width, s, tile_dirs, tile_beta, lo, hi, h,
-                         nx, ny, nz, flags, n_chunks):
+                         nx, ny, nz, flags, max_depth, n_chunks):
     """As :func:`trace_tiles`, the tiles split into ``n_chunks`` threads
     with private flag copies OR-ed at the end (identical result)."""
     n = tile_dirs.shape[0]
@@ -578,7 +754,8 @@ def trace_tiles_parallel(origin_B, directions_B, t_enter, t_exit, ranges,
                                  z_floor_points, height, width, s, tile_dirs,
                                  tile_beta, lo, hi, h, nx, ny, nz,
                                  buffers[c], c * n // n_chunks,
-                                 (c + 1) * n // n_chunks)
+                                 (c + 1) * n // n_chunks, TILE_EXACT_RAYS,
+                                 TILE_SPREAD_LEAVES * h, max_depth)
     for v in prange(flags.shape[0]):
         f = flags[v]
         for c in range(n_chunks):

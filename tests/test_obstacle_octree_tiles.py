@@ -45,8 +45,8 @@ POSES = {"cam_a": X_WA, "cam_b": X_WB_cam}
 
 
 def both_paths(rays, leaf_size, tile_px, **kw):
-    """(exact tree, tiled tree, tiled fuser) of the same inputs."""
-    exact = make_fuser(leaf_size=leaf_size, ray_tile_px=1, **kw)
+    """(exact tree, tiled tree, tiled fuser, views) of the same inputs."""
+    exact = make_fuser(leaf_size=leaf_size, ray_tile_px=1)
     tiled = make_fuser(leaf_size=leaf_size, ray_tile_px=tile_px, **kw)
     C = np.ones(exact.grid.n_leaves, bool)
     t_e = exact.compute(fixed_context(exact, rays, POSES, close_range=C))
@@ -56,13 +56,15 @@ def both_paths(rays, leaf_size, tile_px, **kw):
     return t_e, t_t, tiled, views
 
 
-@pytest.mark.parametrize("leaf_size,tile_px", [(0.1, 0), (0.05, 0),
-                                               (0.1, 8), (0.05, 4)])
+@pytest.mark.parametrize("leaf_size,tile_px,levels", [
+    (0.1, 0, 3), (0.05, 0, 3), (0.1, 8, 0), (0.05, 4, 0), (0.1, 16, 1)])
 def test_tiles_contain_exact_sets_and_add_only_boundary_leaves(leaf_size,
-                                                              tile_px):
+                                                              tile_px,
+                                                              levels):
     rng = np.random.default_rng(20)
     rays = dense_rays(rng, (320, 240))
-    t_e, t_t, fuser, views = both_paths(rays, leaf_size, tile_px)
+    t_e, t_t, fuser, views = both_paths(rays, leaf_size, tile_px,
+                                        ray_tile_levels=levels)
     assert all(v.tile_px > 1 for v in views)     # the tiled path ran
     shape = fuser.grid.shape
     for i in range(2):
@@ -132,7 +134,7 @@ def test_tube_kernel_covers_its_cone():
             d[rng.integers(3)] = 0.0            # axis-parallel cases
             d /= np.linalg.norm(d)
         t0, t1 = sorted(rng.uniform(0.0, 3.0, 2))
-        beta = rng.uniform(0.0, 0.03)
+        beta = rng.uniform(0.0, 0.06)   # eps(t1) up to 1.8 leaves
         margin = 1e-9
         flags = np.zeros(grid.n_leaves, np.uint8)
         vr._walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, *grid.shape,
@@ -195,6 +197,8 @@ def test_auto_tile_rule():
         load_config(ObstacleOctreeConfig, data="ray_tile_px: -1\n")
     with pytest.raises(ConfigError, match="ray_tile_spacing"):
         load_config(ObstacleOctreeConfig, data="ray_tile_spacing: 0\n")
+    with pytest.raises(ConfigError, match="ray_tile_levels"):
+        load_config(ObstacleOctreeConfig, data="ray_tile_levels: -1\n")
 
 
 def test_threaded_tiles_give_identical_flags():
