@@ -377,6 +377,7 @@ class SensorFrameSets:
             height, width = (int(v) for v in rays.image_shape)
             n_t = ((height + s - 1) // s) * ((width + s - 1) // s)
             view.tile_px = s
+            view.dz_B = np.ascontiguousarray(d_B[:, 2])
             view.tile_dirs = np.empty((n_t, 3))
             view.tile_beta = np.empty(n_t)
             vr.tile_setup(d_B, height, width, s, view.tile_dirs,
@@ -406,9 +407,10 @@ class SensorFrameSets:
                 self.z_floor_points, g.lo_B, g.leaf_size, *g.shape, flags)
         if view.tile_px > 1:
             height, width = (int(v) for v in rays.image_shape)
-            args = (o_B, view.directions_B, view.t_enter, view.t_exit,
-                    rays.ranges, rays.classes, self.invalid_as_occluded,
-                    self.z_floor_points, height, width, view.tile_px,
+            args = (o_B, view.directions_B, view.dz_B, view.t_enter,
+                    view.t_exit, rays.ranges, rays.classes,
+                    self.invalid_as_occluded, self.z_floor_points, height,
+                    width, view.tile_px,
                     view.tile_dirs, view.tile_beta, g.lo_B, g.hi_B,
                     g.leaf_size, *g.shape, flags, self.ray_tile_levels)
             if self.ray_threads > 1 and len(view.tile_beta) >= 4000:
@@ -440,6 +442,7 @@ class SensorView:
     tile_px: int = 1          # pixel tile edge s (1: exact per-ray path)
     tile_dirs: np.ndarray = None   # (n_tiles, 3) tile centre rays in B
     tile_beta: np.ndarray = None   # (n_tiles,) max |d_k - d_c| per tile
+    dz_B: np.ndarray = None        # (N,) directions_B[:, 2], contiguous
 
     def __deepcopy__(self, memo):
         return self   # never mutated after creation: share, don't copy

@@ -555,32 +555,34 @@ def _node_cone(directions_B, width, r0, r1, c0, c1, d_out):
 
 
 @njit(cache=True, error_model="numpy")
-def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
-                 invalid_as_occluded, z_floor_points, height, width, s,
-                 tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
+def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
+                 classes, invalid_as_occluded, z_floor_points, height, width,
+                 s, tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
                  m_begin, m_end, k_exact, spread_tol, max_depth):
     """P_i exact, O_i / R_i / invalid leaves by s×s pixel tiles (tiles
     m_begin..m_end-1), refined like a quadtree where a tile is not uniform.
 
-    Each pixel's ray marks a segment of one class (or nothing), exactly as
-    :func:`_pixel_segment` says; an OBSTACLE point inside the box marks its
-    own leaf FLAG_POINT, per pixel. Per tile (then per quadrant, …) and
-    class c:
+    ``dz_B``: the z components of ``directions_B``, contiguous (the floor
+    test reads it for every pixel). Each pixel's ray marks a segment of one
+    class (or nothing), exactly as :func:`_pixel_segment` says; an OBSTACLE
+    point inside the box marks its own leaf FLAG_POINT, per pixel. Per tile
+    (then per quadrant, … down to ``max_depth`` levels) and class c:
 
-    * at most TILE_EXACT_RAYS pixels mark c: they are walked one by one
-      exactly as the per-ray path does (scattered invalid pixels, thin
-      silhouettes);
-    * every pixel of the node marks c and their starts lie within one leaf
-      size of each other: one tube of radius beta * t around the node's
-      centre ray over [min start, max end], beta = max |d_k − d_c| over the
-      node (a pixel point at t is within beta * t of the centre ray point at
-      t, so the tube holds every pixel segment);
+    * at most ``k_exact`` pixels mark c: they are walked one by one exactly
+      as the per-ray path does (scattered invalid pixels, thin silhouettes);
+    * every pixel of the node marks c and their starts lie within
+      ``spread_tol`` of each other, or the node is at ``max_depth``: one
+      tube of radius beta * t around the node's centre ray over [min start,
+      max end], beta = max |d_k − d_c| over the node (a pixel point at t is
+      within beta * t of the centre ray point at t, so the tube holds every
+      pixel segment);
     * otherwise the node is split into its four quadrants.
 
     The marked leaves are a superset of the exact per-ray ones (the tiles
     never free a leaf that the exact path keeps occluded, robot-hidden or
-    invalid); the surplus is the tubes' fattening and, in front of a node's
-    points, at most one leaf of depth spread."""
+    invalid); the surplus is the tubes' fattening, the part of a node's
+    cone in front of its farther points and, in a node at ``max_depth``,
+    the cone of pixels of other classes."""
     n_points = 0
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
@@ -608,32 +610,50 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
         C0 = tx * s
         R1 = min(R0 + s, height)
         C1 = min(C0 + s, width)
-        any_mark = False
+        for c in range(3):
+            t_a[c] = np.inf
+            t_b[c] = -np.inf
+            t_s[c] = -np.inf
+            cnt[c] = 0
+        # Root pass: per-pixel segments, P_i, the tile's class statistics.
         for row in range(R0, R1):
             for col in range(C0, C1):
                 k = row * width + col
-                r = ranges[k]
-                c, t0, t1 = _pixel_segment(
-                    t_enter[k], t_exit[k], classes[k], r,
-                    origin_B[2] + directions_B[k, 2] * r, z_floor_points)
                 l = (row - R0) * s + (col - C0)
+                # _pixel_segment, loading only what each test needs.
+                c = int(classes[k])
+                t1 = t_exit[k]
+                r = ranges[k]
+                if c != _CLASS_INVALID and (
+                        r > t1 or origin_B[2] + dz_B[k] * r < z_floor_points):
+                    seg_c[l] = -1
+                    continue
+                t0 = t_enter[k]
+                if t1 < t0:
+                    seg_c[l] = -1
+                    continue
+                if c != _CLASS_INVALID and r >= t0:
+                    t0 = r
                 seg_c[l] = c
                 seg_a[l] = t0
                 seg_b[l] = t1
-                if c < 0:
-                    continue
-                any_mark = True
-                if c == _CLASS_OBSTACLE and r >= t_enter[k]:
+                if t0 < t_a[c]:
+                    t_a[c] = t0
+                if t0 > t_s[c]:
+                    t_s[c] = t0
+                if t1 > t_b[c]:
+                    t_b[c] = t1
+                cnt[c] += 1
+                if c == _CLASS_OBSTACLE and t0 == r:
                     i = _point_cell(origin_B[0] + directions_B[k, 0] * r,
                                     lo[0], h, nx)
                     j = _point_cell(origin_B[1] + directions_B[k, 1] * r,
                                     lo[1], h, ny)
-                    kk = _point_cell(origin_B[2] + directions_B[k, 2] * r,
-                                     lo[2], h, nz)
+                    kk = _point_cell(origin_B[2] + dz_B[k] * r, lo[2], h, nz)
                     if i >= 0 and j >= 0 and kk >= 0:
                         flags[(i * ny + j) * nz + kk] |= FLAG_POINT
                         n_points += 1
-        if not any_mark:
+        if cnt[0] + cnt[1] + cnt[2] == 0:
             continue
         stack[0, 0] = R0
         stack[0, 1] = R1
@@ -652,26 +672,27 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
             mask = stack[top, 4]
             depth = stack[top, 5]
             n_pix = (r1 - r0) * (c1 - c0)
-            for c in range(3):
-                t_a[c] = np.inf
-                t_b[c] = -np.inf
-                t_s[c] = -np.inf
-                cnt[c] = 0
-            for row in range(r0, r1):
-                for col in range(c0, c1):
-                    l = (row - R0) * s + (col - C0)
-                    c = seg_c[l]
-                    if c < 0:
-                        continue
-                    t0 = seg_a[l]
-                    t1 = seg_b[l]
-                    if t0 < t_a[c]:
-                        t_a[c] = t0
-                    if t0 > t_s[c]:
-                        t_s[c] = t0
-                    if t1 > t_b[c]:
-                        t_b[c] = t1
-                    cnt[c] += 1
+            if not root:
+                for c in range(3):
+                    t_a[c] = np.inf
+                    t_b[c] = -np.inf
+                    t_s[c] = -np.inf
+                    cnt[c] = 0
+                for row in range(r0, r1):
+                    for col in range(c0, c1):
+                        l = (row - R0) * s + (col - C0)
+                        c = seg_c[l]
+                        if c < 0:
+                            continue
+                        t0 = seg_a[l]
+                        t1 = seg_b[l]
+                        if t0 < t_a[c]:
+                            t_a[c] = t0
+                        if t0 > t_s[c]:
+                            t_s[c] = t0
+                        if t1 > t_b[c]:
+                            t_b[c] = t1
+                        cnt[c] += 1
             split = 0
             have_cone = False
             beta = 0.0
@@ -725,13 +746,13 @@ def _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
 
 
 @njit(cache=True, error_model="numpy")
-def trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
-                invalid_as_occluded, z_floor_points, height, width, s,
+def trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
+                classes, invalid_as_occluded, z_floor_points, height, width, s,
                 tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
                 max_depth):
     """P_i, O_i, R_i of one camera frame by tiles; see :func:`_trace_tiles`.
     Returns the number of obstacle points inside the box."""
-    return _trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges,
+    return _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                         classes, invalid_as_occluded, z_floor_points, height,
                         width, s, tile_dirs, tile_beta, lo, hi, h, nx, ny,
                         nz, flags, 0, tile_dirs.shape[0], TILE_EXACT_RAYS,
@@ -739,8 +760,8 @@ def trace_tiles(origin_B, directions_B, t_enter, t_exit, ranges, classes,
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def trace_tiles_parallel(origin_B, directions_B, t_enter, t_exit, ranges,
-                         classes, invalid_as_occluded, z_floor_points,
+def trace_tiles_parallel(origin_B, directions_B, dz_B, t_enter, t_exit,
+                         ranges, classes, invalid_as_occluded, z_floor_points,
                          height, width, s, tile_dirs, tile_beta, lo, hi, h,
                          nx, ny, nz, flags, max_depth, n_chunks):
     """As :func:`trace_tiles`, the tiles split into ``n_chunks`` threads
@@ -749,8 +770,8 @@ def trace_tiles_parallel(origin_B, directions_B, t_enter, t_exit, ranges,
     buffers = np.zeros((n_chunks, flags.shape[0]), np.uint8)
     counts = np.zeros(n_chunks, np.int64)
     for c in prange(n_chunks):
-        counts[c] = _trace_tiles(origin_B, directions_B, t_enter, t_exit,
-                                 ranges, classes, invalid_as_occluded,
+        counts[c] = _trace_tiles(origin_B, directions_B, dz_B, t_enter,
+                                 t_exit, ranges, classes, invalid_as_occluded,
                                  z_floor_points, height, width, s, tile_dirs,
                                  tile_beta, lo, hi, h, nx, ny, nz,
                                  buffers[c], c * n // n_chunks,
