@@ -104,9 +104,10 @@ class ObstacleOctreeConfig:
     ray_tile_spacing: [leaves] the auto rule's spacing bound (> 0).
     ray_tile_levels: quadtree levels a tile is split into where a class
       does not fill it or its depths spread over more than two leaves
-      (silhouettes, depth edges); 0 = one tube per tile and class (fastest,
-      widest boundary layer). A node class of at most 4 pixels is always
-      walked per ray.
+      (silhouettes, depth edges): a narrower boundary layer for more time;
+      0 (default) = one tube per tile and class, around the cone of that
+      class's pixels. A class with at most 4 pixels in a tile (or node) is
+      always walked per ray.
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -121,7 +122,7 @@ class ObstacleOctreeConfig:
     ray_threads: int = 1
     ray_tile_px: int = 0
     ray_tile_spacing: float = 1.0
-    ray_tile_levels: int = 3
+    ray_tile_levels: int = 0
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):

@@ -555,6 +555,42 @@ def _node_cone(directions_B, width, r0, r1, c0, c1, d_out):
 
 
 @njit(cache=True, error_model="numpy")
+def _class_cone(directions_B, width, r0, r1, c0, c1, R0, C0, s, seg_c, c,
+                d_out):
+    """As :func:`_node_cone` over the pixels of [r0, r1) x [c0, c1) whose
+    scratch class (``seg_c``, tile-local, tile corner R0, C0) is c."""
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for row in range(r0, r1):
+        for col in range(c0, c1):
+            if seg_c[(row - R0) * s + (col - C0)] == c:
+                k = row * width + col
+                sx += directions_B[k, 0]
+                sy += directions_B[k, 1]
+                sz += directions_B[k, 2]
+    nrm = np.sqrt(sx * sx + sy * sy + sz * sz)
+    sx /= nrm
+    sy /= nrm
+    sz /= nrm
+    d_out[0] = sx
+    d_out[1] = sy
+    d_out[2] = sz
+    b = 0.0
+    for row in range(r0, r1):
+        for col in range(c0, c1):
+            if seg_c[(row - R0) * s + (col - C0)] == c:
+                k = row * width + col
+                ex = directions_B[k, 0] - sx
+                ey = directions_B[k, 1] - sy
+                ez = directions_B[k, 2] - sz
+                e = np.sqrt(ex * ex + ey * ey + ez * ez)
+                if e > b:
+                    b = e
+    return b
+
+
+@njit(cache=True, error_model="numpy")
 def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                  classes, invalid_as_occluded, z_floor_points, height, width,
                  s, tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
@@ -572,17 +608,18 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
       as the per-ray path does (scattered invalid pixels, thin silhouettes);
     * every pixel of the node marks c and their starts lie within
       ``spread_tol`` of each other, or the node is at ``max_depth``: one
-      tube of radius beta * t around the node's centre ray over [min start,
-      max end], beta = max |d_k − d_c| over the node (a pixel point at t is
-      within beta * t of the centre ray point at t, so the tube holds every
-      pixel segment);
+      tube of radius beta * t around a centre ray d_c over [min start, max
+      end], beta = max |d_k − d_c| over the node's pixels of class c (a
+      pixel point at t is within beta * t of the centre ray point at t, so
+      the tube holds every pixel segment); d_c is the mean direction of the
+      node, or of its class-c pixels when they do not fill it;
     * otherwise the node is split into its four quadrants.
 
     The marked leaves are a superset of the exact per-ray ones (the tiles
     never free a leaf that the exact path keeps occluded, robot-hidden or
     invalid); the surplus is the tubes' fattening, the part of a node's
     cone in front of its farther points and, in a node at ``max_depth``,
-    the cone of pixels of other classes."""
+    the gaps of a class's cone (pixels of other classes inside it)."""
     n_points = 0
     invalid_bits = FLAG_INVALID
     if invalid_as_occluded:
@@ -598,6 +635,7 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
     cnt = np.empty(3, np.int64)
     stack = np.empty((256, 6), np.int64)   # r0, r1, c0, c1, classes, depth
     d_node = np.empty(3)
+    d_class = np.empty(3)
     # Per-tile scratch (stays in L1): each pixel's marked class and segment.
     seg_c = np.empty(s * s, np.int64)
     seg_a = np.empty(s * s)
@@ -708,6 +746,13 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                                 _walk(origin_B, directions_B[row * width + col],
                                       seg_a[l], seg_b[l], lo, h, nx, ny, nz,
                                       flags, cls_bits[c])
+                elif n_c < n_pix and depth >= max_depth:
+                    # A class that does not fill the node: its own cone.
+                    beta_c = _class_cone(directions_B, width, r0, r1, c0, c1,
+                                         R0, C0, s, seg_c, c, d_class)
+                    _walk_tube(origin_B, d_class, t_a[c], t_b[c], beta_c,
+                               1e-9, lo, hi, h, nx, ny, nz, flags,
+                               cls_bits[c])
                 elif depth >= max_depth or (
                         n_c == n_pix and t_s[c] - t_a[c] <= spread_tol):
                     if not have_cone:
