@@ -83,10 +83,10 @@ def _build(leaf_sizes):
         # The exact per-ray reference path (ray_tile_px: 1).
         fusers[(h, "exact")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_tile_px=1))
-        # One tube per tile and class (no quadtree refinement): faster,
-        # wider boundary layer.
-        fusers[(h, "levels0")] = ObstacleOctreeFuser(
-            dataclasses.replace(config, ray_tile_levels=0))
+        # Tiles refined three quadtree levels: narrower boundary layer,
+        # more time.
+        fusers[(h, "levels3")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, ray_tile_levels=3))
     return scenario, built, fusers
 
 
@@ -152,7 +152,7 @@ def run(n_frames=N_FRAMES):
             names = [s.name for s in fuser.config.sensors]
             flags = np.zeros((len(names), fuser.grid.n_leaves), np.uint8)
             flags_exact = flags.copy()
-            flags_l0 = flags.copy()
+            flags_l3 = flags.copy()
             t_sets = 0.0
             for i, n in enumerate(names):
                 X_BS = X_BW.multiply(X_WS[n])
@@ -163,7 +163,7 @@ def run(n_frames=N_FRAMES):
                 t_sets += t
                 if n not in cameras:
                     flags_exact[i] = flags[i]     # lasers: always per beam
-                    flags_l0[i] = flags[i]
+                    flags_l3[i] = flags[i]
                 if n in cameras:
                     # The exact per-ray path on the same data: leaves the
                     # tiles add (cautious) and free (unsafe: must be 0).
@@ -172,16 +172,16 @@ def run(n_frames=N_FRAMES):
                     f_ex = ex.sensor_flags(i, rays[n], X_BS,
                                            views[(h, "exact")])
                     flags_exact[i] = f_ex
-                    l0 = fusers[(h, "levels0")]
-                    l0.sensor_flags(i, rays[n], X_BS, views[(h, "levels0")])
-                    flags_l0[i], t_l0, c_l0 = _timed_cpu(
-                        lambda: l0.sensor_flags(i, rays[n], X_BS,
-                                                views[(h, "levels0")]))
+                    l3 = fusers[(h, "levels3")]
+                    l3.sensor_flags(i, rays[n], X_BS, views[(h, "levels3")])
+                    flags_l3[i], t_l3, c_l3 = _timed_cpu(
+                        lambda: l3.sensor_flags(i, rays[n], X_BS,
+                                                views[(h, "levels3")]))
                     if n == cameras[0]:
-                        add(f"kinect_sets_levels0{suffix}_ms", t_l0)
-                        add(f"kinect_sets_levels0{suffix}_cpu_ms", c_l0)
-                    add(f"tile_extra_levels0{suffix}", float(sum(
-                        np.count_nonzero((flags_l0[i] & b > 0)
+                        add(f"kinect_sets_levels3{suffix}_ms", t_l3)
+                        add(f"kinect_sets_levels3{suffix}_cpu_ms", c_l3)
+                    add(f"tile_extra_levels3{suffix}", float(sum(
+                        np.count_nonzero((flags_l3[i] & b > 0)
                                          & ~(f_ex & b > 0))
                         for b in (FLAG_OCCLUDED, FLAG_ROBOT, FLAG_INVALID))))
                     for bit, name in ((FLAG_OCCLUDED, "O"),
@@ -246,11 +246,11 @@ def run(n_frames=N_FRAMES):
             add(f"Ot_tile_unsafe{suffix}", float(np.count_nonzero(O_e & ~O_t)))
             add(f"coverage{suffix}", tree.coverage)
             add(f"coverage_exact{suffix}", tree_ex.coverage)
-            tree_l0 = fuser.fuse(flags_l0, fault, tree.in_close_range, False,
+            tree_l3 = fuser.fuse(flags_l3, fault, tree.in_close_range, False,
                                  X_WB, root.get_time())
-            add(f"coverage_levels0{suffix}", tree_l0.coverage)
-            add(f"Ot_tile_extra_levels0{suffix}", float(np.count_nonzero(
-                (tree_l0.labels >= 2) & ~O_e)))
+            add(f"coverage_levels3{suffix}", tree_l3.coverage)
+            add(f"Ot_tile_extra_levels3{suffix}", float(np.count_nonzero(
+                (tree_l3.labels >= 2) & ~O_e)))
             d_ctx = distance.GetMyContextFromRoot(root)
             query = distance.GetInputPort("query_object").Eval(d_ctx)
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
@@ -302,9 +302,9 @@ def run(n_frames=N_FRAMES):
                 rows.append((f"{key}{suffix}{cpu}_ms vs exact ({label})",
                              new, old, new / old))
         for cpu in ("", "_cpu"):
-            new = result[f"kinect_sets_levels0{suffix}{cpu}_ms"]
+            new = result[f"kinect_sets_levels3{suffix}{cpu}_ms"]
             old = result[f"kinect_sets_exact{suffix}{cpu}_ms"]
-            rows.append((f"kinect_sets_levels0{suffix}{cpu}_ms vs exact "
+            rows.append((f"kinect_sets_levels3{suffix}{cpu}_ms vs exact "
                          f"({label})", new, old, new / old))
         for key in ("O", "R", "I"):
             rows.append((f"tile_extra_{key}{suffix} / exact_{key}{suffix} "
@@ -318,18 +318,18 @@ def run(n_frames=N_FRAMES):
                      result[f"Ot_tile_extra{suffix}"]
                      / max(result[f"Ot_exact{suffix}"], 1)))
         n_ex = sum(result[f"exact_{k}{suffix}"] for k in "ORI")
-        rows.append((f"tile_extra_levels0{suffix} / exact_ORI{suffix} "
-                     f"({label})", result[f"tile_extra_levels0{suffix}"],
-                     n_ex, result[f"tile_extra_levels0{suffix}"] / n_ex))
-        rows.append((f"Ot_tile_extra_levels0{suffix} / Ot_exact{suffix} "
-                     f"({label})", result[f"Ot_tile_extra_levels0{suffix}"],
+        rows.append((f"tile_extra_levels3{suffix} / exact_ORI{suffix} "
+                     f"({label})", result[f"tile_extra_levels3{suffix}"],
+                     n_ex, result[f"tile_extra_levels3{suffix}"] / n_ex))
+        rows.append((f"Ot_tile_extra_levels3{suffix} / Ot_exact{suffix} "
+                     f"({label})", result[f"Ot_tile_extra_levels3{suffix}"],
                      result[f"Ot_exact{suffix}"],
-                     result[f"Ot_tile_extra_levels0{suffix}"]
+                     result[f"Ot_tile_extra_levels3{suffix}"]
                      / max(result[f"Ot_exact{suffix}"], 1)))
-        rows.append((f"coverage_levels0{suffix} / coverage_exact{suffix} "
-                     f"({label})", result[f"coverage_levels0{suffix}"],
+        rows.append((f"coverage_levels3{suffix} / coverage_exact{suffix} "
+                     f"({label})", result[f"coverage_levels3{suffix}"],
                      result[f"coverage_exact{suffix}"],
-                     result[f"coverage_levels0{suffix}"]
+                     result[f"coverage_levels3{suffix}"]
                      / max(result[f"coverage_exact{suffix}"], 1e-9)))
         rows.append((f"coverage{suffix} / coverage_exact{suffix} ({label})",
                      result[f"coverage{suffix}"],

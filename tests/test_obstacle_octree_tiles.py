@@ -57,7 +57,7 @@ def both_paths(rays, leaf_size, tile_px, **kw):
 
 
 @pytest.mark.parametrize("leaf_size,tile_px,levels", [
-    (0.1, 0, 3), (0.05, 0, 3), (0.1, 8, 0), (0.05, 4, 0), (0.1, 16, 1)])
+    (0.1, 0, 0), (0.05, 0, 0), (0.1, 0, 3), (0.05, 4, 3), (0.1, 16, 1)])
 def test_tiles_contain_exact_sets_and_add_only_boundary_leaves(leaf_size,
                                                               tile_px,
                                                               levels):
@@ -215,3 +215,22 @@ def test_threaded_tiles_give_identical_flags():
     assert v1[0].tile_px == v2[0].tile_px == 2
     assert len(v2[0].tile_beta) >= 4000            # the threaded kernel ran
     assert np.array_equal(t1.sensor_flags, t2.sensor_flags)
+
+
+@pytest.mark.parametrize("n_sensors", [1, 2, 4])
+def test_branch_free_fusion_equals_reference_fusion(n_sensors):
+    """vr.fuse (the fast pass) against vr.fuse_reference (the original
+    per-leaf loop) on random flag bytes: every combination of the five
+    bits, random close range, stale sensors."""
+    rng = np.random.default_rng(30 + n_sensors)
+    n = 20000
+    flags = rng.integers(0, 32, (n_sensors, n), dtype=np.uint8)
+    C = rng.random(n) < 0.6
+    for usable in (np.ones(n_sensors, bool), rng.random(n_sensors) < 0.5):
+        out = [(np.empty(n, np.uint8), np.empty(n, bool)) for _ in range(2)]
+        r_ref = vr.fuse_reference(flags, usable, C, *out[0])
+        r_new = vr.fuse(flags, usable, C, *out[1])
+        assert r_ref == r_new
+        assert np.array_equal(out[0][0], out[1][0])
+        assert np.array_equal(out[0][1], out[1][1])
+        assert len(set(out[0][0].tolist())) >= 3 or n_sensors == 1
