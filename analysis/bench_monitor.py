@@ -12,8 +12,20 @@ virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
 
 Baseline in the same process: ``octomap-python``'s ``insertPointCloud`` of
 the same Kinect cloud (world frame, same leaf size and max range) into an
-empty OcTree (``octomap_insert_ms``), against ``occupancy_kinect_ms`` +
-``robot_occlusion_ms`` (our whole per-camera ray work).
+empty OcTree (``octomap_insert_ms``), against ``kinect_sets_ms`` (our whole
+per-camera ray work).
+
+The camera keys time the default tiled path (``ray_tile_px: 0``, auto);
+``*_exact_ms`` time the exact per-ray path (``ray_tile_px: 1``, the
+reference) and ``kinect_sets_levels3*`` the tiles refined three quadtree
+levels, all on the same frames; ``*_cpu_ms`` are process CPU times (the
+machine is shared: wall times are noisy). Per frame and camera the tiled
+sets are compared with the exact ones: ``tile_unsafe_*`` (leaves the exact
+path keeps occluded / robot-hidden / invalid that the tiles free: must be
+0; worst frame), ``tile_extra_*`` (the cautious surplus, median) and
+``tile_nonadjacent_*`` (surplus leaves not touching an exact-set leaf,
+worst frame); ``Ot_*`` and ``coverage*`` compare the fused O(t) and the
+coverage on the same C(t).
 
   PYTHONPATH=. python -m analysis.bench_monitor [--frames 20]
 """
@@ -27,6 +39,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F
+from scipy.ndimage import binary_dilation
 
 from analysis.benchutil import print_table
 from systems.classified_rays import INVALID, OBSTACLE, ROBOT, ClassifiedRays
@@ -194,6 +207,12 @@ def run(n_frames=N_FRAMES):
                             float(np.count_nonzero(b)))
                         add(f"tile_unsafe_{name}{suffix}",
                             float(np.count_nonzero(b & ~a)))
+                        # extra leaves not touching an exact-set leaf
+                        near = binary_dilation(
+                            b.reshape(fuser.grid.shape),
+                            np.ones((3, 3, 3), bool)).ravel()
+                        add(f"tile_nonadjacent_{name}{suffix}",
+                            float(np.count_nonzero(a & ~b & ~near)))
                 if n == cameras[0]:
                     add(f"tile_px{suffix}", float(views[h][i].tile_px))
                     sets = fuser._sensors[i]
@@ -274,7 +293,7 @@ def run(n_frames=N_FRAMES):
     result = {key: statistics.median(v) for key, v in samples.items()}
     maxima = {key: max(v) for key, v in samples.items()}
     for key in list(result):
-        if "unsafe" in key:
+        if "unsafe" in key or "nonadjacent" in key:
             result[key] = maxima[key]     # the unsafe counts: the worst frame
     result["frames"] = float(n_frames)
     rows = []
@@ -337,7 +356,9 @@ def run(n_frames=N_FRAMES):
                      result[f"coverage{suffix}"]
                      / max(result[f"coverage_exact{suffix}"], 1e-9)))
         for key in ("tile_px", "tile_unsafe_O", "tile_unsafe_R",
-                    "tile_unsafe_I", "Ot_tile_unsafe"):
+                    "tile_unsafe_I", "Ot_tile_unsafe",
+                    "tile_nonadjacent_O", "tile_nonadjacent_R",
+                    "tile_nonadjacent_I"):
             rows.append((f"{key}{suffix} ({label}, max)",
                          maxima[f"{key}{suffix}"], "", ""))
     print_table(f"close-range monitor, median of {n_frames} frames "
