@@ -108,6 +108,10 @@ class ObstacleOctreeConfig:
       0 (default) = one tube per tile and class, around the cone of that
       class's pixels. A class with at most 4 pixels in a tile (or node) is
       always walked per ray.
+    ray_tile_tight: tubes mark a leaf only when the tube piece comes within
+      its radius of it on all axes at once (instead of the piece's grown
+      bounding box): about half the surplus leaves, about twice the tube
+      time.
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
@@ -123,6 +127,7 @@ class ObstacleOctreeConfig:
     ray_tile_px: int = 0
     ray_tile_spacing: float = 1.0
     ray_tile_levels: int = 0
+    ray_tile_tight: bool = False
     sensors: list[OctreeSensorConfig] = field(default_factory=lambda: [OctreeSensorConfig()])
 
     def validate(self):
@@ -143,6 +148,8 @@ class ObstacleOctreeConfig:
         require(isinstance(self.ray_tile_levels, int)
                 and 0 <= self.ray_tile_levels <= 16, self, "ray_tile_levels",
                 "must be an integer in [0, 16]")
+        require(isinstance(self.ray_tile_tight, bool), self,
+                "ray_tile_tight", "must be true or false")
         require(np.isfinite(self.ray_tile_spacing)
                 and self.ray_tile_spacing > 0, self, "ray_tile_spacing",
                 "must be a finite number > 0 [leaves]")
@@ -350,6 +357,7 @@ class SensorFrameSets:
         self.ray_tile_px = config.ray_tile_px
         self.ray_tile_spacing = config.ray_tile_spacing
         self.ray_tile_levels = config.ray_tile_levels
+        self.ray_tile_tight = bool(config.ray_tile_tight)
         h = grid.leaf_size
         self.k_bottom = int(np.clip(np.floor((config.floor_z - grid.lo_B[2])
                                              / h), 0, grid.shape[2] - 1))
@@ -413,7 +421,8 @@ class SensorFrameSets:
                     self.invalid_as_occluded, self.z_floor_points, height,
                     width, view.tile_px,
                     view.tile_dirs, view.tile_beta, g.lo_B, g.hi_B,
-                    g.leaf_size, *g.shape, flags, self.ray_tile_levels)
+                    g.leaf_size, *g.shape, flags, self.ray_tile_levels,
+                    self.ray_tile_tight)
             if self.ray_threads > 1 and len(view.tile_beta) >= 4000:
                 vr.trace_tiles_parallel(*args, self.ray_threads)
             else:

@@ -454,15 +454,43 @@ def _near_range(a, b, eps, c, lo_c, h, n):
     return i0, i1
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _axis_window(o, d, inv, ta, tb, i, ci, lo, h, eps):
+    """The part [ta', tb'] of [ta, tb] where o + d t is within eps of cell
+    i's interval [lo + i h, lo + (i + 1) h] on this axis (empty: ta' > tb';
+    inv = 1 / d, unused when d == 0). For i == ci (the cell the piece is
+    in) the whole [ta, tb]."""
+    if i == ci:
+        return ta, tb
+    a = lo + i * h - eps
+    b = a + h + 2.0 * eps
+    if d == 0.0:
+        if o < a or o > b:
+            return 1.0, 0.0
+        return ta, tb
+    u = (a - o) * inv
+    v = (b - o) * inv
+    if u > v:
+        u, v = v, u
+    if u > ta:
+        ta = u
+    if v < tb:
+        tb = v
+    return ta, tb
+
+
 @njit(cache=True, error_model="numpy")
 def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
-               bits):
+               bits, tight, ws):
     """ORs ``bits`` into every leaf meeting the cone-shaped tube of radius
     eps(t) = beta * t + margin around the segment o + d t, t in [t0, t1]
     (t0 >= 0) — more precisely the union over the segment's per-cell pieces
-    [ta, tb] of their bounding boxes grown by eps(tb) (a superset of the
-    tube). The centre line is walked with the same DDA as :func:`_walk` on
-    the grid padded by ceil(eps(t1) / h) cells."""
+    [ta, tb] of the piece's bounding box grown by eps(tb), or with
+    ``tight`` of the piece grown by the cube of half size eps(tb) (both
+    supersets of the round tube; ``tight`` is ignored when eps >= h). The
+    centre line is walked with the same DDA as :func:`_walk` on the grid
+    padded by ceil(eps(t1) / h) cells. ``ws``: (3, 3, 2) float64
+    workspace."""
     eps = beta * t1 + margin
     # Clip to the box grown by eps (scalar slabs: no temporaries).
     for a in range(3):
@@ -498,6 +526,10 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
     xa = o[0] + d[0] * t0
     ya = o[1] + d[1] * t0
     za = o[2] + d[2] * t0
+    ta = t0
+    ivx = 1.0 / d[0] if d[0] != 0.0 else 0.0
+    ivy = 1.0 / d[1] if d[1] != 0.0 else 0.0
+    ivz = 1.0 / d[2] if d[2] != 0.0 else 0.0
     while True:
         tn = tx
         if ty < tn:
@@ -511,27 +543,73 @@ def _walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, nx, ny, nz, flags,
         zb = o[2] + d[2] * tb
         if small:
             # The piece lies in cell (ix, iy, iz) - pad: only its faces'
-            # neighbours can be within eps.
+            # neighbours can be within eps. Not ``tight``: every neighbour
+            # meeting the piece's bounding box grown by eps. ``tight``: a
+            # neighbour is marked only when the piece comes within eps of
+            # it on every axis at one common t (the exact test against the
+            # piece grown by the cube of half size eps; about half the
+            # surplus leaves for about twice the time per tube).
             ci = ix - pad
             cj = iy - pad
             ck = iz - pad
             i0, i1 = _near_range(xa, xb, eps, ci, lx + ix * h, h, nx)
             j0, j1 = _near_range(ya, yb, eps, cj, ly + iy * h, h, ny)
             k0, k1 = _near_range(za, zb, eps, ck, lz + iz * h, h, nz)
+            if not tight:
+                for i in range(i0, i1 + 1):
+                    for j in range(j0, j1 + 1):
+                        base = (i * ny + j) * nz
+                        for k in range(k0, k1 + 1):
+                            flags[base + k] |= bits
+            else:
+                # t-windows of the cells below / in / above on each axis.
+                for q in range(3):
+                    ws[q, 1, 0] = ta
+                    ws[q, 1, 1] = tb
+                if i0 < ci:
+                    ws[0, 0, 0], ws[0, 0, 1] = _axis_window(
+                        o[0], d[0], ivx, ta, tb, ci - 1, ci, lo[0], h, eps)
+                if i1 > ci:
+                    ws[0, 2, 0], ws[0, 2, 1] = _axis_window(
+                        o[0], d[0], ivx, ta, tb, ci + 1, ci, lo[0], h, eps)
+                if j0 < cj:
+                    ws[1, 0, 0], ws[1, 0, 1] = _axis_window(
+                        o[1], d[1], ivy, ta, tb, cj - 1, cj, lo[1], h, eps)
+                if j1 > cj:
+                    ws[1, 2, 0], ws[1, 2, 1] = _axis_window(
+                        o[1], d[1], ivy, ta, tb, cj + 1, cj, lo[1], h, eps)
+                if k0 < ck:
+                    ws[2, 0, 0], ws[2, 0, 1] = _axis_window(
+                        o[2], d[2], ivz, ta, tb, ck - 1, ck, lo[2], h, eps)
+                if k1 > ck:
+                    ws[2, 2, 0], ws[2, 2, 1] = _axis_window(
+                        o[2], d[2], ivz, ta, tb, ck + 1, ck, lo[2], h, eps)
+                for i in range(i0, i1 + 1):
+                    ua = ws[0, i - ci + 1, 0]
+                    ub = ws[0, i - ci + 1, 1]
+                    for j in range(j0, j1 + 1):
+                        va = max(ua, ws[1, j - cj + 1, 0])
+                        vb = min(ub, ws[1, j - cj + 1, 1])
+                        base = (i * ny + j) * nz
+                        for k in range(k0, k1 + 1):
+                            if (max(va, ws[2, k - ck + 1, 0])
+                                    <= min(vb, ws[2, k - ck + 1, 1])):
+                                flags[base + k] |= bits
         else:
             i0, i1 = _cell_range(xa, xb, eps, lo[0], inv_h, nx)
             j0, j1 = _cell_range(ya, yb, eps, lo[1], inv_h, ny)
             k0, k1 = _cell_range(za, zb, eps, lo[2], inv_h, nz)
-        for i in range(i0, i1 + 1):
-            for j in range(j0, j1 + 1):
-                base = (i * ny + j) * nz
-                for k in range(k0, k1 + 1):
-                    flags[base + k] |= bits
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    base = (i * ny + j) * nz
+                    for k in range(k0, k1 + 1):
+                        flags[base + k] |= bits
         if tn >= t1:
             return
         xa = xb
         ya = yb
         za = zb
+        ta = tn
         if tx <= ty and tx <= tz:
             ix += sx
             if ix < 0 or ix >= px:
@@ -641,7 +719,7 @@ def _class_cone(directions_B, width, r0, r1, c0, c1, R0, C0, s, seg_c, c,
 def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                  classes, invalid_as_occluded, z_floor_points, height, width,
                  s, tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
-                 m_begin, m_end, k_exact, spread_tol, max_depth):
+                 m_begin, m_end, k_exact, spread_tol, max_depth, tight):
     """P_i exact, O_i / R_i / invalid leaves by s×s pixel tiles (tiles
     m_begin..m_end-1), refined like a quadtree where a tile is not uniform.
 
@@ -683,6 +761,7 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
     stack = np.empty((256, 6), np.int64)   # r0, r1, c0, c1, classes, depth
     d_node = np.empty(3)
     d_class = np.empty(3)
+    ws = np.empty((3, 3, 2))            # _walk_tube workspace
     # Per-tile scratch (stays in L1): each pixel's marked class and segment.
     seg_c = np.empty(s * s, np.int64)
     seg_a = np.empty(s * s)
@@ -799,7 +878,7 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                                          R0, C0, s, seg_c, c, d_class)
                     _walk_tube(origin_B, d_class, t_a[c], t_b[c], beta_c,
                                1e-9, lo, hi, h, nx, ny, nz, flags,
-                               cls_bits[c])
+                               cls_bits[c], tight, ws)
                 elif depth >= max_depth or (
                         n_c == n_pix and t_s[c] - t_a[c] <= spread_tol):
                     if not have_cone:
@@ -814,7 +893,8 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                         have_cone = True
                     # 1e-9 m: float rounding of the DDA boundary crossings.
                     _walk_tube(origin_B, d_node, t_a[c], t_b[c], beta, 1e-9,
-                               lo, hi, h, nx, ny, nz, flags, cls_bits[c])
+                               lo, hi, h, nx, ny, nz, flags, cls_bits[c],
+                               tight, ws)
                 else:
                     split |= 1 << c
             root = False
@@ -841,21 +921,21 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
 def trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                 classes, invalid_as_occluded, z_floor_points, height, width, s,
                 tile_dirs, tile_beta, lo, hi, h, nx, ny, nz, flags,
-                max_depth):
+                max_depth, tight):
     """P_i, O_i, R_i of one camera frame by tiles; see :func:`_trace_tiles`.
     Returns the number of obstacle points inside the box."""
     return _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                         classes, invalid_as_occluded, z_floor_points, height,
                         width, s, tile_dirs, tile_beta, lo, hi, h, nx, ny,
                         nz, flags, 0, tile_dirs.shape[0], TILE_EXACT_RAYS,
-                        TILE_SPREAD_LEAVES * h, max_depth)
+                        TILE_SPREAD_LEAVES * h, max_depth, tight)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def trace_tiles_parallel(origin_B, directions_B, dz_B, t_enter, t_exit,
                          ranges, classes, invalid_as_occluded, z_floor_points,
                          height, width, s, tile_dirs, tile_beta, lo, hi, h,
-                         nx, ny, nz, flags, max_depth, n_chunks):
+                         nx, ny, nz, flags, max_depth, tight, n_chunks):
     """As :func:`trace_tiles`, the tiles split into ``n_chunks`` threads
     with private flag copies OR-ed at the end (identical result)."""
     n = tile_dirs.shape[0]
@@ -868,7 +948,7 @@ def trace_tiles_parallel(origin_B, directions_B, dz_B, t_enter, t_exit,
                                  tile_beta, lo, hi, h, nx, ny, nz,
                                  buffers[c], c * n // n_chunks,
                                  (c + 1) * n // n_chunks, TILE_EXACT_RAYS,
-                                 TILE_SPREAD_LEAVES * h, max_depth)
+                                 TILE_SPREAD_LEAVES * h, max_depth, tight)
     for v in prange(flags.shape[0]):
         f = flags[v]
         for c in range(n_chunks):

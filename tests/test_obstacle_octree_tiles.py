@@ -56,15 +56,17 @@ def both_paths(rays, leaf_size, tile_px, **kw):
     return t_e, t_t, tiled, views
 
 
-@pytest.mark.parametrize("leaf_size,tile_px,levels", [
-    (0.1, 0, 0), (0.05, 0, 0), (0.1, 0, 3), (0.05, 4, 3), (0.1, 16, 1)])
+@pytest.mark.parametrize("leaf_size,tile_px,levels,tight", [
+    (0.1, 0, 0, False), (0.05, 0, 0, False), (0.1, 0, 3, False),
+    (0.05, 4, 3, True), (0.1, 16, 1, False), (0.1, 0, 0, True)])
 def test_tiles_contain_exact_sets_and_add_only_boundary_leaves(leaf_size,
                                                               tile_px,
-                                                              levels):
+                                                              levels, tight):
     rng = np.random.default_rng(20)
     rays = dense_rays(rng, (320, 240))
     t_e, t_t, fuser, views = both_paths(rays, leaf_size, tile_px,
-                                        ray_tile_levels=levels)
+                                        ray_tile_levels=levels,
+                                        ray_tile_tight=tight)
     assert all(v.tile_px > 1 for v in views)     # the tiled path ran
     shape = fuser.grid.shape
     for i in range(2):
@@ -137,8 +139,13 @@ def test_tube_kernel_covers_its_cone():
         beta = rng.uniform(0.0, 0.06)   # eps(t1) up to 1.8 leaves
         margin = 1e-9
         flags = np.zeros(grid.n_leaves, np.uint8)
+        tight = np.zeros(grid.n_leaves, np.uint8)
+        ws = np.empty((3, 3, 2))
         vr._walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, *grid.shape,
-                      flags, np.uint8(4))
+                      flags, np.uint8(4), False, ws)
+        vr._walk_tube(o, d, t0, t1, beta, margin, lo, hi, h, *grid.shape,
+                      tight, np.uint8(4), True, ws)
+        assert np.all(tight <= flags)            # tight marks a subset
         t = rng.uniform(t0, t1, 20000)
         u = rng.normal(size=(len(t), 3))
         u *= (rng.random(len(t)) ** (1 / 3) / np.linalg.norm(u, axis=1)
@@ -146,6 +153,7 @@ def test_tube_kernel_covers_its_cone():
         p = o + d * t[:, None] + u
         idx = grid.flat_index_B(p)
         assert np.all(flags[idx[idx >= 0]] == 4)
+        assert np.all(tight[idx[idx >= 0]] == 4)
         marked = grid.centres_B(np.flatnonzero(flags))
         if len(marked):
             # distance of each marked centre to the segment
