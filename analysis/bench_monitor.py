@@ -17,8 +17,9 @@ per-camera ray work).
 
 The camera keys time the default tiled path (``ray_tile_px: 0``, auto);
 ``*_exact_ms`` time the exact per-ray path (``ray_tile_px: 1``, the
-reference) and ``kinect_sets_levels3*`` the tiles refined three quadtree
-levels, all on the same frames; ``*_cpu_ms`` are process CPU times (the
+reference) and ``kinect_sets_<variant>*`` the tighter tile options of
+``VARIANTS`` (``ray_tile_levels: 3``, ``ray_tile_tight``), all on the same
+frames; ``*_cpu_ms`` are process CPU times (the
 machine is shared: wall times are noisy). Per frame and camera the tiled
 sets are compared with the exact ones: ``tile_unsafe_*`` (leaves the exact
 path keeps occluded / robot-hidden / invalid that the tiles free: must be
@@ -48,6 +49,10 @@ from systems.voxel_raycast import FLAG_INVALID, FLAG_OCCLUDED, FLAG_ROBOT
 
 START_TIME = 2.8     # [s] the person is beside the robot, reaching
 N_FRAMES = 20
+# Non-default tile options timed against the exact path too.
+VARIANTS = {"levels3": {"ray_tile_levels": 3},
+            "tight": {"ray_tile_tight": True},
+            "levels3_tight": {"ray_tile_levels": 3, "ray_tile_tight": True}}
 
 
 def _timed(fn):
@@ -96,10 +101,10 @@ def _build(leaf_sizes):
         # The exact per-ray reference path (ray_tile_px: 1).
         fusers[(h, "exact")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_tile_px=1))
-        # Tiles refined three quadtree levels: narrower boundary layer,
-        # more time.
-        fusers[(h, "levels3")] = ObstacleOctreeFuser(
-            dataclasses.replace(config, ray_tile_levels=3))
+        # Tighter (slower) tile options: narrower boundary layer.
+        for name, kw in VARIANTS.items():
+            fusers[(h, name)] = ObstacleOctreeFuser(
+                dataclasses.replace(config, **kw))
     return scenario, built, fusers
 
 
@@ -165,7 +170,7 @@ def run(n_frames=N_FRAMES):
             names = [s.name for s in fuser.config.sensors]
             flags = np.zeros((len(names), fuser.grid.n_leaves), np.uint8)
             flags_exact = flags.copy()
-            flags_l3 = flags.copy()
+            flags_var = {v: flags.copy() for v in VARIANTS}
             t_sets = 0.0
             for i, n in enumerate(names):
                 X_BS = X_BW.multiply(X_WS[n])
@@ -176,7 +181,8 @@ def run(n_frames=N_FRAMES):
                 t_sets += t
                 if n not in cameras:
                     flags_exact[i] = flags[i]     # lasers: always per beam
-                    flags_l3[i] = flags[i]
+                    for v in VARIANTS:
+                        flags_var[v][i] = flags[i]
                 if n in cameras:
                     # The exact per-ray path on the same data: leaves the
                     # tiles add (cautious) and free (unsafe: must be 0).
@@ -185,18 +191,19 @@ def run(n_frames=N_FRAMES):
                     f_ex = ex.sensor_flags(i, rays[n], X_BS,
                                            views[(h, "exact")])
                     flags_exact[i] = f_ex
-                    l3 = fusers[(h, "levels3")]
-                    l3.sensor_flags(i, rays[n], X_BS, views[(h, "levels3")])
-                    flags_l3[i], t_l3, c_l3 = _timed_cpu(
-                        lambda: l3.sensor_flags(i, rays[n], X_BS,
-                                                views[(h, "levels3")]))
-                    if n == cameras[0]:
-                        add(f"kinect_sets_levels3{suffix}_ms", t_l3)
-                        add(f"kinect_sets_levels3{suffix}_cpu_ms", c_l3)
-                    add(f"tile_extra_levels3{suffix}", float(sum(
-                        np.count_nonzero((flags_l3[i] & b > 0)
-                                         & ~(f_ex & b > 0))
-                        for b in (FLAG_OCCLUDED, FLAG_ROBOT, FLAG_INVALID))))
+                    for v in VARIANTS:
+                        fv, vv = fusers[(h, v)], views[(h, v)]
+                        fv.sensor_flags(i, rays[n], X_BS, vv)
+                        flags_var[v][i], t_v, c_v = _timed_cpu(
+                            lambda: fv.sensor_flags(i, rays[n], X_BS, vv))
+                        if n == cameras[0]:
+                            add(f"kinect_sets_{v}{suffix}_ms", t_v)
+                            add(f"kinect_sets_{v}{suffix}_cpu_ms", c_v)
+                        add(f"tile_extra_{v}{suffix}", float(sum(
+                            np.count_nonzero((flags_var[v][i] & b > 0)
+                                             & ~(f_ex & b > 0))
+                            for b in (FLAG_OCCLUDED, FLAG_ROBOT,
+                                      FLAG_INVALID))))
                     for bit, name in ((FLAG_OCCLUDED, "O"),
                                       (FLAG_ROBOT, "R"),
                                       (FLAG_INVALID, "I")):
@@ -265,11 +272,12 @@ def run(n_frames=N_FRAMES):
             add(f"Ot_tile_unsafe{suffix}", float(np.count_nonzero(O_e & ~O_t)))
             add(f"coverage{suffix}", tree.coverage)
             add(f"coverage_exact{suffix}", tree_ex.coverage)
-            tree_l3 = fuser.fuse(flags_l3, fault, tree.in_close_range, False,
-                                 X_WB, root.get_time())
-            add(f"coverage_levels3{suffix}", tree_l3.coverage)
-            add(f"Ot_tile_extra_levels3{suffix}", float(np.count_nonzero(
-                (tree_l3.labels >= 2) & ~O_e)))
+            for v in VARIANTS:
+                tree_v = fuser.fuse(flags_var[v], fault, tree.in_close_range,
+                                    False, X_WB, root.get_time())
+                add(f"coverage_{v}{suffix}", tree_v.coverage)
+                add(f"Ot_tile_extra_{v}{suffix}", float(np.count_nonzero(
+                    (tree_v.labels >= 2) & ~O_e)))
             d_ctx = distance.GetMyContextFromRoot(root)
             query = distance.GetInputPort("query_object").Eval(d_ctx)
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
@@ -320,11 +328,12 @@ def run(n_frames=N_FRAMES):
                 old = result[f"{key}_exact{suffix}{cpu}_ms"]
                 rows.append((f"{key}{suffix}{cpu}_ms vs exact ({label})",
                              new, old, new / old))
-        for cpu in ("", "_cpu"):
-            new = result[f"kinect_sets_levels3{suffix}{cpu}_ms"]
-            old = result[f"kinect_sets_exact{suffix}{cpu}_ms"]
-            rows.append((f"kinect_sets_levels3{suffix}{cpu}_ms vs exact "
-                         f"({label})", new, old, new / old))
+        for v in VARIANTS:
+            for cpu in ("", "_cpu"):
+                new = result[f"kinect_sets_{v}{suffix}{cpu}_ms"]
+                old = result[f"kinect_sets_exact{suffix}{cpu}_ms"]
+                rows.append((f"kinect_sets_{v}{suffix}{cpu}_ms vs exact "
+                             f"({label})", new, old, new / old))
         for key in ("O", "R", "I"):
             rows.append((f"tile_extra_{key}{suffix} / exact_{key}{suffix} "
                          f"({label})", result[f"tile_extra_{key}{suffix}"],
@@ -337,19 +346,23 @@ def run(n_frames=N_FRAMES):
                      result[f"Ot_tile_extra{suffix}"]
                      / max(result[f"Ot_exact{suffix}"], 1)))
         n_ex = sum(result[f"exact_{k}{suffix}"] for k in "ORI")
-        rows.append((f"tile_extra_levels3{suffix} / exact_ORI{suffix} "
-                     f"({label})", result[f"tile_extra_levels3{suffix}"],
-                     n_ex, result[f"tile_extra_levels3{suffix}"] / n_ex))
-        rows.append((f"Ot_tile_extra_levels3{suffix} / Ot_exact{suffix} "
-                     f"({label})", result[f"Ot_tile_extra_levels3{suffix}"],
-                     result[f"Ot_exact{suffix}"],
-                     result[f"Ot_tile_extra_levels3{suffix}"]
-                     / max(result[f"Ot_exact{suffix}"], 1)))
-        rows.append((f"coverage_levels3{suffix} / coverage_exact{suffix} "
-                     f"({label})", result[f"coverage_levels3{suffix}"],
-                     result[f"coverage_exact{suffix}"],
-                     result[f"coverage_levels3{suffix}"]
-                     / max(result[f"coverage_exact{suffix}"], 1e-9)))
+        n_tile = sum(result[f"tile_extra_{k}{suffix}"] for k in "ORI")
+        rows.append((f"tile_extra_ORI{suffix} / exact_ORI{suffix} ({label})",
+                     n_tile, n_ex, n_tile / n_ex))
+        for v in VARIANTS:
+            rows.append((f"tile_extra_{v}{suffix} / exact_ORI{suffix} "
+                         f"({label})", result[f"tile_extra_{v}{suffix}"],
+                         n_ex, result[f"tile_extra_{v}{suffix}"] / n_ex))
+            rows.append((f"Ot_tile_extra_{v}{suffix} / Ot_exact{suffix} "
+                         f"({label})", result[f"Ot_tile_extra_{v}{suffix}"],
+                         result[f"Ot_exact{suffix}"],
+                         result[f"Ot_tile_extra_{v}{suffix}"]
+                         / max(result[f"Ot_exact{suffix}"], 1)))
+            rows.append((f"coverage_{v}{suffix} / coverage_exact{suffix} "
+                         f"({label})", result[f"coverage_{v}{suffix}"],
+                         result[f"coverage_exact{suffix}"],
+                         result[f"coverage_{v}{suffix}"]
+                         / max(result[f"coverage_exact{suffix}"], 1e-9)))
         rows.append((f"coverage{suffix} / coverage_exact{suffix} ({label})",
                      result[f"coverage{suffix}"],
                      result[f"coverage_exact{suffix}"],
