@@ -1,18 +1,22 @@
 """Benchmark of the reachability grid (seed §3.2, issue 4).
 
 ``reachability_ms``: OmniRob + LWR (10 DoF), 0.09 m, 0.5 s horizon, minimum
-times, median over >= 20 random start states, one core (numba kernels are
+times, median over >= 20 random start states (each timed three times), one
+core (numba kernels are
 single-threaded). The seed reports 120 ms (12 Hz) on a 2013 quad-core i7.
 Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
-Baselines measured in the same process: the previous implementation
+Baselines measured in the same process: the implementation before the
+second performance pass (``compute(previous=True)`` at its defaults,
+``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
+samples, cell-wise x/y dilation; key
+``reachability_sampled_ms``), the previous implementation
 (``RobotSweepModel.compute(reference=True)`` at ``PREVIOUS_DEFAULTS``:
 per-ball marking, per-level fills, shell pruning with one global radius
-floor, 0.03 m internal cells, sweep spacing and last collapse),
-the tighter 0.03 m internal cells and sweep spacing, the same robot in
-boolean mode (with and without shell pruning), at
-0.045 m, with shell pruning (off by default), with polyline instead of sampled sweeps (tighter),
-and without the LeafSystem around it (its overhead).
+floor, 0.03 m internal cells, sweep spacing and last collapse), the tighter
+0.03 m internal cells, the same robot in boolean mode (with and without
+shell pruning), at 0.045 m, with shell pruning (off by default), with
+polyline sweeps, and without the LeafSystem around it (its overhead).
 
   python -m analysis.bench_reachability [--states 20]
 """
@@ -31,7 +35,12 @@ from systems.reachability import ReachabilityGridConfig, \
 # The defaults before the performance pass.
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
-    world_collapse_resolution=0.0, prune_interior=True)
+    world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False,
+    surface_sample_spacing=0.04)
+# The defaults before the second performance pass (run with
+# compute(previous=True)).
+BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
+                                          surface_sample_spacing=0.04)
 
 
 def _timer(robot, config, states):
@@ -48,7 +57,7 @@ def _timer(robot, config, states):
     return compute
 
 
-def _direct_timer(robot, config, states, reference):
+def _direct_timer(robot, config, states, reference, previous=False):
     """RobotSweepModel.compute on pre-posed plant contexts (no LeafSystem)."""
     system = ReachabilityGridSystem(robot.plant, robot.scene_graph,
                                     [robot.instance], config)
@@ -59,7 +68,8 @@ def _direct_timer(robot, config, states, reference):
         plant_contexts.append(plant_context)
     cycle = itertools.cycle(plant_contexts)
     return lambda: system.sweep_model.compute(next(cycle),
-                                              reference=reference)
+                                              reference=reference,
+                                              previous=previous)
 
 
 def run(num_states=20):
@@ -73,6 +83,12 @@ def run(num_states=20):
         "reachability_ms": _timer(omnirob, default, omnirob_states),
         "reachability_reference_ms": _direct_timer(
             omnirob, PREVIOUS_DEFAULTS, omnirob_states, reference=True),
+        # Today's defaults before the second performance pass (sampled
+        # sweeps, cell-wise dilation: compute(previous=True)), without the
+        # LeafSystem.
+        "reachability_sampled_ms": _direct_timer(
+            omnirob, BEFORE_THIS_PASS, omnirob_states, reference=False,
+            previous=True),
         "reachability_internal003_ms": _timer(
             omnirob, ReachabilityGridConfig(internal_resolution=0.03,
                                             sweep_spacing=0.03),
@@ -101,12 +117,15 @@ def run(num_states=20):
     }
     results = {}
     for key, fn in cases.items():
-        wall, cpu = median_wall_cpu(fn, repeats=num_states, warmup=3)
+        # Each state three times (in turn): a steadier median on the shared
+        # machine.
+        wall, cpu = median_wall_cpu(fn, repeats=3 * num_states, warmup=3)
         results[key] = 1e3 * wall
         results[key.replace("_ms", "_cpu_ms")] = 1e3 * cpu
     labels = {
         "reachability_ms": "OmniRob+LWR 0.09 m, min times",
         "reachability_reference_ms": "previous implementation",
+        "reachability_sampled_ms": "before this pass (sampled sweeps)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
@@ -121,7 +140,10 @@ def run(num_states=20):
              base_cpu, 120.0, base_cpu / 120.0),
             ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs previous",
              base_cpu, results["reachability_reference_cpu_ms"],
-             base_cpu / results["reachability_reference_cpu_ms"])]
+             base_cpu / results["reachability_reference_cpu_ms"]),
+            ("OmniRob+LWR 0.09 m, min times: CPU [ms] vs before this pass",
+             base_cpu, results["reachability_sampled_cpu_ms"],
+             base_cpu / results["reachability_sampled_cpu_ms"])]
     for key, label in labels.items():
         cpu = results[key.replace("_ms", "_cpu_ms")]
         rows.append((f"{label}: CPU [ms] (wall {results[key]:.1f})", cpu,

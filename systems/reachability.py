@@ -39,8 +39,18 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
-Three refinements keep that bound:
+Four refinements keep that bound:
 
+* Polar sweeps (``polar_sweeps``, the default): a cloud that is to be
+  collapsed after a revolute sweep is swept straight into that joint's
+  polar grid (rings x slabs x angular bins of about the collapse cell
+  size, ``reachability_kernels.polar_sweep_collapse``). A point keeps its
+  distance rho_i to the axis and its position along it, so its arc stays in
+  one ring and slab; each angular bin the arc meets gets the smallest |d|
+  over the arc's part in the bin (time) and, as radius, r_i plus the
+  largest distance from the bin's centre to any point of that ring, slab
+  and bin at rho_i (law of cosines). No samples, so no chord term: the
+  radii grow by the polar cell's half diagonal only.
 * Polyline sweeps (``sweep_polylines``, optional): when a cloud is collapsed,
   each point's swept arc is kept as a polyline through the bin edges and
   every cell it passes through is marked, with radius the distance from
@@ -65,15 +75,18 @@ Three refinements keep that bound:
   anywhere in cell i lands in cell i + k only for displacements within
   [(k - 1) s, (k + 1) s].
 
-Fast paths (``compute(reference=True)`` runs the previous kernels; the
-grids are identical, tests/test_reachability_fast.py): the final marking
+Fast paths (``compute(previous=True)`` runs the sampled sweeps instead of
+the polar ones, tests/test_reachability_polar.py; ``compute(reference=
+True)`` runs the previous marking and fill kernels; those grids are
+identical, tests/test_reachability_fast.py): the final marking
 writes each ball's per-column z run as two entries of a per-level
 difference array (``mark_balls_levels``), and the per-level flood fills
 are one widest-path pass (``fill_enclosed_bottleneck``).
 
 The price of the guarantee is looseness: the radii add up along the chain
-(about 0.035-0.045 m per joint at the default internal resolution), see
-docs/reachability.md for the measured tightness.
+(about 0.03 m per joint at the default internal resolution with polar
+sweeps, 0.035-0.045 m with sampled ones), see docs/reachability.md for the
+measured tightness.
 
 Boolean mode (seed: "the computational load can be further reduced") keeps
 no times: a reachable cell reports 0 s, a valid lower bound.
@@ -111,7 +124,9 @@ class ReachabilityGridConfig:
       resolution: edge of the world grid's cubic cells [m]; seed: 0.09 m.
       boolean_mode: keep only reachable / not reachable (reachable cells
         report 0 s) instead of minimum times.
-      surface_sample_spacing: spacing of the link surface samples [m].
+      surface_sample_spacing: spacing of the link surface samples [m]
+        (default 0.03: with polar sweeps about 1-2 % fewer cells than 0.04
+        for about 0.1 ms; docs/reachability.md).
       internal_resolution: cell edge [m] of the per-link collapse grids.
       sweep_spacing: largest arc [m] between two sweep samples of a point.
       sweep_polylines: collapse each swept point's path as a polyline
@@ -137,6 +152,17 @@ class ReachabilityGridConfig:
         later one, so little is pruned, and the radius floors it needs make
         the grid looser (2.6 vs 2.35 on the OmniRob) and no faster. In
         boolean mode it is a little faster and a little looser.
+      polar_sweeps: sweep each collapsed cloud about a revolute joint
+        straight into that joint's polar grid (rings x slabs x angular
+        bins of about ``internal_resolution``, or
+        ``world_collapse_resolution`` for the last sweep;
+        ``reachability_kernels.polar_sweep_collapse``) instead of emitting
+        samples every ``sweep_spacing`` and collapsing them into Cartesian
+        cells: no sample chord in the radii (tighter) and no per-sample
+        work (faster). Not used with ``sweep_polylines`` or
+        ``prune_interior``, or for a gather with a prismatic joint (the
+        sampled path is). ``sweep_spacing`` then only sets, with
+        ``collapse_above_points``, which clouds are collapsed.
       velocity_limits: per-joint speed limit override, joint name ->
         [rad/s] (revolute) or [m/s] (prismatic); the plant's velocity limits
         are used otherwise and must be finite.
@@ -144,7 +170,7 @@ class ReachabilityGridConfig:
     time_horizon: float = 0.5
     resolution: float = 0.09
     boolean_mode: bool = False
-    surface_sample_spacing: float = 0.04
+    surface_sample_spacing: float = 0.03
     internal_resolution: float = 0.04
     sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
@@ -154,6 +180,7 @@ class ReachabilityGridConfig:
     margin: float = 0.0
     time_levels: int = 10
     prune_interior: bool = False
+    polar_sweeps: bool = True
     velocity_limits: dict[str, float] = dataclasses.field(
         default_factory=dict)
 
@@ -469,10 +496,13 @@ class RobotSweepModel:
         raise ValueError("ReachabilityGridSystem: positions hold "
                          f"non-finite values {q!r}")
 
-    def _gather(self, parts, resolution=None, spacing=None, prune_block=0):
+    def _gather(self, parts, resolution=None, spacing=None, prune_block=0,
+                previous=False):
         """Sweeps every part (cloud, joint, parent transform) into the
         parent frame; collapses the result into the internal grid when it
-        holds more than ``collapse_above_points`` samples."""
+        holds more than ``collapse_above_points`` samples: into each
+        revolute joint's polar grid (``polar_sweeps``, the default, unless
+        ``previous``) or into one Cartesian grid (sampled sweeps)."""
         config = self.config
         s = resolution or config.internal_resolution
         spacing = spacing or config.sweep_spacing
@@ -492,6 +522,10 @@ class RobotSweepModel:
             return (np.vstack([c[0] for c in swept]),
                     np.concatenate([c[1] for c in swept]),
                     np.concatenate([c[2] for c in swept]))
+        if (config.polar_sweeps and not previous
+                and not config.sweep_polylines and not config.prune_interior
+                and all(part[3] != kernels.PRISMATIC for part in parts)):
+            return self._gather_polar(parts, s)
         lo = np.full(3, np.iinfo(np.int64).max, np.int64)
         hi = np.full(3, np.iinfo(np.int64).min, np.int64)
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
@@ -539,17 +573,54 @@ class RobotSweepModel:
         return (kernels.cell_centres(cell_key, m, lo, dims, s),
                 cell_t[:m].copy(), cell_r[:m].copy())
 
+    def _gather_polar(self, parts, s):
+        """The collapsing ``_gather`` with polar sweeps: each revolute
+        part is swept and collapsed in its own axis' polar grid of cell
+        size ``s`` (``kernels.polar_sweep_collapse``: no sample chord);
+        weld parts are mapped into the parent frame unchanged. Times are
+        rounded down to ``time_quantum``."""
+        clouds = []
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if not len(p):
+                continue
+            if kind == kernels.REVOLUTE:
+                try:
+                    clouds.append(kernels.polar_sweep_collapse(
+                        p, t, r, o, a, d_lo, d_hi, speed, R, x, s,
+                        _MAX_COLLAPSE_CELLS))
+                except ValueError:
+                    raise ConfigError(
+                        f"ReachabilityGridConfig: a polar collapse grid of "
+                        f"cell size {s!r} (internal_resolution or "
+                        "world_collapse_resolution) holds more than "
+                        f"{_MAX_COLLAPSE_CELLS} cells; use a coarser one"
+                    ) from None
+            else:
+                clouds.append((p @ R.T + x, t, r))
+        p = np.vstack([c[0] for c in clouds])
+        t = np.concatenate([c[1] for c in clouds])
+        r = np.concatenate([c[2] for c in clouds])
+        kernels.quantise_times(t, len(t), self.time_quantum)
+        return p, t, r
+
     def compute(self, plant_context, time=0.0, inflate=True,
-                reference=False):
+                reference=False, previous=False):
         """The ReachabilityGrid for the plant positions in
         ``plant_context``.
 
         ``reference=True`` runs the previous implementation, kept for
         comparison: the per-ball ``mark_balls``, the per-level
-        ``fill_enclosed`` and the global radius floor of
-        ``prune_interior``. With ``prune_block = 0`` the fast kernels give
+        ``fill_enclosed``, the cell-wise ``dilate_along_axis_cellwise`` and
+        the global radius floor of ``prune_interior``. With ``prune_block = 0`` the fast kernels give
         exactly its grid (tests/test_reachability_fast.py); the local floors
         (``prune_block`` > 0, the default) are tighter, with the same proof.
+
+        ``previous=True`` runs the implementation before the second
+        performance pass, kept to time and test against: the sampled sweeps
+        collapsed into Cartesian cells (whatever ``polar_sweeps`` says) and
+        the cell-wise dilation (the same grid as the row-ordered one). The
+        two flags combine; ``reference`` alone keeps the configured
+        sweeps.
 
         ``inflate=False`` is for analysis only: it marks just the cells that
         hold the final cloud's points (the method as published, without the
@@ -590,13 +661,14 @@ class RobotSweepModel:
                 X_PC = X_W[i].inverse() @ X_W[child]
                 parts.append(contribution(child, X_PC.rotation().matrix(),
                                           X_PC.translation()))
-            clouds[i] = self._gather(parts, prune_block=prune_block)
+            clouds[i] = self._gather(parts, prune_block=prune_block,
+                                     previous=previous)
         world_parts = [contribution(i, X_W[i].rotation().matrix(),
                                     X_W[i].translation())
                        for i in self.sweep_roots]
         p, t, r = self._gather(world_parts, config.world_collapse_resolution
                                or None, config.world_sweep_spacing or None,
-                               prune_block)
+                               prune_block, previous)
         if not inflate:
             r = np.zeros_like(r)
         r = r + config.margin + 1e-9
@@ -623,10 +695,12 @@ class RobotSweepModel:
         if reference or not kernels.mark_balls_levels(
                 grid, lo, p, t, r, s, self.time_levels):
             kernels.mark_balls(grid, lo, p, t, r, s)
+        dilate = (kernels.dilate_along_axis_cellwise
+                  if reference or previous else kernels.dilate_along_axis)
         for axis, D_lo, D_hi, speed in shifts:
             if D_hi > D_lo:
-                grid = kernels.dilate_along_axis(grid, axis, D_lo, D_hi,
-                                                 speed, s, self.time_quantum)
+                grid = dilate(grid, axis, D_lo, D_hi, speed, s,
+                              self.time_quantum)
         if config.prune_interior and (
                 reference or not kernels.fill_enclosed_bottleneck(
                     grid, self.time_levels)):
