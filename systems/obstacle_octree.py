@@ -370,8 +370,10 @@ class SensorFrameSets:
         FLAG_VIEW, the rays in B and their in-box intervals)."""
         g = self.grid
         flags = np.zeros(g.n_leaves, np.uint8)
-        d_B = np.ascontiguousarray(
-            rays.directions_S @ X_BS.rotation().matrix().T)
+        d_B = np.empty((len(rays.ranges), 3))
+        vr.rotate_directions(np.ascontiguousarray(rays.directions_S, float),
+                             np.ascontiguousarray(X_BS.rotation().matrix()),
+                             d_B)
         n = len(d_B)
         t_enter = np.empty(n)
         t_exit = np.empty(n)
@@ -474,8 +476,8 @@ def auto_tile_px(directions_img, p_BS, grid, max_range, spacing):
     corner if nearer) and h the leaf size: neighbouring tile centre rays are
     then at most ``spacing`` leaves apart wherever they are in the box."""
     d = np.asarray(directions_img, float)
-    alpha = max(float(np.max(np.linalg.norm(np.diff(d, axis=0), axis=2))),
-                float(np.max(np.linalg.norm(np.diff(d, axis=1), axis=2))))
+    alpha = float(vr.max_neighbour_chord(
+        np.ascontiguousarray(d.reshape(-1, 3)), d.shape[0], d.shape[1]))
     corners = np.array([[x, y, z] for x in (grid.lo_B[0], grid.hi_B[0])
                         for y in (grid.lo_B[1], grid.hi_B[1])
                         for z in (grid.lo_B[2], grid.hi_B[2])])

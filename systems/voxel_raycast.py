@@ -383,6 +383,43 @@ TILE_EXACT_RAYS = 4
 TILE_SPREAD_LEAVES = 2.0
 
 @njit(cache=True, error_model="numpy")
+def rotate_directions(directions_S, R_BS, out):
+    """out[k] = R_BS @ directions_S[k] (a plain loop: numpy's (N, 3) @ (3, 3)
+    goes through BLAS, slow and thread-hungry for this shape)."""
+    for k in range(directions_S.shape[0]):
+        x = directions_S[k, 0]
+        y = directions_S[k, 1]
+        z = directions_S[k, 2]
+        for a in range(3):
+            out[k, a] = R_BS[a, 0] * x + R_BS[a, 1] * y + R_BS[a, 2] * z
+
+
+@njit(cache=True, error_model="numpy")
+def max_neighbour_chord(directions, height, width):
+    """Largest |d_k − d_l| over horizontally and vertically neighbouring
+    pixels k, l of a row-major (height, width) image of directions."""
+    best = 0.0
+    for row in range(height):
+        for col in range(width):
+            k = row * width + col
+            if col + 1 < width:
+                ex = directions[k + 1, 0] - directions[k, 0]
+                ey = directions[k + 1, 1] - directions[k, 1]
+                ez = directions[k + 1, 2] - directions[k, 2]
+                e = ex * ex + ey * ey + ez * ez
+                if e > best:
+                    best = e
+            if row + 1 < height:
+                ex = directions[k + width, 0] - directions[k, 0]
+                ey = directions[k + width, 1] - directions[k, 1]
+                ez = directions[k + width, 2] - directions[k, 2]
+                e = ex * ex + ey * ey + ez * ez
+                if e > best:
+                    best = e
+    return np.sqrt(best)
+
+
+@njit(cache=True, error_model="numpy")
 def tile_setup(directions_B, height, width, s, tile_dirs, tile_beta):
     """Per s×s pixel tile of a row-major (height, width) image: the unit
     centre direction (normalised mean of the tile's ray directions) and
