@@ -4,6 +4,13 @@ The per-sensor sets of the seed's §3.2 (V_i, P_i, O_i, R_i) are computed by
 walking each sensor ray through the leaves of the bounding box. This module
 holds the hot loops; :mod:`systems.obstacle_octree` holds the semantics.
 
+Two traversals of a frame's measurements: :func:`trace_measurements`, the
+exact per-ray walk (the reference), and :func:`trace_tiles` for dense
+cameras: P_i per ray, O_i / R_i / invalid leaves by one conservative tube
+per pixel tile and class (:func:`_walk_tube`), a superset of the exact
+sets. :func:`fuse` is the branch-free fusion pass (:func:`fuse_reference`
+the per-leaf loop it replaced).
+
 Grid convention: leaf (i, j, k) is the box
 ``[lo + (i, j, k) * h, lo + (i + 1, j + 1, k + 1) * h)`` in the tree frame B,
 flattened C-order, ``flat = (i * ny + j) * nz + k``. Per leaf and sensor one

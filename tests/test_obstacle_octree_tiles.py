@@ -44,10 +44,13 @@ def dense_rays(rng, wh, invalid_fraction=0.02):
 POSES = {"cam_a": X_WA, "cam_b": X_WB_cam}
 
 
-def both_paths(rays, leaf_size, tile_px, **kw):
-    """(exact tree, tiled tree, tiled fuser, views) of the same inputs."""
-    exact = make_fuser(leaf_size=leaf_size, ray_tile_px=1)
-    tiled = make_fuser(leaf_size=leaf_size, ray_tile_px=tile_px, **kw)
+def both_paths(rays, leaf_size, tile_px, common=None, **kw):
+    """(exact tree, tiled tree, tiled fuser, views) of the same inputs;
+    ``common``: config fields of both, ``kw``: tile options."""
+    common = common or {}
+    exact = make_fuser(leaf_size=leaf_size, ray_tile_px=1, **common)
+    tiled = make_fuser(leaf_size=leaf_size, ray_tile_px=tile_px, **common,
+                       **kw)
     C = np.ones(exact.grid.n_leaves, bool)
     t_e = exact.compute(fixed_context(exact, rays, POSES, close_range=C))
     views = [None, None]
@@ -56,15 +59,18 @@ def both_paths(rays, leaf_size, tile_px, **kw):
     return t_e, t_t, tiled, views
 
 
-@pytest.mark.parametrize("leaf_size,tile_px,levels,tight", [
-    (0.1, 0, 0, False), (0.05, 0, 0, False), (0.1, 0, 3, False),
-    (0.05, 4, 3, True), (0.1, 16, 1, False), (0.1, 0, 0, True)])
-def test_tiles_contain_exact_sets_and_add_only_boundary_leaves(leaf_size,
-                                                              tile_px,
-                                                              levels, tight):
+@pytest.mark.parametrize("leaf_size,tile_px,levels,tight,common", [
+    (0.1, 0, 0, False, {}), (0.05, 0, 0, False, {}), (0.1, 0, 3, False, {}),
+    (0.05, 4, 3, True, {}), (0.1, 16, 1, False, {}), (0.1, 0, 0, True, {}),
+    # floor points (the scene's floor at z = 0.03) dropped; invalid rays
+    # only unobserved
+    (0.1, 0, 0, False, {"floor_clearance": 0.05,
+                        "invalid_rays": "unobserved"})])
+def test_tiles_contain_exact_sets_and_add_only_boundary_leaves(
+        leaf_size, tile_px, levels, tight, common):
     rng = np.random.default_rng(20)
     rays = dense_rays(rng, (320, 240))
-    t_e, t_t, fuser, views = both_paths(rays, leaf_size, tile_px,
+    t_e, t_t, fuser, views = both_paths(rays, leaf_size, tile_px, common,
                                         ray_tile_levels=levels,
                                         ray_tile_tight=tight)
     assert all(v.tile_px > 1 for v in views)     # the tiled path ran
