@@ -110,8 +110,8 @@ class ObstacleOctreeConfig:
       always walked per ray.
     ray_tile_tight: tubes mark a leaf only when the tube piece comes within
       its radius of it on all axes at once (instead of the piece's grown
-      bounding box): about half the surplus leaves, about twice the tube
-      time.
+      bounding box): about half the surplus leaves for about 1.25-1.35x the
+      per-camera time (docs/close_range_monitor.md).
     sensors: the sensors, one input pair each.
     """
     box_min_B: list[float] = field(default_factory=lambda: [-2.0, -2.0, 0.0])
