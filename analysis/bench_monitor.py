@@ -12,8 +12,21 @@ virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
 
 Baseline in the same process: ``octomap-python``'s ``insertPointCloud`` of
 the same Kinect cloud (world frame, same leaf size and max range) into an
-empty OcTree (``octomap_insert_ms``), against ``occupancy_kinect_ms`` +
-``robot_occlusion_ms`` (our whole per-camera ray work).
+empty OcTree (``octomap_insert_ms``), against ``kinect_sets_ms`` (our whole
+per-camera ray work).
+
+The camera keys time the default tiled path (``ray_tile_px: 0``, auto);
+``*_exact_ms`` time the exact per-ray path (``ray_tile_px: 1``, the
+reference) and ``kinect_sets_<variant>*`` the tighter tile options of
+``VARIANTS`` (``ray_tile_levels: 3``, ``ray_tile_tight``), all on the same
+frames; ``*_cpu_ms`` are process CPU times (the
+machine is shared: wall times are noisy). Per frame and camera the tiled
+sets are compared with the exact ones: ``tile_unsafe_*`` (leaves the exact
+path keeps occluded / robot-hidden / invalid that the tiles free: must be
+0; worst frame), ``tile_extra_*`` (the cautious surplus, median) and
+``tile_nonadjacent_*`` (surplus leaves not touching an exact-set leaf,
+worst frame); ``Ot_*`` and ``coverage*`` compare the fused O(t) and the
+coverage on the same C(t).
 
   PYTHONPATH=. python -m analysis.bench_monitor [--frames 20]
 """
@@ -27,19 +40,33 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F
+from scipy.ndimage import binary_dilation
 
 from analysis.benchutil import print_table
 from systems.classified_rays import INVALID, OBSTACLE, ROBOT, ClassifiedRays
 from systems.obstacle_octree import ObstacleOctreeFuser
+from systems.voxel_raycast import FLAG_INVALID, FLAG_OCCLUDED, FLAG_ROBOT
 
 START_TIME = 2.8     # [s] the person is beside the robot, reaching
 N_FRAMES = 20
+# Non-default tile options timed against the exact path too.
+VARIANTS = {"levels3": {"ray_tile_levels": 3},
+            "tight": {"ray_tile_tight": True},
+            "levels3_tight": {"ray_tile_levels": 3, "ray_tile_tight": True}}
 
 
 def _timed(fn):
     start = time.perf_counter()
     result = fn()
     return result, (time.perf_counter() - start) * 1e3
+
+
+def _timed_cpu(fn):
+    """(result, wall ms, process CPU ms) of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    result = fn()
+    return (result, (time.perf_counter() - w0) * 1e3,
+            (time.process_time() - c0) * 1e3)
 
 
 def _only(rays, keep_class):
@@ -71,6 +98,13 @@ def _build(leaf_sizes):
         fusers[h] = ObstacleOctreeFuser(config)
         fusers[(h, "threads")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_threads=2))
+        # The exact per-ray reference path (ray_tile_px: 1).
+        fusers[(h, "exact")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, ray_tile_px=1))
+        # Tighter (slower) tile options: narrower boundary layer.
+        for name, kw in VARIANTS.items():
+            fusers[(h, name)] = ObstacleOctreeFuser(
+                dataclasses.replace(config, **kw))
     return scenario, built, fusers
 
 
@@ -135,6 +169,8 @@ def run(n_frames=N_FRAMES):
             suffix = "" if h == 0.09 else "_5cm"
             names = [s.name for s in fuser.config.sensors]
             flags = np.zeros((len(names), fuser.grid.n_leaves), np.uint8)
+            flags_exact = flags.copy()
+            flags_var = {v: flags.copy() for v in VARIANTS}
             t_sets = 0.0
             for i, n in enumerate(names):
                 X_BS = X_BW.multiply(X_WS[n])
@@ -143,16 +179,74 @@ def run(n_frames=N_FRAMES):
                 flags[i], t = _timed(lambda: fuser.sensor_flags(
                     i, rays[n], X_BS, views[h]))
                 t_sets += t
+                if n not in cameras:
+                    flags_exact[i] = flags[i]     # lasers: always per beam
+                    for v in VARIANTS:
+                        flags_var[v][i] = flags[i]
+                if n in cameras:
+                    # The exact per-ray path on the same data: leaves the
+                    # tiles add (cautious) and free (unsafe: must be 0).
+                    ex = fusers[(h, "exact")]
+                    ex.sensor_flags(i, rays[n], X_BS, views[(h, "exact")])
+                    f_ex = ex.sensor_flags(i, rays[n], X_BS,
+                                           views[(h, "exact")])
+                    flags_exact[i] = f_ex
+                    for v in VARIANTS:
+                        fv, vv = fusers[(h, v)], views[(h, v)]
+                        fv.sensor_flags(i, rays[n], X_BS, vv)
+                        flags_var[v][i], t_v, c_v = _timed_cpu(
+                            lambda: fv.sensor_flags(i, rays[n], X_BS, vv))
+                        if n == cameras[0]:
+                            add(f"kinect_sets_{v}{suffix}_ms", t_v)
+                            add(f"kinect_sets_{v}{suffix}_cpu_ms", c_v)
+                        add(f"tile_extra_{v}{suffix}", float(sum(
+                            np.count_nonzero((flags_var[v][i] & b > 0)
+                                             & ~(f_ex & b > 0))
+                            for b in (FLAG_OCCLUDED, FLAG_ROBOT,
+                                      FLAG_INVALID))))
+                    for bit, name in ((FLAG_OCCLUDED, "O"),
+                                      (FLAG_ROBOT, "R"),
+                                      (FLAG_INVALID, "I")):
+                        a, b = flags[i] & bit > 0, f_ex & bit > 0
+                        add(f"tile_extra_{name}{suffix}",
+                            float(np.count_nonzero(a & ~b)))
+                        add(f"exact_{name}{suffix}",
+                            float(np.count_nonzero(b)))
+                        add(f"tile_unsafe_{name}{suffix}",
+                            float(np.count_nonzero(b & ~a)))
+                        # extra leaves not touching an exact-set leaf
+                        near = binary_dilation(
+                            b.reshape(fuser.grid.shape),
+                            np.ones((3, 3, 3), bool)).ravel()
+                        add(f"tile_nonadjacent_{name}{suffix}",
+                            float(np.count_nonzero(a & ~b & ~near)))
                 if n == cameras[0]:
+                    add(f"tile_px{suffix}", float(views[h][i].tile_px))
                     sets = fuser._sensors[i]
                     view = views[h][i]
-                    t_obst = _timed(lambda: sets.measurements(
-                        _only(rays[n], OBSTACLE), X_BS, view))[1]
-                    t_robot = _timed(lambda: sets.measurements(
-                        _only(rays[n], ROBOT), X_BS, view))[1]
+                    o_rays = _only(rays[n], OBSTACLE)
+                    r_rays = _only(rays[n], ROBOT)
+                    _, t_obst, c_obst = _timed_cpu(
+                        lambda: sets.measurements(o_rays, X_BS, view))
+                    _, t_robot, c_robot = _timed_cpu(
+                        lambda: sets.measurements(r_rays, X_BS, view))
+                    _, t_all, c_all = _timed_cpu(
+                        lambda: sets.measurements(rays[n], X_BS, view))
                     add(f"occupancy_kinect{suffix}_ms", t_obst)
                     add(f"robot_occlusion{suffix}_ms", t_robot)
                     add(f"kinect_sets{suffix}_ms", t)
+                    add(f"occupancy_kinect{suffix}_cpu_ms", c_obst)
+                    add(f"robot_occlusion{suffix}_cpu_ms", c_robot)
+                    add(f"kinect_sets{suffix}_cpu_ms", c_all)
+                    e_sets = ex._sensors[i]
+                    e_view = views[(h, "exact")][i]
+                    for key, rr in (("occupancy_kinect", o_rays),
+                                    ("robot_occlusion", r_rays),
+                                    ("kinect_sets", rays[n])):
+                        _, tw, tc = _timed_cpu(
+                            lambda: e_sets.measurements(rr, X_BS, e_view))
+                        add(f"{key}_exact{suffix}_ms", tw)
+                        add(f"{key}_exact{suffix}_cpu_ms", tc)
                     par = fusers[(h, "threads")]
                     par.sensor_flags(i, rays[n], X_BS, views[(h, "threads")])
                     add(f"kinect_sets_2threads{suffix}_ms", _timed(
@@ -169,6 +263,21 @@ def run(n_frames=N_FRAMES):
                                   root.get_time())
             tree, t_fuse = _timed(fuse)
             add(f"fusion{suffix}_ms", t_fuse)
+            # Fused O(t) of the exact path on the same C(t) and data.
+            tree_ex = fuser.fuse(flags_exact, fault, tree.in_close_range,
+                                 False, X_WB, root.get_time())
+            O_t, O_e = tree.labels >= 2, tree_ex.labels >= 2
+            add(f"Ot_exact{suffix}", float(np.count_nonzero(O_e)))
+            add(f"Ot_tile_extra{suffix}", float(np.count_nonzero(O_t & ~O_e)))
+            add(f"Ot_tile_unsafe{suffix}", float(np.count_nonzero(O_e & ~O_t)))
+            add(f"coverage{suffix}", tree.coverage)
+            add(f"coverage_exact{suffix}", tree_ex.coverage)
+            for v in VARIANTS:
+                tree_v = fuser.fuse(flags_var[v], fault, tree.in_close_range,
+                                    False, X_WB, root.get_time())
+                add(f"coverage_{v}{suffix}", tree_v.coverage)
+                add(f"Ot_tile_extra_{v}{suffix}", float(np.count_nonzero(
+                    (tree_v.labels >= 2) & ~O_e)))
             d_ctx = distance.GetMyContextFromRoot(root)
             query = distance.GetInputPort("query_object").Eval(d_ctx)
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
@@ -190,6 +299,10 @@ def run(n_frames=N_FRAMES):
         if k == 0:
             samples = {}
     result = {key: statistics.median(v) for key, v in samples.items()}
+    maxima = {key: max(v) for key, v in samples.items()}
+    for key in list(result):
+        if "unsafe" in key or "nonadjacent" in key:
+            result[key] = maxima[key]     # the unsafe counts: the worst frame
     result["frames"] = float(n_frames)
     rows = []
     for suffix, label in (("", "0.09 m"), ("_5cm", "0.05 m")):
@@ -208,9 +321,63 @@ def run(n_frames=N_FRAMES):
                 ratio = ""
             rows.append((f"{key} ({label})", result[key],
                          base if ratio != "" else "", ratio))
+        # Tiled default against the exact per-ray path (same frames).
+        for key in ("occupancy_kinect", "robot_occlusion", "kinect_sets"):
+            for cpu in ("", "_cpu"):
+                new = result[f"{key}{suffix}{cpu}_ms"]
+                old = result[f"{key}_exact{suffix}{cpu}_ms"]
+                rows.append((f"{key}{suffix}{cpu}_ms vs exact ({label})",
+                             new, old, new / old))
+        for v in VARIANTS:
+            for cpu in ("", "_cpu"):
+                new = result[f"kinect_sets_{v}{suffix}{cpu}_ms"]
+                old = result[f"kinect_sets_exact{suffix}{cpu}_ms"]
+                rows.append((f"kinect_sets_{v}{suffix}{cpu}_ms vs exact "
+                             f"({label})", new, old, new / old))
+        for key in ("O", "R", "I"):
+            rows.append((f"tile_extra_{key}{suffix} / exact_{key}{suffix} "
+                         f"({label})", result[f"tile_extra_{key}{suffix}"],
+                         result[f"exact_{key}{suffix}"],
+                         result[f"tile_extra_{key}{suffix}"]
+                         / max(result[f"exact_{key}{suffix}"], 1)))
+        rows.append((f"Ot_tile_extra{suffix} / Ot_exact{suffix} ({label})",
+                     result[f"Ot_tile_extra{suffix}"],
+                     result[f"Ot_exact{suffix}"],
+                     result[f"Ot_tile_extra{suffix}"]
+                     / max(result[f"Ot_exact{suffix}"], 1)))
+        n_ex = sum(result[f"exact_{k}{suffix}"] for k in "ORI")
+        n_tile = sum(result[f"tile_extra_{k}{suffix}"] for k in "ORI")
+        rows.append((f"tile_extra_ORI{suffix} / exact_ORI{suffix} ({label})",
+                     n_tile, n_ex, n_tile / n_ex))
+        for v in VARIANTS:
+            rows.append((f"tile_extra_{v}{suffix} / exact_ORI{suffix} "
+                         f"({label})", result[f"tile_extra_{v}{suffix}"],
+                         n_ex, result[f"tile_extra_{v}{suffix}"] / n_ex))
+            rows.append((f"Ot_tile_extra_{v}{suffix} / Ot_exact{suffix} "
+                         f"({label})", result[f"Ot_tile_extra_{v}{suffix}"],
+                         result[f"Ot_exact{suffix}"],
+                         result[f"Ot_tile_extra_{v}{suffix}"]
+                         / max(result[f"Ot_exact{suffix}"], 1)))
+            rows.append((f"coverage_{v}{suffix} / coverage_exact{suffix} "
+                         f"({label})", result[f"coverage_{v}{suffix}"],
+                         result[f"coverage_exact{suffix}"],
+                         result[f"coverage_{v}{suffix}"]
+                         / max(result[f"coverage_exact{suffix}"], 1e-9)))
+        rows.append((f"coverage{suffix} / coverage_exact{suffix} ({label})",
+                     result[f"coverage{suffix}"],
+                     result[f"coverage_exact{suffix}"],
+                     result[f"coverage{suffix}"]
+                     / max(result[f"coverage_exact{suffix}"], 1e-9)))
+        for key in ("tile_px", "tile_unsafe_O", "tile_unsafe_R",
+                    "tile_unsafe_I", "Ot_tile_unsafe",
+                    "tile_nonadjacent_O", "tile_nonadjacent_R",
+                    "tile_nonadjacent_I"):
+            rows.append((f"{key}{suffix} ({label}, max)",
+                         maxima[f"{key}{suffix}"], "", ""))
     print_table(f"close-range monitor, median of {n_frames} frames "
                 f"(seed §3.3: 120 / 40 / 35 / 7 / 25 / 7 ms); ratio = ours / "
-                f"octomap insertPointCloud", rows)
+                f"octomap insertPointCloud, or tiled default / exact per-ray "
+                f"path (ray_tile_px: 1) on the same frames", rows)
     return result
 
 
