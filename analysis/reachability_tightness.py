@@ -10,6 +10,10 @@ reached-cell count with half the motions to show how far the sample has
 converged.
 
   python -m analysis.reachability_tightness [--motions 20000] [--starts 2]
+  python -m analysis.reachability_tightness --convergence [--motions 160000]
+
+``--convergence`` shows how far the reference volume has converged: the
+default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
 """
 
 import argparse
@@ -68,13 +72,60 @@ def evaluate(robot_names=("lwr", "omnirob_lwr", "youbot"),
     return rows
 
 
+def convergence(robot_names=("lwr", "omnirob_lwr", "youbot"),
+                motions=160000, starts=1, points_per_body=4, seed=7):
+    """Rows of (robot, start, grid cells, misses, ratio with 1/8, 1/4, 1/2
+    and all of the motions) for the default grid; each robot's start states
+    are drawn from its own generator (seed), so robots are independent."""
+    rows = []
+    for name in robot_names:
+        rng = np.random.default_rng(seed)
+        robot = make_robot(name)
+        system = ReachabilityGridSystem(robot.plant, robot.scene_graph,
+                                        [robot.instance],
+                                        ReachabilityGridConfig())
+        plant_context = robot.plant.CreateDefaultContext()
+        for start in range(starts):
+            q0 = robot.random_state(rng)
+            p_W, t = monte_carlo_reached_points(
+                robot.plant, robot.scene_graph, [robot.instance], q0, 0.5,
+                motions, points_per_body, rng)
+            robot.plant.SetPositions(plant_context, q0)
+            grid = system.sweep_model.compute(plant_context)
+            misses = int(np.count_nonzero(grid.min_time_at(p_W)
+                                          > t + 1e-12))
+            cells = grid.num_reachable_cells()
+            ratios = []
+            for fraction in (8, 4, 2, 1):
+                # Points are ordered by motion: a prefix is a smaller run.
+                reached = np.unique(grid.cell_index(p_W[:len(t) // fraction]),
+                                    axis=0)
+                ratios.append(cells / len(reached))
+            rows.append((name, start, cells, misses, *ratios))
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--motions", type=int, default=20000)
-    parser.add_argument("--starts", type=int, default=2)
+    parser.add_argument("--motions", type=int, default=None,
+                        help="per start state (default 20000; 160000 with "
+                        "--convergence)")
+    parser.add_argument("--starts", type=int, default=None,
+                        help="per robot (default 2; 1 with --convergence)")
     parser.add_argument("--robots", nargs="*",
                         default=["lwr", "omnirob_lwr", "youbot"])
+    parser.add_argument("--convergence", action="store_true",
+                        help="ratio of the default grid against 1/8 ... all "
+                        "of the motions (default 160000 motions, 1 start)")
     args = parser.parse_args(argv)
+    if args.convergence:
+        motions = args.motions or 160000
+        rows = convergence(args.robots, motions, args.starts or 1)
+        print_table(f"Convergence of the reference volume: default grid at "
+                    f"0.09 m, ratio with a share of {motions} motions",
+                    rows, columns=("robot", "start", "grid cells", "misses",
+                                   "1/8", "1/4", "1/2", "all"))
+        return rows
     fine = ReachabilityGridConfig(internal_resolution=0.015,
                                   sweep_spacing=0.01,
                                   surface_sample_spacing=0.015,
@@ -98,14 +149,15 @@ def main(argv=None):
                     ("0.09 m, 0.03 m internals", internal003)]
              for name in args.robots}
     extra.setdefault("lwr", []).append(("0.09 m, fine internals", fine))
-    rows = evaluate(args.robots, motions=args.motions, starts=args.starts,
+    motions, starts = args.motions or 20000, args.starts or 2
+    rows = evaluate(args.robots, motions=motions, starts=starts,
                     extra_configs=extra)
     for row in rows:
         if "NOT inflated" in row[2]:
             print(f"{row[0]} start {row[1]}: without the covering radii "
                   f"{row[7]} Monte Carlo points are missed")
     print_table(
-        f"Reachability grid tightness, {args.motions} Monte Carlo motions "
+        f"Reachability grid tightness, {motions} Monte Carlo motions "
         "per start state, 0.5 s horizon",
         rows, columns=("robot", "start", "grid", "grid cells",
                        "reached cells", "reached (half MC)", "ratio",
