@@ -197,7 +197,15 @@ class ReachabilityGridConfig:
         pass.
       polar_min_resolution: smallest adaptive polar cell [m] (0.01).
       world_polar_cell_budget: ``polar_cell_budget`` of the last sweep (into
-        W); -1 (default): ``polar_cell_budget``.
+        W); -1: ``polar_cell_budget``. Default 80000 (fourth pass): the
+        youBot's yaw sweep gets finer cells (about 7 % fewer grid cells),
+        while the OmniRob's yaw sweep (the benchmark) keeps its 0.06 m cells
+        and time (its visits exceed this budget at any finer size).
+      fixed_root_world_budget: True (default): a sweep root welded to the
+        world (a fixed-base arm's base link) collapses its gather, which
+        holds the chain's last revolute sweep, with
+        ``world_polar_cell_budget``; False: with ``polar_cell_budget`` (the
+        third pass).
       polar_visit_budget: 0 (default): the budget above counts estimated
         visits. > 0: ``polar_cell_budget`` bounds the estimated occupied
         polar cells and this the estimated visits, and the cell size is
@@ -233,7 +241,8 @@ class ReachabilityGridConfig:
     polar_cell_budget: int = 20000
     polar_min_resolution: float = 0.01
     polar_representative: str = "best_fit"
-    world_polar_cell_budget: int = -1
+    world_polar_cell_budget: int = 80000
+    fixed_root_world_budget: bool = True
     polar_arc_ratio: float = 1.0
     polar_visit_budget: int = 0
     velocity_limits: dict[str, float] = dataclasses.field(
@@ -749,8 +758,13 @@ class RobotSweepModel:
                 X_PC = X_W[i].inverse() @ X_W[child]
                 parts.append(contribution(child, X_PC.rotation().matrix(),
                                           X_PC.translation()))
+            # A sweep root welded to the world (a fixed-base arm's base
+            # link): its gather holds the chain's last collapse, so it gets
+            # the budget of the last sweep (fixed_root_world_budget).
+            last = (config.fixed_root_world_budget and i in self.sweep_roots
+                    and link.joint_kind == "weld")
             clouds[i] = self._gather(parts, prune_block=prune_block,
-                                     previous=previous)
+                                     previous=previous, world=last)
         world_parts = [contribution(i, X_W[i].rotation().matrix(),
                                     X_W[i].translation())
                        for i in self.sweep_roots]

@@ -168,3 +168,44 @@ def test_adaptive_grid_conservative_and_tighter(robot_name):
     assert np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12) == 0
     assert grid.num_reachable_cells() < 0.95 * fixed.compute(
         context).num_reachable_cells()
+
+
+@pytest.mark.parametrize("robot_name", ["lwr", "youbot"])
+def test_last_sweep_budget_conservative_and_tighter(robot_name):
+    # Fourth pass: the last revolute sweep (the youBot's yaw; the LWR's
+    # joint 1, whose gather is the fixed base link's with
+    # fixed_root_world_budget) gets world_polar_cell_budget (80000). Zero
+    # Monte Carlo misses, and no more cells than the third pass's
+    # (world budget = polar_cell_budget, no fixed-root routing).
+    robot = make_robot(robot_name)
+
+    def model(**kw):
+        return RobotSweepModel(robot.plant, robot.scene_graph,
+                               [robot.instance], ReachabilityGridConfig(**kw))
+    third = model(world_polar_cell_budget=-1, fixed_root_world_budget=False)
+    rng = np.random.default_rng(22)
+    q0 = robot.random_state(rng)
+    p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
+                                        [robot.instance], q0, 0.5, 1500, 4,
+                                        rng)
+    context = robot.plant.CreateDefaultContext()
+    robot.plant.SetPositions(context, q0)
+    cells = {}
+    # A budget that takes the last sweep to its finest cells.
+    big = 1000000
+    for label, m in (("default", model()),
+                     ("big", model(world_polar_cell_budget=big)),
+                     ("big_unrouted", model(world_polar_cell_budget=big,
+                                            fixed_root_world_budget=False))):
+        grid = m.compute(context)
+        assert np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12) == 0
+        cells[label] = grid.num_reachable_cells()
+    third_cells = third.compute(context).num_reachable_cells()
+    assert cells["default"] <= third_cells
+    if robot_name == "lwr":
+        # The routing reaches the fixed base's gather: only it changes the
+        # LWR (its world gather is a weld, nothing is collapsed there).
+        assert cells["big_unrouted"] == third_cells
+        assert cells["big"] < cells["big_unrouted"]
+    else:
+        assert cells["default"] < third_cells
