@@ -266,6 +266,16 @@ def _row_span(spheres_C, lo, hi, y):
     return max(x_lo, lo), min(x_hi, hi)
 
 
+@njit(cache=True, inline="always")
+def _sorted_span(values, lo, hi):
+    """[i0, i1): the indices of the ascending ``values`` within [lo, hi]
+    (±inf: open)."""
+    i0 = np.searchsorted(values, lo) if lo > -np.inf else 0
+    i1 = np.searchsorted(values, hi, side="right") if hi < np.inf \
+        else values.size
+    return i0, i1
+
+
 @njit(cache=True)
 def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
                      far, min_depth, slopes, spheres_C, sphere_start):
@@ -280,8 +290,6 @@ def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
     one of its cover balls spheres_C[sphere_start[g]:sphere_start[g + 1]]
     (centre in C, radius; :func:`cover_spheres`), a per-row span: the cost
     is about its screen area, not the image's."""
-    H = ray_y.size
-    W = ray_x.size
     for g in range(kinds.size):
         kind = kinds[g]
         p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
@@ -292,16 +300,13 @@ def cast_depth_image(z, ray_x, ray_y, kinds, params, R_GC, p_GC, near,
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
             slopes[g, 3]
         balls = spheres_C[sphere_start[g]:sphere_start[g + 1]]
-        v0 = np.searchsorted(ray_y, s2) if s2 > -np.inf else 0
-        v1 = np.searchsorted(ray_y, s3, side="right") if s3 < np.inf else H
+        v0, v1 = _sorted_span(ray_y, s2, s3)
         for v in range(v0, v1):
             uy = ray_y[v]
             x_lo, x_hi = _row_span(balls, s0, s1, uy)
             if x_lo > x_hi:
                 continue
-            u0 = np.searchsorted(ray_x, x_lo) if x_lo > -np.inf else 0
-            u1 = np.searchsorted(ray_x, x_hi, side="right") \
-                if x_hi < np.inf else W
+            u0, u1 = _sorted_span(ray_x, x_lo, x_hi)
             for u in range(u0, u1):
                 ux = ray_x[u]
                 dx = r00 * ux + r01 * uy + r02
@@ -353,8 +358,7 @@ def on_any_surface_image(pixels, ray_x, ray_y, z, tol, kinds, params, R_GC,
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], \
             slopes[g, 3]
         balls = spheres_C[sphere_start[g]:sphere_start[g + 1]]
-        v0 = np.searchsorted(ray_y, s2) if s2 > -np.inf else 0
-        v1 = np.searchsorted(ray_y, s3, side="right") if s3 < np.inf else H
+        v0, v1 = _sorted_span(ray_y, s2, s3)
         for v in range(v0, v1):
             j0 = row_start[v]
             j1 = row_start[v + 1]
@@ -364,9 +368,7 @@ def on_any_surface_image(pixels, ray_x, ray_y, z, tol, kinds, params, R_GC,
             x_lo, x_hi = _row_span(balls, s0, s1, uy)
             if x_lo > x_hi:
                 continue
-            u0 = np.searchsorted(ray_x, x_lo) if x_lo > -np.inf else 0
-            u1 = np.searchsorted(ray_x, x_hi, side="right") \
-                if x_hi < np.inf else W
+            u0, u1 = _sorted_span(ray_x, x_lo, x_hi)
             ja = j0 + np.searchsorted(pixels[j0:j1], v * W + u0)
             jb = j0 + np.searchsorted(pixels[j0:j1], v * W + u1)
             for j in range(ja, jb):

@@ -691,49 +691,17 @@ def _pixel_segment(t0, t1, c, r, z_point, z_floor_points):
 
 
 @njit(cache=True, error_model="numpy")
-def _node_cone(directions_B, width, r0, r1, c0, c1, d_out):
-    """Unit mean direction of the pixels [r0, r1) x [c0, c1) into d_out;
-    returns max |d_k - d_c| over them."""
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    for row in range(r0, r1):
-        for col in range(c0, c1):
-            k = row * width + col
-            sx += directions_B[k, 0]
-            sy += directions_B[k, 1]
-            sz += directions_B[k, 2]
-    nrm = np.sqrt(sx * sx + sy * sy + sz * sz)
-    sx /= nrm
-    sy /= nrm
-    sz /= nrm
-    d_out[0] = sx
-    d_out[1] = sy
-    d_out[2] = sz
-    b = 0.0
-    for row in range(r0, r1):
-        for col in range(c0, c1):
-            k = row * width + col
-            ex = directions_B[k, 0] - sx
-            ey = directions_B[k, 1] - sy
-            ez = directions_B[k, 2] - sz
-            e = np.sqrt(ex * ex + ey * ey + ez * ez)
-            if e > b:
-                b = e
-    return b
-
-
-@njit(cache=True, error_model="numpy")
 def _class_cone(directions_B, width, r0, r1, c0, c1, R0, C0, s, seg_c, c,
                 d_out):
-    """As :func:`_node_cone` over the pixels of [r0, r1) x [c0, c1) whose
-    scratch class (``seg_c``, tile-local, tile corner R0, C0) is c."""
+    """Unit mean direction of the pixels [r0, r1) x [c0, c1) whose scratch
+    class (``seg_c``, tile-local, tile corner R0, C0, edge s) is c, or of
+    all of them for c = -1, into d_out; returns max |d_k - d_c| over them."""
     sx = 0.0
     sy = 0.0
     sz = 0.0
     for row in range(r0, r1):
         for col in range(c0, c1):
-            if seg_c[(row - R0) * s + (col - C0)] == c:
+            if c < 0 or seg_c[(row - R0) * s + (col - C0)] == c:
                 k = row * width + col
                 sx += directions_B[k, 0]
                 sy += directions_B[k, 1]
@@ -748,7 +716,7 @@ def _class_cone(directions_B, width, r0, r1, c0, c1, R0, C0, s, seg_c, c,
     b = 0.0
     for row in range(r0, r1):
         for col in range(c0, c1):
-            if seg_c[(row - R0) * s + (col - C0)] == c:
+            if c < 0 or seg_c[(row - R0) * s + (col - C0)] == c:
                 k = row * width + col
                 ex = directions_B[k, 0] - sx
                 ey = directions_B[k, 1] - sy
@@ -932,8 +900,9 @@ def _trace_tiles(origin_B, directions_B, dz_B, t_enter, t_exit, ranges,
                             d_node[2] = tile_dirs[m, 2]
                             beta = tile_beta[m]
                         else:
-                            beta = _node_cone(directions_B, width, r0, r1,
-                                              c0, c1, d_node)
+                            beta = _class_cone(directions_B, width, r0,
+                                               r1, c0, c1, R0, C0, s, seg_c,
+                                               -1, d_node)
                         have_cone = True
                     # 1e-9 m: float rounding of the DDA boundary crossings.
                     _walk_tube(origin_B, d_node, t_a[c], t_b[c], beta, 1e-9,
