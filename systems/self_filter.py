@@ -160,6 +160,32 @@ def check_pose(X, who):
                          f"(R^T R != I or det < 0): {R.tolist()}")
 
 
+_BEHIND = 3   # seen through the padded shell: robot iff on a true surface
+
+
+@njit(cache=True, inline="always")
+def _band(z, tol0, tolq):
+    """τ(z) = tolerance + tolerance_quadratic·z² [m] (the sensor's noise)."""
+    return tol0 + tolq * z * z
+
+
+@njit(cache=True, inline="always")
+def _shell_class(zm, zp, padding, tol0, tolq, behind_is_robot):
+    """One pixel against the padded robot (module doc): 0 invalid, 1 robot,
+    2 obstacle, or _BEHIND: further than the shell, robot iff z_m is within
+    τ(z_m) of a true robot surface on its ray."""
+    if not (zm > 0.0 and zm < np.inf):
+        return 0
+    if not (zp > 0.0 and zp < np.inf):
+        return 2
+    tol = _band(zp, tol0, tolq)
+    if zm < zp - tol:
+        return 2
+    if behind_is_robot or zm <= zp + 2.0 * padding + tol:
+        return 1
+    return _BEHIND
+
+
 @njit(cache=True)
 def _classify_depths(z_m, z_p, z_u, padding, tol0, tolq, behind_is_robot):
     """Per element: 0 invalid, 1 robot, 2 obstacle (see module doc)."""
@@ -170,22 +196,10 @@ def _classify_depths(z_m, z_p, z_u, padding, tol0, tolq, behind_is_robot):
     out = np.empty(n, dtype=np.uint8)
     for k in range(n):
         zm = flat_m[k]
-        if not (zm > 0.0 and zm < np.inf):
-            out[k] = 0
-            continue
-        zp = flat_p[k]
-        if not (zp > 0.0 and zp < np.inf):
-            out[k] = 2
-            continue
-        tol = tol0 + tolq * zp * zp
-        zu = flat_u[k]
-        if zm < zp - tol:
-            out[k] = 2
-        elif behind_is_robot or abs(zm - zu) <= tol0 + tolq * zm * zm or \
-                zm <= zp + 2.0 * padding + tol:
-            out[k] = 1
-        else:
-            out[k] = 2
+        c = _shell_class(zm, flat_p[k], padding, tol0, tolq, behind_is_robot)
+        if c == _BEHIND:
+            c = 1 if abs(zm - flat_u[k]) <= _band(zm, tol0, tolq) else 2
+        out[k] = c
     return out
 
 
@@ -276,24 +290,14 @@ def _filter_pass(z_m, z_p, d_norm, padding, tol0, tolq, behind_is_robot):
     n_obstacle = 0
     for k in range(n):
         zm = z_m[k]
-        if not (zm > 0.0 and zm < np.inf):
-            classes[k] = 0
-            ranges[k] = np.nan
-            continue
-        ranges[k] = zm * d_norm[k]
-        zp = z_p[k]
-        if not (zp > 0.0 and zp < np.inf):
-            classes[k] = 2
-            n_obstacle += 1
-            continue
-        tol = tol0 + tolq * zp * zp
-        if zm < zp - tol:
-            classes[k] = 2
-            n_obstacle += 1
-        elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
-            classes[k] = 1
+        c = _shell_class(zm, z_p[k], padding, tol0, tolq, behind_is_robot)
+        classes[k] = c
+        ranges[k] = np.nan if c == 0 else zm * d_norm[k]
+        if c == 1:
             n_robot += 1
-        else:
+        elif c == 2:
+            n_obstacle += 1
+        elif c == _BEHIND:
             behind[m] = k
             m += 1
     return classes, ranges, behind[:m], n_robot, n_obstacle
@@ -340,7 +344,7 @@ def _filter_pixels_cast(z_m, z_p, d, d_norm, padding, tol0, tolq,
         for a in range(3):
             rays[j, a] = d[k, a]
         z[j] = z_m[k]
-        tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
+        tol_b[j] = _band(z_m[k], tol0, tolq)   # the noise at z_m
     on_robot = on_any_surface(kinds, params, R_GC, p_GC, rays, z, tol_b,
                               near, far, slopes)
     robot, obstacle = _filter_finish(classes, z_m, d, behind, on_robot,
@@ -369,24 +373,18 @@ def _filter_pass_rays(z_m, z_p, ray_x, ray_y, padding, tol0, tolq,
         for u in range(W):
             k = v * W + u
             zm = z_m[k]
-            if not (zm > 0.0 and zm < np.inf):
-                classes[k] = 0
+            c = _shell_class(zm, z_p[k], padding, tol0, tolq,
+                             behind_is_robot)
+            classes[k] = c
+            if c == 0:
                 ranges[k] = np.nan
                 continue
             x = ray_x[u]
             ranges[k] = zm * np.sqrt(x * x + yy + 1.0)
-            zp = z_p[k]
-            if not (zp > 0.0 and zp < np.inf):
-                classes[k] = 2
-                n_obstacle += 1
-                continue
-            tol = tol0 + tolq * zp * zp
-            if zm < zp - tol:
-                classes[k] = 2
-                n_obstacle += 1
-            elif behind_is_robot or zm <= zp + 2.0 * padding + tol:
-                classes[k] = 1
+            if c == 1:
                 n_robot += 1
+            elif c == 2:
+                n_obstacle += 1
             else:
                 behind[m] = k
                 m += 1
@@ -443,7 +441,7 @@ def _filter_image_cast(z_m, z_p, padding, tol0, tolq, behind_is_robot,
     for j in range(m):
         k = behind[j]
         z[j] = z_m[k]
-        tol_b[j] = tol0 + tolq * z_m[k] * z_m[k]   # the noise at z_m
+        tol_b[j] = _band(z_m[k], tol0, tolq)   # the noise at z_m
     on_robot = on_any_surface_image(behind, ray_x, ray_y, z, tol_b, kinds,
                                     params, R_GC, p_GC, near, far, slopes,
                                     spheres_C, sphere_start)
