@@ -8,7 +8,10 @@ Every key has a ``_cpu_ms`` twin: the median process (CPU) time, which the
 other users of the shared machine disturb much less than wall time.
 Baselines measured in the same process: the second pass's defaults
 (``SECOND_PASS``: fixed polar cells centred in their cells, key
-``reachability_fixed_polar_ms``; ``reachability_budget40k_ms`` is the
+``reachability_fixed_polar_ms``), the third pass's (``THIRD_PASS``: the
+last sweep with ``polar_cell_budget``, key ``reachability_third_pass_ms``;
+``reachability_youbot_ms`` / ``reachability_youbot_third_pass_ms`` the
+youBot, whose yaw sweep the fourth pass refines; ``reachability_budget40k_ms`` is the
 tighter ``polar_cell_budget: 40000``), the implementation before the
 second performance pass (``compute(previous=True)`` at its defaults,
 ``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
@@ -48,6 +51,9 @@ BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
 # their cells), before the third (tightness) pass.
 SECOND_PASS = ReachabilityGridConfig(polar_cell_budget=0,
                                      polar_representative="centre")
+# The defaults of the third pass, before the fourth (last-sweep budget).
+THIRD_PASS = ReachabilityGridConfig(world_polar_cell_budget=-1,
+                                    fixed_root_world_budget=False)
 
 
 def _timer(robot, config, states):
@@ -85,6 +91,8 @@ def run(num_states=20):
     lwr = make_robot("lwr")
     omnirob_states = [omnirob.random_state(rng) for _ in range(num_states)]
     lwr_states = [lwr.random_state(rng) for _ in range(num_states)]
+    youbot = make_robot("youbot")
+    youbot_states = [youbot.random_state(rng) for _ in range(num_states)]
     default = ReachabilityGridConfig()
     cases = {
         "reachability_ms": _timer(omnirob, default, omnirob_states),
@@ -98,6 +106,11 @@ def run(num_states=20):
             previous=True),
         "reachability_fixed_polar_ms": _timer(omnirob, SECOND_PASS,
                                               omnirob_states),
+        "reachability_third_pass_ms": _timer(omnirob, THIRD_PASS,
+                                             omnirob_states),
+        "reachability_youbot_ms": _timer(youbot, default, youbot_states),
+        "reachability_youbot_third_pass_ms": _timer(youbot, THIRD_PASS,
+                                                    youbot_states),
         "reachability_budget40k_ms": _timer(
             omnirob, ReachabilityGridConfig(polar_cell_budget=40000),
             omnirob_states),
@@ -139,6 +152,10 @@ def run(num_states=20):
         "reachability_reference_ms": "previous implementation",
         "reachability_sampled_ms": "before this pass (sampled sweeps)",
         "reachability_fixed_polar_ms": "second pass (fixed polar cells)",
+        "reachability_third_pass_ms": "third pass (last-sweep budget = "
+                                      "polar_cell_budget)",
+        "reachability_youbot_ms": "youBot 0.09 m",
+        "reachability_youbot_third_pass_ms": "youBot, third pass",
         "reachability_budget40k_ms": "polar_cell_budget 40000 (tighter)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
