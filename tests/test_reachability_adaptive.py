@@ -6,7 +6,6 @@ conservative against a Monte Carlo of the real robots."""
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from analysis.reachability_montecarlo import monte_carlo_reached_points
@@ -14,12 +13,7 @@ from analysis.reachability_robots import make_robot
 from systems import reachability_kernels as kernels
 from systems.config import ConfigError
 from systems.reachability import ReachabilityGridConfig, RobotSweepModel
-
-
-def _rotate(p, o, a, d):
-    v = p - o
-    c, s = np.cos(d), np.sin(d)
-    return o + c * v + s * np.cross(a, v) + (1 - c) * (v @ a)[:, None] * a
+from tests.arc_coverage import count_uncovered
 
 
 def _case(seed, n=150, spread=0.6):
@@ -34,27 +28,6 @@ def _case(seed, n=150, spread=0.6):
     x = rng.uniform(-1.0, 1.0, 3)
     d_lo, d_hi = -rng.uniform(0.2, 1.5), rng.uniform(0.2, 1.5)
     return p, t, r, o, a, R, x, d_lo, d_hi, rng.uniform(0.5, 3.0)
-
-
-def _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times, radii):
-    """Swept positions (every ~1 mrad) with their member radius not inside
-    an output ball of no later time; 1e-12 is float rounding only."""
-    angles = np.linspace(d_lo, d_hi, max(2, int((d_hi - d_lo) / 1e-3)))
-    y = np.vstack([_rotate(p, o, a, d) @ R.T + x for d in angles])
-    t_y = np.concatenate([np.maximum(t, abs(d) / speed) for d in angles])
-    r_y = np.tile(r, len(angles))
-    tree = cKDTree(centres)
-    dist, index = tree.query(y, k=min(16, len(centres)))
-    dist, index = dist.reshape(len(y), -1), index.reshape(len(y), -1)
-    covered = np.any((dist + r_y[:, None] <= radii[index] + 1e-12)
-                     & (times[index] <= t_y[:, None] + 1e-12), axis=1)
-    misses = 0
-    for k in np.flatnonzero(~covered):
-        near = np.asarray(tree.query_ball_point(y[k], radii.max()), int)
-        gap = np.linalg.norm(centres[near] - y[k], axis=1)
-        misses += not np.any((gap + r_y[k] <= radii[near] + 1e-12)
-                             & (times[near] <= t_y[k] + 1e-12))
-    return misses
 
 
 @pytest.mark.parametrize("fit", [0, 1, 2, 3])
@@ -72,7 +45,7 @@ def test_adaptive_polar_sweep_covers_every_swept_position(fit, budget, seed):
         assert s == 0.05   # no budget: the largest
     if budget == 10 ** 7:
         assert s == 0.01   # a huge budget: the smallest
-    assert _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
+    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
                    radii) == 0
 
 
@@ -92,7 +65,7 @@ def test_searched_cell_size_covers_every_swept_position(fit):
     assert kernels.polar_sweep_collapse_adaptive(
         p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 1, fit,
         1 << 28, 1.0, 1)[3] == 0.05
-    assert _misses(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
+    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
                    radii) == 0
 
 

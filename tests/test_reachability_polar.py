@@ -7,30 +7,18 @@ configured with ``polar_sweeps: false``)."""
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from analysis.reachability_robots import make_robot
 from systems import reachability_kernels as kernels
 from systems.reachability import ReachabilityGridConfig, RobotSweepModel
-
-
-def _rotate(p, o, a, d):
-    """Rodrigues: points p (N, 3) rotated by angle d about the axis through
-    o along unit a."""
-    v = p - o
-    c, s = np.cos(d), np.sin(d)
-    return o + c * v + s * np.cross(a, v) + (1 - c) * (v @ a)[:, None] * a
+from tests.arc_coverage import count_uncovered
 
 
 @pytest.mark.parametrize("case", ["generic", "one_sided", "full_turn",
                                   "on_axis", "zero_span"])
 def test_polar_sweep_covers_every_swept_position(case):
-    # Invariant (systems/reachability.py): every swept position y of point
-    # i, reached at max(t_i, |d| / v), and every point within r_i of it, lie
-    # in the ball of an output cell c no later: |y - c| + r_i <= r_c and
-    # t_c <= max(t_i, |d| / v). The true arcs are sampled every ~1 mrad (far
-    # denser than the cells); the 1e-12 is float rounding only.
+    # The covering invariant, by brute force (tests/arc_coverage.py).
     rng = np.random.default_rng(["generic", "one_sided", "full_turn",
                                  "on_axis", "zero_span"].index(case))
     n = 150
@@ -61,25 +49,8 @@ def test_polar_sweep_covers_every_swept_position(case):
     # Each cell's radius exceeds its members' by at most the polar cell's
     # half diagonal (rho, along and arc of about s): no sample chord.
     assert radii.max() <= r.max() + 0.5 * np.sqrt(3.0) * s * 1.2
-    angles = np.linspace(d_lo, d_hi, max(2, int((d_hi - d_lo) / 1e-3)))
-    y = np.vstack([_rotate(p, o, a, d) @ R.T + x for d in angles])
-    t_y = np.concatenate([np.maximum(t, abs(d) / speed) for d in angles])
-    r_y = np.tile(r, len(angles))
-    tree = cKDTree(centres)
-    # The 16 nearest centres first (vectorised); every point they leave
-    # uncovered is checked against all centres within the largest radius.
-    dist, index = tree.query(y, k=min(16, len(centres)))
-    dist, index = dist.reshape(len(y), -1), index.reshape(len(y), -1)
-    covered = np.any((dist + r_y[:, None] <= radii[index] + 1e-12)
-                     & (times[index] <= t_y[:, None] + 1e-12), axis=1)
-    misses = 0
-    for k in np.flatnonzero(~covered):
-        near = np.asarray(tree.query_ball_point(y[k], radii.max()), int)
-        gap = np.linalg.norm(centres[near] - y[k], axis=1)
-        if not np.any((gap + r_y[k] <= radii[near] + 1e-12)
-                      & (times[near] <= t_y[k] + 1e-12)):
-            misses += 1
-    assert misses == 0
+    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres,
+                           times, radii) == 0
 
 
 @pytest.mark.parametrize("robot_name", ["omnirob_lwr", "youbot"])
