@@ -14,6 +14,14 @@ converged.
 
 ``--convergence`` shows how far the reference volume has converged: the
 default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
+
+``--reference`` compares grids with the converged, cached Monte Carlo
+reference of ``analysis.reachability_reference`` (160 000 motions x 32
+points per link; the youBot 80 000) on the start states of the earlier
+tables (t0, t1: this script's default run; c0, c1: ``--convergence --starts
+2``), for the fourth pass and each step of the fifth.
+
+  python -m analysis.reachability_tightness --reference
 """
 
 import argparse
@@ -105,6 +113,51 @@ def convergence(robot_names=("lwr", "omnirob_lwr", "youbot"),
     return rows
 
 
+REFERENCE_MOTIONS = {"lwr": 160000, "omnirob_lwr": 160000, "youbot": 80000}
+
+
+def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
+                      points_per_body=32, repeats=5):
+    """Rows of (robot, start, reference cells, reached cells at 1/2 of the
+    motions, then per configuration: ratio, misses, CPU ms median)."""
+    from analysis.reachability_reference import (cached_reached_cells,
+                                                 start_states)
+    configs = [
+        ("fourth pass", ReachabilityGridConfig(inward_surface_balls=False,
+                                               world_arc_marking=False)),
+        ("+ inward balls", ReachabilityGridConfig(world_arc_marking=False)),
+        ("+ arc marking (default)", ReachabilityGridConfig()),
+    ]
+    rows = []
+    for name in robot_names:
+        robot = make_robot(name)
+        context = robot.plant.CreateDefaultContext()
+        models = [(label, ReachabilityGridSystem(
+            robot.plant, robot.scene_graph, [robot.instance],
+            config).sweep_model) for label, config in configs]
+        for start, q0 in start_states(robot):
+            reference = cached_reached_cells(
+                robot, start, q0, REFERENCE_MOTIONS[name], points_per_body,
+                seed=7, resolutions=(0.09,))[0.09]
+            robot.plant.SetPositions(context, q0)
+            row = [name, start, len(reference.cells),
+                   int(reference.counts[-2])]
+            for label, model in models:
+                times = []
+                for _ in range(repeats):
+                    begin = time.process_time()
+                    grid = model.compute(context)
+                    times.append(1e3 * (time.process_time() - begin))
+                cells, reached, ratio, misses = reference.compare(grid)
+                row += [f"{ratio:.3f}", misses,
+                        f"{np.median(times[1:]):.1f}"]
+            rows.append(tuple(row))
+    columns = ["robot", "start", "reached", "reached (1/2)"]
+    for label, _ in configs:
+        columns += [label, "misses", "CPU ms"]
+    return rows, columns
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--motions", type=int, default=None,
@@ -117,7 +170,16 @@ def main(argv=None):
     parser.add_argument("--convergence", action="store_true",
                         help="ratio of the default grid against 1/8 ... all "
                         "of the motions (default 160000 motions, 1 start)")
+    parser.add_argument("--reference", action="store_true",
+                        help="ratios against the converged cached reference "
+                        "(analysis.reachability_reference)")
     args = parser.parse_args(argv)
+    if args.reference:
+        rows, columns = against_reference(args.robots)
+        print_table("Ratio at 0.09 m against the converged Monte Carlo "
+                    "reference (grid cells / reached cells)", rows,
+                    columns=columns)
+        return rows
     if args.convergence:
         motions = args.motions or 160000
         rows = convergence(args.robots, motions, args.starts or 1)

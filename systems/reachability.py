@@ -114,10 +114,12 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, WeldJoint
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from scipy.spatial import cKDTree
 
+from systems import reachability_arcs as arc_kernels
 from systems import reachability_kernels as kernels
 from systems.config import ConfigError, require, require_non_negative, \
     require_positive
@@ -147,6 +149,11 @@ class ReachabilityGridConfig:
       surface_sample_spacing: spacing of the link surface samples [m]
         (default 0.03: with polar sweeps about 1-2 % fewer cells than 0.04
         for about 0.1 ms; docs/reachability.md).
+      inward_surface_balls: True (default, fifth pass): each surface
+        sample's covering ball is centred deeper inside its convex shape
+        (``inward_covering_balls``), so the balls stick out of the link
+        less (a capsule's balls sit on its axis); False: centred on the
+        samples (the fourth pass). Both cover every surface point.
       internal_resolution: cell edge [m] of the per-link collapse grids.
       sweep_spacing: largest arc [m] between two sweep samples of a point.
       sweep_polylines: collapse each swept point's path as a polyline
@@ -206,6 +213,17 @@ class ReachabilityGridConfig:
         holds the chain's last revolute sweep, with
         ``world_polar_cell_budget``; False: with ``polar_cell_budget`` (the
         third pass).
+      world_arc_marking: True (default, fifth pass): when the chain's last
+        revolute sweeps (a fixed arm's first joint, a mobile base's yaw)
+        turn about W's vertical, their member balls are swept and marked
+        straight into the world grid (``systems.reachability_arcs``): no
+        last collapse, so no collapse term in the final radius. False, or
+        any other last joint: the last polar collapse (fourth pass).
+      world_arc_budget: largest estimated column visits of the arc marking
+        (per member: cells along its arc plus 2 r, times 2 r); above it the
+        last polar collapse is used instead (it is then cheaper). Default
+        400000 (about 8 ms here): the fixed LWR and the youBot use the arcs,
+        the OmniRob + LWR's yaw sweep mostly the polar collapse.
       polar_visit_budget: 0 (default): the budget above counts estimated
         visits. > 0: ``polar_cell_budget`` bounds the estimated occupied
         polar cells and this the estimated visits, and the cell size is
@@ -228,6 +246,7 @@ class ReachabilityGridConfig:
     resolution: float = 0.09
     boolean_mode: bool = False
     surface_sample_spacing: float = 0.03
+    inward_surface_balls: bool = True
     internal_resolution: float = 0.04
     sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
@@ -243,6 +262,8 @@ class ReachabilityGridConfig:
     polar_representative: str = "best_fit"
     world_polar_cell_budget: int = 80000
     fixed_root_world_budget: bool = True
+    world_arc_marking: bool = True
+    world_arc_budget: float = 400000.0
     polar_arc_ratio: float = 1.0
     polar_visit_budget: int = 0
     velocity_limits: dict[str, float] = dataclasses.field(
@@ -253,7 +274,7 @@ class ReachabilityGridConfig:
                          "surface_sample_spacing", "internal_resolution",
                          "sweep_spacing")
         require_non_negative(self, "margin", "world_collapse_resolution",
-                             "world_sweep_spacing")
+                             "world_sweep_spacing", "world_arc_budget")
         require(isinstance(self.time_levels, int)
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
@@ -385,6 +406,74 @@ def surface_covering_radius(shape, spacing):
     dense, _ = sample_shape_surface(shape, spacing / 8)
     distance, _ = cKDTree(coarse).query(dense)
     return float(distance.max() + spacing / 8)
+
+
+def _interior_depth(shape, p_GQ):
+    """Distance [m] from each point of ``p_GQ`` (N, 3) in the geometry frame
+    to the surface of ``shape``, negative outside (exact for boxes, spheres,
+    cylinders and capsules; a lower bound for ellipsoids). It only steers
+    ``inward_covering_balls``' choice of depth, not its proof."""
+    if isinstance(shape, Box):
+        half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        return np.min(half - np.abs(p_GQ), axis=1)
+    if isinstance(shape, Sphere):
+        return shape.radius() - np.linalg.norm(p_GQ, axis=1)
+    if isinstance(shape, Cylinder):
+        return np.minimum(
+            shape.radius() - np.linalg.norm(p_GQ[:, :2], axis=1),
+            shape.length() / 2 - np.abs(p_GQ[:, 2]))
+    if isinstance(shape, Capsule):
+        z = np.clip(p_GQ[:, 2], -shape.length() / 2, shape.length() / 2)
+        offset = p_GQ.copy()
+        offset[:, 2] -= z
+        return shape.radius() - np.linalg.norm(offset, axis=1)
+    if isinstance(shape, Ellipsoid):
+        radii = np.array([shape.a(), shape.b(), shape.c()])
+        return radii.min() * (1 - np.linalg.norm(p_GQ / radii, axis=1))
+    raise TypeError(f"unsupported shape {type(shape).__name__}")
+
+
+def inward_covering_balls(shape, p_GQ, n_GQ, h):
+    """Balls that cover the surface of the convex ``shape`` and stick out
+    of it little: (centres (M, 3) [m] in the geometry frame G, radii (M,)).
+
+    ``p_GQ``, ``n_GQ`` are surface samples with outward unit normals (of a
+    supporting plane) and ``h`` bounds the distance from any surface point
+    to its nearest sample. Sample Q's ball is centred at c = Q - delta n
+    with radius sqrt(h^2 + delta^2), for any depth delta >= 0: a surface
+    point y with |y - Q| <= h satisfies (y - Q) . n <= 0 (convexity), so
+    |y - c|^2 = |y - Q|^2 + 2 delta (y - Q) . n + delta^2 <= h^2 + delta^2.
+    delta = 0 is the plain sample ball. The depth is chosen per sample,
+    among multiples of h and the shape's own radii and half sizes, to
+    minimise how far the ball sticks out, sqrt(h^2 + delta^2) minus the
+    centre's depth below the surface (~ h^2 / (2 delta) on a face, instead
+    of h). Balls whose centres coincide (a capsule's ring samples all go to
+    its axis) are merged, keeping the largest radius."""
+    candidates = [k * h for k in (0.5, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 24,
+                                  32)]
+    if isinstance(shape, (Sphere, Capsule, Cylinder)):
+        candidates.append(shape.radius())
+    if isinstance(shape, Cylinder):
+        candidates.append(shape.length() / 2)
+    if isinstance(shape, Box):
+        candidates += [shape.width() / 2, shape.depth() / 2,
+                       shape.height() / 2]
+    centres = p_GQ.copy()
+    radii = np.full(len(p_GQ), float(h))
+    stick_out = np.full(len(p_GQ), float(h))
+    for delta in candidates:
+        c = p_GQ - delta * n_GQ
+        radius = math.sqrt(h * h + delta * delta)
+        out = radius - _interior_depth(shape, c)
+        better = out < stick_out
+        centres[better], radii[better], stick_out[better] = \
+            c[better], radius, out[better]
+    key = np.round(centres, 9)
+    unique, first, inverse = np.unique(key, axis=0, return_index=True,
+                                       return_inverse=True)
+    merged = np.zeros(len(unique))
+    np.maximum.at(merged, inverse.ravel(), radii)
+    return centres[first], merged
 
 
 class RobotSweepModel:
@@ -532,13 +621,17 @@ class RobotSweepModel:
         points, radii = [], []
         for geometry_id in plant.GetCollisionGeometriesForBody(body):
             shape = inspector.GetShape(geometry_id)
-            p_GQ, _ = sample_shape_surface(shape,
-                                           config.surface_sample_spacing)
+            p_GQ, n_GQ = sample_shape_surface(shape,
+                                              config.surface_sample_spacing)
+            h = surface_covering_radius(shape, config.surface_sample_spacing)
+            if config.inward_surface_balls:
+                p_GQ, r_GQ = inward_covering_balls(shape, p_GQ, n_GQ, h)
+            else:
+                r_GQ = np.full(len(p_GQ), h)
             X_CG = inspector.GetPoseInFrame(geometry_id)
             points.append(p_GQ @ X_CG.rotation().matrix().T
                           + X_CG.translation())
-            radii.append(np.full(len(p_GQ), surface_covering_radius(
-                shape, config.surface_sample_spacing)))
+            radii.append(r_GQ)
         p_CQ = np.vstack(points) if points else np.zeros((0, 3))
         r_Q = np.concatenate(radii) if radii else np.zeros(0)
         return _Link(body_index=body.index(), name=body.name(),
@@ -700,6 +793,66 @@ class RobotSweepModel:
         kernels.quantise_times(t, len(t), self.time_quantum)
         return p, t, r
 
+    def _arc_marking_roots(self, X_W, q):
+        """The fixed sweep roots (welded to the world) whose gathers are
+        marked straight into the world grid (``world_arc_marking``), or None
+        when the last sweeps do not all turn about W's vertical (then the
+        polar collapse is used). A root with its own joint (a mobile base's
+        yaw) must turn about the vertical itself."""
+        fixed = set()
+        for i in self.sweep_roots:
+            link = self.links[i]
+            if link.joint_kind == "weld":
+                joints = link.children
+                fixed.add(i)
+            else:
+                joints = [i]
+            for j in joints:
+                child = self.links[j]
+                if child.joint_kind == "weld":
+                    continue
+                d_lo, d_hi = self.displacement_range(child,
+                                                     q[child.q_index])
+                if d_hi <= d_lo:
+                    continue
+                if child.joint_kind != "revolute":
+                    return None
+                axis_W = X_W[j].rotation().matrix() @ child.axis_C
+                if abs(abs(axis_W[2]) - 1.0) > 1e-9:
+                    return None
+        return fixed
+
+    def _final_balls_and_arcs(self, parts):
+        """Splits the last parts (in W) into balls (weld parts: (p_W, t,
+        r)) and arcs (revolute parts about the vertical: ((rho, phi, z), t,
+        r, o_W, e_lo, e_hi, speed), rotation about +z in [e_lo, e_hi])."""
+        balls, arcs = [], []
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if not len(p):
+                continue
+            p_W = p @ R.T + x
+            if kind == kernels.WELD:
+                balls.append((p_W, t, r))
+                continue
+            o_W = R @ o + x
+            if (R @ a)[2] > 0:
+                e_lo, e_hi = d_lo, d_hi
+            else:
+                e_lo, e_hi = -d_hi, -d_lo
+            arcs.append((arc_kernels.arc_members(p_W, o_W), t, r, o_W,
+                         e_lo, e_hi, speed))
+        return balls, arcs
+
+    @staticmethod
+    def _arc_visits(arcs, s):
+        """Estimated column visits of ``accumulate_arcs`` for ``arcs``: per
+        member, the cells of its arc's length plus 2 r_i, times 2 r_i."""
+        visits = 0.0
+        for (rho, phi, z), t, r, o, e_lo, e_hi, speed in arcs:
+            visits += float(np.sum((rho * (e_hi - e_lo) + 2 * r + s)
+                                   * (2 * r + s))) / (s * s)
+        return visits
+
     def compute(self, plant_context, time=0.0, inflate=True,
                 reference=False, previous=False):
         """The ReachabilityGrid for the plant positions in
@@ -747,6 +900,11 @@ class RobotSweepModel:
             return (p, t, r, kind, link.origin_C, link.axis_C, d_lo, d_hi,
                     link.speed, R_PC, p_PC)
 
+        arc_roots = (self._arc_marking_roots(X_W, q)
+                     if config.world_arc_marking and not reference
+                     and not previous and not config.prune_interior
+                     else None)
+        root_parts = {}
         for i in self.post_order:
             if i in self.chain_links:
                 continue
@@ -758,6 +916,15 @@ class RobotSweepModel:
                 X_PC = X_W[i].inverse() @ X_W[child]
                 parts.append(contribution(child, X_PC.rotation().matrix(),
                                           X_PC.translation()))
+            if arc_roots is not None and i in arc_roots:
+                # A fixed root: its children's sweeps are the last ones and
+                # go straight into the world grid.
+                R_WP = X_W[i].rotation().matrix()
+                p_WP = X_W[i].translation()
+                root_parts[i] = [part[:9] + (R_WP @ part[9],
+                                             R_WP @ part[10] + p_WP)
+                                 for part in parts]
+                continue
             # A sweep root welded to the world (a fixed-base arm's base
             # link): its gather holds the chain's last collapse, so it gets
             # the budget of the last sweep (fixed_root_world_budget).
@@ -765,25 +932,54 @@ class RobotSweepModel:
                     and link.joint_kind == "weld")
             clouds[i] = self._gather(parts, prune_block=prune_block,
                                      previous=previous, world=last)
-        world_parts = [contribution(i, X_W[i].rotation().matrix(),
-                                    X_W[i].translation())
-                       for i in self.sweep_roots]
-        p, t, r = self._gather(world_parts, config.world_collapse_resolution
-                               or None, config.world_sweep_spacing or None,
-                               prune_block, previous, world=True)
-        if not inflate:
-            r = np.zeros_like(r)
-        r = r + config.margin + 1e-9
-        if config.boolean_mode:
-            t = np.zeros_like(t)
+        # The last parts, in W: a fixed root's own samples and its children's
+        # sweeps (fixed), the other roots swept about their own joints.
+        fixed_parts = [part for i in self.sweep_roots if i in root_parts
+                       for part in root_parts[i]]
+        moving_parts = [contribution(i, X_W[i].rotation().matrix(),
+                                     X_W[i].translation())
+                        for i in self.sweep_roots if i not in root_parts]
         s = config.resolution
-        if len(p) == 0:
+        balls, arcs = [], []
+        if arc_roots is not None:
+            balls, arcs = self._final_balls_and_arcs(fixed_parts
+                                                     + moving_parts)
+            if self._arc_visits(arcs, s) > config.world_arc_budget:
+                balls, arcs = [], []  # Too costly: the polar last collapse.
+        if not balls and not arcs:
+            if fixed_parts:
+                # As the fixed root's own gather (internal cells, the last
+                # sweep's budget), here in W.
+                balls.append(self._gather(
+                    fixed_parts, prune_block=prune_block, previous=previous,
+                    world=config.fixed_root_world_budget))
+            if moving_parts:
+                balls.append(self._gather(
+                    moving_parts, config.world_collapse_resolution or None,
+                    config.world_sweep_spacing or None, prune_block,
+                    previous, world=True))
+        # The analysis-only, non-conservative inflate=False keeps no radii.
+        balls = [(p, np.zeros(len(t)) if config.boolean_mode else t,
+                  (r if inflate else np.zeros_like(r)) + config.margin + 1e-9)
+                 for p, t, r in balls if len(p)]
+        arcs = [(m, np.zeros(len(t)) if config.boolean_mode else t,
+                 (r if inflate else np.zeros_like(r)) + config.margin + 1e-9,
+                 o, e_lo, e_hi, speed)
+                for m, t, r, o, e_lo, e_hi, speed in arcs if len(t)]
+        if not balls and not arcs:
             return ReachabilityGrid(
                 resolution=s, time_horizon=config.time_horizon,
                 lower_index=np.zeros(3, np.int64),
                 min_time=np.full((0, 0, 0), np.inf),
                 boolean_mode=config.boolean_mode, time=time)
-        lo, hi = kernels.grid_index_bounds(p, r, s)
+        lo = np.full(3, np.iinfo(np.int64).max, np.int64)
+        hi = np.full(3, np.iinfo(np.int64).min, np.int64)
+        for p, t, r in balls:
+            b_lo, b_hi = kernels.grid_index_bounds(p, r, s)
+            lo, hi = np.minimum(lo, b_lo), np.maximum(hi, b_hi)
+        for (rho, phi, z), t, r, o, e_lo, e_hi, speed in arcs:
+            arc_kernels.arc_index_bounds(rho, phi, z, r, o, e_lo, e_hi, s,
+                                         lo, hi)
         shifts = []
         for i, axis, sign in self.grid_translations:
             link = self.links[i]
@@ -794,9 +990,27 @@ class RobotSweepModel:
             hi[axis] += int(np.ceil(D_hi / s)) + 1
         lo, hi = lo - 1, hi + 1  # an unreachable border layer for the fill
         grid = np.full(tuple(hi - lo + 1), np.inf)
-        if reference or not kernels.mark_balls_levels(
-                grid, lo, p, t, r, s, self.time_levels):
-            kernels.mark_balls(grid, lo, p, t, r, s)
+        if arcs or len(balls) > 1:
+            diff = np.zeros((len(self.time_levels), *grid.shape[:2],
+                             grid.shape[2] + 1), np.int32)
+            for p, t, r in balls:
+                t = t.copy()
+                kernels.quantise_times(t, len(t), self.time_quantum)
+                level_of = kernels.level_indices(
+                    np.minimum(t, self.time_levels[-1]), self.time_levels)
+                if len(level_of) and level_of[0] < 0:
+                    raise AssertionError("quantised times are not levels")
+                kernels.accumulate_balls(diff, lo, p, level_of, r, s)
+            for (rho, phi, z), t, r, o, e_lo, e_hi, speed in arcs:
+                arc_kernels.accumulate_arcs(diff, lo, rho, phi, z, r, t, o,
+                                            e_lo, e_hi, speed, s,
+                                            self.time_levels)
+            kernels.resolve_levels(grid, diff, self.time_levels)
+        else:
+            ((p, t, r),) = balls
+            if reference or not kernels.mark_balls_levels(
+                    grid, lo, p, t, r, s, self.time_levels):
+                kernels.mark_balls(grid, lo, p, t, r, s)
         dilate = (kernels.dilate_along_axis_cellwise
                   if reference or previous else kernels.dilate_along_axis)
         for axis, D_lo, D_hi, speed in shifts:
@@ -810,7 +1024,8 @@ class RobotSweepModel:
         return ReachabilityGrid(
             resolution=s, time_horizon=config.time_horizon, lower_index=lo,
             min_time=grid, boolean_mode=config.boolean_mode,
-            covering_radius=float(r.max()), time=time)
+            covering_radius=max(float(r.max()) for _, _, r, *_ in
+                                balls + arcs), time=time)
 
 
 class ReachabilityGridSystem(LeafSystem):

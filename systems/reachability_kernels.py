@@ -1007,19 +1007,42 @@ def mark_balls_levels(grid, lo, p, t, r, s, levels):
     cell, whether some ball of that level covers it, and the smallest such
     level is the cell's time. Returns False (grid untouched) when some t_i
     is not exactly a level; the caller then uses ``mark_balls``."""
-    nx, ny, nz = grid.shape
+    level_of = level_indices(t, levels)
+    if level_of.shape[0] > 0 and level_of[0] < 0:
+        return False
+    diff = np.zeros((levels.shape[0], grid.shape[0], grid.shape[1],
+                     grid.shape[2] + 1), np.int32)
+    accumulate_balls(diff, lo, p, level_of, r, s)
+    resolve_levels(grid, diff, levels)
+    return True
+
+
+@njit(cache=True)
+def level_indices(t, levels):
+    """Index into ``levels`` (ascending) of every t_i; all -1 when some t_i
+    is not exactly a level."""
     n_levels = levels.shape[0]
-    level_of = np.empty(p.shape[0], np.int64)
-    for i in range(p.shape[0]):
+    level_of = np.empty(t.shape[0], np.int64)
+    for i in range(t.shape[0]):
         found = -1
         for k in range(n_levels):
             if levels[k] == t[i]:
                 found = k
                 break
         if found < 0:
-            return False
+            level_of[:] = -1
+            return level_of
         level_of[i] = found
-    diff = np.zeros((n_levels, nx, ny, nz + 1), np.int32)
+    return level_of
+
+
+@njit(cache=True)
+def accumulate_balls(diff, lo, p, level_of, r, s):
+    """Adds each ball B(p_i, r_i)'s z runs (per (x, y) column, the cells
+    the ball meets) to the per-level difference array ``diff`` (levels, nx,
+    ny, nz + 1) of the world block starting at cell ``lo``."""
+    nx, ny = diff.shape[1], diff.shape[2]
+    nz = diff.shape[3] - 1
     for i in range(p.shape[0]):
         li = level_of[i]
         rr = r[i] * r[i]
@@ -1060,7 +1083,14 @@ def mark_balls_levels(grid, lo, p, t, r, s, levels):
                 if z_lo <= z_hi:
                     diff[li, gx, gy, z_lo] += 1
                     diff[li, gx, gy, z_hi + 1] -= 1
-    for k in range(n_levels):
+
+
+@njit(cache=True)
+def resolve_levels(grid, diff, levels):
+    """Per cell, the smallest level whose runs in ``diff`` cover it (if
+    smaller than the cell's time in ``grid``)."""
+    nx, ny, nz = grid.shape
+    for k in range(levels.shape[0]):
         tk = levels[k]
         for gx in range(nx):
             for gy in range(ny):
@@ -1069,7 +1099,6 @@ def mark_balls_levels(grid, lo, p, t, r, s, levels):
                     run += diff[k, gx, gy, gz]
                     if run > 0 and tk < grid[gx, gy, gz]:
                         grid[gx, gy, gz] = tk
-    return True
 
 
 @njit(cache=True)

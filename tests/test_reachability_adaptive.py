@@ -153,8 +153,10 @@ def test_last_sweep_budget_conservative_and_tighter(robot_name):
     robot = make_robot(robot_name)
 
     def model(**kw):
+        # The polar last sweep (world_arc_marking replaces it by default).
         return RobotSweepModel(robot.plant, robot.scene_graph,
-                               [robot.instance], ReachabilityGridConfig(**kw))
+                               [robot.instance], ReachabilityGridConfig(
+                                   world_arc_marking=False, **kw))
     third = model(world_polar_cell_budget=-1, fixed_root_world_budget=False)
     rng = np.random.default_rng(22)
     q0 = robot.random_state(rng)

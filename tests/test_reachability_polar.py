@@ -57,14 +57,17 @@ def test_polar_sweep_covers_every_swept_position(case):
 def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
     robot = make_robot(robot_name)
     # The fixed polar cells of the second pass (the third pass's adaptive
-    # cells are tested in tests/test_reachability_adaptive.py).
+    # cells are tested in tests/test_reachability_adaptive.py), with its
+    # last polar collapse (no world_arc_marking, as previous=True).
     model = RobotSweepModel(robot.plant, robot.scene_graph, [robot.instance],
                             ReachabilityGridConfig(
                                 polar_cell_budget=0,
-                                polar_representative="centre"))
+                                polar_representative="centre",
+                                world_arc_marking=False))
     sampled = RobotSweepModel(robot.plant, robot.scene_graph,
                               [robot.instance],
-                              ReachabilityGridConfig(polar_sweeps=False))
+                              ReachabilityGridConfig(polar_sweeps=False,
+                                                     world_arc_marking=False))
     rng = np.random.default_rng(12)
     for _ in range(3):
         context = robot.plant.CreateDefaultContext()
