@@ -112,6 +112,15 @@ def reached_cells(plant, scene_graph, model_instances, q0, horizon,
             for s in resolutions}
 
 
+def reference_path(robot_name, start, q0, n_motions, points_per_body, seed,
+                   horizon=0.5, cache=CACHE):
+    """The cache file of one reference."""
+    key = hashlib.sha1(np.asarray(q0, float).tobytes()).hexdigest()[:10]
+    name = (f"{robot_name}_{start}_{key}_{n_motions}m_{points_per_body}p_"
+            f"s{seed}_h{horizon:g}")
+    return os.path.join(cache, name + ".npz")
+
+
 def cached_reached_cells(robot, start, q0, n_motions, points_per_body,
                          seed, resolutions=(0.09, 0.045), horizon=0.5,
                          cache=CACHE):
@@ -119,10 +128,8 @@ def cached_reached_cells(robot, start, q0, n_motions, points_per_body,
     robots at start state ``q0``, from the cache when it holds this robot,
     state, motions, points per link and seed (the rng is seeded with
     (seed, CRC of the start label)), else computed and stored."""
-    key = hashlib.sha1(np.asarray(q0, float).tobytes()).hexdigest()[:10]
-    name = (f"{robot.name}_{start}_{key}_{n_motions}m_{points_per_body}p_"
-            f"s{seed}_h{horizon:g}")
-    path = os.path.join(cache, name + ".npz")
+    path = reference_path(robot.name, start, q0, n_motions,
+                          points_per_body, seed, horizon, cache)
     result = {}
     if os.path.exists(path):
         data = np.load(path)

@@ -117,11 +117,12 @@ REFERENCE_MOTIONS = {"lwr": 160000, "omnirob_lwr": 160000, "youbot": 80000}
 
 
 def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
-                      points_per_body=32, repeats=5):
+                      points_per_body=32, repeats=5, skip_missing=True):
     """Rows of (robot, start, reference cells, reached cells at 1/2 of the
     motions, then per configuration: ratio, misses, CPU ms median)."""
+    import os
     from analysis.reachability_reference import (cached_reached_cells,
-                                                 start_states)
+                                                 reference_path, start_states)
     configs = [
         ("fourth pass", ReachabilityGridConfig(inward_surface_balls=False,
                                                world_arc_marking=False)),
@@ -136,6 +137,10 @@ def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
             robot.plant, robot.scene_graph, [robot.instance],
             config).sweep_model) for label, config in configs]
         for start, q0 in start_states(robot):
+            if skip_missing and not os.path.exists(reference_path(
+                    name, start, q0, REFERENCE_MOTIONS[name],
+                    points_per_body, 7)):
+                continue  # Not computed yet (minutes per state).
             reference = cached_reached_cells(
                 robot, start, q0, REFERENCE_MOTIONS[name], points_per_body,
                 seed=7, resolutions=(0.09,))[0.09]

@@ -222,7 +222,7 @@ class ReachabilityGridConfig:
       world_arc_budget: largest estimated column visits of the arc marking
         (per member: cells along its arc plus 2 r, times 2 r); above it the
         last polar collapse is used instead (it is then cheaper). Default
-        400000 (about 8 ms here): the fixed LWR and the youBot use the arcs,
+        500000 (about 10 ms here): the fixed LWR and the youBot use the arcs,
         the OmniRob + LWR's yaw sweep mostly the polar collapse.
       polar_visit_budget: 0 (default): the budget above counts estimated
         visits. > 0: ``polar_cell_budget`` bounds the estimated occupied
@@ -263,7 +263,7 @@ class ReachabilityGridConfig:
     world_polar_cell_budget: int = 80000
     fixed_root_world_budget: bool = True
     world_arc_marking: bool = True
-    world_arc_budget: float = 400000.0
+    world_arc_budget: float = 500000.0
     polar_arc_ratio: float = 1.0
     polar_visit_budget: int = 0
     velocity_limits: dict[str, float] = dataclasses.field(
@@ -822,36 +822,33 @@ class RobotSweepModel:
                     return None
         return fixed
 
-    def _final_balls_and_arcs(self, parts):
+    def _final_balls_and_arcs(self, parts, budget):
         """Splits the last parts (in W) into balls (weld parts: (p_W, t,
         r)) and arcs (revolute parts about the vertical: ((rho, phi, z), t,
-        r, o_W, e_lo, e_hi, speed), rotation about +z in [e_lo, e_hi])."""
+        r, o_W, e_lo, e_hi, speed), rotation about +z in [e_lo, e_hi]), or
+        returns None when the arcs' estimated column visits exceed
+        ``budget`` (``world_arc_budget``)."""
         balls, arcs = [], []
+        visits = 0.0
+        s = self.config.resolution
         for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
             if not len(p):
                 continue
-            p_W = p @ R.T + x
             if kind == kernels.WELD:
-                balls.append((p_W, t, r))
+                balls.append((p @ R.T + x, t, r))
                 continue
             o_W = R @ o + x
             if (R @ a)[2] > 0:
                 e_lo, e_hi = d_lo, d_hi
             else:
                 e_lo, e_hi = -d_hi, -d_lo
-            arcs.append((arc_kernels.arc_members(p_W, o_W), t, r, o_W,
-                         e_lo, e_hi, speed))
+            rho, phi, z, part_visits = arc_kernels.arc_members(
+                p, R, x, o_W, r, e_hi - e_lo, s)
+            visits += part_visits
+            if visits > budget:
+                return None
+            arcs.append(((rho, phi, z), t, r, o_W, e_lo, e_hi, speed))
         return balls, arcs
-
-    @staticmethod
-    def _arc_visits(arcs, s):
-        """Estimated column visits of ``accumulate_arcs`` for ``arcs``: per
-        member, the cells of its arc's length plus 2 r_i, times 2 r_i."""
-        visits = 0.0
-        for (rho, phi, z), t, r, o, e_lo, e_hi, speed in arcs:
-            visits += float(np.sum((rho * (e_hi - e_lo) + 2 * r + s)
-                                   * (2 * r + s))) / (s * s)
-        return visits
 
     def compute(self, plant_context, time=0.0, inflate=True,
                 reference=False, previous=False):
@@ -942,10 +939,10 @@ class RobotSweepModel:
         s = config.resolution
         balls, arcs = [], []
         if arc_roots is not None:
-            balls, arcs = self._final_balls_and_arcs(fixed_parts
-                                                     + moving_parts)
-            if self._arc_visits(arcs, s) > config.world_arc_budget:
-                balls, arcs = [], []  # Too costly: the polar last collapse.
+            # None when too costly: then the polar last collapse.
+            balls, arcs = self._final_balls_and_arcs(
+                fixed_parts + moving_parts, config.world_arc_budget) or ([],
+                                                                         [])
         if not balls and not arcs:
             if fixed_parts:
                 # As the fixed root's own gather (internal cells, the last

@@ -75,20 +75,29 @@ def _point_square_distance(px, py, x0, y0, s):
 
 
 @njit(cache=True)
-def arc_members(p_W, o_W):
-    """(rho, phi, z) of points p_W (n, 3) about the vertical axis through
-    o_W: distance to the axis [m], angle in [0, 2 pi), height [m]."""
-    n = p_W.shape[0]
+def arc_members(p, R, x, o_W, r, width, s):
+    """(rho, phi, z, visits) of the points p (n, 3), mapped into W by
+    p_W = R p + x, about the vertical axis through o_W: distance to the axis
+    [m], angle in [0, 2 pi), height [m], and the estimated column visits of
+    ``accumulate_arcs`` for arcs of ``width`` [rad] and ball radii r: per
+    member (rho width + 2 r + s)(2 r + s) / s^2."""
+    n = p.shape[0]
     rho = np.empty(n)
     phi = np.empty(n)
     z = np.empty(n)
+    visits = 0.0
     for i in range(n):
-        dx = p_W[i, 0] - o_W[0]
-        dy = p_W[i, 1] - o_W[1]
+        w = np.empty(3)
+        for row in range(3):
+            w[row] = R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1] \
+                + R[row, 2] * p[i, 2] + x[row]
+        dx = w[0] - o_W[0]
+        dy = w[1] - o_W[1]
         rho[i] = math.sqrt(dx * dx + dy * dy)
         phi[i] = _wrap(math.atan2(dy, dx))
-        z[i] = p_W[i, 2]
-    return rho, phi, z
+        z[i] = w[2]
+        visits += (rho[i] * width + 2.0 * r[i] + s) * (2.0 * r[i] + s)
+    return rho, phi, z, visits / (s * s)
 
 
 @njit(cache=True)
