@@ -843,7 +843,7 @@ class RobotSweepModel:
             else:
                 e_lo, e_hi = -d_hi, -d_lo
             rho, phi, z, part_visits = arc_kernels.arc_members(
-                p, R, x, o_W, r, e_hi - e_lo, s)
+                p, R, x, o_W, r, e_hi - e_lo, s, budget - visits)
             visits += part_visits
             if visits > budget:
                 return None

@@ -75,28 +75,33 @@ def _point_square_distance(px, py, x0, y0, s):
 
 
 @njit(cache=True)
-def arc_members(p, R, x, o_W, r, width, s):
+def arc_members(p, R, x, o_W, r, width, s, budget):
     """(rho, phi, z, visits) of the points p (n, 3), mapped into W by
     p_W = R p + x, about the vertical axis through o_W: distance to the axis
     [m], angle in [0, 2 pi), height [m], and the estimated column visits of
     ``accumulate_arcs`` for arcs of ``width`` [rad] and ball radii r: per
-    member (rho width + 2 r + s)(2 r + s) / s^2."""
+    member (rho width + 2 r + s)(2 r + s) / s^2. Stops (empty arrays) as
+    soon as the visits exceed ``budget``, before any angle is computed."""
     n = p.shape[0]
     rho = np.empty(n)
-    phi = np.empty(n)
     z = np.empty(n)
+    dxy = np.empty((n, 2))
     visits = 0.0
+    limit = budget * s * s
     for i in range(n):
-        w = np.empty(3)
-        for row in range(3):
-            w[row] = R[row, 0] * p[i, 0] + R[row, 1] * p[i, 1] \
-                + R[row, 2] * p[i, 2] + x[row]
-        dx = w[0] - o_W[0]
-        dy = w[1] - o_W[1]
-        rho[i] = math.sqrt(dx * dx + dy * dy)
-        phi[i] = _wrap(math.atan2(dy, dx))
-        z[i] = w[2]
+        w0 = R[0, 0] * p[i, 0] + R[0, 1] * p[i, 1] + R[0, 2] * p[i, 2] + x[0]
+        w1 = R[1, 0] * p[i, 0] + R[1, 1] * p[i, 1] + R[1, 2] * p[i, 2] + x[1]
+        z[i] = R[2, 0] * p[i, 0] + R[2, 1] * p[i, 1] + R[2, 2] * p[i, 2] \
+            + x[2]
+        dxy[i, 0] = w0 - o_W[0]
+        dxy[i, 1] = w1 - o_W[1]
+        rho[i] = math.sqrt(dxy[i, 0] ** 2 + dxy[i, 1] ** 2)
         visits += (rho[i] * width + 2.0 * r[i] + s) * (2.0 * r[i] + s)
+        if visits > limit:
+            return np.empty(0), np.empty(0), np.empty(0), visits / (s * s)
+    phi = np.empty(n)
+    for i in range(n):
+        phi[i] = _wrap(math.atan2(dxy[i, 1], dxy[i, 0]))
     return rho, phi, z, visits / (s * s)
 
 
