@@ -154,6 +154,13 @@ class ReachabilityGridConfig:
         (``inward_covering_balls``), so the balls stick out of the link
         less (a capsule's balls sit on its axis); False: centred on the
         samples (the fourth pass). Both cover every surface point.
+      surface_stick_out: > 0 (with inward balls): per shape, the coarsest
+        of surface_sample_spacing / (1, 1.5, 2, 3) whose balls stick out by
+        at most this on average [m] (default 0.003); 0: surface_sample_spacing
+        everywhere (the fifth pass before this option).
+      surface_max_balls: a finer spacing is only taken while the shape's
+        balls number at most this (default 1500), so large shapes (a
+        mobile base's body) stay at surface_sample_spacing.
       internal_resolution: cell edge [m] of the per-link collapse grids.
       sweep_spacing: largest arc [m] between two sweep samples of a point.
       sweep_polylines: collapse each swept point's path as a polyline
@@ -247,6 +254,8 @@ class ReachabilityGridConfig:
     boolean_mode: bool = False
     surface_sample_spacing: float = 0.03
     inward_surface_balls: bool = True
+    surface_stick_out: float = 0.003
+    surface_max_balls: int = 1500
     internal_resolution: float = 0.04
     sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
@@ -274,7 +283,8 @@ class ReachabilityGridConfig:
                          "surface_sample_spacing", "internal_resolution",
                          "sweep_spacing")
         require_non_negative(self, "margin", "world_collapse_resolution",
-                             "world_sweep_spacing", "world_arc_budget")
+                             "world_sweep_spacing", "world_arc_budget",
+                             "surface_stick_out")
         require(isinstance(self.time_levels, int)
                 and not isinstance(self.time_levels, bool)
                 and self.time_levels >= 1, self, "time_levels",
@@ -292,6 +302,10 @@ class ReachabilityGridConfig:
         require(self.polar_representative in _POLAR_REPRESENTATIVES, self,
                 "polar_representative",
                 f"must be one of {sorted(_POLAR_REPRESENTATIVES)}")
+        require(isinstance(self.surface_max_balls, int)
+                and not isinstance(self.surface_max_balls, bool)
+                and self.surface_max_balls >= 1, self, "surface_max_balls",
+                "must be an integer >= 1")
         require(isinstance(self.collapse_above_points, int)
                 and not isinstance(self.collapse_above_points, bool)
                 and self.collapse_above_points >= 1, self,
@@ -476,6 +490,33 @@ def inward_covering_balls(shape, p_GQ, n_GQ, h):
     return centres[first], merged
 
 
+def link_surface_balls(shape, config):
+    """Covering balls of one collision shape's surface, in its frame G:
+    (centres (N, 3) [m], radii (N,) [m]). With ``inward_surface_balls`` and
+    ``surface_stick_out`` > 0, the spacing is the coarsest of
+    ``surface_sample_spacing`` / (1, 1.5, 2, 3) whose balls stick out of the
+    shape by at most ``surface_stick_out`` on average (a sphere keeps the
+    coarse spacing: its one ball is exact)."""
+    divisors = (1.0, 1.5, 2.0, 3.0) if (
+        config.inward_surface_balls and config.surface_stick_out > 0) \
+        else (1.0,)
+    best = None
+    for divisor in divisors:
+        spacing = config.surface_sample_spacing / divisor
+        p_GQ, n_GQ = sample_shape_surface(shape, spacing)
+        h = surface_covering_radius(shape, spacing)
+        if not config.inward_surface_balls:
+            return p_GQ, np.full(len(p_GQ), h)
+        centres, radii = inward_covering_balls(shape, p_GQ, n_GQ, h)
+        if best is not None and len(centres) > config.surface_max_balls:
+            break  # Too many balls for this shape: keep the coarser ones.
+        best = centres, radii
+        stick_out = radii - _interior_depth(shape, centres)
+        if np.mean(stick_out) <= config.surface_stick_out:
+            break
+    return best
+
+
 class RobotSweepModel:
     """The robot's kinematic tree and link clouds, as the sweep needs them.
 
@@ -621,13 +662,7 @@ class RobotSweepModel:
         points, radii = [], []
         for geometry_id in plant.GetCollisionGeometriesForBody(body):
             shape = inspector.GetShape(geometry_id)
-            p_GQ, n_GQ = sample_shape_surface(shape,
-                                              config.surface_sample_spacing)
-            h = surface_covering_radius(shape, config.surface_sample_spacing)
-            if config.inward_surface_balls:
-                p_GQ, r_GQ = inward_covering_balls(shape, p_GQ, n_GQ, h)
-            else:
-                r_GQ = np.full(len(p_GQ), h)
+            p_GQ, r_GQ = link_surface_balls(shape, config)
             X_CG = inspector.GetPoseInFrame(geometry_id)
             points.append(p_GQ @ X_CG.rotation().matrix().T
                           + X_CG.translation())

@@ -67,3 +67,31 @@ def test_interior_depth_matches_brute_force_distance():
         assert np.all(depth <= brute + 1e-12)
         if not isinstance(shape, Ellipsoid):
             assert np.allclose(depth, brute, atol=0.006)
+
+
+def test_stick_out_target_bounds_the_mean_stick_out_and_covers():
+    # surface_stick_out picks, per shape, the coarsest spacing whose balls
+    # stick out by at most the target on average (at the default 0.03 m a
+    # thin capsule's balls stick out by about 6 mm), unless that takes more
+    # than surface_max_balls balls: a large box (a mobile base's body) keeps
+    # the default spacing. The balls always cover every surface point.
+    from systems.reachability import ReachabilityGridConfig, \
+        link_surface_balls
+    config = ReachabilityGridConfig(surface_stick_out=0.003,
+                                    surface_max_balls=1500)
+    plain = ReachabilityGridConfig(surface_stick_out=0.0)
+    rng = np.random.default_rng(9)
+    for shape in (Capsule(0.035, 0.135), Sphere(0.058),
+                  Cylinder(0.0475, 0.07), Box(1.2, 0.6, 0.58)):
+        centres, radii = link_surface_balls(shape, config)
+        coarse_centres, coarse_radii = link_surface_balls(shape, plain)
+        coarse_out = coarse_radii - _interior_depth(shape, coarse_centres)
+        stick_out = radii - _interior_depth(shape, centres)
+        if len(coarse_centres) > 1500:
+            assert len(centres) == len(coarse_centres)
+        else:
+            assert stick_out.mean() <= 0.003 < coarse_out.mean()
+        y = random_surface_points(shape, 5000, rng)
+        gap = np.min(np.linalg.norm(y[:, None] - centres[None], axis=2)
+                     - radii[None], axis=1)
+        assert gap.max() <= 1e-12
