@@ -11,7 +11,10 @@ Baselines measured in the same process: the second pass's defaults
 ``reachability_fixed_polar_ms``), the third pass's (``THIRD_PASS``: the
 last sweep with ``polar_cell_budget``, key ``reachability_third_pass_ms``;
 ``reachability_youbot_ms`` / ``reachability_youbot_third_pass_ms`` the
-youBot, whose yaw sweep the fourth pass refines; ``reachability_budget40k_ms`` is the
+youBot, whose yaw sweep the fourth pass refines; the fourth pass's, before
+the fifth's inward balls, per-shape spacing and arc marking:
+``reachability_fourth_pass_ms``, ``reachability_youbot_fourth_pass_ms``,
+``reachability_lwr_fourth_pass_ms``; ``reachability_budget40k_ms`` is the
 tighter ``polar_cell_budget: 40000``), the implementation before the
 second performance pass (``compute(previous=True)`` at its defaults,
 ``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
@@ -38,22 +41,31 @@ from systems.reachability import ReachabilityGridConfig, \
     ReachabilityGridSystem
 
 
+# Without the fifth pass (inward surface balls, per-shape spacing, arc
+# marking of the last sweep): part of every earlier pass's defaults.
+BEFORE_FIFTH = dict(inward_surface_balls=False, surface_stick_out=0.0,
+                    world_arc_marking=False)
 # The defaults before the performance pass.
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
     world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False,
-    surface_sample_spacing=0.04)
+    surface_sample_spacing=0.04, **BEFORE_FIFTH)
 # The defaults before the second performance pass (run with
 # compute(previous=True)).
 BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
-                                          surface_sample_spacing=0.04)
+                                          surface_sample_spacing=0.04,
+                                          **BEFORE_FIFTH)
 # The defaults of the second performance pass (fixed polar cells centred in
 # their cells), before the third (tightness) pass.
 SECOND_PASS = ReachabilityGridConfig(polar_cell_budget=0,
-                                     polar_representative="centre")
+                                     polar_representative="centre",
+                                     **BEFORE_FIFTH)
 # The defaults of the third pass, before the fourth (last-sweep budget).
 THIRD_PASS = ReachabilityGridConfig(world_polar_cell_budget=-1,
-                                    fixed_root_world_budget=False)
+                                    fixed_root_world_budget=False,
+                                    **BEFORE_FIFTH)
+# The defaults of the fourth pass, before the fifth.
+FOURTH_PASS = ReachabilityGridConfig(**BEFORE_FIFTH)
 
 
 def _timer(robot, config, states):
@@ -108,7 +120,11 @@ def run(num_states=20):
                                               omnirob_states),
         "reachability_third_pass_ms": _timer(omnirob, THIRD_PASS,
                                              omnirob_states),
+        "reachability_fourth_pass_ms": _timer(omnirob, FOURTH_PASS,
+                                              omnirob_states),
         "reachability_youbot_ms": _timer(youbot, default, youbot_states),
+        "reachability_youbot_fourth_pass_ms": _timer(youbot, FOURTH_PASS,
+                                                     youbot_states),
         "reachability_youbot_third_pass_ms": _timer(youbot, THIRD_PASS,
                                                     youbot_states),
         "reachability_budget40k_ms": _timer(
@@ -122,6 +138,8 @@ def run(num_states=20):
             omnirob, ReachabilityGridConfig(boolean_mode=True),
             omnirob_states),
         "reachability_lwr_ms": _timer(lwr, default, lwr_states),
+        "reachability_lwr_fourth_pass_ms": _timer(lwr, FOURTH_PASS,
+                                                  lwr_states),
         "reachability_0045_ms": _timer(
             omnirob, ReachabilityGridConfig(resolution=0.045),
             omnirob_states),
@@ -154,12 +172,16 @@ def run(num_states=20):
         "reachability_fixed_polar_ms": "second pass (fixed polar cells)",
         "reachability_third_pass_ms": "third pass (last-sweep budget = "
                                       "polar_cell_budget)",
+        "reachability_fourth_pass_ms": "fourth pass (no inward balls, no "
+                                       "arc marking)",
         "reachability_youbot_ms": "youBot 0.09 m",
+        "reachability_youbot_fourth_pass_ms": "youBot, fourth pass",
         "reachability_youbot_third_pass_ms": "youBot, third pass",
         "reachability_budget40k_ms": "polar_cell_budget 40000 (tighter)",
         "reachability_internal003_ms": "0.03 m internals (tighter)",
         "reachability_boolean_ms": "boolean mode",
         "reachability_lwr_ms": "LWR alone 0.09 m",
+        "reachability_lwr_fourth_pass_ms": "LWR alone, fourth pass",
         "reachability_0045_ms": "OmniRob+LWR 0.045 m",
         "reachability_boolean_pruned_ms": "boolean mode, shell pruning",
         "reachability_pruned_ms": "shell pruning (prune_interior)",

@@ -17,7 +17,7 @@ default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
 
 ``--reference`` compares grids with the converged, cached Monte Carlo
 reference of ``analysis.reachability_reference`` (160 000 motions x 32
-points per link; the youBot 80 000) on the start states of the earlier
+points per link) on the start states of the earlier
 tables (t0, t1: this script's default run; c0, c1: ``--convergence --starts
 2``), for the fourth pass and each step of the fifth.
 
@@ -113,7 +113,7 @@ def convergence(robot_names=("lwr", "omnirob_lwr", "youbot"),
     return rows
 
 
-REFERENCE_MOTIONS = {"lwr": 160000, "omnirob_lwr": 160000, "youbot": 80000}
+REFERENCE_MOTIONS = {"lwr": 160000, "omnirob_lwr": 160000, "youbot": 160000}
 
 
 def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
@@ -126,7 +126,10 @@ def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
     configs = [
         ("fourth pass", ReachabilityGridConfig(inward_surface_balls=False,
                                                world_arc_marking=False)),
-        ("+ inward balls", ReachabilityGridConfig(world_arc_marking=False)),
+        ("+ inward balls", ReachabilityGridConfig(world_arc_marking=False,
+                                                  surface_stick_out=0.0)),
+        ("+ per-shape spacing", ReachabilityGridConfig(
+            world_arc_marking=False)),
         ("+ arc marking (default)", ReachabilityGridConfig()),
     ]
     rows = []
@@ -136,14 +139,18 @@ def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
         models = [(label, ReachabilityGridSystem(
             robot.plant, robot.scene_graph, [robot.instance],
             config).sweep_model) for label, config in configs]
+        fine = ReachabilityGridSystem(
+            robot.plant, robot.scene_graph, [robot.instance],
+            ReachabilityGridConfig(resolution=0.045)).sweep_model
         for start, q0 in start_states(robot):
             if skip_missing and not os.path.exists(reference_path(
                     name, start, q0, REFERENCE_MOTIONS[name],
                     points_per_body, 7)):
                 continue  # Not computed yet (minutes per state).
-            reference = cached_reached_cells(
+            references = cached_reached_cells(
                 robot, start, q0, REFERENCE_MOTIONS[name], points_per_body,
-                seed=7, resolutions=(0.09,))[0.09]
+                seed=7, resolutions=(0.09, 0.045))
+            reference = references[0.09]
             robot.plant.SetPositions(context, q0)
             row = [name, start, len(reference.cells),
                    int(reference.counts[-2])]
@@ -156,10 +163,14 @@ def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
                 cells, reached, ratio, misses = reference.compare(grid)
                 row += [f"{ratio:.3f}", misses,
                         f"{np.median(times[1:]):.1f}"]
+            cells, reached, ratio, misses = references[0.045].compare(
+                fine.compute(context))
+            row += [f"{ratio:.3f}", misses]
             rows.append(tuple(row))
     columns = ["robot", "start", "reached", "reached (1/2)"]
     for label, _ in configs:
         columns += [label, "misses", "CPU ms"]
+    columns += ["default at 0.045 m", "misses"]
     return rows, columns
 
 

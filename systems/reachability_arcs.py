@@ -45,6 +45,8 @@ import math
 import numpy as np
 from numba import njit
 
+from systems.reachability_kernels import add_z_run
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -156,7 +158,6 @@ def accumulate_arcs(diff, lo, rho, phi, z, r, t, o_W, e_lo, e_hi, speed, s,
     world block starting at cell ``lo``; see the module docstring for the
     bounds. Member times t_i need not be levels (rounded down)."""
     nx, ny = diff.shape[1], diff.shape[2]
-    nz = diff.shape[3] - 1
     n_levels = levels.shape[0]
     # Per column: nearest and farthest distance from the axis, and the
     # angular span [beta_lo, beta_lo + beta_w] (beta_w < 0: holds the axis).
@@ -271,13 +272,5 @@ def accumulate_arcs(diff, lo, rho, phi, z, r, t, o_W, e_lo, e_hi, speed, s,
                                 np.int64(math.floor(tau / quantum)))
                     while level > 0 and levels[level] > tau:
                         level -= 1
-                h = math.sqrt(max(0.0, r_i * r_i - d * d))
-                z_lo = np.int64(math.floor((z[i] - h) / s)) - lo[2]
-                z_hi = np.int64(math.floor((z[i] + h) / s)) - lo[2]
-                if z_lo < 0:
-                    z_lo = 0
-                if z_hi > nz - 1:
-                    z_hi = nz - 1
-                if z_lo <= z_hi:
-                    diff[level, gx, gy, z_lo] += 1
-                    diff[level, gx, gy, z_hi + 1] -= 1
+                add_z_run(diff, level, gx, gy, z[i],
+                          math.sqrt(max(0.0, r_i * r_i - d * d)), lo[2], s)

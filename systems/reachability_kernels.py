@@ -1037,12 +1037,23 @@ def level_indices(t, levels):
 
 
 @njit(cache=True)
+def add_z_run(diff, level, gx, gy, z, half, lo_z, s):
+    """Adds the run of cells of column (gx, gy) that [z - half, z + half]
+    meets (clipped to the block) to level ``level`` of ``diff``."""
+    nz = diff.shape[3] - 1
+    z_lo = max(np.int64(0), np.int64(math.floor((z - half) / s)) - lo_z)
+    z_hi = min(nz - 1, np.int64(math.floor((z + half) / s)) - lo_z)
+    if z_lo <= z_hi:
+        diff[level, gx, gy, z_lo] += 1
+        diff[level, gx, gy, z_hi + 1] -= 1
+
+
+@njit(cache=True)
 def accumulate_balls(diff, lo, p, level_of, r, s):
     """Adds each ball B(p_i, r_i)'s z runs (per (x, y) column, the cells
     the ball meets) to the per-level difference array ``diff`` (levels, nx,
     ny, nz + 1) of the world block starting at cell ``lo``."""
     nx, ny = diff.shape[1], diff.shape[2]
-    nz = diff.shape[3] - 1
     for i in range(p.shape[0]):
         li = level_of[i]
         rr = r[i] * r[i]
@@ -1073,16 +1084,8 @@ def accumulate_balls(diff, lo, p, level_of, r, s):
                 dxy = dx * dx + dy * dy
                 if dxy > rr:
                     continue
-                hz = math.sqrt(rr - dxy)
-                z_lo = np.int64(math.floor((p[i, 2] - hz) / s)) - lo[2]
-                z_hi = np.int64(math.floor((p[i, 2] + hz) / s)) - lo[2]
-                if z_lo < 0:
-                    z_lo = 0
-                if z_hi > nz - 1:
-                    z_hi = nz - 1
-                if z_lo <= z_hi:
-                    diff[li, gx, gy, z_lo] += 1
-                    diff[li, gx, gy, z_hi + 1] -= 1
+                add_z_run(diff, li, gx, gy, p[i, 2], math.sqrt(rr - dxy),
+                          lo[2], s)
 
 
 @njit(cache=True)
