@@ -32,6 +32,7 @@ polyline sweeps, and without the LeafSystem around it (its overhead).
 
 import argparse
 import itertools
+import time
 
 import numpy as np
 
@@ -207,6 +208,45 @@ def run(num_states=20):
     print_table(f"Reachability grid, median of {num_states} random states, "
                 "one core (baseline: first row's CPU time unless named)",
                 rows)
+    results.update(interleaved({"OmniRob+LWR": (omnirob, omnirob_states),
+                                "LWR": (lwr, lwr_states),
+                                "youBot": (youbot, youbot_states)}))
+    return results
+
+
+def interleaved(robots, repeats=3):
+    """The defaults against the fourth and second passes, timed in turn on
+    every state (CPU time), so that the machine's drifting speed hits all
+    alike; the sequential keys above are exposed to it."""
+    configs = {"default": ReachabilityGridConfig(), "fourth": FOURTH_PASS,
+               "second": SECOND_PASS}
+    rows, results = [], {}
+    for label, (robot, states) in robots.items():
+        models = {key: ReachabilityGridSystem(
+            robot.plant, robot.scene_graph, [robot.instance],
+            config).sweep_model for key, config in configs.items()}
+        context = robot.plant.CreateDefaultContext()
+        times = {key: [] for key in configs}
+        for q in states:
+            robot.plant.SetPositions(context, q)
+            for _ in range(repeats):
+                for key, model in models.items():
+                    begin = time.process_time()
+                    model.compute(context)
+                    times[key].append(time.process_time() - begin)
+        median = {key: 1e3 * float(np.median(value[repeats:]))
+                  for key, value in times.items()}
+        for key in configs:
+            results[f"reachability_interleaved_{label}_{key}_cpu_ms"] = \
+                median[key]
+        rows.append((f"{label}: defaults vs fourth pass, CPU [ms]",
+                     median["default"], median["fourth"],
+                     median["default"] / median["fourth"]))
+        rows.append((f"{label}: second pass vs fourth pass, CPU [ms]",
+                     median["second"], median["fourth"],
+                     median["second"] / median["fourth"]))
+    print_table("Interleaved (each state timed with every configuration in "
+                f"turn, {repeats}x): baseline the fourth pass", rows)
     return results
 
 
