@@ -39,7 +39,7 @@ cell that meets a ball B(p_i, r_i + margin) gets a time <= t_i. So every
 reached point lies in a cell whose ``min_time_at`` is <= its time; the
 radii are exact bounds, not tuned tolerances.
 
-Five refinements keep that bound:
+These refinements keep that bound:
 
 * Adaptive polar cells (``polar_cell_budget``, the default since the
   third pass, ``reachability_kernels.polar_sweep_collapse_adaptive``): each
@@ -85,6 +85,18 @@ Five refinements keep that bound:
   balls near enough to need it), and sweeping a solid's boundary bounds the
   boundary of the swept solid, so the filled grid still contains every
   reached point.
+* Inward surface balls (fifth pass, ``inward_surface_balls``,
+  ``inward_covering_balls``): each link sample's ball is centred deeper in
+  its convex shape, radius sqrt(h^2 + delta^2) (convexity keeps every
+  surface point within it), so it sticks out of the link less; per shape
+  the sampling is refined to a mean stick-out of ``surface_stick_out``.
+* Arc marking (fifth pass, ``world_arc_marking``,
+  ``systems.reachability_arcs``): when the chain's last revolute sweeps
+  turn about W's vertical, each member ball's swept tube is marked straight
+  into the world grid (per column one z run, from lower bounds on the
+  column-to-arc distance and on the first time the ball meets the column),
+  so the last collapse and its radius growth are gone. Used when estimated
+  to cost at most ``world_arc_budget`` column visits.
 * A mobile base's x, y joints (a root chain of geometry-free bodies on
   prismatic joints along world axes) are applied as exact cell translations
   of the world grid (``reachability_kernels.dilate_along_axis``): a point
