@@ -117,6 +117,26 @@ def test_adaptive_config_validation():
         ReachabilityGridConfig(polar_representative="mean").validate()
     with pytest.raises(ConfigError, match="world_polar_cell_budget"):
         ReachabilityGridConfig(world_polar_cell_budget=-2).validate()
+    # The fifth pass's fields.
+    with pytest.raises(ConfigError, match="world_arc_budget"):
+        ReachabilityGridConfig(world_arc_budget=float("nan")).validate()
+    with pytest.raises(ConfigError, match="surface_stick_out"):
+        ReachabilityGridConfig(surface_stick_out=-0.001).validate()
+    with pytest.raises(ConfigError, match="surface_max_balls"):
+        ReachabilityGridConfig(surface_max_balls=0).validate()
+
+
+def _monte_carlo_start(robot, seed):
+    """A random start state posed in a plant context, with 1500 Monte
+    Carlo motions from it: (context, reached points p_W, their times)."""
+    rng = np.random.default_rng(seed)
+    q0 = robot.random_state(rng)
+    p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
+                                        [robot.instance], q0, 0.5, 1500, 4,
+                                        rng)
+    context = robot.plant.CreateDefaultContext()
+    robot.plant.SetPositions(context, q0)
+    return context, p_W, t
 
 
 @pytest.mark.parametrize("robot_name", ["lwr", "omnirob_lwr", "youbot"])
@@ -130,13 +150,7 @@ def test_adaptive_grid_conservative_and_tighter(robot_name):
                             ReachabilityGridConfig(
                                 polar_cell_budget=0,
                                 polar_representative="centre"))
-    rng = np.random.default_rng(21)
-    q0 = robot.random_state(rng)
-    p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
-                                        [robot.instance], q0, 0.5, 1500, 4,
-                                        rng)
-    context = robot.plant.CreateDefaultContext()
-    robot.plant.SetPositions(context, q0)
+    context, p_W, t = _monte_carlo_start(robot, 21)
     grid = adaptive.compute(context)
     assert np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12) == 0
     assert grid.num_reachable_cells() < 0.95 * fixed.compute(
@@ -158,13 +172,7 @@ def test_last_sweep_budget_conservative_and_tighter(robot_name):
                                [robot.instance], ReachabilityGridConfig(
                                    world_arc_marking=False, **kw))
     third = model(world_polar_cell_budget=-1, fixed_root_world_budget=False)
-    rng = np.random.default_rng(22)
-    q0 = robot.random_state(rng)
-    p_W, t = monte_carlo_reached_points(robot.plant, robot.scene_graph,
-                                        [robot.instance], q0, 0.5, 1500, 4,
-                                        rng)
-    context = robot.plant.CreateDefaultContext()
-    robot.plant.SetPositions(context, q0)
+    context, p_W, t = _monte_carlo_start(robot, 22)
     cells = {}
     # A budget that takes the last sweep to its finest cells.
     big = 1000000
