@@ -20,6 +20,9 @@ CHROMIUM_FLAGS = [
     "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update",
     "--disable-sync", "--hide-scrollbars",
+    # Without it Chromium 156 hangs after loading a replay in about one run
+    # of five (virtual time never reaches its budget); with it, 0 of 60.
+    "--run-all-compositor-stages-before-draw",
 ]
 
 
@@ -33,36 +36,67 @@ def chromium_path():
 
 
 def screenshot_html(html_path, png_path, width=1024, height=768,
-                    wait_ms=10000, timeout_s=120):
+                    wait_ms=10000, timeout_s=None, attempts=2):
     """Opens ``html_path`` in headless Chromium and saves a PNG screenshot.
 
     ``wait_ms`` of virtual time lets the page load and play its animation.
     Chromium's ``--timeout`` (real time) bounds pages whose virtual time
     never settles (replays with many animated objects would otherwise hang).
-    Raises RuntimeError if Chromium is missing or writes no file."""
+    A Chromium still running after ``timeout_s`` (default: its ``--timeout``
+    plus 30 s) is killed and, up to ``attempts`` times in all, started again. Raises RuntimeError if Chromium
+    is missing or writes no file; the error quotes Chromium's last messages.
+    """
     browser = chromium_path()
     if browser is None:
         raise RuntimeError("no chromium on PATH (apt-get install chromium)")
     html_path = Path(html_path).resolve()
     png_path = Path(png_path).resolve()
     png_path.parent.mkdir(parents=True, exist_ok=True)
+    png_path.unlink(missing_ok=True)  # An old file must not pass as new.
+    if timeout_s is None:
+        timeout_s = (wait_ms + 15000) / 1000 + 30
+    failures = []
+    for _ in range(attempts):
+        failure = _screenshot_once(browser, html_path, png_path, width,
+                                   height, wait_ms, timeout_s)
+        if failure is None:
+            return png_path
+        failures.append(failure)
+    raise RuntimeError(
+        f"chromium wrote no screenshot for {html_path} in {attempts} "
+        "attempts:\n" + "\n".join(failures))
+
+
+def _screenshot_once(browser, html_path, png_path, width, height, wait_ms,
+                     timeout_s):
+    """One Chromium run; None on success, else what went wrong."""
     with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
         command = [browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                    f"--window-size={width},{height}",
                    f"--virtual-time-budget={wait_ms}",
                    f"--timeout={wait_ms + 15000}",
                    f"--screenshot={png_path}", html_path.as_uri()]
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL,
-                                   start_new_session=True)
-        try:
-            process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-    if not png_path.exists():
-        raise RuntimeError(f"chromium wrote no screenshot for {html_path}")
-    return png_path
+        log_path = Path(profile) / "chromium.log"
+        with open(log_path, "w") as log:
+            process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
+                                       stdout=log, stderr=subprocess.STDOUT,
+                                       start_new_session=True)
+            try:
+                process.wait(timeout=timeout_s)
+                outcome = f"exit code {process.returncode}"
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+                outcome = f"killed after {timeout_s} s"
+        if png_path.exists():
+            return None
+        return f"{outcome}; its last messages:\n{_log_tail(log_path)}"
+
+
+def _log_tail(log_path, lines=15):
+    """Chromium's last messages, without its harmless D-Bus complaints."""
+    text = log_path.read_text(errors="replace").splitlines()
+    return "\n".join([line for line in text if "dbus" not in line][-lines:])
 
 
 def main(argv=None):
