@@ -43,8 +43,9 @@ def screenshot_html(html_path, png_path, width=1024, height=768,
     Chromium's ``--timeout`` (real time) bounds pages whose virtual time
     never settles (replays with many animated objects would otherwise hang).
     A Chromium still running after ``timeout_s`` (default: its ``--timeout``
-    plus 30 s) is killed and, up to ``attempts`` times in all, started again. Raises RuntimeError if Chromium
-    is missing or writes no file; the error quotes Chromium's last messages.
+    plus 30 s) is killed and, up to ``attempts`` times in all, started again.
+    Raises RuntimeError if Chromium is missing or writes no file; the error
+    quotes Chromium's last messages.
     """
     browser = chromium_path()
     if browser is None:
