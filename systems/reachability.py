@@ -723,12 +723,8 @@ class RobotSweepModel:
         config = self.config
         s = resolution or config.internal_resolution
         spacing = spacing or config.sweep_spacing
-        total = 0
-        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
-            if len(p):
-                total += kernels.count_samples(p, kind, o, a, d_lo, d_hi,
-                                               spacing)
-        if total == 0:
+        # Every nonempty part gives at least one sample (_num_bins >= 1).
+        if not any(len(part[0]) for part in parts):
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
         all_welds = all(part[3] == kernels.WELD for part in parts)
         polar = (config.polar_sweeps and not previous
@@ -739,8 +735,14 @@ class RobotSweepModel:
             budget = config.world_polar_cell_budget
         if polar and not all_welds and (
                 budget > 0 or config.polar_representative != "centre"):
-            # Adaptive polar cells: every revolute sweep is collapsed.
+            # Adaptive polar cells: every revolute sweep is collapsed (the
+            # sample count below is not needed).
             return self._gather_polar(parts, s, budget)
+        total = 0
+        for p, t, r, kind, o, a, d_lo, d_hi, speed, R, x in parts:
+            if len(p):
+                total += kernels.count_samples(p, kind, o, a, d_lo, d_hi,
+                                               spacing)
         if total <= config.collapse_above_points or all_welds:
             swept = [kernels.sweep_points(p, t, r, kind, o, a, d_lo, d_hi,
                                           speed, spacing, R, x)
