@@ -14,7 +14,9 @@ last sweep with ``polar_cell_budget``, key ``reachability_third_pass_ms``;
 youBot, whose yaw sweep the fourth pass refines; the fourth pass's, before
 the fifth's inward balls, per-shape spacing and arc marking:
 ``reachability_fourth_pass_ms``, ``reachability_youbot_fourth_pass_ms``,
-``reachability_lwr_fourth_pass_ms``; ``reachability_budget40k_ms`` is the
+``reachability_lwr_fourth_pass_ms``; the fifth pass's, before the last
+collapse cell went from 0.06 m to 0.07 m: ``reachability_fifth_pass_ms``;
+``reachability_budget40k_ms`` is the
 tighter ``polar_cell_budget: 40000``), the implementation before the
 second performance pass (``compute(previous=True)`` at its defaults,
 ``BEFORE_THIS_PASS``: sampled sweeps instead of polar ones, 0.04 m surface
@@ -43,14 +45,15 @@ from systems.reachability import ReachabilityGridConfig, \
 
 
 # Without the fifth pass (inward surface balls, per-shape spacing, arc
-# marking of the last sweep): part of every earlier pass's defaults.
+# marking of the last sweep) and with the last collapse cell of every pass
+# from the first to the fifth: part of every earlier pass's defaults.
 BEFORE_FIFTH = dict(inward_surface_balls=False, surface_stick_out=0.0,
-                    world_arc_marking=False)
+                    world_arc_marking=False, world_collapse_resolution=0.06)
 # The defaults before the performance pass.
 PREVIOUS_DEFAULTS = ReachabilityGridConfig(
     internal_resolution=0.03, sweep_spacing=0.03,
-    world_collapse_resolution=0.0, prune_interior=True, polar_sweeps=False,
-    surface_sample_spacing=0.04, **BEFORE_FIFTH)
+    prune_interior=True, polar_sweeps=False, surface_sample_spacing=0.04,
+    **{**BEFORE_FIFTH, "world_collapse_resolution": 0.0})
 # The defaults before the second performance pass (run with
 # compute(previous=True)).
 BEFORE_THIS_PASS = ReachabilityGridConfig(polar_sweeps=False,
@@ -67,6 +70,9 @@ THIRD_PASS = ReachabilityGridConfig(world_polar_cell_budget=-1,
                                     **BEFORE_FIFTH)
 # The defaults of the fourth pass, before the fifth.
 FOURTH_PASS = ReachabilityGridConfig(**BEFORE_FIFTH)
+# The defaults of the fifth pass, before the last collapse cell went from
+# 0.06 m to 0.07 m.
+FIFTH_PASS = ReachabilityGridConfig(world_collapse_resolution=0.06)
 
 
 def _timer(robot, config, states):
@@ -123,6 +129,8 @@ def run(num_states=20):
                                              omnirob_states),
         "reachability_fourth_pass_ms": _timer(omnirob, FOURTH_PASS,
                                               omnirob_states),
+        "reachability_fifth_pass_ms": _timer(omnirob, FIFTH_PASS,
+                                             omnirob_states),
         "reachability_youbot_ms": _timer(youbot, default, youbot_states),
         "reachability_youbot_fourth_pass_ms": _timer(youbot, FOURTH_PASS,
                                                      youbot_states),
@@ -175,6 +183,7 @@ def run(num_states=20):
                                       "polar_cell_budget)",
         "reachability_fourth_pass_ms": "fourth pass (no inward balls, no "
                                        "arc marking)",
+        "reachability_fifth_pass_ms": "fifth pass (0.06 m last collapse)",
         "reachability_youbot_ms": "youBot 0.09 m",
         "reachability_youbot_fourth_pass_ms": "youBot, fourth pass",
         "reachability_youbot_third_pass_ms": "youBot, third pass",
@@ -215,11 +224,11 @@ def run(num_states=20):
 
 
 def interleaved(robots, repeats=3):
-    """The defaults against the fourth and second passes, timed in turn on
-    every state (CPU time), so that the machine's drifting speed hits all
-    alike; the sequential keys above are exposed to it."""
-    configs = {"default": ReachabilityGridConfig(), "fourth": FOURTH_PASS,
-               "second": SECOND_PASS}
+    """The defaults against the fifth, fourth and second passes, timed in
+    turn on every state (CPU time), so that the machine's drifting speed
+    hits all alike; the sequential keys above are exposed to it."""
+    configs = {"default": ReachabilityGridConfig(), "fifth": FIFTH_PASS,
+               "fourth": FOURTH_PASS, "second": SECOND_PASS}
     rows, results = [], {}
     for label, (robot, states) in robots.items():
         models = {key: ReachabilityGridSystem(
@@ -242,6 +251,9 @@ def interleaved(robots, repeats=3):
         rows.append((f"{label}: defaults vs fourth pass, CPU [ms]",
                      median["default"], median["fourth"],
                      median["default"] / median["fourth"]))
+        rows.append((f"{label}: fifth pass (0.06 m last collapse) vs fourth "
+                     "pass, CPU [ms]", median["fifth"], median["fourth"],
+                     median["fifth"] / median["fourth"]))
         rows.append((f"{label}: second pass vs fourth pass, CPU [ms]",
                      median["second"], median["fourth"],
                      median["second"] / median["fourth"]))

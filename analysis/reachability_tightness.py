@@ -19,7 +19,8 @@ default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
 reference of ``analysis.reachability_reference`` (160 000 motions x 32
 points per link) on the start states of the earlier
 tables (t0, t1: this script's default run; c0, c1: ``--convergence --starts
-2``), for the fourth pass and each step of the fifth.
+2``), for the fourth pass, each step of the fifth and the 0.07 m last
+collapse after it (the default).
 
   python -m analysis.reachability_tightness --reference
 """
@@ -123,14 +124,19 @@ def against_reference(robot_names=("lwr", "omnirob_lwr", "youbot"),
     import os
     from analysis.reachability_reference import (cached_reached_cells,
                                                  reference_path, start_states)
+    # The fourth and fifth passes had a 0.06 m last collapse cell.
+    last_006 = dict(world_collapse_resolution=0.06)
     configs = [
         ("fourth pass", ReachabilityGridConfig(inward_surface_balls=False,
-                                               world_arc_marking=False)),
+                                               world_arc_marking=False,
+                                               **last_006)),
         ("+ inward balls", ReachabilityGridConfig(world_arc_marking=False,
-                                                  surface_stick_out=0.0)),
+                                                  surface_stick_out=0.0,
+                                                  **last_006)),
         ("+ per-shape spacing", ReachabilityGridConfig(
-            world_arc_marking=False)),
-        ("+ arc marking (default)", ReachabilityGridConfig()),
+            world_arc_marking=False, **last_006)),
+        ("+ arc marking (fifth pass)", ReachabilityGridConfig(**last_006)),
+        ("+ 0.07 m last collapse (default)", ReachabilityGridConfig()),
     ]
     rows = []
     for name in robot_names:

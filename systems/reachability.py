@@ -184,8 +184,10 @@ class ReachabilityGridConfig:
         ``polar_cell_budget`` > 0 every revolute polar gather is collapsed).
       world_collapse_resolution: cell edge [m] of the last collapse, in W,
         before the world grid is marked; 0: internal_resolution. Coarser
-        marks fewer, larger balls: faster, a little looser. Default 0.06
-        (docs/reachability.md has the measured trade).
+        marks fewer, larger balls: faster, a little looser. Default 0.07
+        (0.06 until the fifth pass: on the OmniRob + LWR 0.07 is 8 % faster
+        for 1-2 % more cells; docs/reachability.md has the measured trade).
+        Not used where the last sweep is arc-marked (``world_arc_marking``).
       world_sweep_spacing: ``sweep_spacing`` [m] of the last sweep (the
         sweep roots' joints, into W); 0: sweep_spacing.
       margin: extra distance [m] added around every reachable point.
@@ -225,8 +227,9 @@ class ReachabilityGridConfig:
       world_polar_cell_budget: ``polar_cell_budget`` of the last sweep (into
         W); -1: ``polar_cell_budget``. Default 80000 (fourth pass): the
         youBot's yaw sweep gets finer cells (about 7 % fewer grid cells),
-        while the OmniRob's yaw sweep (the benchmark) keeps its 0.06 m cells
-        and time (its visits exceed this budget at any finer size).
+        while the OmniRob's yaw sweep (the benchmark) keeps cells of
+        world_collapse_resolution and its time (its visits exceed this
+        budget at any finer size).
       fixed_root_world_budget: True (default): a sweep root welded to the
         world (a fixed-base arm's base link) collapses its gather, which
         holds the chain's last revolute sweep, with
@@ -272,7 +275,7 @@ class ReachabilityGridConfig:
     sweep_spacing: float = 0.04
     collapse_above_points: int = 4000
     sweep_polylines: bool = False
-    world_collapse_resolution: float = 0.06
+    world_collapse_resolution: float = 0.07
     world_sweep_spacing: float = 0.0
     margin: float = 0.0
     time_levels: int = 10
@@ -907,8 +910,9 @@ class RobotSweepModel:
         ``reference=True`` runs the previous implementation, kept for
         comparison: the per-ball ``mark_balls``, the per-level
         ``fill_enclosed``, the cell-wise ``dilate_along_axis_cellwise`` and
-        the global radius floor of ``prune_interior``. With ``prune_block = 0`` the fast kernels give
-        exactly its grid (tests/test_reachability_fast.py); the local floors
+        the global radius floor of ``prune_interior``. With
+        ``prune_block = 0`` the fast kernels give exactly its grid
+        (tests/test_reachability_fast.py); the local floors
         (``prune_block`` > 0, the default) are tighter, with the same proof.
 
         ``previous=True`` runs the implementation before the second
