@@ -20,8 +20,8 @@ CHROMIUM_FLAGS = [
     "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update",
     "--disable-sync", "--hide-scrollbars",
-    # Without it Chromium 156 hangs after loading a replay in about one run
-    # of five (virtual time never reaches its budget); with it, 0 of 60.
+    # Without it Chromium 156 hung on a replay (no file, never exiting) in
+    # 8 of 45 runs here; with it, in 0 of 60.
     "--run-all-compositor-stages-before-draw",
 ]
 
