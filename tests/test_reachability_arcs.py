@@ -109,3 +109,35 @@ def test_single_member_direction_and_time():
     p = np.array([0.5 * np.cos(0.8), 0.5 * np.sin(0.8), 0.0])
     index = np.floor(p / s).astype(int) - lo
     assert 0.3 <= grid[tuple(index)] <= 0.4
+
+
+@pytest.mark.parametrize("robot_name", ["lwr", "youbot"])
+def test_boolean_mode_with_arcs_marks_the_min_time_grids_cells(robot_name):
+    """Boolean mode on the arc-marked path (the fixed LWR's first joint, the
+    youBot's yaw) marks exactly the cells the min-time grid reaches (whose
+    Monte Carlo test is tests/test_reachability_montecarlo.py), at 0 s."""
+    from analysis.reachability_robots import make_robot
+    from systems.reachability import ReachabilityGridConfig, \
+        ReachabilityGridSystem
+    robot = make_robot(robot_name)
+    models = [ReachabilityGridSystem(
+        robot.plant, robot.scene_graph, [robot.instance],
+        ReachabilityGridConfig(**config)).sweep_model
+        for config in ({}, {"boolean_mode": True},
+                       {"boolean_mode": True, "world_arc_marking": False})]
+    context = robot.plant.CreateDefaultContext()
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        robot.plant.SetPositions(context, robot.random_state(rng))
+        timed, boolean, collapsed = (model.compute(context)
+                                     for model in models)
+        # The arcs were used: the polar last collapse gives another grid.
+        assert collapsed.min_time.shape != boolean.min_time.shape or \
+            not np.array_equal(collapsed.min_time, boolean.min_time)
+        np.testing.assert_array_equal(boolean.lower_index,
+                                      timed.lower_index)
+        reached = np.isfinite(timed.min_time)
+        assert reached.sum() > 1000
+        np.testing.assert_array_equal(np.isfinite(boolean.min_time),
+                                      reached)
+        assert np.all(boolean.min_time[reached] == 0.0)
