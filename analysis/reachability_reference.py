@@ -80,8 +80,7 @@ def reached_cells(plant, scene_graph, model_instances, q0, horizon,
     """``ReachedCells`` per resolution in ``resolutions`` from ``n_motions``
     random motions (in chunks of ``chunk``) with ``points_per_body`` fresh
     random points per body and motion."""
-    checkpoints = sorted(set(checkpoints or [])
-                         | {n_motions}) if checkpoints else [n_motions]
+    checkpoints = sorted(set(checkpoints or ()) | {n_motions})
     state = {s: (np.zeros((0, 3), np.int64), np.zeros(0)) for s in
              resolutions}
     counts = {s: [] for s in resolutions}
