@@ -45,8 +45,8 @@ def test_adaptive_polar_sweep_covers_every_swept_position(fit, budget, seed):
         assert s == 0.05   # no budget: the largest
     if budget == 10 ** 7:
         assert s == 0.01   # a huge budget: the smallest
-    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
-                   radii) == 0
+    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres,
+                           times, radii) == 0
 
 
 @pytest.mark.parametrize("fit", [1, 3])
@@ -65,8 +65,8 @@ def test_searched_cell_size_covers_every_swept_position(fit):
     assert kernels.polar_sweep_collapse_adaptive(
         p, t, r, o, a, d_lo, d_hi, speed, R, x, 0.05, 0.01, 1, fit,
         1 << 28, 1.0, 1)[3] == 0.05
-    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times,
-                   radii) == 0
+    assert count_uncovered(p, t, r, o, a, R, x, d_lo, d_hi, speed, centres,
+                           times, radii) == 0
 
 
 def test_fixed_cells_equal_polar_sweep_collapse():
