@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from closerange.analysis.reachability_robots import make_robot
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
 )
+from tests.fixtures.reachability_robots import make_robot
 
 LWR_STATE = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
 
@@ -25,8 +25,8 @@ def _grid_and_skeleton(robot, q, config):
         robot.plant, robot.scene_graph, [robot.instance], config
     )
     context = system.CreateDefaultContext()
-    system.get_positions_input_port().FixValue(context, q)
-    grid = system.get_reachability_grid_output_port().Eval(context)
+    system.GetInputPort("positions").FixValue(context, q)
+    grid = system.GetOutputPort("reachability_grid").Eval(context)
     plant = robot.plant
     plant_context = plant.CreateDefaultContext()
     plant.SetPositions(plant_context, q)

@@ -18,7 +18,7 @@ converged.
 default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
 
 ``--reference`` compares grids with the converged, cached Monte Carlo
-reference of ``closerange.analysis.reachability_reference`` (160 000 motions x
+reference of ``tests.reference.reachability_reached_cells`` (160 000 motions x
 32
 points per link) on the start states of the earlier
 tables (t0, t1: this script's default run; c0, c1: ``--convergence --starts
@@ -34,13 +34,13 @@ import time
 import numpy as np
 
 from closerange.analysis.benchutil import print_table
-from closerange.analysis.reachability_montecarlo import (
-    monte_carlo_reached_points,
-)
-from closerange.analysis.reachability_robots import make_robot
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
+)
+from tests.fixtures.reachability_robots import make_robot
+from tests.reference.reachability_montecarlo import (
+    monte_carlo_reached_points,
 )
 
 
@@ -183,7 +183,7 @@ def against_reference(
     motions, then per configuration: ratio, misses, CPU ms median)."""
     import os
 
-    from closerange.analysis.reachability_reference import (
+    from tests.reference.reachability_reached_cells import (
         cached_reached_cells,
         reference_path,
         start_states,
@@ -306,7 +306,7 @@ def main(argv=None):
         "--reference",
         action="store_true",
         help="ratios against the converged cached reference "
-        "(closerange.analysis.reachability_reference)",
+        "(tests.reference.reachability_reached_cells)",
     )
     args = parser.parse_args(argv)
     if args.reference:

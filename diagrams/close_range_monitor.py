@@ -169,17 +169,17 @@ def build(scenario, meshcat):
     )
     reach.set_name("reachability")
     builder.Connect(
-        scene.position_mux.get_output_port(), reach.get_positions_input_port()
+        scene.position_mux.get_output_port(), reach.GetInputPort("positions")
     )
     grid_hold = builder.AddSystem(
         ZeroOrderHold(
             scenario.reachability_period,
-            reach.get_reachability_grid_output_port().Allocate(),
+            reach.GetOutputPort("reachability_grid").Allocate(),
         )
     )
     grid_hold.set_name("reachability_hold")
     builder.Connect(
-        reach.get_reachability_grid_output_port(), grid_hold.get_input_port()
+        reach.GetOutputPort("reachability_grid"), grid_hold.get_input_port()
     )
 
     # The octree fuser, in the robot base frame B.

@@ -80,13 +80,13 @@ def build(scenario, meshcat):
     reachability.set_name("reachability_grid")
     builder.Connect(
         scene.position_mux.get_output_port(),
-        reachability.get_positions_input_port(),
+        reachability.GetInputPort("positions"),
     )
     summary = builder.AddSystem(ReachabilityGridSummary())
     summary.set_name("reachability_summary")
     builder.Connect(
-        reachability.get_reachability_grid_output_port(),
-        summary.get_reachability_grid_input_port(),
+        reachability.GetOutputPort("reachability_grid"),
+        summary.GetInputPort("reachability_grid"),
     )
     if meshcat is not None:
         visualizer = builder.AddSystem(
@@ -94,8 +94,8 @@ def build(scenario, meshcat):
         )
         visualizer.set_name("reachability_visualizer")
         builder.Connect(
-            reachability.get_reachability_grid_output_port(),
-            visualizer.get_reachability_grid_input_port(),
+            reachability.GetOutputPort("reachability_grid"),
+            visualizer.GetInputPort("reachability_grid"),
         )
         MeshcatVisualizer.AddToBuilder(
             builder,
@@ -105,7 +105,7 @@ def build(scenario, meshcat):
         )
     signals = {
         "q_robot": source.get_output_port(),
-        "reachability_summary": summary.get_output_port(),
+        "reachability_summary": summary.GetOutputPort("summary"),
     }
     return BuiltScenario.from_builder(
         builder, scenario, signals, plot=plot, keep_alive=[plant]

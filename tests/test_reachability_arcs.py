@@ -1,14 +1,15 @@
 """The last sweep marked straight into the world grid
 (``closerange.systems.reachability._arc_kernels``) against a brute-force
-reference: each member
-ball swept along its arc in steps of about 1 mrad, every cell within r_i of
-a swept centre found by exact box-point distances."""
+reference: each member ball swept along its arc in steps of about 1 mrad,
+every cell within r_i of a swept centre found by exact box-point
+distances."""
 
 import numpy as np
 import pytest
 
-from closerange.systems.reachability import _arc_kernels as arcs
+from closerange.systems.reachability import _arc_kernels as arc_kernels
 from closerange.systems.reachability import _sweep_kernels as kernels
+from closerange.systems.reachability._arc_kernels import Arcs
 
 
 def _brute_force(
@@ -62,13 +63,12 @@ def test_arc_marking_covers_brute_force_and_is_tight(seed):
     e_lo, e_hi = -rng.uniform(0, 0.5 * speed), rng.uniform(0, 0.5 * speed)
     lo = np.full(3, np.iinfo(np.int64).max, np.int64)
     hi = np.full(3, np.iinfo(np.int64).min, np.int64)
-    arcs.arc_index_bounds(rho, phi, z, r, o_W, e_lo, e_hi, s, lo, hi)
+    arcs = Arcs(rho, phi, z, t, r, o_W, e_lo, e_hi, speed)
+    arc_kernels.arc_index_bounds(arcs, s, lo, hi)
     lo, hi = lo - 1, hi + 1
     shape = tuple(hi - lo + 1)
     diff = np.zeros((len(levels), *shape[:2], shape[2] + 1), np.int32)
-    arcs.accumulate_arcs(
-        diff, lo, rho, phi, z, r, t, o_W, e_lo, e_hi, speed, s, levels
-    )
+    arc_kernels.accumulate_arcs(diff, lo, s, arcs, levels)
     grid = np.full(shape, np.inf)
     kernels.resolve_levels(grid, diff, levels)
     truth, depth = _brute_force(
@@ -101,14 +101,13 @@ def test_single_member_direction_and_time():
     lo = np.full(3, np.iinfo(np.int64).max, np.int64)
     hi = np.full(3, np.iinfo(np.int64).min, np.int64)
     # Only positive rotations about +z: the member goes to +y, never -y.
-    arcs.arc_index_bounds(rho, phi, z, r, o_W, 0.0, 1.0, s, lo, hi)
+    arcs = Arcs(rho, phi, z, t, r, o_W, 0.0, 1.0, 2.0)
+    arc_kernels.arc_index_bounds(arcs, s, lo, hi)
     assert lo[1] * s >= -0.05 - s and hi[1] * s >= 0.4
     lo, hi = lo - 1, hi + 1
     shape = tuple(hi - lo + 1)
     diff = np.zeros((len(levels), *shape[:2], shape[2] + 1), np.int32)
-    arcs.accumulate_arcs(
-        diff, lo, rho, phi, z, r, t, o_W, 0.0, 1.0, 2.0, s, levels
-    )
+    arc_kernels.accumulate_arcs(diff, lo, s, arcs, levels)
     grid = np.full(shape, np.inf)
     kernels.resolve_levels(grid, diff, levels)
     cells = np.argwhere(np.isfinite(grid)) + lo
@@ -126,38 +125,28 @@ def test_boolean_mode_with_arcs_marks_the_min_time_grids_cells(robot_name):
     """Boolean mode on the arc-marked path (the fixed LWR's first joint, the
     youBot's yaw) marks exactly the cells the min-time grid reaches (whose
     Monte Carlo test is tests/test_reachability_montecarlo.py), at 0 s."""
-    from closerange.analysis.reachability_robots import make_robot
     from closerange.systems.reachability.reachability_grid import (
         ReachabilityGridConfig,
-        ReachabilityGridSystem,
+        RobotSweepModel,
     )
+    from tests.fixtures.reachability_robots import make_robot
 
     robot = make_robot(robot_name)
-    models = [
-        ReachabilityGridSystem(
+    timed_model, boolean_model = (
+        RobotSweepModel(
             robot.plant,
             robot.scene_graph,
             [robot.instance],
-            ReachabilityGridConfig(**config),
-        ).sweep_model
-        for config in (
-            {},
-            {"boolean_mode": True},
-            {"boolean_mode": True, "world_arc_marking": False},
+            ReachabilityGridConfig(boolean_mode=boolean_mode),
         )
-    ]
+        for boolean_mode in (False, True)
+    )
     context = robot.plant.CreateDefaultContext()
     rng = np.random.default_rng(3)
     for _ in range(2):
         robot.plant.SetPositions(context, robot.random_state(rng))
-        timed, boolean, collapsed = (
-            model.compute(context) for model in models
-        )
-        # The arcs were used: the polar last collapse gives another grid.
-        assert (
-            collapsed.min_time.shape != boolean.min_time.shape
-            or not np.array_equal(collapsed.min_time, boolean.min_time)
-        )
+        timed = timed_model.compute(context)
+        boolean = boolean_model.compute(context)
         np.testing.assert_array_equal(boolean.lower_index, timed.lower_index)
         reached = np.isfinite(timed.min_time)
         assert reached.sum() > 1000

@@ -25,7 +25,7 @@ def test_reachability_demo_runs_and_logs(tmp_path):
 
 
 def test_demo_grid_contains_the_robot_at_time_zero():
-    from closerange.analysis.reachability_montecarlo import (
+    from tests.reference.reachability_montecarlo import (
         random_surface_points,
     )
 
@@ -34,7 +34,7 @@ def test_demo_grid_contains_the_robot_at_time_zero():
     diagram = built.diagram
     context = diagram.CreateDefaultContext()
     system = diagram.GetSubsystemByName("reachability_grid")
-    grid = system.get_reachability_grid_output_port().Eval(
+    grid = system.GetOutputPort("reachability_grid").Eval(
         system.GetMyContextFromRoot(context)
     )
     plant = built.keep_alive[0]

@@ -1,18 +1,21 @@
-"""The inward covering balls of the link surfaces (reachability, fifth pass)
-against an independent reference: dense random points on each primitive's
-surface, drawn by the Monte Carlo module's own sampler."""
+"""The inward covering balls of the link surfaces (reachability) against an
+independent reference: dense random points on each shape's surface, drawn
+by the Monte Carlo module's own sampler."""
 
 import numpy as np
 import pytest
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 
-from closerange.analysis.reachability_montecarlo import random_surface_points
 from closerange.systems.common.surface_sampling import sample_shape_surface
-from closerange.systems.reachability.reachability_grid import (
-    _interior_depth,
+from closerange.systems.reachability._link_balls import (
+    SURFACE_MAX_BALLS,
+    SURFACE_STICK_OUT,
+    interior_depth,
     inward_covering_balls,
+    link_surface_balls,
     surface_covering_radius,
 )
+from tests.reference.reachability_montecarlo import random_surface_points
 
 SHAPES = [
     Box(0.58, 0.38, 0.1),
@@ -43,7 +46,7 @@ def test_inward_balls_cover_every_surface_point(shape, spacing):
     assert gap.max() <= 1e-12
     # No ball sticks out further than the plain sample balls (h), and the
     # balls stick out less on average.
-    stick_out = radii - _interior_depth(shape, centres)
+    stick_out = radii - interior_depth(shape, centres)
     assert stick_out.max() <= h + 1e-12
     assert stick_out.mean() < h
     assert len(centres) <= len(p)
@@ -78,42 +81,30 @@ def test_interior_depth_matches_brute_force_distance():
         brute = np.min(
             np.linalg.norm(q[:, None] - surface[None], axis=2), axis=1
         )
-        depth = _interior_depth(shape, q)
+        depth = interior_depth(shape, q)
         assert np.all(depth <= brute + 1e-12)
         if not isinstance(shape, Ellipsoid):
             assert np.allclose(depth, brute, atol=0.006)
 
 
 def test_stick_out_target_bounds_the_mean_stick_out_and_covers():
-    # surface_stick_out picks, per shape, the coarsest spacing whose balls
-    # stick out by at most the target on average (at the default 0.03 m a
-    # thin capsule's balls stick out by about 6 mm), unless that takes more
-    # than surface_max_balls balls: a large box (a mobile base's body) keeps
-    # the default spacing. The balls always cover every surface point.
-    from closerange.systems.reachability.reachability_grid import (
-        ReachabilityGridConfig,
-        link_surface_balls,
-    )
-
-    config = ReachabilityGridConfig(
-        surface_stick_out=0.003, surface_max_balls=1500
-    )
-    plain = ReachabilityGridConfig(surface_stick_out=0.0)
+    # Per shape, the coarsest spacing whose balls stick out by at most
+    # SURFACE_STICK_OUT on average (at the coarsest spacing a thin capsule's
+    # balls stick out by about 6 mm), unless that takes more than
+    # SURFACE_MAX_BALLS balls: a large box (a mobile base's body) keeps the
+    # coarse spacing. The balls always cover every surface point.
     rng = np.random.default_rng(9)
     for shape in (
         Capsule(0.035, 0.135),
-        Sphere(0.058),
         Cylinder(0.0475, 0.07),
         Box(1.2, 0.6, 0.58),
     ):
-        centres, radii = link_surface_balls(shape, config)
-        coarse_centres, coarse_radii = link_surface_balls(shape, plain)
-        coarse_out = coarse_radii - _interior_depth(shape, coarse_centres)
-        stick_out = radii - _interior_depth(shape, centres)
-        if len(coarse_centres) > 1500:
-            assert len(centres) == len(coarse_centres)
+        centres, radii = link_surface_balls(shape)
+        stick_out = radii - interior_depth(shape, centres)
+        if len(centres) > SURFACE_MAX_BALLS:
+            assert not isinstance(shape, (Capsule, Cylinder))
         else:
-            assert stick_out.mean() <= 0.003 < coarse_out.mean()
+            assert stick_out.mean() <= SURFACE_STICK_OUT
         y = random_surface_points(shape, 5000, rng)
         gap = np.min(
             np.linalg.norm(y[:, None] - centres[None], axis=2) - radii[None],

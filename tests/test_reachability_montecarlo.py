@@ -1,39 +1,36 @@
-"""Monte Carlo conservativeness of the reachability grid on our robot models
-(issue 4 evidence): for the LWR, the OmniRob + LWR and the youBot, several
-start states, 12 000 random motions in all (each joint moving at most
+"""Monte Carlo conservativeness of the reachability grid: several start
+states per robot, 2000 random motions each (each joint moving at most
 v_max t within its limits, posed by Drake's forward kinematics), random
 points on every link's collision shapes. Every point reached at time t must
 lie in a cell whose min_time_at <= t: zero misses.
 
+The robots: ours (the LWR, the OmniRob + LWR, the youBot) and robots no one
+here tuned for (Drake's iiwa 14 with mesh collision everywhere, the UR3e
+with cylinder and with sphere collision; skipped where ../shared is absent).
 The comparison is exact up to 1e-12 s (float rounding of times): the grid's
-covering radii are proven bounds (systems/reachability.py), not tolerances
-tuned to this sample.
+covering radii are proven bounds (systems/reachability/reachability_grid.py),
+not tolerances tuned to this sample.
 """
 
 import numpy as np
 import pytest
 
-from closerange.analysis.reachability_montecarlo import (
-    monte_carlo_reached_points,
-)
-from closerange.analysis.reachability_robots import make_robot
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
 )
+from tests.fixtures.reachability_robots import OUR_ROBOTS, make_robot
+from tests.reference.reachability_montecarlo import (
+    monte_carlo_reached_points,
+)
 
-MOTIONS_PER_START = 2000  # x 2 starts x 3 robots: 12 000 motions in all
+MOTIONS_PER_START = 2000
 STARTS = 2
 
 
 @pytest.mark.parametrize(
     "robot_name,boolean_mode",
-    [
-        ("lwr", False),
-        ("omnirob_lwr", False),
-        ("youbot", False),
-        ("omnirob_lwr", True),
-    ],
+    [(name, False) for name in OUR_ROBOTS] + [("omnirob_lwr", True)],
 )
 def test_monte_carlo_zero_misses(robot_name, boolean_mode):
     robot = make_robot(robot_name)
@@ -46,8 +43,8 @@ def test_monte_carlo_zero_misses(robot_name, boolean_mode):
     starts = STARTS if not boolean_mode else 1
     for _ in range(starts):
         q0 = robot.random_state(rng)
-        system.get_positions_input_port().FixValue(context, q0)
-        grid = system.get_reachability_grid_output_port().Eval(context)
+        system.GetInputPort("positions").FixValue(context, q0)
+        grid = system.GetOutputPort("reachability_grid").Eval(context)
         p_W, t = monte_carlo_reached_points(
             robot.plant,
             robot.scene_graph,

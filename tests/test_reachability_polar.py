@@ -1,34 +1,22 @@
-"""The polar sweeps of the reachability grid (second performance pass of
-issue 4): ``polar_sweep_collapse`` must keep the module's covering
-invariant, checked by brute force against densely sampled true arcs, and the
-whole grid with polar sweeps must be no looser than the sampled sweeps it
-replaces (``compute(previous=True)``, which must still equal a model
-configured with ``polar_sweeps: false``)."""
+"""The reachability grid's revolute sweep (``polar_sweep_collapse``) against
+brute force: the covering invariant checked on densely sampled true arcs
+(tests/reference/reachability_arc_coverage.py) over random clouds, axes,
+angle ranges and visit budgets, the analytic radius of a fitted ring, and
+the error for a polar grid that would not fit in memory."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from closerange.analysis.reachability_robots import make_robot
 from closerange.systems.reachability import _sweep_kernels as kernels
-from closerange.systems.reachability.reachability_grid import (
-    ReachabilityGridConfig,
-    RobotSweepModel,
-)
-from tests.arc_coverage import count_uncovered
+from closerange.systems.reachability._sweep_kernels import Cloud, JointSweep
+from tests.reference.reachability_arc_coverage import count_uncovered
+
+CASES = ["generic", "one_sided", "full_turn", "on_axis", "zero_span", "rings"]
 
 
-@pytest.mark.parametrize(
-    "case", ["generic", "one_sided", "full_turn", "on_axis", "zero_span"]
-)
-def test_polar_sweep_covers_every_swept_position(case):
-    # The covering invariant, by brute force (tests/arc_coverage.py).
-    rng = np.random.default_rng(
-        ["generic", "one_sided", "full_turn", "on_axis", "zero_span"].index(
-            case
-        )
-    )
-    n = 150
+def _case(case, n=150):
+    rng = np.random.default_rng(CASES.index(case))
     p = rng.uniform(-0.6, 0.6, (n, 3))
     r = rng.uniform(0.0, 0.05, n)
     t = rng.choice([0.0, 0.05, 0.1, 0.2], n)
@@ -47,93 +35,78 @@ def test_polar_sweep_covers_every_swept_position(case):
     d_lo, d_hi = -rng.uniform(0.2, 1.5), rng.uniform(0.2, 1.5)
     if case == "one_sided":
         d_lo = 0.0
-    elif case == "full_turn":
+    elif case in ("full_turn", "rings"):
         d_lo, d_hi = -np.pi, np.pi
     elif case == "zero_span":
         d_lo = d_hi = 0.0
+    if case == "rings":  # a surface-like cloud: a few heights
+        p[:, 2] = np.round(p[:, 2], 1)
     speed = rng.uniform(0.5, 3.0)
-    s = 0.05
-    centres, times, radii = kernels.polar_sweep_collapse(
-        p, t, r, o, a, d_lo, d_hi, speed, R, x, s
+    return Cloud(p, t, r), JointSweep(
+        kernels.REVOLUTE, o, a, d_lo, d_hi, speed, R, x
     )
-    assert len(centres) > 0
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("budget", [0, 3000, 30000, 10**7])
+def test_polar_sweep_covers_every_swept_position(case, budget):
+    cloud, sweep = _case(case)
+    collapsed, s = kernels.polar_sweep_collapse(
+        cloud, sweep, 0.05, 0.01, budget
+    )
+    assert 0.01 <= s <= 0.05
+    if budget == 0:
+        assert s == 0.05  # no budget: the largest cells
+    if budget == 10**7:
+        assert s == 0.01  # a huge budget: the smallest
+    assert len(collapsed.p) > 0
     # Each cell's radius exceeds its members' by at most the polar cell's
     # half diagonal (rho, along and arc of about s): no sample chord.
-    assert radii.max() <= r.max() + 0.5 * np.sqrt(3.0) * s * 1.2
-    assert (
-        count_uncovered(
-            p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times, radii
-        )
-        == 0
+    assert collapsed.r.max() <= cloud.r.max() + 0.5 * np.sqrt(3.0) * s * 1.2
+    assert count_uncovered(cloud, sweep, collapsed) == 0
+
+
+def test_fitted_ring_gets_the_arc_term_only():
+    # All points on one ring and slab (rho 0.333 m, height 0.117 m): a
+    # fitted cell's representative sits at the members' rho and height, so
+    # its radius is the arc term 2 rho sin(dphi / 4) only (about s / 2), not
+    # the cell's half diagonal.
+    n = 200
+    theta = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    p = np.column_stack(
+        [0.333 * np.cos(theta), 0.333 * np.sin(theta), np.full(n, 0.117)]
     )
-
-
-@pytest.mark.parametrize("robot_name", ["omnirob_lwr", "youbot"])
-def test_polar_sweeps_no_looser_than_the_sampled_sweeps(robot_name):
-    robot = make_robot(robot_name)
-    # The fixed polar cells of the second pass (the third pass's adaptive
-    # cells are tested in tests/test_reachability_adaptive.py), with its
-    # last polar collapse (no world_arc_marking, as previous=True).
-    model = RobotSweepModel(
-        robot.plant,
-        robot.scene_graph,
-        [robot.instance],
-        ReachabilityGridConfig(
-            polar_cell_budget=0,
-            polar_representative="centre",
-            world_arc_marking=False,
-        ),
+    cloud = Cloud(p, np.zeros(n), np.zeros(n))
+    sweep = JointSweep(
+        kernels.REVOLUTE,
+        np.zeros(3),
+        np.array([0, 0, 1.0]),
+        -0.5,
+        0.5,
+        1.0,
+        np.eye(3),
+        np.zeros(3),
     )
-    sampled = RobotSweepModel(
-        robot.plant,
-        robot.scene_graph,
-        [robot.instance],
-        ReachabilityGridConfig(polar_sweeps=False, world_arc_marking=False),
+    collapsed, s = kernels.polar_sweep_collapse(cloud, sweep, 0.05, 0.01, 0)
+    assert s == 0.05
+    # Ring 6 (rho_m 0.325 m): ceil(2 pi 0.325 / 0.05) = 41 bins.
+    dphi = 2 * np.pi / np.ceil(2 * np.pi * 0.325 / 0.05)
+    np.testing.assert_allclose(
+        collapsed.r, 2 * 0.333 * np.sin(dphi / 4), rtol=1e-9
     )
-    rng = np.random.default_rng(12)
-    for _ in range(3):
-        context = robot.plant.CreateDefaultContext()
-        robot.plant.SetPositions(context, robot.random_state(rng))
-        polar = model.compute(context)
-        previous = model.compute(context, previous=True)
-        # previous=True (sampled sweeps, cell-wise dilation) gives exactly
-        # the grid of the configuration without polar sweeps.
-        other = sampled.compute(context)
-        assert np.array_equal(previous.lower_index, other.lower_index)
-        assert np.array_equal(previous.min_time, other.min_time)
-        # Polar sweeps drop the sample chord from every radius: a smaller
-        # largest radius and fewer cells (about 10 % on these robots).
-        assert polar.covering_radius < previous.covering_radius
-        assert (
-            0.7 * previous.num_reachable_cells()
-            < polar.num_reachable_cells()
-            < previous.num_reachable_cells()
-        )
+    np.testing.assert_allclose(
+        np.linalg.norm(collapsed.p[:, :2], axis=1), 0.333, rtol=1e-12
+    )
+    np.testing.assert_allclose(collapsed.p[:, 2], 0.117, rtol=1e-12)
 
 
-def test_polar_collapse_grid_too_large_raises_naming_the_resolution():
-    # A 10 m arm at 1 mm polar cells: about 3e8 ring bins x slabs.
-    p = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
-    with pytest.raises(ValueError, match="max_cells"):
-        kernels.polar_sweep_collapse(
-            p,
-            np.zeros(2),
-            np.zeros(2),
-            np.zeros(3),
-            np.array([0, 0, 1.0]),
-            -1.0,
-            1.0,
-            1.0,
-            np.eye(3),
-            np.zeros(3),
-            0.001,
-            10**6,
-        )
-    # Within the limit the same call works.
-    centres, _, _ = kernels.polar_sweep_collapse(
-        p,
-        np.zeros(2),
-        np.zeros(2),
+def test_polar_grid_too_large_raises():
+    # A 10 m arm, 10 m along the axis, at 0.5 mm cells: about 4e8 (ring,
+    # slab) pairs, more than the kernel's limit.
+    p = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 10.0]])
+    cloud = Cloud(p, np.zeros(2), np.zeros(2))
+    sweep = JointSweep(
+        kernels.REVOLUTE,
         np.zeros(3),
         np.array([0, 0, 1.0]),
         -1.0,
@@ -141,7 +114,9 @@ def test_polar_collapse_grid_too_large_raises_naming_the_resolution():
         1.0,
         np.eye(3),
         np.zeros(3),
-        0.1,
-        10**6,
     )
-    assert len(centres) > 0
+    with pytest.raises(ValueError, match="too large"):
+        kernels.polar_sweep_collapse(cloud, sweep, 0.0005, 0.0005, 0)
+    # Coarser cells fit.
+    collapsed, _ = kernels.polar_sweep_collapse(cloud, sweep, 0.1, 0.1, 0)
+    assert len(collapsed.p) > 0

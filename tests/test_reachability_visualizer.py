@@ -71,6 +71,6 @@ def test_point_cloud_and_meshcat_draw():
             ReachabilityVisualizerConfig(path=f"grid_{style}", style=style),
         )
         context = visualizer.CreateDefaultContext()
-        visualizer.get_reachability_grid_input_port().FixValue(context, grid)
+        visualizer.GetInputPort("reachability_grid").FixValue(context, grid)
         visualizer.ForcedPublish(context)
         assert meshcat.HasPath(f"/drake/grid_{style}/frame_0")

@@ -1,5 +1,4 @@
-"""The reachability grid's last sweep marked straight into the world grid
-(fifth pass, ``ReachabilityGridConfig.world_arc_marking``).
+"""The reachability grid's last sweep marked straight into the world grid.
 
 The chain's last revolute sweep (a fixed arm's first joint, a mobile base's
 yaw) usually turns about W's vertical. Instead of collapsing that sweep into
@@ -41,6 +40,7 @@ conservative).
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -48,6 +48,21 @@ from numba import njit
 from closerange.systems.reachability._sweep_kernels import add_z_run
 
 TWO_PI = 2.0 * math.pi
+
+
+class Arcs(NamedTuple):
+    """Member balls swept about the vertical axis through ``o_W`` by a
+    rotation theta in [e_lo, e_hi] [rad] about +z at ``speed`` [rad/s]."""
+
+    rho: np.ndarray  # (N,) distance to the axis [m]
+    phi: np.ndarray  # (N,) angle about the axis, in [0, 2 pi)
+    z: np.ndarray  # (N,) height [m]
+    t: np.ndarray  # (N,) lower bounds on the reach times [s]
+    r: np.ndarray  # (N,) ball radii [m]
+    o_W: np.ndarray  # (3,) a point of the axis [m]
+    e_lo: float  # <= 0
+    e_hi: float  # >= 0
+    speed: float
 
 
 @njit(cache=True)
@@ -77,13 +92,19 @@ def _point_square_distance(px, py, x0, y0, s):
 
 
 @njit(cache=True)
-def arc_members(p, R, x, o_W, r, width, s, budget):
-    """(rho, phi, z, visits) of the points p (n, 3), mapped into W by
-    p_W = R p + x, about the vertical axis through o_W: distance to the axis
-    [m], angle in [0, 2 pi), height [m], and the estimated column visits of
-    ``accumulate_arcs`` for arcs of ``width`` [rad] and ball radii r: per
-    member (rho width + 2 r + s)(2 r + s) / s^2. Stops (empty arrays) as
-    soon as the visits exceed ``budget``, before any angle is computed."""
+def arc_members(cloud, sweep, o_W, s, budget):
+    """(rho, phi, z, visits) of the points of ``cloud``, mapped into W by
+    the placement of ``sweep`` (a JointSweep into W), about the vertical
+    axis through o_W: distance to the axis [m], angle in [0, 2 pi), height
+    [m], and the estimated column visits of ``accumulate_arcs`` for arcs of
+    the sweep's width [rad] and the cloud's ball radii r: per member (rho
+    width + 2 r + s)(2 r + s) / s^2. Stops (empty arrays) as soon as the
+    visits exceed ``budget``, before any angle is computed."""
+    p = cloud.p
+    r = cloud.r
+    R = sweep.R_PC
+    x = sweep.p_PC
+    width = sweep.d_hi - sweep.d_lo
     n = p.shape[0]
     rho = np.empty(n)
     z = np.empty(n)
@@ -132,9 +153,11 @@ def _arc_box(rho, phi, e_lo, e_hi):
 
 
 @njit(cache=True)
-def arc_index_bounds(rho, phi, z, r, o_W, e_lo, e_hi, s, lo, hi):
+def arc_index_bounds(arcs, s, lo, hi):
     """Widens the world cell index bounds lo, hi (3,) to every cell a swept
     member's tube can meet (the arc's box grown by r_i)."""
+    rho, phi, z, r, o_W = arcs.rho, arcs.phi, arcs.z, arcs.r, arcs.o_W
+    e_lo, e_hi = arcs.e_lo, arcs.e_hi
     for i in range(rho.shape[0]):
         x_lo, x_hi, y_lo, y_hi = _arc_box(rho[i], phi[i], e_lo, e_hi)
         bounds = (
@@ -152,14 +175,20 @@ def arc_index_bounds(rho, phi, z, r, o_W, e_lo, e_hi, s, lo, hi):
 
 
 @njit(cache=True)
-def accumulate_arcs(
-    diff, lo, rho, phi, z, r, t, o_W, e_lo, e_hi, speed, s, levels
-):
-    """Adds the z runs of every member's swept tube (about the vertical axis
-    through o_W, rotation theta in [e_lo, e_hi] about +z at ``speed``) to the
+def accumulate_arcs(diff, lo, s, arcs, levels):
+    """Adds the z runs of every member's swept tube (``arcs``) to the
     per-level difference array ``diff`` (levels, nx, ny, nz + 1) of the
     world block starting at cell ``lo``; see the module docstring for the
     bounds. Member times t_i need not be levels (rounded down)."""
+    rho, phi, z, r, t, o_W = (
+        arcs.rho,
+        arcs.phi,
+        arcs.z,
+        arcs.r,
+        arcs.t,
+        arcs.o_W,
+    )
+    e_lo, e_hi, speed = arcs.e_lo, arcs.e_hi, arcs.speed
     nx, ny = diff.shape[1], diff.shape[2]
     n_levels = levels.shape[0]
     # Per column: nearest and farthest distance from the axis, and the

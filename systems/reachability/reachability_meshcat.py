@@ -10,7 +10,12 @@ from pydrake.common.value import AbstractValue
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from closerange.systems.common.config import require, require_positive
+from closerange.systems.common.config import (
+    choice,
+    require,
+    require_positive,
+    validate_config,
+)
 from closerange.systems.common.meshcat_tools import TimedMeshcatObject
 from closerange.systems.reachability.reachability_grid import ReachabilityGrid
 
@@ -107,17 +112,16 @@ class ReachabilityVisualizerConfig:
 
     path: str = "reachability_grid"
     period: float = 0.1
-    style: str = "cells"
+    style: str = choice("cells", "surface")
 
     def validate(self):
         require_positive(self, "period")
         require(
-            self.style in ("cells", "surface"),
+            isinstance(self.path, str) and bool(self.path),
             self,
-            "style",
-            "must be 'cells' or 'surface'",
+            "path",
+            "must be a non-empty string",
         )
-        require(bool(self.path), self, "path", "must not be empty")
 
 
 class ReachabilityGridVisualizer(LeafSystem):
@@ -136,28 +140,17 @@ class ReachabilityGridVisualizer(LeafSystem):
 
     def __init__(self, meshcat, config=None):
         super().__init__()
-        self._config = (
+        self._config = validate_config(
             config if config is not None else ReachabilityVisualizerConfig()
         )
-        self._config.validate()
         self._meshcat = meshcat
         self._timed = TimedMeshcatObject(meshcat, self._config.path)
         self._grid_port = self.DeclareAbstractInputPort(
             "reachability_grid",
-            AbstractValue.Make(
-                ReachabilityGrid(
-                    resolution=1.0,
-                    time_horizon=1.0,
-                    lower_index=np.zeros(3, np.int64),
-                    min_time=np.full((0, 0, 0), np.inf),
-                )
-            ),
+            AbstractValue.Make(ReachabilityGrid.empty()),
         )
         self.DeclarePeriodicPublishEvent(self._config.period, 0.0, self._Draw)
         self.DeclareForcedPublishEvent(self._Draw)
-
-    def get_reachability_grid_input_port(self):
-        return self._grid_port
 
     def _Draw(self, context):
         grid = self._grid_port.Eval(context)

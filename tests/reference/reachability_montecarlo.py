@@ -2,21 +2,61 @@
 
 Independent of the sweep: random joint displacements within the horizon
 (|d_j| <= v_j T, within limits), posed by Drake's own forward kinematics, and
-random points on the links' collision shapes (sampled here, not by
-``closerange.systems.common.surface_sampling``). A point of a link at
-configuration q0 + d is
-reached at time max_j |d_j| / v_j (all joints move together at full speed on
-a straight joint-space line).
+random points drawn uniformly on the links' collision shapes (drawn here,
+not by ``closerange.systems.common.surface_sampling``). A point of a link at
+configuration q0 + d is reached at time max_j |d_j| / v_j (all joints move
+together at full speed on a straight joint-space line).
+
+A ``Mesh`` or ``Convex`` collision shape is what Drake's proximity engine
+makes of it, its convex hull (``shape.GetConvexHull()``), so its points are
+drawn on the hull's faces.
 """
 
 import numpy as np
-from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+from pydrake.geometry import (
+    Box,
+    Capsule,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Mesh,
+    Sphere,
+)
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint
 
 
+def _hull_triangles(shape):
+    """(T, 3, 3) triangles [m] of the convex hull of a Mesh or Convex, in
+    its geometry frame (each polygon fanned from its first vertex)."""
+    hull = shape.GetConvexHull()
+    vertices = np.array([hull.vertex(i) for i in range(hull.num_vertices())])
+    data = hull.face_data()
+    triangles = []
+    k = 0
+    while k < len(data):
+        count = data[k]
+        face = data[k + 1 : k + 1 + count]
+        for j in range(1, count - 1):
+            triangles.append(vertices[[face[0], face[j], face[j + 1]]])
+        k += 1 + count
+    return np.array(triangles)
+
+
 def random_surface_points(shape, n, rng):
-    """n points uniformly distributed on the surface of a primitive, in its
-    geometry frame."""
+    """n points uniformly distributed on the surface of a collision shape,
+    in its geometry frame (a Mesh or Convex: on its convex hull)."""
+    if isinstance(shape, (Mesh, Convex)):
+        triangles = _hull_triangles(shape)
+        e1 = triangles[:, 1] - triangles[:, 0]
+        e2 = triangles[:, 2] - triangles[:, 0]
+        area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+        pick = rng.choice(len(triangles), size=n, p=area / area.sum())
+        u, v = rng.random(n), rng.random(n)
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        return (
+            triangles[pick, 0] + u[:, None] * e1[pick] + v[:, None] * e2[pick]
+        )
     if isinstance(shape, Box):
         size = np.array([shape.width(), shape.depth(), shape.height()])
         areas = np.array(
@@ -131,8 +171,10 @@ def monte_carlo_reached_points(
     """Reached surface points and their times.
 
     Returns (p_W (M, 3) [m], t (M,) [s]): for each of ``n_motions`` random
-    displacements, ``points_per_body`` fresh random points on every robot
-    body's collision shapes, posed by the plant at q0 + d.
+    displacements, ``points_per_body`` fresh random points on every
+    collision shape of every robot body, posed by the plant at q0 + d.
+    The points are ordered by motion (the first half of the array comes
+    from the first half of the motions).
     """
     inspector = scene_graph.model_inspector()
     if plant_context is None:
@@ -146,25 +188,37 @@ def monte_carlo_reached_points(
             if geometries:
                 bodies.append((body, geometries))
     d, times = random_displacements(plant, joints, q0, horizon, n_motions, rng)
-    points, point_times = [], []
+    starts = [joint.position_start() for joint in joints]
+    R_WB = np.empty((len(bodies), n_motions, 3, 3))
+    p_WB = np.empty((len(bodies), n_motions, 3))
     for k in range(n_motions):
         q = q0.copy()
-        for j, joint in enumerate(joints):
-            q[joint.position_start()] += d[k, j]
+        q[starts] += d[k]
         plant.SetPositions(plant_context, q)
-        for body, geometries in bodies:
+        for b, (body, _) in enumerate(bodies):
             X_WB = plant.EvalBodyPoseInWorld(plant_context, body)
-            for geometry_id in geometries:
-                p_GQ = random_surface_points(
-                    inspector.GetShape(geometry_id), points_per_body, rng
-                )
-                X_BG = inspector.GetPoseInFrame(geometry_id)
-                X_WG = X_WB @ X_BG
-                points.append(
-                    p_GQ @ X_WG.rotation().matrix().T + X_WG.translation()
-                )
-                point_times.append(np.full(points_per_body, times[k]))
-    return np.vstack(points), np.concatenate(point_times)
+            R_WB[b, k] = X_WB.rotation().matrix()
+            p_WB[b, k] = X_WB.translation()
+    # (motions, points of a motion, 3): motion-major order.
+    points = []
+    for b, (_, geometries) in enumerate(bodies):
+        for geometry_id in geometries:
+            p_GQ = random_surface_points(
+                inspector.GetShape(geometry_id),
+                n_motions * points_per_body,
+                rng,
+            )
+            X_BG = inspector.GetPoseInFrame(geometry_id)
+            p_BQ = p_GQ @ X_BG.rotation().matrix().T + X_BG.translation()
+            p_BQ = p_BQ.reshape(n_motions, points_per_body, 3)
+            points.append(
+                np.einsum("kij,kpj->kpi", R_WB[b], p_BQ) + p_WB[b][:, None]
+            )
+    if not points:
+        return np.zeros((0, 3)), np.zeros(0)
+    p_W = np.concatenate(points, axis=1)
+    per_motion = p_W.shape[1]
+    return p_W.reshape(-1, 3), np.repeat(times, per_motion)
 
 
 def tightness_ratio(grid, p_W):

@@ -1,6 +1,5 @@
-"""Brute-force reference for the reachability grid's polar sweeps: the
-covering invariant checked against densely sampled true arcs (shared by
-tests/test_reachability_polar.py and tests/test_reachability_adaptive.py)."""
+"""Brute-force reference for the reachability grid's revolute sweeps: the
+covering invariant checked against densely sampled true arcs."""
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -14,15 +13,18 @@ def rotate(p, o, a, d):
     return o + c * v + s * np.cross(a, v) + (1 - c) * (v @ a)[:, None] * a
 
 
-def count_uncovered(
-    p, t, r, o, a, R, x, d_lo, d_hi, speed, centres, times, radii
-):
-    """Invariant (systems/reachability.py): every swept position y of point
-    i, reached at max(t_i, |d| / v), and every point within r_i of it, lie
-    in the ball of an output cell c no later: |y - c| + r_i <= r_c and
-    t_c <= max(t_i, |d| / v). Returns how many swept positions (sampled
-    every ~1 mrad, far denser than the cells) break it; 1e-12 is float
-    rounding only."""
+def count_uncovered(cloud, sweep, collapsed):
+    """Invariant (systems/reachability/reachability_grid.py): every swept
+    position y of point i of ``cloud`` (a Cloud in the child frame) under
+    ``sweep`` (a revolute JointSweep), reached at max(t_i, |d| / v), and
+    every point within r_i of it, lie in the ball of a cell c of
+    ``collapsed`` no later: |y - c| + r_i <= r_c and t_c <= max(t_i, |d| /
+    v). Returns how many swept positions (sampled every ~1 mrad, far denser
+    than the cells) break it; 1e-12 is float rounding only."""
+    p, t, r = cloud
+    o, a, R, x = sweep.origin_C, sweep.axis_C, sweep.R_PC, sweep.p_PC
+    d_lo, d_hi, speed = sweep.d_lo, sweep.d_hi, sweep.speed
+    centres, times, radii = collapsed
     angles = np.linspace(d_lo, d_hi, max(2, int((d_hi - d_lo) / 1e-3)))
     y = np.vstack([rotate(p, o, a, d) @ R.T + x for d in angles])
     t_y = np.concatenate([np.maximum(t, abs(d) / speed) for d in angles])
