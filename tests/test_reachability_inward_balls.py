@@ -6,14 +6,16 @@ import numpy as np
 import pytest
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 
-from closerange.systems.common.surface_sampling import sample_shape_surface
+from closerange.systems.common.surface_sampling import (
+    sample_shape_surface,
+    shape_covering_radius,
+)
 from closerange.systems.reachability._link_balls import (
     SURFACE_MAX_BALLS,
     SURFACE_STICK_OUT,
     interior_depth,
     inward_covering_balls,
     link_surface_balls,
-    surface_covering_radius,
 )
 from tests.reference.reachability_montecarlo import random_surface_points
 
@@ -34,7 +36,7 @@ SHAPES = [
 @pytest.mark.parametrize("spacing", [0.03, 0.015])
 def test_inward_balls_cover_every_surface_point(shape, spacing):
     p, n = sample_shape_surface(shape, spacing)
-    h = surface_covering_radius(shape, spacing)
+    h = shape_covering_radius(shape, spacing)
     centres, radii = inward_covering_balls(shape, p, n, h)
     y = random_surface_points(shape, 20000, np.random.default_rng(3))
     # Distance from every surface point to the surface of the nearest
@@ -58,7 +60,7 @@ def test_capsule_and_sphere_balls_sit_on_the_core():
     R, L, spacing = 0.065, 0.2, 0.03
     shape = Capsule(R, L)
     p, n = sample_shape_surface(shape, spacing)
-    h = surface_covering_radius(shape, spacing)
+    h = shape_covering_radius(shape, spacing)
     centres, radii = inward_covering_balls(shape, p, n, h)
     assert np.abs(centres[:, :2]).max() < 1e-9
     assert np.all(np.abs(centres[:, 2]) <= L / 2 + 1e-9)

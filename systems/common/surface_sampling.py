@@ -4,15 +4,37 @@ The reachability grid (seed §3.2, "each manipulator link is represented by a
 point cloud"), the arm-as-target calibration (§3.3) and the contact locator
 (§6.2, "each link ... modelled as a set of primitive shapes having a certain
 number of vertices") all need a body's surface as points. This module samples
-the supported primitives (Box, Sphere, Cylinder, Capsule, Ellipsoid) on a
-near-uniform grid of a given spacing, with outward unit normals, in the body
-frame B.
+a collision shape on a near-uniform grid of a given spacing, with outward
+unit normals, in the geometry frame G (``sample_shape_surface``) or in the
+body frame B (``sample_body_surfaces``).
+
+Supported shapes: Box, Capsule, Cylinder, Ellipsoid and Sphere, and Mesh and
+Convex (OBJ, glTF, VTK: whatever Drake reads). Drake's proximity engine
+treats a Mesh as its convex hull, so a Mesh or Convex is sampled on
+``shape.GetConvexHull()``, the hull Drake itself collides with
+(:class:`ConvexPolytope`). Any other shape (HalfSpace, MeshcatCone) is an
+error that names the body and the geometry.
 """
 
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+from pydrake.geometry import (
+    Box,
+    Capsule,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Mesh,
+    Sphere,
+)
+from scipy.spatial import cKDTree
+
+SUPPORTED_SHAPES = (Box, Capsule, Convex, Cylinder, Ellipsoid, Mesh, Sphere)
+# A convex hull's surface is first cut into small triangles (edges of at
+# most this fraction of the spacing), whose centroids are thinned to one per
+# cube of the spacing; the small triangles also bound the covering radius.
+_DENSE_FRACTION = 1.0 / 2.0
 
 
 @dataclasses.dataclass
@@ -34,12 +56,151 @@ class BodySurfacePoints:
     n_BQ: np.ndarray
 
 
+class ConvexPolytope:
+    """The convex hull Drake collides a Mesh or Convex shape with
+    (``shape.GetConvexHull()``), as triangles, in the geometry frame G.
+
+    Attributes:
+      triangles: (T, 3, 3) vertices [m] of the hull's faces, fanned into
+        triangles.
+      normals: (T, 3) outward unit normal of each triangle's face.
+      plane_offsets: (T,) the face planes n . x = offset [m].
+    """
+
+    def __init__(self, shape):
+        hull = shape.GetConvexHull()
+        vertices = np.array(
+            [hull.vertex(i) for i in range(hull.num_vertices())]
+        )
+        data = hull.face_data()
+        triangles, normals = [], []
+        k, face = 0, 0
+        while k < len(data):
+            count = data[k]
+            corners = data[k + 1 : k + 1 + count]
+            normal = np.asarray(hull.face_normal(face), float)
+            for j in range(1, count - 1):
+                triangles.append(
+                    vertices[[corners[0], corners[j], corners[j + 1]]]
+                )
+                normals.append(normal)
+            k += 1 + count
+            face += 1
+        self.triangles = np.array(triangles).reshape(-1, 3, 3)
+        self.normals = np.array(normals).reshape(-1, 3)
+        self.plane_offsets = np.einsum(
+            "ij,ij->i", self.normals, self.triangles[:, 0]
+        )
+        self._thinned_cache = {}
+
+    def depth(self, p_GQ):
+        """Distance [m] from each point of ``p_GQ`` (N, 3) to the surface,
+        negative outside (exact inside: the nearest face plane)."""
+        return np.min(
+            self.plane_offsets[None, :] - p_GQ @ self.normals.T, axis=1
+        )
+
+    def _pieces(self, pitch):
+        """The hull's triangles cut into pieces no longer than ``pitch``:
+        (pieces (P, 3, 3), their normals (P, 3))."""
+        return _bisected(self.triangles, self.normals, pitch)
+
+    def _thinned(self, spacing):
+        """(samples, normals, pieces): the hull cut into pieces of edges at
+        most spacing x _DENSE_FRACTION, and per cube of edge ``spacing`` the
+        piece centroid nearest the cube's centre, with its face's normal
+        (cached per spacing: sampling and its covering radius share it)."""
+        if spacing in self._thinned_cache:
+            return self._thinned_cache[spacing]
+        pieces, normals = self._pieces(spacing * _DENSE_FRACTION)
+        centroid = pieces.mean(axis=1)
+        cube = np.floor(centroid / spacing)
+        offset = np.linalg.norm(centroid - (cube + 0.5) * spacing, axis=1)
+        cube -= cube.min(axis=0)
+        span = cube.max(axis=0) + 1
+        key = (cube[:, 0] * span[1] + cube[:, 1]) * span[2] + cube[:, 2]
+        order = np.lexsort((offset, key))
+        first = np.ones(len(order), bool)
+        first[1:] = key[order][1:] != key[order][:-1]
+        chosen = order[first]
+        result = centroid[chosen], normals[chosen], pieces
+        self._thinned_cache[spacing] = result
+        return result
+
+    def sample(self, spacing):
+        """(p_GQ, n_GQ): about one surface point per ``spacing`` cube, with
+        its face's outward unit normal."""
+        p, n, _ = self._thinned(spacing)
+        return p, n
+
+    def covering_radius(self, spacing):
+        """A bound [m] on the distance from any surface point to the nearest
+        of ``sample(spacing)``. The distance to the samples is 1-Lipschitz,
+        so over a triangle piece it is at most its value at the centroid
+        plus the centroid's distance to the farthest vertex; the pieces
+        whose bound exceeds the largest centroid distance found are cut
+        finer (branch and bound) until the bound is within 1 % of it."""
+        p, _, pieces = self._thinned(spacing)
+        normals = np.zeros((len(pieces), 3))
+        tree = cKDTree(p)
+        found = 0.0
+        while True:
+            centroid = pieces.mean(axis=1)
+            reach = np.linalg.norm(pieces - centroid[:, None], axis=2).max(
+                axis=1
+            )
+            distance, _ = tree.query(centroid)
+            found = max(found, float(distance.max()))
+            bound = distance + reach
+            open_ = bound > found
+            if not np.any(open_) or bound.max() <= 1.01 * found:
+                return float(max(found, bound.max()))
+            pieces, normals = _bisected(
+                pieces[open_], normals[open_], 0.5 * reach[open_].max()
+            )
+
+
+def _bisected(triangles, normals, pitch):
+    """``triangles`` (T, 3, 3) bisected at their longest edge until no edge
+    is longer than ``pitch`` (slivers are cut along their length only), and
+    each piece's normal (that of its triangle)."""
+    done_t, done_n = [], []
+    t, n = triangles, normals
+    while len(t):
+        edge = t[:, [1, 2, 0]] - t  # edge k: vertex k -> k + 1
+        length = np.linalg.norm(edge, axis=2)
+        longest = np.argmax(length, axis=1)
+        split = length[np.arange(len(t)), longest] > pitch
+        done_t.append(t[~split])
+        done_n.append(n[~split])
+        t, n, longest = t[split], n[split], longest[split]
+        # Rotate each triangle so its longest edge runs vertex 0 -> 1, then
+        # cut it at that edge's midpoint m: (0, m, 2), (m, 1, 2).
+        order = (longest[:, None] + np.arange(3)) % 3
+        t = np.take_along_axis(t, order[:, :, None], axis=1)
+        middle = 0.5 * (t[:, 0] + t[:, 1])
+        t = np.concatenate(
+            [
+                np.stack([t[:, 0], middle, t[:, 2]], axis=1),
+                np.stack([middle, t[:, 1], t[:, 2]], axis=1),
+            ]
+        )
+        n = np.concatenate([n, n])
+    return np.concatenate(done_t), np.concatenate(done_n)
+
+
 def sample_shape_surface(shape, spacing):
-    """Samples a primitive's surface with about ``spacing`` [m] between
-    neighbours. Returns ``(p_GQ, n_GQ)``, (N, 3) each, in the geometry frame
-    G. Raises TypeError for unsupported shapes (meshes, half spaces)."""
+    """Samples a collision shape's surface with about ``spacing`` [m]
+    between neighbours. Returns ``(p_GQ, n_GQ)``, (N, 3) each, in the
+    geometry frame G (a Mesh or Convex: on its convex hull; a
+    :class:`ConvexPolytope` may be given instead). Raises TypeError naming
+    the type for unsupported shapes (half spaces, cones)."""
     if spacing <= 0 or not np.isfinite(spacing):
         raise ValueError(f"spacing = {spacing!r}: must be a finite number > 0")
+    if isinstance(shape, (Mesh, Convex)):
+        shape = ConvexPolytope(shape)
+    if isinstance(shape, ConvexPolytope):
+        return shape.sample(spacing)
     if isinstance(shape, Box):
         return _sample_box(
             np.array([shape.width(), shape.depth(), shape.height()]), spacing
@@ -56,8 +217,34 @@ def sample_shape_surface(shape, spacing):
     if isinstance(shape, Capsule):
         return _sample_capsule(shape.radius(), shape.length(), spacing)
     raise TypeError(
-        f"sample_shape_surface: unsupported shape "
-        f"{type(shape).__name__}; use primitives"
+        f"sample_shape_surface: unsupported shape {type(shape).__name__} "
+        f"(supported: {', '.join(t.__name__ for t in SUPPORTED_SHAPES)})"
+    )
+
+
+def shape_covering_radius(shape, spacing):
+    """Largest distance [m] from any point of ``shape``'s surface to the
+    nearest sample of ``sample_shape_surface(shape, spacing)``. A convex
+    hull (Mesh, Convex, ConvexPolytope): a proven bound. A primitive: the
+    nearest-sample distance of a sampling eight times denser, plus that
+    denser spacing."""
+    if isinstance(shape, (Mesh, Convex)):
+        shape = ConvexPolytope(shape)
+    if isinstance(shape, ConvexPolytope):
+        return shape.covering_radius(spacing)
+    coarse, _ = sample_shape_surface(shape, spacing)
+    dense, _ = sample_shape_surface(shape, spacing / 8)
+    distance, _ = cKDTree(coarse).query(dense)
+    return float(distance.max() + spacing / 8)
+
+
+def unsupported_geometry_error(where, body_name, geometry_name, shape):
+    """The ValueError for a collision shape no sampler supports, naming the
+    body and the geometry."""
+    return ValueError(
+        f"{where}: body {body_name!r}, collision geometry "
+        f"{geometry_name!r}: a {type(shape).__name__} is not supported "
+        f"(supported: {', '.join(t.__name__ for t in SUPPORTED_SHAPES)})"
     )
 
 
@@ -173,7 +360,8 @@ def sample_body_surfaces(plant, inspector, model_instances, spacing):
     whose ``inspector`` (``scene_graph.model_inspector()``) is given.
 
     Returns a list of BodySurfacePoints, one per body that has collision
-    geometry, in plant body order. Raises TypeError for unsupported shapes.
+    geometry, in plant body order. Raises ValueError naming the body and
+    the geometry for an unsupported shape.
     """
     result = []
     for model_instance in model_instances:
@@ -181,9 +369,15 @@ def sample_body_surfaces(plant, inspector, model_instances, spacing):
             body = plant.get_body(body_index)
             points, normals = [], []
             for geometry_id in plant.GetCollisionGeometriesForBody(body):
-                p_GQ, n_GQ = sample_shape_surface(
-                    inspector.GetShape(geometry_id), spacing
-                )
+                shape = inspector.GetShape(geometry_id)
+                if not isinstance(shape, SUPPORTED_SHAPES):
+                    raise unsupported_geometry_error(
+                        "sample_body_surfaces",
+                        body.name(),
+                        inspector.GetName(geometry_id),
+                        shape,
+                    )
+                p_GQ, n_GQ = sample_shape_surface(shape, spacing)
                 X_BG = inspector.GetPoseInFrame(geometry_id)
                 R_BG = X_BG.rotation().matrix()
                 points.append(p_GQ @ R_BG.T + X_BG.translation())

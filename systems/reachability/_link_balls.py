@@ -12,10 +12,21 @@ shape takes the coarsest sampling whose balls stick out little enough
 import math
 
 import numpy as np
-from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
-from scipy.spatial import cKDTree
+from pydrake.geometry import (
+    Box,
+    Capsule,
+    Convex,
+    Cylinder,
+    Ellipsoid,
+    Mesh,
+    Sphere,
+)
 
-from closerange.systems.common.surface_sampling import sample_shape_surface
+from closerange.systems.common.surface_sampling import (
+    ConvexPolytope,
+    sample_shape_surface,
+    shape_covering_radius,
+)
 
 # Link surface sample spacing [m]: 0.03 m holds about 1-3 % fewer grid cells
 # than 0.04 m for about 0.1 ms (finer spacings are chosen per shape below).
@@ -35,22 +46,14 @@ SURFACE_MAX_BALLS = 1500
 _DEPTH_MULTIPLES = (0.5, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 24, 32)
 
 
-def surface_covering_radius(shape, spacing):
-    """Largest distance [m] from any point of ``shape``'s surface to the
-    nearest sample of ``sample_shape_surface(shape, spacing)``: the nearest-
-    sample distance of a sampling eight times denser, plus that denser
-    spacing (which bounds how far the dense samples leave any point)."""
-    coarse, _ = sample_shape_surface(shape, spacing)
-    dense, _ = sample_shape_surface(shape, spacing / 8)
-    distance, _ = cKDTree(coarse).query(dense)
-    return float(distance.max() + spacing / 8)
-
-
 def interior_depth(shape, p_GQ):
     """Distance [m] from each point of ``p_GQ`` (N, 3) in the geometry frame
     to the surface of ``shape``, negative outside (exact for boxes, spheres,
-    cylinders and capsules; a lower bound for ellipsoids). It only steers
-    ``inward_covering_balls``' choice of depth, not its proof."""
+    cylinders, capsules and convex hulls (``ConvexPolytope``); a lower bound
+    for ellipsoids). It only steers ``inward_covering_balls``' choice of
+    depth, not its proof."""
+    if isinstance(shape, ConvexPolytope):
+        return shape.depth(p_GQ)
     if isinstance(shape, Box):
         half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
         return np.min(half - np.abs(p_GQ), axis=1)
@@ -126,12 +129,15 @@ def link_surface_balls(shape):
     (centres (N, 3) [m], radii (N,) [m]), at the coarsest spacing of
     ``SURFACE_SAMPLE_SPACING`` / ``SPACING_DIVISORS`` whose balls stick out
     of the shape by at most ``SURFACE_STICK_OUT`` on average, unless that
-    takes more than ``SURFACE_MAX_BALLS`` balls."""
+    takes more than ``SURFACE_MAX_BALLS`` balls. A Mesh or Convex is
+    covered as Drake collides with it: its convex hull."""
+    if isinstance(shape, (Mesh, Convex)):
+        shape = ConvexPolytope(shape)
     best = None
     for divisor in SPACING_DIVISORS:
         spacing = SURFACE_SAMPLE_SPACING / divisor
         p_GQ, n_GQ = sample_shape_surface(shape, spacing)
-        h = surface_covering_radius(shape, spacing)
+        h = shape_covering_radius(shape, spacing)
         centres, radii = inward_covering_balls(shape, p_GQ, n_GQ, h)
         if best is not None and len(centres) > SURFACE_MAX_BALLS:
             break  # Too many balls for this shape: keep the coarser ones.

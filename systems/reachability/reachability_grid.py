@@ -71,6 +71,10 @@ from closerange.systems.common.config import (
     require_positive,
     validate_config,
 )
+from closerange.systems.common.surface_sampling import (
+    SUPPORTED_SHAPES,
+    unsupported_geometry_error,
+)
 from closerange.systems.reachability import _arc_kernels as arc_kernels
 from closerange.systems.reachability import _sweep_kernels as kernels
 from closerange.systems.reachability._arc_kernels import Arcs
@@ -482,15 +486,14 @@ class RobotSweepModel:
         points, radii = [], []
         for geometry_id in plant.GetCollisionGeometriesForBody(body):
             shape = inspector.GetShape(geometry_id)
-            try:
-                p_GQ, r_GQ = link_surface_balls(shape)
-            except TypeError:
-                raise ValueError(
-                    f"ReachabilityGridSystem: body {body.name()!r}, collision "
-                    f"geometry {inspector.GetName(geometry_id)!r}: a "
-                    f"{type(shape).__name__} is not supported (Box, Capsule, "
-                    "Cylinder, Ellipsoid, Sphere, Mesh and Convex are)"
-                ) from None
+            if not isinstance(shape, SUPPORTED_SHAPES):
+                raise unsupported_geometry_error(
+                    "ReachabilityGridSystem",
+                    body.name(),
+                    inspector.GetName(geometry_id),
+                    shape,
+                )
+            p_GQ, r_GQ = link_surface_balls(shape)
             X_CG = inspector.GetPoseInFrame(geometry_id)
             points.append(
                 p_GQ @ X_CG.rotation().matrix().T + X_CG.translation()
