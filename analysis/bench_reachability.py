@@ -13,19 +13,38 @@ The peer, on the identical states in the same process and interleaved with
 it: ``reachability_direct_ms``, the same computation called directly
 (``RobotSweepModel.compute`` on pre-posed plant contexts, no system, no
 cache), i.e. the system's own overhead. The other keys time the same system
-on the other robots (the LWR alone, the youBot), in boolean mode and at
-0.045 m.
+on the other robots (the LWR alone, the youBot; robots no one here tuned
+for: ``reachability_iiwa_ms``, the iiwa 14 with mesh collision everywhere,
+``reachability_ur3e_ms``, the UR3e with cylinder collision, and its sphere
+variant), in boolean mode and at 0.045 m.
+
+``reachability_iiwa_tightness``, ``reachability_ur3e_tightness`` (and
+``reachability_ur3e_spheres_tightness``): the largest, over the four start
+states of ``closerange.analysis.reachability_tightness``, of the grid's
+cells over the cells the converged Monte Carlo reference reaches
+(deterministic given the reference, which is cached under
+``out/reachability_reference`` and built on first use: a few minutes).
+The third-party keys are left out where ../shared is absent.
 
   python -m closerange.analysis.bench_reachability [--states 20]
+  [--write-docs]
+
+``--write-docs`` writes the tables into docs/reachability.md.
 """
 
 import argparse
+import contextlib
+import io
 import itertools
+import re
 import time
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from closerange.analysis.benchutil import print_table
+from closerange.analysis.reachability_tightness import tightness
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
@@ -87,10 +106,24 @@ def interleaved(timers, calls, warmup=3):
     }
 
 
+THIRD_PARTY = {
+    # bench key stem: robot
+    "iiwa": "iiwa14_mesh",
+    "ur3e": "ur3e_cylinders",
+    "ur3e_spheres": "ur3e_spheres",
+}
+
+
 def run(num_states=20):
     rng = np.random.default_rng(2024)
     robots = {name: make_robot(name) for name in ("omnirob_lwr", "lwr")}
     robots["youbot"] = make_robot("youbot")
+    third_party = {}
+    for key, name in THIRD_PARTY.items():
+        try:
+            third_party[key] = robots[name] = make_robot(name)
+        except pytest.skip.Exception as why:
+            print(f"bench_reachability: {name} skipped ({why})")
     states = {
         name: [robot.random_state(rng) for _ in range(num_states)]
         for name, robot in robots.items()
@@ -131,6 +164,11 @@ def run(num_states=20):
             _system_timer(robots["youbot"], default, states["youbot"]),
         ),
     }
+    for key, robot in third_party.items():
+        cases[f"reachability_{key}_ms"] = (
+            robot.name,
+            _system_timer(robot, default, states[robot.name]),
+        )
     # Each state three times (in turn): a steadier median.
     timing = interleaved(
         {key: fn for key, (_, fn) in cases.items()}, calls=3 * num_states
@@ -164,10 +202,51 @@ def run(num_states=20):
         "reachability_ms CPU unless named)",
         rows,
     )
+    rows = []
+    for key, robot in third_party.items():
+        ratios = [row[4] for row in tightness(robot)]
+        results[f"reachability_{key}_tightness"] = max(ratios)
+        rows.append((f"{robot.name}: largest ratio", max(ratios), 1.6))
+    if rows:
+        print_table(
+            "Grid cells / converged Monte Carlo reached cells, four start "
+            "states (target 1.6)",
+            rows,
+            columns=("metric", "value", "target"),
+        )
     return results
+
+
+def write_docs(printed, command, path=Path("docs/reachability.md")):
+    """Replaces the timing block of docs/reachability.md by the printed
+    tables."""
+    begin = "<!-- reachability_bench:begin -->"
+    end = "<!-- reachability_bench:end -->"
+    block = "\n".join(
+        [begin, f"<!-- written by `{command}` -->", "```", printed.strip()]
+        + ["```", end]
+    )
+    text = path.read_text()
+    text = re.sub(
+        re.escape(begin) + ".*?" + re.escape(end),
+        lambda _: block,
+        text,
+        flags=re.S,
+    )
+    path.write_text(text)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--states", type=int, default=20)
-    run(parser.parse_args().states)
+    parser.add_argument("--write-docs", action="store_true")
+    args = parser.parse_args()
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        run(args.states)
+    print(printed.getvalue())
+    if args.write_docs:
+        write_docs(
+            printed.getvalue(),
+            "python -m closerange.analysis.bench_reachability --write-docs",
+        )

@@ -24,20 +24,20 @@ import numpy as np
 from closerange.analysis.benchutil import print_table
 from tests.fixtures.reachability_robots import make_robot
 
-FILES = (
-    "systems/reachability/__init__.py",
-    "systems/reachability/_arc_kernels.py",
-    "systems/reachability/_sweep_kernels.py",
-    "systems/reachability/reachability_grid.py",
-    "systems/common/surface_sampling.py",
-)
-
 
 def import_old(commit, folder):
     """The commit's reachability_grid module, as package ``old_reach``."""
     package = Path(folder) / "old_reach"
     package.mkdir()
-    for file in FILES:
+    files = subprocess.run(
+        ["git", "ls-tree", "--name-only", commit, "systems/reachability/"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    files = [f for f in files if f.endswith(".py")]
+    files.append("systems/common/surface_sampling.py")
+    for file in files:
         text = subprocess.run(
             ["git", "show", f"{commit}:{file}"],
             check=True,
@@ -45,6 +45,9 @@ def import_old(commit, folder):
             text=True,
         ).stdout
         text = text.replace("closerange.systems.reachability", "old_reach")
+        # No on-disk numba cache for the copy: its types must never reach
+        # the cache of today's kernels.
+        text = text.replace("cache=True", "cache=False")
         text = text.replace(
             "closerange.systems.common.surface_sampling",
             "old_reach.surface_sampling",
@@ -71,6 +74,7 @@ def compare(old_module, robot_names, num_states=20, repeats=3):
         rng = np.random.default_rng(2024)
         context = robot.plant.CreateDefaultContext()
         times = {"old": [], "new": []}
+        cells = {"old": 0, "new": 0}
         identical = 0
         for k in range(num_states):
             robot.plant.SetPositions(context, robot.random_state(rng))
@@ -81,6 +85,8 @@ def compare(old_module, robot_names, num_states=20, repeats=3):
                     times[label].append(time.process_time() - begin)
                     if label == "old":
                         old_grid = grid
+            cells["old"] += old_grid.num_reachable_cells()
+            cells["new"] += grid.num_reachable_cells()
             same = (
                 np.array_equal(old_grid.lower_index, grid.lower_index)
                 and np.array_equal(old_grid.min_time, grid.min_time)
@@ -97,13 +103,21 @@ def compare(old_module, robot_names, num_states=20, repeats=3):
                 old_ms,
                 new_ms,
                 new_ms / old_ms,
+                cells["new"] / cells["old"],
             )
         )
     print_table(
         f"Old defaults vs new, {num_states} states x {repeats}, interleaved "
         "(CPU medians)",
         rows,
-        columns=("robot", "identical grids", "old ms", "new ms", "new / old"),
+        columns=(
+            "robot",
+            "identical grids",
+            "old ms",
+            "new ms",
+            "new / old",
+            "cells new / old",
+        ),
     )
     return rows
 

@@ -1,408 +1,179 @@
-"""Tightness of the reachability grid (issue 4 evidence): grid volume divided
-by the Monte Carlo-reached volume, at 0.09 m and 0.045 m, for the LWR, the
-OmniRob + LWR and the youBot, plus the Monte Carlo misses (must be 0).
+"""Tightness of the reachability grid against a converged Monte Carlo
+reference (tests/reference/reachability_reached_cells.py: 160 000 random
+motions x 32 random points per collision shape and motion per start state,
+posed by Drake's forward kinematics), at 0.09 m cells and a 0.5 s horizon,
+on our robots (LWR, OmniRob + LWR, youBot) and on robots no one here tuned
+for (the iiwa 14 with mesh collision everywhere, the UR3e with cylinder and
+with sphere collision; skipped where ../shared is absent).
 
-The reached volume is the volume of the grid's cells that hold at least one
-Monte Carlo point (random motions within the horizon, random points on every
-link). A finite sample under-covers the truly reachable cells, so the ratio
-is an upper bound on the true over-approximation; the table shows the
-reached-cell count with half the motions to show how far the sample has
-converged.
+Per robot and start state: the grid's cells, the reference's reached cells
+(and with half the motions, to show how far it has converged), their ratio
+(an upper bound on the true over-approximation: every reached cell is truly
+reachable) and the misses (cells whose grid time exceeds the earliest
+reached time; must be 0). References are cached under
+``out/reachability_reference`` (about 0.5-1 min per start state to build on
+a quiet machine, once).
 
-  python -m closerange.analysis.reachability_tightness [--motions 20000]
-  [--starts 2]
-  python -m closerange.analysis.reachability_tightness --convergence [--motions
-  160000]
-
-``--convergence`` shows how far the reference volume has converged: the
-default grid's ratio with 1/8, 1/4, 1/2 and all of the motions.
-
-``--reference`` compares grids with the converged, cached Monte Carlo
-reference of ``tests.reference.reachability_reached_cells`` (160 000 motions x
-32
-points per link) on the start states of the earlier
-tables (t0, t1: this script's default run; c0, c1: ``--convergence --starts
-2``), for the fourth pass, each step of the fifth and the 0.07 m last
-collapse after it (the default).
-
-  python -m closerange.analysis.reachability_tightness --reference
+  python -m closerange.analysis.reachability_tightness [--robots ...]
+  [--write-docs]
 """
 
 import argparse
+import re
 import time
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from closerange.analysis.benchutil import print_table
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
-    ReachabilityGridSystem,
+    RobotSweepModel,
 )
-from tests.fixtures.reachability_robots import make_robot
-from tests.reference.reachability_montecarlo import (
-    monte_carlo_reached_points,
+from tests.fixtures.reachability_robots import ROBOTS, make_robot
+from tests.reference.reachability_reached_cells import (
+    MOTIONS,
+    POINTS,
+    cached_reached_cells,
+    start_states,
 )
 
-
-def evaluate(
-    robot_names=("lwr", "omnirob_lwr", "youbot"),
-    resolutions=(0.09, 0.045),
-    motions=20000,
-    starts=2,
-    points_per_body=4,
-    seed=7,
-    extra_configs=None,
-):
-    """Rows of (robot, start, resolution, config label, grid cells, reached
-    cells (all motions), reached cells (half), ratio, misses, compute ms)."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    for name in robot_names:
-        robot = make_robot(name)
-        for start in range(starts):
-            q0 = robot.random_state(rng)
-            p_W, t = monte_carlo_reached_points(
-                robot.plant,
-                robot.scene_graph,
-                [robot.instance],
-                q0,
-                0.5,
-                motions,
-                points_per_body,
-                rng,
-            )
-            half = len(t) // 2
-            configs = [
-                (f"{s:g} m", ReachabilityGridConfig(resolution=s), True)
-                for s in resolutions
-            ]
-            configs.append(
-                (
-                    "0.09 m, NOT inflated (as published)",
-                    ReachabilityGridConfig(),
-                    False,
-                )
-            )
-            for label, config in (extra_configs or {}).get(name, []):
-                configs.append((label, config, True))
-            for label, config, inflate in configs:
-                system = ReachabilityGridSystem(
-                    robot.plant, robot.scene_graph, [robot.instance], config
-                )
-                plant_context = robot.plant.CreateDefaultContext()
-                robot.plant.SetPositions(plant_context, q0)
-                begin = time.perf_counter()
-                grid = system.sweep_model.compute(
-                    plant_context, inflate=inflate
-                )
-                elapsed = 1e3 * (time.perf_counter() - begin)
-                misses = int(
-                    np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12)
-                )
-                # Monte Carlo points are ordered by motion: the first half
-                # of the array is the first half of the motions.
-                reached = len(np.unique(grid.cell_index(p_W), axis=0))
-                reached_half = len(
-                    np.unique(grid.cell_index(p_W[:half]), axis=0)
-                )
-                cells = grid.num_reachable_cells()
-                rows.append(
-                    (
-                        name,
-                        start,
-                        label,
-                        cells,
-                        reached,
-                        reached_half,
-                        cells / reached,
-                        misses,
-                        elapsed,
-                    )
-                )
-    return rows
+DOCS = Path("docs/reachability.md")
+BEGIN = "<!-- reachability_tightness:begin -->"
+END = "<!-- reachability_tightness:end -->"
 
 
-def convergence(
-    robot_names=("lwr", "omnirob_lwr", "youbot"),
-    motions=160000,
-    starts=1,
-    points_per_body=4,
-    seed=7,
-):
-    """Rows of (robot, start, grid cells, misses, ratio with 1/8, 1/4, 1/2
-    and all of the motions) for the default grid; each robot's start states
-    are drawn from its own generator (seed), so robots are independent."""
-    rows = []
-    for name in robot_names:
-        rng = np.random.default_rng(seed)
-        robot = make_robot(name)
-        system = ReachabilityGridSystem(
+def tightness(robot, model=None, count=4):
+    """Rows (start, grid cells, reached cells, reached with half the
+    motions, ratio, misses) of ``robot``'s default grid on ``count`` start
+    states against the cached converged reference (built if missing)."""
+    if model is None:
+        model = RobotSweepModel(
             robot.plant,
             robot.scene_graph,
             [robot.instance],
             ReachabilityGridConfig(),
         )
-        plant_context = robot.plant.CreateDefaultContext()
-        for start in range(starts):
-            q0 = robot.random_state(rng)
-            p_W, t = monte_carlo_reached_points(
-                robot.plant,
-                robot.scene_graph,
-                [robot.instance],
-                q0,
-                0.5,
-                motions,
-                points_per_body,
-                rng,
-            )
-            robot.plant.SetPositions(plant_context, q0)
-            grid = system.sweep_model.compute(plant_context)
-            misses = int(np.count_nonzero(grid.min_time_at(p_W) > t + 1e-12))
-            cells = grid.num_reachable_cells()
-            ratios = []
-            for fraction in (8, 4, 2, 1):
-                # Points are ordered by motion: a prefix is a smaller run.
-                reached = np.unique(
-                    grid.cell_index(p_W[: len(t) // fraction]), axis=0
-                )
-                ratios.append(cells / len(reached))
-            rows.append((name, start, cells, misses, *ratios))
+    context = robot.plant.CreateDefaultContext()
+    rows = []
+    for label, q0 in start_states(robot, count):
+        reference = cached_reached_cells(robot, label, q0)[0.09]
+        robot.plant.SetPositions(context, q0)
+        cells, reached, ratio, misses = reference.compare(
+            model.compute(context)
+        )
+        half = int(reference.counts[-2])
+        rows.append((label, cells, reached, half, ratio, misses))
     return rows
 
 
-REFERENCE_MOTIONS = {"lwr": 160000, "omnirob_lwr": 160000, "youbot": 160000}
-
-
-def against_reference(
-    robot_names=("lwr", "omnirob_lwr", "youbot"),
-    points_per_body=32,
-    repeats=5,
-    skip_missing=True,
-):
-    """Rows of (robot, start, reference cells, reached cells at 1/2 of the
-    motions, then per configuration: ratio, misses, CPU ms median)."""
-    import os
-
-    from tests.reference.reachability_reached_cells import (
-        cached_reached_cells,
-        reference_path,
-        start_states,
-    )
-
-    # The fourth and fifth passes had a 0.06 m last collapse cell.
-    last_006 = dict(world_collapse_resolution=0.06)
-    configs = [
-        (
-            "fourth pass",
-            ReachabilityGridConfig(
-                inward_surface_balls=False, world_arc_marking=False, **last_006
-            ),
-        ),
-        (
-            "+ inward balls",
-            ReachabilityGridConfig(
-                world_arc_marking=False, surface_stick_out=0.0, **last_006
-            ),
-        ),
-        (
-            "+ per-shape spacing",
-            ReachabilityGridConfig(world_arc_marking=False, **last_006),
-        ),
-        ("+ arc marking (fifth pass)", ReachabilityGridConfig(**last_006)),
-        ("+ 0.07 m last collapse (default)", ReachabilityGridConfig()),
-    ]
+def evaluate(names=ROBOTS):
+    """Table rows over ``names`` (robots whose models are absent are
+    skipped)."""
     rows = []
-    for name in robot_names:
-        robot = make_robot(name)
-        context = robot.plant.CreateDefaultContext()
-        models = [
-            (
-                label,
-                ReachabilityGridSystem(
-                    robot.plant, robot.scene_graph, [robot.instance], config
-                ).sweep_model,
-            )
-            for label, config in configs
-        ]
-        fine = ReachabilityGridSystem(
+    for name in names:
+        try:
+            robot = make_robot(name)
+        except pytest.skip.Exception as why:
+            print(f"{name}: skipped ({why})")
+            continue
+        begin = time.process_time()
+        model = RobotSweepModel(
             robot.plant,
             robot.scene_graph,
             [robot.instance],
-            ReachabilityGridConfig(resolution=0.045),
-        ).sweep_model
-        for start, q0 in start_states(robot):
-            if skip_missing and not os.path.exists(
-                reference_path(
+            ReachabilityGridConfig(),
+        )
+        build = time.process_time() - begin
+        for label, cells, reached, half, ratio, misses in tightness(
+            robot, model
+        ):
+            rows.append(
+                (
                     name,
-                    start,
-                    q0,
-                    REFERENCE_MOTIONS[name],
-                    points_per_body,
-                    7,
+                    label,
+                    model.cell_budget,
+                    cells,
+                    f"{reached} ({half})",
+                    f"{ratio:.3f}",
+                    misses,
+                    f"{build:.1f}",
                 )
-            ):
-                continue  # Not computed yet (minutes per state).
-            references = cached_reached_cells(
-                robot,
-                start,
-                q0,
-                REFERENCE_MOTIONS[name],
-                points_per_body,
-                seed=7,
-                resolutions=(0.09, 0.045),
             )
-            reference = references[0.09]
-            robot.plant.SetPositions(context, q0)
-            row = [
-                name,
-                start,
-                len(reference.cells),
-                int(reference.counts[-2]),
-            ]
-            for label, model in models:
-                times = []
-                for _ in range(repeats):
-                    begin = time.process_time()
-                    grid = model.compute(context)
-                    times.append(1e3 * (time.process_time() - begin))
-                cells, reached, ratio, misses = reference.compare(grid)
-                row += [f"{ratio:.3f}", misses, f"{np.median(times[1:]):.1f}"]
-            cells, reached, ratio, misses = references[0.045].compare(
-                fine.compute(context)
-            )
-            row += [f"{ratio:.3f}", misses]
-            rows.append(tuple(row))
-    columns = ["robot", "start", "reached", "reached (1/2)"]
-    for label, _ in configs:
-        columns += [label, "misses", "CPU ms"]
-    columns += ["default at 0.045 m", "misses"]
-    return rows, columns
+    return rows
+
+
+COLUMNS = (
+    "robot",
+    "start",
+    "cell budget",
+    "grid cells",
+    "reached cells (½ of the motions)",
+    "ratio",
+    "misses",
+    "model build CPU s",
+)
+
+
+def write_docs(rows, command):
+    """Replaces the block between BEGIN and END in docs/reachability.md by
+    the table (a Markdown table; the first line names the command)."""
+    lines = [
+        BEGIN,
+        f"<!-- written by `{command}` -->",
+        "",
+        "| " + " | ".join(COLUMNS) + " |",
+        "|" + "---|" * len(COLUMNS),
+    ]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+    by_robot = {}
+    for row in rows:
+        by_robot.setdefault(row[0], []).append(float(row[5]))
+    lines += [
+        "",
+        f"Reference: {MOTIONS} motions x {POINTS} points per collision "
+        "shape and motion per start state. Largest ratio per robot: "
+        + ", ".join(
+            f"{name} {max(values):.3f}" for name, values in by_robot.items()
+        )
+        + f"; misses in all: {sum(int(row[6]) for row in rows)}.",
+        END,
+    ]
+    text = DOCS.read_text()
+    block = "\n".join(lines)
+    if BEGIN in text:
+        text = re.sub(
+            re.escape(BEGIN) + ".*?" + re.escape(END),
+            lambda _: block,
+            text,
+            flags=re.S,
+        )
+    else:
+        text += "\n" + block + "\n"
+    DOCS.write_text(text)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument(
-        "--motions",
-        type=int,
-        default=None,
-        help="per start state (default 20000; 160000 with --convergence)",
-    )
-    parser.add_argument(
-        "--starts",
-        type=int,
-        default=None,
-        help="per robot (default 2; 1 with --convergence)",
-    )
-    parser.add_argument(
-        "--robots", nargs="*", default=["lwr", "omnirob_lwr", "youbot"]
-    )
-    parser.add_argument(
-        "--convergence",
-        action="store_true",
-        help="ratio of the default grid against 1/8 ... all "
-        "of the motions (default 160000 motions, 1 start)",
-    )
-    parser.add_argument(
-        "--reference",
-        action="store_true",
-        help="ratios against the converged cached reference "
-        "(tests.reference.reachability_reached_cells)",
-    )
+    parser.add_argument("--robots", nargs="*", default=list(ROBOTS))
+    parser.add_argument("--write-docs", action="store_true")
     args = parser.parse_args(argv)
-    if args.reference:
-        rows, columns = against_reference(args.robots)
-        print_table(
-            "Ratio at 0.09 m against the converged Monte Carlo "
-            "reference (grid cells / reached cells)",
-            rows,
-            columns=columns,
-        )
-        return rows
-    if args.convergence:
-        motions = args.motions or 160000
-        rows = convergence(args.robots, motions, args.starts or 1)
-        print_table(
-            f"Convergence of the reference volume: default grid at "
-            f"0.09 m, ratio with a share of {motions} motions",
-            rows,
-            columns=(
-                "robot",
-                "start",
-                "grid cells",
-                "misses",
-                "1/8",
-                "1/4",
-                "1/2",
-                "all",
-            ),
-        )
-        return rows
-    fine = ReachabilityGridConfig(
-        internal_resolution=0.015,
-        sweep_spacing=0.01,
-        surface_sample_spacing=0.015,
-        sweep_polylines=True,
-    )
-    polyline = ReachabilityGridConfig(sweep_polylines=True)
-    # The defaults before the second performance pass.
-    sampled = ReachabilityGridConfig(
-        polar_sweeps=False, surface_sample_spacing=0.04
-    )
-    internal003 = ReachabilityGridConfig(
-        internal_resolution=0.03, sweep_spacing=0.03
-    )
-    # The defaults of the second performance pass: fixed polar cells
-    # centred in their cells.
-    fixed_polar = ReachabilityGridConfig(
-        polar_cell_budget=0, polar_representative="centre"
-    )
-    budget40k = ReachabilityGridConfig(polar_cell_budget=40000)
-    extra = {
-        name: [
-            ("0.09 m, second pass (fixed polar cells)", fixed_polar),
-            ("0.09 m, polar_cell_budget 40000", budget40k),
-            ("0.09 m, polyline sweeps", polyline),
-            ("0.09 m, before the second pass (sampled sweeps)", sampled),
-            ("0.09 m, 0.03 m internals", internal003),
-        ]
-        for name in args.robots
-    }
-    extra.setdefault("lwr", []).append(("0.09 m, fine internals", fine))
-    motions, starts = args.motions or 20000, args.starts or 2
-    rows = evaluate(
-        args.robots, motions=motions, starts=starts, extra_configs=extra
-    )
-    for row in rows:
-        if "NOT inflated" in row[2]:
-            print(
-                f"{row[0]} start {row[1]}: without the covering radii "
-                f"{row[7]} Monte Carlo points are missed"
-            )
+    rows = evaluate(args.robots)
     print_table(
-        f"Reachability grid tightness, {motions} Monte Carlo motions "
-        "per start state, 0.5 s horizon",
+        "Reachability grid (0.09 m, 0.5 s) against the converged Monte "
+        "Carlo reference",
         rows,
-        columns=(
-            "robot",
-            "start",
-            "grid",
-            "grid cells",
-            "reached cells",
-            "reached (half MC)",
-            "ratio",
-            "misses",
-            "compute ms (first call)",
-        ),
+        columns=COLUMNS,
     )
-    for resolution in ("0.09 m", "0.045 m"):
-        ratios = [row[6] for row in rows if row[2] == resolution]
-        if ratios:
-            print(
-                f"{resolution}: ratio median {np.median(ratios):.2f}, "
-                f"max {np.max(ratios):.2f}; misses "
-                f"{sum(row[7] for row in rows if row[2] == resolution)}"
-            )
-    return rows
+    if args.write_docs:
+        write_docs(
+            rows,
+            "python -m closerange.analysis.reachability_tightness "
+            "--write-docs",
+        )
+    ratios = [float(row[5]) for row in rows]
+    return {"max_ratio": max(ratios) if ratios else np.nan}
 
 
 if __name__ == "__main__":

@@ -113,3 +113,34 @@ def test_stick_out_target_bounds_the_mean_stick_out_and_covers():
             axis=1,
         )
         assert gap.max() <= 1e-12
+
+
+@pytest.mark.parametrize("link", [0, 3, 7])
+def test_mesh_link_balls_cover_the_convex_hull(link):
+    # A Mesh is covered as Drake collides with it (its convex hull): 20 000
+    # random points on the hull's faces lie in some ball, and the balls
+    # stick out of the hull by at most SURFACE_STICK_OUT on average.
+    from pydrake.geometry import Mesh
+
+    from closerange.systems.common.surface_sampling import ConvexPolytope
+    from tests.fixtures.third_party_robots import drake_models_dir
+
+    path = (
+        drake_models_dir()
+        / f"iiwa_description/meshes/iiwa14/collision/link_{link}.obj"
+    )
+    from scipy.spatial import cKDTree
+
+    mesh = Mesh(str(path))
+    centres, radii = link_surface_balls(mesh)
+    y = random_surface_points(mesh, 20000, np.random.default_rng(link))
+    # The 32 nearest centres first; any point they leave uncovered is
+    # checked against every ball.
+    distance, index = cKDTree(centres).query(y, k=min(32, len(centres)))
+    covered = np.any(distance <= radii[index] + 1e-12, axis=1)
+    for point in y[~covered]:
+        gap = np.linalg.norm(centres - point, axis=1) - radii
+        assert gap.min() <= 1e-12
+    hull = ConvexPolytope(mesh)
+    stick_out = radii - interior_depth(hull, centres)
+    assert stick_out.mean() <= SURFACE_STICK_OUT

@@ -19,7 +19,11 @@ from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
 )
-from tests.fixtures.reachability_robots import OUR_ROBOTS, make_robot
+from tests.fixtures.reachability_robots import (
+    OUR_ROBOTS,
+    THIRD_PARTY_ROBOTS,
+    make_robot,
+)
 from tests.reference.reachability_montecarlo import (
     monte_carlo_reached_points,
 )
@@ -30,7 +34,8 @@ STARTS = 2
 
 @pytest.mark.parametrize(
     "robot_name,boolean_mode",
-    [(name, False) for name in OUR_ROBOTS] + [("omnirob_lwr", True)],
+    [(name, False) for name in (*OUR_ROBOTS, *THIRD_PARTY_ROBOTS)]
+    + [("omnirob_lwr", True)],
 )
 def test_monte_carlo_zero_misses(robot_name, boolean_mode):
     robot = make_robot(robot_name)

@@ -1,15 +1,20 @@
 """The reachability grid's revolute sweep (``polar_sweep_collapse``) against
 brute force: the covering invariant checked on densely sampled true arcs
 (tests/reference/reachability_arc_coverage.py) over random clouds, axes,
-angle ranges and visit budgets, the analytic radius of a fitted ring, and
-the error for a polar grid that would not fit in memory."""
+angle ranges and cell budgets, finer cells for larger budgets, the analytic
+radius of a fitted ring, and the error for a polar grid that would not fit
+in memory."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from closerange.systems.reachability import _sweep_kernels as kernels
-from closerange.systems.reachability._sweep_kernels import Cloud, JointSweep
+from closerange.systems.reachability._sweep_kernels import (
+    Cloud,
+    JointSweep,
+    PolarSizing,
+)
 from tests.reference.reachability_arc_coverage import count_uncovered
 
 CASES = ["generic", "one_sided", "full_turn", "on_axis", "zero_span", "rings"]
@@ -48,22 +53,37 @@ def _case(case, n=150):
 
 
 @pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("budget", [0, 3000, 30000, 10**7])
-def test_polar_sweep_covers_every_swept_position(case, budget):
+@pytest.mark.parametrize("cell_budget", [300, 10**6])
+def test_polar_sweep_covers_every_swept_position(case, cell_budget):
     cloud, sweep = _case(case)
-    collapsed, s = kernels.polar_sweep_collapse(
-        cloud, sweep, 0.05, 0.01, budget
+    sizing = PolarSizing(0.01, 0.05, cell_budget, 10**9)
+    collapsed, visits = kernels.polar_sweep_collapse(cloud, sweep, sizing)
+    assert len(collapsed.p) > 0 and visits > 0
+    # The output fits the cell budget (its estimate is within 10 % of the
+    # count here) unless even the largest cells do not.
+    coarsest, _ = kernels.polar_sweep_collapse(
+        cloud, sweep, PolarSizing(0.05, 0.05, 1.0, 1.0)
     )
-    assert 0.01 <= s <= 0.05
-    if budget == 0:
-        assert s == 0.05  # no budget: the largest cells
-    if budget == 10**7:
-        assert s == 0.01  # a huge budget: the smallest
-    assert len(collapsed.p) > 0
-    # Each cell's radius exceeds its members' by at most the polar cell's
-    # half diagonal (rho, along and arc of about s): no sample chord.
-    assert collapsed.r.max() <= cloud.r.max() + 0.5 * np.sqrt(3.0) * s * 1.2
+    assert len(collapsed.p) <= max(1.1 * cell_budget, len(coarsest.p))
+    # Each cell's radius exceeds its members' by at most the largest polar
+    # cell's half diagonal (rho, along and arc of about s): no sample
+    # chord.
+    assert collapsed.r.max() <= cloud.r.max() + 0.5 * np.sqrt(3.0) * 0.05 * 1.2
     assert count_uncovered(cloud, sweep, collapsed) == 0
+
+
+def test_a_larger_cell_budget_gives_finer_cells():
+    # Monotone: more output cells allowed, finer cells, smaller radii.
+    cloud, sweep = _case("generic")
+    counts, radii = [], []
+    for cell_budget in (100, 1000, 10000, 100000):
+        collapsed, _ = kernels.polar_sweep_collapse(
+            cloud, sweep, PolarSizing(0.01, 0.1, cell_budget, 10**9)
+        )
+        counts.append(len(collapsed.p))
+        radii.append(np.mean(collapsed.r))
+    assert counts == sorted(counts) and counts[0] < counts[-1]
+    assert radii == sorted(radii, reverse=True) and radii[-1] < radii[0]
 
 
 def test_fitted_ring_gets_the_arc_term_only():
@@ -87,8 +107,10 @@ def test_fitted_ring_gets_the_arc_term_only():
         np.eye(3),
         np.zeros(3),
     )
-    collapsed, s = kernels.polar_sweep_collapse(cloud, sweep, 0.05, 0.01, 0)
-    assert s == 0.05
+    # Cells of 0.05 m exactly (s_min = s_max).
+    collapsed, _ = kernels.polar_sweep_collapse(
+        cloud, sweep, PolarSizing(0.05, 0.05, 1.0, 1.0)
+    )
     # Ring 6 (rho_m 0.325 m): ceil(2 pi 0.325 / 0.05) = 41 bins.
     dphi = 2 * np.pi / np.ceil(2 * np.pi * 0.325 / 0.05)
     np.testing.assert_allclose(
@@ -116,7 +138,11 @@ def test_polar_grid_too_large_raises():
         np.zeros(3),
     )
     with pytest.raises(ValueError, match="too large"):
-        kernels.polar_sweep_collapse(cloud, sweep, 0.0005, 0.0005, 0)
+        kernels.polar_sweep_collapse(
+            cloud, sweep, PolarSizing(0.0005, 0.0005, 1e9, 1e9)
+        )
     # Coarser cells fit.
-    collapsed, _ = kernels.polar_sweep_collapse(cloud, sweep, 0.1, 0.1, 0)
+    collapsed, _ = kernels.polar_sweep_collapse(
+        cloud, sweep, PolarSizing(0.1, 0.1, 1e9, 1e9)
+    )
     assert len(collapsed.p) > 0

@@ -133,31 +133,37 @@ class ConvexPolytope:
         p, n, _ = self._thinned(spacing)
         return p, n
 
-    def covering_radius(self, spacing):
-        """A bound [m] on the distance from any surface point to the nearest
-        of ``sample(spacing)``. The distance to the samples is 1-Lipschitz,
-        so over a triangle piece it is at most its value at the centroid
-        plus the centroid's distance to the farthest vertex; the pieces
-        whose bound exceeds the largest centroid distance found are cut
-        finer (branch and bound) until the bound is within 1 % of it."""
+    def covering_radii(self, spacing):
+        """Per sample of ``sample(spacing)``, a radius [m] such that every
+        surface point lies within the radius of some sample. The surface is
+        cut into triangle pieces, each given to the sample nearest its
+        centroid: every point of a piece lies within the centroid's
+        distance to that sample plus the centroid's distance to the
+        piece's farthest vertex (the triangle inequality). Pieces whose
+        bound exceeds the largest centroid distance found for their sample
+        (by 1 % and 0.1 mm) are cut finer (branch and bound). A sample
+        given no piece gets 0."""
         p, _, pieces = self._thinned(spacing)
         normals = np.zeros((len(pieces), 3))
         tree = cKDTree(p)
-        found = 0.0
-        while True:
+        found = np.zeros(len(p))
+        radii = np.zeros(len(p))
+        while len(pieces):
             centroid = pieces.mean(axis=1)
             reach = np.linalg.norm(pieces - centroid[:, None], axis=2).max(
                 axis=1
             )
-            distance, _ = tree.query(centroid)
-            found = max(found, float(distance.max()))
+            distance, nearest = tree.query(centroid)
+            np.maximum.at(found, nearest, distance)
             bound = distance + reach
-            open_ = bound > found
-            if not np.any(open_) or bound.max() <= 1.01 * found:
-                return float(max(found, bound.max()))
+            open_ = bound > 1.01 * found[nearest] + 1e-4
+            np.maximum.at(radii, nearest[~open_], bound[~open_])
+            if not np.any(open_):
+                return radii
             pieces, normals = _bisected(
                 pieces[open_], normals[open_], 0.5 * reach[open_].max()
             )
+        return radii
 
 
 def _bisected(triangles, normals, pitch):
@@ -222,20 +228,30 @@ def sample_shape_surface(shape, spacing):
     )
 
 
-def shape_covering_radius(shape, spacing):
-    """Largest distance [m] from any point of ``shape``'s surface to the
-    nearest sample of ``sample_shape_surface(shape, spacing)``. A convex
-    hull (Mesh, Convex, ConvexPolytope): a proven bound. A primitive: the
-    nearest-sample distance of a sampling eight times denser, plus that
-    denser spacing."""
+def shape_covering_radii(shape, spacing):
+    """Per sample of ``sample_shape_surface(shape, spacing)``, a radius [m]
+    such that every point of ``shape``'s surface lies within the radius of
+    some sample. A convex hull (Mesh, Convex, ConvexPolytope): a proven
+    bound (``ConvexPolytope.covering_radii``). A primitive: the points of a
+    sampling eight times denser are given to their nearest sample, whose
+    radius is the farthest of them plus that denser spacing."""
     if isinstance(shape, (Mesh, Convex)):
         shape = ConvexPolytope(shape)
     if isinstance(shape, ConvexPolytope):
-        return shape.covering_radius(spacing)
+        return shape.covering_radii(spacing)
     coarse, _ = sample_shape_surface(shape, spacing)
     dense, _ = sample_shape_surface(shape, spacing / 8)
-    distance, _ = cKDTree(coarse).query(dense)
-    return float(distance.max() + spacing / 8)
+    distance, nearest = cKDTree(coarse).query(dense)
+    radii = np.zeros(len(coarse))
+    np.maximum.at(radii, nearest, distance)
+    return radii + spacing / 8
+
+
+def shape_covering_radius(shape, spacing):
+    """Largest distance [m] from any point of ``shape``'s surface to the
+    nearest sample of ``sample_shape_surface(shape, spacing)``: the largest
+    of ``shape_covering_radii``."""
+    return float(np.max(shape_covering_radii(shape, spacing)))
 
 
 def unsupported_geometry_error(where, body_name, geometry_name, shape):

@@ -250,9 +250,12 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
             lo[1] + ny - 1, np.int64(math.floor((o_W[1] + y_hi + r_i) / s))
         )
         outer = rho_i + r_i
+        inner = rho_i - r_i
         for ix in range(ix_lo, ix_hi + 1):
             gx = ix - lo[0]
-            # Only the y range within the tube's outer radius of the axis.
+            # Only the columns that reach the tube's annulus about the axis:
+            # within its outer radius, and not wholly inside its inner one
+            # (the hole rows [hole_lo, hole_hi] are skipped).
             x0 = ix * s - o_W[0]
             x_near = 0.0 if x0 <= 0.0 <= x0 + s else min(abs(x0), abs(x0 + s))
             if x_near > outer:
@@ -260,7 +263,18 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
             half = math.sqrt(outer * outer - x_near * x_near)
             jy_lo = max(iy_lo, np.int64(math.floor((o_W[1] - half) / s)))
             jy_hi = min(iy_hi, np.int64(math.floor((o_W[1] + half) / s)))
+            hole_lo = jy_hi + 1
+            hole_hi = jy_hi
+            x_far = max(abs(x0), abs(x0 + s))
+            if x_far < inner:
+                # Less 1 nm: a column touching the inner circle stays in.
+                y_hole = math.sqrt(inner * inner - x_far * x_far) - 1e-9
+                # Rows whose whole cell lies within |y - o_y| < y_hole.
+                hole_lo = np.int64(math.floor((o_W[1] - y_hole) / s)) + 1
+                hole_hi = np.int64(math.floor((o_W[1] + y_hole) / s)) - 1
             for iy in range(jy_lo, jy_hi + 1):
+                if hole_lo <= iy <= hole_hi:
+                    continue
                 gy = iy - lo[1]
                 d = max(0.0, rho_min[gx, gy] - rho_i, rho_i - rho_max[gx, gy])
                 if d > r_i:

@@ -9,8 +9,6 @@ shape takes the coarsest sampling whose balls stick out little enough
 (``link_surface_balls``).
 """
 
-import math
-
 import numpy as np
 from pydrake.geometry import (
     Box,
@@ -25,7 +23,7 @@ from pydrake.geometry import (
 from closerange.systems.common.surface_sampling import (
     ConvexPolytope,
     sample_shape_surface,
-    shape_covering_radius,
+    shape_covering_radii,
 )
 
 # Link surface sample spacing [m]: 0.03 m holds about 1-3 % fewer grid cells
@@ -80,17 +78,22 @@ def inward_covering_balls(shape, p_GQ, n_GQ, h):
     of it little: (centres (M, 3) [m] in the geometry frame G, radii (M,)).
 
     ``p_GQ``, ``n_GQ`` are surface samples with outward unit normals (of a
-    supporting plane) and ``h`` bounds the distance from any surface point
-    to its nearest sample. Sample Q's ball is centred at c = Q - delta n
-    with radius sqrt(h^2 + delta^2), for any depth delta >= 0: a surface
-    point y with |y - Q| <= h satisfies (y - Q) . n <= 0 (convexity), so
-    |y - c|^2 = |y - Q|^2 + 2 delta (y - Q) . n + delta^2 <= h^2 + delta^2.
-    delta = 0 is the plain sample ball. The depth is chosen per sample,
-    among multiples of h and the shape's own radii and half sizes, to
-    minimise how far the ball sticks out, sqrt(h^2 + delta^2) minus the
-    centre's depth below the surface (~ h^2 / (2 delta) on a face, instead
-    of h). Balls whose centres coincide (a capsule's ring samples all go to
-    its axis) are merged, keeping the largest radius."""
+    supporting plane) and ``h`` (a number or one per sample) bounds the
+    distance from the surface points each sample stands for to it. Sample
+    Q's ball is centred at c = Q - delta n with radius sqrt(h^2 + delta^2),
+    for any depth delta >= 0: a surface point y with |y - Q| <= h satisfies
+    (y - Q) . n <= 0 (convexity), so |y - c|^2 = |y - Q|^2 + 2 delta (y - Q)
+    . n + delta^2 <= h^2 + delta^2. delta = 0 is the plain sample ball. The
+    depth is chosen per sample, among multiples of h and the shape's own
+    radii and half sizes, to minimise how far the ball sticks out,
+    sqrt(h^2 + delta^2) minus the centre's depth below the surface (~ h^2 /
+    (2 delta) on a face, instead of h). Samples standing for no surface
+    point (h = 0) get no ball. Balls whose centres coincide (a capsule's
+    ring samples all go to its axis) are merged, keeping the largest
+    radius."""
+    h = np.broadcast_to(np.asarray(h, float), (len(p_GQ),))
+    stands = h > 0
+    p_GQ, n_GQ, h = p_GQ[stands], n_GQ[stands], h[stands]
     candidates = [k * h for k in _DEPTH_MULTIPLES]
     if isinstance(shape, (Sphere, Capsule, Cylinder)):
         candidates.append(shape.radius())
@@ -103,16 +106,17 @@ def inward_covering_balls(shape, p_GQ, n_GQ, h):
             shape.height() / 2,
         ]
     centres = p_GQ.copy()
-    radii = np.full(len(p_GQ), float(h))
-    stick_out = np.full(len(p_GQ), float(h))
+    radii = h.copy()
+    stick_out = h.copy()
     for delta in candidates:
-        c = p_GQ - delta * n_GQ
-        radius = math.sqrt(h * h + delta * delta)
+        delta = np.broadcast_to(delta, h.shape)
+        c = p_GQ - delta[:, None] * n_GQ
+        radius = np.sqrt(h * h + delta * delta)
         out = radius - interior_depth(shape, c)
         better = out < stick_out
         centres[better], radii[better], stick_out[better] = (
             c[better],
-            radius,
+            radius[better],
             out[better],
         )
     key = np.round(centres, 9)
@@ -137,7 +141,7 @@ def link_surface_balls(shape):
     for divisor in SPACING_DIVISORS:
         spacing = SURFACE_SAMPLE_SPACING / divisor
         p_GQ, n_GQ = sample_shape_surface(shape, spacing)
-        h = shape_covering_radius(shape, spacing)
+        h = shape_covering_radii(shape, spacing)
         centres, radii = inward_covering_balls(shape, p_GQ, n_GQ, h)
         if best is not None and len(centres) > SURFACE_MAX_BALLS:
             break  # Too many balls for this shape: keep the coarser ones.

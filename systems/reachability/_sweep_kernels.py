@@ -49,6 +49,19 @@ class JointSweep(NamedTuple):
     p_PC: np.ndarray  # (3,) origin of C in P [m]
 
 
+class PolarSizing(NamedTuple):
+    """How ``polar_sweep_collapse`` picks its cell size: the smallest of
+    s_min 2^(k / 8) (and s_max) [m] whose estimated occupied cells (the
+    points the next sweep, or the marking, has to handle) fit
+    ``cell_budget`` and whose estimated bin visits (the sweep's own work)
+    fit ``visit_budget``."""
+
+    s_min: float
+    s_max: float
+    cell_budget: float
+    visit_budget: float
+
+
 class CartesianCollapse(NamedTuple):
     """Cells [i s, (i+1) s)^3 of a block of the parent frame (index offset
     ``lo``, shape ``dims``) being filled by ``sweep_into_grid``: ``slot``
@@ -552,12 +565,76 @@ def _polar_frame(a):
 
 
 @njit(cache=True)
-def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
+def _polar_cost(rho, along, phi, span, s):
+    """(estimated bin visits, estimated occupied cells) of a polar sweep of
+    cell size s (the points' distances to the axis, heights along it and
+    angles about it): per point, the bins its arc meets; per occupied
+    (ring, slab) pair, the bins its members' angles plus the span can meet
+    (at most the ring's bins)."""
+    n = rho.shape[0]
+    two_pi = 2.0 * math.pi
+    z_min = np.inf
+    z_max = -np.inf
+    rho_max = 0.0
+    for i in range(n):
+        z_min = min(z_min, along[i])
+        z_max = max(z_max, along[i])
+        rho_max = max(rho_max, rho[i])
+    k0 = np.int64(math.floor(z_min / s))
+    n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
+    n_rings = np.int64(math.floor(rho_max / s)) + 1
+    if n_rings * n_slabs > MAX_POLAR_SLOTS:
+        return np.inf, np.inf
+    lo = np.full(n_rings * n_slabs, np.inf)
+    hi = np.full(n_rings * n_slabs, -np.inf)
+    visits = 0.0
+    for i in range(n):
+        j = min(np.int64(math.floor(rho[i] / s)), n_rings - 1)
+        k = min(max(np.int64(math.floor(along[i] / s)) - k0, 0), n_slabs - 1)
+        q = j * n_slabs + k
+        lo[q] = min(lo[q], phi[i])
+        hi[q] = max(hi[q], phi[i])
+        nb = max(1, math.ceil(two_pi * (j + 0.5)))
+        visits += span * nb / two_pi + 1.0
+    cells = 0.0
+    for j in range(n_rings):
+        nb = max(1, math.ceil(two_pi * (j + 0.5)))
+        for k in range(n_slabs):
+            q = j * n_slabs + k
+            if lo[q] <= hi[q]:
+                cells += min(nb, (hi[q] - lo[q] + span) * nb / two_pi + 2.0)
+    return visits, cells
+
+
+@njit(cache=True)
+def _cell_size(rho, along, phi, span, sizing):
+    """(s, its estimated bin visits) by ``sizing``: both estimates only
+    decrease with s, so a bisection over the sizes."""
+    sizes = [sizing.s_min]
+    while sizes[-1] * 1.0905077327 < sizing.s_max:
+        sizes.append(sizes[-1] * 1.0905077327)
+    sizes.append(sizing.s_max)
+    lo = 0
+    hi = len(sizes) - 1
+    hi_visits, _ = _polar_cost(rho, along, phi, span, sizes[hi])
+    while lo < hi:
+        mid = (lo + hi) // 2
+        visits, cells = _polar_cost(rho, along, phi, span, sizes[mid])
+        if visits <= sizing.visit_budget and cells <= sizing.cell_budget:
+            hi = mid
+            hi_visits = visits
+        else:
+            lo = mid + 1
+    return sizes[lo], hi_visits
+
+
+@njit(cache=True)
+def polar_sweep_collapse(cloud, sweep, sizing):
     """Sweeps ``cloud`` about the revolute axis of ``sweep`` by every angle
     d in [d_lo, d_hi] (d_lo <= 0 <= d_hi, d_hi - d_lo <= 2 pi) and collapses
     the swept arcs into a polar grid of the axis in the parent frame, in
-    one pass with no sweep samples. Returns (collapsed Cloud, s), s the
-    polar cell size used.
+    one pass with no sweep samples. Returns (collapsed Cloud, the
+    estimated bin visits of the sweep).
 
     Polar grid (in the parent frame: origin o_P, axis a_P, perpendicular
     unit vectors e1, e2): rings j (rho in [j s, (j+1) s)) x slabs k (along
@@ -569,10 +646,9 @@ def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
     angle lies in the bin / speed): every swept position in that bin is
     reached no earlier.
 
-    Cell size: the sweep visits about sum_i (span rho_i / s + 2) + span n /
-    2 (ring, slab, bin) cells (span = d_hi - d_lo); s is the smallest size
-    for which that estimate is <= ``budget``, clamped to [s_min, s_max]. Any
-    s > 0 keeps the invariant; the budget only trades time for tightness.
+    Cell size (``sizing``, a PolarSizing): the finest whose estimated
+    occupied cells and bin visits fit its budgets. Any s > 0 keeps the
+    invariant; the budgets only trade time for tightness.
 
     Each cell's representative sits at the bin's middle angle theta_m and,
     whichever gives the smaller radius, either
@@ -618,7 +694,6 @@ def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
     z_min = np.inf
     z_max = -np.inf
     rho_max = 0.0
-    rho_sum = 0.0
     for i in range(n):
         vx = (
             R[0, 0] * p[i, 0]
@@ -646,7 +721,6 @@ def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
         u2 = vx * e2[0] + vy * e2[1] + vz * e2[2]
         along[i] = z
         rho[i] = math.sqrt(u1 * u1 + u2 * u2)
-        rho_sum += rho[i]
         f = math.atan2(u2, u1)
         if f < 0.0:
             f += two_pi
@@ -658,14 +732,9 @@ def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
         if rho[i] > rho_max:
             rho_max = rho[i]
     if n == 0:
-        return Cloud(np.zeros((0, 3)), np.zeros(0), np.zeros(0)), s_max
+        return Cloud(np.zeros((0, 3)), np.zeros(0), np.zeros(0)), 0.0
     span = d_hi - d_lo
-    s = s_max
-    if budget > 0:
-        room = budget - 2.0 * n - 0.5 * span * n
-        if room > 0.0:
-            s = span * rho_sum / room
-        s = max(s_min, min(s_max, s))
+    s, visits = _cell_size(rho, along, phi, span, sizing)
     k0 = np.int64(math.floor(z_min / s))
     n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
     n_rings = np.int64(math.floor(rho_max / s)) + 1
@@ -841,4 +910,4 @@ def polar_sweep_collapse(cloud, sweep, s_max, s_min, budget):
         c2 = rho_c * bin_sin[g]
         for ax in range(3):
             cell_p[c, ax] = o_P[ax] + z_c * a_P[ax] + c1 * e1[ax] + c2 * e2[ax]
-    return Cloud(cell_p, cell_t, cell_r), s
+    return Cloud(cell_p, cell_t, cell_r), visits

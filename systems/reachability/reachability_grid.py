@@ -31,8 +31,10 @@ that the cloud stands for, some cloud point i has |x - p_i| <= r_i and t_i
   bins); a point keeps its distance to the axis and its height along it, so
   its arc stays in one ring and slab, every bin the arc meets gets the
   arc's earliest time in the bin, and the bin's representative a radius
-  that holds every swept position of every member (law of cosines). The
-  cell size of each sweep is the finest its budget of bin visits allows.
+  that holds every swept position of every member (law of cosines). Each
+  sweep takes the finest cells whose estimated output fits the robot's
+  cell budget, chosen once per robot so that every robot's grid costs
+  about the same work (``CELL_BUDGETS``, ``WORK_BUDGET``).
 * Prismatic sweeps (``sweep_points``): samples at most ``SWEEP_SPACING``
   apart, each bin's radius grown by half its length; large clouds are then
   collapsed into Cartesian cells (the radius grows by |p - c|).
@@ -84,34 +86,51 @@ from closerange.systems.reachability._sweep_kernels import (
     Cloud,
     GridTranslation,
     JointSweep,
+    PolarSizing,
 )
 
-# Largest polar cell [m] of the per-link sweeps: finer cells are taken
-# where the budget allows, and 0.04 m bounded the radius growth of the big
-# sweeps (about 0.03 m each) at a cost that kept the OmniRob + LWR within
-# 10 ms.
-INTERNAL_RESOLUTION = 0.04
-# Smallest polar cell [m]: below 0.01 m the growth (about 0.8 s) is lost in
-# the link surface balls' own stick-out.
+# Polar cell sizes [m] of the revolute sweeps. Below 0.01 m the growth of
+# the radius (about 0.8 s per sweep) is lost in the link balls' own
+# stick-out; above 0.1 m a sweep adds more than a world cell.
 POLAR_MIN_RESOLUTION = 0.01
-# Estimated polar bin visits per revolute sweep: sets each sweep's cell
-# size. 20000 kept the OmniRob + LWR's time at the fixed cells' while
-# giving the small distal clouds (the wrist) 0.01-0.02 m cells.
-POLAR_CELL_BUDGET = 20000
-# The chain's last revolute sweep gets a larger budget: its output is
-# marked once, not swept again (the youBot's yaw gets 0.01 m cells).
-WORLD_POLAR_CELL_BUDGET = 80000
-# Largest polar cell [m] of a last sweep collapsed into the world (a mobile
-# base's yaw when its arcs are too many to mark): 0.07 m saved 8 % of the
-# OmniRob + LWR's time against 0.06 m for 1-2 % more cells.
+POLAR_MAX_RESOLUTION = 0.1
+# A last sweep collapsed into the world (a mobile base's yaw whose arcs
+# would cost more than WORLD_ARC_BUDGET) takes cells of at most 0.07 m: its
+# balls are marked once, and more of them cost less than the looser grid.
 WORLD_COLLAPSE_RESOLUTION = 0.07
+# Each revolute sweep takes the finest cells whose estimated output cells
+# fit the robot's cell budget (chosen once per robot, below) and whose
+# estimated bin visits fit this cap (about 3.6 ms of one sweep). Capping the
+# output is what keeps a sweep from being finer than the sweeps after it
+# can afford: a small distal cloud swept at the finest cells would drown
+# every later sweep, and the marking, in points.
+POLAR_VISIT_CAP = 400000.0
+# The cell budget is the largest of CELL_BUDGETS whose median estimated
+# work over CALIBRATION_STATES random states of the robot fits WORK_BUDGET:
+# a robot cheap to sweep gets finer cells, every robot about the same
+# time. Work is counted in estimated polar bin visits (about 9 ns
+# each); an arc-marking column visit costs about ARC_COLUMN_WORK of them,
+# a ball-marking column BALL_COLUMN_WORK, a world grid cell per time level
+# or per cell shift of a base's translation GRID_CELL_WORK, a point a
+# gather moves or copies POINT_WORK. WORK_BUDGET keeps the OmniRob + LWR
+# (the seed's robot) at about the time of the earlier fixed visit budgets.
+# 1000 x 1.2^k up to about 6000: above it the arc marking of a fixed arm
+# alone costs more than the time target.
+CELL_BUDGETS = tuple(round(1000 * 1.2**k) for k in range(11))
+WORK_BUDGET = 1400000.0
+ARC_COLUMN_WORK = 2.5
+BALL_COLUMN_WORK = 1.0
+GRID_CELL_WORK = 0.3
+POINT_WORK = 10.0
+CALIBRATION_STATES = 6
 # Largest estimated column visits of the arc marking of the last sweep;
 # above it the last sweep is collapsed instead, which is then cheaper.
 WORLD_ARC_BUDGET = 500000.0
 # Largest arc or segment [m] between the samples of a prismatic sweep.
 SWEEP_SPACING = 0.04
 # A prismatic gather with more samples than this is collapsed into
-# Cartesian cells of INTERNAL_RESOLUTION (fewer points to sweep further).
+# Cartesian cells of PRISMATIC_RESOLUTION (fewer points to sweep further).
+PRISMATIC_RESOLUTION = 0.04
 COLLAPSE_ABOVE_POINTS = 4000
 # A Cartesian collapse grid (dense int32 slots) larger than this is refused
 # (1 GB).
@@ -387,6 +406,7 @@ class RobotSweepModel:
             self.time_levels = self.time_quantum * np.arange(
                 config.time_levels + 1
             )
+        self.cell_budget = self._calibrated_cell_budget()
 
     def _find_grid_translations(self):
         """A root chain of geometry-free bodies on prismatic (or weld)
@@ -561,12 +581,12 @@ class RobotSweepModel:
             np.ascontiguousarray(p_PC, dtype=float),
         )
 
-    def _gather(self, parts, s=INTERNAL_RESOLUTION, budget=POLAR_CELL_BUDGET):
+    def _gather(self, parts, sizing, work):
         """Sweeps every part (a child Cloud and its JointSweep) into the
         parent frame: revolute parts swept and collapsed in their joint's
-        polar grid (polar cells of at most ``s``, ``budget`` visits), the
-        others placed, or sampled where one is prismatic. Times are rounded
-        down to the time quantum."""
+        polar grid (cells by ``sizing``, a PolarSizing), the others placed,
+        or sampled where one is prismatic. Times are rounded down to the
+        time quantum. The sweeps' estimated work is added to work[0]."""
         parts = [(c, j) for c, j in parts if len(c.p)]
         if not parts:
             return _empty_cloud()
@@ -575,24 +595,27 @@ class RobotSweepModel:
         for cloud, sweep in parts:
             if sweep.kind == kernels.REVOLUTE:
                 try:
-                    collapsed, _ = kernels.polar_sweep_collapse(
-                        cloud, sweep, s, min(s, POLAR_MIN_RESOLUTION), budget
+                    collapsed, visits = kernels.polar_sweep_collapse(
+                        cloud, sweep, sizing
                     )
+                    work[0] += visits
                 except ValueError:
                     raise ValueError(
                         "ReachabilityGridSystem: the polar grid of a sweep "
-                        f"at {s!r} m cells is too large (a robot of more "
-                        "than about 100 m?)"
+                        "is too large (a robot of more than about 100 m?)"
                     ) from None
                 clouds.append(collapsed)
             else:
                 others.append((cloud, sweep))
         if any(sweep.kind == kernels.PRISMATIC for _, sweep in others):
-            clouds.append(self._sampled_gather(others, s))
+            clouds.append(self._sampled_gather(others, PRISMATIC_RESOLUTION))
         else:
             clouds += [_placed(cloud, sweep) for cloud, sweep in others]
         cloud = _concatenate(clouds)
         kernels.quantise_times(cloud.t, self.time_quantum)
+        work[0] += POINT_WORK * (
+            len(cloud.p) + sum(len(c.p) for c, _ in parts)
+        )
         return cloud
 
     def _sampled_gather(self, parts, s):
@@ -699,9 +722,29 @@ class RobotSweepModel:
             )
         return balls, arcs
 
-    def _last_sweeps(self, X_W, q):
+    def _sizings(self, cell_budget):
+        """(per-link PolarSizing, world-collapse PolarSizing) of a cell
+        budget."""
+        return (
+            PolarSizing(
+                POLAR_MIN_RESOLUTION,
+                POLAR_MAX_RESOLUTION,
+                cell_budget,
+                POLAR_VISIT_CAP,
+            ),
+            PolarSizing(
+                POLAR_MIN_RESOLUTION,
+                WORLD_COLLAPSE_RESOLUTION,
+                cell_budget,
+                POLAR_VISIT_CAP,
+            ),
+        )
+
+    def _last_sweeps(self, X_W, q, cell_budget, work):
         """The chain swept from the leaves up to the sweep roots: (balls,
-        arcs) for the world grid, in W."""
+        arcs) for the world grid, in W; the estimated work is added to
+        work[0]."""
+        sizing, world_sizing = self._sizings(cell_budget)
         clouds = [None] * len(self.links)
 
         def part(child, R_PC, p_PC):
@@ -737,43 +780,80 @@ class RobotSweepModel:
                     for cloud, sweep in parts
                 ]
                 continue
-            # A sweep root welded to the world (a fixed-base arm's base
-            # link): its gather holds the chain's last collapse.
-            last = i in self.sweep_roots and link.joint_kind == "weld"
-            clouds[i] = self._gather(
-                parts,
-                budget=WORLD_POLAR_CELL_BUDGET if last else POLAR_CELL_BUDGET,
-            )
+            clouds[i] = self._gather(parts, sizing, work)
         moving_parts = [
             part(i, X_W[i].rotation().matrix(), X_W[i].translation())
             for i in self.sweep_roots
             if arc_roots is None or i not in arc_roots
         ]
+        balls, arcs = [], []
         if arc_roots is not None:
             final = self._final_balls_and_arcs(fixed_parts + moving_parts)
-            if final is not None and any(final):
-                return final
-        balls = []
-        if fixed_parts:
-            # As the fixed root's own gather, here in W.
-            balls.append(
-                self._gather(fixed_parts, budget=WORLD_POLAR_CELL_BUDGET)
-            )
-        if moving_parts:
-            balls.append(
-                self._gather(
-                    moving_parts,
-                    WORLD_COLLAPSE_RESOLUTION,
-                    WORLD_POLAR_CELL_BUDGET,
+            if final is not None:
+                balls, arcs = final
+        if not balls and not arcs:
+            if fixed_parts:
+                # As the fixed root's own gather, here in W.
+                balls.append(self._gather(fixed_parts, sizing, work))
+            if moving_parts:
+                balls.append(self._gather(moving_parts, world_sizing, work))
+        s = self.config.resolution
+        for arc in arcs:
+            work[0] += ARC_COLUMN_WORK * float(
+                np.sum(
+                    (arc.rho * (arc.e_hi - arc.e_lo) + 2 * arc.r + s)
+                    * (2 * arc.r + s)
                 )
+                / (s * s)
             )
-        return balls, []
+        for ball in balls:
+            work[0] += BALL_COLUMN_WORK * float(
+                np.sum((2 * ball.r / s + 1) ** 2)
+            )
+        return balls, arcs
+
+    def _calibrated_cell_budget(self):
+        """The largest of CELL_BUDGETS whose median estimated work fits
+        WORK_BUDGET over CALIBRATION_STATES random states within the joint
+        limits (fixed seed: the same robot always gets the same budget)."""
+        plant = self.plant
+        context = plant.CreateDefaultContext()
+        rng = np.random.default_rng(0)
+        lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
+        upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
+        states = []
+        for _ in range(CALIBRATION_STATES):
+            q = lower + rng.random(len(lower)) * (upper - lower)
+            plant.SetPositions(context, q)
+            X_W = [
+                plant.EvalBodyPoseInWorld(
+                    context, plant.get_body(link.body_index)
+                )
+                for link in self.links
+            ]
+            states.append((X_W, q))
+
+        def fits(cell_budget):
+            works = []
+            for X_W, q in states:
+                work = [0.0]
+                self._grid(X_W, q, cell_budget, 0.0, work)
+                works.append(work[0])
+            return np.median(works) <= WORK_BUDGET
+
+        lo, hi = 0, len(CELL_BUDGETS) - 1
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if fits(CELL_BUDGETS[mid]):
+                lo = mid
+            else:
+                hi = mid - 1
+        return CELL_BUDGETS[lo]
 
     def compute(self, plant_context, time=0.0):
         """The ReachabilityGrid for the plant positions in
         ``plant_context``; ``time`` [s] is stamped on it."""
         plant = self.plant
-        config = self.config
         q = plant.GetPositions(plant_context)
         X_W = [
             plant.EvalBodyPoseInWorld(
@@ -781,7 +861,14 @@ class RobotSweepModel:
             )
             for link in self.links
         ]
-        balls, arcs = self._last_sweeps(X_W, q)
+        return self._grid(X_W, q, self.cell_budget, time, [0.0])
+
+    def _grid(self, X_W, q, cell_budget, time, work):
+        """The ReachabilityGrid for link poses X_W and positions q, with
+        polar cells by ``cell_budget``; the estimated work is added to
+        work[0]."""
+        config = self.config
+        balls, arcs = self._last_sweeps(X_W, q, cell_budget, work)
 
         # Boolean mode reports 0 s; every radius grows by the margin.
         zero_times = config.boolean_mode
@@ -839,11 +926,14 @@ class RobotSweepModel:
         for arc in arcs:
             arc_kernels.accumulate_arcs(diff, lo, s, arc, self.time_levels)
         kernels.resolve_levels(grid, diff, self.time_levels)
+        work[0] += GRID_CELL_WORK * grid.size * len(self.time_levels)
         for translation in translations:
             if translation.D_hi > translation.D_lo:
                 grid = kernels.dilate_along_axis(
                     grid, translation, s, self.time_quantum
                 )
+                shifts = (translation.D_hi - translation.D_lo) / s + 3
+                work[0] += GRID_CELL_WORK * grid.size * shifts
         return ReachabilityGrid(
             resolution=s,
             time_horizon=config.time_horizon,

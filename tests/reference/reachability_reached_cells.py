@@ -210,5 +210,8 @@ def cached_reached_cells(
         arrays[f"cells_{s:g}"] = reference.cells
         arrays[f"times_{s:g}"] = reference.min_times
         arrays[f"counts_{s:g}"] = reference.counts
-    np.savez_compressed(path, **arrays)
+    # Written aside and renamed: a concurrent reader never sees half a file.
+    partial = f"{path}.{os.getpid()}.partial.npz"
+    np.savez_compressed(partial, **arrays)
+    os.replace(partial, path)
     return result
