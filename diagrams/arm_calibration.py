@@ -30,9 +30,8 @@ from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, TrajectorySource
-from pydrake.systems.sensors import ImageLabel16I
 from pydrake.trajectories import PiecewisePolynomial
 
 from closerange.diagrams.runner import BuiltScenario
@@ -56,7 +55,7 @@ from closerange.systems.calibration.plate_calibration import (
     plate_sdf,
 )
 from closerange.systems.common.config import ConfigError, require
-from closerange.systems.perception.classified_rays import OBSTACLE, ROBOT
+from closerange.systems.common.pose_in_frame import PoseInFixedFrame
 from closerange.systems.perception.depth_camera import (
     AddDepthCamera,
     DepthCameraConfig,
@@ -64,6 +63,7 @@ from closerange.systems.perception.depth_camera import (
     ensure_vtk_renderer,
     resolve_frame,
 )
+from closerange.systems.perception.label_score import LabelScore
 from closerange.systems.perception.self_filter import (
     DepthSelfFilter,
     SelfFilterConfig,
@@ -189,67 +189,6 @@ class Scenario(ScenarioBase):
             )
 
 
-class FilterScore(LeafSystem):
-    """Scores a self-filter's class image against the label ground truth.
-
-    .. pydrake_system::
-
-        name: FilterScore
-        input_ports:
-        - class_image
-        - label_image
-        output_ports:
-        - score
-
-    ``score`` (3): [robot pixels (label is a robot body and the depth is
-    valid), robot pixels left as OBSTACLE, other pixels swallowed as ROBOT].
-    """
-
-    def __init__(self, width, height, robot_labels):
-        super().__init__()
-        from pydrake.systems.sensors import ImageGrey8U
-
-        self._robot_labels = np.asarray(robot_labels)
-        self._class_port = self.DeclareAbstractInputPort(
-            "class_image", AbstractValue.Make(ImageGrey8U(width, height))
-        )
-        self._label_port = self.DeclareAbstractInputPort(
-            "label_image", AbstractValue.Make(ImageLabel16I(width, height))
-        )
-        self.DeclareVectorOutputPort("score", 3, self.CalcScore)
-
-    def CalcScore(self, context, output):
-        classes = self._class_port.Eval(context).data[:, :, 0]
-        labels = self._label_port.Eval(context).data[:, :, 0]
-        robot = np.isin(labels, self._robot_labels)
-        valid = classes != 0
-        output.SetFromVector(
-            [
-                np.count_nonzero(robot & valid),
-                np.count_nonzero(robot & (classes == OBSTACLE)),
-                np.count_nonzero(~robot & (classes == ROBOT)),
-            ]
-        )
-
-
-class _PoseToParent(LeafSystem):
-    """X_PC = X_BP^-1 X_BC (the self-filter wants the pose in the mount's
-    parent frame P)."""
-
-    def __init__(self, X_BP):
-        super().__init__()
-        self._X_PB = X_BP.inverse()
-        self._in = self.DeclareAbstractInputPort(
-            "X_BC", AbstractValue.Make(RigidTransform())
-        )
-        self.DeclareAbstractOutputPort(
-            "X_PC", lambda: AbstractValue.Make(RigidTransform()), self._Calc
-        )
-
-    def _Calc(self, context, output):
-        output.set_value(self._X_PB @ self._in.Eval(context))
-
-
 def _arm_positions(plant, robot, arm_joints, q_arm, q_instance_default):
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, robot, q_instance_default)
@@ -265,7 +204,7 @@ def nominal_and_true_X_BC(plant, frame_B, cam):
     frame = resolve_frame(plant, cam.camera.parent_frame)
     context = plant.CreateDefaultContext()
     X_BP = plant.CalcRelativeTransform(context, frame_B, frame)
-    X_PC = cam.camera.X_PC.GetDeterministicValue()
+    X_PC = cam.camera.X_PS.GetDeterministicValue()
     return X_BP @ X_PC, X_BP @ X_PC @ cam.X_error(), X_BP
 
 
@@ -372,8 +311,8 @@ def build(scenario, meshcat):
         )
         true_config = dataclasses.replace(
             cam.camera,
-            X_PC=Transform(
-                cam.camera.X_PC.GetDeterministicValue() @ cam.X_error()
+            X_PS=Transform(
+                cam.camera.X_PS.GetDeterministicValue() @ cam.X_error()
             ),
             rate_hz=4.0 / scenario.dwell,
         )
@@ -400,15 +339,19 @@ def build(scenario, meshcat):
         calibrator.set_name(f"calibrator_{cam.camera.name}")
         offset += K
         builder.Connect(
-            camera.point_cloud_port, calibrator.get_point_cloud_input_port()
+            camera.GetOutputPort("point_cloud_S"),
+            calibrator.get_point_cloud_input_port(),
         )
         builder.Connect(
-            scene.position_mux.get_output_port(),
+            scene.position_mux.GetOutputPort("positions"),
             calibrator.get_plant_positions_input_port(),
         )
-        to_parent = builder.AddSystem(_PoseToParent(X_BP))
+        # The calibrated camera (sensor S) pose in the mount's parent P.
+        to_parent = builder.AddSystem(
+            PoseInFixedFrame(X_BP.inverse(), "X_BS", "X_PS")
+        )
         builder.Connect(
-            calibrator.get_X_BC_output_port(), to_parent.get_input_port()
+            calibrator.get_X_BC_output_port(), to_parent.GetInputPort("X_BS")
         )
         calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = (
@@ -447,35 +390,37 @@ def build(scenario, meshcat):
                 )
             )
             builder.Connect(
-                camera.depth_image_port, filt.GetInputPort("depth_image")
+                camera.GetOutputPort("depth_image"),
+                filt.GetInputPort("depth_image"),
             )
             builder.Connect(
                 source.get_output_port(), filt.GetInputPort("robot_positions")
             )
             if variant == "calibrated":
                 builder.Connect(
-                    to_parent.get_output_port(), filt.GetInputPort("X_PC")
+                    to_parent.GetOutputPort("X_PS"), filt.GetInputPort("X_PS")
                 )
             elif variant == "true":
                 builder.Connect(
-                    true_source.get_output_port(), filt.GetInputPort("X_PC")
+                    true_source.get_output_port(), filt.GetInputPort("X_PS")
                 )
             elif variant == "plate":
                 builder.Connect(
-                    plate_source.get_output_port(), filt.GetInputPort("X_PC")
+                    plate_source.get_output_port(), filt.GetInputPort("X_PS")
                 )
             score = builder.AddSystem(
-                FilterScore(cam.camera.width, cam.camera.height, robot_labels)
+                LabelScore(robot_labels, cam.camera.width, cam.camera.height)
             )
             builder.Connect(
                 filt.GetOutputPort("class_image"),
                 score.GetInputPort("class_image"),
             )
             builder.Connect(
-                camera.label_image_port, score.GetInputPort("label_image")
+                camera.GetOutputPort("label_image"),
+                score.GetInputPort("label_image"),
             )
             signals[f"selffilter_{variant}_{cam.camera.name}"] = (
-                score.get_output_port()
+                score.GetOutputPort("counts")
             )
 
     if meshcat is not None:
@@ -636,7 +581,7 @@ def finish_calibration(
         rpy = RollPitchYaw(X_PC.rotation()).vector()
         lines.append(
             f"{name}:\n  parent_frame: {cam.camera.parent_frame}\n"
-            f"  X_PC:\n    translation: "
+            f"  X_PS:\n    translation: "
             f"{np.round(X_PC.translation(), 6).tolist()}\n"
             f"    rotation: !Rpy {{ deg: "
             f"{np.round(np.degrees(rpy), 5).tolist()} }}\n"
@@ -644,7 +589,7 @@ def finish_calibration(
             f"{int(status[3])} inliers over {K} poses\n"
         )
     Path(out_dir, "calibration.yaml").write_text(
-        "# closerange calibrate: calibrated camera mounts (X_PC in the "
+        "# closerange calibrate: calibrated camera mounts (X_PS in the "
         "parent frame)\n" + "".join(lines)
     )
     results["validation_start"] = np.array([validation_start])
