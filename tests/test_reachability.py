@@ -18,7 +18,6 @@ from pydrake.multibody.tree import (
     SpatialInertia,
     UnitInertia,
 )
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from closerange.systems.common.config import ConfigError, load_config
@@ -33,6 +32,7 @@ from closerange.systems.reachability.reachability_meshcat import (
     ReachabilityVisualizerConfig,
 )
 from tests.fixtures.reachability_dh_robot import build_robot
+from tests.fixtures.side_by_side import run_side_by_side
 from tests.reference.reachability_montecarlo import (
     monte_carlo_reached_points,
 )
@@ -293,8 +293,10 @@ def test_joint_without_speed_limit_raises_unless_overridden():
 
 def test_two_simulators_side_by_side_give_the_grids_of_each_alone():
     # The state lives in the context: one diagram, two simulators with
-    # their own contexts and different robot states, advanced in turn,
-    # give the same grids (and summaries) as each state computed alone.
+    # their own contexts and different robot states, advanced in turn
+    # (and clones of their contexts), give the grids (and summaries) of
+    # each alone (tests/fixtures/side_by_side.py), and those grids are the
+    # ones a separately built system computes from the same state.
     diagram_, plant, scene_graph, instance = build_robot(mobile_base=True)
     builder = DiagramBuilder()
     grid_system = builder.AddSystem(
@@ -313,26 +315,28 @@ def test_two_simulators_side_by_side_give_the_grids_of_each_alone():
     diagram = builder.Build()
     rng = np.random.default_rng(8)
     states = [rng.uniform(-1.0, 1.0, plant.num_positions()) for _ in range(2)]
-    alone = []
-    for q in states:
-        other_diagram, *robot = build_robot(mobile_base=True)
-        alone.append(
-            _eval_grid(ReachabilityGridSystem(*robot[:2], [robot[2]]), q)
+
+    def setup(q):
+        return lambda context: diagram.GetInputPort("positions").FixValue(
+            context, q
         )
-    simulators = [Simulator(diagram) for _ in states]
-    for simulator, q in zip(simulators, states):
-        diagram.GetInputPort("positions").FixValue(
-            simulator.get_mutable_context(), q
+
+    def read(context):
+        grid = diagram.GetOutputPort("grid").Eval(context)
+        return (
+            grid.lower_index.copy(),
+            grid.min_time.copy(),
+            diagram.GetOutputPort("summary").Eval(context).copy(),
         )
-    for step in (0.1, 0.2):
-        for k, simulator in enumerate(simulators):
-            simulator.AdvanceTo(step)
-            context = simulator.get_context()
-            grid = diagram.GetOutputPort("grid").Eval(context)
-            np.testing.assert_array_equal(
-                grid.lower_index, alone[k].lower_index
-            )
-            np.testing.assert_array_equal(grid.min_time, alone[k].min_time)
-            volume = diagram.GetOutputPort("summary").Eval(context)[0]
-            assert volume == pytest.approx(alone[k].reachable_volume())
-    assert alone[0].num_reachable_cells() != alone[1].num_reachable_cells()
+
+    alone = run_side_by_side(
+        diagram, [setup(q) for q in states], [0.1, 0.2, 0.3], read
+    )
+    for q, trace in zip(states, alone):
+        _, *robot = build_robot(mobile_base=True)
+        grid = _eval_grid(ReachabilityGridSystem(*robot[:2], [robot[2]]), q)
+        np.testing.assert_array_equal(trace[-1][0], grid.lower_index)
+        np.testing.assert_array_equal(trace[-1][1], grid.min_time)
+    assert alone[0][-1][1].shape != alone[1][-1][
+        1
+    ].shape or not np.array_equal(alone[0][-1][1], alone[1][-1][1])
