@@ -4,12 +4,14 @@ Runs the ``omnirob_calibration`` scenario once (two Kinects mounted off their
 nominal mounts, Kinect noise on), then, on the captured clouds of each
 camera, re-runs the joint registration from >= 20 random initial errors (up to
 5 cm and 5 deg, uniform magnitudes, random directions), and the plate baseline
-over several noise seeds. Writes a markdown table into docs/calibration.md
-(between
-the ``<!-- study -->`` markers), a plot into docs/images/ and the raw numbers
-into out/calibration_study.npz.
+over several noise seeds. Prints a Markdown table, writes the plot
+docs/images/calibration_errors.png (``_at_max``: every start error at its
+maximum) and the raw numbers into out/calibration_study.npz.
 
   python -m closerange.analysis.calibration_study [--trials 20] [--plates 5]
+
+``python -m closerange.analysis.evidence calibration_study`` (and
+``calibration_study_at_max``) writes the table into docs/calibration.md.
 """
 
 import argparse
@@ -30,8 +32,7 @@ from closerange.systems.calibration.arm_calibration import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "calibration.md"
-IMAGE = ROOT / "docs" / "images" / "issue6_calibration_errors.png"
+IMAGE = ROOT / "docs" / "images" / "calibration_errors.png"
 
 
 def random_initial(
@@ -292,19 +293,30 @@ def plot(scenario, results, path):
     plt.close(fig)
 
 
-def write_doc(table, marker="study"):
-    text = DOC.read_text() if DOC.exists() else ""
-    begin, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
-    block = f"{begin}\n{table}\n{end}"
-    if begin in text and end in text:
-        text = (
-            text[: text.index(begin)]
-            + block
-            + text[text.index(end) + len(end) :]
-        )
-    else:
-        text += "\n" + block + "\n"
-    DOC.write_text(text)
+def study(trials, plates, seed=0, at_max=False):
+    """Runs the study; writes its plot and raw numbers; returns the table."""
+    scenario, results = run_study(trials, plates, seed, at_max=at_max)
+    table = markdown(scenario, results, trials, plates, at_max)
+    suffix = "_at_max" if at_max else ""
+    plot(scenario, results, IMAGE.with_name(IMAGE.stem + suffix + ".png"))
+    out = ROOT / "out"
+    out.mkdir(exist_ok=True)
+    np.savez_compressed(
+        out / f"calibration_study{suffix}.npz",
+        **{k: v for k, v in results.items() if isinstance(v, np.ndarray)},
+    )
+    return table
+
+
+def evidence(context, trials=20, plates=5, seed=0, at_max=False):
+    """Evidence producer of blocks ``calibration_study`` and
+    ``calibration_study_at_max`` (docs/calibration.md)."""
+    command = (
+        f"`python -m closerange.analysis.calibration_study --trials "
+        f"{trials} --plates {plates} --seed {seed}"
+        + (" --at-max`" if at_max else "`")
+    )
+    return f"From {command}:\n\n" + study(trials, plates, seed, at_max)
 
 
 def main(argv=None):
@@ -318,20 +330,7 @@ def main(argv=None):
         help="initial errors exactly 5 cm and 5 deg",
     )
     args = parser.parse_args(argv)
-    scenario, results = run_study(
-        args.trials, args.plates, args.seed, at_max=args.at_max
-    )
-    table = markdown(scenario, results, args.trials, args.plates, args.at_max)
-    print(table)
-    suffix = "_at_max" if args.at_max else ""
-    plot(scenario, results, IMAGE.with_name(IMAGE.stem + suffix + ".png"))
-    write_doc(table, "study" + suffix.replace("_", "-"))
-    out = ROOT / "out"
-    out.mkdir(exist_ok=True)
-    np.savez_compressed(
-        out / f"calibration_study{suffix}.npz",
-        **{k: v for k, v in results.items() if isinstance(v, np.ndarray)},
-    )
+    print(study(args.trials, args.plates, args.seed, args.at_max))
     return 0
 
 

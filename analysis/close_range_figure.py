@@ -15,11 +15,11 @@ import argparse
 import numpy as np
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--time", type=float, default=3.5)
     parser.add_argument("--out", default="docs/images/close_range_monitor.png")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     import matplotlib
 

@@ -1,8 +1,11 @@
-"""Issue 9 evidence: runs contact_soft, contact_stiff and contact_soft under
+"""Contact evidence: runs contact_soft, contact_stiff and contact_soft under
 the noise model, computes the metrics of analysis/contact_metrics.py, and
-copies the figures to docs/images/.
+copies the figures to docs/images/contact_<run>.png.
 
   python -m closerange.analysis.contact_evidence [--out out/contact_evidence]
+
+``python -m closerange.analysis.evidence contact_estimation`` writes the
+metrics table into docs/contact.md.
 
 Noise model of the noisy run: the Kinect depth noise and quantisation of
 systems/depth_camera.py (on in every camera run), plus joint measurement
@@ -53,11 +56,61 @@ def run(
         results[name] = metrics
         for path in plot_contact(log, out_dir, scenario, 0):
             DOCS_IMAGES.mkdir(parents=True, exist_ok=True)
-            shutil.copy(path, DOCS_IMAGES / f"issue9_{name}.png")
+            shutil.copy(path, DOCS_IMAGES / f"contact_{name}.png")
         print(name, json.dumps(metrics, indent=2), flush=True)
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "metrics.json").write_text(json.dumps(results, indent=2))
     return results
+
+
+RUN_LABELS = {
+    "contact_soft": "contact_soft",
+    "contact_stiff": "contact_stiff (sliding)",
+    "contact_soft_noisy": "contact_soft + noise",
+}
+
+
+def markdown(results):
+    """One row per run: residual, force and contact point errors."""
+    lines = [
+        "| run | residual − filtered τ_ext, max (of peak τ_ext) "
+        "| force error median / max | error of the mean force "
+        "| contact point error median / p95 / max [mm] | contact located "
+        "| max ‖r‖ before the push [N m] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in results.items():
+
+        def pct(key, m=m):
+            return f"{100 * m[key]:.1f} %" if key in m else "–"
+
+        def mm(key, m=m):
+            return f"{1e3 * m[key]:.1f}" if key in m else "–"
+
+        lines.append(
+            f"| {RUN_LABELS.get(name, name)} "
+            f"| {pct('residual_filter_error_rel')} "
+            f"| {pct('force_error_rel_median')} / {pct('force_error_rel_max')}"
+            f" | {pct('force_error_rel_mean_force')} "
+            f"| {mm('contact_point_error_median_m')} / "
+            f"{mm('contact_point_error_p95_m')} / "
+            f"{mm('contact_point_error_max_m')} "
+            f"| {pct('contact_located_fraction')} "
+            f"| {m['residual_norm_max_before_push_Nm']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def evidence(context):
+    """Evidence producer of block ``contact_estimation`` (docs/contact.md);
+    writes the three figures."""
+    results = run(context.out_dir / "contact_evidence")
+    return (
+        "From `python -m closerange.analysis.contact_evidence`. Force error: "
+        "|F̂ − (I − P_N)F| / |(I − P_N)F| over the steady part of the push "
+        "(from 5/K_I after the ramp to the ramp-down); contact point: "
+        "‖ĉ − c‖ while the hand touches.\n\n" + markdown(results)
+    )
 
 
 def main(argv=None):

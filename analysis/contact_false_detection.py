@@ -1,4 +1,4 @@
-"""No false contact detection in free motion with model errors (issue 9).
+"""No false contact detection in free motion with model errors.
 
 Runs ``contact_free_motion`` (60 s of joint sinusoids peaking at 90 % of the
 LWR's speed limits, no contact) with the observer's link masses off by ±5 %
@@ -9,6 +9,9 @@ the scenario's documented threshold must exceed it.
 
   python -m closerange.analysis.contact_false_detection [--duration 60] [--out
   DIR]
+
+``python -m closerange.analysis.evidence contact_false_detection`` writes
+the table into docs/contact.md.
 """
 
 import argparse
@@ -74,6 +77,50 @@ def run(duration=60.0, out_dir="out/contact_false_detection", patterns=None):
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+PATTERN_LABELS = {
+    "exact": "exact",
+    "alternating_+-": "+5 % / −5 % alternating",
+    "alternating_-+": "−5 % / +5 % alternating",
+    "all_+5%": "all +5 %",
+    "all_-5%": "all −5 %",
+}
+
+
+def markdown(summary, duration):
+    runs = summary["runs"]
+    speeds = np.array([r["peak_speed_rad_s"] for r in runs.values()])
+    lines = [
+        f"`contact_free_motion`, {duration:g} s of joint sinusoids, peak "
+        f"joint speeds {speeds.min():.2f}–{speeds.max():.2f} rad/s:",
+        "",
+        "| masses in the model | max ‖r‖ [N m] | false detections at r_th |",
+        "|---|---|---|",
+    ]
+    for name, result in runs.items():
+        lines.append(
+            f"| {PATTERN_LABELS.get(name, name)} "
+            f"| {result['max_residual_norm_Nm']:.2f} "
+            f"| {result['false_detections']} |"
+        )
+    lines += [
+        "",
+        "Smallest threshold without a false detection (±5 % runs): "
+        f"{summary['smallest_threshold_without_false_detection_Nm']:.2f} "
+        f"N m; documented r_th = {summary['documented_threshold_Nm']:g} N m.",
+    ]
+    return "\n".join(lines)
+
+
+def evidence(context, duration=60.0):
+    """Evidence producer of block ``contact_false_detection``
+    (docs/contact.md)."""
+    out = context.out_dir / "contact_false_detection"
+    return (
+        "From `python -m closerange.analysis.contact_false_detection "
+        f"--duration {duration:g}`: " + markdown(run(duration, out), duration)
+    )
 
 
 def _run_loaded(module, scenario, out_dir):

@@ -1,6 +1,6 @@
 """Evidence for the distributed proximity sensing experiments (seed §5.3).
 
-Runs the five place-task scenarios and checks the claims of issue 8:
+Runs the five place-task scenarios and checks the seed's claims:
   - case 2 (planner disabled): the true robot-obstacle distance reaches <= 0;
   - cases 1, 3, 4: the true distance stays > 0 throughout and the end
     effector ends within 1 cm of the path's final target;
@@ -11,7 +11,9 @@ Runs the five place-task scenarios and checks the claims of issue 8:
   docs/images]
 
 Writes ``summary.json`` and prints a table; with ``--images`` copies the
-Figure 16/18/19-like plots there.
+Figure 16/18/19-like plots there. ``python -m closerange.analysis.evidence
+nsb_results`` writes the table into docs/distributed_proximity.md, the plots
+into docs/images/ and a screenshot of case 4's replay.
 """
 
 import argparse
@@ -73,6 +75,55 @@ def checks(results):
     )
     out["smooth_lambda_less_chattering"] = out["chattering_tv_factor"] > 1.0
     return out
+
+
+def markdown(summary):
+    """The results table and the chattering factors."""
+    lines = [
+        "| scenario | min true distance [m] | final EE error [m] "
+        "| max σ [m²] | TV of q̇ [rad/s per s] | q̇ energy > 5 Hz |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, r in summary["results"].items():
+        distance = f"{r['min_true_distance']:.3f}"
+        if r["min_true_distance"] <= 0:
+            distance = f"**{distance}** (contact)"
+        lines.append(
+            f"| {name} | {distance} | {r['final_ee_error']:.2g} "
+            f"| {r['max_sigma']:.2g} "
+            f"| {r['qdot_total_variation_per_s']:.3g} "
+            f"| {r['qdot_energy_above_5Hz']:.2g} |"
+        )
+    checks = summary.get("checks")
+    if checks:
+        lines += [
+            "",
+            "**Chattering:** with the switch (5.10), the total variation of "
+            f"q̇ is **{checks['chattering_tv_factor']:.1f}×** what it is with "
+            "the sigmoid (5.11), and the q̇ energy above 5 Hz is "
+            f"**{checks['chattering_energy_factor']:.0f}×** (same seed, "
+            "scene and gains).",
+        ]
+    return "\n".join(lines)
+
+
+def evidence(context):
+    """Evidence producer of block ``nsb_results``; writes the plots and
+    ``nsb_case4_replay.png`` into docs/images/."""
+    from closerange.analysis.screenshot import screenshot_html
+
+    out = context.out_dir / "nsb"
+    summary = main(["--out", str(out), "--images", str(context.images)])
+    screenshot_html(
+        out / "nsb_case4" / "replay.html",
+        context.images / "nsb_case4_replay.png",
+    )
+    return (
+        "From `python -m closerange.analysis.nsb_evidence` (`min true "
+        "distance`: the minimum over the run of the SceneGraph signed "
+        "distance between the robot and the props; final EE error: "
+        "|x_d − k(q)| at the end):\n\n" + markdown(summary)
+    )
 
 
 def main(argv=None):

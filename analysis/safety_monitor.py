@@ -1,4 +1,4 @@
-"""Safety evidence for the obstacle octree (issue 5): randomized scenes.
+"""Safety evidence for the obstacle octree: randomized scenes.
 
 Each scene: the OmniRob + LWR at a random arm configuration and platform
 yaw, the person at a random pose beside it (random arm), 2–4 props at random
@@ -18,13 +18,15 @@ reachability grid of the robot state.
   centre) and is not hidden from every sensor (some sensor sees its centre
   free: the true range on the ray through the centre goes beyond it).
 
-  python -m closerange.analysis.safety_monitor [--scenes 50] [--write-docs]
+  python -m closerange.analysis.safety_monitor [--scenes 50]
+
+prints the table; ``python -m closerange.analysis.evidence safety_study``
+writes it into docs/close_range_monitor.md.
 """
 
 import argparse
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (
@@ -72,8 +74,6 @@ from closerange.systems.reachability.reachability_grid import (
 )
 
 RENDERER = "safety_vtk"
-BEGIN = "<!-- safety:begin -->"
-END = "<!-- safety:end -->"
 PROPS = ("crate", "column", "table", "box")
 ROOM = [
     ((2.75, 1.5), 90),
@@ -531,51 +531,47 @@ def summarize(rows):
     )
 
 
+def markdown(summary, study, n_scenes):
+    """The study's settings and its summary as a Markdown table."""
+    lines = [
+        f"Randomized scenes: {n_scenes}, cameras {study.width}×"
+        f"{study.height}, leaf {study.leaf_size} m, floor clearance "
+        f"{study.floor_clearance} m; noisy run: Kinect σ(z) = 0.0012 + "
+        f"0.0019 (z − 0.4)² m, laser σ = {study.laser_sigma} m.",
+        "",
+        "| quantity | value |",
+        "|---|---|",
+    ]
+    lines += [
+        f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
+        for k, v in summary.items()
+    ]
+    return "\n".join(lines)
+
+
+def _noisy_study(width=640, height=480):
+    return StudyConfig(
+        width=width, height=height, kinect_noise=True, laser_sigma=0.01
+    )
+
+
+def evidence(context, scenes=50):
+    """Evidence producer of block ``safety_study``
+    (docs/close_range_monitor.md)."""
+    study = _noisy_study()
+    rows = run_study(scenes, study=study)
+    return markdown(summarize(rows), study, scenes)
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--scenes", type=int, default=50)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
-    parser.add_argument("--write-docs", action="store_true")
     args = parser.parse_args()
-    study = StudyConfig(
-        width=args.width,
-        height=args.height,
-        kinect_noise=True,
-        laser_sigma=0.01,
-    )
+    study = _noisy_study(args.width, args.height)
     rows = run_study(args.scenes, study=study)
-    summary = summarize(rows)
-    lines = [
-        f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
-        for k, v in summary.items()
-    ]
-    table = "| quantity | value |\n|---|---|\n" + "\n".join(lines)
-    print(table)
-    if args.write_docs:
-        path = (
-            Path(__file__).resolve().parents[1]
-            / "docs"
-            / "close_range_monitor.md"
-        )
-        block = (
-            f"{BEGIN}\n<!-- written by `python -m "
-            f"closerange.analysis.safety_monitor --scenes {args.scenes} "
-            "--write-docs` "
-            f"-->\nRandomized scenes: {args.scenes}, cameras {args.width}×"
-            f"{args.height}, leaf {study.leaf_size} m, floor clearance "
-            f"{study.floor_clearance} m; noisy run: Kinect σ(z) = 0.0012 + "
-            f"0.0019 (z − 0.4)² m, laser σ = {study.laser_sigma} m.\n\n"
-            + table
-            + f"\n{END}"
-        )
-        text = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
-        if BEGIN not in text:
-            text += f"\n{BEGIN}\n{END}\n"
-        head, rest = text.split(BEGIN, 1)
-        tail = rest.split(END, 1)[1]
-        path.write_text(head + block + tail)
-        print(f"wrote {path}")
+    print(markdown(summarize(rows), study, args.scenes))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,10 @@
 """Screenshots of Meshcat replays with headless Chromium (Debian's chromium).
 
   python -m closerange.analysis.screenshot out/walkby_demo/replay.html
-  docs/images/walkby.png
+  docs/images/walkby_demo.png
+
+``replay_figure`` is the evidence producer of the replay pictures in docs/
+and the README: it runs a scenario and screenshots its replay.
 
 Chromium renders WebGL with SwiftShader (no GPU needed). The flags keep it off
 the network: this machine has none, and background requests would only stall.
@@ -125,6 +128,39 @@ def _log_tail(log_path, lines=15):
     """Chromium's last messages, without its harmless D-Bus complaints."""
     text = log_path.read_text(errors="replace").splitlines()
     return "\n".join([line for line in text if "dbus" not in line][-lines:])
+
+
+def replay_figure(
+    context,
+    scenario,
+    image,
+    alt,
+    duration=None,
+    width=1024,
+    height=768,
+    wait_ms=10000,
+):
+    """Runs ``scenario`` with Meshcat (its YAML's camera pose), screenshots
+    the replay into docs/images/``image`` and returns the picture's
+    Markdown."""
+    from closerange.diagrams.runner import make_meshcat, run_scenario
+
+    result = run_scenario(
+        scenario,
+        context.out_dir / scenario,
+        duration=duration,
+        meshcat=make_meshcat(),
+        progress=False,
+        plots=False,
+    )
+    screenshot_html(
+        result.out_dir / "replay.html",
+        context.images / image,
+        width,
+        height,
+        wait_ms,
+    )
+    return context.image_link(image, alt)
 
 
 def main(argv=None):

@@ -27,10 +27,11 @@ OUT = (
 )
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--time", type=float, default=4.0)
-    args = parser.parse_args()
+    parser.add_argument("--out", default=str(OUT))
+    args = parser.parse_args(argv)
     _, scenario = load_scenario("self_filter_demo")
     h = FilterHarness(
         scenario.directives,
@@ -114,9 +115,9 @@ def main():
     )
     ax2.axis("off")
     fig.tight_layout()
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(OUT, dpi=100)
-    print(f"wrote {OUT}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=100)
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

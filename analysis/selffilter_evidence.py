@@ -1,4 +1,4 @@
-"""Evidence for the robot self-filter (issue 3): accuracy against Drake's
+"""Evidence for the robot self-filter: accuracy against Drake's
 label image, as a function of padding and of the measured state's latency.
 
 Scene: the OmniRob + LWR with its two mast Kinects (640 × 480, noise on),
@@ -12,13 +12,14 @@ iff its label is a body of ``omnirob_lwr``.
 
     python -m closerange.analysis.selffilter_evidence [--configs 20] [--quick]
 
-writes the table into docs/perception.md (between the evidence markers) and the
-figures docs/images/issue3_selffilter_latency.png and
-docs/images/issue3_classes.png.
+prints the table and writes the figures
+docs/images/self_filter_errors_vs_latency.png and
+docs/images/self_filter_example_classes.png;
+``python -m closerange.analysis.evidence selffilter_accuracy`` also writes
+the table into docs/perception.md.
 """
 
 import argparse
-import re
 import time
 from pathlib import Path
 
@@ -37,12 +38,7 @@ from closerange.systems.common.surface_sampling import sample_body_surfaces
 from closerange.systems.perception.self_filter import SelfFilterConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "perception.md"
 IMAGES = ROOT / "docs" / "images"
-BEGIN, END = (
-    "<!-- BEGIN selffilter_evidence -->",
-    "<!-- END selffilter_evidence -->",
-)
 ROBOT = "omnirob_lwr"
 TOUCH_LINKS = ("lwr_link_2", "lwr_link_3", "lwr_link_4", "lwr_link_5")
 
@@ -296,20 +292,6 @@ def table(stats, n_configs):
     return "\n".join(lines)
 
 
-def write_doc(text):
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    doc = DOC.read_text() if DOC.exists() else f"{BEGIN}\n{END}\n"
-    if BEGIN not in doc:
-        doc += f"\n{BEGIN}\n{END}\n"
-    doc = re.sub(
-        re.escape(BEGIN) + ".*?" + re.escape(END),
-        lambda m: f"{BEGIN}\n{text}\n{END}",
-        doc,
-        flags=re.S,
-    )
-    DOC.write_text(doc)
-
-
 def figures(stats, example):
     import matplotlib
 
@@ -337,7 +319,7 @@ def figures(stats, example):
         ax.grid(alpha=0.3)
     axes[0].legend()
     fig.tight_layout()
-    fig.savefig(IMAGES / "issue3_selffilter_latency.png", dpi=110)
+    fig.savefig(IMAGES / "self_filter_errors_vs_latency.png", dpi=110)
     plt.close(fig)
     if example is None:
         return
@@ -357,7 +339,7 @@ def figures(stats, example):
     for ax in axes:
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(IMAGES / "issue3_classes.png", dpi=100)
+    fig.savefig(IMAGES / "self_filter_example_classes.png", dpi=100)
     plt.close(fig)
 
 
@@ -401,11 +383,20 @@ def main():
         )
     else:
         stats, configs, example = run(args.configs)
-    text = table(stats, len(configs))
-    print(text)
+    print(table(stats, len(configs)))
     if not args.quick:
-        write_doc(text)
         figures(stats, example)
+
+
+def evidence(context, configs=20):
+    """Evidence producer of block ``selffilter_accuracy``
+    (docs/perception.md); writes the two figures."""
+    stats, chosen, example = run(configs)
+    figures(stats, example)
+    return (
+        f"From `python -m closerange.analysis.selffilter_evidence --configs "
+        f"{configs}`:\n\n" + table(stats, len(chosen))
+    )
 
 
 if __name__ == "__main__":
