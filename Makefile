@@ -29,5 +29,11 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/python -m closerange.analysis.bench --out $(OUT)/bench.json
 
+# Reruns the benchmarks, studies and scenarios behind every table and figure
+# in docs/ and the README (analysis/evidence.py; minutes to an hour).
+.PHONY: evidence
+evidence: bench
+	$(VENV)/bin/python -m closerange.analysis.evidence --bench $(OUT)/bench.json
+
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -38,7 +38,10 @@ from pydrake.systems.primitives import (
 
 from closerange.analysis.bench_framework import PERIOD as FRAMEWORK_PERIOD
 from closerange.analysis.bench_framework import STEPS as FRAMEWORK_STEPS
-from closerange.analysis.bench_framework import _PythonDiscreteGain, _simulator
+from closerange.analysis.bench_framework import (
+    PythonDiscreteGain,
+    discrete_step_simulator,
+)
 from closerange.analysis.benchutil import median_wall_cpu, print_table
 from closerange.systems.common.model_paths import (
     add_closerange_models,
@@ -195,7 +198,7 @@ def run():
         min(s[i] for s in samples["reference"]) / STEPS for i in (0, 1)
     )
 
-    framework = _simulator(_PythonDiscreteGain)
+    framework = discrete_step_simulator(PythonDiscreteGain)
 
     def advance_framework():
         context = framework.get_mutable_context()

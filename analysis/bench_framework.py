@@ -4,7 +4,9 @@ Every closerange controller runs at 200 Hz – 1 kHz, so the fixed cost of a
 Python system evaluation bounds what the algorithms inside may take. This
 times one periodic discrete update through the Simulator for a C++ system
 (``DiscreteDerivative``, the baseline) and for a minimal
-Python ``LeafSystem`` doing the same arithmetic.
+Python ``LeafSystem`` doing the same arithmetic. The other benchmarks use
+``PythonDiscreteGain``, ``discrete_step_simulator`` and ``step_time`` for
+their "trivial Python LeafSystem step" baseline.
 """
 
 import numpy as np
@@ -18,7 +20,7 @@ PERIOD = 0.001
 STEPS = 1000
 
 
-class _PythonDiscreteGain(LeafSystem):
+class PythonDiscreteGain(LeafSystem):
     """x[n+1] = 0.5 u[n] + 0.5 x[n], in Python."""
 
     def __init__(self, size):
@@ -33,7 +35,9 @@ class _PythonDiscreteGain(LeafSystem):
         discrete_state.set_value(0.5 * self._u.Eval(context) + 0.5 * x)
 
 
-def _simulator(system_factory, size=7):
+def discrete_step_simulator(system_factory, size=7):
+    """An initialized Simulator of ``system_factory(size)`` fed a constant
+    input."""
     builder = DiagramBuilder()
     source = builder.AddSystem(ConstantVectorSource(np.ones(size)))
     system = builder.AddSystem(system_factory(size))
@@ -43,7 +47,10 @@ def _simulator(system_factory, size=7):
     return simulator
 
 
-def _step_time(simulator):
+def step_time(simulator):
+    """Median wall time of one ``PERIOD`` step [s], over runs of ``STEPS``
+    steps."""
+
     def advance():
         context = simulator.get_mutable_context()
         simulator.AdvanceTo(context.get_time() + STEPS * PERIOD)
@@ -52,8 +59,10 @@ def _step_time(simulator):
 
 
 def run():
-    cpp = _step_time(_simulator(lambda n: DiscreteDerivative(n, PERIOD)))
-    python = _step_time(_simulator(_PythonDiscreteGain))
+    cpp = step_time(
+        discrete_step_simulator(lambda n: DiscreteDerivative(n, PERIOD))
+    )
+    python = step_time(discrete_step_simulator(PythonDiscreteGain))
     results = {
         "cpp_discrete_step_us": cpp * 1e6,
         "python_leafsystem_step_us": python * 1e6,

@@ -26,9 +26,9 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from ruckig import ControlInterface, InputParameter, OutputParameter, Ruckig
 
 from closerange.analysis.bench_framework import (
-    _PythonDiscreteGain,
-    _simulator,
-    _step_time,
+    PythonDiscreteGain,
+    discrete_step_simulator,
+    step_time,
 )
 from closerange.analysis.benchutil import median_time, print_table
 from closerange.systems.skin.proximity_skin import (
@@ -163,7 +163,7 @@ def run():
     with_scaler = _scaler_step_time(_scaler_simulator(), period)
     source_only = _scaler_step_time(_level_source_only(), period)
     scaler = max(with_scaler - source_only, 0.0)
-    baseline = _step_time(_simulator(_PythonDiscreteGain))
+    baseline = step_time(discrete_step_simulator(PythonDiscreteGain))
     ruckig = _ruckig_time()
     skin, skin_point_queries = _skin_time(0.02)
     skin_far, _ = _skin_time(1.0)
