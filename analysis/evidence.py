@@ -17,6 +17,7 @@ block's content in its page; nothing else in the page changes.
   python -m closerange.analysis.evidence NAME ...   # some blocks
   python -m closerange.analysis.evidence --from-bench  # timing blocks only
   python -m closerange.analysis.evidence --check    # structure, runs nothing
+  python -m closerange.analysis.evidence --reapply  # last outputs back in
   python -m closerange.analysis.evidence --list
 
 ``make evidence`` runs the benchmarks (``make bench``) and then every
@@ -600,11 +601,31 @@ def resolve(producer):
 
 
 def produce(producer, context):
-    """Runs one producer and writes its block into its page."""
+    """Runs one producer and writes its block into its page, and a copy
+    into ``out/evidence/blocks/NAME.md`` (``--reapply`` writes it back, e.g.
+    after a merge rewrote the page, without rerunning the producer)."""
     page = context.root / producer.page
     context.page = page
     markdown = resolve(producer)(context, **dict(producer.kwargs))
+    cached = context.out_dir / "blocks" / f"{producer.name}.md"
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    cached.write_text(markdown)
     page.write_text(replace_block(page.read_text(), producer.name, markdown))
+
+
+def reapply(names, context, producers=PRODUCERS):
+    """Writes the cached Markdown of the named blocks (default: every cached
+    one) into their pages; returns the names written."""
+    by_name = {p.name: p for p in producers}
+    folder = context.out_dir / "blocks"
+    names = names or sorted(
+        p.stem for p in folder.glob("*.md") if p.stem in by_name
+    )
+    for name in names:
+        page = context.root / by_name[name].page
+        markdown = (folder / f"{name}.md").read_text()
+        page.write_text(replace_block(page.read_text(), name, markdown))
+    return names
 
 
 def run(names, context, producers=PRODUCERS, stream=sys.stdout):
@@ -647,6 +668,12 @@ def main(argv=None):
         "--from-bench",
         action="store_true",
         help="only the blocks made from out/bench.json",
+    )
+    parser.add_argument(
+        "--reapply",
+        action="store_true",
+        help="write the blocks' last output (out/evidence/blocks/) back "
+        "into the pages without running anything",
     )
     parser.add_argument("--bench", default=None, help="out/bench.json")
     parser.add_argument("--out", default=None, help="runs go here")

@@ -44,9 +44,12 @@ def _evidence(context):
 
 
 def _source():
+    from closerange.diagrams.scenario import load_scenario
+
+    seed = load_scenario(SCENARIO)[1].random_seed
     return (
         f"From `closerange run {SCENARIO}` (`evidence.json`, "
-        "`random_seed: 7`):"
+        f"`random_seed: {seed}`):"
     )
 
 

@@ -202,6 +202,12 @@ def test_a_timing_block_is_written_from_bench_json(tmp_path, capsys):
     assert "speed_scaler_ruckig_us" in capsys.readouterr().err
     assert page.startswith("# Skin\n\n<!-- evidence:skin_timing -->")
     assert page.endswith("<!-- /evidence:skin_timing -->\nend\n")
+    # A merge that rewrote the page: --reapply puts the last output back.
+    path = root / "docs" / "page.md"
+    path.write_text("# Merged\n" + "\n".join(_block("skin_timing", "x")))
+    assert evidence.reapply([], context, producers) == ["skin_timing"]
+    block_text = page[page.index("<!-- evidence") : page.index("\nend\n")]
+    assert path.read_text() == "# Merged\n" + block_text
 
 
 def test_a_producer_without_its_input_fails_alone(tmp_path):
