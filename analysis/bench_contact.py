@@ -1,5 +1,5 @@
 """Benchmark: momentum observer + contact force estimate per control step
-(issue 9: ``observer_step_us``, 7-DoF KUKA LWR IV, target ≤ 50 µs).
+(``observer_step_us``, 7-DoF KUKA LWR IV, target ≤ 50 µs).
 
 All numbers are medians per step, wall time (``_us``) and CPU time of this
 process (``_cpu_us``: the 2-core machine is shared, so wall time is noisy):

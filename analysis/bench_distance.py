@@ -1,4 +1,4 @@
-"""ObstacleDistance kernel timing on the monitor demo's own trees (issue 5).
+"""ObstacleDistance kernel timing on the monitor demo's own trees.
 
 Captures ≥ 20 consecutive fused obstacle trees of the ``close_range_monitor``
 demo scene (the frames ``closerange.analysis.bench_monitor`` times, t = 2.8 s

@@ -11,7 +11,7 @@ Baselines measured in this process (interleaved with the fast path):
     the reference implementation of the same step, i.e. every frame posed
     through a QueryObject call, Drake kinematics through the bindings in the
     buffer and the controller (``fast_kinematics=False``), what the
-    pipeline was before issue #8's performance pass;
+    pipeline was before the NSB performance pass;
   - ``truth_distance_us``: the exact robot-obstacle distance from SceneGraph
     (``GroundTruthDistance``, all geometry pairs), the obvious Drake-native
     alternative to the sensor model (and what the controller may not see);

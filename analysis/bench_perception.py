@@ -1,4 +1,4 @@
-"""Depth sensing and self-filter timings (issue 3).
+"""Depth sensing and self-filter timings.
 
 Scene: OmniRob + LWR, floor, table and the human; the left mast Kinect at
 640 × 480. Each frame moves the robot (new joint positions), so nothing is

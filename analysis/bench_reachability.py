@@ -1,4 +1,4 @@
-"""Benchmark of the reachability grid (seed §3.2, issue 4).
+"""Benchmark of the reachability grid (seed §3.2).
 
 ``reachability_ms``: OmniRob + LWR (10 DoF), 0.09 m, 0.5 s horizon, minimum
 times, median over >= 20 random start states (each timed three times), one

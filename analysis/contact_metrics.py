@@ -1,4 +1,4 @@
-"""Evidence for issue 9 from a contact_estimation run's log.npz.
+"""Contact evidence from a contact_estimation run's log.npz.
 
   python -m closerange.analysis.contact_metrics OUT_DIR [--gain K_I] [--period
   H]

@@ -57,7 +57,7 @@ def evaluate(log):
 
 
 def checks(results):
-    """The issue's acceptance statements, evaluated on ``results``."""
+    """The seed's claims, evaluated on ``results``."""
     out = {
         "case2_contact": results["nsb_case2"]["min_true_distance"] <= 0.0,
     }

@@ -1,6 +1,6 @@
-"""A converged Monte Carlo reference for the reachability grid's tightness
-(issue 4): the cells of the world lattice that reached points fall in, with
-the earliest reached time per cell.
+"""A converged Monte Carlo reference for the reachability grid's tightness:
+the cells of the world lattice that reached points fall in, with the
+earliest reached time per cell.
 
 The Monte Carlo of ``closerange.analysis.reachability_montecarlo`` (random
 motions

@@ -1,4 +1,4 @@
-"""Tightness of the reachability grid (issue 4 evidence): grid volume divided
+"""Tightness of the reachability grid: grid volume divided
 by the Monte Carlo-reached volume, at 0.09 m and 0.045 m, for the LWR, the
 OmniRob + LWR and the youBot, plus the Monte Carlo misses (must be 0).
 

@@ -1,5 +1,5 @@
 """Study: a half-resolution virtual render with conservative upsampling for
-the depth self-filter (issue 3 performance pass). Not adopted; see
+the depth self-filter (a performance study). Not adopted; see
 docs/perception.md.
 
 The padded robot-only image is rendered by VTK at (W/2, H/2) and brought
