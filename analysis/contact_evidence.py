@@ -1,6 +1,6 @@
 """Contact evidence: runs contact_soft, contact_stiff and contact_soft under
 the noise model, computes the metrics of analysis/contact_metrics.py, and
-copies the figures to docs/images/contact_<run>.png.
+copies the figures to docs/images/<run>.png.
 
   python -m closerange.analysis.contact_evidence [--out out/contact_evidence]
 
@@ -56,7 +56,7 @@ def run(
         results[name] = metrics
         for path in plot_contact(log, out_dir, scenario, 0):
             DOCS_IMAGES.mkdir(parents=True, exist_ok=True)
-            shutil.copy(path, DOCS_IMAGES / f"contact_{name}.png")
+            shutil.copy(path, DOCS_IMAGES / f"{name}.png")
         print(name, json.dumps(metrics, indent=2), flush=True)
     Path(out).mkdir(parents=True, exist_ok=True)
     (Path(out) / "metrics.json").write_text(json.dumps(results, indent=2))

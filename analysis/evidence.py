@@ -7,11 +7,11 @@ Every table of results in a page sits in a generated block::
     ...the Markdown that NAME's producer returned...
     <!-- /evidence:NAME -->
 
-A producer (``PRODUCERS`` below) is a function ``fn(context, **kwargs) ->
-str`` in an analysis script: it runs something (a study, a scenario, or
-reads the benchmarks' ``out/bench.json``), may write figures into
-docs/images/, and returns the block's Markdown. This module replaces the
-block's content in its page; nothing else in the page changes.
+A producer (indexed in ``evidence_index.PRODUCERS``) is a function
+``fn(context, **kwargs) -> str`` in an analysis script: it runs something (a
+study, a scenario, or reads the benchmarks' ``out/bench.json``), may write
+figures into docs/images/, and returns the block's Markdown. This module
+replaces the block's content in its page; nothing else in the page changes.
 
   python -m closerange.analysis.evidence            # every block (minutes)
   python -m closerange.analysis.evidence NAME ...   # some blocks
@@ -38,6 +38,8 @@ import time
 import traceback
 from pathlib import Path
 
+from closerange.analysis.evidence_index import PRODUCERS
+
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = ("README.md", "docs/*.md")
 COMMAND = "python -m closerange.analysis.evidence"
@@ -61,198 +63,6 @@ class EvidenceError(RuntimeError):
     """A producer cannot run (missing input) or a page is malformed."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Producer:
-    """Where block ``name`` lives and which function writes it.
-
-    ``call`` is ``"module:function"`` (module relative to
-    closerange.analysis); ``kwargs`` are passed to it. ``from_bench``:
-    it only reads ``out/bench.json`` (seconds); otherwise it runs
-    something (``minutes``: how long on this 2-core machine). ``images``:
-    files under docs/images/ it writes."""
-
-    name: str
-    page: str
-    call: str
-    kwargs: tuple = ()
-    from_bench: bool = False
-    minutes: float = 0.0
-    images: tuple = ()
-
-
-def _bench(name, page, function):
-    return Producer(name, page, f"timing_tables:{function}", from_bench=True)
-
-
-def _figure(name, page, script, image, alt, args=(), minutes=1.0):
-    return Producer(
-        name,
-        page,
-        "evidence:script_figure",
-        (("script", script), ("image", image), ("alt", alt), ("args", args)),
-        minutes=minutes,
-        images=(image,),
-    )
-
-
-def _replay(name, page, scenario, image, alt, minutes=1.0, **options):
-    kwargs = (("scenario", scenario), ("image", image), ("alt", alt))
-    return Producer(
-        name,
-        page,
-        "screenshot:replay_figure",
-        kwargs + tuple(options.items()),
-        minutes=minutes,
-        images=(image,),
-    )
-
-
-MONITOR = "docs/close_range_monitor.md"
-REACH = "docs/reachability.md"
-SKIN = "docs/skin.md"
-SKIN_IMAGES = (
-    "skin_speed_scaling.png",
-    "skin_levels_gray_vs_binary.png",
-    "skin_speed_scaling_replay.png",
-)
-NSB_IMAGES = tuple(
-    f"{case}_nsb_{plot}.png"
-    for case in ("nsb_case1", "nsb_case2", "nsb_case3", "nsb_case3_switch")
-    + ("nsb_case4",)
-    for plot in ("sensors_sigma", "qdot")
-) + ("nsb_case4_replay.png",)
-
-# The index of every generated block, page by page.
-PRODUCERS = (
-    _bench("readme_timing", "README.md", "readme_timing"),
-    _replay(
-        "walkby_replay",
-        "README.md",
-        "walkby_demo",
-        "walkby_demo.png",
-        "walk-by replay",
-        width=900,
-        height=600,
-    ),
-    _figure(
-        "monitor_figure",
-        MONITOR,
-        "close_range_figure",
-        "close_range_monitor.png",
-        "close-range monitor: grid, occupied and occluded leaves, segment",
-    ),
-    Producer(
-        "monitor_demo_run", MONITOR, "close_range_run:evidence", minutes=2
-    ),
-    _bench("monitor_timing", MONITOR, "monitor_timing"),
-    _bench("monitor_tiles", MONITOR, "monitor_tiles"),
-    _bench("distance_timing", MONITOR, "distance"),
-    Producer("safety_study", MONITOR, "safety_monitor:evidence", minutes=15),
-    _figure(
-        "self_filter_demo_figure",
-        "docs/perception.md",
-        "selffilter_demo_figure",
-        "self_filter_demo.png",
-        "self_filter_demo at t = 4 s",
-    ),
-    Producer(
-        "selffilter_accuracy",
-        "docs/perception.md",
-        "selffilter_evidence:evidence",
-        minutes=5,
-        images=(
-            "self_filter_errors_vs_latency.png",
-            "self_filter_example_classes.png",
-        ),
-    ),
-    _bench("perception_timing", "docs/perception.md", "perception"),
-    _figure(
-        "reachability_figure",
-        REACH,
-        "reachability_figure",
-        "reachability.png",
-        "reachability grid, like the seed's Figure 1",
-    ),
-    _replay(
-        "reachability_replay",
-        REACH,
-        "reachability_demo",
-        "reachability_replay.png",
-        "a frame of the reachability_demo replay",
-    ),
-    Producer(
-        "reachability_reference_tightness",
-        REACH,
-        "reachability_evidence:reference_tightness",
-        minutes=90,  # 3-8 min per start state until out/ caches them
-    ),
-    Producer(
-        "reachability_tightness",
-        REACH,
-        "reachability_evidence:sampled_tightness",
-        minutes=10,
-    ),
-    Producer(
-        "reachability_convergence",
-        REACH,
-        "reachability_evidence:convergence",
-        minutes=12,
-    ),
-    _bench("reachability_timing", REACH, "reachability"),
-    Producer(
-        "calibration_study",
-        "docs/calibration.md",
-        "calibration_study:evidence",
-        minutes=10,
-        images=("calibration_errors.png",),
-    ),
-    Producer(
-        "calibration_study_at_max",
-        "docs/calibration.md",
-        "calibration_study:evidence",
-        (("trials", 10), ("seed", 1), ("at_max", True)),
-        minutes=6,
-        images=("calibration_errors_at_max.png",),
-    ),
-    _bench("calibration_timing", "docs/calibration.md", "calibration"),
-    Producer(
-        "contact_estimation",
-        "docs/contact.md",
-        "contact_evidence:evidence",
-        minutes=5,
-        images=(
-            "contact_soft.png",
-            "contact_stiff.png",
-            "contact_soft_noisy.png",
-        ),
-    ),
-    Producer(
-        "contact_false_detection",
-        "docs/contact.md",
-        "contact_false_detection:evidence",
-        minutes=10,
-    ),
-    _bench("contact_timing", "docs/contact.md", "contact"),
-    Producer(
-        "nsb_results",
-        "docs/distributed_proximity.md",
-        "nsb_evidence:evidence",
-        minutes=5,
-        images=NSB_IMAGES,
-    ),
-    _bench("nsb_timing", "docs/distributed_proximity.md", "nsb"),
-    Producer(
-        "skin_levels",
-        SKIN,
-        "skin_evidence:steady_levels",
-        minutes=2,
-        images=SKIN_IMAGES,
-    ),
-    Producer("skin_limits", SKIN, "skin_evidence:limits", minutes=2),
-    Producer("skin_stops", SKIN, "skin_evidence:stops", minutes=2),
-    Producer("skin_gray_code", SKIN, "skin_evidence:transients", minutes=2),
-    _bench("skin_timing", SKIN, "skin"),
-)
 BY_NAME = {p.name: p for p in PRODUCERS}
 
 

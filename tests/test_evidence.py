@@ -15,13 +15,13 @@ from closerange.analysis import evidence
 from closerange.analysis.evidence import (
     EvidenceContext,
     EvidenceError,
-    Producer,
     check,
     generated_line,
     parse_blocks,
     replace_block,
     untracked_table_rows,
 )
+from closerange.analysis.evidence_index import Producer
 
 
 def test_every_result_in_the_docs_is_generated():
