@@ -78,13 +78,13 @@ def sampled_tightness(context):
             missed = ", ".join(str(m) for _, m in entries)
             cells.append(f"{ratios} ({missed})" if entries else "")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    for resolution in ("0.09 m", "0.045 m"):
-        ratios = [row[6] for row in rows if row[2] == resolution]
-        if ratios:
-            lines += [
-                "",
-                f"Median ratio at {resolution}: {np.median(ratios):.2f}.",
-            ]
+    medians = [
+        f"{np.median(ratios):.2f} at {resolution}"
+        for resolution in ("0.09 m", "0.045 m")
+        if (ratios := [row[6] for row in rows if row[2] == resolution])
+    ]
+    if medians:
+        lines += ["", f"Median ratio of the defaults: {', '.join(medians)}."]
     return "\n".join(lines)
 
 
