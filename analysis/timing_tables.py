@@ -8,6 +8,7 @@ on stderr (a benchmark that renames a key shows up there, not as a
 KeyError halfway through ``make evidence``).
 """
 
+import math
 import re
 import sys
 
@@ -22,8 +23,9 @@ SEED_MONITOR_MS = {
 }
 
 
-# The budgets the project set for one step (key, limit in the key's unit):
-# a cycle at the Kinect's 30 Hz, the seed's control periods.
+# The budgets the project set per step (key, limit in the key's unit): the
+# monitor cycle within one 30 Hz Kinect frame, the filter and the grid well
+# inside it, the observer and the NSB step inside their control periods.
 TARGETS = {
     "bench_monitor": (("cycle_ms", 33.0), ("occupancy_kinect_5cm_ms", 3.0)),
     "bench_distance": (("distance_ms", 1.5), ("distance_5cm_ms", 4.0)),
@@ -57,8 +59,8 @@ def number(value):
     if value is None:
         return "–"
     value = float(value)
-    if value != value:
-        return "NaN"
+    if not math.isfinite(value):
+        return str(value)
     magnitude = abs(value)
     if magnitude >= 100 or value == int(value):
         return f"{value:,.0f}".replace(",", " ")
