@@ -214,10 +214,13 @@ def replace_block(text, name, markdown):
 
 # --- Hand-typed numbers ------------------------------------------------
 
-# A table is descriptive (log keys, modules, config fields) when its last
-# column explains or names the row's thing; any other table with a digit in
-# a body row holds results, and results belong in a generated block. The
-# header row holds labels ("0.09 m", "Fig. 16"), not results.
+# A result-table row has a cell, past the first column, that is a number
+# ("2.53 / 2.53", "0.7 %", "**0**", "+154 (21 %)": it starts with one and
+# holds little text besides; "0 m: with blind_spot_rule stop, fault_stop"
+# is a sentence). Its table is descriptive (log keys,
+# modules, config fields), not results, when the last column explains or
+# names the row's thing. Result rows belong in a generated block. The header
+# row holds labels ("0.09 m", "Fig. 16"), not results.
 DESCRIPTIVE_LAST_COLUMNS = {
     "meaning",
     "what",
@@ -228,6 +231,17 @@ DESCRIPTIVE_LAST_COLUMNS = {
 }
 _CODE = re.compile(r"`[^`]*`")
 _LINK = re.compile(r"!?\[[^\]]*\]\([^)]*\)")
+_NUMBER_START = re.compile(r"^[~≈<>≤≥±+−–-]?\s*\d")
+_LETTER = re.compile(r"[^\W\d_]")
+
+
+def _is_number(cell):
+    """A cell that is a measurement, not a sentence with a number in it."""
+    return bool(_NUMBER_START.match(cell)) and len(_LETTER.findall(cell)) <= 12
+
+
+def _plain(text):
+    return _LINK.sub("", _CODE.sub("", text)).replace("**", "").strip()
 
 
 def _cells(row):
@@ -235,8 +249,8 @@ def _cells(row):
 
 
 def untracked_table_rows(path, lines=None):
-    """(line number, row) of result-table rows with digits outside every
-    generated block. Digits in code spans and links do not count."""
+    """(line number, row) of result-table rows outside every generated
+    block. Code spans and links do not count as numbers."""
     if lines is None:
         lines = Path(path).read_text().splitlines()
     inside = {
@@ -258,8 +272,8 @@ def untracked_table_rows(path, lines=None):
         if header[-1].lower() in DESCRIPTIVE_LAST_COLUMNS:
             continue
         for k in range(start + 1, i):
-            plain = _LINK.sub("", _CODE.sub("", lines[k]))
-            if k not in inside and re.search(r"\d", plain):
+            cells = [_plain(c) for c in _cells(lines[k])[1:]]
+            if k not in inside and any(map(_is_number, cells)):
                 found.append((k + 1, lines[k]))
     return found
 
@@ -288,7 +302,7 @@ def untracked_prose_numbers(path, lines=None):
             continue
         if fenced or k in inside or line.lstrip().startswith("|"):
             continue
-        if _MEASURED.search(_LINK.sub("", _CODE.sub("", line))):
+        if _MEASURED.search(_plain(line)):
             found.append((k + 1, line))
     return found
 

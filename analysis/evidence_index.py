@@ -196,4 +196,10 @@ PRODUCERS = (
     Producer("skin_stops", SKIN, "skin_evidence:stops", minutes=2),
     Producer("skin_gray_code", SKIN, "skin_evidence:transients", minutes=2),
     _bench("skin_timing", SKIN, "skin"),
+    Producer(
+        "supervisor_regions",
+        "docs/supervisor.md",
+        "supervisor_evidence:evidence",
+        minutes=0.5,
+    ),
 )

@@ -100,6 +100,10 @@ def test_result_tables_outside_blocks_are_found():
         "|---|---|---|",
         "| `t` | (T,) | sample times, 0.05 s apart |",
         "",
+        "| quantity | source |",  # numbers in words, not number cells
+        "|---|---|",
+        "| v_h = 1.6 m/s | ISO 13855:2010, 1.6 m/s |",
+        "",
         "```",
         "| inside | 3 |",  # a code fence is not a table
         "```",
@@ -107,9 +111,10 @@ def test_result_tables_outside_blocks_are_found():
         "| image | |",
         "|---|---|",
         "| ![](images/case_2.png) | `bench_2` |",  # digits in link, code
+        "| exact | **0** / **0** |",  # 26: bold numbers are numbers
     ]
     found = untracked_table_rows("page.md", lines)
-    assert found == [(3, "| fusion | 1.2 |")]
+    assert found == [(3, "| fusion | 1.2 |"), (26, lines[25])]
 
 
 def _tree(tmp_path, page_lines, images=()):
