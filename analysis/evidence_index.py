@@ -168,7 +168,14 @@ PRODUCERS = (
             "contact_soft.png",
             "contact_stiff.png",
             "contact_soft_noisy.png",
+            "contact_iiwa.png",
         ),
+    ),
+    Producer(
+        "contact_observer_timing",
+        "docs/contact.md",
+        "contact_observer_timing:evidence",
+        minutes=3,
     ),
     Producer(
         "contact_false_detection",

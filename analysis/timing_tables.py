@@ -522,24 +522,25 @@ def calibration(context):
 
 def contact(context):
     """Observer and force estimate per control step (docs/contact.md)."""
+    reference = "the tests' Drake references"
     rows = [
         (
             "observer_step_cpu_us",
             "observer update + force estimate, stepped by the Simulator, CPU",
             "observer_step_reference_cpu_us",
-            "reference Drake paths",
+            reference,
         ),
         (
             "observer_step_us",
             "the same, wall",
             "observer_step_reference_us",
-            "reference",
+            reference,
         ),
         (
             "observer_compute_cpu_us",
             "the same arithmetic called directly, CPU",
             "observer_compute_reference_cpu_us",
-            "reference",
+            reference,
         ),
         (
             "observer_framework_cpu_us",
@@ -547,18 +548,13 @@ def contact(context):
             "python_leafsystem_step_cpu_us",
             "trivial Python LeafSystem step",
         ),
-        (
-            "observer_compute_autodiff_us",
-            "Cᵀq̇ through AutoDiff instead",
-            "observer_compute_us",
-            "compiled",
-        ),
         ("drake_dynamics_terms_us", "M, Cq̇, g in pydrake", None, None),
     ]
     return (
         provenance(context, "bench_contact")
-        + "7 DoF, medians per step; the reference paths (`model_terms: "
-        "drake`, `jacobian: drake`) run in the same process, interleaved."
+        + "7 DoF, medians per step; the peer (the same two systems on "
+        "`tests/reference/`'s Drake paths) runs in the same process, "
+        "interleaved."
         + "\n\n"
         + comparison_table(context, "bench_contact", rows, "µs")
         + "\n\n"
