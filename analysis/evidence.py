@@ -521,12 +521,15 @@ def main(argv=None):
     unknown = [n for n in args.names if n not in BY_NAME]
     if unknown:
         parser.error(f"unknown block(s) {unknown}; see --list")
+    context = EvidenceContext(bench_json=args.bench, out_dir=args.out)
+    if args.reapply:
+        for name in reapply(args.names, context):
+            print(f"[{name}] reapplied")
+        return 0
     names = args.names or [
         p.name for p in PRODUCERS if p.from_bench or not args.from_bench
     ]
-    failed = run(
-        names, EvidenceContext(bench_json=args.bench, out_dir=args.out)
-    )
+    failed = run(names, context)
     for name, message in failed.items():
         print(f"NOT regenerated: {name}: {message}")
     return 1 if failed else 0

@@ -103,8 +103,8 @@ def convergence(context, motions=160000, starts=2):
         "robot):",
         "",
         "| robot, start | "
-        + " | ".join(f"{motions // f} motions" for f in (8, 4, 2))
-        + f" | {motions} | misses |",
+        + " | ".join(f"{motions // f} motions" for f in (8, 4, 2, 1))
+        + " | misses |",
         "|---|---|---|---|---|---|",
     ]
     for name, start, _cells, misses, *ratios in rows:
