@@ -15,6 +15,8 @@ along z). A ray is o + t·d with d's camera-frame z component 1, so t is
 the z depth.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
@@ -487,3 +489,219 @@ def on_any_surface(
             if near <= t <= far and abs(z[j] - t) <= tol[j]:
                 hit[j] = True
     return hit
+
+
+# --------------------------------------------------------------------------
+# Convex polytopes (a padded mesh: closerange.systems.common.mesh_geometry
+# .bounding_polytope), as the intersection of half-spaces n·x <= b with
+# their face polygons.
+
+
+class Polytopes(NamedTuple):
+    """Convex polytopes in their frames G, stacked: polytope g has the
+    planes ``planes[plane_start[g]:plane_start[g + 1]]`` (rows [n, b],
+    n·x <= b, n unit); plane p's face polygon is the vertices
+    ``vertices[face_vertices[face_start[p]:face_start[p + 1]]]``
+    (counter-clockwise seen from outside); polytope g's vertices are
+    ``vertices[vertex_start[g]:vertex_start[g + 1]]``."""
+
+    planes: np.ndarray  # (P, 4)
+    plane_start: np.ndarray  # (n + 1,) int64
+    vertices: np.ndarray  # (V, 3)
+    vertex_start: np.ndarray  # (n + 1,) int64
+    face_start: np.ndarray  # (P + 1,) int64
+    face_vertices: np.ndarray  # (sum of face sizes,) int64
+
+
+def stack_polytopes(polytopes):
+    """:class:`Polytopes` from a list of mesh_geometry.Polytope."""
+    planes, vertices, faces = [], [], []
+    plane_start, vertex_start, face_start = [0], [0], [0]
+    for poly in polytopes:
+        v0 = vertex_start[-1]
+        for face in poly.faces:
+            faces.append(np.asarray(face, np.int64) + v0)
+            face_start.append(face_start[-1] + len(face))
+        planes.append(poly.planes)
+        vertices.append(poly.vertices)
+        plane_start.append(plane_start[-1] + len(poly.planes))
+        vertex_start.append(v0 + len(poly.vertices))
+    return Polytopes(
+        planes=np.vstack(planes) if planes else np.zeros((0, 4)),
+        plane_start=np.array(plane_start, np.int64),
+        vertices=np.vstack(vertices) if vertices else np.zeros((0, 3)),
+        vertex_start=np.array(vertex_start, np.int64),
+        face_start=np.array(face_start, np.int64),
+        face_vertices=(
+            np.concatenate(faces) if faces else np.zeros(0, np.int64)
+        ),
+    )
+
+
+def polytope_extents(polytopes):
+    """(n, 3) centres and (n, 3) half extents of each polytope's
+    bounding box in G."""
+    n = len(polytopes.vertex_start) - 1
+    centres = np.zeros((n, 3))
+    half = np.zeros((n, 3))
+    for g in range(n):
+        v = polytopes.vertices[
+            polytopes.vertex_start[g] : polytopes.vertex_start[g + 1]
+        ]
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        centres[g] = 0.5 * (lo + hi)
+        half[g] = 0.5 * (hi - lo)
+    return centres, half
+
+
+@njit(cache=True)
+def polytope_interval(planes, p0, p1, ox, oy, oz, dx, dy, dz):
+    """(t_enter, t_exit) of the ray o + t d (in G) through the polytope of
+    ``planes[p0:p1]``; t_enter > t_exit if it misses."""
+    t0 = -np.inf
+    t1 = np.inf
+    for p in range(p0, p1):
+        nx, ny, nz, b = planes[p, 0], planes[p, 1], planes[p, 2], planes[p, 3]
+        den = nx * dx + ny * dy + nz * dz
+        num = b - (nx * ox + ny * oy + nz * oz)
+        if den == 0.0:
+            if num < 0.0:
+                return np.inf, -np.inf
+            continue
+        t = num / den
+        if den < 0.0:
+            if t > t0:
+                t0 = t
+        elif t < t1:
+            t1 = t
+        if t0 > t1:
+            return t0, t1
+    return t0, t1
+
+
+_SPAN_EPS = 1e-9  # [1] slope: no crack between the faces of one polytope
+
+
+@njit(cache=True)
+def _write_depth(z, v, u, t, near, far, min_depth):
+    if near <= t <= far:
+        value = np.float32(t) if t >= min_depth else np.float32(0.0)
+        if value < z[v, u]:
+            z[v, u] = value
+
+
+@njit(cache=True)
+def cast_polytopes_depth_image(
+    z, ray_x, ray_y, polytopes, R_GC, p_GC, near, far, min_depth
+):
+    """Ray-casts convex polytopes into the H × W float32 depth image ``z``
+    in place, with :func:`cast_depth_image`'s semantics (pixel (v, u)
+    casts the ray (ray_x[u], ray_y[v], 1); nearer value kept; surfaces
+    closer than ``near`` clipped, none beyond ``far``; 0 below
+    ``min_depth``). Polytope g is posed by R_GC[g], p_GC[g] (the camera in
+    G). A polytope entirely beyond ``near`` is drawn face by face: each
+    face the camera sees (camera outside its plane) is scan-converted
+    over its projected polygon and each pixel gets the exact depth of its
+    ray on the face's plane (one division), so the cost is the covered
+    area, not the number of faces times pixels. One that reaches the near
+    plane is cast ray by ray over the whole image (polytope_interval)."""
+    H = ray_y.size
+    W = ray_x.size
+    n = polytopes.plane_start.size - 1
+    planes = polytopes.planes
+    verts = polytopes.vertices
+    fstart = polytopes.face_start
+    fverts = polytopes.face_vertices
+    for g in range(n):
+        R = R_GC[g]
+        ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
+        v0, v1 = polytopes.vertex_start[g], polytopes.vertex_start[g + 1]
+        # Vertices in C: p_C = R^T (v - o).
+        pc = np.empty((v1 - v0, 3))
+        ahead = True
+        for i in range(v1 - v0):
+            qx = verts[v0 + i, 0] - ox
+            qy = verts[v0 + i, 1] - oy
+            qz = verts[v0 + i, 2] - oz
+            for a in range(3):
+                pc[i, a] = R[0, a] * qx + R[1, a] * qy + R[2, a] * qz
+            if pc[i, 2] <= near:
+                ahead = False
+        p0, p1 = polytopes.plane_start[g], polytopes.plane_start[g + 1]
+        if not ahead:
+            for v in range(H):
+                uy = ray_y[v]
+                for u in range(W):
+                    ux = ray_x[u]
+                    t0, t1 = polytope_interval(
+                        planes,
+                        p0,
+                        p1,
+                        ox,
+                        oy,
+                        oz,
+                        R[0, 0] * ux + R[0, 1] * uy + R[0, 2],
+                        R[1, 0] * ux + R[1, 1] * uy + R[1, 2],
+                        R[2, 0] * ux + R[2, 1] * uy + R[2, 2],
+                    )
+                    if t0 > t1:
+                        continue
+                    _write_depth(
+                        z, v, u, t0 if t0 >= near else t1, near, far, min_depth
+                    )
+            continue
+        for p in range(p0, p1):
+            nx, ny, nz, b = (
+                planes[p, 0],
+                planes[p, 1],
+                planes[p, 2],
+                planes[p, 3],
+            )
+            c = b - (nx * ox + ny * oy + nz * oz)
+            if c >= 0.0:
+                continue  # the camera is inside this face's half-space
+            # The plane normal in C: n·d_G = n_C·(x, y, 1).
+            ncx = R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz
+            ncy = R[0, 1] * nx + R[1, 1] * ny + R[2, 1] * nz
+            ncz = R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz
+            f0, f1 = fstart[p], fstart[p + 1]
+            m = f1 - f0
+            sx = np.empty(m)
+            sy = np.empty(m)
+            y_lo = np.inf
+            y_hi = -np.inf
+            for i in range(m):
+                k = fverts[f0 + i] - v0
+                sx[i] = pc[k, 0] / pc[k, 2]
+                sy[i] = pc[k, 1] / pc[k, 2]
+                y_lo = min(y_lo, sy[i])
+                y_hi = max(y_hi, sy[i])
+            r0 = np.searchsorted(ray_y, y_lo - _SPAN_EPS)
+            r1 = np.searchsorted(ray_y, y_hi + _SPAN_EPS, side="right")
+            for v in range(r0, r1):
+                y = ray_y[v]
+                x_lo = np.inf
+                x_hi = -np.inf
+                for i in range(m):
+                    j = i + 1 if i + 1 < m else 0
+                    ya, yb = sy[i], sy[j]
+                    if (ya - y) * (yb - y) > 0.0:
+                        continue
+                    if ya == yb:
+                        x_lo = min(x_lo, min(sx[i], sx[j]))
+                        x_hi = max(x_hi, max(sx[i], sx[j]))
+                        continue
+                    x = sx[i] + (y - ya) * (sx[j] - sx[i]) / (yb - ya)
+                    x_lo = min(x_lo, x)
+                    x_hi = max(x_hi, x)
+                if x_lo > x_hi:
+                    # The row passes within the eps band of a vertex.
+                    continue
+                c0 = np.searchsorted(ray_x, x_lo - _SPAN_EPS)
+                c1 = np.searchsorted(ray_x, x_hi + _SPAN_EPS, side="right")
+                base = ncy * y + ncz
+                for u in range(c0, c1):
+                    den = ncx * ray_x[u] + base
+                    if den >= 0.0:
+                        continue
+                    _write_depth(z, v, u, c / den, near, far, min_depth)
