@@ -1,14 +1,25 @@
-"""ObstacleDistance kernel timing on the monitor demo's own trees (issue 5).
+"""ObstacleDistance timing and accuracy (seed §3.2, minimum distance).
 
-Captures ≥ 20 consecutive fused obstacle trees of the ``close_range_monitor``
-demo scene (the frames ``closerange.analysis.bench_monitor`` times, t = 2.8 s
-on, the
-person reaching towards the arm) at leaf sizes 0.09 m and 0.05 m, with the
-robot geometry poses of each frame, then times ``ObstacleDistance.compute``
-on them: the default kernel (``distance*_ms``) against the previous one,
-kept as the reference (``distance_reference*_ms``, bounding-sphere pruning
-+ GJK for every candidate), interleaved in the same process so that both
-see the same machine load. Wall and process-CPU medians over the frames.
+* ``distance*_ms``: ``ObstacleDistance.compute`` on ≥ 20 consecutive fused
+  obstacle trees of the ``close_range_monitor`` demo scene (the frames
+  ``closerange.analysis.bench_monitor`` times, t = 2.8 s on, the person
+  reaching towards the arm; the OmniRob's primitive collision geometry) at
+  leaf sizes 0.09 m and 0.05 m, with the robot geometry poses of each
+  frame. Wall and process-CPU medians over the frames.
+* ``distance_mesh*``: the KUKA iiwa 14 with mesh collision everywhere
+  (each link its ``collision/link_N.obj``, measured as Drake's convex hull)
+  at 20 random configurations, against a fixed tree of 0.05 m leaves (a
+  standing person and a table): the whole ``min_distance`` evaluation in
+  the diagram (poses from the plant's new positions, then the query), and
+  as the peer, in the same
+  process and on the same input, Drake's own
+  ``QueryObject.ComputeSignedDistancePairwiseClosestPoints(max_distance =
+  1 m)`` with every leaf registered as an anchored box (broad phase +
+  FCL narrow phase, all robot–leaf and robot–robot pairs within 1 m:
+  ``distance_mesh_drake_ms``). ``distance_mesh_error_mm``: the largest
+  per-body difference from the minimum of Drake's narrow-phase signed
+  distance over every (link, leaf) pair within 1 m (from that same
+  query), over all configurations.
 
   python -m closerange.analysis.bench_distance [--frames 20]
 """
@@ -110,6 +121,155 @@ def _interleaved(fns, frames, rounds=2):
     }
 
 
+def _person_tree(leaf=0.05):
+    """A fixed obstacle tree around the iiwa: a standing person (a
+    cylinder, r 0.2 m, 1.8 m tall, 0.65 m from the base) and a table top
+    (Drake registers anchored boxes in time quadratic in their number, so
+    the occlusion behind the person is left out): (ObstacleOctree, leaf
+    centres in W)."""
+    from pydrake.math import RigidTransform
+
+    from closerange.systems.mapping.obstacle_octree import (
+        OCCUPIED,
+        LeafGrid,
+        ObstacleOctree,
+    )
+
+    grid = LeafGrid([-1.0, -1.0, 0.0], [1.0, 1.0, 1.6], leaf)
+    c = grid.centres_B(np.arange(grid.n_leaves))
+    person = (np.hypot(c[:, 0] - 0.55, c[:, 1] - 0.35) <= 0.2) & (
+        c[:, 2] <= 1.8
+    )
+    table = (
+        (np.abs(c[:, 0] + 0.1) <= 0.3)
+        & (np.abs(c[:, 1] + 0.6) <= 0.35)
+        & (np.abs(c[:, 2] - 0.72) <= 0.03)
+    )
+    labels = np.zeros(grid.n_leaves, np.uint8)
+    labels[person | table] = OCCUPIED
+    n = grid.n_leaves
+    tree = ObstacleOctree(
+        grid,
+        RigidTransform(),
+        labels,
+        np.ones(n, bool),
+        np.ones(n, bool),
+        np.zeros((1, n), np.uint8),
+        np.zeros(1, int),
+        False,
+        0.0,
+    )
+    return tree, grid.centres_B(tree.obstacle_indices())
+
+
+def mesh_robot_distance(n_frames=N_FRAMES):
+    """The ``distance_mesh*`` keys (module doc)."""
+    import tempfile
+
+    from pydrake.geometry import Box
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import (
+        AddMultibodyPlantSceneGraph,
+        CoulombFriction,
+    )
+    from pydrake.systems.framework import DiagramBuilder
+
+    from closerange.systems.distance.obstacle_distance import (
+        ObstacleDistance,
+    )
+    from tests.fixtures.third_party_robots import (
+        drake_models_parser,
+        iiwa14_mesh_collision_urdf,
+    )
+
+    tree, centres_W = _person_tree()
+    leaf = tree.grid.leaf_size
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        (iiwa,) = drake_models_parser(plant).AddModels(
+            str(iiwa14_mesh_collision_urdf(tmp))
+        )
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    friction = CoulombFriction(0.5, 0.5)
+    for j, c in enumerate(centres_W):
+        plant.RegisterCollisionGeometry(
+            plant.world_body(),
+            RigidTransform(c),
+            Box(leaf, leaf, leaf),
+            f"leaf{j}",
+            friction,
+        )
+    plant.Finalize()
+    distance = builder.AddSystem(
+        ObstacleDistance(plant, scene_graph.model_inspector(), [iiwa])
+    )
+    builder.Connect(
+        scene_graph.get_query_output_port(),
+        distance.GetInputPort("query_object"),
+    )
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    d_context = distance.GetMyContextFromRoot(context)
+    sg_context = scene_graph.GetMyContextFromRoot(context)
+    distance.GetInputPort("octree").FixValue(d_context, tree)
+    rng = np.random.default_rng(0)
+    lo = plant.GetPositionLowerLimits()
+    hi = plant.GetPositionUpperLimits()
+    configurations = [rng.uniform(0.8 * lo, 0.8 * hi) for _ in range(n_frames)]
+    robot_ids = [
+        g
+        for b in plant.GetBodyIndices(iiwa)
+        for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))
+    ]
+    robot_set = set(robot_ids)
+
+    def ours(q):
+        plant.SetPositions(plant_context, q)
+        return distance.GetOutputPort("min_distance").Eval(d_context)[0]
+
+    def drake(q):
+        plant.SetPositions(plant_context, q)
+        query = scene_graph.get_query_output_port().Eval(sg_context)
+        best = np.inf
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(1.0):
+            if (pair.id_A in robot_set) != (pair.id_B in robot_set):
+                best = min(best, pair.distance)
+        return max(best, 0.0)
+
+    # Accuracy: per body, our distance against the minimum of Drake's
+    # narrow-phase signed distance over every (link, leaf) pair within
+    # 1 m (its broad phase drops only pairs farther than that).
+    body_of = {
+        g: k
+        for k, b in enumerate(plant.GetBodyIndices(iiwa))
+        for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))
+    }
+    error = 0.0
+    for q in configurations:
+        plant.SetPositions(plant_context, q)
+        got = distance.GetOutputPort("per_body_distance").Eval(d_context)
+        query = scene_graph.get_query_output_port().Eval(sg_context)
+        ref = np.full(len(got), np.inf)
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(1.0):
+            if (pair.id_A in robot_set) == (pair.id_B in robot_set):
+                continue
+            k = body_of[pair.id_A if pair.id_A in robot_set else pair.id_B]
+            ref[k] = min(ref[k], max(pair.distance, 0.0))
+        near = ref < 1.0
+        error = max(error, float(np.abs(got[near] - ref[near]).max()))
+    timed = _interleaved({"ours": ours, "drake": drake}, configurations)
+    return {
+        "distance_mesh_ms": 1e3 * timed["ours"][0],
+        "distance_mesh_cpu_ms": 1e3 * timed["ours"][1],
+        "distance_mesh_drake_ms": 1e3 * timed["drake"][0],
+        "distance_mesh_drake_cpu_ms": 1e3 * timed["drake"][1],
+        "distance_mesh_error_mm": 1e3 * error,
+        "distance_mesh_leaves": float(len(centres_W)),
+    }
+
+
 def run(n_frames=N_FRAMES):
     distance, trees, poses = capture(n_frames)
     results = {}
@@ -118,49 +278,49 @@ def run(n_frames=N_FRAMES):
         suffix = "" if h == 0.09 else "_5cm"
         frames = [(t[h], X) for t, X in zip(trees, poses)]
         timed = _interleaved(
-            {
-                "fast": lambda f: distance.compute(f[0], f[1]),
-                "reference": lambda f: distance.compute(
-                    f[0], f[1], reference=True
-                ),
-            },
-            frames,
+            {"kernel": lambda f: distance.compute(f[0], f[1])}, frames
         )
         n_leaves = statistics.median(
             len(t.obstacle_indices()) for t, _ in frames
         )
-        for name, key in (
-            ("fast", f"distance{suffix}_ms"),
-            ("reference", f"distance_reference{suffix}_ms"),
-        ):
-            wall, cpu = timed[name]
-            results[key] = 1e3 * wall
-            results[key.replace("_ms", "_cpu_ms")] = 1e3 * cpu
+        wall, cpu = timed["kernel"]
+        results[f"distance{suffix}_ms"] = 1e3 * wall
+        results[f"distance{suffix}_cpu_ms"] = 1e3 * cpu
         results[f"obstacle_leaves{suffix}"] = float(n_leaves)
-        base = results[f"distance_reference{suffix}_ms"]
-        base_cpu = results[f"distance_reference{suffix}_cpu_ms"]
-        for key in (f"distance{suffix}_ms", f"distance_reference{suffix}_ms"):
-            cpu_key = key.replace("_ms", "_cpu_ms")
-            rows.append(
-                (
-                    f"{key} ({h} m, {n_leaves:.0f} leaves)",
-                    results[key],
-                    results[cpu_key],
-                    base,
-                    results[cpu_key] / base_cpu,
-                )
+        rows.append(
+            (
+                f"distance{suffix}_ms ({h} m, {n_leaves:.0f} leaves)",
+                1e3 * wall,
+                1e3 * cpu,
+                "",
+                "",
             )
+        )
     results["frames"] = float(n_frames)
+    mesh = mesh_robot_distance(n_frames)
+    results.update(mesh)
+    rows.append(
+        (
+            f"distance_mesh_ms (iiwa mesh, 0.05 m, "
+            f"{mesh['distance_mesh_leaves']:.0f} leaves)",
+            mesh["distance_mesh_ms"],
+            mesh["distance_mesh_cpu_ms"],
+            mesh["distance_mesh_drake_ms"],
+            mesh["distance_mesh_cpu_ms"] / mesh["distance_mesh_drake_cpu_ms"],
+        )
+    )
     print_table(
-        f"ObstacleDistance.compute on {n_frames} monitor frames "
-        f"[ms]; baseline: the previous kernel (reference=True), "
-        f"ratio = CPU / baseline CPU",
+        f"ObstacleDistance on {n_frames} frames [ms]; peer (mesh robot): "
+        f"Drake's ComputeSignedDistancePairwiseClosestPoints(1 m) on the "
+        f"same scene, ratio = CPU / peer CPU; largest error against "
+        f"Drake's per-pair signed distance: "
+        f"{mesh['distance_mesh_error_mm']:.2g} mm",
         rows,
         columns=(
             "metric",
             "wall median",
             "CPU median",
-            "baseline wall",
+            "peer wall",
             "CPU ratio",
         ),
     )

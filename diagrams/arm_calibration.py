@@ -400,19 +400,19 @@ def build(scenario, meshcat):
         calibrator.set_name(f"calibrator_{cam.camera.name}")
         offset += K
         builder.Connect(
-            camera.point_cloud_port, calibrator.get_point_cloud_input_port()
+            camera.point_cloud_port, calibrator.GetInputPort("point_cloud_C")
         )
         builder.Connect(
             scene.position_mux.get_output_port(),
-            calibrator.get_plant_positions_input_port(),
+            calibrator.GetInputPort("plant_positions"),
         )
         to_parent = builder.AddSystem(_PoseToParent(X_BP))
         builder.Connect(
-            calibrator.get_X_BC_output_port(), to_parent.get_input_port()
+            calibrator.GetOutputPort("X_BC"), to_parent.get_input_port()
         )
         calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = (
-            calibrator.get_calibration_status_output_port()
+            calibrator.GetOutputPort("calibration_status")
         )
         # Self-filters on the same frames: nominal mount, calibrated mount,
         # and the true mount (the filter's own floor, for reference).
@@ -605,8 +605,8 @@ def finish_calibration(
     ):
         name = cam.camera.name
         context = calibrator.GetMyContextFromRoot(root_context)
-        X_BC = calibrator.get_X_BC_output_port().Eval(context)
-        status = calibrator.get_calibration_status_output_port().Eval(context)
+        X_BC = calibrator.GetOutputPort("X_BC").Eval(context)
+        status = calibrator.GetOutputPort("calibration_status").Eval(context)
         workspace = workspace_points(
             plant,
             robot,

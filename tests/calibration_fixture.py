@@ -310,9 +310,9 @@ def build_stepping_diagram(
     )
     builder.Connect(
         to_cloud.point_cloud_output_port(),
-        calibrator.get_point_cloud_input_port(),
+        calibrator.GetInputPort("point_cloud_C"),
     )
     builder.Connect(
-        source.get_output_port(), calibrator.get_plant_positions_input_port()
+        source.get_output_port(), calibrator.GetInputPort("plant_positions")
     )
     return builder.Build(), calibrator

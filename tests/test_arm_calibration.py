@@ -215,17 +215,182 @@ def test_calibrator_system_in_a_rendered_diagram():
     context = simulator.get_mutable_context()
     calibrator_context = calibrator.GetMyContextFromRoot(context)
     simulator.AdvanceTo(2.9)
-    status = calibrator.get_calibration_status_output_port().Eval(
+    status = calibrator.GetOutputPort("calibration_status").Eval(
         calibrator_context
     )
     assert status[0] == 3 and status[1] == 0  # not done before the 4th
     simulator.AdvanceTo(4.0)
-    status = calibrator.get_calibration_status_output_port().Eval(
+    status = calibrator.GetOutputPort("calibration_status").Eval(
         calibrator_context
     )
     assert status[0] == 4 and status[1] == 1
-    X_BC = calibrator.get_X_BC_output_port().Eval(calibrator_context)
+    X_BC = calibrator.GetOutputPort("X_BC").Eval(calibrator_context)
     errors = pose_errors(X_BC, scene.X_BC)
     # Noise-free rendering, 4 poses: same bound as the noisy joint test.
     assert errors["translation_m"] < 2e-3, errors
     assert np.degrees(errors["rotation_rad"]) < 0.15, errors
+
+
+def test_bad_config_in_constructor_names_field_and_value(scene):
+    from closerange.systems.calibration.arm_calibration import (
+        ArmCameraCalibrator,
+    )
+
+    inspector = scene.scene_graph.model_inspector()
+    for config, match in [
+        (
+            ArmCalibratorSystemConfig(registration=_config(), num_poses=0),
+            r"num_poses = 0",
+        ),
+        (
+            ArmCalibratorSystemConfig(registration=_config(trim_fraction=1.5)),
+            r"trim_fraction = 1.5",
+        ),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            ArmCameraCalibrator(scene.plant, inspector, config, scene.X_BC)
+
+
+def test_two_simulators_side_by_side_equal_each_alone(scene, noisy_data):
+    """One calibrator, two contexts fed the clouds of two cameras (the
+    scene's and one 1 cm / 1 deg from it), captured and registered
+    interleaved: each context gets what it gets alone (the captures are
+    context state), and each its own camera."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.perception import BaseField, Fields, PointCloud
+
+    from closerange.systems.calibration.arm_calibration import (
+        ArmCameraCalibrator,
+    )
+
+    _, _, clouds = noisy_data
+    poses = ARM_POSES[:4]
+    X_CD = RigidTransform(
+        RollPitchYaw(0.0, np.radians(1.0), 0.0), [0.01, 0, 0]
+    )
+    cameras = [
+        (scene.X_BC, clouds[:4]),
+        (
+            scene.X_BC @ X_CD,
+            [X_CD.inverse().multiply(c.T).T for c in clouds[:4]],
+        ),
+    ]
+    calibrator = ArmCameraCalibrator(
+        scene.plant,
+        scene.scene_graph.model_inspector(),
+        ArmCalibratorSystemConfig(
+            registration=_config(),
+            first_capture_time=0.5,
+            capture_period=1.0,
+            num_poses=4,
+        ),
+        perturb(scene.X_BC, 0.02, np.radians(2.0), np.random.default_rng(3)),
+    )
+
+    def cloud(points):
+        finite = points[np.all(np.isfinite(points), axis=1)]
+        c = PointCloud(len(finite), Fields(BaseField.kXYZs))
+        c.mutable_xyzs()[:] = finite.T
+        return c
+
+    def run(which):
+        sims = [Simulator(calibrator) for _ in which]
+        for k, q in enumerate(poses):
+            for sim, i in zip(sims, which):
+                context = sim.get_mutable_context()
+                calibrator.GetInputPort("point_cloud_C").FixValue(
+                    context, cloud(cameras[i][1][k])
+                )
+                calibrator.GetInputPort("plant_positions").FixValue(context, q)
+                sim.AdvanceTo(0.6 + k)
+        return [
+            calibrator.GetOutputPort("X_BC")
+            .Eval(sim.get_context())
+            .GetAsMatrix4()
+            for sim in sims
+        ]
+
+    together = run([0, 1])
+    alone = [run([0])[0], run([1])[0]]
+    for i in range(2):
+        np.testing.assert_array_equal(together[i], alone[i])
+        errors = pose_errors(RigidTransform(together[i]), cameras[i][0])
+        assert errors["translation_m"] < 2e-3, (i, errors)
+
+
+def test_mesh_arm_is_registered_against_its_true_surface(tmp_path):
+    """The iiwa 14 with mesh collision (each link its collision OBJ) as the
+    target: measured clouds are points of its true surface facing the
+    camera (another sampling than the model's, with 1 mm noise), at a
+    known X_BC; the registration from 3 cm / 3 deg off recovers it."""
+    from pydrake.geometry import SceneGraph
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from closerange.systems.common.mesh_geometry import (
+        sample_robot_surfaces,
+    )
+    from tests.fixtures.third_party_robots import (
+        drake_models_parser,
+        iiwa14_mesh_collision_urdf,
+    )
+
+    plant = MultibodyPlant(0.0)
+    scene_graph = SceneGraph()
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    drake_models_parser(plant).AddModels(
+        str(iiwa14_mesh_collision_urdf(tmp_path))
+    )
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    config = ArmCalibrationConfig(
+        arm_model_instances=["iiwa14"],
+        base_frame="base",
+        correspondence_distances=[0.1, 0.05, 0.025, 0.015, 0.01],
+    )
+    surface = sample_arm_surface(plant, inspector, config)
+    frame_B = resolve_base_frame(plant, config)
+    # The measured side: a denser, differently seeded sampling of the
+    # same true surfaces.
+    truth = sample_robot_surfaces(
+        plant, inspector, [plant.GetModelInstanceByName("iiwa14")], 0.005
+    )
+    X_BC = RigidTransform(
+        RollPitchYaw(-np.pi / 2 - 0.4, 0.0, -np.pi / 2 - 0.3), [1.6, -0.5, 1.2]
+    )
+    rng = np.random.default_rng(5)
+    context = plant.CreateDefaultContext()
+    model_p, model_n, clouds = [], [], []
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    for _ in range(5):
+        q = rng.uniform(0.5 * lo, 0.5 * hi)
+        plant.SetPositions(context, q)
+        p, n = surface.posed_in(plant, context, frame_B)
+        model_p.append(p)
+        model_n.append(n)
+        points = []
+        for s in truth:
+            X_BL = plant.CalcRelativeTransform(
+                context, frame_B, plant.get_body(s.body_index).body_frame()
+            )
+            p_B = X_BL.multiply(s.p_BQ.T).T
+            n_B = s.n_BQ @ X_BL.rotation().matrix().T
+            facing = np.einsum("ij,ij->i", n_B, X_BC.translation() - p_B) > 0
+            points.append(p_B[facing])
+        p_B = np.vstack(points)
+        p_C = X_BC.inverse().multiply(p_B.T).T
+        clouds.append(p_C + rng.normal(0, 0.001, p_C.shape))
+    result = register_camera_to_arm(
+        model_p,
+        model_n,
+        clouds,
+        perturb(X_BC, 0.03, np.radians(3.0), rng),
+        config,
+    )
+    errors = pose_errors(result.X_BC, X_BC)
+    # Thousands of inliers with 1 mm noise on the true surface: sub-mm;
+    # a hull model would be biased by the hull's stand-off (cm).
+    assert errors["translation_m"] < 1.5e-3, errors
+    assert np.degrees(errors["rotation_rad"]) < 0.1, errors
+    assert result.rms_residual < 2e-3

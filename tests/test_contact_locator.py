@@ -242,3 +242,170 @@ def test_nan_robot_position_reports_no_contact(scene):
     locator.GetInputPort("position").FixValue(context, q)
     assert locator.GetOutputPort("contact_valid").Eval(context)[0] == 0
     assert locator.GetOutputPort("contact_locations").Eval(context) == []
+
+
+def test_bad_config_in_constructor_names_field_and_value(scene):
+    plant, inspector, instance = scene
+    with pytest.raises(ConfigError, match=r"contact_reference = 'centroid'"):
+        ContactLocator(
+            plant,
+            inspector,
+            [instance],
+            ContactLocatorConfig(contact_reference="centroid"),
+        )
+    with pytest.raises(ConfigError, match=r"tracking_radius = 0"):
+        ContactLocator(
+            plant,
+            inspector,
+            [instance],
+            ContactLocatorConfig(tracking_radius=0),
+        )
+
+
+def test_two_simulators_side_by_side_equal_each_alone(scene):
+    """One locator, two contexts with different hands (on links 5 and
+    3), stepped interleaved: each gives what it gives alone (all state in
+    the context)."""
+    plant = scene[0]
+    hands = [
+        _surface_point(plant, "arm_link_5", 0.08, 0.6)[:2],
+        _surface_point(plant, "arm_link_3", 0.1, -0.4)[:2],
+    ]
+    locator, _ = _locator(scene)
+    period = ContactLocatorConfig().period
+
+    def run(contexts_and_hands):
+        sims = []
+        for context, _ in contexts_and_hands:
+            sims.append(Simulator(locator, context))
+        outputs = [[] for _ in sims]
+        for k in range(6):
+            t = k * period
+            for i, (sim, (context, (p_WC, n_W))) in enumerate(
+                zip(sims, contexts_and_hands)
+            ):
+                # The hand slides 1 cm per frame along the surface normal's
+                # side: a moving track, not a fixed point.
+                locator.GetInputPort("rays").FixValue(
+                    context, _hand_rays(p_WC + 0.003 * k * n_W, n_W, t)
+                )
+                sim.AdvanceTo(t + period / 2)
+                outputs[i].append(
+                    np.concatenate(
+                        [
+                            locator.GetOutputPort("contact_point_W").Eval(
+                                context
+                            ),
+                            locator.GetOutputPort("hand_position_W").Eval(
+                                context
+                            ),
+                        ]
+                    )
+                )
+        return outputs
+
+    def fresh_context():
+        context = locator.CreateDefaultContext()
+        locator.GetInputPort("X_WS").FixValue(context, X_WS)
+        locator.GetInputPort("position").FixValue(context, Q)
+        return context
+
+    together = run([(fresh_context(), h) for h in hands])
+    alone = [run([(fresh_context(), h)])[0] for h in hands]
+    for i in range(2):
+        np.testing.assert_array_equal(together[i], alone[i])
+    assert np.linalg.norm(together[0][-1][:3] - together[1][-1][:3]) > 0.1
+
+
+def test_contact_on_a_mesh_robot_is_on_the_true_surface(tmp_path):
+    """The iiwa 14 with mesh collision (each link its collision OBJ): a
+    hand touching link 4 in a concave part of the mesh, where its convex
+    hull stands more than 1 cm off; the contact point is on the true
+    surface next to the touched point (a hull model would put it a hull's
+    distance away)."""
+    from pydrake.geometry import SceneGraph
+    from pydrake.multibody.plant import MultibodyPlant
+    from scipy.spatial import cKDTree
+
+    from closerange.systems.common.mesh_geometry import (
+        convex_hull,
+        mesh_triangles,
+        sample_triangle_surface,
+    )
+    from tests.fixtures.third_party_robots import (
+        drake_models_parser,
+        iiwa14_mesh_collision_urdf,
+    )
+
+    plant = MultibodyPlant(0.0)
+    scene_graph = SceneGraph()
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    (iiwa,) = drake_models_parser(plant).AddModels(
+        str(iiwa14_mesh_collision_urdf(tmp_path))
+    )
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    q = np.array([0.3, 0.5, 0.0, -1.2, 0.2, 0.6, 0.0])
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q)
+    link = plant.GetBodyByName("iiwa_link_4", iiwa)
+    (geometry_id,) = plant.GetCollisionGeometriesForBody(link)
+    shape = inspector.GetShape(geometry_id)
+    X_WL = link.EvalPoseInWorld(context) @ inspector.GetPoseInFrame(
+        geometry_id
+    )
+    # Candidate contacts: surface points facing the camera whose depth
+    # inside the hull exceeds 1 cm.
+    p_L, n_L = sample_triangle_surface(*mesh_triangles(shape), 0.004, seed=9)
+    _, hull_n, hull_b = convex_hull(shape)
+    depth_in_hull = (hull_b[None, :] - p_L @ hull_n.T).min(axis=1)
+    p_W = X_WL.multiply(p_L.T).T
+    n_W = n_L @ X_WL.rotation().matrix().T
+    facing = np.einsum("ij,ij->i", n_W, X_WS.translation() - p_W) > 0
+    locator = ContactLocator(
+        plant,
+        inspector,
+        [iiwa],
+        ContactLocatorConfig(surface_spacing=0.008, max_contact_distance=0.1),
+    )
+    # Away from the other links: the hand's centre 3 cm nearer to link 4
+    # than to any other link's surface.
+    surface = locator.surface
+    V = surface.vertices_W(plant, context)
+    on_link = surface.vertex_body == surface.body_indices.index(link.index())
+    centres = p_W + HAND_RADIUS * n_W
+    d_other = cKDTree(V[~on_link]).query(centres)[0]
+    candidates = np.flatnonzero(
+        (depth_in_hull > 0.01) & facing & (d_other > HAND_RADIUS + 0.03)
+    )
+    assert len(candidates) > 0
+    k = candidates[len(candidates) // 2]
+    lc = locator.CreateDefaultContext()
+    locator.GetInputPort("X_WS").FixValue(lc, X_WS)
+    locator.GetInputPort("position").FixValue(lc, q)
+    locator.GetInputPort("rays").FixValue(
+        lc, _hand_rays(p_W[k], n_W[k], 0.0, clutter=False)
+    )
+    Simulator(locator, lc).AdvanceTo(0.01)
+    assert locator.GetOutputPort("contact_valid").Eval(lc)[0] == 1
+    assert locator.GetOutputPort("contact_body").Eval(lc)[0] == int(
+        link.index()
+    )
+    p_est = locator.GetOutputPort("contact_point_W").Eval(lc)
+    # On the true surface: within the vertex spacing's reach (8 mm cubes,
+    # ≤ 1.4 cm diagonal) plus the hand centre's few mm, while the hull
+    # there is > 1 cm away from the surface.
+    assert np.linalg.norm(p_est - p_W[k]) < 0.02
+    # And every vertex of the model lies on the mesh (not on its hull):
+    # within 1e-9 of a triangle plane of the link's mesh is checked by
+    # its depth inside the hull being that of surface points somewhere.
+    p_B = locator.surface.p_BV[
+        locator.surface.vertex_body
+        == locator.surface.body_indices.index(link.index())
+    ]
+    X_BL = inspector.GetPoseInFrame(geometry_id)
+    p_Lv = X_BL.inverse().multiply(p_B.T).T
+    inside = (hull_b[None, :] - p_Lv @ hull_n.T).min(axis=1)
+    assert inside.min() >= -1e-9  # never outside the hull
+    assert np.quantile(inside, 0.9) > 0.005  # many well inside it

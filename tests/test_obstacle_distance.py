@@ -1,7 +1,9 @@
 """ObstacleDistance against Drake's own exact signed distance.
 
 The reference registers every occupied/occluded leaf as a Box geometry in a
-SceneGraph next to the robot's primitives and takes the minimum of
+SceneGraph next to the robot's geometry (primitives, or the iiwa 14's
+collision meshes, which Drake measures as their convex hulls) and takes the
+minimum of
 ``ComputeSignedDistancePairClosestPoints`` over every (robot geometry, leaf)
 pair: an exhaustive, independent computation. The issue asks for ≤ 1 mm.
 GJK's duality gap bounds our error by 1e-8 m, and our value is realised by a
@@ -180,7 +182,9 @@ def test_ellipsoid_against_dense_surface_bound():
         p = rng.uniform(-0.5, 0.5, 3)
         c = rng.uniform(-0.5, 0.5, 3)
         e = np.full(3, 0.045)
-        d, pa, pb = cd.shape_aabb_distance(cd.SHAPE_ELLIPSOID, abc, R, p, c, e)
+        d, pa, pb = cd.shape_aabb_distance(
+            cd.SHAPE_ELLIPSOID, abc, R, p, c, e, np.zeros((0, 3))
+        )
         u, v = np.meshgrid(
             np.linspace(0, np.pi, 200), np.linspace(0, 2 * np.pi, 400)
         )
@@ -214,3 +218,109 @@ def test_no_obstacle_gives_infinite_distance():
     assert system.GetOutputPort("min_distance").Eval(ctx)[0] == np.inf
     assert system.GetOutputPort("closest_body").Eval(ctx)[0] == -1
     assert np.all(np.isnan(system.GetOutputPort("closest_points_W").Eval(ctx)))
+
+
+def test_unsupported_shape_names_body_and_geometry():
+    from pydrake.geometry import HalfSpace
+
+    from closerange.systems.common.config import ConfigError
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    robot = plant.AddModelInstance("robot")
+    body = plant.AddRigidBody(
+        "wrist", robot, SpatialInertia.SolidSphereWithMass(1, 0.1)
+    )
+    plant.RegisterCollisionGeometry(
+        body, RigidTransform(), HalfSpace(), "plate", _friction()
+    )
+    plant.Finalize()
+    with pytest.raises(
+        ConfigError, match=r"'wrist'.*'robot::plate'.*HalfSpace"
+    ):
+        ObstacleDistance(plant, scene_graph.model_inspector(), [robot])
+
+
+def iiwa_mesh_scene(tmp_path, rng, n_leaves, leaf):
+    """The iiwa 14 with mesh collision everywhere at a random
+    configuration, and ``n_leaves`` random leaves of a tree around it
+    registered as anchored boxes."""
+    from tests.fixtures.third_party_robots import (
+        drake_models_parser,
+        iiwa14_mesh_collision_urdf,
+    )
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    (iiwa,) = drake_models_parser(plant).AddModels(
+        str(iiwa14_mesh_collision_urdf(tmp_path))
+    )
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    X_WB = RigidTransform([-0.1, 0.05, 0.0])
+    grid = LeafGrid([-0.9, -0.9, 0.0], [0.9, 0.9, 1.4], leaf)
+    labels = np.zeros(grid.n_leaves, np.uint8)
+    labels[rng.choice(grid.n_leaves, n_leaves, replace=False)] = OCCUPIED
+    n = grid.n_leaves
+    tree = ObstacleOctree(
+        grid,
+        X_WB,
+        labels,
+        np.ones(n, bool),
+        np.ones(n, bool),
+        np.zeros((1, n), np.uint8),
+        np.zeros(1, int),
+        False,
+        0.0,
+    )
+    for j, c in enumerate(grid.centres_B(tree.obstacle_indices())):
+        plant.RegisterCollisionGeometry(
+            plant.world_body(),
+            RigidTransform(X_WB.multiply(c)),
+            Box(leaf, leaf, leaf),
+            f"leaf{j}",
+            _friction(),
+        )
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    lo = plant.GetPositionLowerLimits()
+    hi = plant.GetPositionUpperLimits()
+    plant.SetPositions(
+        plant.GetMyMutableContextFromRoot(context),
+        rng.uniform(0.7 * lo, 0.7 * hi),
+    )
+    return plant, scene_graph, context, iiwa, tree
+
+
+# Drake measures a Mesh as its convex hull (FCL's GJK/EPA on the hull's
+# vertices, converged to ~1e-6 m); ours is GJK on Drake's own hull
+# vertices, exact to GJK_TOLERANCE. 1e-5 m: 100x below the 1 mm asked.
+MESH_TOL = 1e-5
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mesh_robot_distance_equals_drake_signed_distance(tmp_path, seed):
+    rng = np.random.default_rng(40 + seed)
+    plant, scene_graph, context, iiwa, tree = iiwa_mesh_scene(
+        tmp_path, rng, n_leaves=60, leaf=[0.09, 0.05, 0.05][seed]
+    )
+    query = scene_graph.get_query_output_port().Eval(
+        scene_graph.GetMyContextFromRoot(context)
+    )
+    system = ObstacleDistance(plant, query.inspector(), [iiwa])
+    ctx = system.CreateDefaultContext()
+    system.GetInputPort("query_object").FixValue(ctx, query)
+    system.GetInputPort("octree").FixValue(ctx, tree)
+    world_ids = plant.GetCollisionGeometriesForBody(plant.world_body())
+    per_body_ref = np.full(len(system.body_names), np.inf)
+    for k, b in enumerate(plant.GetBodyIndices(iiwa)):
+        for ga in plant.GetCollisionGeometriesForBody(plant.get_body(b)):
+            for gb in world_ids:
+                r = query.ComputeSignedDistancePairClosestPoints(ga, gb)
+                per_body_ref[k] = min(per_body_ref[k], max(r.distance, 0.0))
+    got = system.GetOutputPort("per_body_distance").Eval(ctx)
+    assert np.isfinite(per_body_ref).sum() == 8
+    np.testing.assert_allclose(got, per_body_ref, atol=MESH_TOL)
+    assert system.GetOutputPort("min_distance").Eval(ctx)[0] == (
+        pytest.approx(per_body_ref.min(), abs=MESH_TOL)
+    )

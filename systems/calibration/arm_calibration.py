@@ -7,7 +7,9 @@ iterative closest point (ICP) methods ... point clouds of several different arm
 poses are incorporated in the registration process."
 
 The model side is the arm's collision surface, sampled once per body
-(:func:`closerange.systems.common.surface_sampling.sample_body_surfaces`) and
+(:func:`closerange.systems.common.mesh_geometry.sample_robot_surfaces`:
+primitives, and Mesh and Convex shapes from OBJ or glTF on their true
+surface, not their hull, which would stand off a link's concave parts) and
 posed in the base
 frame B by the plant's forward kinematics at each of the K known joint states.
 The measured side is the camera's cloud at each pose, in the camera frame C,
@@ -44,8 +46,9 @@ from closerange.systems.common.config import (
     require,
     require_non_negative,
     require_positive,
+    validate_config,
 )
-from closerange.systems.common.surface_sampling import sample_body_surfaces
+from closerange.systems.common.mesh_geometry import sample_robot_surfaces
 
 
 class CalibrationError(RuntimeError):
@@ -239,7 +242,7 @@ class CalibrationResult:
 @dataclasses.dataclass
 class ArmModelSurface:
     """The sampled arm surface: per body the body index and the samples in
-    the body frame (from sample_body_surfaces)."""
+    the body frame (from sample_robot_surfaces)."""
 
     body_indices: list
     p_LQ: list
@@ -302,7 +305,7 @@ def sample_arm_surface(plant, inspector, config):
     instances = resolve_model_instances(
         plant, config.arm_model_instances, config, "arm_model_instances"
     )
-    surfaces = sample_body_surfaces(
+    surfaces = sample_robot_surfaces(
         plant, inspector, instances, config.surface_spacing
     )
     if config.arm_body_names:
@@ -853,7 +856,7 @@ class ArmCameraCalibrator(LeafSystem):
     ):
         super().__init__()
         self._plant = plant
-        self._config = config
+        self._config = validate_config(config)
         self._camera_name = camera_name
         self._X_BC_initial = RigidTransform(X_BC_initial)
         self._surface = sample_arm_surface(
@@ -867,12 +870,12 @@ class ArmCameraCalibrator(LeafSystem):
             "plant_positions", plant.num_positions()
         )
         self._captures_index = self.DeclareAbstractState(
-            AbstractValue.Make([])
+            AbstractValue.Make(())
         )
         self._result_index = self.DeclareAbstractState(
             AbstractValue.Make(_NoResult())
         )
-        self._X_BC_port = self.DeclareAbstractOutputPort(
+        self.DeclareAbstractOutputPort(
             "X_BC",
             lambda: AbstractValue.Make(RigidTransform()),
             self.CalcX_BC,
@@ -880,7 +883,7 @@ class ArmCameraCalibrator(LeafSystem):
                 self.abstract_state_ticket(self._result_index)
             },
         )
-        self._status_port = self.DeclareVectorOutputPort(
+        self.DeclareVectorOutputPort(
             "calibration_status",
             5,
             self.CalcCalibrationStatus,
@@ -893,22 +896,8 @@ class ArmCameraCalibrator(LeafSystem):
             config.capture_period, config.first_capture_time, self._Capture
         )
 
-    def get_point_cloud_input_port(self):
-        return self._cloud_port
-
-    def get_plant_positions_input_port(self):
-        return self._positions_port
-
-    def get_X_BC_output_port(self):
-        return self._X_BC_port
-
-    def get_calibration_status_output_port(self):
-        return self._status_port
-
     def _Capture(self, context, state):
-        captures = list(
-            context.get_abstract_state(self._captures_index).get_value()
-        )
+        captures = context.get_abstract_state(self._captures_index).get_value()
         if len(captures) >= self._config.num_poses:
             return
         label = (
@@ -927,7 +916,11 @@ class ArmCameraCalibrator(LeafSystem):
             if cloud.has_xyzs()
             else np.zeros((0, 3))
         )
-        captures.append((label, q, p_CQ))
+        # A new tuple of read-only arrays: the state value is shared with
+        # clones of the context (never appended to in place).
+        q.setflags(write=False)
+        p_CQ.setflags(write=False)
+        captures = (*captures, (label, q, p_CQ))
         state.get_mutable_abstract_state(self._captures_index).set_value(
             captures
         )

@@ -370,3 +370,59 @@ def sample_triangle_surface(vertices, faces, spacing, seed=0):
     _, first = np.unique(keys, axis=0, return_index=True)
     first = np.sort(first)
     return points[first], normals[first]
+
+
+def sample_robot_surfaces(plant, inspector, model_instances, spacing):
+    """:func:`closerange.systems.common.surface_sampling
+    .sample_body_surfaces` with meshes sampled on their *true* surface
+    (:func:`sample_triangle_surface` of :func:`mesh_triangles`), not their
+    hull: a surface model for registration against measured points
+    (calibration) and for the nearest surface point (contact location),
+    where a hull's faces would stand off the link's concave parts.
+    Primitives as surface_sampling samples them. A shape that is neither
+    raises ConfigError naming the body and the geometry. Returns a list of
+    BodySurfacePoints (in plant body order, bodies with collision geometry
+    only)."""
+    from closerange.systems.common.config import ConfigError
+    from closerange.systems.common.surface_sampling import (
+        BodySurfacePoints,
+        sample_shape_surface,
+    )
+
+    result = []
+    for model_instance in model_instances:
+        for body_index in plant.GetBodyIndices(model_instance):
+            body = plant.get_body(body_index)
+            points, normals = [], []
+            for geometry_id in plant.GetCollisionGeometriesForBody(body):
+                shape = inspector.GetShape(geometry_id)
+                try:
+                    if is_mesh_shape(shape):
+                        p_GQ, n_GQ = sample_triangle_surface(
+                            *mesh_triangles(shape), spacing
+                        )
+                    else:
+                        p_GQ, n_GQ = sample_shape_surface(shape, spacing)
+                except (TypeError, UnsupportedMeshError, RuntimeError) as e:
+                    raise ConfigError(
+                        f"body {body.name()!r} geometry "
+                        f"{inspector.GetName(geometry_id)!r}: cannot sample "
+                        f"its {type(shape).__name__} surface ({e}); "
+                        f"supported are Box, Sphere, Cylinder, Capsule, "
+                        f"Ellipsoid, and Mesh and Convex from OBJ or glTF"
+                    ) from e
+                X_BG = inspector.GetPoseInFrame(geometry_id)
+                R_BG = X_BG.rotation().matrix()
+                points.append(p_GQ @ R_BG.T + X_BG.translation())
+                normals.append(n_GQ @ R_BG.T)
+            if points:
+                result.append(
+                    BodySurfacePoints(
+                        body_index=body_index,
+                        body_name=body.name(),
+                        model_instance=model_instance,
+                        p_BQ=np.vstack(points),
+                        n_BQ=np.vstack(normals),
+                    )
+                )
+    return result

@@ -16,9 +16,10 @@ remaining OBSTACLE points are searched for the human hand:
 The contact point is the robot surface vertex nearest to the hand: Algorithm 1
 over all links and vertices, vectorised (a k-d tree instead of the nested
 loop). The robot's surface vertices are sampled from its collision geometry
-(:func:`closerange.systems.common.surface_sampling.sample_body_surfaces`) and
-posed with the
-current q at every evaluation, so the contact point follows the hand as it
+(:func:`closerange.systems.common.mesh_geometry.sample_robot_surfaces`:
+primitives, and Mesh and Convex shapes from OBJ or glTF on their true
+surface, the mesh's own vertices included) and posed with the current q at
+every evaluation, so the contact point follows the hand as it
 slides along a link and the robot as it moves between camera frames.
 
 The camera sees only the near side of the hand: the centroid of its visible
@@ -48,9 +49,14 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from scipy.spatial import cKDTree
 
-from closerange.systems.common.config import require, require_positive
+from closerange.systems.common.config import (
+    choice,
+    require,
+    require_positive,
+    validate_config,
+)
+from closerange.systems.common.mesh_geometry import sample_robot_surfaces
 from closerange.systems.common.plant_scratch import declare_plant_scratch
-from closerange.systems.common.surface_sampling import sample_body_surfaces
 from closerange.systems.contact.contact_force_estimator import ContactLocation
 from closerange.systems.perception.classified_rays import (
     OBSTACLE,
@@ -93,7 +99,7 @@ class ContactLocatorConfig:
     min_hand_points: int = 20
     max_contact_distance: float = 0.06
     hand_depth_offset: float = 0.0225
-    contact_reference: str = "hand_position"
+    contact_reference: str = choice("hand_position", "nearest_hand_point")
     search_region_min_W: list[float] = dataclasses.field(default_factory=list)
     search_region_max_W: list[float] = dataclasses.field(default_factory=list)
 
@@ -120,12 +126,6 @@ class ContactLocatorConfig:
             self,
             "min_hand_points",
             "must be an integer >= 1",
-        )
-        require(
-            self.contact_reference in ("nearest_hand_point", "hand_position"),
-            self,
-            "contact_reference",
-            "must be 'nearest_hand_point' or 'hand_position'",
         )
         for name in ("search_region_min_W", "search_region_max_W"):
             value = getattr(self, name)
@@ -193,7 +193,7 @@ class RobotSurface:
 
     @classmethod
     def from_plant(cls, plant, inspector, model_instances, spacing):
-        surfaces = sample_body_surfaces(
+        surfaces = sample_robot_surfaces(
             plant, inspector, model_instances, spacing
         )
         if not surfaces:
@@ -331,8 +331,7 @@ class ContactLocator(LeafSystem):
 
     def __init__(self, plant, inspector, robot_model_instances, config=None):
         super().__init__()
-        self._config = config or ContactLocatorConfig()
-        self._config.validate()
+        self._config = validate_config(config or ContactLocatorConfig())
         self._plant = plant
         self._surface = RobotSurface.from_plant(
             plant,
@@ -451,6 +450,10 @@ class ContactLocator(LeafSystem):
                 self._config,
                 p_WSo=X_WS.translation(),
             )
+            # Read-only: the state value is shared with clones of the
+            # context and with the cache entries that read it.
+            p_WH.setflags(write=False)
+            hand.setflags(write=False)
             track = HandTrack(
                 valid, p_WH, hand, float(rays.time), len(points_W)
             )

@@ -3,10 +3,13 @@
 The minimum-distance query of seed §3.2 needs the distance between each
 robot collision geometry and many octree leaves (axis-aligned boxes in the
 tree frame B). Spheres and capsules are handled through their core (point,
-segment) plus radius; boxes, cylinders and ellipsoids with GJK on support
-functions. GJK stops when the duality gap bounds the distance error by
+segment) plus radius; boxes, cylinders, ellipsoids and convex polytopes (a
+mesh's convex hull, given by its vertices) with GJK on support functions.
+GJK stops when the duality gap bounds the distance error by
 ``GJK_TOLERANCE``; polytopes converge exactly in a few iterations.
 """
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -16,17 +19,43 @@ SHAPE_BOX = 1  # params: half extents (x, y, z)
 SHAPE_CYLINDER = 2  # params: (radius, half length, 0), axis z
 SHAPE_CAPSULE = 3  # params: (radius, half length, 0), axis z
 SHAPE_ELLIPSOID = 4  # params: semi-axes (a, b, c)
+# params: half extents of the vertices' box, whose centre is the frame's
+# origin; the vertices are the geometry's rows of RobotGeometry.vertices.
+SHAPE_POLYTOPE = 5
+
+
+class RobotGeometry(NamedTuple):
+    """The robot's collision geometries, grouped by body: geometry g has
+    kind ``kinds[g]``, ``params[g]`` (see the SHAPE_* constants), belongs
+    to body ``owner[g]`` (non-decreasing), and, for a polytope, the
+    vertices ``vertices[vertex_start[g]:vertex_start[g + 1]]`` in its
+    frame."""
+
+    kinds: np.ndarray  # (G,) int64
+    params: np.ndarray  # (G, 3)
+    owner: np.ndarray  # (G,) int64
+    vertices: np.ndarray  # (V, 3)
+    vertex_start: np.ndarray  # (G + 1,) int64
+
 
 GJK_TOLERANCE = 1e-8  # [m] upper bound on the distance error
 _MAX_ITERATIONS = 128
 
 
 @njit(cache=True, error_model="numpy")
-def _support_shape(kind, params, R, p, d):
-    """Support point of a shape posed (R, p) in direction d."""
+def _support_shape(kind, params, R, p, d, verts):
+    """Support point of a shape posed (R, p) in direction d (``verts``:
+    a polytope's vertices in its frame)."""
     dl = R.T @ d
     s = np.zeros(3)
-    if kind == SHAPE_BOX:
+    if kind == SHAPE_POLYTOPE:
+        best = -np.inf
+        for i in range(verts.shape[0]):
+            h = verts[i, 0] * dl[0] + verts[i, 1] * dl[1] + verts[i, 2] * dl[2]
+            if h > best:
+                best = h
+                s[0], s[1], s[2] = verts[i, 0], verts[i, 1], verts[i, 2]
+    elif kind == SHAPE_BOX:
         for a in range(3):
             s[a] = params[a] if dl[a] >= 0 else -params[a]
     elif kind == SHAPE_CYLINDER:
@@ -121,7 +150,7 @@ def _closest_on_simplex(W, n, lam):
 
 
 @njit(cache=True, error_model="numpy")
-def gjk_shape_aabb(kind, params, R, p, c, e):
+def gjk_shape_aabb(kind, params, R, p, c, e, verts):
     """(distance, p_A, p_B) between a posed primitive (its *core* for
     spheres and capsules) and the box c ± e; distance 0 if they overlap."""
     WA = np.zeros((4, 3))
@@ -131,7 +160,7 @@ def gjk_shape_aabb(kind, params, R, p, c, e):
     d0 = c - p
     if d0 @ d0 == 0:
         d0 = np.array([1.0, 0.0, 0.0])
-    a = _support_shape(kind, params, R, p, -d0)
+    a = _support_shape(kind, params, R, p, -d0, verts)
     b = _support_aabb(c, e, d0)
     WA[0] = a
     WB[0] = b
@@ -144,7 +173,7 @@ def gjk_shape_aabb(kind, params, R, p, c, e):
         vv = v @ v
         if vv < 1e-24:
             return 0.0, pA, pB
-        a = _support_shape(kind, params, R, p, -v)
+        a = _support_shape(kind, params, R, p, -v, verts)
         b = _support_aabb(c, e, v)
         w = a - b
         gap = vv - v @ w
@@ -191,14 +220,15 @@ def _point_aabb(q, c, e):
 
 
 @njit(cache=True, error_model="numpy")
-def shape_aabb_distance(kind, params, R, p, c, e):
-    """(distance, p_on_shape, p_on_box); 0 when touching or overlapping."""
+def shape_aabb_distance(kind, params, R, p, c, e, verts):
+    """(distance, p_on_shape, p_on_box); 0 when touching or overlapping
+    (``verts``: a polytope's vertices in its frame, else unused)."""
     if kind == SHAPE_SPHERE:
         pB = _point_aabb(p, c, e)
         pA_core = p.copy()
         dist = np.sqrt((pB - p) @ (pB - p))
     else:
-        dist, pA_core, pB = gjk_shape_aabb(kind, params, R, p, c, e)
+        dist, pA_core, pB = gjk_shape_aabb(kind, params, R, p, c, e, verts)
     if kind == SHAPE_SPHERE or kind == SHAPE_CAPSULE:
         r = params[0]
         if dist <= r:
@@ -206,56 +236,6 @@ def shape_aabb_distance(kind, params, R, p, c, e):
         pA = pA_core + (pB - pA_core) * (r / dist)
         return dist - r, pA, pB
     return dist, pA_core, pB
-
-
-@njit(cache=True, error_model="numpy")
-def min_distance_to_leaves(kinds, params, Rs, ps, radii, centres, half):
-    """Per geometry g: min distance to any leaf box (centre ± half).
-
-    Leaves whose lower bound |c - p_g| - r_g - √3·half exceeds the current
-    best of that geometry are skipped (r_g bounds the geometry about its
-    origin), so the result equals the exhaustive minimum. Returns
-    (dist (G,), p_on_geometry (G, 3), p_on_leaf (G, 3), leaf (G,))."""
-    G = kinds.shape[0]
-    M = centres.shape[0]
-    dist = np.full(G, np.inf)
-    pa = np.full((G, 3), np.nan)
-    pb = np.full((G, 3), np.nan)
-    leaf = np.full(G, -1, np.int64)
-    e = np.array([half, half, half])
-    slack = np.sqrt(3.0) * half
-    for g in range(G):
-        if M == 0:
-            continue
-        lb = np.empty(M)
-        j0 = 0
-        for j in range(M):
-            dc = centres[j] - ps[g]
-            lb[j] = np.sqrt(dc @ dc) - radii[g] - slack
-            if lb[j] < lb[j0]:
-                j0 = j
-        # Exact distance of the most promising leaf first, then every leaf
-        # whose lower bound is below the best so far.
-        for jj in range(M + 1):
-            j = j0 if jj == 0 else jj - 1
-            if (jj > 0 and j == j0) or lb[j] >= dist[g]:
-                continue
-            d, a, b = shape_aabb_distance(
-                kinds[g], params[g], Rs[g], ps[g], centres[j], e
-            )
-            if d < dist[g]:
-                dist[g] = d
-                pa[g] = a
-                pb[g] = b
-                leaf[g] = j
-                if d == 0.0:
-                    break
-    return dist, pa, pb, leaf
-
-
-# --------------------------------------------------------------------------
-# Per-body kernel with core lower bounds (the default path of
-# ObstacleDistance; min_distance_to_leaves above is the reference).
 
 
 @njit(cache=True, error_model="numpy")
@@ -326,8 +306,9 @@ def core_lower_bounds(kind, params, R, p, a, b, centres, slack, out):
     diagonal is ``slack``: the distance from the centre to a core of the
     shape (point, segment, the box itself) minus the shape's radius about
     that core, minus ``slack``. Capsules and cylinders (inside the capsule
-    of their axis and radius): segment [a, b]; boxes: the box; spheres:
-    the centre p; ellipsoids: their bounding sphere. Scalar code without
+    of their axis and radius): segment [a, b]; boxes: the box; polytopes:
+    their vertices' box; spheres: the centre p; ellipsoids: their bounding
+    sphere. Scalar code without
     temporaries or views: this runs for every geometry × leaf pair."""
     M = centres.shape[0]
     if kind == SHAPE_CAPSULE or kind == SHAPE_CYLINDER:
@@ -347,7 +328,7 @@ def core_lower_bounds(kind, params, R, p, a, b, centres, slack, out):
             wy -= t * uy
             wz -= t * uz
             out[j] = np.sqrt(wx * wx + wy * wy + wz * wz) - r
-    elif kind == SHAPE_BOX:
+    elif kind == SHAPE_BOX or kind == SHAPE_POLYTOPE:
         hx = params[0]
         hy = params[1]
         hz = params[2]
@@ -401,11 +382,12 @@ def _box_separation(params, R, p, c, half):
 
 
 @njit(cache=True, error_model="numpy")
-def _exact_pair(kind, params, R, p, a, b, c, e, best):
-    """(distance, p_on_shape, p_on_box) of a primitive against the box
+def _exact_pair(kind, params, R, p, a, b, c, e, best, verts):
+    """(distance, p_on_shape, p_on_box) of a geometry against the box
     c ± e, or (inf, ., .) as soon as a tighter lower bound shows that it
     cannot beat ``best``. Capsules and spheres in closed form (core +
-    radius), the rest with GJK (shape_aabb_distance)."""
+    radius), the rest with GJK (shape_aabb_distance); a box, or a polytope
+    through its vertices' box, first by separating axes."""
     if kind == SHAPE_SPHERE or kind == SHAPE_CAPSULE or kind == SHAPE_CYLINDER:
         if kind == SHAPE_SPHERE:
             pB = _point_aabb(p, c, e)
@@ -418,24 +400,24 @@ def _exact_pair(kind, params, R, p, a, b, c, e, best):
             # The capsule about the axis contains the cylinder: a bound.
             if dist - r >= best:
                 return np.inf, pC, pB
-            return shape_aabb_distance(kind, params, R, p, c, e)
+            return shape_aabb_distance(kind, params, R, p, c, e, verts)
         if dist <= r:
             return 0.0, pB, pB
         return dist - r, pC + (pB - pC) * (r / dist), pB
-    if kind == SHAPE_BOX:
+    if kind == SHAPE_BOX or kind == SHAPE_POLYTOPE:
         if _box_separation(params, R, p, c, e[0]) >= best:
             return np.inf, p, c
-    return shape_aabb_distance(kind, params, R, p, c, e)
+    return shape_aabb_distance(kind, params, R, p, c, e, verts)
 
 
 @njit(cache=True, error_model="numpy")
-def min_distance_per_body(
-    kinds, params, Rs, ps, owner, n_bodies, centres, half
-):
-    """Per body k: the exact minimum distance from its geometries (those
-    g with owner[g] == k, grouped by body) to any leaf box centre ± half.
+def min_distance_per_body(geometry, Rs, ps, n_bodies, centres, half):
+    """Per body k: the exact minimum distance from its geometries
+    (:class:`RobotGeometry`, those g with owner[g] == k, grouped by body,
+    posed in the tree frame by Rs[g], ps[g]) to any leaf box centre ±
+    half.
 
-    For each (geometry, leaf) pair a core lower bound (_core_lower_bound:
+    For each (geometry, leaf) pair a core lower bound (core_lower_bounds:
     distance from the leaf centre to the shape's point/segment/box core,
     minus the shape's radius about it and the leaf's half diagonal) is
     computed; the pair with the smallest bound is measured exactly, then the
@@ -445,6 +427,10 @@ def min_distance_per_body(
     (dist (n_bodies,), p_on_geometry (n_bodies, 3), p_on_leaf (n_bodies, 3),
     geometry (n_bodies,), leaf (n_bodies,)); inf / NaN / -1 for bodies
     without geometry or when there is no leaf."""
+    kinds = geometry.kinds
+    params = geometry.params
+    owner = geometry.owner
+    vstart = geometry.vertex_start
     G = kinds.shape[0]
     M = centres.shape[0]
     dist = np.full(n_bodies, np.inf)
@@ -523,6 +509,7 @@ def min_distance_per_body(
                     centres[j],
                     e,
                     best,
+                    geometry.vertices[vstart[g] : vstart[g + 1]],
                 )
                 if d < best:
                     best = d

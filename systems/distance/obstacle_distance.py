@@ -4,17 +4,22 @@
 occluded by obstacles within the reachable area, the minimum distance
 between the robot and obstacles is computed." The seed used MoveIt; here each
 robot collision geometry is measured exactly against every occupied and
-occluded leaf (as a box) with the numba kernels of
-:mod:`closerange.systems.distance._convex_distance`
-(``min_distance_per_body``): per robot body,
-every (geometry, leaf) pair gets a core lower bound (leaf centre to the
-shape's point / segment / box core, minus its radius about it and the leaf's
-half diagonal); pairs are measured exactly in increasing bound order until
-the bound reaches the body's best, so the result equals the exhaustive
-minimum. Spheres and capsules are measured in closed form, cylinders, boxes
-and ellipsoids by GJK behind a second bound (enclosing capsule, separating
-axes). ``compute(..., reference=True)`` runs the previous kernel
-(per-geometry bounding spheres, GJK for every candidate).
+occluded leaf (as a box) with the numba kernel
+:func:`closerange.systems.distance._convex_distance.min_distance_per_body`:
+per robot body, every (geometry, leaf) pair gets a core lower bound (leaf
+centre to the shape's point / segment / box core, minus its radius about it
+and the leaf's half diagonal); pairs are measured exactly in increasing
+bound order until the bound reaches the body's best, so the result equals
+the exhaustive minimum. Spheres and capsules are measured in closed form,
+cylinders, boxes, ellipsoids and convex polytopes by GJK behind a second
+bound (enclosing capsule, separating axes).
+
+Supported collision shapes: Box, Sphere, Cylinder, Capsule, Ellipsoid, and
+Mesh and Convex (OBJ, glTF) as their convex hull (Drake's
+``GetConvexHull()``): what Drake's own proximity queries measure for a
+Mesh, and never farther than the true mesh surface (the safe side). Any
+other shape (HalfSpace, ...) is a ConfigError naming the body and the
+geometry.
 """
 
 import numpy as np
@@ -22,39 +27,55 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box,
     Capsule,
+    Convex,
     Cylinder,
     Ellipsoid,
+    Mesh,
     QueryObject,
     Sphere,
 )
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from closerange.systems.common.config import ConfigError
+from closerange.systems.common.mesh_geometry import convex_hull
 from closerange.systems.distance import _convex_distance as cd
 from closerange.systems.mapping.obstacle_octree import ObstacleOctree
 
+_NO_VERTICES = np.zeros((0, 3))
+
 
 def _shape_code(shape):
-    """(kind, params (3,), bounding radius about the geometry origin)."""
+    """(kind, params (3,), vertices (V, 3), X_GK): the kernel's form of a
+    shape in its frame K, posed X_GK in the geometry frame G (identity
+    for primitives; a mesh's hull is centred on its vertices' box), or
+    None for an unsupported shape."""
+    identity = RigidTransform()
     if isinstance(shape, Sphere):
-        r = shape.radius()
-        return cd.SHAPE_SPHERE, (r, 0, 0), r
+        return cd.SHAPE_SPHERE, (shape.radius(), 0, 0), _NO_VERTICES, identity
     if isinstance(shape, Box):
         h = np.array([shape.width(), shape.depth(), shape.height()]) / 2
-        return cd.SHAPE_BOX, tuple(h), float(np.linalg.norm(h))
+        return cd.SHAPE_BOX, tuple(h), _NO_VERTICES, identity
     if isinstance(shape, Cylinder):
         r, L = shape.radius(), shape.length() / 2
-        return cd.SHAPE_CYLINDER, (r, L, 0), float(np.hypot(r, L))
+        return cd.SHAPE_CYLINDER, (r, L, 0), _NO_VERTICES, identity
     if isinstance(shape, Capsule):
         r, L = shape.radius(), shape.length() / 2
-        return cd.SHAPE_CAPSULE, (r, L, 0), r + L
+        return cd.SHAPE_CAPSULE, (r, L, 0), _NO_VERTICES, identity
     if isinstance(shape, Ellipsoid):
         abc = (shape.a(), shape.b(), shape.c())
-        return cd.SHAPE_ELLIPSOID, abc, max(abc)
-    raise TypeError(
-        f"ObstacleDistance: unsupported collision shape "
-        f"{type(shape).__name__}; use primitives (Box, Sphere, "
-        f"Cylinder, Capsule, Ellipsoid)"
-    )
+        return cd.SHAPE_ELLIPSOID, abc, _NO_VERTICES, identity
+    if isinstance(shape, (Mesh, Convex)):
+        vertices, _, _ = convex_hull(shape)
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        return (
+            cd.SHAPE_POLYTOPE,
+            tuple(0.5 * (hi - lo)),
+            vertices - centre,
+            RigidTransform(centre),
+        )
+    return None
 
 
 class ObstacleDistance(LeafSystem):
@@ -96,7 +117,7 @@ class ObstacleDistance(LeafSystem):
 
     def __init__(self, plant, inspector, robot_instances):
         super().__init__()
-        ids, kinds, params, radii, owners = [], [], [], [], []
+        ids, kinds, params, owners, vertices, X_GK = [], [], [], [], [], []
         self.body_indices = []
         self.body_names = []
         for instance in robot_instances:
@@ -106,22 +127,38 @@ class ObstacleDistance(LeafSystem):
                 self.body_indices.append(int(body_index))
                 self.body_names.append(body.name())
                 for gid in plant.GetCollisionGeometriesForBody(body):
-                    kind, par, rad = _shape_code(inspector.GetShape(gid))
+                    shape = inspector.GetShape(gid)
+                    code = _shape_code(shape)
+                    if code is None:
+                        raise ConfigError(
+                            f"ObstacleDistance: body {body.name()!r} "
+                            f"geometry {inspector.GetName(gid)!r} is a "
+                            f"{type(shape).__name__}; supported are Box, "
+                            f"Sphere, Cylinder, Capsule, Ellipsoid, Mesh "
+                            f"and Convex"
+                        )
                     ids.append(gid)
-                    kinds.append(kind)
-                    params.append(par)
-                    radii.append(rad)
+                    kinds.append(code[0])
+                    params.append(code[1])
+                    vertices.append(code[2])
+                    X_GK.append(code[3])
                     owners.append(k)
         if not ids:
-            raise ValueError(
+            raise ConfigError(
                 "ObstacleDistance: the robot instances have no "
                 "collision geometry"
             )
         self._ids = ids
-        self._kinds = np.array(kinds, np.int64)
-        self._params = np.array(params, float)
-        self._radii = np.array(radii, float)
-        self._owner = np.array(owners, np.int64)
+        self._X_GK = X_GK
+        self._geometry = cd.RobotGeometry(
+            kinds=np.array(kinds, np.int64),
+            params=np.array(params, float),
+            owner=np.array(owners, np.int64),
+            vertices=np.ascontiguousarray(np.vstack(vertices)),
+            vertex_start=np.concatenate(
+                [[0], np.cumsum([len(v) for v in vertices])]
+            ).astype(np.int64),
+        )
         n_b = len(self.body_indices)
         self._query_port = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject())
@@ -172,14 +209,10 @@ class ObstacleDistance(LeafSystem):
         X_WG = [query.GetPoseInWorld(gid) for gid in self._ids]
         cache_value.set_value(self.compute(tree, X_WG))
 
-    def compute(self, tree, X_WG, reference=False):
-        """Distance result for a tree and the robot geometry poses X_WG.
-
-        ``reference``: the previous kernel (per geometry, bounding-sphere
-        pruning about the geometry origin, GJK for every candidate), kept
-        for equivalence tests and the same-process benchmark
-        (``closerange.analysis.bench_distance``); same results up to
-        GJK_TOLERANCE."""
+    def compute(self, tree, X_WG):
+        """The distance result (the dict the outputs read) for a tree and
+        the robot geometry poses X_WG (in ``query_object``'s geometry
+        order)."""
         if not isinstance(tree, ObstacleOctree):
             raise ValueError(
                 f"ObstacleDistance.octree: expected "
@@ -190,36 +223,19 @@ class ObstacleDistance(LeafSystem):
         Rs = np.empty((G, 3, 3))
         ps = np.empty((G, 3))
         for g, X in enumerate(X_WG):
-            X_BG = X_BW.multiply(X)
-            Rs[g] = X_BG.rotation().matrix()
-            ps[g] = X_BG.translation()
+            X_BK = X_BW.multiply(X).multiply(self._X_GK[g])
+            Rs[g] = X_BK.rotation().matrix()
+            ps[g] = X_BK.translation()
         centres_B = np.ascontiguousarray(
             tree.grid.centres_B(tree.obstacle_indices())
         )
         half = tree.grid.leaf_size / 2
         n_b = len(self.body_indices)
-        if reference:
-            dist_g, pa_g, pb_g, _ = cd.min_distance_to_leaves(
-                self._kinds, self._params, Rs, ps, self._radii, centres_B, half
-            )
-            per_body = np.full(n_b, np.inf)
-            np.minimum.at(per_body, self._owner, dist_g)
-            g = int(np.argmin(dist_g))
-            dist, pa, pb = dist_g[g], pa_g[g], pb_g[g]
-            body = int(self._owner[g])
-        else:
-            per_body, pa_k, pb_k, _, _ = cd.min_distance_per_body(
-                self._kinds,
-                self._params,
-                Rs,
-                ps,
-                self._owner,
-                n_b,
-                centres_B,
-                half,
-            )
-            body = int(np.argmin(per_body))
-            dist, pa, pb = per_body[body], pa_k[body], pb_k[body]
+        per_body, pa_k, pb_k, _, _ = cd.min_distance_per_body(
+            self._geometry, Rs, ps, n_b, centres_B, half
+        )
+        body = int(np.argmin(per_body))
+        dist, pa, pb = per_body[body], pa_k[body], pb_k[body]
         if not np.isfinite(dist):
             return {
                 "distance": np.inf,
