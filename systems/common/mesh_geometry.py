@@ -426,3 +426,46 @@ def sample_robot_surfaces(plant, inspector, model_instances, spacing):
                     )
                 )
     return result
+
+
+def convex_polytope(shape):
+    """The :class:`Polytope` of a Convex shape itself (its hull: faces,
+    planes and vertices from Drake's ``GetConvexHull()``), for ray
+    casting a padded mesh that :func:`bounding_polytope` made and a
+    renderer draws as that Convex."""
+    hull = shape.GetConvexHull()
+    vertices = np.array([hull.vertex(i) for i in range(hull.num_vertices())])
+    planes, faces = [], []
+    for f in range(hull.num_faces()):
+        element = hull.element(f)
+        face = np.array(
+            [element.vertex(k) for k in range(element.num_vertices())],
+            np.int64,
+        )
+        n = np.asarray(hull.face_normal(f), float)
+        planes.append(np.r_[n, n @ vertices[face].mean(axis=0)])
+        faces.append(face)
+    return Polytope(np.array(planes), vertices, faces, 0.0)
+
+
+def obj_text(vertices, faces):
+    """A Wavefront OBJ of a triangle surface with per-vertex normals (the
+    area-weighted mean of the adjacent faces'; VTK refuses an OBJ without
+    normals), for registering a mesh a renderer must draw without its
+    file's materials and textures."""
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], cross)
+    norm = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(norm > 0, normals / np.maximum(norm, 1e-300), [0, 0, 1])
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
+    lines += [f"vn {x:.6g} {y:.6g} {z:.6g}" for x, y, z in normals]
+    lines += [
+        f"f {i + 1}//{i + 1} {j + 1}//{j + 1} {k + 1}//{k + 1}"
+        for i, j, k in faces
+    ]
+    return "\n".join(lines) + "\n"

@@ -4,9 +4,18 @@ The self-filter ("Realtime URDF Filter", seed §3.2) "renders a virtual depth
 image based on the known robot model and the current robot state". Drake's
 Python API cannot make one renderer see only some geometries of a SceneGraph,
 so the filter owns a second MultibodyPlant + SceneGraph holding copies of the
-robot's bodies, joints and perception geometries, each primitive inflated by a
+robot's bodies, joints and perception geometries, each inflated by a
 padding. It is never stepped: a ``MultibodyPositionToGeometryPose`` poses it
 from the *measured* robot positions.
+
+Perception geometry (:func:`inflate_shape`): Box, Sphere, Cylinder, Capsule
+and Ellipsoid are grown exactly along their normals; Mesh and Convex (OBJ or
+glTF) become the convex polytope bounding their hull grown by the padding
+(:func:`closerange.systems.common.mesh_geometry.bounding_polytope`, within
+a tolerance of it), registered as a Convex; an unpadded Mesh is registered as
+its triangles in an in-memory OBJ, so that neither its file's materials nor
+missing texture files reach the private renderer. Any other shape is a
+ConfigError naming the body and the geometry.
 
 :class:`RobotOnlyScene` builds that copy from any finalized plant and the names
 of the model instances that count as robot; it maps the robot's position
@@ -18,12 +27,14 @@ them) onto the private plant's positions.
 import functools
 
 import numpy as np
+from pydrake.common import MemoryFile
 from pydrake.geometry import (
     Box,
     Capsule,
     Convex,
     Cylinder,
     Ellipsoid,
+    InMemoryMesh,
     Mesh,
     Role,
     SceneGraph,
@@ -46,14 +57,28 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from scipy.spatial import ConvexHull
 
 from closerange.systems.common.config import ConfigError
+from closerange.systems.common.mesh_geometry import (
+    UnsupportedMeshError,
+    bounding_polytope,
+    convex_hull,
+    mesh_description,
+    mesh_triangles,
+    obj_text,
+)
 from closerange.systems.perception.depth_camera import ensure_vtk_renderer
+
+# [m] How far a padded mesh's bounding polytope may stand beyond its hull
+# grown by the padding (along the hull's face normals) by default.
+MESH_TOLERANCE = 0.002
 
 
 def shape_contains(shape, p_GQ):
     """True if point Q (in the shape's frame G) is inside or on the
-    primitive. Meshes: tested against their bounding box is not available
-    here, so False (never excluded)."""
+    shape; a Mesh or Convex: inside or on its convex hull."""
     x, y, z = (float(c) for c in p_GQ)
+    if isinstance(shape, (Mesh, Convex)):
+        _, normals, offsets = convex_hull(shape)
+        return bool(np.all(normals @ np.array([x, y, z]) <= offsets + 1e-12))
     if isinstance(shape, Box):
         return (
             abs(x) <= shape.width() / 2
@@ -77,13 +102,18 @@ def shape_contains(shape, p_GQ):
     return False
 
 
-def inflate_shape(shape, padding):
-    """A copy of a primitive grown by ``padding`` [m] along every outward
-    normal (Box faces, Sphere/Cylinder/Capsule radii, Cylinder end caps;
-    Ellipsoid semi-axes, which bounds the true offset surface from inside
-    by at most padding·(1 − b/a)). Meshes are copied unchanged when
-    ``padding == 0`` and refused otherwise (no exact offset exists for a
-    mesh here: model the robot with primitives or pad it in the model)."""
+def inflate_shape(shape, padding, mesh_tolerance=MESH_TOLERANCE):
+    """A copy of a shape grown by ``padding`` [m] along every outward
+    normal: primitives exactly (Box faces, Sphere/Cylinder/Capsule radii,
+    Cylinder end caps; Ellipsoid semi-axes, which bounds the true offset
+    surface from inside by at most padding·(1 − b/a)); a Mesh or Convex as
+    a Convex, the polytope bounding its convex hull grown by the padding
+    within ``mesh_tolerance`` (mesh_geometry.bounding_polytope: the
+    padded robot covers the padded mesh, and more in its concave parts);
+    with padding 0 a Convex is itself and a Mesh its triangles as an
+    in-memory OBJ (:func:`render_mesh`). UnsupportedMeshError for a mesh
+    file that is not a surface (OBJ, glTF), ConfigError for any other
+    shape."""
     p = float(padding)
     if isinstance(shape, Box):
         return Box(
@@ -101,15 +131,46 @@ def inflate_shape(shape, padding):
         return Ellipsoid(shape.a() + p, shape.b() + p, shape.c() + p)
     if isinstance(shape, (Mesh, Convex)):
         if p == 0.0:
-            return shape
-        raise ConfigError(
-            f"self-filter padding = {p!r} cannot inflate a "
-            f"{type(shape).__name__} ({shape.filename()}): use primitive "
-            f"perception geometry for the robot or padding 0"
+            return shape if isinstance(shape, Convex) else render_mesh(shape)
+        polytope = bounding_polytope(shape, p, mesh_tolerance)
+        return Convex(
+            np.asfortranarray(polytope.vertices.T),
+            f"padded {mesh_description(shape)}".replace("\n", " "),
         )
     raise ConfigError(
-        f"self-filter: unsupported robot shape {type(shape).__name__}"
+        f"unsupported shape {type(shape).__name__}: the self-filter "
+        f"supports Box, Sphere, Cylinder, Capsule, Ellipsoid, Mesh and "
+        f"Convex (OBJ, glTF)"
     )
+
+
+def render_mesh(shape):
+    """A Mesh's triangles as an in-memory OBJ Mesh with vertex normals and
+    no materials (scale applied): what a depth render of the robot needs,
+    without the file's materials (Drake warns that a colour given to a
+    glTF is ignored) or its texture files (VTK refuses a glTF whose
+    textures are missing, and an OBJ without normals)."""
+    return Mesh(
+        InMemoryMesh(
+            mesh_file=MemoryFile(
+                _obj_contents(shape), ".obj", mesh_description(shape)
+            )
+        )
+    )
+
+
+def _obj_contents(shape):
+    source = shape.source()
+    if not source.is_path():
+        return obj_text(*mesh_triangles(shape))
+    return _obj_of_file(
+        str(source.path()), tuple(float(s) for s in shape.scale3())
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _obj_of_file(path, scale):
+    return obj_text(*mesh_triangles(Mesh(path, np.array(scale))))
 
 
 @functools.lru_cache(maxsize=None)
@@ -310,9 +371,17 @@ class RobotOnlyScene:
     def _copy_geometry(self, plant, inspector, body, new_body):
         frame_id = plant.GetBodyFrameIdOrThrow(body.index())
         for geometry_id in inspector.GetGeometries(frame_id, Role.kPerception):
-            shape = inflate_shape(
-                inspector.GetShape(geometry_id), self.padding
-            )
+            try:
+                shape = inflate_shape(
+                    inspector.GetShape(geometry_id),
+                    self.padding,
+                    self.facet_tolerance or MESH_TOLERANCE,
+                )
+            except (ConfigError, UnsupportedMeshError, RuntimeError) as e:
+                raise ConfigError(
+                    f"self-filter: body {body.name()!r} perception geometry "
+                    f"{inspector.GetName(geometry_id)!r}: {e}"
+                ) from e
             X_BG = inspector.GetPoseInFrame(geometry_id)
             if (
                 self._sensor_on_body is not None
