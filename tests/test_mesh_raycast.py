@@ -6,8 +6,21 @@ triangle; the polytope's containment of the padded hull."""
 
 import numpy as np
 import pytest
-from pydrake.geometry import Convex, Mesh
+from pydrake.geometry import (
+    ClippingRange,
+    Convex,
+    DepthRange,
+    DepthRenderCamera,
+    GeometryInstance,
+    MakeRenderEngineVtk,
+    Mesh,
+    PerceptionProperties,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.sensors import CameraInfo
 
 from closerange.systems.common.mesh_geometry import (
     bounding_polytope,
@@ -26,11 +39,38 @@ from closerange.systems.common.primitive_raycast import (
     ray_slope_bounds,
     stack_polytopes,
 )
+from closerange.systems.perception.depth_camera import render_info_for
 from tests.fixtures.third_party_robots import drake_models_dir
-from tests.test_self_filter_fast_path import render_one
 
 W, H, F = 160, 120, 150.0
 NEAR, FAR = 0.01, 9.99
+
+
+def render_one(shape, X_CG, width=W, height=H, f=F):
+    """VTK's (H, W) depth render of one shape at X_CG, the camera at the
+    world origin (+inf where nothing)."""
+    sg = SceneGraph()
+    source = sg.RegisterSource("test")
+    sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
+    geometry = GeometryInstance(X_CG, shape, "g")
+    geometry.set_perception_properties(PerceptionProperties())
+    sg.RegisterAnchoredGeometry(source, geometry)
+    # Pixel (u, v) casts the ray ((u − (W − 1)/2)/f, (v − (H − 1)/2)/f, 1);
+    # VTK's principal point is half a pixel on (render_info_for).
+    info = render_info_for(
+        CameraInfo(width, height, f, f, (width - 1) / 2, (height - 1) / 2)
+    )
+    camera = DepthRenderCamera(
+        RenderCameraCore(
+            "vtk", info, ClippingRange(NEAR, 10.0), RigidTransform()
+        ),
+        DepthRange(NEAR + 0.001, FAR),
+    )
+    query = sg.get_query_output_port().Eval(sg.CreateDefaultContext())
+    z = query.RenderDepthImage(
+        camera, sg.model_inspector().world_frame_id(), RigidTransform()
+    ).data[:, :, 0]
+    return z.copy(), None
 
 
 def meshes():

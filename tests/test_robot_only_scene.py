@@ -19,7 +19,7 @@ from closerange.systems.perception._robot_only_scene import (
     shape_contains,
 )
 from tests.fixtures.third_party_robots import drake_models_dir
-from tests.test_self_filter_fast_path import render_one
+from tests.test_mesh_raycast import render_one
 
 
 def ur3e_forearm():
