@@ -19,7 +19,10 @@
   ``distance_mesh_drake_ms``). ``distance_mesh_error_mm``: the largest
   per-body difference from the minimum of Drake's narrow-phase signed
   distance over every (link, leaf) pair within 1 m (from that same
-  query), over all configurations.
+  query), over all configurations; ``distance_mesh_qp_error_mm``: the
+  largest difference of the minimum distance from the exact distance of
+  the closest body's hulls to the reported leaf, solved as a convex QP
+  (Drake's MathematicalProgram).
 
   python -m closerange.analysis.bench_distance [--frames 20]
 """
@@ -162,6 +165,44 @@ def _person_tree(leaf=0.05):
     return tree, grid.centres_B(tree.obstacle_indices())
 
 
+def _qp_check(distance, d_context, query, leaf):
+    """|min_distance − the exact distance| [m] between the closest body's
+    collision hulls and the leaf holding the reported obstacle point, the
+    latter by a convex QP (points as convex combinations of the hull
+    vertices, the box as bounds; Drake's MathematicalProgram): an
+    independent check of the GJK value."""
+    from pydrake.solvers import MathematicalProgram, Solve
+
+    from closerange.systems.common.mesh_geometry import convex_hull
+
+    d = distance.GetOutputPort("min_distance").Eval(d_context)[0]
+    if not np.isfinite(d) or d == 0.0:
+        return 0.0
+    p_W = distance.GetOutputPort("closest_points_W").Eval(d_context)
+    body = int(distance.GetOutputPort("closest_body").Eval(d_context)[0])
+    # The leaf holding the obstacle witness (on its surface: nudge it
+    # towards the robot witness by a hair, then snap to the grid).
+    c = (np.floor((p_W[3:] + 1e-9 * (p_W[:3] - p_W[3:])) / leaf) + 0.5) * leaf
+    inspector = query.inspector()
+    owner = distance._geometry.owner
+    best = np.inf
+    for g, k in zip(distance._ids, owner):
+        if distance.body_indices[k] != body:
+            continue
+        vertices, _, _ = convex_hull(inspector.GetShape(g))
+        V = query.GetPoseInWorld(g).multiply(vertices.T).T
+        prog = MathematicalProgram()
+        lam = prog.NewContinuousVariables(len(V), "lambda")
+        y = prog.NewContinuousVariables(3, "y")
+        prog.AddBoundingBoxConstraint(0.0, 1.0, lam)
+        prog.AddLinearEqualityConstraint(np.ones((1, len(V))), [1.0], lam)
+        prog.AddBoundingBoxConstraint(c - leaf / 2, c + leaf / 2, y)
+        x = V.T @ lam
+        prog.AddQuadraticCost((x - y) @ (x - y), is_convex=True)
+        best = min(best, np.sqrt(max(Solve(prog).get_optimal_cost(), 0.0)))
+    return abs(d - best)
+
+
 def mesh_robot_distance(n_frames=N_FRAMES):
     """The ``distance_mesh*`` keys (module doc)."""
     import tempfile
@@ -247,6 +288,7 @@ def mesh_robot_distance(n_frames=N_FRAMES):
         for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))
     }
     error = 0.0
+    qp_error = 0.0
     for q in configurations:
         plant.SetPositions(plant_context, q)
         got = distance.GetOutputPort("per_body_distance").Eval(d_context)
@@ -259,6 +301,7 @@ def mesh_robot_distance(n_frames=N_FRAMES):
             ref[k] = min(ref[k], max(pair.distance, 0.0))
         near = ref < 1.0
         error = max(error, float(np.abs(got[near] - ref[near]).max()))
+        qp_error = max(qp_error, _qp_check(distance, d_context, query, leaf))
     timed = _interleaved({"ours": ours, "drake": drake}, configurations)
     return {
         "distance_mesh_ms": 1e3 * timed["ours"][0],
@@ -266,6 +309,7 @@ def mesh_robot_distance(n_frames=N_FRAMES):
         "distance_mesh_drake_ms": 1e3 * timed["drake"][0],
         "distance_mesh_drake_cpu_ms": 1e3 * timed["drake"][1],
         "distance_mesh_error_mm": 1e3 * error,
+        "distance_mesh_qp_error_mm": 1e3 * qp_error,
         "distance_mesh_leaves": float(len(centres_W)),
     }
 
@@ -314,7 +358,8 @@ def run(n_frames=N_FRAMES):
         f"Drake's ComputeSignedDistancePairwiseClosestPoints(1 m) on the "
         f"same scene, ratio = CPU / peer CPU; largest error against "
         f"Drake's per-pair signed distance: "
-        f"{mesh['distance_mesh_error_mm']:.2g} mm",
+        f"{mesh['distance_mesh_error_mm']:.2g} mm, against an exact QP: "
+        f"{mesh['distance_mesh_qp_error_mm']:.2g} mm",
         rows,
         columns=(
             "metric",

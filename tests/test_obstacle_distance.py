@@ -292,10 +292,11 @@ def iiwa_mesh_scene(tmp_path, rng, n_leaves, leaf):
     return plant, scene_graph, context, iiwa, tree
 
 
-# Drake measures a Mesh as its convex hull (FCL's GJK/EPA on the hull's
-# vertices, converged to ~1e-6 m); ours is GJK on Drake's own hull
-# vertices, exact to GJK_TOLERANCE. 1e-5 m: 100x below the 1 mm asked.
-MESH_TOL = 1e-5
+# Drake measures a Mesh as its convex hull with FCL's GJK, which stops
+# early: bench_distance found it up to 6e-5 m above the exact distance (an
+# exact QP on the same hull agrees with ours to 1e-7 m). 1e-4 m: 10x below
+# the 1 mm asked.
+MESH_TOL = 1e-4
 
 
 @pytest.mark.parametrize("seed", range(3))
