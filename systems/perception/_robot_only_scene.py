@@ -339,6 +339,8 @@ class RobotOnlyScene:
         )
         self.excluded_geometries = []
         self.unrendered_geometries = []
+        # Private GeometryId -> the source plant's (uninflated) shape.
+        self.source_shapes = {}
 
         self.plant = MultibodyPlant(0.0)
         self.scene_graph = SceneGraph()
@@ -404,9 +406,10 @@ class RobotOnlyScene:
             shape = render_polytope(
                 shape, self.facet_tolerance, name, contain=self.padding > 0
             )
-            self.plant.RegisterVisualGeometry(
+            new_id = self.plant.RegisterVisualGeometry(
                 new_body, X_BG, shape, name, np.array([0.8, 0.8, 0.8, 1.0])
             )
+            self.source_shapes[new_id] = inspector.GetShape(geometry_id)
 
     def _private_frame(self, frame):
         """The private copy of a source frame on a robot body, or the
