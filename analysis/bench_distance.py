@@ -165,7 +165,7 @@ def _person_tree(leaf=0.05):
     return tree, grid.centres_B(tree.obstacle_indices())
 
 
-def _qp_check(distance, d_context, query, leaf):
+def _qp_check(distance, d_context, query, grid):
     """|min_distance − the exact distance| [m] between the closest body's
     collision hulls and the leaf holding the reported obstacle point, the
     latter by a convex QP (points as convex combinations of the hull
@@ -180,9 +180,11 @@ def _qp_check(distance, d_context, query, leaf):
         return 0.0
     p_W = distance.GetOutputPort("closest_points_W").Eval(d_context)
     body = int(distance.GetOutputPort("closest_body").Eval(d_context)[0])
-    # The leaf holding the obstacle witness (on its surface: nudge it
-    # towards the robot witness by a hair, then snap to the grid).
-    c = (np.floor((p_W[3:] + 1e-9 * (p_W[:3] - p_W[3:])) / leaf) + 0.5) * leaf
+    # The leaf holding the obstacle witness (on its surface: nudged
+    # inwards, away from the robot witness, by a hair; the tree frame is W).
+    inward = p_W[3:] - 1e-7 * (p_W[:3] - p_W[3:]) / d
+    c = grid.centres_B(grid.flat_index_B(inward[None]))[0]
+    leaf = grid.leaf_size
     inspector = query.inspector()
     owner = distance._geometry.owner
     best = np.inf
@@ -301,7 +303,9 @@ def mesh_robot_distance(n_frames=N_FRAMES):
             ref[k] = min(ref[k], max(pair.distance, 0.0))
         near = ref < 1.0
         error = max(error, float(np.abs(got[near] - ref[near]).max()))
-        qp_error = max(qp_error, _qp_check(distance, d_context, query, leaf))
+        qp_error = max(
+            qp_error, _qp_check(distance, d_context, query, tree.grid)
+        )
     timed = _interleaved({"ours": ours, "drake": drake}, configurations)
     return {
         "distance_mesh_ms": 1e3 * timed["ours"][0],
