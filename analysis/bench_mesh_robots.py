@@ -5,14 +5,15 @@ Robots: the KUKA iiwa 14 with mesh collision everywhere (each link its
 ``collision/link_N.obj``; its perception geometry is Drake's glTF visuals)
 and the UR3e (``ur3e_cylinders_collision.urdf``: textured glTF visuals),
 each welded to the floor beside a crate, seen by a world-fixed 640 × 480
-Kinect (the Kinect noise model on) from 2.2 m. Each frame moves the robot to
-a new random collision-free configuration and renders the scene's depth and
-label images (not timed); then, timed, the filter's whole step as it runs in
-a diagram: the new depth image and robot positions in, the padded robot's
-virtual depth (the base, welded to the camera's parent, rendered once and
-cached; the moving links' padded meshes drawn as polytopes), the true
-meshes ray-cast on the pixels seen through the padded shell, the
-classification, the clouds, the counts and the ClassifiedRays out.
+Kinect (the Kinect noise model on) from about 2 m. Each frame moves the
+robot to a new random collision-free configuration; the scene's depth and
+label images of all frames are rendered first (not timed); then, timed per
+frame, the filter's whole step as it runs in a diagram: the new depth
+image and robot positions in, the padded robot's virtual depth (the base,
+welded to the camera's parent, rendered once and cached; the moving
+links' padded meshes drawn as polytopes), the true meshes ray-cast on the
+pixels seen through the padded shell, the classification, the clouds, the
+counts and the ClassifiedRays out.
 
 * ``selffilter_mesh_ms`` (iiwa) and ``selffilter_ur3e_ms``: wall medians
   over the frames, default config (2 cm padding); ``*_cpu_ms`` the process
@@ -102,23 +103,33 @@ def harnesses(robot, out_dir):
 
 
 def measure(robot, n_frames=FRAMES):
-    """{padding: (wall medians [s], CPU medians [s], accuracy)} over
-    ``n_frames`` frames, the paddings interleaved frame by frame."""
+    """{padding: (wall median [s], CPU median [s], accuracy)} over
+    ``n_frames`` frames. The frames (depth with the Kinect model, labels)
+    are rendered first, so that no renderer thread runs while a filter is
+    timed; then each frame goes through the filters in turn."""
     from tests.fixtures.self_filter_scenes import random_free_positions
 
     with tempfile.TemporaryDirectory() as tmp:
         hs = harnesses(robot, tmp)
     truth_h = hs[0.02]
     rng = np.random.default_rng(1)
-    samples = {p: ([], [], 0, 0) for p in hs}
+    frames = []
     for k in range(n_frames + 2):  # 2 warm-up frames (JIT, caches)
         q = random_free_positions(truth_h, robot, rng)
         truth_h.set_positions({robot: q})
         depth, labels = truth_h.measure(0, 0.0, k)
-        valid = np.isfinite(depth) & (depth > 0)
-        truth_robot = np.isin(labels, truth_h.robot_labels)
         image = ImageDepth32F(depth.shape[1], depth.shape[0])
         image.mutable_data[:, :, 0] = depth
+        frames.append(
+            (
+                q,
+                image,
+                np.isfinite(depth) & (depth > 0),
+                np.isin(labels, truth_h.robot_labels),
+            )
+        )
+    samples = {p: ([], [], 0, 0) for p in hs}
+    for k, (q, image, valid, truth_robot) in enumerate(frames):
         for padding, h in hs.items():
             f = h.filters[0]
             fc = f.GetMyContextFromRoot(h.context)
@@ -133,7 +144,7 @@ def measure(robot, n_frames=FRAMES):
             if k < 2:
                 continue
             walls, cpus, right, total = samples[padding]
-            classes = rays.classes.reshape(depth.shape)
+            classes = rays.classes.reshape(valid.shape)
             ok = np.where(truth_robot, classes == 1, classes == 2)
             walls.append(wall)
             cpus.append(cpu)

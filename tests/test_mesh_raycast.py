@@ -313,6 +313,7 @@ def test_on_surface_query_equals_brute_force_over_triangles():
         NEAR,
         FAR,
         slopes_for(centres, half, X_CG),
+        np.column_stack([(X_CG @ centres.T).T, np.linalg.norm(half, axis=1)]),
     )
     assert expected.sum() > 40
     assert (got == expected).all()

@@ -190,18 +190,25 @@ def _triangle_t(tri, ox, oy, oz, dx, dy, dz):
     return (e2x * qx + e2y * qy + e2z * qz) * inv
 
 
+# Traversal stack per query: a median-split BVH over n triangles is at most
+# ceil(log2(n)) deep, and a depth-first walk holds at most depth + 1 nodes.
+_STACK = 64
+
+
 @njit(cache=True)
-def mesh_segment_hit(meshes, g, ox, oy, oz, dx, dy, dz, t_lo, t_hi, first):
+def mesh_segment_hit(
+    meshes, g, ox, oy, oz, dx, dy, dz, t_lo, t_hi, first, stack
+):
     """The ray o + t d (in mesh g's frame) against mesh g for t in
     [t_lo, t_hi]: with ``first`` the smallest such t of a hit (+inf if
-    none), else any (the first found; +inf if none)."""
+    none), else any (the first found; +inf if none). ``stack``: scratch of
+    _STACK int64 (allocated once by the caller)."""
     n0 = meshes.node_start[g]
     t0 = meshes.tri_start[g]
     ix = 1.0 / dx if dx != 0.0 else np.inf
     iy = 1.0 / dy if dy != 0.0 else np.inf
     iz = 1.0 / dz if dz != 0.0 else np.inf
     best = np.inf
-    stack = np.empty(64, np.int64)
     stack[0] = 0
     top = 1
     while top > 0:
@@ -223,8 +230,6 @@ def mesh_segment_hit(meshes, g, ox, oy, oz, dx, dy, dz, t_lo, t_hi, first):
             continue
         left = meshes.node_left[node]
         if left >= 0:
-            if top + 2 > stack.size:
-                stack = np.concatenate((stack, np.empty(64, np.int64)))
             stack[top] = meshes.node_right[node]
             stack[top + 1] = left
             top += 2
@@ -241,7 +246,18 @@ def mesh_segment_hit(meshes, g, ox, oy, oz, dx, dy, dz, t_lo, t_hi, first):
 
 @njit(cache=True)
 def meshes_on_surface_image(
-    pixels, ray_x, ray_y, z, tol, meshes, R_GC, p_GC, near, far, slopes
+    pixels,
+    ray_x,
+    ray_y,
+    z,
+    tol,
+    meshes,
+    R_GC,
+    p_GC,
+    near,
+    far,
+    slopes,
+    balls_C,
 ):
     """(m,) bool: for the pixels ``pixels`` (row-major flat indices into
     the H × W image whose pixel (v, u) casts the ray (ray_x[u], ray_y[v],
@@ -250,15 +266,25 @@ def meshes_on_surface_image(
     layer, as primitive_raycast.on_any_surface does for primitives. Mesh
     g is posed by R_GC[g], p_GC[g] (the camera in G) and is tried only
     for rays within its ``slopes`` rectangle (primitive_raycast
-    .ray_slope_bounds of its box)."""
+    .ray_slope_bounds of its box) whose measured point z·(x, y, 1) is
+    within its ball ``balls_C[g]`` (centre in C, radius: one containing
+    its box) grown by the band: most pixels behind a padded shell see
+    something far from the mesh, and cost a few multiplications."""
     W = ray_x.size
     m = pixels.size
     hit = np.zeros(m, dtype=np.bool_)
     n = meshes.node_start.size - 1
+    stack = np.empty(_STACK, np.int64)
     for g in range(n):
         R = R_GC[g]
         ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], slopes[g, 3]
+        cx, cy, cz, rho = (
+            balls_C[g, 0],
+            balls_C[g, 1],
+            balls_C[g, 2],
+            balls_C[g, 3],
+        )
         for j in range(m):
             if hit[j]:
                 continue
@@ -267,6 +293,13 @@ def meshes_on_surface_image(
             ux = ray_x[u]
             uy = ray_y[v]
             if ux < s0 or ux > s1 or uy < s2 or uy > s3:
+                continue
+            # The segment's points lie within tol·|d| of z·d.
+            ex = z[j] * ux - cx
+            ey = z[j] * uy - cy
+            ez = z[j] - cz
+            reach = rho + tol[j] * np.sqrt(ux * ux + uy * uy + 1.0)
+            if ex * ex + ey * ey + ez * ez > reach * reach:
                 continue
             t_lo = max(near, z[j] - tol[j])
             t_hi = min(far, z[j] + tol[j])
@@ -284,6 +317,7 @@ def meshes_on_surface_image(
                 t_lo,
                 t_hi,
                 False,
+                stack,
             )
             if t < np.inf:
                 hit[j] = True
@@ -303,6 +337,7 @@ def cast_meshes_depth_image(
     H = ray_y.size
     W = ray_x.size
     n = meshes.node_start.size - 1
+    stack = np.empty(_STACK, np.int64)
     for g in range(n):
         R = R_GC[g]
         ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
@@ -327,6 +362,7 @@ def cast_meshes_depth_image(
                     near,
                     min(far, z[v, u]),
                     True,
+                    stack,
                 )
                 if t < np.inf:
                     value = (

@@ -86,12 +86,14 @@ def true_mesh_set(entries):
 
 class PosedMeshes(NamedTuple):
     """A MeshSet posed for one frame: the sensor S in each geometry's frame
-    G (R_GS, p_GS) and the (x/z, y/z) rectangle of rays that can meet each
-    (primitive_raycast.ray_slope_bounds)."""
+    G (R_GS, p_GS), the (x/z, y/z) rectangle of rays that can meet each
+    (primitive_raycast.ray_slope_bounds) and a ball in S containing each
+    (its box's centre and half diagonal)."""
 
     R_GS: np.ndarray  # (n, 3, 3)
     p_GS: np.ndarray  # (n, 3) [m]
     slopes: np.ndarray  # (n, 4)
+    balls_S: np.ndarray  # (n, 4) [m] centre, radius
 
 
 def pose_meshes(mesh_set, query, X_WS, near):
@@ -110,4 +112,5 @@ def pose_meshes(mesh_set, query, X_WS, near):
     # The box centre in S: R_SG (c_G − p_GS).
     c_S = np.einsum("gij,gj->gi", R_SG, mesh_set.centres - p_GS)
     slopes = ray_slope_bounds(R_SG, c_S, mesh_set.half, near)
-    return PosedMeshes(R_GS, p_GS, slopes)
+    balls_S = np.column_stack([c_S, np.linalg.norm(mesh_set.half, axis=1)])
+    return PosedMeshes(R_GS, p_GS, slopes, balls_S)

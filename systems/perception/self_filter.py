@@ -71,8 +71,14 @@ from closerange.systems.common.config import (
     require_non_negative,
     validate_config,
 )
+from closerange.systems.common.mesh_geometry import is_mesh_shape
+from closerange.systems.common.mesh_raycast import (
+    TriangleMeshes,
+    meshes_on_surface_image,
+)
 from closerange.systems.common.primitive_raycast import (
     cast_depth_image,
+    cast_polytopes_depth_image,
     cover_spheres,
     half_extents,
     on_any_surface_image,
@@ -82,6 +88,12 @@ from closerange.systems.common.primitive_raycast import (
 from closerange.systems.perception._robot_only_scene import (
     RobotOnlyScene,
     inflate_shape,
+)
+from closerange.systems.perception._robot_raycast import (
+    PosedMeshes,
+    padded_mesh_set,
+    pose_meshes,
+    true_mesh_set,
 )
 from closerange.systems.perception.classified_rays import (
     ClassifiedRays,
@@ -116,7 +128,9 @@ class SelfFilterConfig:
     # Model instance names of the robot, e.g. ["omnirob_lwr"]; the robot
     # positions input is their positions concatenated in this order.
     robot_model_instances: list[str] = dataclasses.field(default_factory=list)
-    padding: float = 0.02  # [m] inflation of every robot primitive, <= 0.5
+    # [m] <= 0.5: inflation of every robot geometry (a Mesh or Convex: the
+    # polytope bounding its hull grown by it, see docs/robot_geometry.md).
+    padding: float = 0.02
     # Depth band τ(z) = tolerance + tolerance_quadratic·z² [m] around the
     # virtual depth. The defaults bound the Kinect model's 3σ(z) + half a
     # quantisation step (0.0036 + 0.0057 (z − 0.4)² + 0.0014 z²) at every z
@@ -131,7 +145,9 @@ class SelfFilterConfig:
     # them (RobotOnlyScene / render_polytope): ≈ 3x cheaper renders on a
     # CPU renderer; the padding grows by at most this much. 0: Drake's
     # primitives as VTK tessellates them. The unpadded robot (and padding
-    # 0, the exact-robot mode) is never coarsened.
+    # 0, the exact-robot mode) is never coarsened. A padded Mesh or Convex
+    # is the few-plane polytope that stands at most this far beyond its
+    # padded hull (RobotOnlyScene / inflate_shape; 2 mm where this is 0).
     render_facet_tolerance: float = 0.002
     renderer_name: str = "closerange_self_filter_vtk"
 
@@ -237,6 +253,28 @@ class PixelRays(NamedTuple):
 
     ray_x: np.ndarray  # (W,)
     ray_y: np.ndarray  # (H,)
+
+
+# No true meshes: an empty set for _filter_cast (one compiled signature).
+_NO_MESHES = (
+    TriangleMeshes(
+        node_lo=np.zeros((0, 3)),
+        node_hi=np.zeros((0, 3)),
+        node_left=np.zeros(0, np.int64),
+        node_right=np.zeros(0, np.int64),
+        node_first=np.zeros(0, np.int64),
+        node_count=np.zeros(0, np.int64),
+        node_start=np.zeros(1, np.int64),
+        triangles=np.zeros((0, 9)),
+        tri_start=np.zeros(1, np.int64),
+    ),
+    PosedMeshes(
+        np.zeros((0, 3, 3)),
+        np.zeros((0, 3)),
+        np.zeros((0, 4)),
+        np.zeros((0, 4)),
+    ),
+)
 
 
 @njit(cache=True, inline="always")
@@ -417,18 +455,19 @@ def _pixel_clouds(classes, z_m, pixels, n_robot, n_obstacle):
 
 
 @njit(cache=True)
-def _filter_cast(z_m, z_p, pixels, rules, true_robot):
+def _filter_cast(z_m, z_p, pixels, rules, true_robot, meshes, meshes_pose):
     """Classes, ranges and clouds of a depth image against the padded
-    virtual depth z_p, the true robot (``true_robot``: PosedPrimitives)
+    virtual depth z_p, the true robot (``true_robot``: PosedPrimitives;
+    ``meshes``: its TriangleMeshes, posed by ``meshes_pose``: PosedMeshes)
     ray-cast on just the pixels whose class depends on it (z_m behind the
     padded shell): robot iff z_m is within τ(z_m) of the surface of *any*
-    true primitive along the ray (the render's rule |z_m − z_u| <= τ with
-    z_u the first surface, a superset: a grazing front primitive that the
-    sensor's renderer tessellates a little smaller, or that lags, does not
-    hide the robot surface the sensor sees behind it). The pixel rays are
-    formed on the fly (≈ 10 MB less memory traffic per 640 × 480 frame than
-    reading (N, 3) arrays, which counts when the caches are cold, as
-    between a monitor cycle's systems)."""
+    true primitive or mesh along the ray (the render's rule |z_m − z_u| <=
+    τ with z_u the first surface, a superset: a grazing front primitive
+    that the sensor's renderer tessellates a little smaller, or that lags,
+    does not hide the robot surface the sensor sees behind it). The pixel
+    rays are formed on the fly (≈ 10 MB less memory traffic per 640 × 480
+    frame than reading (N, 3) arrays, which counts when the caches are
+    cold, as between a monitor cycle's systems)."""
     classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
         z_m, z_p, pixels, rules
     )
@@ -456,6 +495,26 @@ def _filter_cast(z_m, z_p, pixels, rules, true_robot):
         t.balls_S,
         t.ball_start,
     )
+    if meshes.node_start.size > 1:
+        # The meshes on the pixels no primitive claimed.
+        rest = np.flatnonzero(~on_robot)
+        on_mesh = meshes_on_surface_image(
+            behind[rest],
+            pixels.ray_x,
+            pixels.ray_y,
+            z[rest],
+            tol_b[rest],
+            meshes,
+            meshes_pose.R_GS,
+            meshes_pose.p_GS,
+            t.near,
+            t.far,
+            meshes_pose.slopes,
+            meshes_pose.balls_S,
+        )
+        for i in range(rest.size):
+            if on_mesh[i]:
+                on_robot[rest[i]] = True
     for j in range(m):
         if on_robot[j]:
             classes[behind[j]] = 1
@@ -743,13 +802,18 @@ class _DepthClassifier(_RobotClassifier):
         num_robot_positions,
         true_robot=None,
         moving_geometry=None,
+        true_meshes=None,
+        moving_meshes=None,
     ):
-        """``true_robot``: with padding > 0, the unpadded robot for ray
-        casting, (kinds, params, frame ids in the padded scene, X_FG as
-        (n, 4, 4), bounding-box half extents per geometry) (see
-        _cast_geometry). ``moving_geometry``: the padded robot geometry that
-        the padded scene does not render, in the same form, ray-cast into
-        the cached render of the rest."""
+        """``true_robot``: with padding > 0, the unpadded robot's primitives
+        for ray casting, (kinds, params, frame ids in the padded scene, X_FG
+        as (n, 4, 4), bounding-box half extents per geometry) (see
+        _cast_geometry), ``true_meshes`` its meshes (a _robot_raycast
+        MeshSet of triangles, or None). ``moving_geometry``: the padded
+        robot's primitives that the padded scene does not render, in the
+        same form, and ``moving_meshes`` its padded meshes (a MeshSet of
+        polytopes, or None), ray-cast into the cached render of the
+        rest."""
         cam = camera_config
         w, h = cam.width, cam.height
         d = pixel_ray_directions(cam.camera_info()).reshape(-1, 3)
@@ -773,6 +837,8 @@ class _DepthClassifier(_RobotClassifier):
         self._rules = FilterRules.of(config)
         self._true_robot = true_robot
         self._moving = moving_geometry
+        self._true_meshes = true_meshes
+        self._moving_meshes = moving_meshes
         # The same intrinsics and render convention as the camera; near clip
         # small so robot parts close to the lens are still rendered.
         self._render_camera = dataclasses.replace(
@@ -868,6 +934,19 @@ class _DepthClassifier(_RobotClassifier):
             moving.balls_S,
             moving.ball_start,
         )
+        if self._moving_meshes is not None:
+            posed = self._posed_meshes(context, self._moving_meshes)
+            cast_polytopes_depth_image(
+                z,
+                self._pixels.ray_x,
+                self._pixels.ray_y,
+                self._moving_meshes.polytopes,
+                posed.R_GS,
+                posed.p_GS,
+                moving.near,
+                moving.far,
+                self._render_camera.depth_range().min_depth(),
+            )
 
     def _Classify(self, context):
         cam = self._camera_config
@@ -886,8 +965,39 @@ class _DepthClassifier(_RobotClassifier):
                 )
             )
         true_robot = self._posed(context, self._true_robot, self._true_balls)
+        if self._true_meshes is None:
+            meshes, meshes_pose = _NO_MESHES
+        else:
+            meshes = self._true_meshes.triangles
+            meshes_pose = self._posed_meshes(context, self._true_meshes)
         return _Classified.of(
-            *_filter_cast(z_m, z_p, self._pixels, self._rules, true_robot)
+            *_filter_cast(
+                z_m,
+                z_p,
+                self._pixels,
+                self._rules,
+                true_robot,
+                meshes,
+                meshes_pose,
+            )
+        )
+
+    def _X_WS(self, context):
+        """(padded scene's QueryObject, X_WS as a 4 × 4 matrix)."""
+        X_PbS = self._X_PbS(context)  # before the query: a checked pose
+        query = self._query_ports[0].Eval(context)
+        X_WS = query.GetPoseInWorld(self._parent_frame_ids[0]) @ X_PbS
+        return query, X_WS.GetAsMatrix4()
+
+    def _posed_meshes(self, context, mesh_set):
+        """PosedMeshes of a _robot_raycast MeshSet for the current camera
+        pose."""
+        query, X_WS = self._X_WS(context)
+        return pose_meshes(
+            mesh_set,
+            query,
+            X_WS,
+            self._render_camera.core().clipping().near(),
         )
 
     def _posed(self, context, geometry, balls):
@@ -895,11 +1005,7 @@ class _DepthClassifier(_RobotClassifier):
         the padded scene, X_FG as (n, 4, 4), extents) posed by the padded
         scene for the current camera pose."""
         kinds, params, frame_ids, X_FG, extents = geometry
-        X_PbS = self._X_PbS(context)  # before the query: a checked pose
-        query = self._query_ports[0].Eval(context)
-        X_WS = (
-            query.GetPoseInWorld(self._parent_frame_ids[0]) @ X_PbS
-        ).GetAsMatrix4()
+        query, X_WS = self._X_WS(context)
         X_WF = np.array(
             [query.GetPoseInWorld(f).GetAsMatrix4() for f in frame_ids]
         ).reshape(-1, 4, 4)
@@ -1041,41 +1147,59 @@ class _ScanClassifier(_RobotClassifier):
 
 def _cast_geometry(padded, unpadded):
     """The unpadded scene's geometries for ray casting, posed by the padded
-    scene: (kinds, params, FrameIds of their bodies in the padded scene,
-    X_FG (n, 4, 4), bounding-box half extents (n, 3)). Both scenes copy the
-    same bodies in the same order."""
+    scene: (primitives, meshes). Primitives as (kinds, params, FrameIds of
+    their bodies in the padded scene, X_FG (n, 4, 4), bounding-box half
+    extents (n, 3)); meshes (the source plant's Mesh and Convex shapes) as
+    a _robot_raycast MeshSet of their triangles, or None. Both scenes copy
+    the same bodies in the same order."""
     inspector = unpadded.scene_graph.model_inspector()
-    kinds, params, frame_ids, X_FG = [], [], [], []
+    kinds, params, frame_ids, X_FG, meshes = [], [], [], [], []
     for geometry_id in inspector.GetAllGeometryIds():
         body = unpadded.plant.GetBodyFromFrameId(
             inspector.GetFrameId(geometry_id)
         )
         padded_body = padded.plant.get_body(body.index())
         assert padded_body.name() == body.name()
+        frame_id = padded.plant.GetBodyFrameIdOrThrow(body.index())
+        X = inspector.GetPoseInFrame(geometry_id).GetAsMatrix4()
+        source = unpadded.source_shapes[geometry_id]
+        if is_mesh_shape(source):
+            meshes.append((frame_id, X, source))
+            continue
         # Grown by 0.1 mm: a ray that grazes an edge within float
         # precision of a renderer's rasterisation (µm) still meets it, as
         # it does in the sensor's render (e.g. a base box edge on the floor).
-        kind, prm = primitive_parameters(
-            inflate_shape(inspector.GetShape(geometry_id), CAST_GROWTH)
-        )
+        kind, prm = primitive_parameters(inflate_shape(source, CAST_GROWTH))
         kinds.append(kind)
         params.append(prm)
-        frame_ids.append(padded.plant.GetBodyFrameIdOrThrow(body.index()))
-        X_FG.append(inspector.GetPoseInFrame(geometry_id).GetAsMatrix4())
-    return _geometry_arrays(kinds, params, frame_ids, X_FG)
+        frame_ids.append(frame_id)
+        X_FG.append(X)
+    return (
+        _geometry_arrays(kinds, params, frame_ids, X_FG),
+        true_mesh_set(meshes) if meshes else None,
+    )
 
 
 def _moving_geometry(scene):
     """The padded scene's unrendered geometries (RobotOnlyScene
-    ``unrendered_geometries``) in the same form as :func:`_cast_geometry`."""
-    kinds, params, frame_ids, X_FG = [], [], [], []
+    ``unrendered_geometries``) in the same form as :func:`_cast_geometry`:
+    (primitives, padded meshes (the Convex polytopes inflate_shape made) as
+    a MeshSet of polytopes or None)."""
+    kinds, params, frame_ids, X_FG, meshes = [], [], [], [], []
     for body_index, shape, X_BG, _ in scene.unrendered_geometries:
+        frame_id = scene.private_body_frame_id(body_index)
+        if is_mesh_shape(shape):
+            meshes.append((frame_id, X_BG.GetAsMatrix4(), shape))
+            continue
         kind, prm = primitive_parameters(shape)
         kinds.append(kind)
         params.append(prm)
-        frame_ids.append(scene.private_body_frame_id(body_index))
+        frame_ids.append(frame_id)
         X_FG.append(X_BG.GetAsMatrix4())
-    return _geometry_arrays(kinds, params, frame_ids, X_FG)
+    return (
+        _geometry_arrays(kinds, params, frame_ids, X_FG),
+        padded_mesh_set(meshes) if meshes else None,
+    )
 
 
 def _geometry_arrays(kinds, params, frame_ids, X_FG):
@@ -1157,9 +1281,13 @@ def _build_into(
     if padded and depth:
         rigid = {int(b.index()) for b in plant.GetBodiesWeldedTo(frame.body())}
         scenes = [scene(config.padding, rigid)]
+        true_robot, true_meshes = _cast_geometry(scenes[0], scene(0.0))
+        moving, moving_meshes = _moving_geometry(scenes[0])
         geometry = dict(
-            true_robot=_cast_geometry(scenes[0], scene(0.0)),
-            moving_geometry=_moving_geometry(scenes[0]),
+            true_robot=true_robot,
+            moving_geometry=moving,
+            true_meshes=true_meshes,
+            moving_meshes=moving_meshes,
         )
     elif padded:
         scenes = [scene(config.padding), scene(0.0)]
