@@ -108,3 +108,117 @@ def test_scan_filter_on_mesh_robot_matches_analytic_scene(padding):
     change = np.nonzero(np.diff(truth.astype(int)) != 0)[0]
     edge[change] = edge[np.minimum(change + 1, len(edge) - 1)] = True
     np.testing.assert_array_equal(classes[~edge], truth[~edge])
+
+
+SCENE = """
+directives:
+- add_model: {{name: {name}, file: "{url}"}}
+- add_weld: {{parent: world, child: {name}::{base}}}
+- add_model: {{name: floor, file: package://closerange_models/props/floor.sdf}}
+- add_weld: {{parent: world, child: floor::floor}}
+- add_model: {{name: crate, file: package://closerange_models/props/crate.sdf}}
+- add_weld:
+    parent: world
+    child: crate::crate
+    X_PC: {{translation: [0.5, 0.4, 0.0]}}
+"""
+
+
+def depth_harness(robot, tmp_path, padding, width=160, height=120):
+    """FilterHarness of a mesh robot beside a crate, a world-fixed camera
+    looking at it (Kinect noise on), and the VTK reference of the padded
+    robot (tests/reference/robot_render)."""
+    import os
+
+    from closerange.systems.common.model_paths import DRAKE_MODELS_ENV
+    from closerange.systems.perception.depth_camera import DepthCameraConfig
+    from tests.fixtures.self_filter_scenes import (
+        FilterHarness,
+        directives_from_yaml,
+        look_at,
+    )
+    from tests.fixtures.third_party_robots import (
+        drake_models_dir,
+        iiwa14_mesh_collision_urdf,
+    )
+    from tests.reference.robot_render import PaddedRobotRenderer
+
+    os.environ[DRAKE_MODELS_ENV] = str(drake_models_dir())
+    if robot == "iiwa":
+        url = "file://" + str(iiwa14_mesh_collision_urdf(tmp_path))
+        text = SCENE.format(name="iiwa", url=url, base="base")
+        eye, target = [1.6, -1.1, 1.3], [0.0, 0.0, 0.5]
+    else:
+        text = SCENE.format(
+            name="ur3e", url=UR3E_CYLINDERS_URDF, base="ur_base_link"
+        )
+        eye, target = [1.0, -0.7, 0.8], [0.0, 0.0, 0.3]
+    camera = DepthCameraConfig(
+        name="cam",
+        width=width,
+        height=height,
+        X_PS=Transform(look_at(eye, target)),
+    )
+    camera.noise.enabled = True
+    config = SelfFilterConfig(robot_model_instances=[robot], padding=padding)
+    harness = FilterHarness(
+        directives_from_yaml(text), [robot], [camera], config
+    )
+    reference = PaddedRobotRenderer(
+        harness.plant, harness.scene.scene_graph, camera, config
+    )
+    return harness, reference
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "ur3e"])
+def test_depth_filter_on_mesh_robot_against_label_image(robot, tmp_path):
+    """Against the label image: every robot pixel removed (bar a few
+    grazing ones), ≥ 99.5 % of valid pixels right; the padded virtual depth
+    (padded meshes drawn as polytopes, the base's render cached) equals
+    VTK's render of the same padded robot; and every pixel the exact robot
+    (padding 0, VTK renders the true meshes) calls robot, the padded filter
+    calls robot too."""
+    from tests.fixtures.self_filter_scenes import random_free_positions
+
+    harness, reference = depth_harness(robot, tmp_path, 0.02)
+    exact, _ = depth_harness(robot, tmp_path, 0.0)
+    filt = harness.filters[0]
+    classifier = filt.GetSubsystemByName("self_filter_classifier_cam")
+    # Every moving link's perception meshes are cast, none rendered.
+    assert classifier._moving_meshes is not None
+    assert len(classifier._moving[0]) == 0
+    rng = np.random.default_rng(4)
+    right = valid = missed = robot_px = 0
+    for k in range(4):
+        q = random_free_positions(harness, robot, rng)
+        harness.set_positions({robot: q})
+        depth, labels = harness.measure(0, time=k / 30.0, seed=k)
+        classes, _ = harness.classify(0, depth, q)
+        exact.set_positions({robot: q})
+        exact_classes, _ = exact.classify(0, depth, q)
+        ok = np.isfinite(depth)
+        truth = np.where(
+            np.isin(labels, harness.robot_labels), ROBOT, OBSTACLE
+        )
+        right += np.count_nonzero(ok & (classes == truth))
+        valid += np.count_nonzero(ok)
+        missed += np.count_nonzero(ok & (truth == ROBOT) & (classes != ROBOT))
+        robot_px += np.count_nonzero(ok & (truth == ROBOT))
+        assert not np.any((exact_classes == ROBOT) & (classes != ROBOT))
+        z = (
+            filt.GetOutputPort("virtual_depth_image")
+            .Eval(filt.GetMyContextFromRoot(harness.context))
+            .data[:, :, 0]
+        )
+        z_ref = reference.depth(
+            q, harness.cameras[0].X_PS.GetDeterministicValue()
+        )
+        seen, seen_ref = np.isfinite(z), np.isfinite(z_ref)
+        # Polytopes render exactly: the same pixels but on silhouettes,
+        # the same depth to the depth buffer's resolution.
+        assert np.count_nonzero(seen != seen_ref) <= 0.03 * seen_ref.sum()
+        both = seen & seen_ref
+        assert np.quantile(np.abs(z[both] - z_ref[both]), 0.99) < 1e-3
+    assert robot_px > 1000
+    assert missed <= 0.002 * robot_px, (missed, robot_px)
+    assert right / valid >= 0.995, right / valid
