@@ -19,10 +19,16 @@ copy of it every frame
 (:func:`closerange.systems.common.primitive_raycast.cast_depth_image`). The
 true robot's depth z_u is needed only on the pixels seen through the padded
 shell: those rays are cast against the true primitives. With p = 0 VTK
-renders the exact robot every frame (z_p = z_u). Per pixel, with measured
-depth z_m and the depth tolerance τ(z) = tolerance + tolerance_quadratic·z²
-(the sensor's noise at depth z; τ = τ(z_p) against the padded shell, τ(z_m)
-against the true surface, whose depth the measurement itself estimates):
+renders the exact robot every frame (z_p = z_u). Mesh geometry (Mesh,
+Convex: docs/robot_geometry.md): a padded mesh is the few-plane polytope
+bounding its hull grown by the padding, drawn face by face
+(``cast_polytopes_depth_image``); the true mesh is its triangles, tested
+on the pixels seen through the shell
+(:func:`closerange.systems.common.mesh_raycast.meshes_on_surface_image`).
+Per pixel, with measured depth z_m and the depth tolerance τ(z) =
+tolerance + tolerance_quadratic·z² (the sensor's noise at depth z; τ =
+τ(z_p) against the padded shell, τ(z_m) against the true surface, whose
+depth the measurement itself estimates):
 
 * z_m invalid (NaN, 0, ±inf)                          → INVALID;
 * no (padded) robot on the pixel                       → OBSTACLE;
