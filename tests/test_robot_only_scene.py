@@ -6,10 +6,21 @@ import shutil
 
 import numpy as np
 import pytest
-from pydrake.geometry import Convex, HalfSpace, Mesh, SceneGraph
+from pydrake.geometry import (
+    Convex,
+    GeometryInstance,
+    HalfSpace,
+    MakeRenderEngineVtk,
+    Mesh,
+    PerceptionProperties,
+    RenderEngineVtkParams,
+    Rgba,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import SpatialInertia
+from pydrake.multibody.tree import RevoluteJoint, SpatialInertia
+from pydrake.systems.framework import DiagramBuilder
 
 from closerange.systems.common.config import ConfigError
 from closerange.systems.common.mesh_geometry import convex_hull
@@ -75,7 +86,11 @@ def robot_with_visual(shape):
     plant.RegisterVisualGeometry(
         body, RigidTransform(), shape, "cover", [1, 1, 1, 1]
     )
-    plant.WeldFrames(plant.world_frame(), body.body_frame())
+    plant.AddJoint(
+        RevoluteJoint(
+            "wrist_joint", plant.world_frame(), body.body_frame(), [0, 0, 1]
+        )
+    )
     plant.Finalize()
     return plant, scene_graph
 
@@ -90,8 +105,20 @@ def test_mesh_robot_builds_padded_and_unpadded(caplog):
         (geometry_id,) = inspector.GetAllGeometryIds()
         shape = inspector.GetShape(geometry_id)
         assert isinstance(shape, Convex if padding else Mesh)
-    # No "materials ignored" warning from Drake for the private copies.
+        # Adding the private renderer registers the geometry with VTK,
+        # where Drake would warn about a colour given to a glTF.
+        scene.AddTo(DiagramBuilder(), f"test_{padding}")
     assert "glTF defines its own materials" not in caplog.text
+    # The check can fail: the source plant's own glTF with a colour warns.
+    sg = SceneGraph()
+    source = sg.RegisterSource("check")
+    instance = GeometryInstance(RigidTransform(), ur3e_forearm(), "gltf")
+    properties = PerceptionProperties()
+    properties.AddProperty("phong", "diffuse", Rgba(1, 1, 1, 1))
+    instance.set_perception_properties(properties)
+    sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
+    sg.RegisterAnchoredGeometry(source, instance)
+    assert "glTF defines its own materials" in caplog.text
 
 
 def test_unsupported_shape_names_body_and_geometry():
