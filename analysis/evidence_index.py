@@ -70,6 +70,15 @@ NSB_IMAGES = tuple(
 PRODUCERS = (
     _bench("readme_timing", "README.md", "readme_timing"),
     _replay(
+        "iiwa_close_range_replay",
+        "README.md",
+        "iiwa_close_range",
+        "iiwa_close_range.png",
+        "the close-range monitor on the iiwa 14",
+        minutes=5,
+        duration=3.4,  # the person's reach
+    ),
+    _replay(
         "walkby_replay",
         "README.md",
         "walkby_demo",

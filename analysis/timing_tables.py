@@ -209,7 +209,105 @@ def readme_timing(context):
             f"{octomap / ours:.0f}× less.",
         ]
     get.warn()
+    lines += ["", *third_party_rows(context)]
     return "\n".join(lines)
+
+
+# (bench module, key, what, goal, unit): the figures on robots no one here
+# wrote (the iiwa 14 with mesh collision everywhere, the UR3e).
+THIRD_PARTY = (
+    (
+        "bench_mesh_robots",
+        "selffilter_mesh_ms",
+        "self-filter, iiwa 14 meshes, one 640 × 480 Kinect",
+        10.0,
+        "ms",
+    ),
+    (
+        "bench_mesh_robots",
+        "selffilter_mesh_accuracy",
+        "its valid pixels right against the label image",
+        0.995,
+        "share ≥",
+    ),
+    (
+        "bench_mesh_robots",
+        "selffilter_ur3e_ms",
+        "self-filter, UR3e",
+        10.0,
+        "ms",
+    ),
+    (
+        "bench_mesh_robots",
+        "selffilter_ur3e_accuracy",
+        "its valid pixels right",
+        0.995,
+        "share ≥",
+    ),
+    (
+        "bench_reachability",
+        "reachability_iiwa_cpu_ms",
+        "reachability, iiwa 14 meshes, 0.09 m, 0.5 s (CPU)",
+        10.0,
+        "ms",
+    ),
+    (
+        "bench_reachability",
+        "reachability_ur3e_cpu_ms",
+        "reachability, UR3e (CPU)",
+        10.0,
+        "ms",
+    ),
+    (
+        "bench_reachability",
+        "reachability_iiwa_tightness",
+        "grid / converged Monte Carlo cells, iiwa 14",
+        1.6,
+        "ratio",
+    ),
+    (
+        "bench_reachability",
+        "reachability_ur3e_tightness",
+        "the same, UR3e",
+        1.6,
+        "ratio",
+    ),
+    (
+        "bench_distance",
+        "distance_mesh_error_mm",
+        "distance, iiwa 14 meshes: largest error against Drake's narrow phase",
+        1.0,
+        "mm",
+    ),
+)
+
+
+def third_party_rows(context):
+    """The table of THIRD_PARTY's figures with their goals (rows whose
+    benchmark did not run, e.g. without ../shared, are left out)."""
+    report = context.bench_report()["results"]
+    rows = []
+    for module, key, what, goal, unit in THIRD_PARTY:
+        value = report.get(module, {}).get(key)
+        if value is None:
+            continue
+        met = value >= goal if unit == "share ≥" else value <= goal
+        bound = f"≥ {goal:g}" if unit == "share ≥" else f"≤ {goal:g} {unit}"
+        rows.append(
+            f"| {what} | `{key}` | {number(value)} | {bound} | "
+            f"{'met' if met else '**not met**'} |"
+        )
+    if not rows:
+        return []
+    return [
+        "On robots no one here wrote (Drake's `drake_models`; "
+        "`python -m closerange.analysis.bench_mesh_robots`, "
+        "`bench_reachability`, `bench_distance`):",
+        "",
+        "| figure | key | value | goal | |",
+        "|---|---|---|---|---|",
+        *rows,
+    ]
 
 
 def monitor_timing(context):
@@ -380,33 +478,59 @@ def _share(extra, total):
 
 
 def distance(context):
-    """The minimum distance kernel against the previous one, on the demo's
-    own fused trees (docs/close_range_monitor.md)."""
+    """The minimum distance on the demo's own fused trees, and on the iiwa
+    14 with mesh collision against Drake's own signed-distance query
+    (docs/close_range_monitor.md)."""
     results = context.bench("bench_distance")
     get = _Lookup("bench_distance", results)
     lines = [
         provenance(context, "bench_distance"),
-        f"{number(results.get('frames'))} fused trees of the demo, medians; "
-        "the reference is `ObstacleDistance`'s previous kernel in the same "
-        "process.",
+        f"{number(results.get('frames'))} fused trees of the demo, medians "
+        "(OmniRob's primitive geometry):",
         "",
-        "| key | leaves | wall [ms] | CPU [ms] | CPU ratio to the reference |",
-        "|---|---|---|---|---|",
+        "| key | leaves | wall [ms] | CPU [ms] |",
+        "|---|---|---|---|",
     ]
     for suffix, leaves_key in (
         ("", "obstacle_leaves"),
         ("_5cm", "obstacle_leaves_5cm"),
     ):
-        for kind in ("distance", "distance_reference"):
-            wall = get(f"{kind}{suffix}_ms")
-            if wall is None:
-                continue
-            cpu = results.get(f"{kind}{suffix}_cpu_ms")
-            reference = results.get(f"distance_reference{suffix}_cpu_ms")
+        wall = get(f"distance{suffix}_ms")
+        if wall is None:
+            continue
+        lines.append(
+            f"| `distance{suffix}_ms` | {number(results.get(leaves_key))} "
+            f"| {number(wall)} | "
+            f"{number(results.get(f'distance{suffix}_cpu_ms'))} |"
+        )
+    mesh = get("distance_mesh_ms")
+    if mesh is not None:
+        lines += [
+            "",
+            "The iiwa 14 with mesh collision everywhere, 20 random "
+            "configurations, "
+            f"{number(results.get('distance_mesh_leaves'))} leaves of "
+            "0.05 m; the peer is Drake's "
+            "`ComputeSignedDistancePairwiseClosestPoints` (1 m) on the same "
+            "leaves as anchored boxes, in the same process:",
+            "",
+            "| key | wall [ms] | CPU [ms] | CPU ratio to Drake |",
+            "|---|---|---|---|",
+        ]
+        drake_cpu = results.get("distance_mesh_drake_cpu_ms")
+        for key in ("distance_mesh", "distance_mesh_drake"):
+            cpu = results.get(f"{key}_cpu_ms")
             lines.append(
-                f"| `{kind}{suffix}_ms` | {number(results.get(leaves_key))} "
-                f"| {number(wall)} | {number(cpu)} | {ratio(cpu, reference)} |"
+                f"| `{key}_ms` | {number(results.get(f'{key}_ms'))} | "
+                f"{number(cpu)} | {ratio(cpu, drake_cpu)} |"
             )
+        lines += [
+            "",
+            "Largest error against Drake's narrow phase: "
+            f"{number(results.get('distance_mesh_error_mm'))} mm; against "
+            "the exact convex QP: "
+            f"{number(results.get('distance_mesh_qp_error_mm'))} mm.",
+        ]
     get.warn()
     lines += ["", targets(context, "bench_distance")]
     return "\n".join(lines)

@@ -29,9 +29,11 @@ push:
   t_end: 1.5
 observer: {period: 0.001, gain: 50.0, residual_threshold: 5.0}
 admittance: {mass: 2.0, damping: 40.0, stiffness: 100.0}
-# The contact point is the true one (an oracle locator) until the camera's
-# self-filter and the contact locator read the iiwa's mesh geometry (its
-# visuals are glTF, links 6 and 7 collide as OBJ meshes).
+# The contact point is the true one (an oracle locator). With the camera
+# (use_camera: true: the self-filter and the contact locator on the iiwa's
+# glTF visuals and OBJ meshes) the run works, but the located point is
+# 51 mm from the true one (median over the push; 62 mm at most) where the
+# LWR scenarios give 4-7 mm: not yet good enough to be the default.
 use_camera: false
 self_filter: {robot_model_instances: [iiwa]}
 locator:
