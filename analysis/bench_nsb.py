@@ -6,12 +6,15 @@ Sharp curve, ADC) + the protective buffer (sigma, J_o) + the NSB controller
 youBot in the nsb_case4 scene (the most cluttered). The sensors publish at
 about 300 Hz; the target is <= 200 us per step.
 
-Baselines measured in this process (interleaved with the fast path):
+Baselines measured in this process (interleaved with the production
+path, the numba kinematics kernel):
   - ``nsb_step_reference_us`` (and ``_sensors_`` / ``_buffer_controller_``):
-    the reference implementation of the same step, i.e. every frame posed
-    through a QueryObject call, Drake kinematics through the bindings in the
-    buffer and the controller (``fast_kinematics=False``), what the
-    pipeline was before the NSB performance pass;
+    the same step on Drake's own kinematics, same inputs: every frame posed
+    by a QueryObject call (the sensors' positions input unconnected), and
+    the buffer's and the controller's points and Jacobians from Drake's
+    CalcPointsPositions / CalcJacobianTranslationalVelocity through the
+    bindings (their generic fallback for chains the kernel does not model;
+    pydrake's release build, one plant context per system context);
   - ``truth_distance_us``: the exact robot-obstacle distance from SceneGraph
     (``GroundTruthDistance``, all geometry pairs), the obvious Drake-native
     alternative to the sensor model (and what the controller may not see);
@@ -43,12 +46,12 @@ class _Echo(LeafSystem):
         output.SetFromVector(self._u.Eval(context))
 
 
-def _step_functions(fast):
-    """Timed loops over STEPS configurations of the fast or the reference
-    pipeline: the whole step, the sensors alone, buffer + controller alone,
-    and the SceneGraph truth distance."""
+def _step_functions(drake_kinematics):
+    """Timed loops over STEPS configurations of the pipeline on the
+    kinematics kernel or on Drake's kinematics: the whole step, the sensors
+    alone, buffer + controller alone, and the SceneGraph truth distance."""
     diagram, plant, robot, sensors, buffer, controller, truth = nsb_pipeline(
-        fast=fast
+        drake_kinematics=drake_kinematics
     )
     context = diagram.CreateDefaultContext()
     q_port = diagram.GetInputPort("q")
@@ -122,8 +125,8 @@ def _interleaved_medians(fns, repeats):
 
 
 def run():
-    fast, sensors = _step_functions(True)
-    reference, _ = _step_functions(False)
+    kernel, sensors = _step_functions(False)
+    reference, _ = _step_functions(True)
     echo_builder = DiagramBuilder()
     echo = echo_builder.AddSystem(_Echo(8))
     echo_context = echo.CreateDefaultContext()
@@ -134,7 +137,7 @@ def run():
             echo.get_input_port().FixValue(echo_context, q)
             echo.get_output_port().Eval(echo_context)
 
-    fns = dict(fast)
+    fns = dict(kernel)
     for key in ("nsb_step", "nsb_sensors", "nsb_buffer_controller"):
         fns[f"{key}_reference"] = reference[key]
     fns["python_leafsystem_eval"] = echo_steps
@@ -157,7 +160,7 @@ def run():
                 f"{key}_us",
                 wall,
                 cpu,
-                f"{ref_wall:.4g} / {ref_cpu:.4g} (reference path)",
+                f"{ref_wall:.4g} / {ref_cpu:.4g} (Drake kinematics)",
                 f"{wall / ref_wall:.3g} / {cpu / ref_cpu:.3g}",
             )
         )

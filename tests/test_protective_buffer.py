@@ -172,7 +172,8 @@ def test_no_spring_touched_gives_zero_energy_and_gradient():
     assert not np.any(system.GetOutputPort("J_o").Eval(context))
 
 
-def test_bad_inputs_and_config_fail_loudly():
+def test_bad_config_fails_loudly():
+    # Non-finite inputs are faults: tests/test_nsb_faults.py.
     plant = small_mobile_manipulator()
     with pytest.raises(ConfigError, match="rest_lengths"):
         ProtectiveBuffer(
@@ -184,12 +185,3 @@ def test_bad_inputs_and_config_fail_loudly():
         ProtectiveBuffer(
             plant, SENSORS, ProtectiveBufferConfig(rest_lengths=[0.3])
         )
-    system = ProtectiveBuffer(plant, SENSORS, ProtectiveBufferConfig())
-    context = system.CreateDefaultContext()
-    system.GetInputPort("distance").FixValue(context, [0.1, np.nan, 0.1, 0.1])
-    system.GetInputPort("direction_W").FixValue(
-        context, np.tile([1.0, 0, 0], 4)
-    )
-    system.GetInputPort("positions").FixValue(context, np.zeros(5))
-    with pytest.raises(ValueError, match="non-finite"):
-        system.GetOutputPort("sigma").Eval(context)

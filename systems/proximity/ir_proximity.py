@@ -25,9 +25,22 @@ reported distance along the nearest outer ray exceeds the exact cone minimum
 by at most the factor cos(beta - alpha_max) / cos(beta) where alpha_max is
 half the azimuth spacing of the outer ring (tested in tests/test_ir_proximity).
 Frames of the world and of bodies welded to it are posed once at
-construction; every other frame every update, from the QueryObject or, when
-the optional ``positions`` input is connected, from q by one numba kernel
-(systems/common/kinematics.py; same poses, tested).
+construction; every other frame every update. When the optional
+``positions`` input is connected, the frames of the plant's moving bodies
+are posed from q by one numba kernel (systems/common/kinematics.py; equal
+to Drake's poses to ~1e-15, tested). Drake's QueryObject is the generic
+fallback, used for geometry of other SceneGraph sources, for chains with
+joints the kernel does not model, and for everything while ``positions``
+is unconnected.
+
+Faults
+------
+A non-finite q on ``positions`` (or a non-finite frame pose from the
+query) is flagged on the ``fault`` output and the sample reads as an
+obstacle at every sensor (distance = min_range, detected = 1): NaN poses
+would otherwise make every ray miss, i.e. read as free space. The query
+is not evaluated for such a sample (a SceneGraph posed by the same NaN q
+would abort the process in Drake's SetPositions).
 
 Analog output
 -------------
@@ -651,6 +664,7 @@ class IrProximitySensors(LeafSystem):
         - voltage
         - adc_counts
         - normalized_output
+        - fault
 
     Ports (N sensors, in the config's order):
       geometry_query: the SceneGraph QueryObject (poses of all geometry).
@@ -658,14 +672,10 @@ class IrProximitySensors(LeafSystem):
         [m, rad] that poses the SceneGraph (e.g. the kinematic scene's
         position mux). When connected, the frames of the plant's moving
         bodies are posed from q by one numba kernel
-        (:class:`closerange.systems.common.kinematics.TreeKinematics`, equal to
-        the
-        SceneGraph poses to ~1e-15, tested) instead of one QueryObject call
-        per frame through the bindings; geometry of other SceneGraph sources
-        is still posed from the query. Unconnected, or for plants whose
-        chains have joints other than weld / revolute / prismatic, or with
-        ``fast_kinematics=False``: everything from the query. A non-finite
-        q raises (NaN poses would read as "nothing in the beam").
+        (:class:`closerange.systems.common.kinematics.TreeKinematics`)
+        instead of one QueryObject call per frame; unconnected, or for
+        chains with joints the kernel does not model, every frame comes
+        from the query (the generic fallback; same poses to ~1e-15).
       distance: (N,) d_k [m] from the noisy ADC through the inverse curve,
         clamped to [min_range, max_range]; max_range when nothing is seen.
       direction_W: (3N,) v_dk, unit, in W, sensor k at [3k:3k+3]; the optical
@@ -676,6 +686,12 @@ class IrProximitySensors(LeafSystem):
       voltage: (N,) sensor output [V] (noiseless curve value).
       adc_counts: (N,) 10-bit ADC reading with noise [counts].
       normalized_output: (N,) adc_counts / ADC(min_range), in [0, 1].
+      fault: (1,) 1.0 when the last sample's q (or a frame pose) was not
+        finite; that sample then reads as an obstacle right at every sensor
+        (distance = min_range, beam_distance = 0, detected = 1, the
+        voltage and ADC counts at min_range, normalized_output = 1) and
+        direction_W keeps the last good sample's directions. It clears at
+        the next sample with finite input.
 
     Obstacles: every proximity geometry registered in ``scene_graph`` when
     the system is built, except that of the sensor's own body and of the
@@ -683,7 +699,7 @@ class IrProximitySensors(LeafSystem):
     (meshes) raise at construction.
     """
 
-    def __init__(self, plant, scene_graph, config, fast_kinematics=True):
+    def __init__(self, plant, scene_graph, config):
         super().__init__()
         self._config = validate_config(config)
         require(
@@ -798,7 +814,7 @@ class IrProximitySensors(LeafSystem):
         self._dynamic_slots = np.array(dynamic, dtype=np.int64)
         self._dynamic_frame_ids = [self._frame_ids[i] for i in dynamic]
         self._dynamic_frames = list(zip(dynamic, self._dynamic_frame_ids))
-        # Fast path (positions connected): plant-body frames from q.
+        # Positions connected: plant-body frames from q by the kernel.
         fk_slots, fk_frames = [], []
         self._query_only_frames = []
         for slot, fid in self._dynamic_frames:
@@ -809,7 +825,7 @@ class IrProximitySensors(LeafSystem):
             else:
                 self._query_only_frames.append((slot, fid))
         self._kinematics = None
-        if fast_kinematics and fk_frames:
+        if fk_frames:
             self._kinematics = TreeKinematics.create(
                 plant, fk_frames, [np.zeros(3)] * len(fk_frames)
             )
@@ -849,6 +865,7 @@ class IrProximitySensors(LeafSystem):
             ("voltage", n),
             ("adc_counts", n),
             ("normalized_output", n),
+            ("fault", 1),
         ]:
             self._slices[key] = slice(offset, offset + width)
             offset += width
@@ -903,30 +920,32 @@ class IrProximitySensors(LeafSystem):
 
         return calc
 
-    def uses_fast_kinematics(self, context=None):
-        """True when plant-body frames can be posed from ``positions`` (and,
-        given a context, when that port is connected in it)."""
+    def uses_kinematics_kernel(self, context=None):
+        """True when plant-body frames are posed from ``positions`` by the
+        kernel (given a context: and that port is connected in it); False
+        when every frame comes from the query (the generic fallback)."""
         if self._kinematics is None:
             return False
         return context is None or self._positions_port.HasValue(context)
 
-    def frame_poses(self, query_object):
-        """(R_WF, p_WF) of every frame this system needs, in slot order."""
-        X = self._static_X_WF.copy()
-        for slot, fid in self._dynamic_frames:
-            X[slot] = query_object.GetPoseInWorld(fid).GetAsMatrix34()
-        return np.ascontiguousarray(X[:, :, :3]), np.ascontiguousarray(
-            X[:, :, 3]
-        )
-
-    def frame_poses_from_positions(self, positions, query_object=None):
-        """:meth:`frame_poses` with the plant-body frames posed from the
-        plant's full q (requires :meth:`uses_fast_kinematics`); the query
-        is used only for frames of other SceneGraph sources."""
-        R_WF, p_WF = self._kinematics.frame_poses(
-            positions, self._fk_slots, self._static_R_WF, self._static_p_WF
-        )
-        for slot, fid in self._query_only_frames:
+    def frame_poses(self, query_object, positions=None):
+        """(R_WF, p_WF) of every frame this system needs, in slot order:
+        plant-body frames from the plant's full q ``positions`` by the
+        kernel when given (and the chains are supported), every other
+        moving frame from the query."""
+        if positions is not None and self._kinematics is not None:
+            R_WF, p_WF = self._kinematics.frame_poses(
+                positions,
+                self._fk_slots,
+                self._static_R_WF,
+                self._static_p_WF,
+            )
+            frames = self._query_only_frames
+        else:
+            R_WF = self._static_R_WF.copy()
+            p_WF = self._static_p_WF.copy()
+            frames = self._dynamic_frames
+        for slot, fid in frames:
             X = query_object.GetPoseInWorld(fid).GetAsMatrix34()
             R_WF[slot] = X[:, :3]
             p_WF[slot] = X[:, 3]
@@ -934,15 +953,12 @@ class IrProximitySensors(LeafSystem):
 
     def compute_beams(self, query_object, positions=None):
         """Noiseless beam distances (N,) [m] (inf if nothing within range),
-        directions (N, 3) in W and the sensor points p_WS (N, 3). With
-        ``positions`` (the plant's full q) and :meth:`uses_fast_kinematics`,
-        plant-body frames are posed from q."""
-        if positions is not None and self._kinematics is not None:
-            R_WF, p_WF = self.frame_poses_from_positions(
-                positions, query_object
-            )
-        else:
-            R_WF, p_WF = self.frame_poses(query_object)
+        directions (N, 3) in W and the sensor points p_WS (N, 3), with the
+        frames posed by :meth:`frame_poses`."""
+        R_WF, p_WF = self.frame_poses(query_object, positions)
+        return self._beams(R_WF, p_WF)
+
+    def _beams(self, R_WF, p_WF):
         return beams_from_frame_poses(
             R_WF,
             p_WF,
@@ -962,24 +978,34 @@ class IrProximitySensors(LeafSystem):
             self._cone_half_angle,
         )
 
-    def _update_readings(self, context, discrete_state):
-        positions = None
-        if self._kinematics is not None and self._positions_port.HasValue(
-            context
-        ):
-            positions = self._positions_port.Eval(context)
-            if not np.isfinite(positions).all():
-                # NaN poses would make every ray miss: "nothing seen".
-                raise ValueError(
-                    f"IrProximitySensors: non-finite positions input "
-                    f"{positions}"
-                )
-        query = (
-            self._query_port.Eval(context)
-            if positions is None or self._query_only_frames
-            else None
+    def _needs_query(self, positions):
+        return (
+            positions is None
+            or self._kinematics is None
+            or bool(self._query_only_frames)
         )
-        beam, direction, _ = self.compute_beams(query, positions)
+
+    def _update_readings(self, context, discrete_state):
+        n = self._n
+        state = discrete_state.get_mutable_vector(self._state_index)
+        positions = None
+        if self._positions_port.HasValue(context):
+            positions = self._positions_port.Eval(context)
+        finite = positions is None or bool(np.isfinite(positions).all())
+        if finite:
+            query = (
+                self._query_port.Eval(context)
+                if self._needs_query(positions)
+                else None
+            )
+            R_WF, p_WF = self.frame_poses(query, positions)
+            finite = bool(np.isfinite(R_WF).all() and np.isfinite(p_WF).all())
+        if not finite:
+            # NaN poses would make every ray miss ("nothing seen"): read an
+            # obstacle at every sensor, keep the last directions.
+            state.SetFromVector(self._fault_state(state.value()))
+            return
+        beam, direction, _ = self._beams(R_WF, p_WF)
         sample = int(round(context.get_time() / self._publish_period))
         r = analog_readings(
             beam,
@@ -991,11 +1017,28 @@ class IrProximitySensors(LeafSystem):
             self._noise[sample % self._noise.shape[0]],
             self._adc_at_min,
         )
+        values = np.empty(9 * n + 1)
+        values[:n] = r[0]
+        values[n : 4 * n] = direction.ravel()
+        values[4 * n : 9 * n] = r[1:].ravel()
+        values[9 * n] = 0.0
+        state.SetFromVector(values)
+
+    def _fault_state(self, previous):
+        """The conservative sample: an obstacle right at every sensor."""
         n = self._n
-        state = np.empty(9 * n)
-        state[:n] = r[0]
-        state[n : 4 * n] = direction.ravel()
-        state[4 * n :] = r[1:].ravel()
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(
-            state
+        r = analog_readings(
+            np.zeros(n),
+            self._max_range,
+            self._min_range,
+            self._curve_a,
+            self._curve_b,
+            self._curve_c,
+            np.zeros(n),
+            self._adc_at_min,
         )
+        values = previous.copy()
+        values[:n] = self._min_range
+        values[4 * n : 9 * n] = r[1:].ravel()
+        values[9 * n] = 1.0
+        return values

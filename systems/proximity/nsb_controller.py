@@ -282,6 +282,7 @@ class NsbController(LeafSystem):
         - ee_error
         - saturated
         - joints_at_limit
+        - fault
 
     Ports (n = len(config.joints), N sensors, plant velocities n_v):
       positions: the plant's full q [m, rad].
@@ -299,18 +300,21 @@ class NsbController(LeafSystem):
       saturated: (1,) 1.0 when the command was scaled to velocity limits.
       joints_at_limit: (1,) number of joints frozen at a position limit.
 
-    A non-finite input raises (no command is safer than a wrong one).
+      fault: (1,) 1.0 when an input holds NaN or inf. The command is then
+        a stop: qdot = 0, with lambda = 1, d_min = 0 (an obstacle at the
+        sensor), saturated = joints_at_limit = 0, sigma passed through and
+        x, ee_error from q when q is finite (NaN when it is not). The
+        command resumes as soon as every input is finite again.
 
     Kinematics: k(q) and J_g come from
     :class:`closerange.systems.common.kinematics.TreeKinematics` (one numba
-    kernel from
-    q, checked against Drake at construction) when the task frame's chain
-    has only weld / revolute / prismatic joints, else (or with
-    ``fast_kinematics=False``) from the plant's CalcPointsPositions and
-    CalcJacobianTranslationalVelocity.
+    kernel from q, checked against Drake at construction) when the task
+    frame's chain has joints the kernel models; for other chains the
+    generic fallback is Drake's CalcPointsPositions and
+    CalcJacobianTranslationalVelocity on a per-context plant context.
     """
 
-    def __init__(self, plant, config, num_sensors, fast_kinematics=True):
+    def __init__(self, plant, config, num_sensors):
         super().__init__()
         self._plant = plant
         self._config = validate_config(config)
@@ -377,10 +381,8 @@ class NsbController(LeafSystem):
                 f"such frame {where}"
             ) from e
         self._p_EQ = np.array(config.p_EQ, dtype=float)
-        self._kinematics = (
-            TreeKinematics.create(plant, [self._task_frame], [self._p_EQ])
-            if fast_kinematics
-            else None
+        self._kinematics = TreeKinematics.create(
+            plant, [self._task_frame], [self._p_EQ]
         )
         n = len(config.joints)
         self._n = n
@@ -446,13 +448,15 @@ class NsbController(LeafSystem):
             ("ee_error", 3),
             ("saturated", 1),
             ("joints_at_limit", 1),
+            ("fault", 1),
         ]:
             self.DeclareVectorOutputPort(
                 name, size, self._output(name), prerequisites_of_calc=deps
             )
 
-    def uses_fast_kinematics(self):
-        """True when the numba TreeKinematics path is in use."""
+    def uses_kinematics_kernel(self):
+        """True when k(q) and J_g come from the numba kernel, False on
+        Drake's generic fallback."""
         return self._kinematics is not None
 
     def controlled_velocity_indices(self):
@@ -474,43 +478,39 @@ class NsbController(LeafSystem):
 
     def _calc_command(self, context, abstract_value):
         config = self._config
-        plant = self._plant
         x_d = self._x_d_port.Eval(context)
         xdot_d = self._xdot_d_port.Eval(context)
         sigma = float(self._sigma_port.Eval(context)[0])
         J_o_full = self._J_o_port.Eval(context)
         distance = self._distance_port.Eval(context)
+        q_full = self._positions_port.Eval(context)
+        q_finite = all_finite(q_full)
+        if q_finite:
+            x, J_g = self._task_point_and_jacobian(context, q_full)
         if not (
-            all_finite(x_d)
+            q_finite
+            and all_finite(x_d)
             and all_finite(xdot_d)
             and math.isfinite(sigma)
             and all_finite(J_o_full)
             and all_finite(distance)
         ):
-            raise ValueError(
-                f"NsbController: non-finite input: x_d={x_d}, "
-                f"xdot_d={xdot_d}, sigma={sigma}, J_o={J_o_full}, "
-                f"distance={distance}"
+            # No command is safer than a wrong one: stop.
+            x = x if q_finite else np.full(3, np.nan)
+            abstract_value.set_value(
+                dict(
+                    qdot=np.zeros(self._n),
+                    **{"lambda": 1.0},
+                    d_min=0.0,
+                    sigma=sigma,
+                    x=x,
+                    ee_error=x_d - x,
+                    saturated=0.0,
+                    joints_at_limit=0.0,
+                    fault=1.0,
+                )
             )
-        q_full = self._positions_port.Eval(context)
-        if self._kinematics is not None:
-            p_WQ, Jv_WQ = self._kinematics.points_and_jacobians(q_full)
-            x = p_WQ[0]
-            J_g = Jv_WQ[0][:, self._velocity_indices]
-        else:
-            plant_context = self._plant_context_cache.Eval(context)
-            world = plant.world_frame()
-            x = plant.CalcPointsPositions(
-                plant_context, self._task_frame, self._p_EQ, world
-            ).ravel()
-            J_g = plant.CalcJacobianTranslationalVelocity(
-                plant_context,
-                JacobianWrtVariable.kV,
-                self._task_frame,
-                self._p_EQ,
-                world,
-                world,
-            )[:, self._velocity_indices]
+            return
         J_o = J_o_full[self._velocity_indices]
         d_min = closest_obstacle_distance(
             distance, self._idle_threshold, self._idle_distance
@@ -544,5 +544,27 @@ class NsbController(LeafSystem):
                 ee_error=error,
                 saturated=saturated,
                 joints_at_limit=frozen,
+                fault=0.0,
             )
         )
+
+    def _task_point_and_jacobian(self, context, q_full):
+        """k(q) (3,) in W and J_g (3, n) over the controlled joints."""
+        if self._kinematics is not None:
+            p_WQ, Jv_WQ = self._kinematics.points_and_jacobians(q_full)
+            return p_WQ[0], Jv_WQ[0][:, self._velocity_indices]
+        plant = self._plant
+        plant_context = self._plant_context_cache.Eval(context)
+        world = plant.world_frame()
+        x = plant.CalcPointsPositions(
+            plant_context, self._task_frame, self._p_EQ, world
+        ).ravel()
+        J_g = plant.CalcJacobianTranslationalVelocity(
+            plant_context,
+            JacobianWrtVariable.kV,
+            self._task_frame,
+            self._p_EQ,
+            world,
+            world,
+        )[:, self._velocity_indices]
+        return x, J_g

@@ -117,6 +117,7 @@ class ProtectiveBuffer(LeafSystem):
         - sigma
         - J_o
         - energies
+        - fault
 
     Ports (N sensors, n = plant.num_velocities()):
       distance: (N,) d_k [m] (e.g. IrProximitySensors.distance).
@@ -126,20 +127,21 @@ class ProtectiveBuffer(LeafSystem):
       J_o: (n,) d sigma / d q over the plant's full velocity vector (equal
         to q-dot here) [m^2/m or m^2/rad].
       energies: (N,) eps_k [m^2].
-
-    Bad input fails towards caution: a NaN distance or direction raises
-    (the buffer cannot say the robot is safe without it).
+      fault: (1,) 1.0 when an input (distance, direction_W or positions)
+        holds NaN or inf. The outputs are then the most restrictive: every
+        spring fully compressed (d_k = 0, eps_k = r_k^2 / 2, sigma their
+        sum) and J_o = 0 (no gradient is known); they return to the
+        measured values as soon as the inputs are finite again.
 
     Kinematics: the sensor-point Jacobians come from
     :class:`closerange.systems.common.kinematics.TreeKinematics` (one numba
-    kernel from
-    q, checked against Drake at construction) when the sensors' chains have
-    only weld / revolute / prismatic joints, else (or with
-    ``fast_kinematics=False``) from the plant's
-    CalcJacobianTranslationalVelocity (:meth:`sensor_jacobians`).
+    kernel from q, checked against Drake at construction) when the
+    sensors' chains have joints the kernel models; for other chains the
+    generic fallback is Drake's CalcJacobianTranslationalVelocity on a
+    per-context plant context.
     """
 
-    def __init__(self, plant, sensors, config, fast_kinematics=True):
+    def __init__(self, plant, sensors, config):
         super().__init__()
         validate_config(config)
         for sensor in sensors:
@@ -179,10 +181,8 @@ class ProtectiveBuffer(LeafSystem):
         for s in sensors:
             body = IrProximitySensors._find_body(plant, s)
             self._frames.append(body.body_frame())
-        self._kinematics = (
-            TreeKinematics.create(plant, self._frames, self._p_BS)
-            if fast_kinematics
-            else None
+        self._kinematics = TreeKinematics.create(
+            plant, self._frames, self._p_BS
         )
         self._no_jacobians = np.zeros((n, 3, plant.num_velocities()))
 
@@ -212,7 +212,7 @@ class ProtectiveBuffer(LeafSystem):
             "sigma_and_gradient",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(
-                    (0.0, np.zeros(1), np.zeros(1))
+                    (0.0, np.zeros(1), np.zeros(1), 0.0)
                 ),
                 calc=self._calc_result,
             ),
@@ -236,9 +236,19 @@ class ProtectiveBuffer(LeafSystem):
             self.CalcEnergies,
             prerequisites_of_calc={self._result_cache.ticket()},
         )
+        self.DeclareVectorOutputPort(
+            "fault",
+            1,
+            self.CalcFault,
+            prerequisites_of_calc={self._result_cache.ticket()},
+        )
+        # The most restrictive outputs (every spring fully compressed).
+        self._fault_energies = 0.5 * rest * rest
+        self._fault_energies.setflags(write=False)
 
-    def uses_fast_kinematics(self):
-        """True when the numba TreeKinematics path is in use."""
+    def uses_kinematics_kernel(self):
+        """True when the Jacobians come from the numba kernel, False on
+        Drake's generic fallback."""
         return self._kinematics is not None
 
     def rest_lengths(self):
@@ -272,27 +282,36 @@ class ProtectiveBuffer(LeafSystem):
     def _calc_result(self, context, abstract_value):
         distance = self._distance_port.Eval(context)
         direction_flat = self._direction_port.Eval(context)
-        if not (all_finite(distance) and all_finite(direction_flat)):
-            raise ValueError(
-                f"ProtectiveBuffer: non-finite input distance={distance}, "
-                f"direction_W={direction_flat}"
+        positions = self._positions_port.Eval(context)
+        if not (
+            all_finite(distance)
+            and all_finite(direction_flat)
+            and all_finite(positions)
+        ):
+            abstract_value.set_value(
+                (
+                    float(self._fault_energies.sum()),
+                    np.zeros(self._plant.num_velocities()),
+                    self._fault_energies.copy(),
+                    1.0,
+                )
             )
+            return
         # Only compressed springs (d_k <= r_k) contribute to J_o (5.7):
         # skip the other sensors' Jacobians.
         compressed = distance <= self._rest
         if not compressed.any():
             J = self._no_jacobians
         elif self._kinematics is not None:
-            J = self._kinematics.points_and_jacobians(
-                self._positions_port.Eval(context), compressed
-            )[1]
+            J = self._kinematics.points_and_jacobians(positions, compressed)[1]
         else:
             J = self.sensor_jacobians(
                 self._plant_context_cache.Eval(context), compressed
             )
-        abstract_value.set_value(
-            buffer_energy_and_gradient(distance, direction_flat, self._rest, J)
+        sigma, J_o, energies = buffer_energy_and_gradient(
+            distance, direction_flat, self._rest, J
         )
+        abstract_value.set_value((sigma, J_o, energies, 0.0))
 
     def CalcSigma(self, context, output):
         output.SetAtIndex(0, self._result_cache.Eval(context)[0])
@@ -302,3 +321,6 @@ class ProtectiveBuffer(LeafSystem):
 
     def CalcEnergies(self, context, output):
         output.SetFromVector(self._result_cache.Eval(context)[2])
+
+    def CalcFault(self, context, output):
+        output.SetAtIndex(0, self._result_cache.Eval(context)[3])
