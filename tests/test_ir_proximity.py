@@ -464,3 +464,37 @@ def test_other_links_of_the_robot_are_obstacles_ignored_instances_are_not():
     # face is at 0.225 m, link2's sphere surface at 0.3 m.
     assert results[()] == pytest.approx(0.225, abs=1e-12)
     assert results[("floor_like",)] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_a_nan_pose_in_the_scene_graph_is_a_fault_not_an_exception():
+    """Positions input unconnected (every frame from the query): a NaN pose
+    of the sensor's body, which SceneGraph reports as a RuntimeError, gives
+    the fault and an obstacle at the sensor; good poses clear it."""
+    box, X = _plane([1.0, 0.0, 0.0], 0.4)
+    diagram, context, plant, sg, system = _build([("plane", box, X)])
+    system_context = system.GetMyMutableContextFromRoot(context)
+    robot = plant.GetBodyByName("robot")
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    keys = ("distance", "beam_distance", "detected", "fault")
+
+    def sample(X_WR):
+        plant.SetFreeBodyPose(plant_context, robot, X_WR)
+        system_context.SetDiscreteState(
+            system.EvalUniquePeriodicDiscreteUpdate(system_context)
+        )
+        return {
+            k: system.GetOutputPort(k).Eval(system_context).copy()
+            for k in keys
+        }
+
+    good = sample(RigidTransform())
+    assert good["fault"][0] == 0.0
+    np.testing.assert_allclose(good["beam_distance"], [0.4], atol=1e-12)
+    bad = sample(RigidTransform([np.nan, 0.0, 0.0]))
+    assert bad["fault"][0] == 1.0
+    min_range = SENSOR_TYPES["GP2Y0A21YK"]["min_range"]
+    np.testing.assert_array_equal(bad["distance"], [min_range])
+    np.testing.assert_array_equal(bad["detected"], [1.0])
+    again = sample(RigidTransform())
+    for key in keys:
+        np.testing.assert_array_equal(again[key], good[key], key)

@@ -35,12 +35,14 @@ is unconnected.
 
 Faults
 ------
-A non-finite q on ``positions`` (or a non-finite frame pose from the
-query) is flagged on the ``fault`` output and the sample reads as an
-obstacle at every sensor (distance = min_range, detected = 1): NaN poses
-would otherwise make every ray miss, i.e. read as free space. The query
-is not evaluated for such a sample (a SceneGraph posed by the same NaN q
-would abort the process in Drake's SetPositions).
+A non-finite q on ``positions``, or a non-finite pose in the SceneGraph
+(which Drake reports as a RuntimeError when the query is read), is flagged
+on the ``fault`` output and the sample reads as an obstacle at every
+sensor (distance = min_range, detected = 1): NaN poses would otherwise
+make every ray miss, i.e. read as free space. For a NaN q the query is not
+read at all (a SceneGraph posed from the same q through
+MultibodyPositionToGeometryPose aborts the process in Drake's
+SetPositions, which no system downstream can catch).
 
 Analog output
 -------------
@@ -80,6 +82,7 @@ from closerange.systems.common.config import (
     validate_config,
 )
 from closerange.systems.common.kinematics import TreeKinematics
+from closerange.systems.common.pose_faults import is_non_finite_pose_error
 from closerange.systems.common.primitive_raycast import (
     KIND_BOX,
     KIND_CAPSULE,
@@ -686,8 +689,8 @@ class IrProximitySensors(LeafSystem):
       voltage: (N,) sensor output [V] (noiseless curve value).
       adc_counts: (N,) 10-bit ADC reading with noise [counts].
       normalized_output: (N,) adc_counts / ADC(min_range), in [0, 1].
-      fault: (1,) 1.0 when the last sample's q (or a frame pose) was not
-        finite; that sample then reads as an obstacle right at every sensor
+      fault: (1,) 1.0 when the last sample's q or a SceneGraph pose was
+        not finite; that sample then reads as an obstacle right at every sensor
         (distance = min_range, beam_distance = 0, detected = 1, the
         voltage and ADC counts at min_range, normalized_output = 1) and
         direction_W keeps the last good sample's directions. It clears at
@@ -998,8 +1001,16 @@ class IrProximitySensors(LeafSystem):
                 if self._needs_query(positions)
                 else None
             )
-            R_WF, p_WF = self.frame_poses(query, positions)
-            finite = bool(np.isfinite(R_WF).all() and np.isfinite(p_WF).all())
+            try:
+                R_WF, p_WF = self.frame_poses(query, positions)
+            except RuntimeError as error:
+                if not is_non_finite_pose_error(error):
+                    raise
+                finite = False  # SceneGraph holds a NaN/inf pose
+            else:
+                finite = bool(
+                    np.isfinite(R_WF).all() and np.isfinite(p_WF).all()
+                )
         if not finite:
             # NaN poses would make every ray miss ("nothing seen"): read an
             # obstacle at every sensor, keep the last directions.

@@ -60,6 +60,7 @@ from closerange.systems.common.config import (
     require_positive,
     validate_config,
 )
+from closerange.systems.common.pose_faults import is_non_finite_pose_error
 from closerange.systems.skin._point_distance import signed_distance_to_points
 
 ELEMENTS_PER_MODULE = 7
@@ -276,6 +277,7 @@ class ProximitySkin(LeafSystem):
         - element_voltages
         - element_distance
         - contact_force
+        - fault
 
     - ``query_object``: SceneGraph's query output (poses of the robot link
       carrying the taxels and of the obstacles).
@@ -290,6 +292,14 @@ class ProximitySkin(LeafSystem):
       elements: within the silicone thickness); emitters: NaN.
     - ``contact_force`` (49,) [N]: the silicone pad force of force elements
       (0 elsewhere).
+    - ``fault`` (1,): 1 when the last sample could not be measured because
+      a pose in the SceneGraph was NaN/inf (Drake's RuntimeError on reading
+      the query). Such a sample has no valid data: ``adc_counts``,
+      ``element_voltages`` and ``contact_force`` are NaN (the bus encoder
+      sends no frame for them, so the decoder raises ``skin_fault`` and the
+      classifier outputs its fault level, 7 = stop, by default) and
+      ``element_distance`` is 0 (an obstacle at every element; emitters
+      NaN). It clears at the next sample whose poses are finite.
 
     Args:
       plant: the finalized MultibodyPlant registered with the SceneGraph.
@@ -376,9 +386,9 @@ class ProximitySkin(LeafSystem):
             "query_object", AbstractValue.Make(QueryObject())
         )
         n = NUM_ELEMENTS
-        # State: [counts (n), voltages (n), distance (n), force (n)].
+        # State: [counts (n), voltages (n), distance (n), force (n), fault].
         initial = np.concatenate(
-            [np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(n)]
+            [np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(n), [0.0]]
         )
         self._state_index = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(
@@ -401,6 +411,12 @@ class ProximitySkin(LeafSystem):
                 self._make_output(slice(k * n, (k + 1) * n)),
                 prerequisites_of_calc=ticket,
             )
+        self.DeclareVectorOutputPort(
+            "fault",
+            1,
+            self._make_output(slice(4 * n, 4 * n + 1)),
+            prerequisites_of_calc=ticket,
+        )
 
     # Layout accessors (for the classifier and plots).
     @property
@@ -536,10 +552,25 @@ class ProximitySkin(LeafSystem):
         )
         return voltages, distance, force
 
+    def _fault_sample(self):
+        """No valid data; an obstacle at every element (see ``fault``)."""
+        n = NUM_ELEMENTS
+        distance = np.zeros(n)
+        distance[self._pairs[:, 0]] = np.nan
+        return np.concatenate(
+            [np.full(2 * n, np.nan), distance, np.full(n, np.nan), [1.0]]
+        )
+
     def _Sample(self, context, discrete_state):
         config = self._config
         query = self._query_port.Eval(context)
-        voltages, distance, force = self.measure(query)
+        try:
+            voltages, distance, force = self.measure(query)
+        except RuntimeError as error:
+            if not is_non_finite_pose_error(error):
+                raise
+            discrete_state.set_value(self._state_index, self._fault_sample())
+            return
         step = int(round(context.get_time() / config.period))
         noisy = voltages + config.noise_std * seeded_gaussian(
             config.random_seed, step, NUM_ELEMENTS
@@ -547,5 +578,5 @@ class ProximitySkin(LeafSystem):
         counts = voltages_to_counts(noisy, config)
         discrete_state.set_value(
             self._state_index,
-            np.concatenate([counts, voltages, distance, force]),
+            np.concatenate([counts, voltages, distance, force, [0.0]]),
         )
