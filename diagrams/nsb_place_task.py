@@ -328,6 +328,11 @@ def build(scenario, meshcat):
         buffer.GetInputPort("direction_W"),
     )
     builder.Connect(positions, buffer.GetInputPort("positions"))
+    # A sensor fault makes the buffer's outputs the most restrictive, and a
+    # buffer fault stops the controller.
+    builder.Connect(
+        sensors.GetOutputPort("fault"), buffer.GetInputPort("sensor_fault")
+    )
 
     controller = builder.AddSystem(
         NsbController(plant, controller_config, len(ir_config.sensors))
@@ -374,6 +379,10 @@ def build(scenario, meshcat):
     )
     builder.Connect(
         sensors.GetOutputPort("distance"), controller.GetInputPort("distance")
+    )
+    builder.Connect(
+        buffer.GetOutputPort("fault"),
+        controller.GetInputPort("upstream_fault"),
     )
     builder.Connect(
         controller.GetOutputPort("qdot"), integrator.get_input_port()

@@ -100,12 +100,16 @@ def _buffer_inputs(buffer, plant):
     return dict(distance=distance, direction_W=direction, positions=q)
 
 
-@pytest.mark.parametrize("port", ["distance", "direction_W", "positions"])
+@pytest.mark.parametrize(
+    "port", ["distance", "direction_W", "positions", "sensor_fault"]
+)
 def test_buffer_flags_nan_input_and_reports_every_spring_compressed(port):
+    """A NaN input, or the sensors' fault flag (1.0 or NaN)."""
     plant = small_mobile_manipulator()
     buffer = ProtectiveBuffer(plant, SENSORS, ProtectiveBufferConfig())
     context = buffer.CreateDefaultContext()
     inputs = _buffer_inputs(buffer, plant)
+    inputs["sensor_fault"] = np.array([0.0])
     keys = ("sigma", "J_o", "energies", "fault")
 
     def evaluate(values):
@@ -118,7 +122,7 @@ def test_buffer_flags_nan_input_and_reports_every_spring_compressed(port):
     assert np.abs(good["J_o"]).max() > 1e-3
     bad_inputs = dict(inputs)
     bad_inputs[port] = inputs[port].copy()
-    bad_inputs[port][1] = np.nan
+    bad_inputs[port][-1] = np.nan
     bad = evaluate(bad_inputs)
     r = buffer.rest_lengths()
     assert bad["fault"][0] == 1.0
@@ -130,12 +134,18 @@ def test_buffer_flags_nan_input_and_reports_every_spring_compressed(port):
     again = evaluate(inputs)
     for key in keys:
         np.testing.assert_array_equal(again[key], good[key], key)
+    if port == "sensor_fault":
+        raised = evaluate(dict(inputs, sensor_fault=np.array([1.0])))
+        assert raised["fault"][0] == 1.0
+        np.testing.assert_array_equal(raised["energies"], bad["energies"])
 
 
 @pytest.mark.parametrize(
-    "port", ["positions", "x_d", "xdot_d", "sigma", "J_o", "distance"]
+    "port",
+    ["positions", "x_d", "xdot_d", "sigma", "J_o", "distance", "upstream"],
 )
 def test_controller_flags_nan_input_and_stops(port):
+    """A NaN input, or the upstream fault flag (1.0 or NaN)."""
     plant = small_mobile_manipulator()
     config = NsbControllerConfig(
         joints=["jx", "jy", "jyaw", "j1", "j2"],
@@ -151,6 +161,7 @@ def test_controller_flags_nan_input_and_stops(port):
         sigma=np.array([0.01]),
         J_o=np.array([0.1, 0.2, 0.0, -0.1, 0.05]),
         distance=np.array([0.2, 0.1]),
+        upstream_fault=np.array([0.0]),
     )
     keys = ("qdot", "lambda", "d_min", "x", "saturated", "fault")
 
@@ -164,6 +175,7 @@ def test_controller_flags_nan_input_and_stops(port):
     good = evaluate(inputs)
     assert good["fault"][0] == 0.0
     assert np.abs(good["qdot"]).max() > 1e-2  # it moves when healthy
+    port = "upstream_fault" if port == "upstream" else port
     bad_inputs = dict(inputs)
     bad_inputs[port] = inputs[port].copy()
     bad_inputs[port][0] = np.nan
@@ -178,6 +190,10 @@ def test_controller_flags_nan_input_and_stops(port):
     again = evaluate(inputs)
     for key in keys:
         np.testing.assert_array_equal(again[key], good[key], key)
+    if port == "upstream_fault":
+        # A raised flag (1.0) stops it as NaN does.
+        raised = dict(inputs, upstream_fault=np.array([1.0]))
+        np.testing.assert_array_equal(evaluate(raised)["qdot"], 0.0)
 
 
 class _NanWindow(LeafSystem):

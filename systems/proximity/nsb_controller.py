@@ -273,6 +273,7 @@ class NsbController(LeafSystem):
         - sigma
         - J_o
         - distance
+        - upstream_fault (optional)
         output_ports:
         - qdot
         - lambda
@@ -291,6 +292,8 @@ class NsbController(LeafSystem):
       J_o: (n_v,) d sigma / d q over the plant's full v (ProtectiveBuffer.J_o);
         the controlled joints' entries are used.
       distance: (N,) sensor distances d_k [m]; d = min_k d_k (5.9).
+      upstream_fault: optional, (1,) the buffer's (or the sensors') fault
+        flag; nonzero (or NaN) stops the robot like a non-finite input.
       qdot: (n,) commanded joint velocities [m/s, rad/s], config order.
       lambda: (1,) lam(d) used (0 when avoidance is disabled).
       d_min: (1,) d [m].
@@ -300,7 +303,8 @@ class NsbController(LeafSystem):
       saturated: (1,) 1.0 when the command was scaled to velocity limits.
       joints_at_limit: (1,) number of joints frozen at a position limit.
 
-      fault: (1,) 1.0 when an input holds NaN or inf. The command is then
+      fault: (1,) 1.0 when an input holds NaN or inf or
+        ``upstream_fault`` is raised. The command is then
         a stop: qdot = 0, with lambda = 1, d_min = 0 (an obstacle at the
         sensor), saturated = joints_at_limit = 0, sigma passed through and
         x, ee_error from q when q is finite (NaN when it is not). The
@@ -404,6 +408,9 @@ class NsbController(LeafSystem):
         self._distance_port = self.DeclareVectorInputPort(
             "distance", num_sensors
         )
+        self._upstream_fault_port = self.DeclareVectorInputPort(
+            "upstream_fault", 1
+        )
         if config.sensor_max_ranges:
             require(
                 len(config.sensor_max_ranges) == num_sensors,
@@ -487,8 +494,13 @@ class NsbController(LeafSystem):
         q_finite = all_finite(q_full)
         if q_finite:
             x, J_g = self._task_point_and_jacobian(context, q_full)
+        upstream_healthy = (
+            not self._upstream_fault_port.HasValue(context)
+            or self._upstream_fault_port.Eval(context)[0] == 0.0
+        )
         if not (
             q_finite
+            and upstream_healthy
             and all_finite(x_d)
             and all_finite(xdot_d)
             and math.isfinite(sigma)

@@ -113,6 +113,7 @@ class ProtectiveBuffer(LeafSystem):
         - distance
         - direction_W
         - positions
+        - sensor_fault (optional)
         output_ports:
         - sigma
         - J_o
@@ -123,15 +124,19 @@ class ProtectiveBuffer(LeafSystem):
       distance: (N,) d_k [m] (e.g. IrProximitySensors.distance).
       direction_W: (3N,) v_dk, unit, in W.
       positions: (plant.num_positions(),) the plant's full q [m, rad].
+      sensor_fault: optional, (1,) the sensors' fault flag
+        (IrProximitySensors.fault); nonzero (or NaN) is a fault here too:
+        the sensors' conservative distances come with stale directions.
       sigma: (1,) total pseudo-energy sigma [m^2].
       J_o: (n,) d sigma / d q over the plant's full velocity vector (equal
         to q-dot here) [m^2/m or m^2/rad].
       energies: (N,) eps_k [m^2].
       fault: (1,) 1.0 when an input (distance, direction_W or positions)
-        holds NaN or inf. The outputs are then the most restrictive: every
-        spring fully compressed (d_k = 0, eps_k = r_k^2 / 2, sigma their
-        sum) and J_o = 0 (no gradient is known); they return to the
-        measured values as soon as the inputs are finite again.
+        holds NaN or inf, or ``sensor_fault`` is raised. The outputs are
+        then the most restrictive: every spring fully compressed (d_k = 0,
+        eps_k = r_k^2 / 2, sigma their sum) and J_o = 0 (no gradient is
+        known); they return to the measured values as soon as the inputs
+        are finite (and ``sensor_fault`` clear) again.
 
     Kinematics: the sensor-point Jacobians come from
     :class:`closerange.systems.common.kinematics.TreeKinematics` (one numba
@@ -193,6 +198,9 @@ class ProtectiveBuffer(LeafSystem):
         self._positions_port = self.DeclareVectorInputPort(
             "positions", plant.num_positions()
         )
+        self._sensor_fault_port = self.DeclareVectorInputPort(
+            "sensor_fault", 1
+        )
         self._plant_context_cache = self.DeclareCacheEntry(
             "plant_context",
             ValueProducer(
@@ -207,6 +215,7 @@ class ProtectiveBuffer(LeafSystem):
             self._distance_port.ticket(),
             self._direction_port.ticket(),
             self._positions_port.ticket(),
+            self._sensor_fault_port.ticket(),
         }
         self._result_cache = self.DeclareCacheEntry(
             "sigma_and_gradient",
@@ -273,6 +282,11 @@ class ProtectiveBuffer(LeafSystem):
             )
         return J
 
+    def _upstream_healthy(self, context):
+        if not self._sensor_fault_port.HasValue(context):
+            return True
+        return self._sensor_fault_port.Eval(context)[0] == 0.0
+
     def _calc_plant_context(self, context, abstract_value):
         self._plant.SetPositions(
             abstract_value.get_mutable_value(),
@@ -284,7 +298,8 @@ class ProtectiveBuffer(LeafSystem):
         direction_flat = self._direction_port.Eval(context)
         positions = self._positions_port.Eval(context)
         if not (
-            all_finite(distance)
+            self._upstream_healthy(context)
+            and all_finite(distance)
             and all_finite(direction_flat)
             and all_finite(positions)
         ):
