@@ -191,7 +191,7 @@ def run():
         f"NSB pipeline step (10 IR sensors x {len(sensors._ray_dirs_S)} "
         f"rays, {n_geometry} primitives, 8 DoF; median of {repeats} x "
         f"{STEPS} steps, interleaved; wall = perf_counter, cpu = process "
-        "time; ratio = wall / cpu)",
+        "time; ratio = ours / baseline, wall / cpu)",
         rows,
         columns=(
             "metric",
