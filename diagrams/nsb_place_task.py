@@ -429,6 +429,7 @@ def build(scenario, meshcat):
         "q": q_controlled.get_output_port(),
         "saturated": controller.GetOutputPort("saturated"),
         "joints_at_limit": controller.GetOutputPort("joints_at_limit"),
+        "fault": controller.GetOutputPort("fault"),
         "closest_points_W": truth.GetOutputPort("closest_points_W"),
         "energies": buffer.GetOutputPort("energies"),
         "distance": sensors.GetOutputPort("distance"),
