@@ -498,3 +498,65 @@ def test_a_nan_pose_in_the_scene_graph_is_a_fault_not_an_exception():
     again = sample(RigidTransform())
     for key in keys:
         np.testing.assert_array_equal(again[key], good[key], key)
+
+
+def test_positions_on_a_chain_the_kernel_does_not_model_use_the_query():
+    """A sensor behind a universal joint: positions connected, but the
+    frames come from the query (the generic fallback), with the same
+    readings as with positions unconnected; a NaN q is still a fault."""
+    from pydrake.multibody.tree import RevoluteJoint, UniversalJoint
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    inertia = SpatialInertia(1.0, np.zeros(3), UnitInertia.SolidSphere(0.1))
+    l1 = plant.AddRigidBody("l1", inertia)
+    l2 = plant.AddRigidBody("l2", inertia)
+    plant.AddJoint(
+        RevoluteJoint("j1", plant.world_frame(), l1.body_frame(), [0, 0, 1])
+    )
+    plant.AddJoint(UniversalJoint("wrist", l1.body_frame(), l2.body_frame()))
+    box, X = _plane([1.0, 0.0, 0.0], 0.5)
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), X, box, "plane", CoulombFriction(0.5, 0.5)
+    )
+    plant.Finalize()
+    config = IrProximityConfig(
+        sensors=[IrSensorSpec(name="s", body="l2", type="GP2Y0A21YK")],
+        adc_noise_std_counts=0.0,
+    )
+    systems = []
+    for connect in (True, False):
+        system = builder.AddSystem(
+            IrProximitySensors(plant, scene_graph, config)
+        )
+        builder.Connect(
+            scene_graph.get_query_output_port(),
+            system.GetInputPort("geometry_query"),
+        )
+        if connect:
+            builder.ExportInput(system.GetInputPort("positions"), "q")
+        systems.append(system)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    q = np.array([0.2, 0.1, -0.15])
+    plant.SetPositions(plant_context, q)
+    diagram.GetInputPort("q").FixValue(context, q)
+    readings = []
+    for system in systems:
+        sub = system.GetMyMutableContextFromRoot(context)
+        assert not system.uses_kinematics_kernel(sub)
+        sub.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(sub))
+        readings.append(
+            [
+                system.GetOutputPort(k).Eval(sub).copy()
+                for k in ("beam_distance", "direction_W", "fault")
+            ]
+        )
+    assert 0.5 < readings[0][0][0] < 0.6  # the tilted plane is seen
+    for a, b in zip(*readings):
+        np.testing.assert_array_equal(a, b)
+    diagram.GetInputPort("q").FixValue(context, [np.nan, 0.0, 0.0])
+    sub = systems[0].GetMyMutableContextFromRoot(context)
+    sub.SetDiscreteState(systems[0].EvalUniquePeriodicDiscreteUpdate(sub))
+    assert systems[0].GetOutputPort("fault").Eval(sub)[0] == 1.0

@@ -693,8 +693,8 @@ class IrProximitySensors(LeafSystem):
         not finite; that sample then reads as an obstacle right at every sensor
         (distance = min_range, beam_distance = 0, detected = 1, the
         voltage and ADC counts at min_range, normalized_output = 1) and
-        direction_W keeps the last good sample's directions. It clears at
-        the next sample with finite input.
+        direction_W keeps the last good sample's directions (zeros before
+        the first). It clears at the next sample with finite input.
 
     Obstacles: every proximity geometry registered in ``scene_graph`` when
     the system is built, except that of the sensor's own body and of the
