@@ -139,3 +139,62 @@ def test_a_nan_pose_drives_the_host_to_the_highest_danger_level():
     # Good poses again: the classifier clears at once (level 0, no fault);
     # the scaler holds its contact stop for its resume time, as designed.
     assert (level[16:] == 0).all() and (level_fault[16:] == 0).all()
+
+
+def test_tcp_speed_meter_reads_no_measurement_for_a_nan_pose():
+    """A NaN pose of the TCP body: p_WTcp is NaN for that sample (no
+    exception) and the speed is back after two good samples."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    from closerange.systems.skin.tcp_path import (
+        TcpSpeedMeter,
+        TcpSpeedMeterConfig,
+    )
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    (tool,) = Parser(plant).AddModelsFromString(
+        """<?xml version="1.0"?><sdf version="1.9"><model name="tool">
+        <link name="b"><inertial><mass>1</mass></inertial></link>
+        <frame name="tcp" attached_to="b"/></model></sdf>""",
+        "sdf",
+    )
+    plant.Finalize()
+    period = 0.01
+    meter = builder.AddSystem(
+        TcpSpeedMeter(
+            plant,
+            tool,
+            TcpSpeedMeterConfig(tcp_frame="tcp", period=period),
+        )
+    )
+    builder.Connect(
+        scene_graph.get_query_output_port(), meter.GetInputPort("query_object")
+    )
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    meter_context = meter.GetMyMutableContextFromRoot(context)
+    body = plant.GetBodyByName("b")
+    speed = 0.3  # [m/s] along x
+    log = []
+    for step in range(12):
+        x = speed * period * step
+        p = [np.nan, 0.0, 0.0] if step == 5 else [x, 0.0, 0.0]
+        plant.SetFreeBodyPose(plant_context, body, RigidTransform(p))
+        meter_context.SetDiscreteState(
+            meter.EvalUniquePeriodicDiscreteUpdate(meter_context)
+        )
+        log.append(
+            (
+                meter.GetOutputPort("p_WTcp").Eval(meter_context)[0],
+                meter.GetOutputPort("tcp_speed").Eval(meter_context)[0],
+            )
+        )
+    x_log, v_log = np.array(log).T
+    assert np.isnan(x_log[5]) and np.isnan(v_log[5:7]).all()
+    np.testing.assert_allclose(v_log[1:5], speed, rtol=1e-9)
+    np.testing.assert_allclose(v_log[7:], speed, rtol=1e-9)

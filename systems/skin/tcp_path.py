@@ -29,6 +29,7 @@ from closerange.systems.common.config import (
     require_positive,
     validate_config,
 )
+from closerange.systems.common.pose_faults import is_non_finite_pose_error
 
 
 @dataclasses.dataclass
@@ -213,7 +214,10 @@ class TcpSpeedMeter(LeafSystem):
     interval, ``tcp_acceleration`` [m/s²] and ``tcp_jerk`` [m/s³] are the
     first and second differences of the last three speeds (each lags by
     half a period per difference). Until four samples exist the outputs are
-    NaN.
+    NaN. A NaN/inf pose in the SceneGraph (Drake's RuntimeError on reading
+    the query) is a sample without a measurement: ``p_WTcp`` is NaN, and so
+    are the speed, acceleration and jerk until 2, 3 and 4 good samples
+    follow.
 
     Args:
       plant: finalized MultibodyPlant; model_instance: the robot instance
@@ -254,8 +258,13 @@ class TcpSpeedMeter(LeafSystem):
 
     def _Sample(self, context, discrete_state):
         query = self._query_port.Eval(context)
-        X_WB = query.GetPoseInWorld(self._frame_id)
-        p = X_WB.multiply(self._p_BTcp)
+        try:
+            X_WB = query.GetPoseInWorld(self._frame_id)
+            p = X_WB.multiply(self._p_BTcp)
+        except RuntimeError as error:
+            if not is_non_finite_pose_error(error):
+                raise
+            p = np.full(3, np.nan)  # no measurement, not a made-up one
         old = context.get_discrete_state(self._state_index).value()
         discrete_state.set_value(
             self._state_index, np.concatenate([p, old[:9]])
