@@ -687,19 +687,21 @@ def contact(context):
 
 
 def nsb(context):
-    """The youBot's sensors + buffer + controller step, fast and reference
-    paths interleaved (docs/distributed_proximity.md)."""
+    """The youBot's sensors + buffer + controller step on the kinematics
+    kernel, and the same step on Drake's kinematics, interleaved
+    (docs/distributed_proximity.md)."""
     results = context.bench("bench_nsb")
     get = _Lookup("bench_nsb", results)
     lines = [
         provenance(context, "bench_nsb"),
         "10 sensors × 25 rays, the buffer and the controller of the 8-DoF "
-        "youBot, along a drive; the reference path (every frame posed by a "
-        "`QueryObject` call, Drake kinematics through the bindings) in the "
-        "same process, interleaved.",
+        "youBot, along a drive; the peer is the same step on Drake's "
+        "kinematics (every frame posed by a `QueryObject` call, through the "
+        "bindings) in the same process, interleaved (the `_reference` "
+        "keys).",
         "",
-        "| key | fast: wall [µs] | fast: CPU [µs] | reference: wall [µs] "
-        "| reference: CPU [µs] | CPU ratio |",
+        "| key | kernel: wall [µs] | kernel: CPU [µs] | Drake: wall [µs] "
+        "| Drake: CPU [µs] | CPU ratio |",
         "|---|---|---|---|---|---|",
     ]
     for key in ("nsb_step", "nsb_sensors", "nsb_buffer_controller"):
