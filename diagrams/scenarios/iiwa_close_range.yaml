@@ -10,7 +10,7 @@
 base: close_range_monitor
 description: KUKA iiwa 14 (drake_models) in a cell, 2 corner Kinects, octree of the reachable close range, min robot-obstacle distance
 duration: 5.0
-camera_position: [1.2, 3.4, 2.2]
+camera_position: [3.2, -0.4, 2.3]
 camera_target: [0.2, 0.0, 0.6]
 directives:
 - add_model: {name: floor, file: package://closerange_models/props/floor.sdf}
