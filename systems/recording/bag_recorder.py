@@ -1,0 +1,327 @@
+"""Systems that write a running diagram's sensor streams to a bag.
+
+Each recorder is a LeafSystem with periodic publish events at its stream's
+sample times; at each event it reads its inputs and writes one message to a
+:class:`~closerange.systems.recording.bag_file.BagWriter` (an external
+resource, as Drake's ``LcmPublisherSystem`` writes to an LCM channel: the
+systems keep no state, the bag is the record). A publish event runs after
+every update of its instant, so a recorder sampling at a sensor's own
+times records the frame captured at that time.
+
+Stamps are the capture time (a ``capture_time`` input where the sensor has
+one, else the event time), in integer nanoseconds; the log time equals the
+stamp. Each recorder also writes its nominal period into the bag's custom
+data (ROS 2), which lets a playback reproduce the event times exactly.
+
+Timing: a publish event at time t sees the state before the updates of t
+(Drake's Simulator publishes at the end of the step that reaches t). A
+discrete sensor that samples at k·P is therefore recorded by events at
+(k + 1)·P, each writing frame k with its capture time k·P (so the frame
+of the last instant simulated is not written). Signals that are functions
+of time (joint positions from a trajectory, poses, distances) are written
+at their own instants.
+"""
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
+
+from closerange.systems.recording import ros_messages as rm
+
+
+def _check_period(period, offset, who):
+    if not (math.isfinite(period) and period > 0):
+        raise ValueError(f"{who}: period = {period!r}, must be > 0 s")
+    if not (math.isfinite(offset) and offset >= 0):
+        raise ValueError(f"{who}: offset = {offset!r}, must be >= 0 s")
+
+
+def _capture(port, context, period):
+    """(stamp [ns], frame number round(t / period)) of the held frame:
+    the ``capture_time`` input if connected, else the event time. The
+    frame number is ROS 1's header ``seq`` (ROS 2 headers have none)."""
+    if port.HasValue(context):
+        t = float(port.Eval(context)[0])
+    else:
+        t = context.get_time()
+    return rm.seconds_to_ns(t), int(round(t / period))
+
+
+class DepthImageRecorder(LeafSystem):
+    """Records a depth camera: ``sensor_msgs/Image`` and ``CameraInfo``
+    each frame, and the label image (ground truth) if connected.
+
+    .. pydrake_system::
+
+        name: DepthImageRecorder
+        input_ports:
+        - depth_image
+        - capture_time (optional)
+        - label_image (optional)
+
+    * ``depth_image``: ImageDepth32F [m], z depth in the camera frame S
+      (frame_id ``frame_id``), NaN where invalid.
+    * ``capture_time``: [1] s, the stamp (unconnected: the event time).
+    * ``label_image``: ImageLabel16I, written as ``16SC1`` on
+      ``label_topic`` when connected.
+
+    ``topic`` gets the depth image (``encoding`` ``32FC1`` [m], bit-exact,
+    or ``16UC1`` [mm]), ``topic`` + ``/camera_info`` the intrinsics
+    (``camera_info``: a Drake CameraInfo, pixel centres at integer
+    coordinates). Events at ``offset + k period`` [s]; the default offset
+    (one period) records the frame a camera sampled at (k - 1) period
+    (RgbdSensorDiscrete samples at k period), see the module docstring.
+    """
+
+    def __init__(
+        self,
+        bag,
+        topic,
+        camera_info,
+        period,
+        offset=None,
+        frame_id="camera",
+        encoding="32FC1",
+        label_topic="",
+    ):
+        super().__init__()
+        offset = period if offset is None else offset
+        _check_period(period, offset, f"DepthImageRecorder({topic})")
+        if encoding not in rm.DEPTH_ENCODINGS:
+            raise ValueError(
+                f"DepthImageRecorder({topic}): encoding {encoding!r}, "
+                f"expected one of {rm.DEPTH_ENCODINGS}"
+            )
+        self._bag = bag
+        self._topic = topic
+        self._info = camera_info
+        self._frame_id = frame_id
+        self._encoding = encoding
+        self._label_topic = label_topic or f"{topic}/labels"
+        self._period = period
+        w, h = camera_info.width(), camera_info.height()
+        self._depth_port = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F(w, h))
+        )
+        self._time_port = self.DeclareVectorInputPort("capture_time", 1)
+        self._label_port = self.DeclareAbstractInputPort(
+            "label_image", AbstractValue.Make(ImageLabel16I(w, h))
+        )
+        bag.set_period(topic, period)
+        self.DeclarePeriodicPublishEvent(period, offset, self._Write)
+
+    def _Write(self, context):
+        t, seq = _capture(self._time_port, context, self._period)
+        image = self._depth_port.Eval(context)
+        d = self._bag.dialect
+        self._bag.write(
+            self._topic,
+            rm.depth_image_message(
+                d, image.data[:, :, 0], t, self._frame_id, self._encoding, seq
+            ),
+            t,
+        )
+        self._bag.write(
+            f"{self._topic}/camera_info",
+            rm.camera_info_message(d, self._info, t, self._frame_id, seq),
+            t,
+        )
+        if self._label_port.HasValue(context):
+            labels = self._label_port.Eval(context).data[:, :, 0]
+            self._bag.write(
+                self._label_topic,
+                rm.label_image_message(d, labels, t, self._frame_id, seq),
+                t,
+            )
+
+
+class LaserScanRecorder(LeafSystem):
+    """Records a planar scanner as ``sensor_msgs/LaserScan``.
+
+    .. pydrake_system::
+
+        name: LaserScanRecorder
+        input_ports:
+        - ranges
+        - capture_time (optional)
+
+    * ``ranges``: [N] m per beam, NaN where invalid (float32 on the wire:
+      ROS's LaserScan type).
+    * ``capture_time``: [1] s (unconnected: the event time).
+
+    ``config``: the LaserScannerConfig (beam angles [rad] about +z of S
+    from +x, valid range, rate). Events at ``offset + k / rate_hz``
+    (default offset: one period, see the module docstring).
+    """
+
+    def __init__(self, bag, topic, config, frame_id="laser", offset=None):
+        super().__init__()
+        period = 1.0 / config.rate_hz
+        offset = period if offset is None else offset
+        _check_period(period, offset, f"LaserScanRecorder({topic})")
+        self._bag = bag
+        self._topic = topic
+        self._frame_id = frame_id
+        angles = config.beam_angles()
+        self._angle_min = float(angles[0])
+        self._angle_increment = math.radians(config.resolution_deg)
+        self._range = (config.min_range, config.max_range)
+        self._period = period
+        self._ranges_port = self.DeclareVectorInputPort("ranges", len(angles))
+        self._time_port = self.DeclareVectorInputPort("capture_time", 1)
+        bag.set_period(topic, period)
+        self.DeclarePeriodicPublishEvent(period, offset, self._Write)
+
+    def _Write(self, context):
+        t, seq = _capture(self._time_port, context, self._period)
+        self._bag.write(
+            self._topic,
+            rm.laser_scan_message(
+                self._bag.dialect,
+                self._ranges_port.Eval(context),
+                self._angle_min,
+                self._angle_increment,
+                *self._range,
+                self._period,
+                t,
+                self._frame_id,
+                seq,
+            ),
+            t,
+        )
+
+
+def _on_grid(t, period, offset):
+    k = round((t - offset) / period)
+    return k >= 0 and abs(offset + k * period - t) < 1e-9
+
+
+class JointStateRecorder(LeafSystem):
+    """Records joint positions as ``sensor_msgs/JointState`` at the union
+    of several sample grids (one message per distinct time).
+
+    .. pydrake_system::
+
+        name: JointStateRecorder
+        input_ports:
+        - positions
+
+    * ``positions``: [n] rad or m, named by ``names`` (e.g. the plant's
+      ``GetPositionNames(instance, add_model_instance_prefix=False,
+      always_add_suffix=False)``).
+
+    ``periods``: [s] the grids k·period: every instant at which some
+    system of the diagram samples the robot (its sensors' capture times,
+    the fusion and logging periods), so that a playback hands each of them
+    the exact positions.
+    """
+
+    def __init__(self, bag, names, periods, topic="/joint_states"):
+        super().__init__()
+        self._bag = bag
+        self._topic = topic
+        self._names = list(names)
+        self._periods = sorted({float(p) for p in periods})
+        if not self._periods:
+            raise ValueError(f"JointStateRecorder({topic}): no periods")
+        for p in self._periods:
+            _check_period(p, 0.0, f"JointStateRecorder({topic})")
+        self._positions_port = self.DeclareVectorInputPort(
+            "positions", len(self._names)
+        )
+        bag.set_period(topic, self._periods[0])
+        for i, period in enumerate(self._periods):
+            self.DeclarePeriodicPublishEvent(
+                period, 0.0, lambda c, i=i: self._Write(c, i)
+            )
+
+    def _Write(self, context, i):
+        t = context.get_time()
+        # The grids of the earlier periods write this instant themselves.
+        if any(_on_grid(t, p, 0.0) for p in self._periods[:i]):
+            return
+        t_ns = rm.seconds_to_ns(t)
+        q = self._positions_port.Eval(context)
+        self._bag.write(
+            self._topic,
+            rm.joint_state_message(self._bag.dialect, self._names, q, t_ns),
+            t_ns,
+        )
+
+
+class TransformRecorder(LeafSystem):
+    """Records frame poses as ``tf2_msgs/TFMessage`` on ``/tf``.
+
+    .. pydrake_system::
+
+        name: TransformRecorder
+        input_ports:
+        - X_PC_<child> (one per child frame)
+
+    ``frames``: [(parent, child)] TF frame names; input ``X_PC_<child>``
+    is the abstract RigidTransform of the child frame C in the parent P
+    (e.g. the sensor frame S in the world W). Events at k·period [s].
+    """
+
+    def __init__(self, bag, frames, period, topic="/tf"):
+        super().__init__()
+        _check_period(period, 0.0, f"TransformRecorder({topic})")
+        self._bag = bag
+        self._topic = topic
+        self._frames = list(frames)
+        self._ports = [
+            self.DeclareAbstractInputPort(
+                f"X_PC_{child}", AbstractValue.Make(RigidTransform())
+            )
+            for _, child in self._frames
+        ]
+        bag.set_period(topic, period)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._Write)
+
+    def _Write(self, context):
+        t = rm.seconds_to_ns(context.get_time())
+        items = [
+            (parent, child, port.Eval(context))
+            for (parent, child), port in zip(self._frames, self._ports)
+        ]
+        self._bag.write(
+            self._topic, rm.tf_message(self._bag.dialect, items, t), t
+        )
+
+
+class SignalRecorder(LeafSystem):
+    """Records a vector signal (simulation ground truth, e.g. the true
+    robot–obstacle distance [m]) as ``std_msgs/Float64MultiArray``.
+
+    .. pydrake_system::
+
+        name: SignalRecorder
+        input_ports:
+        - signal
+
+    ``signal``: [n] in the unit ``label`` names (e.g. ``true_distance_m``).
+    Events at k·period [s]; the log time is the simulation time.
+    """
+
+    def __init__(self, bag, topic, size, period, label):
+        super().__init__()
+        _check_period(period, 0.0, f"SignalRecorder({topic})")
+        self._bag = bag
+        self._topic = topic
+        self._label = label
+        self._port = self.DeclareVectorInputPort("signal", size)
+        bag.set_period(topic, period)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._Write)
+
+    def _Write(self, context):
+        t = rm.seconds_to_ns(context.get_time())
+        values = np.asarray(self._port.Eval(context), float)
+        self._bag.write(
+            self._topic,
+            rm.float64_array_message(self._bag.dialect, values, self._label),
+            t,
+        )
