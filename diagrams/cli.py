@@ -3,6 +3,7 @@
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
 closerange calibrate NAME_OR_YAML [--out DIR]
+closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 """
 
 import argparse
@@ -65,6 +66,12 @@ def _cmd_calibrate(args):
     return calibrate.main(args)
 
 
+def _cmd_import(args):
+    from closerange.systems.recording.real_frames import import_command
+
+    return import_command(args)
+
+
 def make_parser():
     parser = argparse.ArgumentParser(
         prog="closerange",
@@ -102,6 +109,29 @@ def make_parser():
     )
     calibrate.add_argument("scenario")
     calibrate.add_argument("--out", default=None)
+    imp = commands.add_parser(
+        "import",
+        help="real depth frames (organised .pcd, 16-bit TIFF/PNG with "
+        "OpenNI .xml intrinsics) into a bag for replay",
+    )
+    imp.add_argument("sources", nargs="+", help=".pcd files or depth images")
+    imp.add_argument("--out", required=True, help="bag to write")
+    imp.add_argument(
+        "--intrinsics",
+        type=float,
+        nargs=4,
+        metavar=("FX", "FY", "CX", "CY"),
+        default=None,
+        help="[px] (default: the .xml beside each image, or fitted to an "
+        "organised cloud)",
+    )
+    imp.add_argument(
+        "--rate", type=float, default=None, help="[Hz] for unstamped files"
+    )
+    imp.add_argument("--topic", default="/camera/depth/image")
+    imp.add_argument(
+        "--format", choices=("mcap", "sqlite3", "ros1"), default="mcap"
+    )
     return parser
 
 
@@ -111,6 +141,7 @@ def main(argv=None):
         "list": _cmd_list,
         "run": _cmd_run,
         "calibrate": _cmd_calibrate,
+        "import": _cmd_import,
     }
     try:
         return handlers[args.command](args)
