@@ -30,6 +30,7 @@ the robot, then the fusion pass) with the default (tiled) config;
 a new tree. Keys without suffix at 0.09 m, ``*_5cm_*`` at 0.05 m.
 
   python -m closerange.analysis.bench_real_data [--repeats 5]
+  python -m closerange.analysis.bench_real_data --write-docs
 """
 
 import argparse
@@ -377,8 +378,182 @@ def run(repeats=5):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--write-docs",
+        action="store_true",
+        help="fill docs/recording.md's blocks (timings from out/bench.json)"
+        " and its figure instead of timing",
+    )
     args = parser.parse_args(argv)
-    run(args.repeats)
+    if args.write_docs:
+        write_docs()
+    else:
+        run(args.repeats)
+
+
+# Evidence for docs/recording.md ----------------------------------------------
+FIGURE = "real_kinect_octree_vs_octomap.png"
+
+
+def comparison_table(frames):
+    """Markdown table of compare_frame over the frames and leaf sizes."""
+    lines = [
+        "| frame | leaf [m] | valid pixels | P_i (ours) | OctoMap occupied "
+        "| IoU | F_i (ours) | F_i occupied to OctoMap | occluded (ours) "
+        "| unknown to OctoMap | free to OctoMap (on invalid rays) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for h in LEAF_SIZES:
+        for frame in frames:
+            c = compare_frame(frame, h)
+            share = c["occluded_unknown"] / max(1, c["occluded"])
+            lines.append(
+                f"| {c['frame']} | {h} | {c['points']} "
+                f"| {c['ours_occupied']} | {c['octomap_occupied']} "
+                f"| {c['iou']:.4f} | {c['ours_free']} "
+                f"| {c['free_octomap_occupied']} | {c['occluded']} "
+                f"| {c['occluded_unknown']} ({100 * share:.0f} %) "
+                f"| {c['occluded_octomap_free']} "
+                f"({c['occluded_free_invalid']}) |"
+            )
+    return "\n".join(lines)
+
+
+def timing_table(results):
+    rows = [
+        "| key | 0.09 m | 0.05 m |",
+        "|---|---|---|",
+    ]
+    for key, what in (
+        ("ours", "ours (default tiled sets + fusion)"),
+        ("ours_exact", "ours, exact per-ray sets + fusion"),
+        ("octomap", "OctoMap insertPointCloud (one thread)"),
+    ):
+        a = results.get(f"real_frame_{key}_ms")
+        b = results.get(f"real_frame_{key}_5cm_ms")
+        if a is None or b is None:
+            continue
+        rows.append(
+            f"| `real_frame_{key}_ms`: {what} | {a:.0f} ms | {b:.0f} ms |"
+        )
+    return "\n".join(rows)
+
+
+def write_figure(frames, path, name="person.pcd", h=0.05):
+    """The horizontal layer of leaves through the optical axis (y = 0 in
+    the camera frame) of a frame: ours (occupied, occluded behind a point
+    or on an invalid pixel's ray, free) next to OctoMap's (occupied,
+    free)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    frame = next(f for f in frames if f.name == name)
+    c = compare_frame(frame, h)
+    grid = c["grid"]
+    flags = c["tree"].sensor_flags[0].reshape(grid.shape)
+    P = (flags & FLAG_POINT) != 0
+    O = (flags & FLAG_OCCLUDED) != 0
+    invalid = (flags & FLAG_INVALID) != 0
+    view = (flags & FLAG_VIEW) != 0
+    # Occluded leaves crossed by an invalid pixel's ray are drawn as such
+    # (some may also lie behind a point): OctoMap never sees those rays.
+    ours = np.zeros(grid.shape, np.uint8)
+    ours[view & ~O] = 1
+    ours[O & invalid] = 2
+    ours[O & ~invalid] = 3
+    ours[P] = 4
+    om_occ, om_free = octomap_leaves(c["points_array"], h)
+    offset = np.rint(grid.lo_B / h).astype(np.int64)
+    theirs = np.zeros(grid.shape, np.uint8)
+    for keys, label in ((om_free, 1), (om_occ, 4)):
+        ijk = keys - offset
+        theirs[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = label
+    j = int(np.floor((0.0 - grid.lo_B[1]) / h))  # through the optical axis
+    y = grid.lo_B[1] + (j + 0.5) * h
+    colours = ["white", "#9bd19b", "#c8c8c8", "#f5a623", "#d0021b"]
+    cmap = ListedColormap(colours)
+    extent = [grid.lo_B[0], grid.hi_B[0], grid.lo_B[2], grid.hi_B[2]]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.6), sharey=True)
+    for ax, labels, title in (
+        (axes[0], ours, "closerange: P_i, O_i, F_i"),
+        (axes[1], theirs, "OctoMap insertPointCloud"),
+    ):
+        ax.imshow(
+            labels[:, j, :].T,
+            origin="lower",
+            extent=extent,
+            cmap=cmap,
+            vmin=0,
+            vmax=4,
+            interpolation="nearest",
+        )
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("x [m] (camera right)")
+        ax.plot(0, 0, "k^", ms=8)
+    axes[0].set_ylabel("z [m] (camera forward)")
+    names = [
+        "unknown",
+        "free",
+        "occluded: on an invalid pixel's ray",
+        "occluded: behind a point",
+        "occupied",
+    ]
+    fig.legend(
+        handles=[
+            Patch(facecolor=col, edgecolor="k", label=n)
+            for col, n in zip(colours, names)
+        ],
+        loc="lower center",
+        ncol=5,
+        fontsize=8,
+    )
+    fig.suptitle(
+        f"Real Kinect frame {name}: the layer of {h} m leaves at "
+        f"y = {y:.2f} m (camera frame, y down)",
+        fontsize=11,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def write_docs(root=None, bench_json=None):
+    """Fills the generated blocks of docs/recording.md and its figure."""
+    import json
+
+    root = Path(root or Path(__file__).resolve().parents[1])
+    real = shared_real_dir()
+    if real is None:
+        raise SystemExit("needs ../shared/data/real")
+    with tempfile.TemporaryDirectory() as work:
+        frames = replayed_frames(real, work)
+    blocks = {"real-frames": comparison_table(frames)}
+    bench = Path(bench_json or root / "out" / "bench.json")
+    if bench.is_file():
+        results = json.loads(bench.read_text())["results"]
+        blocks["real-frame-timing"] = timing_table(
+            results.get("bench_real_data", {})
+        )
+    write_figure(frames, root / "docs" / "images" / FIGURE)
+    page = root / "docs" / "recording.md"
+    text = page.read_text()
+    for name, body in blocks.items():
+        begin = f"<!-- evidence:{name} -->"
+        end = f"<!-- /evidence:{name} -->"
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        command = "python -m closerange.analysis.bench_real_data --write-docs"
+        text = (
+            f"{head}{begin}\n<!-- generated by {command} -->\n{body}\n"
+            f"{end}{tail}"
+        )
+    page.write_text(text)
+    print(f"wrote {page} and docs/images/{FIGURE}")
 
 
 if __name__ == "__main__":
