@@ -459,3 +459,42 @@ def test_the_bag_opens_with_rosbags_and_the_mcap_reader(recording):
     assert mcap_counts == counts
     assert counts["/cam/depth"] == counts["/cam/depth/camera_info"] == 14
     assert counts["/cam/depth/labels"] == 14
+
+
+def test_the_documented_playback_yaml_loads():
+    config = load_config(
+        BagPlaybackConfig,
+        data="""
+sensors:
+- {name: kinect_left, kind: camera, topic: /kinect_left/depth,
+   camera_info_topic: /kinect_left/depth/camera_info}
+- {name: laser_front, kind: laser, topic: /laser_front/scan}
+joint_state_topic: /joint_states
+joint_names: {arm_joint_1: lwr_joint_1}
+base_frame: ""
+gap_tolerance: 0.5
+out_of_order: error
+""",
+    )
+    assert config.joint_names == {"arm_joint_1": "lwr_joint_1"}
+    assert [s.kind for s in config.sensors] == ["camera", "laser"]
+    with pytest.raises(ConfigError, match=r"out_of_order = 'skip'"):
+        load_config(
+            BagPlaybackConfig,
+            data="sensors: [{name: a, topic: /a}]\nout_of_order: skip",
+        )
+
+
+def test_recorders_reject_bad_arguments(tmp_path):
+    with BagWriter(tmp_path / "bag") as bag:
+        info = _camera_config().camera_info()
+        with pytest.raises(ValueError, match=r"period = 0.0, must be > 0"):
+            DepthImageRecorder(bag, "/d", info, 0.0)
+        with pytest.raises(ValueError, match=r"encoding 'rgb8'"):
+            DepthImageRecorder(bag, "/d", info, 0.1, encoding="rgb8")
+        with pytest.raises(ValueError, match=r"no periods"):
+            JointStateRecorder(bag, ["a"], [])
+        with pytest.raises(ValueError, match=r"period = -1"):
+            SignalRecorder(bag, "/s", 1, -1, "x")
+    with pytest.raises(FileExistsError, match="not overwriting"):
+        BagWriter(tmp_path / "bag")

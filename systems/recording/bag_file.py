@@ -69,9 +69,13 @@ class BagWriter:
         self.dialect = "ros1" if format == "ros1" else "ros2"
         if format == "ros1":
             self.path = path.with_suffix(".bag")
-            self._writer = Ros1Writer(self.path)
         else:
             self.path = path.with_suffix("") if path.suffix else path
+        if self.path.exists():
+            raise FileExistsError(f"bag {self.path} exists: not overwriting")
+        if format == "ros1":
+            self._writer = Ros1Writer(self.path)
+        else:
             plugin = (
                 StoragePlugin.MCAP
                 if format == "mcap"
@@ -80,8 +84,6 @@ class BagWriter:
             self._writer = Ros2Writer(
                 self.path, version=9, storage_plugin=plugin
             )
-        if self.path.exists():
-            raise FileExistsError(f"bag {self.path} exists: not overwriting")
         self._writer.open()
         self._connections = {}
         self._periods = {}

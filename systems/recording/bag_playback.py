@@ -432,11 +432,11 @@ class BagPlayback(LeafSystem):
             _frozen(ranges)
         return _Stream(
             s,
-            stamps,
-            due,
-            log_ns,
-            log_rank,
-            seq,
+            _frozen(stamps),
+            _frozen(due),
+            _frozen(log_ns),
+            _frozen(log_rank),
+            _frozen(seq),
             period,
             offset,
             shape,
