@@ -182,7 +182,7 @@ def our_flags(fuser, rays):
     fuser.GetInputPort("X_WS_kinect").FixValue(
         context, AbstractValue.Make(RigidTransform())
     )
-    tree = fuser.compute(context)
+    tree, _ = fuser.compute(context)
     return tree.sensor_flags[0], tree
 
 
@@ -322,14 +322,14 @@ def time_frame(frame, h, repeats):
             context, AbstractValue.Make(RigidTransform())
         )
         port = fuser.GetInputPort("rays_kinect")
-        views = [None]
+        views = [None]  # V_i, kept from frame to frame as the fuser does
 
         def cycle():
             rays = depth_rays(
                 frame.depth, info, MIN_RANGE, max_range, 0, "", unit_rays
             )
             port.FixValue(context, AbstractValue.Make(rays))
-            fuser.compute(context, views)
+            _, views[0] = fuser.compute(context, views[0])
 
         out.append(median_time(cycle, repeats=repeats, warmup=2))
 

@@ -24,6 +24,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from closerange.diagrams.scene import add_kinematic_scene
 from closerange.systems.common.config import ConfigError, load_config
+from closerange.systems.common.frame_pose import FramePoseInWorld
 from closerange.systems.mapping.obstacle_octree import (
     SENSOR_MISSING,
     SENSOR_OK,
@@ -37,7 +38,6 @@ from closerange.systems.perception.laser_scanner import (
     AddLaserScanner,
     LaserScannerConfig,
 )
-from closerange.systems.perception.sensor_adapters import FramePoseInWorld
 from closerange.systems.recording import ros_messages as rm
 from closerange.systems.recording.bag_file import BagReader, BagWriter
 from closerange.systems.recording.bag_playback import (
@@ -77,7 +77,7 @@ def _camera_config():
         width=64,
         height=48,
         min_range=0.5,
-        X_PC=Transform(RigidTransform(R_WC, [-2.0, 0.0, 0.6])),
+        X_PS=Transform(RigidTransform(R_WC, [-2.0, 0.0, 0.6])),
     )
 
 
@@ -123,9 +123,8 @@ def build_live(bag):
             frame_id="cam",
         )
     )
-    builder.Connect(camera.depth_image_port, rec.GetInputPort("depth_image"))
-    builder.Connect(camera.capture_time_port, rec.GetInputPort("capture_time"))
-    builder.Connect(camera.label_image_port, rec.GetInputPort("label_image"))
+    for port in ("depth_image", "capture_time", "label_image"):
+        builder.Connect(camera.GetOutputPort(port), rec.GetInputPort(port))
     scan_rec = builder.AddSystem(
         LaserScanRecorder(bag, "/scan", laser_config, frame_id="las")
     )
@@ -205,14 +204,12 @@ def record(path, format="mcap"):
         for t in sorted(set(camera_times()) | set(laser_times())):
             simulator.AdvanceTo(t)
             cam, las = h["camera"], h["laser"]
-            c_noise = cam.noise.GetMyContextFromRoot(root)
-            c_time = cam.capture_time_port.get_system().GetMyContextFromRoot(
-                root
-            )
+            c_cam = cam.GetMyContextFromRoot(root)
             c_las = las.GetMyContextFromRoot(root)
+            depth = cam.GetOutputPort("depth_image").Eval(c_cam).data
             live[t] = dict(
-                depth=cam.depth_image_port.Eval(c_noise).data[:, :, 0].copy(),
-                capture=cam.capture_time_port.Eval(c_time)[0],
+                depth=depth[:, :, 0].copy(),
+                capture=cam.GetOutputPort("capture_time").Eval(c_cam)[0],
                 ranges=las.GetOutputPort("ranges").Eval(c_las).copy(),
                 scan_time=las.GetOutputPort("scan_time").Eval(c_las)[0],
             )
