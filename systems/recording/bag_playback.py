@@ -22,9 +22,9 @@ messages fall due in one event the newest is delivered (the skipped ones
 show as a jump of the sequence number).
 
 Joint states and /tf are small: they are read into memory and looked up by
-time (the latest message at or before the time, within 1 us). Depth images
-are read from the bag when they are delivered (a recording does not fit in
-memory).
+time (the latest message stamped at or before the time, to the ns). Depth
+images are read from the bag when they are delivered (a recording does not
+fit in memory).
 
 Bad recordings fail towards caution: a missing topic or joint, a wrong
 encoding or image size, a scan with another beam count, stamps out of
@@ -64,8 +64,7 @@ from closerange.systems.mapping.obstacle_octree import (
 from closerange.systems.recording import ros_messages as rm
 from closerange.systems.recording.bag_file import BagReader
 
-_TOL_NS = 1000  # 1 us: our stamps are simulation times rounded to 1 ns
-_TOL_S = 1e-6
+_TOL_S = 1e-6  # [s] stamps on a grid t0 + k P within this are periodic
 # [s] Grid events run this long after the stamps, so that rounding (of
 # stamps to 1 ns, of a fitted period) never delivers a message early.
 GRID_DELAY = 1e-6
@@ -248,8 +247,8 @@ class BagPlayback(LeafSystem):
         before the first): ROS 1 header seq, else its index on the topic.
       robot_positions_<sensor>: [n_q] the robot's positions (plant order
         of ``robot_instances``, concatenated) at the held message's
-        capture time: the latest joint state at or before it (within
-        1 us); NaN before the first joint state.
+        capture time: the latest joint state stamped at or before it (to
+        the nanosecond); NaN before the first joint state.
       X_WS_<sensor>: abstract RigidTransform, the sensor frame in W from
         /tf at the capture time.
       robot_positions: [n_q] the latest joint state at or before now.
@@ -745,9 +744,7 @@ class BagPlayback(LeafSystem):
         stamps, q = self._joints
         if not math.isfinite(t):
             return np.full(q.shape[1], np.nan)
-        i = int(
-            np.searchsorted(stamps, round(t * 1e9) + _TOL_NS, side="right")
-        )
+        i = int(np.searchsorted(stamps, round(t * 1e9), side="right"))
         if i == 0:
             return np.full(q.shape[1], np.nan)
         return q[i - 1]
@@ -759,7 +756,7 @@ class BagPlayback(LeafSystem):
         X = RigidTransform()
         for child in self._chain(frame):
             parent, stamps, poses = self._tf[child]
-            i = int(np.searchsorted(stamps, t_ns + _TOL_NS, side="right"))
+            i = int(np.searchsorted(stamps, t_ns, side="right"))
             X = poses[max(i - 1, 0)] @ X
         return X
 

@@ -195,14 +195,14 @@ class LaserScanRecorder(LeafSystem):
         )
 
 
-def _on_grid(t, period, offset):
-    k = round((t - offset) / period)
-    return k >= 0 and abs(offset + k * period - t) < 1e-9
+def _nearest_instant(t, period):
+    """The instant k·period (k >= 0) nearest to t [s]."""
+    return max(round(t / period), 0) * period
 
 
 class JointStateRecorder(LeafSystem):
     """Records joint positions as ``sensor_msgs/JointState`` at the union
-    of several sample grids (one message per distinct time).
+    of several sample grids (one message per distinct stamp).
 
     .. pydrake_system::
 
@@ -214,10 +214,13 @@ class JointStateRecorder(LeafSystem):
       ``GetPositionNames(instance, add_model_instance_prefix=False,
       always_add_suffix=False)``).
 
-    ``periods``: [s] the grids k·period: every instant at which some
-    system of the diagram samples the robot (its sensors' capture times,
-    the fusion and logging periods), so that a playback hands each of them
-    the exact positions.
+    ``periods``: [s] the grids k·period, in priority order: every instant
+    at which some system of the diagram samples the robot (its sensors'
+    capture times first, then fusion, logging), so that a playback hands
+    each of them the exact positions. Two instants whose stamps round to
+    the same nanosecond are one message, the positions of the grid listed
+    first (a 30 Hz camera and a 0.0333333333 s fusion period meet within
+    1 ns for the first 15 frames).
     """
 
     def __init__(self, bag, names, periods, topic="/joint_states"):
@@ -225,7 +228,7 @@ class JointStateRecorder(LeafSystem):
         self._bag = bag
         self._topic = topic
         self._names = list(names)
-        self._periods = sorted({float(p) for p in periods})
+        self._periods = list(dict.fromkeys(float(p) for p in periods))
         if not self._periods:
             raise ValueError(f"JointStateRecorder({topic}): no periods")
         for p in self._periods:
@@ -233,7 +236,7 @@ class JointStateRecorder(LeafSystem):
         self._positions_port = self.DeclareVectorInputPort(
             "positions", len(self._names)
         )
-        bag.set_period(topic, self._periods[0])
+        bag.set_period(topic, min(self._periods))
         for i, period in enumerate(self._periods):
             self.DeclarePeriodicPublishEvent(
                 period, 0.0, lambda c, i=i: self._Write(c, i)
@@ -241,10 +244,12 @@ class JointStateRecorder(LeafSystem):
 
     def _Write(self, context, i):
         t = context.get_time()
-        # The grids of the earlier periods write this instant themselves.
-        if any(_on_grid(t, p, 0.0) for p in self._periods[:i]):
-            return
         t_ns = rm.seconds_to_ns(t)
+        # An earlier-listed grid with an instant of the same stamp writes
+        # it (its event runs at that instant, this one's or another).
+        for p in self._periods[:i]:
+            if rm.seconds_to_ns(_nearest_instant(t, p)) == t_ns:
+                return
         q = self._positions_port.Eval(context)
         self._bag.write(
             self._topic,
