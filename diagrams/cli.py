@@ -3,6 +3,8 @@
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
 closerange calibrate NAME_OR_YAML [--out DIR]
+closerange run NAME_OR_YAML --record BAG
+closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 """
 
@@ -39,6 +41,7 @@ def _cmd_run(args):
         duration=args.duration,
         meshcat=meshcat,
         progress=not args.quiet,
+        record=args.record,
     )
     print(
         f"simulated {result.scenario.duration:g} s in "
@@ -64,6 +67,12 @@ def _cmd_calibrate(args):
         )
         return 2
     return calibrate.main(args)
+
+
+def _cmd_replay(args):
+    from closerange.diagrams.recording import replay_command
+
+    return replay_command(args)
 
 
 def _cmd_import(args):
@@ -102,6 +111,31 @@ def make_parser():
         help="serve a live Meshcat on localhost while running",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--record",
+        default=None,
+        metavar="BAG",
+        help="also write the run's sensor streams to a ROS 2 bag (MCAP), "
+        "e.g. run.mcap",
+    )
+    replay = commands.add_parser(
+        "replay", help="play a recorded bag through a scenario's diagram"
+    )
+    replay.add_argument("bag", help="ROS 1 .bag, ROS 2 bag folder or .mcap")
+    replay.add_argument(
+        "--scenario", required=True, help="name or YAML of the diagram"
+    )
+    replay.add_argument("--out", default=None, help="output directory")
+    replay.add_argument(
+        "--playback",
+        default=None,
+        help="YAML mapping the bag's topics to the scenario's sensors "
+        "(default: the topics closerange run --record writes)",
+    )
+    replay.add_argument(
+        "--duration", type=float, default=None, help="[s] (default: the bag's)"
+    )
+    replay.add_argument("--quiet", action="store_true", help="no progress bar")
     calibrate = commands.add_parser(
         "calibrate",
         help="extrinsic camera calibration with the arm as the "
@@ -142,6 +176,7 @@ def main(argv=None):
         "run": _cmd_run,
         "calibrate": _cmd_calibrate,
         "import": _cmd_import,
+        "replay": _cmd_replay,
     }
     try:
         return handlers[args.command](args)

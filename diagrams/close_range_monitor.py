@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 
-from closerange.diagrams.keyframes import add_scripted_motion
+from closerange.diagrams.recording import LiveSources, add_scene_recorders
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
@@ -45,10 +45,7 @@ from closerange.systems.perception.depth_camera import (
     resolve_frame,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
-from closerange.systems.perception.self_filter import (
-    AddSelfFilteredSensor,
-    SelfFilterConfig,
-)
+from closerange.systems.perception.self_filter import SelfFilterConfig
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
@@ -121,7 +118,12 @@ class Scenario(ScriptedScenario):
         )
 
 
-def build(scenario, meshcat):
+def build(scenario, meshcat, sources=None, recording=None):
+    """The monitor's diagram. ``sources``: where the motion and the sensor
+    frames come from (``closerange.diagrams.recording``: LiveSources, the
+    default, or ReplaySources for a bag); ``recording``: a BagWriter that
+    receives the live run's streams (``closerange run --record``)."""
+    sources = sources or LiveSources(render_labels=recording is not None)
     builder = DiagramBuilder()
     scene = add_kinematic_scene(
         builder,
@@ -133,10 +135,8 @@ def build(scenario, meshcat):
     query_port = scene.query_output_port()
 
     # Scripted motion: the robot's path and the person walking up.
-    robot_source = add_scripted_motion(
-        builder, scene, scenario.robot_instance, scenario.robot_motion
-    )
-    human_source = add_scripted_motion(
+    robot_positions = sources.robot_positions(builder, scene, scenario)
+    human_positions = sources.positions(
         builder, scene, scenario.human_instance, scenario.human_motion
     )
 
@@ -187,23 +187,19 @@ def build(scenario, meshcat):
     # Every camera and laser scanner, self-filtered against the robot as it
     # was when the sensor captured (the measured state is the true one),
     # feeds the fuser its rays and its pose.
+    sensors = []
     for sensor_config in scenario.cameras + scenario.lasers:
-        sensor, filt = AddSelfFilteredSensor(
+        ports = sources.add_sensor(
             builder,
-            plant,
-            scene_graph,
+            scene,
             sensor_config,
             scenario.self_filter,
-            robot_source.get_output_port(),
+            robot_positions,
         )
         name = sensor_config.name
-        builder.Connect(
-            filt.GetOutputPort("classified_rays"),
-            fuser.GetInputPort(f"rays_{name}"),
-        )
-        builder.Connect(
-            sensor.GetOutputPort("X_WS"), fuser.GetInputPort(f"X_WS_{name}")
-        )
+        builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
+        builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
+        sensors.append((sensor_config, ports))
 
     # Minimum distance robot ↔ O(t), and the truth for comparison.
     distance = builder.AddNamedSystem(
@@ -266,9 +262,26 @@ def build(scenario, meshcat):
         "n_occluded": fuser.GetOutputPort("n_occluded"),
         "coverage": fuser.GetOutputPort("coverage"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
-        "q_robot": robot_source.get_output_port(),
-        "q_human": human_source.get_output_port(),
+        "q_robot": robot_positions,
+        "q_human": human_positions,
     }
+    if recording is not None:
+        add_scene_recorders(
+            builder,
+            recording,
+            scenario,
+            scene,
+            sensors,
+            robot_positions,
+            {scenario.human_instance: human_positions},
+            base.GetOutputPort("X_WS"),
+            truth.GetOutputPort("min_distance"),
+            [
+                scenario.octree.update_period,
+                scenario.reachability_period,
+                scenario.log_period,
+            ],
+        )
 
     def finish(simulator, root_context, out_dir):
         tree = fuser.GetOutputPort("octree").Eval(

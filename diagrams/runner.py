@@ -19,6 +19,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import LogVectorOutput
 
 from closerange.diagrams.scenario import load_scenario
+from closerange.systems.common.config import ConfigError
 
 
 @dataclasses.dataclass
@@ -110,9 +111,16 @@ def run_scenario(
     meshcat=None,
     progress=True,
     plots=True,
+    record=None,
+    sources=None,
 ):
     """Loads, builds and simulates a scenario; writes replay.html, log.npz
-    and plots into ``out_dir``. Returns a RunResult."""
+    and plots into ``out_dir``. Returns a RunResult.
+
+    ``record``: a bag path the run's sensor streams are written to (ROS 2,
+    MCAP); ``sources``: where the diagram's motion and sensor frames come
+    from (``closerange.diagrams.recording.ReplaySources`` replays a bag).
+    Both need a diagram whose ``build`` takes them."""
     module, scenario = load_scenario(name_or_path)
     if duration is not None:
         if not duration > 0:
@@ -129,7 +137,8 @@ def run_scenario(
         np.array(scenario.camera_position, dtype=float),
         np.array(scenario.camera_target, dtype=float),
     )
-    built = module.build(scenario, meshcat)
+    build_args = recording_arguments(module, scenario, record, sources)
+    built = module.build(scenario, meshcat, **build_args)
     simulator = Simulator(built.diagram)
     root_context = simulator.get_mutable_context()
     meshcat.StartRecording(frames_per_second=30.0)
@@ -157,6 +166,10 @@ def run_scenario(
     files.append(log_path)
     if plots and built.plot is not None:
         files.extend(built.plot(log, out_dir) or [])
+    if "recording" in build_args:
+        build_args["recording"].write_held_frames(root_context)
+        build_args["recording"].close()
+        files.append(build_args["recording"].path)
     return RunResult(
         out_dir=out_dir,
         log=log,
@@ -164,6 +177,34 @@ def run_scenario(
         wall_time=wall_time,
         scenario=scenario,
     )
+
+
+def recording_arguments(module, scenario, record, sources):
+    """build()'s ``recording`` (a BagWriter opened at ``record``, closed at
+    exit at the latest) and ``sources`` arguments, where asked for."""
+    import atexit
+    import inspect
+
+    wanted = {"sources": sources} if sources is not None else {}
+    if record is not None:
+        wanted["recording"] = record
+    accepted = inspect.signature(module.build).parameters
+    for name in wanted:
+        if name not in accepted:
+            raise ConfigError(
+                f"diagram {scenario.diagram!r} cannot "
+                f"{'record' if name == 'recording' else 'replay'} a bag "
+                f"(its build takes no {name!r})"
+            )
+    if record is not None:
+        from closerange.systems.recording.bag_file import BagWriter
+
+        try:
+            wanted["recording"] = BagWriter(record, "mcap")
+        except FileExistsError as error:
+            raise ConfigError(f"--record {record}: {error}") from None
+        atexit.register(wanted["recording"].close)
+    return wanted
 
 
 def _advance_with_progress(simulator, duration, progress, label):

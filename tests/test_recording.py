@@ -28,7 +28,6 @@ from closerange.systems.common.frame_pose import FramePoseInWorld
 from closerange.systems.mapping.obstacle_octree import (
     SENSOR_MISSING,
     SENSOR_OK,
-    SENSOR_STALE,
 )
 from closerange.systems.perception.depth_camera import (
     AddDepthCamera,
@@ -213,6 +212,7 @@ def record(path, format="mcap"):
                 ranges=las.GetOutputPort("ranges").Eval(c_las).copy(),
                 scan_time=las.GetOutputPort("scan_time").Eval(c_las)[0],
             )
+        bag.write_held_frames(root)
     return bag.path, live, h
 
 
@@ -263,11 +263,9 @@ def test_depth_and_scans_replay_as_the_live_readers_saw_them(recording):
         simulator.AdvanceTo(t)
         got = live[t]
         fault = playback.GetOutputPort("sensor_fault").Eval(context)
-        # The last scan recorded is the one of 0.32 s (written at 0.40 s;
-        # the simulation ended before 0.48 s): 1.5 periods later the
-        # recording has run out of scans.
-        expected = [SENSOR_OK, SENSOR_OK if t <= 0.44 else SENSOR_STALE]
-        assert np.array_equal(fault, expected), t
+        # The scan of 0.40 s, whose event (0.48 s) came after the end, was
+        # written by write_held_frames: no sensor runs out before the end.
+        assert np.all(fault == SENSOR_OK), t
         if t in camera_times():
             z = playback.GetOutputPort("depth_image_cam").Eval(context)
             # 32FC1 keeps the float32 bits of the noisy depth image.
@@ -320,7 +318,9 @@ def test_joint_states_and_tf_at_the_capture_times(recording):
         assert np.array_equal(q_cam, q_true)
         q_now = playback.GetOutputPort("robot_positions").Eval(context)
         assert np.array_equal(q_now, trajectory.value(t).ravel())
-        plant.SetPositions(plant_context, h["lwr"], q_true)
+        # /tf gives the frame now (as a live sensor's X_WS), recorded at
+        # these instants.
+        plant.SetPositions(plant_context, h["lwr"], q_now)
         X_true = hand.CalcPoseInWorld(plant_context)
         X = playback.GetOutputPort("X_WS_cam").Eval(context)
         # geometry_msgs/Transform: float64, quaternion round trip ~1e-15.

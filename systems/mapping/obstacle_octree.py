@@ -849,8 +849,11 @@ class ObstacleOctreeFuser(LeafSystem):
         n_s = len(self._names)
         views = list(views or (None,) * n_s)
         t = context.get_time()
+        # A copy: Eval returns the source's cached value, which Drake
+        # overwrites in place when the source is evaluated at a later time
+        # (the tree keeps X_WB of its own update).
         X_WB = (
-            self._X_WB_port.Eval(context)
+            RigidTransform(self._X_WB_port.Eval(context))
             if self._X_WB_port.HasValue(context)
             else RigidTransform()
         )

@@ -87,7 +87,23 @@ class BagWriter:
         self._writer.open()
         self._connections = {}
         self._periods = {}
+        self._held_frame_writers = []
         self.closed = False
+
+    def add_held_frame_writer(self, system):
+        """Registers a recorder whose ``WriteHeldFrame(context)`` writes a
+        frame captured less than a period before the end (see
+        :meth:`write_held_frames`)."""
+        self._held_frame_writers.append(system)
+
+    def write_held_frames(self, root_context):
+        """At the end of a simulation: each registered recorder writes the
+        frame its sensor holds if no event wrote it yet (a discrete
+        sensor's frame is written one period after its capture, so the
+        frames of the last period would be lost). ``root_context``: the
+        context of the diagram that holds the recorders."""
+        for system in self._held_frame_writers:
+            system.WriteHeldFrame(system.GetMyContextFromRoot(root_context))
 
     def set_period(self, topic, period):
         """Records the nominal period [s] of ``topic`` (ROS 2 only)."""
@@ -167,6 +183,10 @@ class BagReader:
                 if key.startswith(PERIOD_KEY):
                     out[key[len(PERIOD_KEY) :]] = float(value)
         return out
+
+    def span_ns(self):
+        """[ns] from the bag's first message to its last (log times)."""
+        return int(self._reader.end_time) - 1 - int(self._reader.start_time)
 
     def connections(self, topic):
         return [c for c in self._reader.connections if c.topic == topic]

@@ -250,7 +250,8 @@ class BagPlayback(LeafSystem):
         capture time: the latest joint state stamped at or before it (to
         the nanosecond); NaN before the first joint state.
       X_WS_<sensor>: abstract RigidTransform, the sensor frame in W from
-        /tf at the capture time.
+        /tf now (as a live sensor's X_WS: the fuser pairs it with X_WB of
+        the same instant).
       robot_positions: [n_q] the latest joint state at or before now.
       X_WB: abstract RigidTransform, the base frame in W from /tf now.
       sensor_fault: [n_sensors] SENSOR_OK, SENSOR_STALE (newest message
@@ -635,10 +636,10 @@ class BagPlayback(LeafSystem):
                 self.DeclareAbstractOutputPort(
                     f"X_WS_{s.name}",
                     lambda: AbstractValue.Make(RigidTransform()),
-                    lambda c, o, st=state, f=s.frame_id: o.set_value(
-                        self.pose_at(f, self._held(c, st).capture_time)
+                    lambda c, o, f=s.frame_id: o.set_value(
+                        self.pose_at(f, c.get_time())
                     ),
-                    prerequisites_of_calc=tick,
+                    prerequisites_of_calc={self.time_ticket()},
                 )
             if math.isnan(stream.grid_offset):
                 period, offset = self._config.tick, 0.0

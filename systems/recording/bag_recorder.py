@@ -15,11 +15,15 @@ data (ROS 2), which lets a playback reproduce the event times exactly.
 
 Timing: a publish event at time t sees the state before the updates of t
 (Drake's Simulator publishes at the end of the step that reaches t). A
-discrete sensor that samples at k·P is therefore recorded by events at
-(k + 1)·P, each writing frame k with its capture time k·P (so the frame
-of the last instant simulated is not written). Signals that are functions
-of time (joint positions from a trajectory, poses, distances) are written
-at their own instants.
+discrete sensor that samples at k·P is therefore recorded by events at the
+same instants k·P (the same arithmetic, so the very same doubles: an
+offset of one period would not be, offset + k·P differs from (k + 1)·P in
+the last bit), each writing the held frame k - 1 with its capture time
+(k - 1)·P, i.e. a frame is written one period after its capture; after the
+simulation, ``BagWriter.write_held_frames(root_context)`` writes the frame
+captured in the last period.
+Signals that are functions of time (joint positions from a trajectory,
+poses, distances) are written at their own instants.
 """
 
 import math
@@ -38,6 +42,26 @@ def _check_period(period, offset, who):
         raise ValueError(f"{who}: period = {period!r}, must be > 0 s")
     if not (math.isfinite(offset) and offset >= 0):
         raise ValueError(f"{who}: offset = {offset!r}, must be >= 0 s")
+
+
+def _due(port, context, period):
+    """True if the held frame was captured one period before now (the
+    event of k·P sees frame k - 1); False for the initial value a sensor
+    holds before its first capture (at t = 0). Without ``capture_time``:
+    always."""
+    if not port.HasValue(context):
+        return True
+    capture = float(port.Eval(context)[0])
+    return capture + period <= context.get_time() + 1e-9
+
+
+def _held_unwritten(port, context, period):
+    """True if the held frame's event (one period after its capture) lies
+    after the context's time. Needs the ``capture_time`` input."""
+    if not port.HasValue(context):
+        return False
+    capture = float(port.Eval(context)[0])
+    return capture + period > context.get_time() + 1e-9
 
 
 def _capture(port, context, period):
@@ -72,9 +96,10 @@ class DepthImageRecorder(LeafSystem):
     ``topic`` gets the depth image (``encoding`` ``32FC1`` [m], bit-exact,
     or ``16UC1`` [mm]), ``topic`` + ``/camera_info`` the intrinsics
     (``camera_info``: a Drake CameraInfo, pixel centres at integer
-    coordinates). Events at ``offset + k period`` [s]; the default offset
-    (one period) records the frame a camera sampled at (k - 1) period
-    (RgbdSensorDiscrete samples at k period), see the module docstring.
+    coordinates). Events at k·``period`` [s] (the camera's own period,
+    ``1 / rate_hz``) write the frame captured one period before (see the
+    module docstring); without ``capture_time`` every event writes the
+    held image stamped with the event time.
     """
 
     def __init__(
@@ -83,14 +108,12 @@ class DepthImageRecorder(LeafSystem):
         topic,
         camera_info,
         period,
-        offset=None,
         frame_id="camera",
         encoding="32FC1",
         label_topic="",
     ):
         super().__init__()
-        offset = period if offset is None else offset
-        _check_period(period, offset, f"DepthImageRecorder({topic})")
+        _check_period(period, 0.0, f"DepthImageRecorder({topic})")
         if encoding not in rm.DEPTH_ENCODINGS:
             raise ValueError(
                 f"DepthImageRecorder({topic}): encoding {encoding!r}, "
@@ -112,9 +135,18 @@ class DepthImageRecorder(LeafSystem):
             "label_image", AbstractValue.Make(ImageLabel16I(w, h))
         )
         bag.set_period(topic, period)
-        self.DeclarePeriodicPublishEvent(period, offset, self._Write)
+        bag.add_held_frame_writer(self)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._Write)
 
-    def _Write(self, context):
+    def WriteHeldFrame(self, context):
+        """Writes the held frame if it was captured within the last period
+        before the context's time (no event of this run writes it)."""
+        if _held_unwritten(self._time_port, context, self._period):
+            self._Write(context, at_end=True)
+
+    def _Write(self, context, at_end=False):
+        if not (at_end or _due(self._time_port, context, self._period)):
+            return
         t, seq = _capture(self._time_port, context, self._period)
         image = self._depth_port.Eval(context)
         d = self._bag.dialect
@@ -154,15 +186,14 @@ class LaserScanRecorder(LeafSystem):
     * ``capture_time``: [1] s (unconnected: the event time).
 
     ``config``: the LaserScannerConfig (beam angles [rad] about +z of S
-    from +x, valid range, rate). Events at ``offset + k / rate_hz``
-    (default offset: one period, see the module docstring).
+    from +x, valid range, rate). Events at k / rate_hz write the scan of
+    one period before (see the module docstring).
     """
 
-    def __init__(self, bag, topic, config, frame_id="laser", offset=None):
+    def __init__(self, bag, topic, config, frame_id="laser"):
         super().__init__()
-        period = 1.0 / config.rate_hz
-        offset = period if offset is None else offset
-        _check_period(period, offset, f"LaserScanRecorder({topic})")
+        period = 1.0 / config.rate_hz  # as the scanner's own events
+        _check_period(period, 0.0, f"LaserScanRecorder({topic})")
         self._bag = bag
         self._topic = topic
         self._frame_id = frame_id
@@ -174,9 +205,17 @@ class LaserScanRecorder(LeafSystem):
         self._ranges_port = self.DeclareVectorInputPort("ranges", len(angles))
         self._time_port = self.DeclareVectorInputPort("capture_time", 1)
         bag.set_period(topic, period)
-        self.DeclarePeriodicPublishEvent(period, offset, self._Write)
+        bag.add_held_frame_writer(self)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._Write)
 
-    def _Write(self, context):
+    def WriteHeldFrame(self, context):
+        """As :meth:`DepthImageRecorder.WriteHeldFrame`."""
+        if _held_unwritten(self._time_port, context, self._period):
+            self._Write(context, at_end=True)
+
+    def _Write(self, context, at_end=False):
+        if not (at_end or _due(self._time_port, context, self._period)):
+            return
         t, seq = _capture(self._time_port, context, self._period)
         self._bag.write(
             self._topic,

@@ -1,0 +1,442 @@
+"""A scenario's sensor streams to a bag (``closerange run --record``) and a
+bag back through the scenario's diagram (``closerange replay``).
+
+A diagram that supports both takes ``build(scenario, meshcat, sources=,
+recording=)``: ``sources`` says where the robot's motion and the sensors'
+frames come from (:class:`LiveSources`: the scenario's scripted motion and
+simulated sensors; :class:`ReplaySources`: a bag), ``recording`` is a
+:class:`~closerange.systems.recording.bag_file.BagWriter` the live run's
+streams go to (:func:`add_scene_recorders`). Everything between (the
+self-filter, the octree, the distance, the drawing) is the same diagram.
+
+Topics, for sensors named as in the scenario (docs/recording.md):
+``/<camera>/depth`` (Image 32FC1 [m]) with ``/camera_info`` and, when the
+cameras render them, ``/labels`` (16SC1, ground truth); ``/<laser>/scan``
+(LaserScan); ``/joint_states`` (the robot); ``/tf`` (world -> robot base,
+world -> each sensor); ground truth ``/closerange/true_distance``
+(Float64MultiArray [m]) and ``/closerange/<instance>/joint_states`` (the
+other scripted instances: the person).
+"""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from closerange.diagrams.keyframes import add_scripted_motion
+from closerange.systems.common.config import ConfigError, load_config
+from closerange.systems.common.frame_pose import FramePoseInWorld
+from closerange.systems.perception.depth_camera import (
+    DepthCameraConfig,
+    resolve_frame,
+)
+from closerange.systems.perception.self_filter import (
+    AddSelfFilteredSensor,
+    DepthSelfFilter,
+    ScanSelfFilter,
+)
+from closerange.systems.recording import ros_messages as rm
+from closerange.systems.recording.bag_file import BagReader
+from closerange.systems.recording.bag_playback import (
+    BagPlayback,
+    BagPlaybackConfig,
+    PlaybackSensorConfig,
+)
+from closerange.systems.recording.bag_recorder import (
+    DepthImageRecorder,
+    JointStateRecorder,
+    LaserScanRecorder,
+    SignalRecorder,
+    TransformRecorder,
+)
+
+JOINT_STATES = "/joint_states"
+TRUE_DISTANCE = "/closerange/true_distance"
+WORLD = "world"
+
+
+def camera_topic(name):
+    return f"/{name}/depth"
+
+
+def laser_topic(name):
+    return f"/{name}/scan"
+
+
+def instance_topic(instance):
+    return f"/closerange/{instance}/joint_states"
+
+
+def tf_frame(scoped_name):
+    """The TF frame id of a scoped plant frame (``a::b`` -> ``b``)."""
+    return scoped_name.split("::")[-1]
+
+
+@dataclasses.dataclass
+class SensorPorts:
+    """What a source hands the fuser for one sensor, and the sensor
+    system itself (live: the DepthCamera / LaserScanner; replay: None)."""
+
+    rays: object  # ClassifiedRays output port (the self-filter's)
+    X_WS: object  # RigidTransform output port, S in W now
+    sensor: object = None
+
+
+def _position_names(plant, instance):
+    return plant.GetPositionNames(
+        instance, add_model_instance_prefix=False, always_add_suffix=False
+    )
+
+
+class LiveSources:
+    """The scenario's scripted motion and its simulated sensors (the
+    default). ``render_labels``: cameras also render label images (ground
+    truth for a recording)."""
+
+    def __init__(self, render_labels=False):
+        self.render_labels = render_labels
+
+    def positions(self, builder, scene, instance_name, motion):
+        """The output port of an instance's positions (scripted)."""
+        source = add_scripted_motion(builder, scene, instance_name, motion)
+        return source.get_output_port()
+
+    def robot_positions(self, builder, scene, scenario):
+        return self.positions(
+            builder, scene, scenario.robot_instance, scenario.robot_motion
+        )
+
+    def add_sensor(self, builder, scene, sensor_config, filter_config, q):
+        sensor, filt = AddSelfFilteredSensor(
+            builder,
+            scene.plant,
+            scene.scene_graph,
+            sensor_config,
+            filter_config,
+            q,
+            render_label_image=self.render_labels,
+        )
+        return SensorPorts(
+            filt.GetOutputPort("classified_rays"),
+            sensor.GetOutputPort("X_WS"),
+            sensor,
+        )
+
+
+def default_playback_config(scenario):
+    """The playback config of a bag this module recorded from
+    ``scenario``: the topics above, the robot's joint names unchanged."""
+    sensors = [
+        PlaybackSensorConfig(
+            name=c.name,
+            kind="camera",
+            topic=camera_topic(c.name),
+            camera_info_topic=camera_topic(c.name) + "/camera_info",
+        )
+        for c in scenario.cameras
+    ] + [
+        PlaybackSensorConfig(
+            name=s.name, kind="laser", topic=laser_topic(s.name)
+        )
+        for s in scenario.lasers
+    ]
+    return BagPlaybackConfig(sensors=sensors, joint_state_topic=JOINT_STATES)
+
+
+class ReplaySources:
+    """A bag in place of the scripted motion and the simulated sensors:
+    the robot's positions from its joint states, each sensor's frames
+    through the same self-filter as live, poses from the scenario's mounts
+    (or /tf where the playback config names the sensor's frame), the other
+    scripted instances (the person) from their recorded positions when the
+    bag has them (else held at their default pose).
+
+    ``playback``: a BagPlaybackConfig, a YAML file of one, or None (the
+    topics a recording of this scenario has)."""
+
+    def __init__(self, bag_path, playback=None):
+        self.bag_path = Path(bag_path)
+        self.playback_config = playback
+        self.playback = None  # the BagPlayback system, once built
+
+    def _config(self, scenario):
+        config = self.playback_config
+        if config is None:
+            return default_playback_config(scenario)
+        if isinstance(config, (str, Path)):
+            return load_config(BagPlaybackConfig, filename=str(config))
+        return config
+
+    def robot_positions(self, builder, scene, scenario):
+        plant = scene.plant
+        robot = plant.GetModelInstanceByName(scenario.robot_instance)
+        expected = {s.name: s for s in scenario.cameras + scenario.lasers}
+        config = self._config(scenario)
+        unknown = [s.name for s in config.sensors if s.name not in expected]
+        if unknown:
+            raise ConfigError(
+                f"playback sensors {unknown}: not sensors of the scenario "
+                f"(it has {sorted(expected)})"
+            )
+        self.playback = builder.AddNamedSystem(
+            "bag_playback",
+            BagPlayback(
+                self.bag_path, config, plant, [robot], expected=expected
+            ),
+        )
+        self._sensor_configs = {s.name: s for s in config.sensors}
+        port = self.playback.GetOutputPort("robot_positions")
+        builder.Connect(port, scene.position_input(scenario.robot_instance))
+        return port
+
+    def positions(self, builder, scene, instance_name, motion):
+        plant = scene.plant
+        instance = plant.GetModelInstanceByName(instance_name)
+        names = _position_names(plant, instance)
+        times, q = read_joint_states(
+            self.bag_path, instance_topic(instance_name), names
+        )
+        if len(times):
+            origin = self.playback.origin_ns if self.playback else 0
+            t = (times - origin) * 1e-9
+            source = builder.AddNamedSystem(
+                f"{instance_name}_recorded",
+                TrajectorySource(_held(t, q)),
+            )
+        else:
+            default = plant.GetPositions(
+                plant.CreateDefaultContext(), instance
+            )
+            source = builder.AddNamedSystem(
+                f"{instance_name}_default", ConstantVectorSource(default)
+            )
+        builder.Connect(
+            source.get_output_port(), scene.position_input(instance_name)
+        )
+        return source.get_output_port()
+
+    def add_sensor(self, builder, scene, sensor_config, filter_config, q):
+        del q  # the positions at each frame's capture come with the frame
+        plant, scene_graph = scene.plant, scene.scene_graph
+        name = sensor_config.name
+        playback = self.playback
+        if name not in self._sensor_configs:
+            raise ConfigError(
+                f"sensor {name!r}: not in the playback config (its "
+                f"sensors: {sorted(self._sensor_configs)})"
+            )
+        if isinstance(sensor_config, DepthCameraConfig):
+            filt = builder.AddSystem(
+                DepthSelfFilter(
+                    plant, scene_graph, sensor_config, filter_config
+                )
+            )
+            measurement = ("depth_image", f"depth_image_{name}")
+        else:
+            filt = builder.AddSystem(
+                ScanSelfFilter(
+                    plant, scene_graph, sensor_config, filter_config
+                )
+            )
+            measurement = ("ranges", f"ranges_{name}")
+        for filter_port, playback_port in (
+            measurement,
+            ("capture_time", f"capture_time_{name}"),
+            ("robot_positions", f"robot_positions_{name}"),
+        ):
+            builder.Connect(
+                playback.GetOutputPort(playback_port),
+                filt.GetInputPort(filter_port),
+            )
+        if self._sensor_configs[name].frame_id:
+            X_WS = playback.GetOutputPort(f"X_WS_{name}")
+        else:
+            X_PS = sensor_config.X_PS.GetDeterministicValue()
+            pose = builder.AddNamedSystem(
+                f"X_WS_{name}",
+                FramePoseInWorld(
+                    plant,
+                    resolve_frame(plant, sensor_config.parent_frame),
+                    X_PS,
+                ),
+            )
+            builder.Connect(
+                scene.query_output_port(), pose.GetInputPort("query_object")
+            )
+            X_WS = pose.GetOutputPort("X_WS")
+        return SensorPorts(filt.GetOutputPort("classified_rays"), X_WS)
+
+    def duration(self):
+        """[s] the bag's span (its first to its last message)."""
+        with BagReader(self.bag_path) as reader:
+            return reader.span_ns() * 1e-9
+
+
+def _held(t, q):
+    """A piecewise-constant trajectory through (t_k, q_k), held after."""
+    if len(t) == 1:
+        return PiecewisePolynomial(q[0])
+    return PiecewisePolynomial.ZeroOrderHold(
+        np.append(t, t[-1] + 1.0), np.vstack([q, q[-1]]).T
+    )
+
+
+def read_joint_states(bag_path, topic, names):
+    """(stamps [ns], (n, len(names)) positions) of a JointState topic of
+    the bag, or empty arrays if it has none."""
+    with BagReader(bag_path) as reader:
+        if topic not in reader.topics:
+            return np.zeros(0, np.int64), np.zeros((0, len(names)))
+        stamps, rows = [], []
+        for _, _, msg in reader.messages([topic]):
+            index = {n: k for k, n in enumerate(msg.name)}
+            missing = [n for n in names if n not in index]
+            if missing:
+                raise rm.RecordingError(
+                    f"{rm.where(topic, rm.stamp_ns(msg.header))}: no "
+                    f"positions {missing}"
+                )
+            stamps.append(rm.stamp_ns(msg.header))
+            rows.append(np.asarray(msg.position)[[index[n] for n in names]])
+    order = np.argsort(stamps, kind="stable")
+    return np.asarray(stamps)[order], np.asarray(rows)[order]
+
+
+def add_scene_recorders(
+    builder,
+    bag,
+    scenario,
+    scene,
+    sensors,
+    robot_positions,
+    other_positions,
+    X_WB,
+    true_distance,
+    sample_periods,
+):
+    """Records a monitor-like scene into ``bag``: every camera (depth,
+    intrinsics and, when rendered, labels) and laser of ``sensors``
+    ([(config, SensorPorts)] with live sensors), the robot's positions at
+    the union of ``sample_periods`` (first the sensors' own periods), the
+    other instances' positions ({name: port}, ground truth), /tf (world ->
+    robot base ``X_WB`` and each sensor) and the true distance, at the
+    scenario's log period and the first sample period."""
+    plant = scene.plant
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    periods = []
+    frames = [(WORLD, tf_frame(scenario.robot_base_frame))]
+    tf_ports = [X_WB]
+    for config, ports in sensors:
+        period = 1.0 / config.rate_hz
+        periods.append(period)
+        camera = ports.sensor
+        if isinstance(config, DepthCameraConfig):
+            rec = builder.AddNamedSystem(
+                f"record_{config.name}",
+                DepthImageRecorder(
+                    bag,
+                    camera_topic(config.name),
+                    config.camera_info(),
+                    period,
+                    frame_id=config.name,
+                ),
+            )
+            names = ["depth_image", "capture_time"]
+            if camera.HasOutputPort("label_image"):
+                names.append("label_image")
+            for port in names:
+                builder.Connect(
+                    camera.GetOutputPort(port), rec.GetInputPort(port)
+                )
+        else:
+            rec = builder.AddNamedSystem(
+                f"record_{config.name}",
+                LaserScanRecorder(
+                    bag, laser_topic(config.name), config, config.name
+                ),
+            )
+            builder.Connect(
+                camera.GetOutputPort("ranges"), rec.GetInputPort("ranges")
+            )
+            builder.Connect(
+                camera.GetOutputPort("scan_time"),
+                rec.GetInputPort("capture_time"),
+            )
+        frames.append((WORLD, config.name))
+        tf_ports.append(ports.X_WS)
+    periods += [p for p in sample_periods if p not in periods]
+    joints = builder.AddNamedSystem(
+        "record_joint_states",
+        JointStateRecorder(
+            bag, _position_names(plant, robot), periods, JOINT_STATES
+        ),
+    )
+    builder.Connect(robot_positions, joints.GetInputPort("positions"))
+    for name, port in other_positions.items():
+        instance = plant.GetModelInstanceByName(name)
+        rec = builder.AddNamedSystem(
+            f"record_{name}_positions",
+            JointStateRecorder(
+                bag,
+                _position_names(plant, instance),
+                [scenario.log_period] + periods,
+                instance_topic(name),
+            ),
+        )
+        builder.Connect(port, rec.GetInputPort("positions"))
+    tf = builder.AddNamedSystem(
+        "record_tf", TransformRecorder(bag, frames, sample_periods[0])
+    )
+    for (_, child), port in zip(frames, tf_ports):
+        builder.Connect(port, tf.GetInputPort(f"X_PC_{child}"))
+    truth = builder.AddNamedSystem(
+        "record_true_distance",
+        SignalRecorder(
+            bag, TRUE_DISTANCE, 1, scenario.log_period, "true_distance_m"
+        ),
+    )
+    builder.Connect(true_distance, truth.GetInputPort("signal"))
+
+
+def replay_scenario(
+    bag, scenario, out_dir, playback=None, duration=None, **run_options
+):
+    """Plays ``bag`` through ``scenario``'s diagram (a name or a YAML) and
+    writes what a simulated run writes (replay.html, log.npz, plots) into
+    ``out_dir``. ``duration`` [s] defaults to the bag's span."""
+    from closerange.diagrams.runner import run_scenario
+
+    sources = ReplaySources(bag, playback)
+    if duration is None:
+        duration = sources.duration()
+    return run_scenario(
+        scenario, out_dir, duration=duration, sources=sources, **run_options
+    )
+
+
+def replay_command(args):
+    """``closerange replay BAG --scenario NAME_OR_YAML``: see cli.py."""
+    import sys
+
+    out_dir = Path(args.out or Path("out") / f"replay_{Path(args.bag).stem}")
+    try:
+        result = replay_scenario(
+            args.bag,
+            args.scenario,
+            out_dir,
+            playback=args.playback,
+            duration=args.duration,
+            progress=not args.quiet,
+        )
+    except rm.RecordingError as error:
+        print(f"closerange replay: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"replayed {result.scenario.duration:g} s of {args.bag} in "
+        f"{result.wall_time:.1f} s wall time; wrote:"
+    )
+    for path in result.files:
+        print(f"  {path}")
+    return 0
