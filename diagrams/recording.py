@@ -275,11 +275,15 @@ class ReplaySources:
 
 
 def _held(t, q):
-    """A piecewise-constant trajectory through (t_k, q_k), held after."""
+    """A piecewise-constant trajectory through (t_k, q_k), held after. Each
+    value starts half a nanosecond before its stamp, so that an instant
+    whose stamp rounds to t_k reads q_k, as BagPlayback's lookups do (a
+    break at t_k itself would give q_(k-1) to an instant one ulp before)."""
     if len(t) == 1:
         return PiecewisePolynomial(q[0])
+    starts = np.asarray(t) - 0.5e-9
     return PiecewisePolynomial.ZeroOrderHold(
-        np.append(t, t[-1] + 1.0), np.vstack([q, q[-1]]).T
+        np.append(starts, starts[-1] + 1.0), np.vstack([q, q[-1]]).T
     )
 
 
