@@ -12,14 +12,18 @@ DEMO ?= close_range_monitor
 CLOSERANGE_DRAKE_MODELS ?= $(firstword $(wildcard $(CURDIR)/../shared/data/drake_models))
 export CLOSERANGE_DRAKE_MODELS
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench warmup clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 
+# Installs the project, then compiles its numba kernels once (closerange
+# warmup; cached next to the sources), so the first run is not a silent
+# compile.
 $(STAMP): $(VENV)/bin/python pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e ".[test]"
+	$(VENV)/bin/closerange warmup
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -31,6 +35,9 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+
+warmup: $(STAMP)
+	$(VENV)/bin/closerange warmup
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m closerange.analysis.bench --out $(OUT)/bench.json
