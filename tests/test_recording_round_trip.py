@@ -166,3 +166,56 @@ def test_reading_the_base_pose_leaves_the_fused_tree_alone():
     )
     cached.set_translation([9, 9, 9])  # what a later evaluation does
     assert np.array_equal(tree.X_WB.translation(), [1, 2, 3])
+
+
+def copy_bag_without(source, target, drop):
+    """Copies a bag, leaving out the messages ``drop(topic, t [s])``
+    selects (and keeping the recorded periods)."""
+    from closerange.systems.recording.bag_file import BagReader, BagWriter
+
+    with BagReader(source) as reader, BagWriter(target) as writer:
+        for topic, period in reader.periods().items():
+            writer.set_period(topic, period)
+        for topic, time_ns, message in reader.messages(list(reader.topics)):
+            if not drop(topic, time_ns * 1e-9):
+                writer.write(topic, message, time_ns)
+    return writer.path
+
+
+def test_a_gap_in_a_replayed_camera_is_a_sensor_fault(round_trip):
+    """kinect_left's frames of (0.2 s, 0.6 s) lost: the monitor flags the
+    camera stale (SENSOR_STALE) at the fusions where its newest frame (0.2
+    s) is older than max_data_age (0.25 s), as it would a live camera that
+    stopped; the other sensors stay healthy and the run up to the gap is
+    the live run's."""
+    from closerange.systems.mapping.obstacle_octree import SENSOR_STALE
+
+    live, _, root = round_trip
+    bag = copy_bag_without(
+        root / "run",
+        root / "gap",
+        lambda topic, t: topic.startswith("/kinect_left/") and 0.2 < t < 0.6,
+    )
+    replay = replay_scenario(
+        bag, root / "monitor.yaml", root / "replay_gap", progress=False
+    )
+    # Sample 0 precedes the first fusion: every sensor is missing, live
+    # and replayed; compare from sample 1.
+    assert np.array_equal(
+        live.log["sensor_fault"][0], replay.log["sensor_fault"][0]
+    )
+    t = live.log["t"][1:]
+    fault = replay.log["sensor_fault"][1 : len(t) + 1]
+    assert np.all(live.log["sensor_fault"][1:] == 0)
+    # Fusions at k / 30 s; the log at t shows the last fusion at or before
+    # t. Its age of the 0.2 s frame exceeds 0.25 s from the fusion at
+    # 14 / 30 s (0.467 s) to the one at 18 / 30 s (the 0.6 s frame arrives
+    # 1 us after its stamp, after that fusion): log samples 0.5 to 0.6 s.
+    stale = (t > 0.47) & (t < 0.62)
+    assert stale.sum() == 3
+    assert np.array_equal(fault[:, 0], np.where(stale, SENSOR_STALE, 0))
+    assert np.all(fault[:, 1:] == 0)
+    before = live.log["t"] <= 0.2 + 1e-9
+    for key in ("n_occupied", "n_occluded", "min_distance"):
+        a, b = live.log[key][before], replay.log[key][: len(before)][before]
+        assert np.allclose(a, b, rtol=0, atol=1e-9, equal_nan=True), key
