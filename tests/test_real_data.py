@@ -356,3 +356,38 @@ def test_leaf_set_lookup():
     found = leaves.flat_index_B(p)
     assert found[2] == -1
     assert np.allclose(leaves.centres_B(found[:2]), p[:2])
+
+
+@pytest.mark.parametrize("h", [0.05, 0.13])
+def test_any_bt_at_any_resolution_loads_its_occupied_voxels(tmp_path, h):
+    """A map written by OctoMap itself at resolution h: scattered occupied
+    and free voxels plus a 4x4x4 occupied block, which OctoMap prunes into
+    one node of 4 leaves a side. The loaded map's leaves are exactly the
+    occupied voxels (the block expanded), none of the free ones."""
+    octomap = pytest.importorskip("octomap")
+    rng = np.random.default_rng(1)
+    block = np.stack(
+        np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), axis=-1
+    ).reshape(-1, 3) + [8, -12, 4]  # aligned on 4: one pruned node
+    occupied = np.unique(
+        np.vstack([rng.integers(-40, 40, (60, 3)), block]), axis=0
+    )
+    free = rng.integers(-40, 40, (60, 3))
+    free = free[~(free[:, None, :] == occupied[None]).all(-1).any(-1)]
+    tree = octomap.OcTree(h)
+    for keys, hit in ((occupied, True), (free, False)):
+        for key in keys:
+            for _ in range(12):  # to the clamping bound: equal children
+                tree.updateNode(((key + 0.5) * h).astype(float), hit)
+    tree.updateInnerOccupancy()
+    sizes = {round(leaf.getSize() / h) for leaf in tree.begin_leafs()}
+    assert sizes == {1, 4}  # the block is one pruned node
+    path = tmp_path / "map.bt"
+    assert tree.writeBinary(str(path).encode())
+    static = obstacle_map_from_bt(path)
+    assert static.grid.leaf_size == pytest.approx(h)
+    loaded = static.grid.centres_B()
+    expected = (occupied + 0.5) * h
+    assert len(loaded) == len(occupied)
+    assert np.all(static.grid.flat_index_B(expected) >= 0)
+    assert np.all(static.grid.flat_index_B((free + 0.5) * h) == -1)
