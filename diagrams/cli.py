@@ -199,7 +199,8 @@ def make_parser():
         "--duration",
         type=_seconds,
         default=None,
-        help="[s] (default: the bag's)",
+        help="[s] (default: the bag's span, or the scenario's duration "
+        "for a single frame)",
     )
     replay.add_argument("--quiet", action="store_true", help="no progress bar")
     calibrate = commands.add_parser(

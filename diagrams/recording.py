@@ -25,7 +25,10 @@ import numpy as np
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from closerange.diagrams.keyframes import add_scripted_motion
+from closerange.diagrams.keyframes import (
+    add_scripted_motion,
+    instance_positions_from_keyframes,
+)
 from closerange.systems.common.config import ConfigError, load_config
 from closerange.systems.common.frame_pose import FramePoseInWorld
 from closerange.systems.perception.depth_camera import (
@@ -151,7 +154,9 @@ class ReplaySources:
     through the same self-filter as live, poses from the scenario's mounts
     (or /tf where the playback config names the sensor's frame), the other
     scripted instances (the person) from their recorded positions when the
-    bag has them (else held at their default pose).
+    bag has them. A bag without joint states (``joint_state_topic: ""``,
+    a real camera's frames alone) holds the robot, and one without an
+    instance's positions that instance, at the scenario's first keyframe.
 
     ``playback``: a BagPlaybackConfig, a YAML file of one, or None (the
     topics a recording of this scenario has)."""
@@ -187,7 +192,20 @@ class ReplaySources:
             ),
         )
         self._sensor_configs = {s.name: s for s in config.sensors}
-        port = self.playback.GetOutputPort("robot_positions")
+        if self.playback.HasOutputPort("robot_positions"):
+            port = self.playback.GetOutputPort("robot_positions")
+        else:
+            # No joint states (joint_state_topic ""; a real camera's
+            # frames alone): the robot stands where the scenario starts.
+            times, q = instance_positions_from_keyframes(
+                plant, robot, scenario.robot_motion
+            )
+            held = builder.AddNamedSystem(
+                f"{scenario.robot_instance}_held",
+                ConstantVectorSource(q[:, np.argmin(times)]),
+            )
+            port = held.get_output_port()
+        self._robot_positions = port
         builder.Connect(port, scene.position_input(scenario.robot_instance))
         return port
 
@@ -205,12 +223,13 @@ class ReplaySources:
                 f"{instance_name}_recorded",
                 TrajectorySource(_held(t, q)),
             )
-        else:
-            default = plant.GetPositions(
-                plant.CreateDefaultContext(), instance
+        else:  # not recorded: where the scenario starts it
+            times, q = instance_positions_from_keyframes(
+                plant, instance, motion
             )
             source = builder.AddNamedSystem(
-                f"{instance_name}_default", ConstantVectorSource(default)
+                f"{instance_name}_held",
+                ConstantVectorSource(q[:, np.argmin(times)]),
             )
         builder.Connect(
             source.get_output_port(), scene.position_input(instance_name)
@@ -246,10 +265,13 @@ class ReplaySources:
             ("capture_time", f"capture_time_{name}"),
             ("robot_positions", f"robot_positions_{name}"),
         ):
-            builder.Connect(
-                playback.GetOutputPort(playback_port),
-                filt.GetInputPort(filter_port),
-            )
+            if filter_port == "robot_positions" and not (
+                playback.HasOutputPort(playback_port)
+            ):
+                source = self._robot_positions  # no joint states: held
+            else:
+                source = playback.GetOutputPort(playback_port)
+            builder.Connect(source, filt.GetInputPort(filter_port))
         if self._sensor_configs[name].frame_id:
             X_WS = playback.GetOutputPort(f"X_WS_{name}")
         else:
@@ -409,12 +431,13 @@ def replay_scenario(
 ):
     """Plays ``bag`` through ``scenario``'s diagram (a name or a YAML) and
     writes what a simulated run writes (replay.html, log.npz, plots) into
-    ``out_dir``. ``duration`` [s] defaults to the bag's span."""
+    ``out_dir``. ``duration`` [s] defaults to the bag's span (the
+    scenario's duration for a bag of one instant: a single frame)."""
     from closerange.diagrams.runner import run_scenario
 
     sources = ReplaySources(bag, playback)
     if duration is None:
-        duration = sources.duration()
+        duration = sources.duration() or None
     return run_scenario(
         scenario, out_dir, duration=duration, sources=sources, **run_options
     )

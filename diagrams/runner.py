@@ -259,9 +259,14 @@ def build_scenario(module, scenario, meshcat, path="<scenario>", **extra):
     RuntimeError / ValueError while building (a model file that does not
     exist, a frame, instance or joint name that is not in the scene), is
     raised as ScenarioBuildError naming ``path`` and the scenario field
-    that holds the name. Other exceptions are bugs and pass unchanged."""
+    that holds the name. A RecordingError (the bag a replay reads) and
+    other exceptions pass unchanged."""
+    from closerange.systems.recording.ros_messages import RecordingError
+
     try:
         return module.build(scenario, meshcat, **extra)
+    except RecordingError:
+        raise  # a bad bag, not the scenario: names the bag, topic and time
     except (RuntimeError, ValueError) as error:
         raise ScenarioBuildError(
             describe_build_error(path, scenario, error)

@@ -170,6 +170,45 @@ def test_closerange_import_writes_a_bag(tmp_path, capsys):
     assert len(err.splitlines()) == 1
 
 
+def test_a_real_frame_replays_through_the_monitor(tmp_path, capsys):
+    """closerange import person.pcd, then closerange replay through the
+    shipped real_kinect_replay scenario: the one frame (no joint states:
+    the robot held at its first keyframe) feeds the monitor's octree for
+    the scenario's 0.2 s, healthy and held (younger than max_data_age)."""
+    from closerange.diagrams.scenario import SCENARIO_DIR, load_scenario
+
+    pcd = real_dir() / "pcl_kinect" / "person.pcd"
+    bag = tmp_path / "person.mcap"
+    assert cli_main(["import", str(pcd), "--out", str(bag)]) == 0
+    playback = str(SCENARIO_DIR / "playback" / "pcl_kinect.yaml")
+    out = tmp_path / "replay"
+    args = ["replay", str(tmp_path / "person"), "--scenario"]
+    args += ["real_kinect_replay", "--playback", playback]
+    assert cli_main([*args, "--out", str(out), "--quiet"]) == 0
+    log = dict(np.load(out / "log.npz"))
+    assert (out / "replay.html").is_file()
+    _, scenario = load_scenario("real_kinect_replay")
+    assert log["t"][-1] == pytest.approx(scenario.duration)
+    # Sample 0 precedes the first fusion (missing); then the frame is in.
+    assert np.all(log["sensor_fault"][1:] == 0)
+    occupied = log["n_occupied"][1:, 0]
+    assert occupied[0] > 100 and np.all(occupied == occupied[0])
+    assert np.all(log["q_robot"] == log["q_robot"][0])
+    assert np.all(np.isfinite(log["min_distance"][1:]))
+    # The grabber frames' OpenNI .xml puts the principal point at (320,
+    # 240), half a pixel from the scenario camera's centre: refused, with
+    # the topic, the time and both intrinsics on one line.
+    tiffs = sorted(glob.glob(str(pcd.parent / "grabber_sequences/*.tiff")))
+    assert cli_main(["import", *tiffs, "--out", str(tmp_path / "g")]) == 0
+    capsys.readouterr()
+    args[1] = str(tmp_path / "g")
+    assert cli_main([*args, "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "/camera/depth/image/camera_info at t = " in err
+    assert "320.0" in err and "319.5" in err
+
+
 # Our sets against OctoMap's -------------------------------------------------
 @pytest.mark.parametrize("leaf", brd.LEAF_SIZES)
 def test_our_sets_against_octomap_on_real_frames(frames, leaf):

@@ -46,6 +46,11 @@ def test_every_shipped_scenario_loads_and_has_a_description():
     "name, base, differences",
     [
         ("nsb_case3_switch", "nsb_case3", {"controller.lambda_type"}),
+        (
+            "real_kinect_replay",
+            "close_range_monitor",
+            {"duration", "cameras", "lasers", "octree.sensors"},
+        ),
         ("nsb_case2", "nsb_case3", {"controller.avoidance_enabled"}),
         ("nsb_case1", "nsb_case3", {"directives"}),
         ("nsb_case4", "nsb_case3", {"directives", "ee_waypoints"}),
