@@ -4,22 +4,16 @@ terms at that state (the benchmark's: a person 0.6 m beside the forearm,
 joint 1 at 0.8 rad/s and joint 2 at -0.4 rad/s).
 
   python -m closerange.analysis.supervisor_evidence
-"""
 
-import re
-from pathlib import Path
+prints them; ``python -m closerange.analysis.evidence supervisor_regions``
+writes them into docs/supervisor.md.
+"""
 
 import numpy as np
 
 from closerange.analysis.bench_supervisor import supervisor_simulator
 from closerange.systems.supervisor.body_regions import (
     ISO_TS_15066_BODY_REGIONS,
-)
-
-DOC = Path(__file__).resolve().parents[1] / "docs" / "supervisor.md"
-BEGIN, END = (
-    "<!-- BEGIN supervisor_evidence -->",
-    "<!-- END supervisor_evidence -->",
 )
 
 
@@ -90,23 +84,14 @@ def tables():
     return "\n".join(lines)
 
 
-def write_doc(text):
-    doc = DOC.read_text() if DOC.exists() else f"{BEGIN}\n{END}\n"
-    if BEGIN not in doc:
-        doc += f"\n{BEGIN}\n{END}\n"
-    doc = re.sub(
-        re.escape(BEGIN) + ".*?" + re.escape(END),
-        lambda m: f"{BEGIN}\n{text}\n{END}",
-        doc,
-        flags=re.S,
-    )
-    DOC.write_text(doc)
+def evidence(context):
+    """Evidence producer of block ``supervisor_regions``
+    (docs/supervisor.md)."""
+    return tables()
 
 
 def main():
-    text = tables()
-    print(text)
-    write_doc(text)
+    print(tables())
 
 
 if __name__ == "__main__":
