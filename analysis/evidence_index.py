@@ -54,6 +54,7 @@ def _replay(name, page, scenario, image, alt, minutes=1.0, **options):
 MONITOR = "docs/close_range_monitor.md"
 REACH = "docs/reachability.md"
 SKIN = "docs/skin.md"
+RECORDING = "docs/recording.md"
 SKIN_IMAGES = (
     "skin_speed_scaling.png",
     "skin_levels_gray_vs_binary.png",
@@ -196,5 +197,25 @@ PRODUCERS = (
         "docs/supervisor.md",
         "supervisor_evidence:evidence",
         minutes=0.5,
+    ),
+    Producer(
+        "recording_round_trip",
+        RECORDING,
+        "recording_round_trip:evidence",
+        (("duration", 3.0),),
+        minutes=5,
+    ),
+    Producer(
+        "real_frames",
+        RECORDING,
+        "bench_real_data:evidence_comparison",
+        minutes=1,
+        images=("real_kinect_octree_vs_octomap.png",),
+    ),
+    Producer(
+        "real_frame_timing",
+        RECORDING,
+        "bench_real_data:evidence_timing",
+        from_bench=True,
     ),
 )
