@@ -28,6 +28,10 @@ the robot, then the fusion pass) with the default (tiled) config;
 ``real_frame_ours_exact_ms`` the same on the exact per-ray path;
 ``real_frame_octomap_ms`` depth image -> points and OctoMap's insert into
 a new tree. Keys without suffix at 0.09 m, ``*_5cm_*`` at 0.05 m.
+``real_frame_monitor_ms``: the running monitor diagram per frame
+(``closerange replay`` of person.pcd at 30 Hz through the
+``real_kinect_replay`` scenario, 0.09 m leaves): playback, robot
+self-filter render, close range, fusion, distance and logging.
 
   python -m closerange.analysis.bench_real_data [--repeats 5]
   python -m closerange.analysis.evidence real_frames real_frame_timing
@@ -344,6 +348,43 @@ def time_frame(frame, h, repeats):
     return out
 
 
+MONITOR_FRAMES = 15  # person.pcd at 30 Hz: 0.5 s of replay
+
+
+def time_monitor_replay(real, work, repeats=2):
+    """[s] per frame of the running monitor diagram (closerange replay
+    through ``real_kinect_replay``: playback, self-filter, close range,
+    fusion, distance, logging) on person.pcd repeated at 30 Hz; the
+    simulator's wall time over the bag, best of ``repeats`` runs (the first
+    also compiles and loads)."""
+    from closerange.diagrams.recording import replay_scenario
+    from closerange.diagrams.scenario import SCENARIO_DIR
+    from closerange.systems.recording.real_frames import (
+        frame_from_pcd,
+        write_frames_bag,
+    )
+
+    frame = frame_from_pcd(real / "pcl_kinect" / "person.pcd")
+    frames = [
+        dataclasses.replace(frame, time_ns=round(k * 1e9 / 30))
+        for k in range(MONITOR_FRAMES)
+    ]
+    bag = write_frames_bag(frames, Path(work) / "person_30hz.mcap")
+    playback = SCENARIO_DIR / "playback" / "pcl_kinect.yaml"
+    times = []
+    for k in range(repeats):
+        result = replay_scenario(
+            bag,
+            "real_kinect_replay",
+            Path(work) / f"monitor_{k}",
+            playback=playback,
+            progress=False,
+            plots=False,
+        )
+        times.append(result.wall_time / MONITOR_FRAMES)
+    return min(times)
+
+
 def run(repeats=5):
     real = shared_real_dir()
     if real is None:
@@ -351,8 +392,16 @@ def run(repeats=5):
         return {}
     with tempfile.TemporaryDirectory() as work:
         frames = replayed_frames(real, work)
-    result = {}
-    rows = []
+        monitor = time_monitor_replay(real, work)
+    result = {"real_frame_monitor_ms": 1e3 * monitor}
+    rows = [
+        (
+            "real_frame_monitor_ms (0.09 m, whole diagram)",
+            1e3 * monitor,
+            "",
+            "",
+        )
+    ]
     for h in LEAF_SIZES:
         suffix = "" if h == 0.09 else "_5cm"
         times = [time_frame(f, h, repeats) for f in frames]
@@ -426,6 +475,13 @@ def timing_table(results):
             continue
         rows.append(
             f"| `real_frame_{key}_ms`: {what} | {a:.0f} ms | {b:.0f} ms |"
+        )
+    monitor = results.get("real_frame_monitor_ms")
+    if monitor is not None:
+        rows.append(
+            "| `real_frame_monitor_ms`: the whole monitor diagram per frame "
+            f"(`closerange replay`, `real_kinect_replay`) | {monitor:.0f} ms "
+            "| – |"
         )
     return "\n".join(rows)
 
