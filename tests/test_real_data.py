@@ -194,6 +194,11 @@ def test_a_real_frame_replays_through_the_monitor(tmp_path, capsys):
     occupied = log["n_occupied"][1:, 0]
     assert occupied[0] > 100 and np.all(occupied == occupied[0])
     assert np.all(log["q_robot"] == log["q_robot"][0])
+    # The person, not in the bag, stands at its first keyframe (its planar
+    # joints x, y, yaw come first in the human model), not at the origin.
+    first = scenario.human_motion.keyframes[0].positions
+    xy_yaw = [first["human_x"], first["human_y"], first["human_yaw"]]
+    assert np.all(log["q_human"][:, :3] == xy_yaw)
     assert np.all(np.isfinite(log["min_distance"][1:]))
     # The grabber frames' OpenNI .xml puts the principal point at (320,
     # 240), half a pixel from the scenario camera's centre: refused, with
