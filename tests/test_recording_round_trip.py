@@ -219,3 +219,45 @@ def test_a_gap_in_a_replayed_camera_is_a_sensor_fault(round_trip):
     for key in ("n_occupied", "n_occluded", "min_distance"):
         a, b = live.log[key][before], replay.log[key][: len(before)][before]
         assert np.allclose(a, b, rtol=0, atol=1e-9, equal_nan=True), key
+
+
+def test_the_recording_converted_to_ros1_replays_the_same(round_trip):
+    """rosbags' own converter turns our MCAP bag into a ROS 1 .bag (the
+    periods in the MCAP metadata are lost: the playback fits them to the
+    stamps); its replay gives the MCAP replay's outputs."""
+    from rosbags.convert import convert
+
+    from closerange.systems.recording import ros_messages as rm
+
+    _, replay, root = round_trip
+    ros1 = root / "run_ros1.bag"
+    convert(
+        [root / "run"],
+        ros1,
+        dst_storage="",
+        dst_version=None,
+        compress=None,
+        compress_mode="",
+        default_typestore=rm.typestore("ros2"),
+        typestore=rm.typestore("ros1"),
+        exclude_topics=[],
+        include_topics=[],
+        exclude_msgtypes=[],
+        include_msgtypes=[],
+    )
+    from closerange.systems.recording.bag_file import BagReader
+
+    with BagReader(ros1) as reader:
+        assert reader.dialect == "ros1" and ros1.is_file()
+        assert reader.periods() == {}  # ROS 1 has no custom metadata
+        assert "/kinect_left/depth" in reader.topics
+    again = replay_scenario(
+        ros1, root / "monitor.yaml", root / "replay_ros1", progress=False
+    )
+    a, b = replay.log, again.log
+    n = min(len(a["t"]), len(b["t"]))
+    for key in ("n_occupied", "n_occluded", "coverage", "sensor_fault"):
+        assert np.array_equal(a[key][:n], b[key][:n]), key
+    assert np.allclose(
+        a["min_distance"][:n], b["min_distance"][:n], rtol=0, atol=1e-9
+    )
