@@ -163,16 +163,27 @@ class ReplaySources:
 
     def __init__(self, bag_path, playback=None):
         self.bag_path = Path(bag_path)
+        # A playback YAML is read now, so that its errors name its own
+        # fields before the scenario is built.
+        self.playback_name = (
+            f"playback {playback}"
+            if playback is not None
+            else "the default playback (the topics of a recording)"
+        )
+        if isinstance(playback, (str, Path)):
+            try:
+                playback = load_config(
+                    BagPlaybackConfig, filename=str(playback)
+                )
+            except ConfigError as error:
+                raise ConfigError(f"{self.playback_name}: {error}") from None
         self.playback_config = playback
         self.playback = None  # the BagPlayback system, once built
 
     def _config(self, scenario):
-        config = self.playback_config
-        if config is None:
+        if self.playback_config is None:
             return default_playback_config(scenario)
-        if isinstance(config, (str, Path)):
-            return load_config(BagPlaybackConfig, filename=str(config))
-        return config
+        return self.playback_config
 
     def robot_positions(self, builder, scene, scenario):
         plant = scene.plant
@@ -181,9 +192,9 @@ class ReplaySources:
         config = self._config(scenario)
         unknown = [s.name for s in config.sensors if s.name not in expected]
         if unknown:
-            raise ConfigError(
-                f"playback sensors {unknown}: not sensors of the scenario "
-                f"(it has {sorted(expected)})"
+            raise rm.RecordingError(
+                f"{self.playback_name}: sensors {unknown} are not sensors "
+                f"of the scenario (it has {sorted(expected)})"
             )
         self.playback = builder.AddNamedSystem(
             "bag_playback",
@@ -242,9 +253,9 @@ class ReplaySources:
         name = sensor_config.name
         playback = self.playback
         if name not in self._sensor_configs:
-            raise ConfigError(
-                f"sensor {name!r}: not in the playback config (its "
-                f"sensors: {sorted(self._sensor_configs)})"
+            raise rm.RecordingError(
+                f"{self.playback_name}: the scenario's sensor {name!r} is "
+                f"not among its sensors {sorted(self._sensor_configs)}"
             )
         if isinstance(sensor_config, DepthCameraConfig):
             filt = builder.AddSystem(

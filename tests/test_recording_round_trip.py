@@ -133,6 +133,43 @@ def test_replay_cli_errors_are_one_line(round_trip, tmp_path, capsys):
     )
     err = capsys.readouterr().err.strip()
     assert code == 2 and "exists" in err and len(err.splitlines()) == 1
+    # A playback config naming a sensor the scenario does not have: the
+    # message names the playback file and both sensor lists.
+    playback = tmp_path / "playback.yaml"
+    playback.write_text("sensors:\n- {name: kinect, topic: /k/depth}\n")
+    code = cli_main(
+        [
+            "replay",
+            str(root / "run"),
+            "--scenario",
+            str(root / "monitor.yaml"),
+            "--playback",
+            str(playback),
+            "--out",
+            str(tmp_path / "z"),
+        ]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert str(playback) in err and "['kinect']" in err
+    assert "kinect_left" in err
+    # A bad field in it: named with its value, before anything is built.
+    playback.write_text(
+        "sensors:\n- {name: kinect_left, topic: /kinect_left/depth}\n"
+        "gap_tolerance: -1\n"
+    )
+    code = cli_main(
+        [
+            *["replay", str(root / "run")],
+            "--scenario",
+            str(root / "monitor.yaml"),
+            "--playback",
+            str(playback),
+        ]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert str(playback) in err and "gap_tolerance" in err and "-1" in err
 
 
 def test_reading_the_base_pose_leaves_the_fused_tree_alone():
