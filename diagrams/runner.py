@@ -137,10 +137,17 @@ def run_scenario(
     meshcat=None,
     progress=True,
     plots=True,
+    record=None,
+    sources=None,
     live_meshcat=False,
 ):
     """Loads, builds and simulates a scenario; writes replay.html, log.npz
     and plots into ``out_dir``. Returns a RunResult.
+
+    ``record``: a bag path the run's sensor streams are written to (ROS 2,
+    MCAP); ``sources``: where the diagram's motion and sensor frames come
+    from (``closerange.diagrams.recording.ReplaySources`` replays a bag).
+    Both need a diagram whose ``build`` takes them.
 
     The scenario is loaded and checked, and ``out_dir`` created, before a
     Meshcat is made (``live_meshcat`` prints its URL) and the diagram built.
@@ -176,7 +183,8 @@ def run_scenario(
         np.array(scenario.camera_position, dtype=float),
         np.array(scenario.camera_target, dtype=float),
     )
-    built = build_scenario(module, scenario, meshcat, path)
+    build_args = recording_arguments(module, scenario, record, sources)
+    built = build_scenario(module, scenario, meshcat, path, **build_args)
     simulator = Simulator(built.diagram)
     root_context = simulator.get_mutable_context()
     meshcat.StartRecording(frames_per_second=30.0)
@@ -204,6 +212,10 @@ def run_scenario(
     files.append(log_path)
     if plots and built.plot is not None:
         files.extend(built.plot(log, out_dir) or [])
+    if "recording" in build_args:
+        build_args["recording"].write_held_frames(root_context)
+        build_args["recording"].close()
+        files.append(build_args["recording"].path)
     return RunResult(
         out_dir=out_dir,
         log=log,
@@ -214,14 +226,47 @@ def run_scenario(
     )
 
 
-def build_scenario(module, scenario, meshcat, path="<scenario>"):
-    """``module.build(scenario, meshcat)``. A ConfigError, or a Drake
+def recording_arguments(module, scenario, record, sources):
+    """build()'s ``recording`` (a BagWriter opened at ``record``, closed at
+    exit at the latest) and ``sources`` arguments, where asked for."""
+    import atexit
+    import inspect
+
+    wanted = {"sources": sources} if sources is not None else {}
+    if record is not None:
+        wanted["recording"] = record
+    accepted = inspect.signature(module.build).parameters
+    for name in wanted:
+        if name not in accepted:
+            raise ConfigError(
+                f"diagram {scenario.diagram!r} cannot "
+                f"{'record' if name == 'recording' else 'replay'} a bag "
+                f"(its build takes no {name!r})"
+            )
+    if record is not None:
+        from closerange.systems.recording.bag_file import BagWriter
+
+        try:
+            wanted["recording"] = BagWriter(record, "mcap")
+        except FileExistsError as error:
+            raise ConfigError(f"--record {record}: {error}") from None
+        atexit.register(wanted["recording"].close)
+    return wanted
+
+
+def build_scenario(module, scenario, meshcat, path="<scenario>", **extra):
+    """``module.build(scenario, meshcat, **extra)``. A ConfigError, or a Drake
     RuntimeError / ValueError while building (a model file that does not
     exist, a frame, instance or joint name that is not in the scene), is
     raised as ScenarioBuildError naming ``path`` and the scenario field
-    that holds the name. Other exceptions are bugs and pass unchanged."""
+    that holds the name. A RecordingError (the bag a replay reads) and
+    other exceptions pass unchanged."""
+    from closerange.systems.recording.ros_messages import RecordingError
+
     try:
-        return module.build(scenario, meshcat)
+        return module.build(scenario, meshcat, **extra)
+    except RecordingError:
+        raise  # a bad bag, not the scenario: names the bag, topic and time
     except (RuntimeError, ValueError) as error:
         raise ScenarioBuildError(
             describe_build_error(path, scenario, error)
