@@ -239,6 +239,29 @@ def test_config_errors_name_the_field():
         load_config(
             DepthCameraConfig, data="{noise: {max_incidence_angle_deg: 120}}"
         )
+    with pytest.raises(ConfigError, match="principal_point_px"):
+        load_config(DepthCameraConfig, data="{principal_point_px: [700, 9]}")
+    with pytest.raises(ConfigError, match="principal_point_px"):
+        load_config(DepthCameraConfig, data="{principal_point_px: [.nan, 9]}")
+
+
+def test_principal_point_sets_the_pixel_rays():
+    """A camera's own principal point moves every pixel's ray: pixel (cx,
+    cy) looks straight along +z of S, the pixel one focal length to its
+    right at 45 degrees."""
+    config = load_config(
+        DepthCameraConfig, data="{principal_point_px: [320.0, 240.0]}"
+    )
+    info = config.camera_info()
+    assert (info.center_x(), info.center_y()) == (320.0, 240.0)
+    default = DepthCameraConfig().camera_info()
+    assert (default.center_x(), default.center_y()) == (319.5, 239.5)
+    assert info.focal_x() == default.focal_x()
+    d_S = pixel_ray_directions(info)
+    np.testing.assert_array_equal(d_S[240, 320], [0.0, 0.0, 1.0])
+    u = 320 + round(info.focal_x())
+    angle = np.degrees(np.arctan2(d_S[240, u, 0], d_S[240, u, 2]))
+    assert angle == pytest.approx(45.0, abs=0.1)
 
 
 def test_kinect_raw_zero_is_invalid():

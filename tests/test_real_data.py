@@ -212,6 +212,15 @@ def test_a_real_frame_replays_through_the_monitor(tmp_path, capsys):
     assert len(err.splitlines()) == 1
     assert "/camera/depth/image/camera_info at t = " in err
     assert "320.0" in err and "319.5" in err
+    # With their principal point in the camera's config they replay: each
+    # of the three frames reaches the octree, healthy.
+    args[3] = "real_kinect_grabber_replay"
+    out = tmp_path / "grabber"
+    assert cli_main([*args, "--out", str(out), "--quiet"]) == 0
+    log = dict(np.load(out / "log.npz"))
+    assert np.all(log["sensor_fault"][1:] == 0)
+    occupied = log["n_occupied"][1:, 0]
+    assert np.all(occupied > 100) and len(np.unique(occupied)) >= 2
 
 
 # Our sets against OctoMap's -------------------------------------------------

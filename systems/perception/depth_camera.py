@@ -124,6 +124,11 @@ class DepthCameraConfig:
     height: int = 480  # [px]
     fov_x_deg: float = 57.0  # horizontal field of view [°]
     fov_y_deg: float = 43.0  # vertical field of view [°]
+    # (cx, cy) [px] in Drake's convention (pixel centres at integer
+    # coordinates); None: the image centre ((width − 1)/2, (height − 1)/2).
+    # A real camera's calibration (e.g. OpenNI's cx = 320, cy = 240 at
+    # 640 × 480) goes here, so a recording of it replays with its own rays.
+    principal_point_px: list[float] | None = None
     min_range: float = 0.8  # valid z depth [m]
     max_range: float = 4.0  # [m]
     rate_hz: float = 30.0  # frame rate [Hz]
@@ -161,6 +166,17 @@ class DepthCameraConfig:
                 f,
                 "must be in (0, 180) degrees",
             )
+        if self.principal_point_px is not None:
+            point = np.asarray(self.principal_point_px, dtype=float)
+            require(
+                point.shape == (2,)
+                and np.all(np.isfinite(point))
+                and 0 <= point[0] <= self.width - 1
+                and 0 <= point[1] <= self.height - 1,
+                self,
+                "principal_point_px",
+                "must be [cx, cy] inside the image [px]",
+            )
         require_positive(
             self,
             "min_range",
@@ -190,20 +206,18 @@ class DepthCameraConfig:
 
     def camera_info(self):
         """Pinhole intrinsics for back-projection: fx, fy from the two
-        fields of view, principal point at the image centre in Drake's
-        convention (pixel centres at integer coordinates, cx = (width − 1)/2):
-        pixel (u, v) sees the ray ((u − cx)/fx, (v − cy)/fy, 1). This is what
-        DepthImageToPointCloud and :func:`pixel_ray_directions` use."""
+        fields of view, the principal point ``principal_point_px`` (default:
+        the image centre) in Drake's convention (pixel centres at integer
+        coordinates, centre cx = (width − 1)/2): pixel (u, v) sees the ray
+        ((u − cx)/fx, (v − cy)/fy, 1). This is what DepthImageToPointCloud
+        and :func:`pixel_ray_directions` use."""
         fx = 0.5 * self.width / math.tan(math.radians(self.fov_x_deg) / 2)
         fy = 0.5 * self.height / math.tan(math.radians(self.fov_y_deg) / 2)
-        return CameraInfo(
-            self.width,
-            self.height,
-            fx,
-            fy,
+        cx, cy = self.principal_point_px or (
             (self.width - 1) / 2.0,
             (self.height - 1) / 2.0,
         )
+        return CameraInfo(self.width, self.height, fx, fy, cx, cy)
 
     def render_camera_info(self):
         """The intrinsics handed to RenderEngineVtk. Drake 1.58's VTK
