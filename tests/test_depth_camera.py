@@ -247,8 +247,8 @@ def test_config_errors_name_the_field():
 
 def test_principal_point_sets_the_pixel_rays():
     """A camera's own principal point moves every pixel's ray: pixel (cx,
-    cy) looks straight along +z of S, the pixel one focal length to its
-    right at 45 degrees."""
+    cy) looks straight along +z of S, the pixel 100 px to its right at
+    atan(100 / fx)."""
     config = load_config(
         DepthCameraConfig, data="{principal_point_px: [320.0, 240.0]}"
     )
@@ -259,9 +259,8 @@ def test_principal_point_sets_the_pixel_rays():
     assert info.focal_x() == default.focal_x()
     d_S = pixel_ray_directions(info)
     np.testing.assert_array_equal(d_S[240, 320], [0.0, 0.0, 1.0])
-    u = 320 + round(info.focal_x())
-    angle = np.degrees(np.arctan2(d_S[240, u, 0], d_S[240, u, 2]))
-    assert angle == pytest.approx(45.0, abs=0.1)
+    angle = np.arctan2(d_S[240, 420, 0], d_S[240, 420, 2])
+    assert angle == pytest.approx(np.arctan(100 / info.focal_x()))
 
 
 def test_kinect_raw_zero_is_invalid():
