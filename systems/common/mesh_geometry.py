@@ -383,49 +383,19 @@ def sample_robot_surfaces(plant, inspector, model_instances, spacing):
     raises ConfigError naming the body and the geometry. Returns a list of
     BodySurfacePoints (in plant body order, bodies with collision geometry
     only)."""
-    from closerange.systems.common.config import ConfigError
     from closerange.systems.common.surface_sampling import (
-        BodySurfacePoints,
+        sample_body_surfaces,
         sample_shape_surface,
     )
 
-    result = []
-    for model_instance in model_instances:
-        for body_index in plant.GetBodyIndices(model_instance):
-            body = plant.get_body(body_index)
-            points, normals = [], []
-            for geometry_id in plant.GetCollisionGeometriesForBody(body):
-                shape = inspector.GetShape(geometry_id)
-                try:
-                    if is_mesh_shape(shape):
-                        p_GQ, n_GQ = sample_triangle_surface(
-                            *mesh_triangles(shape), spacing
-                        )
-                    else:
-                        p_GQ, n_GQ = sample_shape_surface(shape, spacing)
-                except (TypeError, UnsupportedMeshError, RuntimeError) as e:
-                    raise ConfigError(
-                        f"body {body.name()!r} geometry "
-                        f"{inspector.GetName(geometry_id)!r}: cannot sample "
-                        f"its {type(shape).__name__} surface ({e}); "
-                        f"supported are Box, Sphere, Cylinder, Capsule, "
-                        f"Ellipsoid, and Mesh and Convex from OBJ or glTF"
-                    ) from e
-                X_BG = inspector.GetPoseInFrame(geometry_id)
-                R_BG = X_BG.rotation().matrix()
-                points.append(p_GQ @ R_BG.T + X_BG.translation())
-                normals.append(n_GQ @ R_BG.T)
-            if points:
-                result.append(
-                    BodySurfacePoints(
-                        body_index=body_index,
-                        body_name=body.name(),
-                        model_instance=model_instance,
-                        p_BQ=np.vstack(points),
-                        n_BQ=np.vstack(normals),
-                    )
-                )
-    return result
+    def true_surface(shape, spacing):
+        if is_mesh_shape(shape):
+            return sample_triangle_surface(*mesh_triangles(shape), spacing)
+        return sample_shape_surface(shape, spacing)
+
+    return sample_body_surfaces(
+        plant, inspector, model_instances, spacing, sample_shape=true_surface
+    )
 
 
 def convex_polytope(shape):

@@ -30,6 +30,8 @@ from pydrake.geometry import (
 )
 from scipy.spatial import cKDTree
 
+from closerange.systems.common.config import ConfigError
+
 SUPPORTED_SHAPES = (Box, Capsule, Convex, Cylinder, Ellipsoid, Mesh, Sphere)
 # A convex hull's surface is first cut into small triangles (edges of at
 # most this fraction of the spacing), whose centroids are thinned to one per
@@ -370,15 +372,25 @@ def _sample_capsule(radius, length, spacing):
     return np.vstack([side, caps]), np.vstack([side_n, cap_n])
 
 
-def sample_body_surfaces(plant, inspector, model_instances, spacing):
+def sample_body_surfaces(
+    plant, inspector, model_instances, spacing, sample_shape=None
+):
     """Samples the collision (proximity) geometry of every body of
     ``model_instances`` in a finalized ``plant`` registered with a SceneGraph
     whose ``inspector`` (``scene_graph.model_inspector()``) is given.
 
+    ``sample_shape(shape, spacing) -> (p_GQ, n_GQ)`` samples one shape in
+    its geometry frame G; the default, :func:`sample_shape_surface`, covers
+    a Mesh or Convex by its convex hull (conservative: reachability);
+    :func:`closerange.systems.common.mesh_geometry.sample_robot_surfaces`
+    passes the true mesh surface instead.
+
     Returns a list of BodySurfacePoints, one per body that has collision
-    geometry, in plant body order. Raises ValueError naming the body and
-    the geometry for an unsupported shape.
+    geometry, in plant body order. Raises ValueError (a ConfigError where
+    the sampler fails on a supported shape, e.g. a mesh file it cannot
+    read) naming the body and the geometry.
     """
+    sample_shape = sample_shape or sample_shape_surface
     result = []
     for model_instance in model_instances:
         for body_index in plant.GetBodyIndices(model_instance):
@@ -393,7 +405,16 @@ def sample_body_surfaces(plant, inspector, model_instances, spacing):
                         inspector.GetName(geometry_id),
                         shape,
                     )
-                p_GQ, n_GQ = sample_shape_surface(shape, spacing)
+                try:
+                    p_GQ, n_GQ = sample_shape(shape, spacing)
+                except (TypeError, ValueError, RuntimeError) as e:
+                    raise ConfigError(
+                        f"body {body.name()!r} geometry "
+                        f"{inspector.GetName(geometry_id)!r}: cannot sample "
+                        f"its {type(shape).__name__} surface ({e}); "
+                        f"supported are Box, Sphere, Cylinder, Capsule, "
+                        f"Ellipsoid, and Mesh and Convex from OBJ or glTF"
+                    ) from e
                 X_BG = inspector.GetPoseInFrame(geometry_id)
                 R_BG = X_BG.rotation().matrix()
                 points.append(p_GQ @ R_BG.T + X_BG.translation())
