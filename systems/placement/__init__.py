@@ -1,0 +1,1 @@
+"""Sensor placement: the coverage of the close range and its search."""
