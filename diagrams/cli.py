@@ -3,6 +3,7 @@
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
 closerange calibrate NAME_OR_YAML [--out DIR]
+closerange place NAME_OR_YAML --mounts MOUNTS.yaml [--out DIR]
 closerange run NAME_OR_YAML --record BAG
 closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
@@ -110,6 +111,12 @@ def _cmd_calibrate(args):
     return calibrate.main(args)
 
 
+def _cmd_place(args):
+    from closerange.diagrams import place
+
+    return place.main(args)
+
+
 def _cmd_replay(args):
     from closerange.diagrams.recording import replay_command
 
@@ -214,6 +221,15 @@ def make_parser():
     calibrate.add_argument(
         "--quiet", action="store_true", help="no progress bar"
     )
+    place = commands.add_parser(
+        "place",
+        help="choose sensor mounts that watch the close range",
+        parents=[common],
+    )
+    place.add_argument("scenario")
+    place.add_argument("--mounts", required=True, help="candidate mounts YAML")
+    place.add_argument("--out", default=None)
+    place.add_argument("--quiet", action="store_true", help="no progress bar")
     imp = commands.add_parser(
         "import",
         help="real depth frames (organised .pcd, 16-bit TIFF/PNG with "
@@ -259,6 +275,7 @@ def main(argv=None):
         "list": _cmd_list,
         "run": _cmd_run,
         "calibrate": _cmd_calibrate,
+        "place": _cmd_place,
         "import": _cmd_import,
         "replay": _cmd_replay,
         "warmup": _cmd_warmup,
