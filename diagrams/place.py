@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
+from tqdm import tqdm
 
 from closerange.diagrams.keyframes import keyframe_trajectory
 from closerange.diagrams.scene import load_directives
@@ -47,6 +48,7 @@ from closerange.systems.placement.mounts import (
     PlacementConfig,
     sample_candidates,
 )
+from closerange.systems.placement.refine import refine
 from closerange.systems.reachability.reachability_grid import RobotSweepModel
 
 
@@ -102,12 +104,16 @@ class PlacementScene:
             ),
         )
 
-    def pose_at(self, t):
-        """Poses the scene at time t; returns C(t) on the leaves."""
+    def set_instant(self, t):
+        """Poses the robot and the person at time t of their motion."""
         for instance, trajectory in self._motions:
             self.plant.SetPositions(
                 self.plant_context, instance, trajectory.value(t)[:, 0]
             )
+
+    def pose_at(self, t):
+        """Poses the scene at time t; returns C(t) on the leaves."""
+        self.set_instant(t)
         grid = self._sweep.compute(self.plant_context, time=t)
         return self.evaluator.close_range_leaves(grid, self.plant_context)
 
@@ -199,8 +205,6 @@ def place(scenario_name, mounts_path, out_dir, progress=True):
     total = len(times) * (len(candidates) + len(seed_sensors))
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, desc="place", unit="sensor pose")
     for j, t in enumerate(times):
         C[j] = scene.pose_at(t)
@@ -228,6 +232,34 @@ def place(scenario_name, mounts_path, out_dir, progress=True):
         config.objective,
     )
     chosen = [candidates[m].sensor for m, _, _ in picks]
+    refined = None
+    if config.refine_evals > 0:
+        regions = {r.name: r for r in config.mounts}
+
+        def observed_fn(sensor):
+            sets = np.empty((len(times), n_leaves), bool)
+            for j, t in enumerate(times):
+                scene.set_instant(t)
+                sets[j] = scene.observed([sensor])[0]
+            if bar is not None:
+                bar.update(1)
+            return sets
+
+        if progress:
+            bar = tqdm(desc="refine", unit="pose")
+        chosen, sets = refine(
+            chosen,
+            [candidates[m].params for m, _, _ in picks],
+            [regions[candidates[m].mount] for m, _, _ in picks],
+            observed[[m for m, _, _ in picks]],
+            C,
+            observed_fn,
+            config.objective,
+            config.refine_evals,
+        )
+        if bar is not None:
+            bar.close()
+        refined = (shares(sets.any(0), C), shares(sets.sum(0) >= 2, C))
     chosen = [
         dataclasses.replace(s, name=f"placed_{k}_{s.name}")
         for k, s in enumerate(chosen)
@@ -267,6 +299,17 @@ def place(scenario_name, mounts_path, out_dir, progress=True):
                 "mean_coverage_2": objective_value(twice, "mean"),
             }
         )
+    if refined is not None:
+        rows.append(
+            {
+                "n_sensors": len(chosen),
+                "sensor": "refined: " + " ".join(s.name for s in chosen),
+                "kind": "",
+                "mean_coverage": objective_value(refined[0], "mean"),
+                "worst_coverage": objective_value(refined[0], "worst"),
+                "mean_coverage_2": objective_value(refined[1], "mean"),
+            }
+        )
     csv_path = out_dir / "coverage_vs_sensor_count.csv"
     with open(csv_path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -294,7 +337,9 @@ def _plot_curve(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    seed, placed = rows[0], rows[1:]
+    seed = rows[0]
+    placed = [r for r in rows[1:] if not r["sensor"].startswith("refined")]
+    refined = [r for r in rows[1:] if r["sensor"].startswith("refined")]
     n = [r["n_sensors"] for r in placed]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(n, [r["mean_coverage"] for r in placed], "o-", label=">= 1, mean")
@@ -311,6 +356,14 @@ def _plot_curve(rows, path):
         markersize=12,
         label="scenario's sensors, mean",
     )
+    for r in refined:
+        ax.plot(
+            [r["n_sensors"]],
+            [r["mean_coverage"]],
+            "rD",
+            markersize=8,
+            label="refined, mean",
+        )
     ax.set_xlabel("sensors placed (greedy order)")
     ax.set_ylabel("share of C(t) observed")
     ax.set_ylim(0, 1)

@@ -141,6 +141,8 @@ class PlacementConfig:
     obstacle_shadow: see CoverageConfig (``observed``: the monitor's
       ``coverage`` definition).
     seed: random seed of the candidate poses.
+    refine_evals: evaluations of each chosen pose's local refinement
+      (Nelder–Mead within its region; 0 = no refinement).
     """
 
     mounts: list[MountRegion] = dataclasses.field(default_factory=list)
@@ -150,8 +152,16 @@ class PlacementConfig:
     objective: str = choice("mean", "worst")
     obstacle_shadow: str = choice("observed", "unobserved")
     seed: int = 0
+    refine_evals: int = 0
 
     def validate(self):
+        require(
+            isinstance(self.refine_evals, int)
+            and 0 <= self.refine_evals <= 10000,
+            self,
+            "refine_evals",
+            "must be an integer in [0, 10000]",
+        )
         require(len(self.mounts) > 0, self, "mounts", "must not be empty")
         require(len(self.sensors) > 0, self, "sensors", "must not be empty")
         for f, hi in (("samples_per_mount", 4096), ("instants", 1000)):
@@ -182,11 +192,13 @@ class PlacementConfig:
 @dataclasses.dataclass(frozen=True)
 class Candidate:
     """One candidate sensor pose: ``sensor`` is a complete camera or laser
-    config (name, parent_frame, X_PS set)."""
+    config (name, parent_frame, X_PS set); ``params`` its pose as drawn,
+    (x, y, z [m], roll, pitch, yaw [°]) in the region's box."""
 
     kind: str
     mount: str
     sensor: object
+    params: tuple = ()
 
 
 def pose_transform(p_PS, rpy_deg):
@@ -220,14 +232,14 @@ def sample_candidates(config: PlacementConfig):
             u_r = rng.random((n, 3))
             u_p[0] = u_r[0] = 0.5
             for k in range(n):
+                p = lo_p + u_p[k] * (hi_p - lo_p)
+                rpy = lo_r + u_r[k] * (hi_r - lo_r)
                 sensor = dataclasses.replace(
                     models[kind],
                     name=f"{region.name}_{kind}_{k}",
                     parent_frame=region.parent_frame,
-                    X_PS=pose_transform(
-                        lo_p + u_p[k] * (hi_p - lo_p),
-                        lo_r + u_r[k] * (hi_r - lo_r),
-                    ),
+                    X_PS=pose_transform(p, rpy),
                 )
-                out.append(Candidate(kind, region.name, sensor))
+                params = tuple(float(v) for v in np.concatenate([p, rpy]))
+                out.append(Candidate(kind, region.name, sensor, params))
     return out

@@ -11,14 +11,14 @@ mounts:
 - name: mast_rear
   parent_frame: omnirob_lwr::omnirob_base
   position_min: [-0.58, -0.32, 1.1]
-  position_max: [-0.46, 0.32, 2.0]
+  position_max: [-0.46, 0.32, 2.2]
   rpy_min_deg: [-170, 0, -180]
   rpy_max_deg: [-100, 0, 180]
   kinds: [camera]
 - name: mast_front
   parent_frame: omnirob_lwr::omnirob_base
   position_min: [0.46, -0.32, 1.1]
-  position_max: [0.58, 0.32, 2.0]
+  position_max: [0.58, 0.32, 2.2]
   rpy_min_deg: [-170, 0, -180]
   rpy_max_deg: [-100, 0, 180]
   kinds: [camera]
@@ -55,7 +55,8 @@ mounts:
 sensors:
 - {kind: camera, count: 2}
 - {kind: laser, count: 2, laser: {max_range: 10.0}}
-samples_per_mount: 24
+samples_per_mount: 40
 instants: 5
 objective: mean
 obstacle_shadow: observed
+refine_evals: 40
