@@ -43,6 +43,9 @@ from tests.reference.octree_sets import (
 
 
 def make_fuser(sensors=(("cam_a", "camera"), ("cam_b", "camera")), **kw):
+    # The analytic scene's floor is at z = 0.03, not at floor_z: these tests
+    # are about the sets (the floor checks: tests/test_sensor_health.py).
+    kw.setdefault("floor_checks", False)
     config = ObstacleOctreeConfig(
         box_min_B=[-1.0, -1.0, 0.0],
         box_max_B=[1.0, 1.0, 1.2],
@@ -221,15 +224,15 @@ def test_view_cache_reused_for_platform_sensors_and_recomputed_otherwise():
     ctx1 = fixed_context(
         fuser, rays, {"cam_a": X_WB1.multiply(X_WA), "cam_b": X_WB_cam}, X_WB1
     )
-    _, views = fuser.compute(ctx1)
-    V_a, V_b = views
+    _, memory = fuser.compute(ctx1)
+    V_a, V_b = memory.views
     ctx2 = fixed_context(
         fuser, rays, {"cam_a": X_WB2.multiply(X_WA), "cam_b": X_WB_cam}, X_WB2
     )
-    tree2, views2 = fuser.compute(ctx2, views)
-    assert views2[0] is V_a  # reused
-    assert views2[1] is not V_b  # recomputed: pose in B changed
-    assert views[1] is V_b  # the given views are not changed
+    tree2, memory2 = fuser.compute(ctx2, memory)
+    assert memory2.views[0] is V_a  # reused
+    assert memory2.views[1] is not V_b  # recomputed: pose in B changed
+    assert memory.views[1] is V_b  # the given views are not changed
     fresh, _ = fuser.compute(ctx2)  # no cache at all
     assert np.array_equal(fresh.labels, tree2.labels)
     assert np.array_equal(fresh.sensor_flags, tree2.sensor_flags)
@@ -298,7 +301,9 @@ def test_laser_column_rule():
 
 def test_stale_and_missing_sensors_free_nothing_and_raise_fault():
     rng = np.random.default_rng(3)
-    fuser = make_fuser(max_data_age=0.1)
+    # The rays carry no period: the fuser takes its own (1/30 s), and a
+    # frame older than that + stale_margin is stale.
+    fuser = make_fuser(stale_margin=0.07)
     a, b = scene_rays(rng, t=0.0)
     poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
     fresh, _ = fuser.compute(
@@ -313,6 +318,9 @@ def test_stale_and_missing_sensors_free_nothing_and_raise_fault():
         fixed_context(fuser, {"cam_a": a_new, "cam_b": b_old}, poses, t=0.3)
     )
     assert list(stale.sensor_fault) == [SENSOR_OK, SENSOR_STALE]
+    # Everything cam_b sees (its V_i) counts as occluded for it now.
+    view_b = stale.sensor_flags[1] & vr.FLAG_VIEW > 0
+    assert np.all(stale.sensor_flags[1][view_b] & vr.FLAG_OCCLUDED)
     O_ref = reference_fusion(
         stale.sensor_flags, np.ones(fuser.grid.n_leaves, bool), [True, False]
     )[0]
@@ -542,10 +550,14 @@ def test_parallel_ray_tracing_gives_identical_flags():
 
 def test_bad_config_is_refused_by_the_constructor():
     # The unsafe gap: an unknown invalid_rays policy would silently take
-    # the less cautious one; a negative age would flag every frame stale.
+    # the less cautious one; a negative margin would flag every frame
+    # stale, a zero human speed trust free space forever.
     for field, value in (
         ("invalid_rays", "bogus"),
-        ("max_data_age", -1.0),
+        ("stale_margin", -1.0),
+        ("human_speed", 0.0),
+        ("blind_min_share", 1.5),
+        ("fault_clear_frames", 0),
         ("leaf_size", 0.0),
         ("ray_tile_px", -2),
     ):
@@ -572,8 +584,26 @@ def test_fusion_kernel_equals_the_formula_on_every_flag_combination(
     C = rng.random(n) < 0.6
     for usable in (np.ones(n_sensors, bool), rng.random(n_sensors) < 0.5):
         labels, observed = np.empty(n, np.uint8), np.empty(n, bool)
-        counts = vr.fuse(flags, usable, C, labels, observed)
+        free_now = np.empty(n, bool)
+        counts = vr.fuse(flags, usable, C, labels, observed, free_now)
         O, occupied, free, observed_ref = reference_fusion(flags, C, usable)
+        # free_now: freed by a usable sensor and holding no obstacle point
+        # of any sensor, inside and outside C(t).
+        S = [f for f in flags]
+        freed = np.any(
+            [
+                (f & vr.FLAG_VIEW > 0)
+                & (
+                    f & (vr.FLAG_OCCLUDED | vr.FLAG_ROBOT | vr.FLAG_INVALID)
+                    == 0
+                )
+                & u
+                for f, u in zip(S, usable)
+            ],
+            axis=0,
+        )
+        point = np.any([f & vr.FLAG_POINT > 0 for f in S], axis=0)
+        assert np.array_equal(free_now, freed & ~point)
         assert np.array_equal(labels >= OCCUPIED, O)
         assert np.array_equal(labels == OCCUPIED, occupied)
         assert np.array_equal(labels == FREE, free)

@@ -88,10 +88,10 @@ def both_paths(rays, leaf_size, tile_px, common=None, **kw):
     )
     C = np.ones(exact.grid.n_leaves, bool)
     t_e, _ = exact.compute(fixed_context(exact, rays, POSES, close_range=C))
-    t_t, views = tiled.compute(
+    t_t, memory = tiled.compute(
         fixed_context(tiled, rays, POSES, close_range=C)
     )
-    return t_e, t_t, tiled, views
+    return t_e, t_t, tiled, memory.views
 
 
 @pytest.mark.parametrize(
@@ -158,10 +158,10 @@ def test_tiles_against_brute_force_ray_marcher():
     rng = np.random.default_rng(21)
     rays = dense_rays(rng, (160, 120), invalid_fraction=0.01)
     tiled = make_fuser(sensors=(("cam_a", "camera"),), ray_tile_px=4)
-    tree, views = tiled.compute(
+    tree, memory = tiled.compute(
         fixed_context(tiled, {"cam_a": rays["cam_a"]}, {"cam_a": X_WA})
     )
-    assert views[0].tile_px == 4
+    assert memory.views[0].tile_px == 4
     got = flag_sets(tree.sensor_flags[0])
     ref = reference_sets(tiled.grid, rays["cam_a"], X_WA)
     shape = tiled.grid.shape
@@ -309,6 +309,6 @@ def test_threaded_tiles_give_identical_flags():
     t2, v2 = threaded.compute(
         fixed_context(threaded, {"cam_a": a}, {"cam_a": X_WA})
     )
-    assert v1[0].tile_px == v2[0].tile_px == 2
-    assert len(v2[0].tiles.beta) >= 4000  # the threaded kernel ran
+    assert v1.views[0].tile_px == v2.views[0].tile_px == 2
+    assert len(v2.views[0].tiles.beta) >= 4000  # the threaded kernel ran
     assert np.array_equal(t1.sensor_flags, t2.sensor_flags)

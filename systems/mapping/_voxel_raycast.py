@@ -35,6 +35,9 @@ FLAG_POINT = np.uint8(2)  # P_i: holds an obstacle point
 FLAG_OCCLUDED = np.uint8(4)  # O_i: obstacle point or behind one on its ray
 FLAG_ROBOT = np.uint8(8)  # R_i: robot point or behind one on its ray
 FLAG_INVALID = np.uint8(16)  # crossed by an INVALID ray (no information)
+# Free by the seed's no-overhang assumption (a laser's free beam, its
+# column): counted for the unobserved space only, never for O(t).
+FLAG_ASSUMED_FREE = np.uint8(32)
 
 _CLASS_INVALID = 0
 _CLASS_ROBOT = 1
@@ -306,14 +309,15 @@ def mark_columns(frame, g, k_bottom, k_top, flags):
 
 
 @njit(cache=True, error_model="numpy")
-def fuse(flags, usable_free, C, labels, observed):
+def fuse(flags, usable_free, C, labels, observed, free):
     """O(t) = U_i C ∩ (P_i ∪ O_i \\ U_{j≠i} F_j), F_i = V_i \\ (O_i ∪ R_i ∪
     invalid).
 
     flags: (n_sensors, n_leaves) uint8; usable_free[i]: sensor i may free
     space (fresh data); C: (n_leaves,) bool close range. Writes labels
-    (0 unknown, 1 free, 2 occupied, 3 occluded) and observed (bool: in some
-    usable V_i and not hidden by the robot or an invalid ray). Because
+    (0 unknown, 1 free, 2 occupied, 3 occluded), observed (bool: in some
+    usable V_i and not hidden by the robot or an invalid ray) and free
+    (bool: in some usable F_i and in no P_i, over the whole box). Because
     F_i ∩ O_i = ∅, "not freed by any other sensor" equals "not freed by any
     sensor", so one pass suffices. Branch-free per leaf: one streaming pass
     per sensor ORs its bits into three per-leaf accumulators, then one pass
@@ -352,6 +356,7 @@ def fuse(flags, usable_free, C, labels, observed):
         lab += (lab == 0) * fr
         labels[v] = lab
         observed[v] = obs[v] != 0
+        free[v] = (fr & (1 - p)) != 0
         n_c += c
         n_c_obs += c & obs[v]
         n_occ += lab == 2

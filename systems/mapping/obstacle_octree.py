@@ -23,18 +23,33 @@ Assumptions made explicit:
   * INVALID rays never create free space; by default (``invalid_rays:
     occluded``) the leaves they cross count as occluded for that sensor,
     the cautious choice; ``unobserved`` only withholds them from F_i.
-  * A sensor whose data is older than ``max_data_age`` (stale) keeps
-    contributing its last P_i and O_i but frees nothing; a sensor without
-    data (missing) contributes nothing. Both raise ``sensor_fault``.
-  * Without a close-range input, C(t) is the whole box (cautious), flagged.
+  * Every frame is checked before it may free space
+    (:mod:`closerange.systems.mapping.sensor_health`: missing, bad time,
+    robot state, invalid pose, stale, frozen, blind, inconsistent with the
+    floor); a fault is latched until the sensor delivers good frames
+    again and is reported on ``sensor_fault``. A faulted sensor frees
+    nothing, keeps contributing its obstacles where its pose is usable,
+    and every leaf of its field of view (its last good V_i) counts as
+    occluded: space only it watched is in O(t) until another sensor frees
+    it. A sensor that never delivered a frame contributes nothing.
+  * Unobserved close-range space is reported on its own: U(t), the leaves
+    of C(t) that are neither in O(t) nor seen free now nor still free by
+    the expiry rule of
+    :mod:`closerange.systems.mapping.free_space_expiry` (bodies move at
+    most at ``human_speed``). It includes space hidden only by the robot
+    and outside every sensor's field of view.
+  * Without a close-range input, C(t) is the whole box (cautious), flagged;
+    likewise for a reachability grid computed from invalid positions.
 
 The fused :class:`ObstacleOctree` is immutable (read-only arrays), so the
 abstract state, every output and every clone of a context share it safely.
 """
 
 import dataclasses
+import math
 from dataclasses import field
 from pathlib import Path
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -45,10 +60,26 @@ from pydrake.systems.framework import LeafSystem
 from closerange.systems.common.config import (
     choice,
     require,
+    require_non_negative,
     require_positive,
     validate_config,
 )
 from closerange.systems.mapping import _voxel_raycast as vr
+from closerange.systems.mapping import free_space_expiry as expiry
+from closerange.systems.mapping import sensor_health as health
+from closerange.systems.mapping.sensor_health import (  # noqa: F401
+    SENSOR_BAD_TIME,
+    SENSOR_BLIND,
+    SENSOR_FAULT_NAMES,
+    SENSOR_FROZEN,
+    SENSOR_INCONSISTENT,
+    SENSOR_INVALID_POSE,
+    SENSOR_MISSING,
+    SENSOR_OK,
+    SENSOR_ROBOT_STATE,
+    SENSOR_STALE,
+    SensorHealth,
+)
 from closerange.systems.perception.classified_rays import ClassifiedRays
 
 # Leaf labels of the fused tree.
@@ -65,11 +96,6 @@ LABEL_NAMES = {
     255: "outside",
 }
 
-# sensor_fault codes
-SENSOR_OK = 0
-SENSOR_STALE = 1
-SENSOR_MISSING = 2
-
 
 @dataclasses.dataclass
 class OctreeSensorConfig:
@@ -77,10 +103,14 @@ class OctreeSensorConfig:
 
     name: port suffix (``rays_<name>``, ``X_WS_<name>``).
     kind: ``camera`` (3D rays) or ``laser`` (planar scanner: column rule).
+    frozen_check: a new frame with exactly the previous frame's ranges is
+      ``frozen`` (true: every real sensor's noise makes that impossible;
+      false only for a noise-free simulated sensor on a static scene).
     """
 
     name: str = "camera"
     kind: str = choice("camera", "laser")
+    frozen_check: bool = True
 
     def validate(self):
         require(
@@ -88,6 +118,12 @@ class OctreeSensorConfig:
             self,
             "name",
             "must be a non-empty identifier",
+        )
+        require(
+            isinstance(self.frozen_check, bool),
+            self,
+            "frozen_check",
+            "must be true or false",
         )
 
 
@@ -104,7 +140,29 @@ class ObstacleOctreeConfig:
     invalid_rays: ``occluded`` (cautious default: the leaves an INVALID ray
       crosses count as occluded for its sensor) or ``unobserved`` (they are
       only withheld from F_i).
-    max_data_age: [s] older sensor data is stale (> 0).
+    stale_margin: [s] a frame older than its sensor's period plus this is
+      stale (>= 0).
+    fault_clear_frames: consecutive good new frames that clear a latched
+      sensor fault (>= 1).
+    floor_checks: check every camera frame against the floor (a plane at
+      floor_z under the whole box): ``blind`` and ``inconsistent`` faults
+      (:mod:`closerange.systems.mapping.sensor_health`).
+    blind_min_share: a camera frame is blind when fewer than this share of
+      its rays that should meet the floor return anything (0..1).
+    floor_tolerance, floor_tolerance_quadratic: [m], [1/m] τ(t) = tol +
+      tol_q t², the depth noise at range t: a return farther than the
+      floor + τ sees "through" it.
+    floor_below_share: more returns than this share beyond the floor + τ:
+      inconsistent (0..1).
+    floor_window: [m] returns this close to the floor range are floor
+      points; floor_offset_limit: [m] their median height beyond this:
+      inconsistent (a mount that moved).
+    human_speed: [m/s] the fastest body (ISO 13855: 1.6 walking, 2.0 an
+      arm within 0.5 m) for the expiry of unobserved free space.
+    laser_free_columns: the seed's no-overhang assumption for the
+      unobserved space: the column above a free laser beam (floor_z to
+      floor_z + laser_column_height) counts as free for U(t) (never for
+      O(t)). An overhang beside the platform is then missed.
     floor_z: [m] floor height in B (laser columns start here).
     laser_column_height: [m] height of the column a laser hit marks.
     floor_clearance: [m] points lower than floor_z + floor_clearance are the
@@ -140,7 +198,17 @@ class ObstacleOctreeConfig:
     leaf_size: float = 0.09
     update_period: float = 1.0 / 30.0
     invalid_rays: str = choice("occluded", "unobserved")
-    max_data_age: float = 0.25
+    stale_margin: float = 0.01
+    fault_clear_frames: int = 2
+    floor_checks: bool = True
+    blind_min_share: float = 0.2
+    floor_tolerance: float = 0.02
+    floor_tolerance_quadratic: float = 0.005
+    floor_below_share: float = 0.05
+    floor_window: float = 0.15
+    floor_offset_limit: float = 0.02
+    human_speed: float = 1.6
+    laser_free_columns: bool = False
     floor_z: float = 0.0
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
@@ -158,9 +226,40 @@ class ObstacleOctreeConfig:
             self,
             "leaf_size",
             "update_period",
-            "max_data_age",
             "laser_column_height",
+            "human_speed",
+            "floor_window",
         )
+        require_non_negative(
+            self,
+            "stale_margin",
+            "floor_tolerance",
+            "floor_tolerance_quadratic",
+            "floor_offset_limit",
+        )
+        for name in ("blind_min_share", "floor_below_share"):
+            value = getattr(self, name)
+            require(
+                isinstance(value, (int, float)) and 0 <= value <= 1,
+                self,
+                name,
+                "must be a share in [0, 1]",
+            )
+        require(
+            isinstance(self.fault_clear_frames, int)
+            and not isinstance(self.fault_clear_frames, bool)
+            and self.fault_clear_frames >= 1,
+            self,
+            "fault_clear_frames",
+            "must be an integer >= 1",
+        )
+        for name in ("floor_checks", "laser_free_columns"):
+            require(
+                isinstance(getattr(self, name), bool),
+                self,
+                name,
+                "must be true or false",
+            )
         for name in ("box_min_B", "box_max_B"):
             value = getattr(self, name)
             require(
@@ -272,13 +371,21 @@ class ObstacleOctree:
       X_WB: pose of the tree frame B in the world at the update.
       labels: (n_leaves,) uint8 UNKNOWN / FREE / OCCUPIED / OCCLUDED.
       in_close_range: (n_leaves,) bool, C(t).
-      observed: (n_leaves,) bool, in some fresh V_i and not hidden by the
-        robot or an invalid ray.
+      observed: (n_leaves,) bool, in some healthy V_i and not hidden by
+        the robot or an invalid ray.
       sensor_flags: (n_sensors, n_leaves) uint8 per-sensor set flags
         (``closerange.systems.mapping._voxel_raycast.FLAG_*``), for inspection.
-      sensor_fault: (n_sensors,) int SENSOR_OK / STALE / MISSING.
+      sensor_fault: (n_sensors,) int, the ``SENSOR_*`` codes
+        (:mod:`closerange.systems.mapping.sensor_health`).
       close_range_missing: C(t) was not given (the whole box was used).
       time: [s] simulation time of the update.
+      unobserved: (n_leaves,) bool, U(t): leaves of C(t) neither in O(t),
+        nor seen free now, nor free by the expiry rule until the next
+        update.
+      free_until: (n_leaves,) [s] until when each leaf is free by the
+        expiry rule (-inf: never seen free).
+      observed_time: [s] the oldest capture time of the healthy sensors'
+        frames (NaN when no sensor is healthy).
     """
 
     def __init__(
@@ -293,6 +400,9 @@ class ObstacleOctree:
         close_range_missing,
         time,
         sensor_names=(),
+        unobserved=None,
+        free_until=None,
+        observed_time=math.nan,
     ):
         self.grid = grid
         self.X_WB = X_WB
@@ -304,6 +414,14 @@ class ObstacleOctree:
         self.close_range_missing = close_range_missing
         self.time = time
         self.sensor_names = tuple(sensor_names)
+        n = grid.n_leaves
+        if unobserved is None:  # nothing seen: all of C(t) is unobserved
+            unobserved = self.in_close_range & (self.labels == UNKNOWN)
+        self.unobserved = _read_only(unobserved)
+        self.free_until = _read_only(
+            np.full(n, -np.inf) if free_until is None else free_until
+        )
+        self.observed_time = float(observed_time)
 
     def __deepcopy__(self, memo):
         # Immutable (read-only arrays): Drake clones abstract state on every
@@ -346,6 +464,10 @@ class ObstacleOctree:
         """Flat indices of O(t) (occupied and occluded leaves)."""
         return np.flatnonzero(self.labels >= OCCUPIED)
 
+    def unobserved_indices(self):
+        """Flat indices of U(t), the unobserved close-range leaves."""
+        return np.flatnonzero(self.unobserved)
+
     def centres_W(self, label):
         return self.X_WB.multiply(self.grid.centres_B(self.indices(label)).T).T
 
@@ -368,8 +490,18 @@ class ObstacleOctree:
         return int(np.count_nonzero(self.labels == FREE))
 
     @property
+    def n_unobserved(self):
+        return int(np.count_nonzero(self.unobserved))
+
+    @property
+    def unobserved_share(self):
+        """Share of C(t) that is U(t) (0 when C(t) is empty)."""
+        n_c = np.count_nonzero(self.in_close_range)
+        return 0.0 if n_c == 0 else self.n_unobserved / float(n_c)
+
+    @property
     def coverage(self):
-        """Share of C(t) that some fresh sensor observes."""
+        """Share of C(t) that some healthy sensor observes."""
         n_c = np.count_nonzero(self.in_close_range)
         if n_c == 0:
             return 1.0
@@ -476,6 +608,9 @@ class SensorFrameSets:
         self.ray_tile_spacing = config.ray_tile_spacing
         self.ray_tile_levels = config.ray_tile_levels
         self.ray_tile_tight = bool(config.ray_tile_tight)
+        self.floor_checks = bool(config.floor_checks)
+        self.floor_z = float(config.floor_z)
+        self.laser_free_columns = bool(config.laser_free_columns)
         h = grid.leaf_size
         self.k_bottom = int(
             np.clip(
@@ -541,6 +676,19 @@ class SensorFrameSets:
                 int(self.ray_tile_levels),
                 self.ray_tile_tight,
             )
+        floor = (
+            health.floor_rays(
+                d_B,
+                rays.directions_S,
+                X_BS.translation(),
+                self.kind,
+                rays,
+                g,
+                self.floor_z,
+            )
+            if self.floor_checks
+            else None
+        )
         return SensorView(
             X_BS=_read_only(X_BS.GetAsMatrix4()),
             directions_S=rays.directions_S,
@@ -551,6 +699,7 @@ class SensorFrameSets:
             t_enter=_read_only(t_enter),
             t_exit=_read_only(t_exit),
             tiles=tiles,
+            floor=floor,
         )
 
     def tile_px(self, rays, X_BS):
@@ -605,7 +754,23 @@ class SensorFrameSets:
             vr.trace_measurements(frame, self.rules, g, flags)
         if self.kind == "laser":
             vr.mark_columns(frame, g, self.k_bottom, self.k_top, flags)
+            if self.laser_free_columns:
+                self.mark_assumed_free(flags)
         return flags
+
+    def mark_assumed_free(self, flags):
+        """The seed's no-overhang assumption: FLAG_ASSUMED_FREE on the
+        column (k_bottom..k_top) above every leaf the scan frees."""
+        blocked = vr.FLAG_OCCLUDED | vr.FLAG_ROBOT | vr.FLAG_INVALID
+        grid_flags = flags.reshape(self.grid.shape)
+        free = ((grid_flags & vr.FLAG_VIEW) != 0) & (
+            (grid_flags & blocked) == 0
+        )
+        column = np.any(free, axis=2)
+        k = slice(self.k_bottom, self.k_top + 1)
+        grid_flags[:, :, k] |= np.where(
+            column[:, :, None], vr.FLAG_ASSUMED_FREE, np.uint8(0)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -622,6 +787,7 @@ class SensorView:
     t_enter: np.ndarray  # (N,) [m] in-box interval of each ray
     t_exit: np.ndarray
     tiles: vr.PixelTiles = None  # the camera's tiling (None: per ray)
+    floor: object = None  # the camera's FloorRays sample (None: no check)
 
     @property
     def tile_px(self):
@@ -696,9 +862,30 @@ def check_rays(rays, sensor_name):
         )
 
 
+class FuserMemory(NamedTuple):
+    """What one fusion hands the next (immutable, in the fuser's abstract
+    state): per sensor its V_i (:class:`SensorView`, None = not traced) and
+    :class:`SensorHealth`, and the previous tree (None before the first
+    fusion)."""
+
+    views: tuple
+    health: tuple
+    tree: object = None
+
+    @classmethod
+    def initial(cls, n_sensors):
+        return cls((None,) * n_sensors, (SensorHealth(),) * n_sensors, None)
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: share, don't copy
+
+
 class ObstacleOctreeFuser(LeafSystem):
     """Fuses the classified rays of any number of cameras and laser scanners
-    into the labelled obstacle tree of the close range (seed §3.2).
+    into the labelled obstacle tree of the close range (seed §3.2), checks
+    every frame (:mod:`closerange.systems.mapping.sensor_health`) and
+    bounds the unobserved close-range space
+    (:mod:`closerange.systems.mapping.free_space_expiry`).
 
     .. pydrake_system::
 
@@ -714,19 +901,23 @@ class ObstacleOctreeFuser(LeafSystem):
         - occluded_centres_W
         - n_occupied
         - n_occluded
+        - n_unobserved
         - coverage
+        - unobserved_share
         - sensor_fault
+        - monitor_latency
 
     Inputs:
       X_WB: abstract RigidTransform, pose of the tree frame B (robot base)
         in the world (unconnected: identity, for a robot whose base is the
-        world frame).
+        world frame). Not finite: every sensor is ``invalid_pose`` and the
+        tree keeps the previous X_WB.
       close_range: abstract, C(t): a bool array over the leaves, a
         reachability grid (``reachable_cells()`` + ``resolution``: leaves
         meeting a reachable cell), any object with ``reachable_at(p_W)``
         (evaluated at leaf centres), or None.
-        Unconnected or None: the whole box (cautious) — see
-        ``ObstacleOctree.close_range_missing``.
+        Unconnected, None or a grid whose ``positions_valid`` is false: the
+        whole box (cautious) — see ``ObstacleOctree.close_range_missing``.
       rays_<sensor>: abstract ClassifiedRays in the sensor frame S
         (unconnected = missing).
       X_WS_<sensor>: abstract RigidTransform, pose of S in the world
@@ -735,9 +926,15 @@ class ObstacleOctreeFuser(LeafSystem):
     Outputs (all from the state written by the periodic update):
       octree: abstract :class:`ObstacleOctree`.
       occupied_centres_W, occluded_centres_W: abstract (N, 3) arrays [m].
-      n_occupied, n_occluded: [1] leaf counts of O(t).
-      coverage: [1] share of C(t) observed by some fresh sensor.
-      sensor_fault: [n_sensors] 0 ok, 1 stale (no free space), 2 missing.
+      n_occupied, n_occluded, n_unobserved: [1] leaf counts of O(t), U(t).
+      coverage: [1] share of C(t) observed by some healthy sensor.
+      unobserved_share: [1] share of C(t) in U(t).
+      sensor_fault: [n_sensors] the ``SENSOR_*`` code of each sensor (0 ok,
+        1 stale, 2 missing, 3 frozen, 4 blind, 5 invalid pose, 6 bad time,
+        7 robot state, 8 inconsistent).
+      monitor_latency: [1] s, now minus the oldest capture time of the
+        healthy sensors' frames in the tree (NaN when none is healthy):
+        the sensing part of a supervisor's reaction time.
 
     V_i is traced once per sensor and reused while the sensor's pose in B
     and its ray directions do not change (sensors on the platform); it is
@@ -758,6 +955,7 @@ class ObstacleOctreeFuser(LeafSystem):
             SensorFrameSets(self.grid, s.kind, config) for s in config.sensors
         ]
         self._names = [s.name for s in config.sensors]
+        self._rules = health.HealthRules.of(config)
         self._X_WB_port = self.DeclareAbstractInputPort(
             "X_WB", AbstractValue.Make(RigidTransform())
         )
@@ -780,9 +978,8 @@ class ObstacleOctreeFuser(LeafSystem):
         self._octree_state = self.DeclareAbstractState(
             AbstractValue.Make(empty)
         )
-        # Per-sensor V_i cache: a tuple of SensorView (None: not traced).
-        self._view_state = self.DeclareAbstractState(
-            AbstractValue.Make((None,) * n_s)
+        self._memory_state = self.DeclareAbstractState(
+            AbstractValue.Make(FuserMemory.initial(n_s))
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             config.update_period, 0.0, self._UpdateOctree
@@ -803,7 +1000,13 @@ class ObstacleOctreeFuser(LeafSystem):
                 ),
                 prerequisites_of_calc=state_ticket,
             )
-        for name in ("n_occupied", "n_occluded", "coverage"):
+        for name in (
+            "n_occupied",
+            "n_occluded",
+            "n_unobserved",
+            "coverage",
+            "unobserved_share",
+        ):
             self.DeclareVectorOutputPort(
                 name,
                 1,
@@ -820,6 +1023,14 @@ class ObstacleOctreeFuser(LeafSystem):
             ),
             prerequisites_of_calc=state_ticket,
         )
+        self.DeclareVectorOutputPort(
+            "monitor_latency",
+            1,
+            lambda c, o: o.SetAtIndex(
+                0, c.get_time() - self._tree(c).observed_time
+            ),
+            prerequisites_of_calc=state_ticket | {self.time_ticket()},
+        )
 
     @property
     def config(self):
@@ -832,53 +1043,121 @@ class ObstacleOctreeFuser(LeafSystem):
         output.set_value(self._tree(context))
 
     def _UpdateOctree(self, context, state):
-        views = context.get_abstract_state(int(self._view_state)).get_value()
-        tree, views = self.compute(context, views)
+        memory = context.get_abstract_state(
+            int(self._memory_state)
+        ).get_value()
+        tree, memory = self.compute(context, memory)
         state.get_mutable_abstract_state(int(self._octree_state)).set_value(
             tree
         )
-        state.get_mutable_abstract_state(int(self._view_state)).set_value(
-            views
+        state.get_mutable_abstract_state(int(self._memory_state)).set_value(
+            memory
         )
 
-    def compute(self, context, views=None):
+    def compute(self, context, memory=None):
         """One fusion step from the inputs in ``context`` (the periodic
-        update's calc; also for benchmarks and tests). ``views``: the V_i
-        of the previous step (a tuple of :class:`SensorView`, None = trace
-        every V_i). Returns (tree, views) for the next step."""
+        update's calc; also for benchmarks and tests). ``memory``: the
+        :class:`FuserMemory` the previous step returned (None: a first
+        step: every V_i traced anew, no sensor history, nothing trusted
+        free). Returns (tree, memory) for the next step."""
         n_s = len(self._names)
-        views = list(views or (None,) * n_s)
+        memory = memory or FuserMemory.initial(n_s)
+        views, healths = list(memory.views), list(memory.health)
+        previous = memory.tree
         t = context.get_time()
         X_WB = (
             self._X_WB_port.Eval(context)
             if self._X_WB_port.HasValue(context)
             else RigidTransform()
         )
+        base_ok = _pose_is_finite(X_WB)
+        if not base_ok:
+            X_WB = (
+                previous.X_WB
+                if previous is not None and _pose_is_finite(previous.X_WB)
+                else RigidTransform()
+            )
         X_BW = X_WB.inverse()
         flags = np.zeros((n_s, self.grid.n_leaves), np.uint8)
         fault = np.zeros(n_s, np.int64)
+        captures = []
         for i, name in enumerate(self._names):
             rays = (
                 self._rays_ports[i].Eval(context)
                 if self._rays_ports[i].HasValue(context)
                 else None
             )
-            if rays is None or not self._X_WS_ports[i].HasValue(context):
-                fault[i] = SENSOR_MISSING
-                continue
-            check_rays(rays, name)
-            X_BS = X_BW.multiply(self._X_WS_ports[i].Eval(context))
-            flags[i], views[i] = self.sensor_flags(i, rays, X_BS, views[i])
-            if t - rays.time > self._config.max_data_age:
-                fault[i] = SENSOR_STALE
+            connected = rays is not None and self._X_WS_ports[i].HasValue(
+                context
+            )
+            if connected:
+                check_rays(rays, name)
+                X_WS = self._X_WS_ports[i].Eval(context)
+                pose_ok = base_ok and _pose_is_finite(X_WS)
+            else:
+                rays, pose_ok = None, False
+            before = healths[i]
+            verdict, new = health.frame_verdict(
+                rays, before, t, self._rules, pose_ok
+            )
+            content = before.verdict
+            ranges = before.ranges
+            if pose_ok and verdict not in (
+                SENSOR_MISSING,
+                SENSOR_ROBOT_STATE,
+            ):
+                X_BS = X_BW.multiply(X_WS)
+                flags[i], views[i] = self.sensor_flags(i, rays, X_BS, views[i])
+                if new:
+                    content, _ = health.content_verdict(
+                        rays,
+                        before,
+                        views[i].floor,
+                        X_BS.translation()[2],
+                        self._rules,
+                        self._config.sensors[i].frozen_check,
+                    )
+                    ranges = rays.ranges
+            if verdict == SENSOR_OK:
+                verdict = content
+            code, good = health.latched(before, verdict, new, self._rules)
+            if (
+                rays is not None
+                and verdict != SENSOR_MISSING
+                and math.isfinite(rays.time)
+            ):
+                healths[i] = SensorHealth(
+                    float(rays.time),
+                    int(rays.sequence),
+                    ranges,
+                    content,
+                    code,
+                    good,
+                )
+            else:
+                healths[i] = before._replace(code=code, good_frames=good)
+            fault[i] = code
+            if code == SENSOR_OK:
+                captures.append(float(rays.time))
+            elif views[i] is not None:
+                # What only a faulted sensor watched stays an obstacle.
+                in_view = (views[i].flags & vr.FLAG_VIEW) != 0
+                flags[i] |= np.where(
+                    in_view, vr.FLAG_VIEW | vr.FLAG_OCCLUDED, np.uint8(0)
+                )
         close_range = (
             self._close_range_port.Eval(context)
             if self._close_range_port.HasValue(context)
             else None
         )
+        if getattr(close_range, "positions_valid", True) is False:
+            close_range = None
         C, missing = close_range_mask(close_range, self.grid, X_WB)
-        tree = self.fuse(flags, fault, C, missing, X_WB, t)
-        return tree, tuple(views)
+        t_observed = min(captures) if captures else math.nan
+        tree = self.fuse(
+            flags, fault, C, missing, X_WB, t, previous, t_observed
+        )
+        return tree, FuserMemory(tuple(views), tuple(healths), tree)
 
     def sensor_flags(self, i, rays, X_BS, view=None):
         """(flags, view) of sensor i for one frame: ``view`` (its V_i) is
@@ -888,15 +1167,64 @@ class ObstacleOctreeFuser(LeafSystem):
             view = self._sensors[i].view(rays, X_BS)
         return self._sensors[i].measurements(rays, X_BS, view), view
 
-    def fuse(self, flags, fault, C, close_range_missing, X_WB, t):
+    def fuse(
+        self,
+        flags,
+        fault,
+        C,
+        close_range_missing,
+        X_WB,
+        t,
+        previous=None,
+        t_observed=None,
+    ):
         """The fusion step: labels from per-sensor flags (n_sensors,
-        n_leaves) uint8, faults (n_sensors,) and C(t) (n_leaves,) bool. The
+        n_leaves) uint8, faults (n_sensors,) and C(t) (n_leaves,) bool, and
+        the unobserved space from ``previous`` (the previous tree, for the
+        expiry times; None: nothing trusted) and ``t_observed`` [s] (the
+        oldest healthy capture time; None: t; NaN: no healthy sensor). The
         tree keeps these arrays and makes them read-only: pass arrays that
         are not written afterwards (copies, if they are)."""
         n = self.grid.n_leaves
+        config = self._config
         labels = np.empty(n, np.uint8)
         observed = np.empty(n, bool)
-        vr.fuse(flags, fault == SENSOR_OK, C, labels, observed)
+        free_now = np.empty(n, bool)
+        usable = fault == SENSOR_OK
+        vr.fuse(flags, usable, C, labels, observed, free_now)
+        if config.laser_free_columns and np.any(usable):
+            assumed = np.bitwise_or.reduce(flags[usable], axis=0)
+            free_now |= (
+                ((assumed & vr.FLAG_ASSUMED_FREE) != 0)
+                & ((assumed & vr.FLAG_POINT) == 0)
+                & (labels < OCCUPIED)
+            )
+        if t_observed is None:
+            t_observed = t
+        if previous is None or previous.grid is not self.grid:
+            trusted = np.full(n, -np.inf)
+        else:
+            shift = expiry.base_shift(previous.X_WB, X_WB, self.grid)
+            trusted = previous.free_until - shift / config.human_speed
+        if math.isnan(t_observed):  # no healthy sensor: nothing seen free
+            free_until = trusted
+            free_now[:] = False
+        else:
+            free_until = expiry.free_until(
+                free_now,
+                trusted,
+                t_observed,
+                self.grid,
+                config.floor_z,
+                config.human_speed,
+            )
+        # Reported until the next update: expiring before it counts now.
+        unobserved = (
+            C
+            & (labels == UNKNOWN)
+            & ~free_now
+            & (free_until <= t + config.update_period)
+        )
         return ObstacleOctree(
             self.grid,
             X_WB,
@@ -908,7 +1236,14 @@ class ObstacleOctreeFuser(LeafSystem):
             close_range_missing,
             t,
             self._names,
+            unobserved=unobserved,
+            free_until=free_until,
+            observed_time=t_observed,
         )
+
+
+def _pose_is_finite(X):
+    return bool(np.all(np.isfinite(X.GetAsMatrix4())))
 
 
 class OctreeBtWriter(LeafSystem):

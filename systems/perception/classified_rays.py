@@ -31,10 +31,17 @@ class ClassifiedRays:
         the class is INVALID.
       classes: (N,) uint8, one of INVALID, ROBOT, OBSTACLE.
       min_range, max_range: the sensor's valid range [m].
-      time: simulation time [s] at which the frame was captured.
+      time: simulation time [s] at which the frame was captured (-inf: no
+        frame yet).
       sensor_name: for messages and fault reports.
       image_shape: (height, width) for a camera (rays in row-major pixel
         order), (1, N) for a laser scanner.
+      sequence: the sensor's frame number (a ROS header seq, or the index
+        of the capture instant of a periodic sensor); -1: not known.
+      period: [s] the sensor's nominal frame period (NaN: not known).
+      fault: why the frame could not be classified (the self-filter's
+        ``FILTER_*`` codes; 0 = classified). A faulted frame has every ray
+        INVALID.
     """
 
     directions_S: np.ndarray
@@ -45,6 +52,9 @@ class ClassifiedRays:
     time: float
     sensor_name: str = ""
     image_shape: tuple = (1, 0)
+    sequence: int = -1
+    period: float = float("nan")
+    fault: int = 0
 
     def __post_init__(self):
         n = len(self.ranges)

@@ -419,8 +419,9 @@ class ScanToClassifiedRays(LeafSystem):
       LaserScanner's ``scan_time``); unconnected: the start of the held
       scan's period, floor(t · rate) / rate.
     * ``classified_rays``: ClassifiedRays in the scanner frame S, stamped
-      with the scan time (so a scanner that stops updating becomes stale in
-      the fuser).
+      with the scan time, the scan's index round(time · rate_hz) as its
+      sequence and the period 1 / rate_hz (so a scanner that stops updating
+      becomes stale in the fuser).
     """
 
     def __init__(self, config: LaserScannerConfig):
@@ -458,6 +459,11 @@ class ScanToClassifiedRays(LeafSystem):
             time,
             cfg.name,
             (1, len(ranges)),
+            # The index of the scan instant (the scanner is periodic).
+            sequence=(
+                int(round(time * cfg.rate_hz)) if np.isfinite(time) else -1
+            ),
+            period=1.0 / cfg.rate_hz,
         )
 
     def CalcClassifiedRays(self, context, output):

@@ -551,13 +551,15 @@ class _RayModel(NamedTuple):
     max_range: float
     sensor_name: str
     image_shape: tuple
+    period: float  # [s] the sensor's frame period
 
 
 class _RobotClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` and
     :class:`ScanSelfFilter`: what a depth image and a scan share. Input
     ports: the private robot scenes' query objects, ``robot_positions``,
-    the measurement, ``X_PS``, ``capture_time``; one cached classification
+    the measurement, ``X_PS``, ``capture_time``, ``sequence``; one cached
+    classification
     per input change (the subclass's ``_Classify``); output ports
     ``obstacle_cloud_S``, ``robot_cloud_S``, ``counts``,
     ``classified_rays`` and ``fault``. Non-finite positions or pose make
@@ -607,6 +609,7 @@ class _RobotClassifier(LeafSystem):
         self._capture_time_port = self.DeclareVectorInputPort(
             "capture_time", 1
         )
+        self._sequence_port = self.DeclareVectorInputPort("sequence", 1)
         n = len(rays.directions_S)
         self._class_cache = self.DeclareCacheEntry(
             "classification",
@@ -643,9 +646,10 @@ class _RobotClassifier(LeafSystem):
                     np.zeros(n, np.uint8),
                     rays.min_range,
                     rays.max_range,
-                    0.0,
+                    -np.inf,  # no frame yet
                     rays.sensor_name,
                     rays.image_shape,
+                    period=rays.period,
                 )
             ),
             self.CalcClassifiedRays,
@@ -716,6 +720,11 @@ class _RobotClassifier(LeafSystem):
             if self._capture_time_port.HasValue(context)
             else context.get_time()
         )
+        if self._sequence_port.HasValue(context):
+            sequence = self._sequence_port.Eval(context)[0]
+        else:  # a periodic sensor: the index of its capture instant
+            sequence = time / r.period
+        sequence = int(round(sequence)) if np.isfinite(sequence) else -1
         output.set_value(
             ClassifiedRays(
                 directions_S=r.directions_S,
@@ -726,6 +735,9 @@ class _RobotClassifier(LeafSystem):
                 time=time,
                 sensor_name=r.sensor_name,
                 image_shape=r.image_shape,
+                sequence=sequence,
+                period=r.period,
+                fault=c.fault,
             )
         )
 
@@ -762,6 +774,7 @@ class _DepthClassifier(_RobotClassifier):
                 cam.max_range,
                 cam.name,
                 (h, w),
+                1.0 / cam.rate_hz,
             ),
             ("depth_image", AbstractValue.Make(ImageDepth32F(w, h))),
             parent_frame_ids,
@@ -962,6 +975,7 @@ class _ScanClassifier(_RobotClassifier):
                 laser_config.max_range,
                 laser_config.name,
                 (1, n),
+                1.0 / laser_config.rate_hz,
             ),
             ("ranges", n),
             parent_frame_ids,
@@ -1104,7 +1118,8 @@ def _build_into(
     """Builds a self-filter into ``diagram``: the private robot scene(s)
     and the classifier (``classifier(parent_frame_ids, X_PbP, X_PS,
     num_robot_positions, **geometry)`` makes it), the input ports
-    ``measurement`` (its name), X_PS, capture_time and robot_positions, the
+    ``measurement`` (its name), X_PS, capture_time, sequence and
+    robot_positions, the
     outputs every filter has plus ``sensor_outputs``; keeps ``config`` and
     ``excluded_geometries`` (the padded geometry left out because it
     encloses the sensor) on ``diagram``.
@@ -1177,7 +1192,7 @@ def _build_into(
         )
     )
     system.set_name(f"self_filter_classifier_{name}")
-    for port in (measurement, "X_PS", "capture_time"):
+    for port in (measurement, "X_PS", "capture_time", "sequence"):
         builder.ExportInput(system.GetInputPort(port), port)
     for k, (s, port) in enumerate(
         zip(scenes, ("query_object_padded", "query_object_unpadded"))
@@ -1209,6 +1224,7 @@ class DepthSelfFilter(Diagram):
         - robot_positions
         - X_PS (optional)
         - capture_time (optional)
+        - sequence (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -1231,6 +1247,10 @@ class DepthSelfFilter(Diagram):
     * ``capture_time``: BasicVector(1) [s], when the depth image was
       captured (the DepthCamera's ``capture_time``); stamps
       ``classified_rays.time``. Unconnected: the current time.
+    * ``sequence``: BasicVector(1), the frame's number (a recording's
+      header seq, a fault injector's); stamps ``classified_rays.sequence``.
+      Unconnected: round(capture_time · rate_hz), the index of the capture
+      instant.
     * ``X_PS``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PS. Non-finite: a fault; not a proper rigid
@@ -1241,9 +1261,10 @@ class DepthSelfFilter(Diagram):
       (``closerange.systems.perception.classified_rays`` constants).
     * ``counts``: BasicVector(3), number of pixels [invalid, robot, obstacle].
     * ``classified_rays``: :class:`ClassifiedRays`, all pixels in row-major
-      order, ranges = Euclidean distance along the ray [m] (not z depth).
-      Its arrays are read-only (shared with the other outputs): copy to
-      modify.
+      order, ranges = Euclidean distance along the ray [m] (not z depth),
+      stamped with the capture time, sequence, the camera's period and the
+      ``fault`` code (time -inf before the first frame). Its arrays are
+      read-only (shared with the other outputs): copy to modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only depth of
       the padded robot (+inf where no robot; NaN in a faulted frame): the
       VTK render of the bodies welded to the camera's body (their curved
@@ -1291,6 +1312,7 @@ class ScanSelfFilter(Diagram):
         - robot_positions
         - X_PS (optional)
         - capture_time (optional)
+        - sequence (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -1306,6 +1328,8 @@ class ScanSelfFilter(Diagram):
     * ``capture_time``: BasicVector(1) [s], when the scan was taken
       (``LaserScanner`` ``scan_time``); stamps ``classified_rays.time``.
       Unconnected: the current time.
+    * ``sequence``: BasicVector(1), the scan's number, as for
+      DepthSelfFilter.
     * ``X_PS``: RigidTransform of the scanner in its parent frame
       (unconnected: the laser config's X_PS; non-finite: a fault; improper:
       ValueError).
