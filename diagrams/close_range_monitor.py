@@ -27,6 +27,7 @@ from closerange.diagrams.keyframes import add_scripted_motion
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
+    ModelInstancePositionMux,
     add_kinematic_scene,
     add_meshcat_visualizers,
 )
@@ -40,9 +41,14 @@ from closerange.systems.mapping.obstacle_octree import (
     OctreeBtWriter,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
+from closerange.systems.mapping.robot_volume import RobotVolume
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
+)
+from closerange.systems.perception.fault_injection import (
+    AddSignalFaults,
+    faults_of,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.perception.self_filter import (
@@ -100,6 +106,13 @@ class Scenario(ScriptedScenario):
     draw_period: float = 0.1
     export_bt: str = choice("last", "every_frame", "none")
 
+    def fault_targets(self):
+        """Every camera and laser, and the measured robot positions (the
+        self-filters' and the reachability grid's)."""
+        return [s.name for s in self.cameras + self.lasers] + [
+            "robot_positions"
+        ]
+
     def validate(self):
         super().validate()
         kinds = {s.name: s.kind for s in self.octree.sensors}
@@ -140,6 +153,32 @@ def build(scenario, meshcat):
         builder, scene, scenario.human_instance, scenario.human_motion
     )
 
+    # The measured robot positions the monitor reads (faults: a scenario's
+    # robot_positions faults); the scene itself moves with the truth.
+    measured = AddSignalFaults(
+        builder,
+        robot_source.get_output_port(),
+        scenario.faults,
+        "robot_positions",
+    )
+    positions = scene.position_mux.get_output_port()
+    if measured is not robot_source.get_output_port():
+        mux = builder.AddNamedSystem(
+            "measured_position_mux",
+            ModelInstancePositionMux(
+                plant,
+                [robot, plant.GetModelInstanceByName(scenario.human_instance)],
+            ),
+        )
+        builder.Connect(
+            measured, mux.get_instance_input_port(scenario.robot_instance)
+        )
+        builder.Connect(
+            human_source.get_output_port(),
+            mux.get_instance_input_port(scenario.human_instance),
+        )
+        positions = mux.get_output_port()
+
     # The close range C(t) from the full position vector, sampled every
     # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
     # and the drawing share one grid per cycle.
@@ -154,9 +193,7 @@ def build(scenario, meshcat):
         "reachability",
         ReachabilityGridSystem(plant, scene_graph, [robot], reach_config),
     )
-    builder.Connect(
-        scene.position_mux.get_output_port(), reach.GetInputPort("positions")
-    )
+    builder.Connect(positions, reach.GetInputPort("positions"))
     grid_hold = builder.AddNamedSystem(
         "reachability_hold",
         ZeroOrderHold(
@@ -180,30 +217,38 @@ def build(scenario, meshcat):
     )
     builder.Connect(query_port, base.GetInputPort("query_object"))
     builder.Connect(base.GetOutputPort("X_WS"), fuser.GetInputPort("X_WB"))
+    # The leaves the robot itself fills: no body hides there.
+    volume = builder.AddNamedSystem(
+        "robot_volume",
+        RobotVolume(plant, scene_graph.model_inspector(), [robot], fuser.grid),
+    )
+    builder.Connect(query_port, volume.GetInputPort("query_object"))
+    builder.Connect(base.GetOutputPort("X_WS"), volume.GetInputPort("X_WB"))
+    builder.Connect(
+        volume.GetOutputPort("robot_volume"),
+        fuser.GetInputPort("robot_volume"),
+    )
     builder.Connect(
         grid_hold.get_output_port(), fuser.GetInputPort("close_range")
     )
 
-    # Every camera and laser scanner, self-filtered against the robot as it
-    # was when the sensor captured (the measured state is the true one),
-    # feeds the fuser its rays and its pose.
+    # Every camera and laser scanner (through its scheduled faults),
+    # self-filtered against the robot as it was measured when the sensor
+    # captured, feeds the fuser its rays and its pose.
     for sensor_config in scenario.cameras + scenario.lasers:
-        sensor, filt = AddSelfFilteredSensor(
+        name = sensor_config.name
+        added = AddSelfFilteredSensor(
             builder,
             plant,
             scene_graph,
             sensor_config,
             scenario.self_filter,
-            robot_source.get_output_port(),
+            measured,
+            faults=faults_of(scenario.faults, name),
+            fault_seed=scenario.random_seed,
         )
-        name = sensor_config.name
-        builder.Connect(
-            filt.GetOutputPort("classified_rays"),
-            fuser.GetInputPort(f"rays_{name}"),
-        )
-        builder.Connect(
-            sensor.GetOutputPort("X_WS"), fuser.GetInputPort(f"X_WS_{name}")
-        )
+        builder.Connect(added.rays, fuser.GetInputPort(f"rays_{name}"))
+        builder.Connect(added.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
 
     # Minimum distance robot ↔ O(t), and the truth for comparison.
     distance = builder.AddNamedSystem(
@@ -262,11 +307,20 @@ def build(scenario, meshcat):
         "closest_points_W": distance.GetOutputPort("closest_points_W"),
         "per_body_distance": distance.GetOutputPort("per_body_distance"),
         "true_distance": truth.GetOutputPort("min_distance"),
+        "unobserved_distance": distance.GetOutputPort("unobserved_distance"),
+        "unobserved_closest_points_W": distance.GetOutputPort(
+            "unobserved_closest_points_W"
+        ),
+        "blind_spot": distance.GetOutputPort("blind_spot"),
         "n_occupied": fuser.GetOutputPort("n_occupied"),
         "n_occluded": fuser.GetOutputPort("n_occluded"),
+        "n_unobserved": fuser.GetOutputPort("n_unobserved"),
         "coverage": fuser.GetOutputPort("coverage"),
+        "unobserved_share": fuser.GetOutputPort("unobserved_share"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
+        "monitor_latency": fuser.GetOutputPort("monitor_latency"),
         "q_robot": robot_source.get_output_port(),
+        "q_robot_measured": measured,
         "q_human": human_source.get_output_port(),
     }
 
@@ -316,6 +370,15 @@ def plot(log, out_dir):
         np.nan,
     )
     axes[0].plot(t, d, color="tab:red", label="robot – O(t) (octree)")
+    if "unobserved_distance" in log:
+        u = log["unobserved_distance"][:, 0]
+        axes[0].plot(
+            t,
+            np.where(np.isfinite(u), u, np.nan),
+            color="tab:purple",
+            ls=":",
+            label="robot – U(t) (unobserved)",
+        )
     axes[0].plot(
         t,
         log["true_distance"][:, 0],
@@ -335,6 +398,14 @@ def plot(log, out_dir):
     axes[2].plot(
         t, log["coverage"][:, 0], color="tab:green", label="coverage of C(t)"
     )
+    if "unobserved_share" in log:
+        axes[2].plot(
+            t,
+            log["unobserved_share"][:, 0],
+            color="tab:purple",
+            ls=":",
+            label="unobserved share of C(t)",
+        )
     faults = np.any(log["sensor_fault"] > 0, axis=1).astype(float)
     axes[2].plot(t, faults, color="tab:gray", ls="--", label="sensor fault")
     axes[2].set_ylim(-0.05, 1.05)

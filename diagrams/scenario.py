@@ -17,6 +17,7 @@ from pydrake.multibody.parsing import ModelDirective
 
 from closerange.diagrams.keyframes import KeyframeMotion
 from closerange.systems.common.config import ConfigError, load_config, require
+from closerange.systems.perception.fault_injection import FaultConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -36,6 +37,10 @@ class ScenarioBase:
         robots); add your own with ``add_model`` + ``add_weld``.
       camera_position, camera_target: the Meshcat viewpoint [m, world frame]
         of the replay and the live view.
+      faults: scheduled sensor and robot-signal faults
+        (``closerange.systems.perception.fault_injection.FaultConfig``:
+        target, kind, start, duration, ...); a diagram applies those whose
+        target is one of its ``fault_targets()`` and refuses the others.
     """
 
     diagram: str = ""
@@ -50,6 +55,11 @@ class ScenarioBase:
     camera_target: list[float] = dataclasses.field(
         default_factory=lambda: [0.5, 0.2, 0.8]
     )
+    faults: list[FaultConfig] = dataclasses.field(default_factory=list)
+
+    def fault_targets(self):
+        """The sensors and robot signals this diagram can fault (none)."""
+        return ()
 
     def validate(self):
         require(
@@ -67,6 +77,14 @@ class ScenarioBase:
                 name,
                 "must be [x, y, z] in metres",
             )
+        targets = tuple(self.fault_targets())
+        for k, fault in enumerate(self.faults):
+            if fault.target not in targets:
+                raise ConfigError(
+                    f"faults[{k}].target = {fault.target!r}: diagram "
+                    f"{self.diagram!r} can fault "
+                    + (", ".join(map(repr, targets)) or "nothing")
+                )
 
 
 @dataclasses.dataclass

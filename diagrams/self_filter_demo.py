@@ -29,6 +29,10 @@ from closerange.systems.common.config import require, require_non_negative
 from closerange.systems.perception.classified_rays import OBSTACLE, ROBOT
 from closerange.systems.perception.cloud_meshcat import CloudDrawer
 from closerange.systems.perception.depth_camera import DepthCameraConfig
+from closerange.systems.perception.fault_injection import (
+    AddSignalFaults,
+    faults_of,
+)
 from closerange.systems.perception.label_score import LabelScore
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.perception.self_filter import (
@@ -61,6 +65,12 @@ class Scenario(ScriptedScenario):
     latency_step: float = 0.01
     draw_period: float = 0.2
     draw_stride: int = 3
+
+    def fault_targets(self):
+        """Every camera and laser, and the measured robot positions."""
+        return [s.name for s in self.cameras + self.lasers] + [
+            "robot_positions"
+        ]
 
     def validate(self):
         super().validate()
@@ -112,6 +122,9 @@ def build(scenario, meshcat):
         )
         builder.Connect(measured, delay.get_input_port())
         measured = delay.get_output_port()
+    measured = AddSignalFaults(
+        builder, measured, scenario.faults, "robot_positions"
+    )
     filter_config = scenario.self_filter
     if not filter_config.robot_model_instances:
         filter_config = dataclasses.replace(
@@ -126,7 +139,7 @@ def build(scenario, meshcat):
     for sensor_config in scenario.cameras + scenario.lasers:
         camera = isinstance(sensor_config, DepthCameraConfig)
         name = sensor_config.name
-        sensor, filt = AddSelfFilteredSensor(
+        sensor, filt, _, X_WS, _ = AddSelfFilteredSensor(
             builder,
             plant,
             scene_graph,
@@ -134,6 +147,8 @@ def build(scenario, meshcat):
             filter_config,
             measured,
             render_label_image=camera,
+            faults=faults_of(scenario.faults, name),
+            fault_seed=scenario.random_seed,
         )
         drawer = builder.AddNamedSystem(
             f"cloud_drawer_{name}",
@@ -149,9 +164,7 @@ def build(scenario, meshcat):
             builder.Connect(
                 filt.GetOutputPort(port), drawer.GetInputPort(port)
             )
-        builder.Connect(
-            sensor.GetOutputPort("X_WS"), drawer.GetInputPort("X_WS")
-        )
+        builder.Connect(X_WS, drawer.GetInputPort("X_WS"))
         signals[f"{name}_counts"] = filt.GetOutputPort("counts")
         if camera:
             score = builder.AddNamedSystem(

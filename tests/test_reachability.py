@@ -205,7 +205,7 @@ def test_config_rejects_bad_values_naming_the_field():
     assert config.resolution == 0.045 and config.boolean_mode
 
 
-def test_unsupported_joint_and_nan_positions_raise():
+def test_unsupported_joint_raises_and_nan_positions_flag_the_grid():
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     instance = plant.AddModelInstance("ball_joint_robot")
@@ -222,8 +222,10 @@ def test_unsupported_joint_and_nan_positions_raise():
         ReachabilityGridSystem(plant, scene_graph, [instance])
     plant, scene_graph, instance = _one_joint_plant("revolute")
     system = ReachabilityGridSystem(plant, scene_graph, [instance])
-    with pytest.raises(ValueError, match="'j'"):
-        _eval_grid(system, np.array([np.nan]))
+    # NaN positions: a flagged grid without cells, not an abort.
+    grid = _eval_grid(system, np.array([np.nan]))
+    assert not grid.positions_valid and grid.num_reachable_cells() == 0
+    assert _eval_grid(system, np.array([0.1])).positions_valid
 
 
 def test_joint_without_speed_limit_raises_unless_overridden():

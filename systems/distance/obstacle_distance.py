@@ -59,7 +59,8 @@ def _shape_code(shape):
 
 class ObstacleDistance(LeafSystem):
     """Minimum distance between a robot's collision geometry and the
-    occupied + occluded leaves of an :class:`ObstacleOctree`.
+    occupied + occluded leaves of an :class:`ObstacleOctree`, and to its
+    unobserved close-range leaves U(t).
 
     .. pydrake_system::
 
@@ -72,6 +73,9 @@ class ObstacleDistance(LeafSystem):
         - closest_points_W
         - closest_body
         - per_body_distance
+        - unobserved_distance
+        - unobserved_closest_points_W
+        - blind_spot
 
     Inputs:
       query_object: SceneGraph's QueryObject (poses of the robot geometry).
@@ -87,6 +91,14 @@ class ObstacleDistance(LeafSystem):
       per_body_distance: [n_bodies] m, min distance per robot body, in the
         order of ``body_names`` (+inf for bodies without geometry or when
         there is no obstacle).
+      unobserved_distance: [1] m, the same distance to the leaves of U(t)
+        (``ObstacleOctree.unobserved``): close-range space no healthy
+        sensor observes (+inf: none).
+      unobserved_closest_points_W: [6] m, its closest points (robot, then
+        leaf; NaN when there is none).
+      blind_spot: [1] 1 when unobserved_distance < min_distance (the
+        nearest space the monitor cannot rule out is unobserved), else 0.
+      Each distance is computed only when its outputs are evaluated.
 
     Args:
       plant: a finalized MultibodyPlant registered with a SceneGraph.
@@ -129,17 +141,22 @@ class ObstacleDistance(LeafSystem):
         self._octree_port = self.DeclareAbstractInputPort(
             "octree", AbstractValue.Make(object())
         )
-        self._result = self.DeclareCacheEntry(
-            "distance_result",
-            ValueProducer(
-                allocate=AbstractValue.Make(dict()).Clone,
-                calc=self._CalcResult,
-            ),
-            prerequisites_of_calc={
-                self._query_port.ticket(),
-                self._octree_port.ticket(),
-            },
-        )
+
+        def result_cache(name, leaves):
+            return self.DeclareCacheEntry(
+                name,
+                ValueProducer(
+                    allocate=AbstractValue.Make(dict()).Clone,
+                    calc=lambda c, v: self._CalcResult(c, v, leaves),
+                ),
+                prerequisites_of_calc={
+                    self._query_port.ticket(),
+                    self._octree_port.ticket(),
+                },
+            )
+
+        self._result = result_cache("distance_result", "obstacle")
+        self._unobserved = result_cache("unobserved_result", "unobserved")
         prereq = {self._result.ticket()}
         self.DeclareVectorOutputPort(
             "min_distance",
@@ -165,15 +182,42 @@ class ObstacleDistance(LeafSystem):
             lambda c, o: o.SetFromVector(self._result.Eval(c)["per_body"]),
             prerequisites_of_calc=prereq,
         )
+        unobserved = {self._unobserved.ticket()}
+        self.DeclareVectorOutputPort(
+            "unobserved_distance",
+            1,
+            lambda c, o: o.SetAtIndex(0, self._unobserved.Eval(c)["distance"]),
+            prerequisites_of_calc=unobserved,
+        )
+        self.DeclareVectorOutputPort(
+            "unobserved_closest_points_W",
+            6,
+            lambda c, o: o.SetFromVector(self._unobserved.Eval(c)["points_W"]),
+            prerequisites_of_calc=unobserved,
+        )
+        self.DeclareVectorOutputPort(
+            "blind_spot",
+            1,
+            lambda c, o: o.SetAtIndex(
+                0,
+                float(
+                    self._unobserved.Eval(c)["distance"]
+                    < self._result.Eval(c)["distance"]
+                ),
+            ),
+            prerequisites_of_calc=prereq | unobserved,
+        )
 
-    def _CalcResult(self, context, cache_value):
+    def _CalcResult(self, context, cache_value, leaves):
         query = self._query_port.Eval(context)
         tree = self._octree_port.Eval(context)
         X_WG = [query.GetPoseInWorld(gid) for gid in self._ids]
-        cache_value.set_value(self.compute(tree, X_WG))
+        cache_value.set_value(self.compute(tree, X_WG, leaves=leaves))
 
-    def compute(self, tree, X_WG, reference=False):
-        """Distance result for a tree and the robot geometry poses X_WG.
+    def compute(self, tree, X_WG, reference=False, leaves="obstacle"):
+        """Distance result for a tree and the robot geometry poses X_WG,
+        to the leaves of O(t) (``leaves="obstacle"``) or of U(t)
+        (``"unobserved"``).
 
         ``reference``: the previous kernel (per geometry, bounding-sphere
         pruning about the geometry origin, GJK for every candidate), kept
@@ -193,9 +237,17 @@ class ObstacleDistance(LeafSystem):
             X_BG = X_BW.multiply(X)
             Rs[g] = X_BG.rotation().matrix()
             ps[g] = X_BG.translation()
-        centres_B = np.ascontiguousarray(
-            tree.grid.centres_B(tree.obstacle_indices())
-        )
+        if leaves == "unobserved":
+            # A geometry whose centre lies in U(t) touches it; otherwise
+            # the nearest leaf of U(t) is on its surface (fewer leaves).
+            inside = tree.grid.flat_index_B(ps)
+            inside = inside[inside >= 0]
+            if np.any(tree.unobserved[inside]):
+                return self._touching(tree, Rs, ps, inside)
+            indices = tree.unobserved_indices(surface=True)
+        else:
+            indices = tree.obstacle_indices()
+        centres_B = np.ascontiguousarray(tree.grid.centres_B(indices))
         half = tree.grid.leaf_size / 2
         n_b = len(self.body_indices)
         if reference:
@@ -233,5 +285,23 @@ class ObstacleDistance(LeafSystem):
             "distance": float(dist),
             "points_W": points_W,
             "body": float(self.body_indices[body]),
+            "per_body": per_body,
+        }
+
+    def _touching(self, tree, Rs, ps, leaves):
+        """The result when geometry centres lie in U(t) leaves: distance 0
+        at the first such geometry's centre (per body: 0 for the bodies
+        with one, the others not computed: +inf)."""
+        in_u = np.zeros(len(ps), bool)
+        flat = tree.grid.flat_index_B(ps)
+        in_u[flat >= 0] = tree.unobserved[flat[flat >= 0]]
+        g = int(np.flatnonzero(in_u)[0])
+        per_body = np.full(len(self.body_indices), np.inf)
+        per_body[self._owner[in_u]] = 0.0
+        p_W = tree.X_WB.multiply(ps[g])
+        return {
+            "distance": 0.0,
+            "points_W": np.concatenate([p_W, p_W]),
+            "body": float(self.body_indices[self._owner[g]]),
             "per_body": per_body,
         }

@@ -1,4 +1,4 @@
-"""Exact distance transforms on the dense leaf grid (numba).
+"""Exact distance transforms and morphology on the dense leaf grid (numba).
 
 :func:`squared_edt` is Felzenszwalb and Huttenlocher's separable exact
 Euclidean distance transform ("Distance Transforms of Sampled Functions",
@@ -9,6 +9,8 @@ per axis, O(n). :func:`dilate_26` grows a set by one cell in the
 cells offset by (a, b, c) the cubes are h·sqrt(Σ max(|a_i| − 1, 0)²) apart,
 which is the Euclidean distance from the cell to the source set dilated by
 one cell (see :mod:`closerange.systems.mapping.free_space_expiry`).
+:func:`surface_cells` keeps the cells of a set on its boundary (where the
+nearest point of the set to anything outside it lies).
 """
 
 import numpy as np
@@ -115,3 +117,32 @@ def dilate_26(mask):
                     or (i + 1 < nx and a[i + 1, j, k])
                 )
     return b
+
+
+@njit(cache=True)
+def surface_cells(mask):
+    """The cells of ``mask`` (3D bool) with a face neighbour outside it or
+    on the grid's boundary: the cells where the union of mask's cubes
+    meets the rest of space."""
+    nx, ny, nz = mask.shape
+    out = np.zeros_like(mask)
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                if not mask[i, j, k]:
+                    continue
+                out[i, j, k] = (
+                    i == 0
+                    or j == 0
+                    or k == 0
+                    or i == nx - 1
+                    or j == ny - 1
+                    or k == nz - 1
+                    or not mask[i - 1, j, k]
+                    or not mask[i + 1, j, k]
+                    or not mask[i, j - 1, k]
+                    or not mask[i, j + 1, k]
+                    or not mask[i, j, k - 1]
+                    or not mask[i, j, k + 1]
+                )
+    return out

@@ -67,6 +67,7 @@ from closerange.systems.common.config import (
 from closerange.systems.mapping import _voxel_raycast as vr
 from closerange.systems.mapping import free_space_expiry as expiry
 from closerange.systems.mapping import sensor_health as health
+from closerange.systems.mapping._distance_transform import surface_cells
 from closerange.systems.mapping.sensor_health import (  # noqa: F401
     SENSOR_BAD_TIME,
     SENSOR_BLIND,
@@ -163,6 +164,10 @@ class ObstacleOctreeConfig:
       unobserved space: the column above a free laser beam (floor_z to
       floor_z + laser_column_height) counts as free for U(t) (never for
       O(t)). An overhang beside the platform is then missed.
+    robot_shadow: ``unobserved`` (default: space hidden only by the robot
+      is in U(t)) or ``free`` (the seed's "space only occluded by the robot
+      is not considered as obstacle", for U(t) too: an object in the
+      robot's shadow is then missed).
     floor_z: [m] floor height in B (laser columns start here).
     laser_column_height: [m] height of the column a laser hit marks.
     floor_clearance: [m] points lower than floor_z + floor_clearance are the
@@ -209,6 +214,7 @@ class ObstacleOctreeConfig:
     floor_offset_limit: float = 0.02
     human_speed: float = 1.6
     laser_free_columns: bool = False
+    robot_shadow: str = choice("unobserved", "free")
     floor_z: float = 0.0
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
@@ -464,9 +470,15 @@ class ObstacleOctree:
         """Flat indices of O(t) (occupied and occluded leaves)."""
         return np.flatnonzero(self.labels >= OCCUPIED)
 
-    def unobserved_indices(self):
-        """Flat indices of U(t), the unobserved close-range leaves."""
-        return np.flatnonzero(self.unobserved)
+    def unobserved_indices(self, surface=False):
+        """Flat indices of U(t), the unobserved close-range leaves; with
+        ``surface``, only those on U(t)'s boundary (a face neighbour not in
+        U(t)): the nearest point of U(t) to anything outside it lies in one
+        of them."""
+        if not surface:
+            return np.flatnonzero(self.unobserved)
+        cells = surface_cells(self.unobserved.reshape(self.grid.shape))
+        return np.flatnonzero(cells.reshape(-1))
 
     def centres_W(self, label):
         return self.X_WB.multiply(self.grid.centres_B(self.indices(label)).T).T
@@ -895,6 +907,7 @@ class ObstacleOctreeFuser(LeafSystem):
         - close_range
         - rays_<sensor> (one per sensor)
         - X_WS_<sensor> (one per sensor)
+        - robot_volume (optional)
         output_ports:
         - octree
         - occupied_centres_W
@@ -922,6 +935,9 @@ class ObstacleOctreeFuser(LeafSystem):
         (unconnected = missing).
       X_WS_<sensor>: abstract RigidTransform, pose of S in the world
         (unconnected = missing).
+      robot_volume: abstract (n_leaves,) bool, the leaves the robot's own
+        geometry fills (``RobotVolume``): no body hides or starts there,
+        so they are not in U(t). Unconnected: none.
 
     Outputs (all from the state written by the periodic update):
       octree: abstract :class:`ObstacleOctree`.
@@ -974,6 +990,9 @@ class ObstacleOctreeFuser(LeafSystem):
             )
             for name in self._names
         ]
+        self._robot_volume_port = self.DeclareAbstractInputPort(
+            "robot_volume", AbstractValue.Make(np.zeros(0, bool))
+        )
         empty = ObstacleOctree.empty(self.grid, self._names)
         self._octree_state = self.DeclareAbstractState(
             AbstractValue.Make(empty)
@@ -1154,10 +1173,25 @@ class ObstacleOctreeFuser(LeafSystem):
             close_range = None
         C, missing = close_range_mask(close_range, self.grid, X_WB)
         t_observed = min(captures) if captures else math.nan
+        solid = None
+        if self._robot_volume_port.HasValue(context):
+            solid = np.asarray(self._robot_volume_port.Eval(context), bool)
+            if solid.shape != (self.grid.n_leaves,):
+                raise ValueError(
+                    f"robot_volume: shape {solid.shape}, expected "
+                    f"({self.grid.n_leaves},)"
+                )
         tree = self.fuse(
-            flags, fault, C, missing, X_WB, t, previous, t_observed
+            flags, fault, C, missing, X_WB, t, previous, t_observed, solid
         )
         return tree, FuserMemory(tuple(views), tuple(healths), tree)
+
+    def _assumed_free(self, usable_flags):
+        return _assumed_free_of(
+            usable_flags,
+            self._config.laser_free_columns,
+            self._config.robot_shadow == "free",
+        )
 
     def sensor_flags(self, i, rays, X_BS, view=None):
         """(flags, view) of sensor i for one frame: ``view`` (its V_i) is
@@ -1177,13 +1211,15 @@ class ObstacleOctreeFuser(LeafSystem):
         t,
         previous=None,
         t_observed=None,
+        robot_volume=None,
     ):
         """The fusion step: labels from per-sensor flags (n_sensors,
         n_leaves) uint8, faults (n_sensors,) and C(t) (n_leaves,) bool, and
         the unobserved space from ``previous`` (the previous tree, for the
         expiry times; None: nothing trusted) and ``t_observed`` [s] (the
-        oldest healthy capture time; None: t; NaN: no healthy sensor). The
-        tree keeps these arrays and makes them read-only: pass arrays that
+        oldest healthy capture time; None: t; NaN: no healthy sensor), and
+        ``robot_volume`` (leaves the robot fills; None: none). The tree
+        keeps these arrays and makes them read-only: pass arrays that
         are not written afterwards (copies, if they are)."""
         n = self.grid.n_leaves
         config = self._config
@@ -1192,13 +1228,10 @@ class ObstacleOctreeFuser(LeafSystem):
         free_now = np.empty(n, bool)
         usable = fault == SENSOR_OK
         vr.fuse(flags, usable, C, labels, observed, free_now)
-        if config.laser_free_columns and np.any(usable):
-            assumed = np.bitwise_or.reduce(flags[usable], axis=0)
-            free_now |= (
-                ((assumed & vr.FLAG_ASSUMED_FREE) != 0)
-                & ((assumed & vr.FLAG_POINT) == 0)
-                & (labels < OCCUPIED)
-            )
+        assumed = self._assumed_free(flags[usable])
+        if assumed is not None:
+            point = np.bitwise_or.reduce(flags, axis=0) & vr.FLAG_POINT
+            free_now |= assumed & (point == 0) & (labels < OCCUPIED)
         if t_observed is None:
             t_observed = t
         if previous is None or previous.grid is not self.grid:
@@ -1206,12 +1239,14 @@ class ObstacleOctreeFuser(LeafSystem):
         else:
             shift = expiry.base_shift(previous.X_WB, X_WB, self.grid)
             trusted = previous.free_until - shift / config.human_speed
+        # No body is inside the robot: not a source, not unobserved.
+        solid = np.zeros(n, bool) if robot_volume is None else robot_volume
         if math.isnan(t_observed):  # no healthy sensor: nothing seen free
             free_until = trusted
             free_now[:] = False
         else:
             free_until = expiry.free_until(
-                free_now,
+                free_now | solid,
                 trusted,
                 t_observed,
                 self.grid,
@@ -1223,6 +1258,7 @@ class ObstacleOctreeFuser(LeafSystem):
             C
             & (labels == UNKNOWN)
             & ~free_now
+            & ~solid
             & (free_until <= t + config.update_period)
         )
         return ObstacleOctree(
@@ -1240,6 +1276,24 @@ class ObstacleOctreeFuser(LeafSystem):
             free_until=free_until,
             observed_time=t_observed,
         )
+
+
+def _assumed_free_of(flags, laser_columns, robot_shadow):
+    """Leaves free only by the configured assumptions, from the usable
+    sensors' flags (n, n_leaves): laser columns (FLAG_ASSUMED_FREE) and,
+    with ``robot_shadow``, the robot's shadow (V_i minus O_i and the
+    invalid leaves). None when no assumption is made."""
+    if not (laser_columns or robot_shadow) or len(flags) == 0:
+        return None
+    out = np.zeros(flags.shape[1], bool)
+    for f in flags:
+        if laser_columns:
+            out |= (f & vr.FLAG_ASSUMED_FREE) != 0
+        if robot_shadow:
+            out |= ((f & vr.FLAG_VIEW) != 0) & (
+                (f & (vr.FLAG_OCCLUDED | vr.FLAG_INVALID)) == 0
+            )
+    return out
 
 
 def _pose_is_finite(X):

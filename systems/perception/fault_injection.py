@@ -561,3 +561,18 @@ class SignalFaultInjector(LeafSystem):
             if f.active(t) and f.kind == "nan":
                 value[:] = np.nan
         output.SetFromVector(value)
+
+
+def AddSignalFaults(builder, port, faults, name, sample_period=0.005):
+    """``port`` (a vector OutputPort) through a SignalFaultInjector named
+    ``faults_<name>`` applying ``faults`` (those whose target is
+    ``name``); ``port`` itself when there are none."""
+    faults = faults_of(faults, name)
+    if not faults:
+        return port
+    injector = builder.AddNamedSystem(
+        f"faults_{name}",
+        SignalFaultInjector(port.size(), faults, sample_period),
+    )
+    builder.Connect(port, injector.get_input_port())
+    return injector.get_output_port()

@@ -93,6 +93,9 @@ from closerange.systems.perception.depth_camera import (
     pixel_ray_directions,
     resolve_frame,
 )
+from closerange.systems.perception.fault_injection import (
+    SensorFaultInjector,
+)
 from closerange.systems.perception.laser_scanner import (
     AddLaserScanner,
     LaserScannerConfig,
@@ -1396,6 +1399,17 @@ def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
     return filt
 
 
+class SelfFilteredSensor(NamedTuple):
+    """What :func:`AddSelfFilteredSensor` added: the sensor, its filter,
+    and the two ports an ObstacleOctreeFuser takes from them."""
+
+    sensor: object  # the DepthCamera or LaserScanner
+    filter: object  # its DepthSelfFilter or ScanSelfFilter
+    rays: object  # OutputPort: the filter's classified_rays
+    X_WS: object  # OutputPort: the sensor pose as the monitor sees it
+    injector: object = None  # the SensorFaultInjector, if faults are given
+
+
 def AddSelfFilteredSensor(
     builder,
     plant,
@@ -1404,6 +1418,8 @@ def AddSelfFilteredSensor(
     config: SelfFilterConfig,
     robot_positions,
     render_label_image=False,
+    faults=(),
+    fault_seed=0,
 ):
     """Adds a depth camera (a DepthCameraConfig) or a laser scanner (a
     LaserScannerConfig) and its self-filter, fed ``robot_positions`` (the
@@ -1411,21 +1427,63 @@ def AddSelfFilteredSensor(
     ``robot_positions``) sampled by a ZeroOrderHold at the sensor's own
     period and phase, so that a held frame is classified against the robot
     as it was when the frame was captured (a later state would turn a
-    moving arm's trail into obstacles). Returns (sensor, filter); the
-    filter's ``classified_rays`` and the sensor's ``X_WS`` are what an
-    ObstacleOctreeFuser takes."""
+    moving arm's trail into obstacles). ``faults``: the sensor's
+    FaultConfig list; if any, a SensorFaultInjector sits between the sensor
+    and the filter (measurement, capture time, sequence, X_PS) and on the
+    pose handed on (``fault_seed``: its noise seed). Returns a
+    :class:`SelfFilteredSensor`."""
     if isinstance(sensor_config, DepthCameraConfig):
         sensor = AddDepthCamera(
             builder, plant, scene_graph, sensor_config, render_label_image
         )
-        filt = AddDepthSelfFilter(builder, plant, scene_graph, sensor, config)
+        measurement, capture = "depth_image", "capture_time"
+        filt = builder.AddSystem(
+            DepthSelfFilter(plant, scene_graph, sensor_config, config)
+        )
     elif isinstance(sensor_config, LaserScannerConfig):
         sensor = AddLaserScanner(builder, plant, scene_graph, sensor_config)
-        filt = AddScanSelfFilter(builder, plant, scene_graph, sensor, config)
+        measurement, capture = "ranges", "scan_time"
+        filt = builder.AddSystem(
+            ScanSelfFilter(plant, scene_graph, sensor_config, config)
+        )
     else:
         raise TypeError(
             f"AddSelfFilteredSensor: {type(sensor_config).__name__} is "
             f"neither a DepthCameraConfig nor a LaserScannerConfig"
+        )
+    X_WS, injector = sensor.GetOutputPort("X_WS"), None
+    if faults:
+        injector = builder.AddNamedSystem(
+            f"faults_{sensor_config.name}",
+            SensorFaultInjector(sensor_config, faults, fault_seed),
+        )
+        for src, dst in (
+            (measurement, "measurement"),
+            (capture, "capture_time"),
+            ("X_WS", "X_WS"),
+        ):
+            builder.Connect(
+                sensor.GetOutputPort(src), injector.GetInputPort(dst)
+            )
+        for port in ("capture_time", "sequence"):
+            builder.Connect(
+                injector.GetOutputPort(port), filt.GetInputPort(port)
+            )
+        builder.Connect(
+            injector.GetOutputPort("measurement"),
+            filt.GetInputPort(measurement),
+        )
+        if any(f.kind in ("nan", "pose_error") for f in faults):
+            builder.Connect(
+                injector.GetOutputPort("X_PS"), filt.GetInputPort("X_PS")
+            )
+        X_WS = injector.GetOutputPort("X_WS")
+    else:
+        builder.Connect(
+            sensor.GetOutputPort(measurement), filt.GetInputPort(measurement)
+        )
+        builder.Connect(
+            sensor.GetOutputPort(capture), filt.GetInputPort("capture_time")
         )
     hold = builder.AddNamedSystem(
         f"robot_positions_at_{sensor_config.name}",
@@ -1435,4 +1493,6 @@ def AddSelfFilteredSensor(
     builder.Connect(
         hold.get_output_port(), filt.GetInputPort("robot_positions")
     )
-    return sensor, filt
+    return SelfFilteredSensor(
+        sensor, filt, filt.GetOutputPort("classified_rays"), X_WS, injector
+    )

@@ -398,6 +398,9 @@ class ReachabilityGrid:
       boolean_mode: times are 0 in every reachable cell.
       covering_radius: largest dilation [m] used (diagnostics).
       time: simulation time [s] of the robot state it was computed from.
+      positions_valid: false when the positions were not finite: the grid
+        holds no cell and the close range is unknown (a fuser then takes
+        its whole box).
     """
 
     resolution: float
@@ -407,6 +410,7 @@ class ReachabilityGrid:
     boolean_mode: bool = False
     covering_radius: float = 0.0
     time: float = 0.0
+    positions_valid: bool = True
 
     @property
     def bounds(self):
@@ -797,21 +801,6 @@ class RobotSweepModel:
         if link.joint_kind == "revolute" and d_hi - d_lo > 2 * math.pi:
             d_lo, d_hi = -math.pi, math.pi
         return d_lo, d_hi
-
-    def check_positions(self, q):
-        """Raises ValueError naming the first robot joint whose position in
-        the plant position vector ``q`` is not finite."""
-        if np.all(np.isfinite(q)):
-            return
-        for link in self.links:
-            if link.q_index >= 0 and not math.isfinite(q[link.q_index]):
-                raise ValueError(
-                    f"ReachabilityGridSystem: joint {link.joint_name!r} "
-                    f"position is {q[link.q_index]!r}"
-                )
-        raise ValueError(
-            f"ReachabilityGridSystem: positions hold non-finite values {q!r}"
-        )
 
     def _gather(
         self,
@@ -1422,7 +1411,9 @@ class ReachabilityGridSystem(LeafSystem):
     a parent outside the robot is taken as fixed, so list every moving
     instance (e.g. the arm and a separately modelled base).
     Positions outside the joint limits are allowed to stay where they are;
-    NaN positions raise naming the joint.
+    non-finite positions give a grid with ``positions_valid`` false and no
+    cells (a flagged fault: the close range is unknown, never empty to a
+    consumer that checks the flag, as ObstacleOctreeFuser does).
     """
 
     def __init__(self, plant, scene_graph, robot_model_instances, config=None):
@@ -1479,10 +1470,22 @@ class ReachabilityGridSystem(LeafSystem):
     def _CalcPlantContext(self, context, abstract_value):
         plant_context = abstract_value.get_mutable_value()
         q = self._positions_port.Eval(context)
-        self._model.check_positions(q)
-        self._plant.SetPositions(plant_context, q)
+        if np.all(np.isfinite(q)):  # else CalcReachabilityGrid flags it
+            self._plant.SetPositions(plant_context, q)
 
     def CalcReachabilityGrid(self, context, output):
+        if not np.all(np.isfinite(self._positions_port.Eval(context))):
+            output.set_value(
+                ReachabilityGrid(
+                    resolution=self._config.resolution,
+                    time_horizon=self._config.time_horizon,
+                    lower_index=np.zeros(3, np.int64),
+                    min_time=np.full((0, 0, 0), np.inf),
+                    time=context.get_time(),
+                    positions_valid=False,
+                )
+            )
+            return
         plant_context = self._plant_context_entry.Eval(context)
         output.set_value(
             self._model.compute(plant_context, time=context.get_time())

@@ -1,0 +1,155 @@
+"""The leaves of the obstacle tree that the robot's own geometry fills.
+
+No body can hide inside the robot: a leaf that a robot collision primitive
+contains entirely is neither unobserved space nor a place a body can come
+from (:mod:`closerange.systems.mapping.free_space_expiry`). Cameras cannot
+tell the robot's inside from its shadow (both lie behind its surface), so
+the fuser takes this set from the robot's geometry instead.
+"""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from closerange.systems.common.config import ConfigError
+from closerange.systems.common.primitive_raycast import (
+    KIND_BOX,
+    KIND_CAPSULE,
+    KIND_CYLINDER,
+    KIND_ELLIPSOID,
+    KIND_SPHERE,
+    half_extents,
+    primitive_parameters,
+)
+
+_CORNERS = np.array(
+    [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float
+)
+
+
+def points_inside(kind, prm, p_G):
+    """(N,) bool: points p_G (N, 3) [m] in the primitive's frame G inside
+    (or on) it."""
+    x, y, z = p_G[:, 0], p_G[:, 1], p_G[:, 2]
+    if kind == KIND_BOX:
+        return np.all(np.abs(p_G) <= prm, axis=1)
+    if kind == KIND_SPHERE:
+        return x * x + y * y + z * z <= prm[0] ** 2
+    if kind == KIND_ELLIPSOID:
+        return (x / prm[0]) ** 2 + (y / prm[1]) ** 2 + (z / prm[2]) ** 2 <= 1
+    if kind == KIND_CYLINDER:
+        return (x * x + y * y <= prm[0] ** 2) & (np.abs(z) <= prm[1])
+    if kind == KIND_CAPSULE:
+        zc = np.clip(z, -prm[1], prm[1])
+        return x * x + y * y + (z - zc) ** 2 <= prm[0] ** 2
+    raise ValueError(f"points_inside: unknown primitive kind {kind}")
+
+
+def contained_leaves(grid, kind, prm, X_BG):
+    """Flat indices of the leaves of ``grid`` (frame B) that the primitive
+    (kind, parameters) at X_BG contains entirely (all 8 corners inside: a
+    convex shape then holds the whole cube)."""
+    X = X_BG.GetAsMatrix4()
+    R, p = X[:3, :3], X[:3, 3]
+    half = half_extents(kind, prm)
+    reach = np.abs(R) @ half  # the primitive's AABB half extents in B
+    h = grid.leaf_size
+    lo = np.floor((p - reach - grid.lo_B) / h).astype(int)
+    hi = np.floor((p + reach - grid.lo_B) / h).astype(int)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, np.array(grid.shape) - 1)
+    if np.any(hi < lo):
+        return np.zeros(0, np.int64)
+    ijk = np.stack(
+        np.meshgrid(
+            *(np.arange(a, b + 1) for a, b in zip(lo, hi)), indexing="ij"
+        ),
+        axis=-1,
+    ).reshape(-1, 3)
+    corners_B = grid.lo_B + (ijk[:, None, :] + _CORNERS[None]) * h
+    corners_G = (corners_B - p) @ R  # R^T (c - p) per corner
+    inside = points_inside(kind, prm, corners_G.reshape(-1, 3))
+    full = inside.reshape(-1, 8).all(axis=1)
+    ijk = ijk[full]
+    n = np.array(grid.shape)
+    return (ijk[:, 0] * n[1] + ijk[:, 1]) * n[2] + ijk[:, 2]
+
+
+class RobotVolume(LeafSystem):
+    """The leaves of a LeafGrid (in the robot base frame B) that a robot's
+    collision primitives contain entirely.
+
+    .. pydrake_system::
+
+        name: RobotVolume
+        input_ports:
+        - query_object
+        - X_WB
+        output_ports:
+        - robot_volume
+
+    Inputs:
+      query_object: SceneGraph's QueryObject (the robot's geometry poses).
+      X_WB: abstract RigidTransform, the tree frame B in the world
+        (unconnected: identity).
+
+    Output ``robot_volume``: abstract (n_leaves,) bool array (read-only),
+    for ObstacleOctreeFuser's ``robot_volume`` input. Meshes and other
+    non-primitive shapes contain no leaf (the cautious side: their inside
+    stays unobserved).
+
+    Args:
+      plant: the finalized MultibodyPlant (registered with the SceneGraph).
+      inspector: that SceneGraph's ``model_inspector()``.
+      robot_instances: the ModelInstanceIndex list that is the robot.
+      grid: the fuser's LeafGrid (``ObstacleOctreeFuser.grid``).
+    """
+
+    def __init__(self, plant, inspector, robot_instances, grid):
+        super().__init__()
+        self._grid = grid
+        self._geometry = []
+        for instance in robot_instances:
+            for body_index in plant.GetBodyIndices(instance):
+                body = plant.get_body(body_index)
+                for gid in plant.GetCollisionGeometriesForBody(body):
+                    try:
+                        kind, prm = primitive_parameters(
+                            inspector.GetShape(gid)
+                        )
+                    except ConfigError:
+                        continue  # not a primitive: no leaf is inside
+                    self._geometry.append((gid, kind, np.asarray(prm)))
+        self._query = self.DeclareAbstractInputPort(
+            "query_object", AbstractValue.Make(QueryObject())
+        )
+        self._X_WB = self.DeclareAbstractInputPort(
+            "X_WB", AbstractValue.Make(RigidTransform())
+        )
+        self.DeclareAbstractOutputPort(
+            "robot_volume",
+            lambda: AbstractValue.Make(np.zeros(grid.n_leaves, bool)),
+            self.CalcRobotVolume,
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
+
+    def compute(self, query, X_WB):
+        """(n_leaves,) bool of the leaves inside the robot now."""
+        out = np.zeros(self._grid.n_leaves, bool)
+        X_BW = X_WB.inverse()
+        for gid, kind, prm in self._geometry:
+            X_BG = X_BW @ query.GetPoseInWorld(gid)
+            if np.all(np.isfinite(X_BG.GetAsMatrix4())):  # else: none
+                out[contained_leaves(self._grid, kind, prm, X_BG)] = True
+        out.setflags(write=False)
+        return out
+
+    def CalcRobotVolume(self, context, output):
+        X_WB = (
+            self._X_WB.Eval(context)
+            if self._X_WB.HasValue(context)
+            else RigidTransform()
+        )
+        output.set_value(self.compute(self._query.Eval(context), X_WB))
