@@ -56,7 +56,6 @@ from pydrake.systems.framework import (
     DiagramBuilder,
     LeafSystem,
 )
-from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import (
     CameraInfo,
     ImageDepth32F,
@@ -488,17 +487,23 @@ class KinectNoise(LeafSystem):
         output.SetAtIndex(0, float(np.count_nonzero(np.isfinite(z))) / z.size)
 
 
-class SimulationClock(LeafSystem):
-    """Outputs the simulation time [s] as a 1-vector (port ``time``)."""
+class CaptureClock(LeafSystem):
+    """The time [s] of the latest capture instant k · period (port
+    ``capture_time``, discrete state): -inf before the first one, so that
+    the blank image a discrete camera holds before its first sample reads
+    as "no frame yet" downstream."""
 
-    def __init__(self):
+    def __init__(self, period):
         super().__init__()
-        self.DeclareVectorOutputPort(
-            "time",
-            1,
-            lambda context, output: output.SetAtIndex(0, context.get_time()),
-            prerequisites_of_calc={self.time_ticket()},
+        state = self.DeclareDiscreteState([-np.inf])
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period,
+            0.0,
+            lambda context, discrete_state: discrete_state.set_value(
+                state, [context.get_time()]
+            ),
         )
+        self.DeclareStateOutputPort("capture_time", state)
 
 
 def ensure_vtk_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
@@ -564,7 +569,7 @@ class DepthCamera(Diagram):
       invalid).
     * ``X_WS``: RigidTransform, the camera frame S in the world now.
     * ``capture_time``: BasicVector(1) [s], when the held image was
-      captured.
+      captured (-inf before the first capture).
     * ``valid_fraction``: BasicVector(1), share of valid pixels.
 
     Attributes: ``config``, ``parent_frame`` (the plant Frame P), ``X_PS``.
@@ -616,22 +621,18 @@ class DepthCamera(Diagram):
             f"X_WS_{config.name}", FramePoseInWorld(plant, frame, self.X_PS)
         )
         builder.ConnectInput("query_object", pose.get_input_port())
-        # Capture time of the held image: the clock sampled by a hold with
-        # the sensor's own period (Drake 1.58's RgbdSensorDiscrete.image_time
-        # port carries a RigidTransform from Python, so it cannot be used).
-        clock = builder.AddNamedSystem(
-            f"clock_{config.name}", SimulationClock()
-        )
+        # Capture time of the held image, sampled with the sensor's own
+        # period (Drake 1.58's RgbdSensorDiscrete.image_time port carries a
+        # RigidTransform from Python, so it cannot be used).
         hold = builder.AddNamedSystem(
-            f"capture_time_{config.name}", ZeroOrderHold(period, 1)
+            f"capture_time_{config.name}", CaptureClock(period)
         )
-        builder.Connect(clock.get_output_port(), hold.get_input_port())
         for port, name in (
             (noise.GetOutputPort("depth_image"), "depth_image"),
             (sensor.depth_image_32F_output_port(), "ideal_depth_image"),
             (to_cloud.point_cloud_output_port(), "point_cloud_S"),
             (pose.get_output_port(), "X_WS"),
-            (hold.get_output_port(), "capture_time"),
+            (hold.GetOutputPort("capture_time"), "capture_time"),
             (noise.GetOutputPort("valid_fraction"), "valid_fraction"),
         ):
             builder.ExportOutput(port, name)
