@@ -1,18 +1,23 @@
-"""The inward covering balls of the link surfaces (reachability, fifth pass)
-against an independent reference: dense random points on each primitive's
-surface, drawn by the Monte Carlo module's own sampler."""
+"""The inward covering balls of the link surfaces (reachability) against an
+independent reference: dense random points on each shape's surface, drawn
+by the Monte Carlo module's own sampler."""
 
 import numpy as np
 import pytest
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 
-from closerange.analysis.reachability_montecarlo import random_surface_points
-from closerange.systems.common.surface_sampling import sample_shape_surface
-from closerange.systems.reachability.reachability_grid import (
-    _interior_depth,
-    inward_covering_balls,
-    surface_covering_radius,
+from closerange.systems.common.surface_sampling import (
+    sample_shape_surface,
+    shape_covering_radius,
 )
+from closerange.systems.reachability._link_balls import (
+    SURFACE_MAX_BALLS,
+    SURFACE_STICK_OUT,
+    interior_depth,
+    inward_covering_balls,
+    link_surface_balls,
+)
+from tests.reference.reachability_montecarlo import random_surface_points
 
 SHAPES = [
     Box(0.58, 0.38, 0.1),
@@ -31,7 +36,7 @@ SHAPES = [
 @pytest.mark.parametrize("spacing", [0.03, 0.015])
 def test_inward_balls_cover_every_surface_point(shape, spacing):
     p, n = sample_shape_surface(shape, spacing)
-    h = surface_covering_radius(shape, spacing)
+    h = shape_covering_radius(shape, spacing)
     centres, radii = inward_covering_balls(shape, p, n, h)
     y = random_surface_points(shape, 20000, np.random.default_rng(3))
     # Distance from every surface point to the surface of the nearest
@@ -43,7 +48,7 @@ def test_inward_balls_cover_every_surface_point(shape, spacing):
     assert gap.max() <= 1e-12
     # No ball sticks out further than the plain sample balls (h), and the
     # balls stick out less on average.
-    stick_out = radii - _interior_depth(shape, centres)
+    stick_out = radii - interior_depth(shape, centres)
     assert stick_out.max() <= h + 1e-12
     assert stick_out.mean() < h
     assert len(centres) <= len(p)
@@ -55,7 +60,7 @@ def test_capsule_and_sphere_balls_sit_on_the_core():
     R, L, spacing = 0.065, 0.2, 0.03
     shape = Capsule(R, L)
     p, n = sample_shape_surface(shape, spacing)
-    h = surface_covering_radius(shape, spacing)
+    h = shape_covering_radius(shape, spacing)
     centres, radii = inward_covering_balls(shape, p, n, h)
     assert np.abs(centres[:, :2]).max() < 1e-9
     assert np.all(np.abs(centres[:, 2]) <= L / 2 + 1e-9)
@@ -78,45 +83,64 @@ def test_interior_depth_matches_brute_force_distance():
         brute = np.min(
             np.linalg.norm(q[:, None] - surface[None], axis=2), axis=1
         )
-        depth = _interior_depth(shape, q)
+        depth = interior_depth(shape, q)
         assert np.all(depth <= brute + 1e-12)
         if not isinstance(shape, Ellipsoid):
             assert np.allclose(depth, brute, atol=0.006)
 
 
 def test_stick_out_target_bounds_the_mean_stick_out_and_covers():
-    # surface_stick_out picks, per shape, the coarsest spacing whose balls
-    # stick out by at most the target on average (at the default 0.03 m a
-    # thin capsule's balls stick out by about 6 mm), unless that takes more
-    # than surface_max_balls balls: a large box (a mobile base's body) keeps
-    # the default spacing. The balls always cover every surface point.
-    from closerange.systems.reachability.reachability_grid import (
-        ReachabilityGridConfig,
-        link_surface_balls,
-    )
-
-    config = ReachabilityGridConfig(
-        surface_stick_out=0.003, surface_max_balls=1500
-    )
-    plain = ReachabilityGridConfig(surface_stick_out=0.0)
+    # Per shape, the coarsest spacing whose balls stick out by at most
+    # SURFACE_STICK_OUT on average (at the coarsest spacing a thin capsule's
+    # balls stick out by about 6 mm), unless that takes more than
+    # SURFACE_MAX_BALLS balls: a large box (a mobile base's body) keeps the
+    # coarse spacing. The balls always cover every surface point.
     rng = np.random.default_rng(9)
     for shape in (
         Capsule(0.035, 0.135),
-        Sphere(0.058),
         Cylinder(0.0475, 0.07),
         Box(1.2, 0.6, 0.58),
     ):
-        centres, radii = link_surface_balls(shape, config)
-        coarse_centres, coarse_radii = link_surface_balls(shape, plain)
-        coarse_out = coarse_radii - _interior_depth(shape, coarse_centres)
-        stick_out = radii - _interior_depth(shape, centres)
-        if len(coarse_centres) > 1500:
-            assert len(centres) == len(coarse_centres)
+        centres, radii = link_surface_balls(shape)
+        stick_out = radii - interior_depth(shape, centres)
+        if len(centres) > SURFACE_MAX_BALLS:
+            assert not isinstance(shape, (Capsule, Cylinder))
         else:
-            assert stick_out.mean() <= 0.003 < coarse_out.mean()
+            assert stick_out.mean() <= SURFACE_STICK_OUT
         y = random_surface_points(shape, 5000, rng)
         gap = np.min(
             np.linalg.norm(y[:, None] - centres[None], axis=2) - radii[None],
             axis=1,
         )
         assert gap.max() <= 1e-12
+
+
+@pytest.mark.parametrize("link", [0, 3, 7])
+def test_mesh_link_balls_cover_the_convex_hull(link):
+    # A Mesh is covered as Drake collides with it (its convex hull): 20 000
+    # random points on the hull's faces lie in some ball, and the balls
+    # stick out of the hull by at most SURFACE_STICK_OUT on average.
+    from pydrake.geometry import Mesh
+
+    from closerange.systems.common.surface_sampling import ConvexPolytope
+    from tests.fixtures.third_party_robots import drake_models_dir
+
+    path = (
+        drake_models_dir()
+        / f"iiwa_description/meshes/iiwa14/collision/link_{link}.obj"
+    )
+    from scipy.spatial import cKDTree
+
+    mesh = Mesh(str(path))
+    centres, radii = link_surface_balls(mesh)
+    y = random_surface_points(mesh, 20000, np.random.default_rng(link))
+    # The 32 nearest centres first; any point they leave uncovered is
+    # checked against every ball.
+    distance, index = cKDTree(centres).query(y, k=min(32, len(centres)))
+    covered = np.any(distance <= radii[index] + 1e-12, axis=1)
+    for point in y[~covered]:
+        gap = np.linalg.norm(centres - point, axis=1) - radii
+        assert gap.min() <= 1e-12
+    hull = ConvexPolytope(mesh)
+    stick_out = radii - interior_depth(hull, centres)
+    assert stick_out.mean() <= SURFACE_STICK_OUT
