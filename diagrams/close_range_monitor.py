@@ -171,11 +171,11 @@ def build(scenario, meshcat):
             ),
         )
         builder.Connect(
-            measured, mux.get_instance_input_port(scenario.robot_instance)
+            measured, mux.GetInputPort(f"{scenario.robot_instance}_positions")
         )
         builder.Connect(
             human_source.get_output_port(),
-            mux.get_instance_input_port(scenario.human_instance),
+            mux.GetInputPort(f"{scenario.human_instance}_positions"),
         )
         positions = mux.get_output_port()
 
