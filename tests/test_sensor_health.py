@@ -11,7 +11,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from closerange.systems.mapping import _voxel_raycast as vr
-from closerange.systems.mapping.obstacle_octree import FREE, OCCUPIED
+from closerange.systems.mapping.obstacle_octree import OCCUPIED
 from closerange.systems.mapping.sensor_health import (
     SENSOR_BAD_TIME,
     SENSOR_BLIND,
@@ -114,14 +114,18 @@ def test_blind_camera_is_flagged_and_frees_nothing_it_alone_saw_free():
     )
     tree = run.step(2 * PERIOD, a2, blind)
     assert _codes(tree) == [SENSOR_OK, SENSOR_BLIND]
-    # Leaves free at the good fusion that cam_a does not free now (it sees
-    # them occluded, or not at all) are occluded now: losing cam_b turned
-    # no space free.
-    flags_a = tree.sensor_flags[0]
-    a_frees = (flags_a & vr.FLAG_VIEW > 0) & (
-        flags_a & (vr.FLAG_OCCLUDED | vr.FLAG_ROBOT | vr.FLAG_INVALID) == 0
+    # Leaves cam_b freed at the good fusion that cam_a does not free now
+    # are occluded now: losing cam_b turned no space free.
+    blocked = vr.FLAG_OCCLUDED | vr.FLAG_ROBOT | vr.FLAG_INVALID
+
+    def frees(flags):
+        return (flags & vr.FLAG_VIEW > 0) & (flags & blocked == 0)
+
+    only_b = (
+        frees(good.sensor_flags[1])
+        & ~frees(tree.sensor_flags[0])
+        & good.in_close_range
     )
-    only_b = (good.labels == FREE) & ~a_frees & good.in_close_range
     assert np.count_nonzero(only_b) > 50  # the test has something to check
     assert np.all(tree.labels[only_b] >= OCCUPIED)
 
