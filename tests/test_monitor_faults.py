@@ -1,0 +1,60 @@
+"""Faults injected into the shipped close_range_monitor scenario through
+its ``faults:`` section, against the simulated scene's ground truth
+(tests/fixtures/fault_study.py; the table of docs/close_range_monitor.md
+is the same study at a higher resolution, analysis/fault_evidence.py).
+
+For each case: no fault is flagged before the fault starts; the faulted
+sensor's ``sensor_fault`` rises, with the expected code, within one frame
+period of the first frame the fault touches; and at every logged sample
+``min_distance`` <= true distance + one leaf diagonal, or
+``unobserved_distance`` <= true distance with a fault or the blind-spot
+flag set."""
+
+import pytest
+
+from tests.fixtures.fault_study import run_case
+
+# Small cameras (80x60) and a short run keep each case a few seconds; the
+# checks do not depend on the resolution (the floor sample needs >= 20
+# rays, a 80x60 camera has hundreds on the floor).
+WIDTH = 80
+START = 0.3  # [s] the fault's start (the first fusions come at 0.067 s)
+DURATION = 0.6  # [s]
+
+CASES = [
+    ("frozen_camera", "frozen"),
+    ("blinded_camera", "blind"),
+    ("dropped_laser", "stale"),
+    ("delayed_camera", "bad_time"),
+    ("shifted_mount", "inconsistent"),
+    ("nan_robot_positions", "robot_state"),
+]
+
+
+@pytest.mark.parametrize("name,code", CASES)
+def test_fault_is_flagged_within_one_frame_and_the_monitor_stays_safe(
+    name, code, tmp_path
+):
+    result, log, scenario = run_case(
+        name, WIDTH, DURATION, tmp_path, start=START
+    )
+    assert not result["flag_before_start"], result
+    assert result["code"] == code, result
+    # Detected at the first fusion after the first touched frame (a
+    # fusion runs every camera period; 1e-6: the stamps' rounding).
+    assert result["frame_delay"] <= result["period"] + 1e-6, result
+    assert result["violations"] == 0, result
+
+
+def test_box_in_the_robot_shadow_is_reported_as_a_blind_spot(tmp_path):
+    """The case of issue #15: a box hidden from both cameras by the deck
+    and above the laser plane. The monitor cannot see it, so min_distance
+    is above the truth; the unobserved-space output must cover it."""
+    result, log, scenario = run_case(
+        "shadow_box", WIDTH, DURATION, tmp_path, start=START
+    )
+    assert not result["flag_before_start"], result
+    # The monitored distance really misses the box (the case is real) ...
+    assert result["worst_excess"] > 0.2, result
+    # ... and at every sample the blind-spot output bounds the truth.
+    assert result["violations"] == 0, result
