@@ -256,6 +256,31 @@ CASES = {
         {"s.yaml": "base: nsb_case3\ncontroller: {gamma_g: -1}\n"},
         ["s.yaml", "gamma_g", "-1"],
     ),
+    # faults: sections.
+    "fault_on_an_unknown_sensor": (
+        ["run", "s.yaml"],
+        {
+            "s.yaml": "base: close_range_monitor\n"
+            "faults: [{target: kinect_lft, kind: freeze}]\n"
+        },
+        ["s.yaml", "faults[0].target", "'kinect_lft'", "'kinect_left'"],
+    ),
+    "delay_fault_without_latency": (
+        ["run", "s.yaml"],
+        {
+            "s.yaml": "base: close_range_monitor\n"
+            "faults: [{target: kinect_left, kind: delay}]\n"
+        },
+        ["s.yaml", "FaultConfig.latency", "faults[0]"],
+    ),
+    "unknown_fault_kind": (
+        ["run", "s.yaml"],
+        {
+            "s.yaml": "base: close_range_monitor\n"
+            "faults: [{target: laser_front, kind: stuck}]\n"
+        },
+        ["s.yaml", "kind", "'stuck'"],
+    ),
 }
 
 

@@ -1,0 +1,171 @@
+"""The injected-fault table of docs/close_range_monitor.md: every fault of
+tests/fixtures/fault_study.py on the shipped close_range_monitor scenario,
+its measured detection delay, and what the outputs do, against the
+simulated scene's ground truth; and the demo's false-alarm measures.
+
+  python -m closerange.analysis.fault_evidence [--width 160] [--write-docs]
+  python -m closerange.analysis.fault_evidence --false-alarms LOG.npz ...
+
+(from the repository root; the second form reads the ``log.npz`` of
+``closerange run close_range_monitor`` runs, e.g. of two branches).
+"""
+
+import argparse
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from tests.fixtures.fault_study import FAULT_START, cases, run_case
+
+BEGIN = "<!-- faults:begin -->"
+END = "<!-- faults:end -->"
+DURATION = 1.0  # [s]
+
+# False alarms of the demo: the monitored distance this far below the
+# truth [m] (more than two leaf diagonals at 0.09 m), and a "stop" alarm:
+# min_distance below STOP_DISTANCE while the truth is above CLEAR_DISTANCE.
+FAR_BELOW = 0.3
+STOP_DISTANCE = 0.1
+CLEAR_DISTANCE = 0.3
+
+
+def false_alarm_measures(log):
+    """The demo's false-alarm numbers from a log.npz dictionary, over the
+    samples after the first fusion (finite min_distance)."""
+    d = np.asarray(log["min_distance"])[:, 0]
+    truth = np.asarray(log["true_distance"])[:, 0]
+    ok = np.isfinite(d)
+    d, truth = d[ok], truth[ok]
+    out = {
+        "samples": int(len(d)),
+        "median_gap_m": float(np.median(truth - d)),
+        "share_far_below": float(np.mean(d < truth - FAR_BELOW)),
+        "share_stop_alarm": float(
+            np.mean((d < STOP_DISTANCE) & (truth > CLEAR_DISTANCE))
+        ),
+        "share_zero": float(np.mean(d <= 0.0)),
+    }
+    if "sensor_fault" in log:
+        fault = np.asarray(log["sensor_fault"])[ok]
+        out["share_sensor_fault"] = float(np.mean(np.any(fault > 0, axis=1)))
+    if "blind_spot" in log:
+        out["share_blind_spot"] = float(
+            np.mean(np.asarray(log["blind_spot"])[ok, 0] > 0)
+        )
+    return out
+
+
+def _ms(x):
+    return "—" if not math.isfinite(x) else f"{1000 * x:.0f}"
+
+
+def fault_table(width, duration=DURATION):
+    rows = []
+    with tempfile.TemporaryDirectory() as directory:
+        for name in cases():
+            result, log, scenario = run_case(name, width, duration, directory)
+            rows.append((name, result))
+            print(name, result, flush=True)
+    header = (
+        "| case | fault | code | delay from start [ms] | from the first "
+        "touched frame [ms] | sensor period [ms] | samples safe | "
+        "min_distance after [m] | unobserved_distance after [m] |\n"
+        "|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = []
+    for name, r in rows:
+        safe = f"{r['samples'] - r['violations']} / {r['samples']}"
+        lines.append(
+            f"| {name} | {r['description']} | {r.get('code', '—')} | "
+            f"{_ms(r.get('delay', math.nan))} | "
+            f"{_ms(r.get('frame_delay', math.nan))} | "
+            f"{_ms(r.get('period', math.nan))} | {safe} | "
+            f"{r['min_distance_median']:.3f} | "
+            f"{r['unobserved_distance_median']:.3f} |"
+        )
+    return header + "\n" + "\n".join(lines)
+
+
+# The seed's two assumptions as options, on the fault-free scenario: how
+# much of C(t) stays unobserved, and how near the robot it is.
+ASSUMPTIONS = (
+    ("none (default)", {}),
+    ("robot_shadow: free", {"robot_shadow": "free"}),
+    (
+        "robot_shadow: free + laser_free_columns: true",
+        {"robot_shadow": "free", "laser_free_columns": True},
+    ),
+)
+
+
+def assumption_table(width, duration=DURATION):
+    import dataclasses
+
+    from tests.fixtures.fault_study import scenario_for, simulate
+
+    lines = [
+        "| assumptions | unobserved_share (median) | "
+        "unobserved_distance (median) [m] | samples with blind_spot |",
+        "|---|---|---|---|",
+    ]
+    for label, options in ASSUMPTIONS:
+        scenario, _, _ = scenario_for("frozen_camera", width)
+        scenario.faults = []
+        scenario.octree = dataclasses.replace(scenario.octree, **options)
+        log = simulate(scenario, duration)
+        after = np.isfinite(log["min_distance"][:, 0])
+        share = np.median(log["unobserved_share"][after, 0])
+        u = np.median(log["unobserved_distance"][after, 0])
+        blind = np.mean(log["blind_spot"][after, 0] > 0)
+        lines.append(f"| {label} | {share:.3f} | {u:.3f} | {blind:.0%} |")
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+def write_docs(table, width):
+    path = (
+        Path(__file__).resolve().parents[1] / "docs" / "close_range_monitor.md"
+    )
+    block = (
+        f"{BEGIN}\n<!-- written by `python -m "
+        f"closerange.analysis.fault_evidence --width {width} --write-docs` "
+        f"-->\nThe shipped scenario with {width}×{width * 3 // 4} cameras, "
+        f"{DURATION} s, faults from {FAULT_START} s, one log sample per "
+        "fusion. *Delay*: from the fault's start (or from the first frame "
+        "it touches) to the first fusion whose `sensor_fault` entry of the "
+        "faulted sensor is not 0. *Samples safe*: `min_distance` <= true "
+        "distance + one leaf diagonal, or `unobserved_distance` <= true "
+        "distance with a fault or `blind_spot` set. *After*: medians from "
+        "the fault's start.\n\n" + table + f"\n{END}"
+    )
+    text = path.read_text()
+    if BEGIN not in text:
+        text += f"\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    path.write_text(head + block + rest.split(END, 1)[1])
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--width", type=int, default=160)
+    parser.add_argument("--write-docs", action="store_true")
+    parser.add_argument("--false-alarms", nargs="+", metavar="LOG")
+    args = parser.parse_args()
+    if args.false_alarms:
+        for name in args.false_alarms:
+            print(name, false_alarm_measures(dict(np.load(name))))
+        return
+    table = (
+        fault_table(args.width)
+        + "\n\nU(t) without faults, under the seed's assumptions "
+        "(`ObstacleOctreeConfig`):\n\n" + assumption_table(args.width)
+    )
+    print(table)
+    if args.write_docs:
+        write_docs(table, args.width)
+
+
+if __name__ == "__main__":
+    main()
