@@ -340,22 +340,22 @@ def build(scenario, meshcat):
         offset += K
         builder.Connect(
             camera.GetOutputPort("point_cloud_S"),
-            calibrator.get_point_cloud_input_port(),
+            calibrator.GetInputPort("point_cloud_C"),
         )
         builder.Connect(
             scene.position_mux.GetOutputPort("positions"),
-            calibrator.get_plant_positions_input_port(),
+            calibrator.GetInputPort("plant_positions"),
         )
         # The calibrated camera (sensor S) pose in the mount's parent P.
         to_parent = builder.AddSystem(
             PoseInFixedFrame(X_BP.inverse(), "X_BS", "X_PS")
         )
         builder.Connect(
-            calibrator.get_X_BC_output_port(), to_parent.GetInputPort("X_BS")
+            calibrator.GetOutputPort("X_BC"), to_parent.GetInputPort("X_BS")
         )
         calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = (
-            calibrator.get_calibration_status_output_port()
+            calibrator.GetOutputPort("calibration_status")
         )
         # Self-filters on the same frames: nominal mount, calibrated mount,
         # and the true mount (the filter's own floor, for reference).
@@ -550,8 +550,8 @@ def finish_calibration(
     ):
         name = cam.camera.name
         context = calibrator.GetMyContextFromRoot(root_context)
-        X_BC = calibrator.get_X_BC_output_port().Eval(context)
-        status = calibrator.get_calibration_status_output_port().Eval(context)
+        X_BC = calibrator.GetOutputPort("X_BC").Eval(context)
+        status = calibrator.GetOutputPort("calibration_status").Eval(context)
         workspace = workspace_points(
             plant,
             robot,
