@@ -92,6 +92,7 @@ PRODUCERS = (
     _bench("monitor_tiles", MONITOR, "monitor_tiles"),
     _bench("distance_timing", MONITOR, "distance"),
     Producer("safety_study", MONITOR, "safety_monitor:evidence", minutes=15),
+    Producer("fault_table", MONITOR, "fault_evidence:evidence", minutes=4),
     _figure(
         "self_filter_demo_figure",
         "docs/perception.md",

@@ -3,24 +3,22 @@ tests/fixtures/fault_study.py on the shipped close_range_monitor scenario,
 its measured detection delay, and what the outputs do, against the
 simulated scene's ground truth; and the demo's false-alarm measures.
 
-  python -m closerange.analysis.fault_evidence [--width 160] [--write-docs]
+  python -m closerange.analysis.evidence fault_table   # writes the block
+  python -m closerange.analysis.fault_evidence [--width 160]  # prints it
   python -m closerange.analysis.fault_evidence --false-alarms LOG.npz ...
 
-(from the repository root; the second form reads the ``log.npz`` of
+(from the repository root; the last form reads the ``log.npz`` of
 ``closerange run close_range_monitor`` runs, e.g. of two branches).
 """
 
 import argparse
 import math
 import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from tests.fixtures.fault_study import FAULT_START, cases, run_case
 
-BEGIN = "<!-- faults:begin -->"
-END = "<!-- faults:end -->"
 DURATION = 1.0  # [s]
 
 # False alarms of the demo: the monitored distance this far below the
@@ -124,47 +122,39 @@ def assumption_table(width, duration=DURATION):
     return "\n".join(lines)
 
 
-def write_docs(table, width):
-    path = (
-        Path(__file__).resolve().parents[1] / "docs" / "close_range_monitor.md"
-    )
-    block = (
-        f"{BEGIN}\n<!-- written by `python -m "
-        f"closerange.analysis.fault_evidence --width {width} --write-docs` "
-        f"-->\nThe shipped scenario with {width}×{width * 3 // 4} cameras, "
-        f"{DURATION} s, faults from {FAULT_START} s, one log sample per "
+def markdown(width, duration=DURATION):
+    """The block: the fault table and the U(t)-under-assumptions table."""
+    return (
+        f"The shipped scenario with {width}×{width * 3 // 4} cameras, "
+        f"{duration} s, faults from {FAULT_START} s, one log sample per "
         "fusion. *Delay*: from the fault's start (or from the first frame "
         "it touches) to the first fusion whose `sensor_fault` entry of the "
         "faulted sensor is not 0. *Samples safe*: `min_distance` <= true "
         "distance + one leaf diagonal, or `unobserved_distance` <= true "
         "distance with a fault or `blind_spot` set. *After*: medians from "
-        "the fault's start.\n\n" + table + f"\n{END}"
+        "the fault's start.\n\n"
+        + fault_table(width, duration)
+        + "\n\nU(t) without faults, under the seed's assumptions "
+        "(`ObstacleOctreeConfig`):\n\n" + assumption_table(width, duration)
     )
-    text = path.read_text()
-    if BEGIN not in text:
-        text += f"\n{BEGIN}\n{END}\n"
-    head, rest = text.split(BEGIN, 1)
-    path.write_text(head + block + rest.split(END, 1)[1])
+
+
+def evidence(context, width=160):
+    """Evidence producer of block ``fault_table``
+    (docs/close_range_monitor.md)."""
+    return markdown(width)
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--width", type=int, default=160)
-    parser.add_argument("--write-docs", action="store_true")
     parser.add_argument("--false-alarms", nargs="+", metavar="LOG")
     args = parser.parse_args()
     if args.false_alarms:
         for name in args.false_alarms:
             print(name, false_alarm_measures(dict(np.load(name))))
         return
-    table = (
-        fault_table(args.width)
-        + "\n\nU(t) without faults, under the seed's assumptions "
-        "(`ObstacleOctreeConfig`):\n\n" + assumption_table(args.width)
-    )
-    print(table)
-    if args.write_docs:
-        write_docs(table, args.width)
+    print(markdown(args.width))
 
 
 if __name__ == "__main__":
