@@ -43,6 +43,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from scipy.ndimage import binary_dilation
 
 from closerange.analysis.benchutil import print_table
+from closerange.systems.mapping import free_space_expiry
 from closerange.systems.mapping._voxel_raycast import (
     FLAG_INVALID,
     FLAG_OCCLUDED,
@@ -375,9 +376,33 @@ def run(n_frames=N_FRAMES):
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
             _, t_dist = _timed(lambda: distance.compute(tree, X_WG))
             add(f"distance{suffix}_ms", t_dist)
+            # The blind-spot output: the distance to U(t) (fusion_ms holds
+            # the expiry rule's distance transform; timed alone here).
+            _, t_unobs = _timed(
+                lambda: distance.compute(tree, X_WG, leaves="unobserved")
+            )
+            add(f"unobserved_distance{suffix}_ms", t_unobs)
+            add(
+                f"expiry{suffix}_ms",
+                _timed(
+                    lambda: free_space_expiry.free_until(
+                        tree.labels == 1,
+                        np.full(fuser.grid.n_leaves, -np.inf),
+                        root.get_time(),
+                        fuser.grid,
+                        fuser.config.floor_z,
+                        fuser.config.human_speed,
+                    )
+                )[1],
+            )
             add(
                 f"cycle{suffix}_ms",
-                t_reach + sum(t_filter.values()) + t_sets + t_fuse + t_dist,
+                t_reach
+                + sum(t_filter.values())
+                + t_sets
+                + t_fuse
+                + t_dist
+                + t_unobs,
             )
             # OctoMap baseline on the first camera's cloud, in W.
             r0 = rays[cameras[0]]
@@ -411,7 +436,9 @@ def run(n_frames=N_FRAMES):
             f"kinect_sets_2threads{suffix}_ms",
             f"occupancy_laser{suffix}_ms",
             f"fusion{suffix}_ms",
+            f"expiry{suffix}_ms",
             f"distance{suffix}_ms",
+            f"unobserved_distance{suffix}_ms",
             f"cycle{suffix}_ms",
             f"octomap_insert{suffix}_ms",
         ):

@@ -245,8 +245,13 @@ def monitor_timing(context):
         ("`kinect_sets_levels3_tight` (both)", "kinect_sets_levels3_tight"),
         ("`kinect_sets_2threads` (`ray_threads: 2`)", "kinect_sets_2threads"),
         ("`occupancy_laser` (one laser, always exact)", "occupancy_laser"),
-        ("`fusion` (C(t) from the grid + fusion pass)", "fusion"),
+        (
+            "`fusion` (C(t) from the grid + fusion pass + expiry rule)",
+            "fusion",
+        ),
+        ("`expiry` (the expiry rule's distance transform alone)", "expiry"),
         ("`distance`", "distance"),
+        ("`unobserved_distance` (robot ↔ U(t))", "unobserved_distance"),
         ("`reachability` (grid, 0.09 m at both leaf sizes)", "reachability"),
         ("`selffilter` (one Kinect, virtual render included)", "selffilter"),
         (
