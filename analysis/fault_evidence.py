@@ -59,6 +59,26 @@ def _ms(x):
     return "—" if not math.isfinite(x) else f"{1000 * x:.0f}"
 
 
+def what_the_outputs_do(r):
+    """One line from the measured numbers of a case."""
+    d, u = r["min_distance_median"], r["unobserved_distance_median"]
+    blind = f"`blind_spot` on {r['blind_spot_share']:.0%} of samples"
+    if r.get("code", "none") == "none":
+        head = "no `sensor_fault`"
+    else:
+        head = f"`sensor_fault` {r['code']}, latched"
+    if d == 0.0 and r.get("code", "none") != "none":
+        what = "`min_distance` 0: the faulted view counts as occluded"
+    elif d == 0.0:
+        what = "`min_distance` 0: the robot's own body seen as obstacle"
+    else:
+        what = (
+            f"`min_distance` {d:.2f} m, {r['worst_excess']:.2f} m above "
+            f"the truth at worst; `unobserved_distance` {u:.2f} m"
+        )
+    return f"{head}; {what}; {blind}"
+
+
 def fault_table(width, duration=DURATION):
     rows = []
     with tempfile.TemporaryDirectory() as directory:
@@ -69,8 +89,9 @@ def fault_table(width, duration=DURATION):
     header = (
         "| case | fault | code | delay from start [ms] | from the first "
         "touched frame [ms] | sensor period [ms] | samples safe | "
-        "min_distance after [m] | unobserved_distance after [m] |\n"
-        "|---|---|---|---|---|---|---|---|---|"
+        "min_distance after [m] | unobserved_distance after [m] | "
+        "what the outputs do |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = []
     for name, r in rows:
@@ -81,7 +102,8 @@ def fault_table(width, duration=DURATION):
             f"{_ms(r.get('frame_delay', math.nan))} | "
             f"{_ms(r.get('period', math.nan))} | {safe} | "
             f"{r['min_distance_median']:.3f} | "
-            f"{r['unobserved_distance_median']:.3f} |"
+            f"{r['unobserved_distance_median']:.3f} | "
+            f"{what_the_outputs_do(r)} |"
         )
     return header + "\n" + "\n".join(lines)
 
