@@ -10,9 +10,12 @@ period of the first frame the fault touches; and at every logged sample
 ``unobserved_distance`` <= true distance with a fault or the blind-spot
 flag set."""
 
+import dataclasses
+
+import numpy as np
 import pytest
 
-from tests.fixtures.fault_study import run_case
+from tests.fixtures.fault_study import run_case, scenario_for, simulate
 
 # Small cameras (80x60) and a short run keep each case a few seconds; the
 # checks do not depend on the resolution (the floor sample needs >= 20
@@ -58,3 +61,31 @@ def test_box_in_the_robot_shadow_is_reported_as_a_blind_spot(tmp_path):
     assert result["worst_excess"] > 0.2, result
     # ... and at every sample the blind-spot output bounds the truth.
     assert result["violations"] == 0, result
+
+
+def test_a_fault_that_ends_clears_after_good_frames_and_the_monitor_recovers(
+    tmp_path,
+):
+    """Latched, not forever: a 0.2 s freeze is flagged while it lasts and
+    for fault_clear_frames good frames after, then the monitor reports the
+    distance it reported before the fault."""
+    scenario, _, _ = scenario_for("frozen_camera", WIDTH, tmp_path, START)
+    scenario.faults = [dataclasses.replace(scenario.faults[0], duration=0.2)]
+    log = simulate(scenario, 1.0)
+    period = scenario.octree.update_period
+    fused_at = log["t"] - period  # the tree each sample shows
+    column = [s.name for s in scenario.octree.sensors].index("kinect_left")
+    flagged = log["sensor_fault"][:, column] > 0
+    end = START + 0.2
+    clear = end + (scenario.octree.fault_clear_frames + 1) * period
+    during = (fused_at >= START + period) & (fused_at < end)
+    assert np.all(flagged[during])
+    after = fused_at > clear + 1e-6
+    assert np.any(after) and not np.any(flagged[after])
+    d = log["min_distance"][:, 0]
+    before = (fused_at > 0.1) & (fused_at < START)
+    # Before and after the fault the same healthy sensors see the same
+    # slowly moving scene: the distance is back within one leaf.
+    h = scenario.octree.leaf_size
+    assert np.all(d[after] > 0)
+    assert abs(np.median(d[after]) - np.median(d[before])) < h
