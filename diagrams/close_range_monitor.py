@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 
-from closerange.diagrams.keyframes import add_scripted_motion
+from closerange.diagrams.recording import LiveSources, add_scene_recorders
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
@@ -51,10 +51,7 @@ from closerange.systems.perception.fault_injection import (
     faults_of,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
-from closerange.systems.perception.self_filter import (
-    AddSelfFilteredSensor,
-    SelfFilterConfig,
-)
+from closerange.systems.perception.self_filter import SelfFilterConfig
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
@@ -134,7 +131,12 @@ class Scenario(ScriptedScenario):
         )
 
 
-def build(scenario, meshcat):
+def build(scenario, meshcat, sources=None, recording=None):
+    """The monitor's diagram. ``sources``: where the motion and the sensor
+    frames come from (``closerange.diagrams.recording``: LiveSources, the
+    default, or ReplaySources for a bag); ``recording``: a BagWriter that
+    receives the live run's streams (``closerange run --record``)."""
+    sources = sources or LiveSources(render_labels=recording is not None)
     builder = DiagramBuilder()
     scene = add_kinematic_scene(
         builder,
@@ -146,23 +148,18 @@ def build(scenario, meshcat):
     query_port = scene.query_output_port()
 
     # Scripted motion: the robot's path and the person walking up.
-    robot_source = add_scripted_motion(
-        builder, scene, scenario.robot_instance, scenario.robot_motion
-    )
-    human_source = add_scripted_motion(
+    robot_positions = sources.robot_positions(builder, scene, scenario)
+    human_positions = sources.positions(
         builder, scene, scenario.human_instance, scenario.human_motion
     )
 
     # The measured robot positions the monitor reads (faults: a scenario's
     # robot_positions faults); the scene itself moves with the truth.
     measured = AddSignalFaults(
-        builder,
-        robot_source.get_output_port(),
-        scenario.faults,
-        "robot_positions",
+        builder, robot_positions, scenario.faults, "robot_positions"
     )
     positions = scene.position_mux.get_output_port()
-    if measured is not robot_source.get_output_port():
+    if measured is not robot_positions:
         mux = builder.AddNamedSystem(
             "measured_position_mux",
             ModelInstancePositionMux(
@@ -174,7 +171,7 @@ def build(scenario, meshcat):
             measured, mux.GetInputPort(f"{scenario.robot_instance}_positions")
         )
         builder.Connect(
-            human_source.get_output_port(),
+            human_positions,
             mux.GetInputPort(f"{scenario.human_instance}_positions"),
         )
         positions = mux.get_output_port()
@@ -235,20 +232,21 @@ def build(scenario, meshcat):
     # Every camera and laser scanner (through its scheduled faults),
     # self-filtered against the robot as it was measured when the sensor
     # captured, feeds the fuser its rays and its pose.
+    sensors = []
     for sensor_config in scenario.cameras + scenario.lasers:
         name = sensor_config.name
-        added = AddSelfFilteredSensor(
+        ports = sources.add_sensor(
             builder,
-            plant,
-            scene_graph,
+            scene,
             sensor_config,
             scenario.self_filter,
             measured,
             faults=faults_of(scenario.faults, name),
             fault_seed=scenario.random_seed,
         )
-        builder.Connect(added.rays, fuser.GetInputPort(f"rays_{name}"))
-        builder.Connect(added.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
+        builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
+        builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
+        sensors.append((sensor_config, ports))
 
     # Minimum distance robot ↔ O(t), and the truth for comparison.
     distance = builder.AddNamedSystem(
@@ -319,10 +317,27 @@ def build(scenario, meshcat):
         "unobserved_share": fuser.GetOutputPort("unobserved_share"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
         "monitor_latency": fuser.GetOutputPort("monitor_latency"),
-        "q_robot": robot_source.get_output_port(),
+        "q_robot": robot_positions,
         "q_robot_measured": measured,
-        "q_human": human_source.get_output_port(),
+        "q_human": human_positions,
     }
+    if recording is not None:
+        add_scene_recorders(
+            builder,
+            recording,
+            scenario,
+            scene,
+            sensors,
+            robot_positions,
+            {scenario.human_instance: human_positions},
+            base.GetOutputPort("X_WS"),
+            truth.GetOutputPort("min_distance"),
+            [
+                scenario.octree.update_period,
+                scenario.reachability_period,
+                scenario.log_period,
+            ],
+        )
 
     def finish(simulator, root_context, out_dir):
         tree = fuser.GetOutputPort("octree").Eval(

@@ -231,9 +231,13 @@ class SensorFaultInjector(LeafSystem):
         (rate_hz, image size or beam count, X_PS).
       faults: the FaultConfig list of this sensor (other targets raise).
       seed: the noise_burst seed.
+      update_delay: [s] the update's offset after each capture instant
+        (> the source's own delivery delay: a recording's playback
+        delivers GRID_DELAY after the stamps, so its injector waits
+        longer).
     """
 
-    def __init__(self, sensor_config, faults, seed=0):
+    def __init__(self, sensor_config, faults, seed=0, update_delay=None):
         super().__init__()
         validate_config(sensor_config)
         for fault in faults:
@@ -275,7 +279,9 @@ class SensorFaultInjector(LeafSystem):
             AbstractValue.Make((none, (), self._X_PS))
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
-            self._period, UPDATE_DELAY, self._Update
+            self._period,
+            UPDATE_DELAY if update_delay is None else float(update_delay),
+            self._Update,
         )
         state = {self.abstract_state_ticket(self._state)}
         if self._camera:
