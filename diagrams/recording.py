@@ -35,6 +35,10 @@ from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
 )
+from closerange.systems.perception.fault_injection import (
+    ROBOT_SIGNALS,
+    SensorFaultInjector,
+)
 from closerange.systems.perception.self_filter import (
     AddSelfFilteredSensor,
     DepthSelfFilter,
@@ -43,6 +47,7 @@ from closerange.systems.perception.self_filter import (
 from closerange.systems.recording import ros_messages as rm
 from closerange.systems.recording.bag_file import BagReader
 from closerange.systems.recording.bag_playback import (
+    GRID_DELAY,
     BagPlayback,
     BagPlaybackConfig,
     PlaybackSensorConfig,
@@ -111,8 +116,19 @@ class LiveSources:
             builder, scene, scenario.robot_instance, scenario.robot_motion
         )
 
-    def add_sensor(self, builder, scene, sensor_config, filter_config, q):
-        sensor, filt = AddSelfFilteredSensor(
+    def add_sensor(
+        self,
+        builder,
+        scene,
+        sensor_config,
+        filter_config,
+        q,
+        faults=(),
+        fault_seed=0,
+    ):
+        """The sensor, its scheduled ``faults`` (FaultConfig list, see
+        ``AddSelfFilteredSensor``) and its self-filter fed ``q``."""
+        added = AddSelfFilteredSensor(
             builder,
             scene.plant,
             scene.scene_graph,
@@ -120,12 +136,10 @@ class LiveSources:
             filter_config,
             q,
             render_label_image=self.render_labels,
+            faults=faults,
+            fault_seed=fault_seed,
         )
-        return SensorPorts(
-            filt.GetOutputPort("classified_rays"),
-            sensor.GetOutputPort("X_WS"),
-            sensor,
-        )
+        return SensorPorts(added.rays, added.X_WS, added.sensor)
 
 
 def default_playback_config(scenario):
@@ -188,6 +202,13 @@ class ReplaySources:
     def robot_positions(self, builder, scene, scenario):
         plant = scene.plant
         robot = plant.GetModelInstanceByName(scenario.robot_instance)
+        for k, fault in enumerate(scenario.faults):
+            if fault.target in ROBOT_SIGNALS:
+                raise ConfigError(
+                    f"faults[{k}].target = {fault.target!r}: robot signal "
+                    "faults act on live runs only (a replay's self-filters "
+                    "read the positions recorded with each frame)"
+                )
         expected = {s.name: s for s in scenario.cameras + scenario.lasers}
         config = self._config(scenario)
         unknown = [s.name for s in config.sensors if s.name not in expected]
@@ -247,7 +268,19 @@ class ReplaySources:
         )
         return source.get_output_port()
 
-    def add_sensor(self, builder, scene, sensor_config, filter_config, q):
+    def add_sensor(
+        self,
+        builder,
+        scene,
+        sensor_config,
+        filter_config,
+        q,
+        faults=(),
+        fault_seed=0,
+    ):
+        """The recorded sensor's frames through its scheduled ``faults``
+        (a SensorFaultInjector on the recorded image or scan, its capture
+        time and pose, as live) into its self-filter."""
         del q  # the positions at each frame's capture come with the frame
         plant, scene_graph = scene.plant, scene.scene_graph
         name = sensor_config.name
@@ -271,6 +304,7 @@ class ReplaySources:
                 )
             )
             measurement = ("ranges", f"ranges_{name}")
+        sources = {}
         for filter_port, playback_port in (
             measurement,
             ("capture_time", f"capture_time_{name}"),
@@ -282,6 +316,36 @@ class ReplaySources:
                 source = self._robot_positions  # no joint states: held
             else:
                 source = playback.GetOutputPort(playback_port)
+            sources[filter_port] = source
+        injector = None
+        if faults:
+            injector = builder.AddNamedSystem(
+                f"faults_{name}",
+                SensorFaultInjector(
+                    sensor_config,
+                    faults,
+                    fault_seed,
+                    # After the playback delivers the frame (GRID_DELAY).
+                    update_delay=2 * GRID_DELAY,
+                ),
+            )
+            builder.Connect(
+                sources[measurement[0]], injector.GetInputPort("measurement")
+            )
+            builder.Connect(
+                sources["capture_time"], injector.GetInputPort("capture_time")
+            )
+            sources[measurement[0]] = injector.GetOutputPort("measurement")
+            sources["capture_time"] = injector.GetOutputPort("capture_time")
+            builder.Connect(
+                injector.GetOutputPort("sequence"),
+                filt.GetInputPort("sequence"),
+            )
+            if any(f.kind in ("nan", "pose_error") for f in faults):
+                builder.Connect(
+                    injector.GetOutputPort("X_PS"), filt.GetInputPort("X_PS")
+                )
+        for filter_port, source in sources.items():
             builder.Connect(source, filt.GetInputPort(filter_port))
         if self._sensor_configs[name].frame_id:
             X_WS = playback.GetOutputPort(f"X_WS_{name}")
@@ -299,6 +363,9 @@ class ReplaySources:
                 scene.query_output_port(), pose.GetInputPort("query_object")
             )
             X_WS = pose.GetOutputPort("X_WS")
+        if injector is not None:
+            builder.Connect(X_WS, injector.GetInputPort("X_WS"))
+            X_WS = injector.GetOutputPort("X_WS")
         return SensorPorts(filt.GetOutputPort("classified_rays"), X_WS)
 
     def duration(self):

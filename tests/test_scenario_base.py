@@ -49,7 +49,14 @@ def test_every_shipped_scenario_loads_and_has_a_description():
         (
             "real_kinect_replay",
             "close_range_monitor",
-            {"duration", "cameras", "lasers", "octree.sensors"},
+            {
+                "duration",
+                "cameras",
+                "lasers",
+                "octree.sensors",
+                "octree.floor_checks",
+                "octree.stale_margin",
+            },
         ),
         ("nsb_case2", "nsb_case3", {"controller.avoidance_enabled"}),
         ("nsb_case1", "nsb_case3", {"directives"}),
