@@ -2,6 +2,7 @@
 
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
+    [--no-replay]
 closerange calibrate NAME_OR_YAML [--out DIR]
 closerange warmup
 
@@ -80,6 +81,7 @@ def _cmd_run(args):
             duration=args.duration,
             progress=not args.quiet,
             live_meshcat=args.meshcat,
+            replay=not args.no_replay,
         )
     print(
         f"simulated {result.scenario.duration:g} s in "
@@ -154,6 +156,11 @@ def make_parser():
         "--meshcat",
         action="store_true",
         help="serve a live Meshcat on localhost while running",
+    )
+    run.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="record no Meshcat replay (no replay.html; faster)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     calibrate = commands.add_parser(

@@ -227,20 +227,23 @@ def build(scenario, meshcat):
     )
     builder.Connect(query_port, truth.GetInputPort("query_object"))
 
-    add_meshcat_visualizers(builder, scene_graph, meshcat)
-    drawer = builder.AddSystem(
-        CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
-    )
-    builder.Connect(
-        fuser.GetOutputPort("octree"), drawer.GetInputPort("octree")
-    )
-    builder.Connect(
-        grid_hold.get_output_port(), drawer.GetInputPort("reachability_grid")
-    )
-    builder.Connect(
-        distance.GetOutputPort("closest_points_W"),
-        drawer.GetInputPort("closest_points_W"),
-    )
+    # meshcat None: headless (no drawing; e.g. the real-time benchmark).
+    if meshcat is not None:
+        add_meshcat_visualizers(builder, scene_graph, meshcat)
+        drawer = builder.AddSystem(
+            CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
+        )
+        builder.Connect(
+            fuser.GetOutputPort("octree"), drawer.GetInputPort("octree")
+        )
+        builder.Connect(
+            grid_hold.get_output_port(),
+            drawer.GetInputPort("reachability_grid"),
+        )
+        builder.Connect(
+            distance.GetOutputPort("closest_points_W"),
+            drawer.GetInputPort("closest_points_W"),
+        )
 
     # Per-fusion .bt files: written during the run by a publish event into
     # a fresh folder (the run's out_dir is known only at finish, which

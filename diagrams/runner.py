@@ -138,9 +138,11 @@ def run_scenario(
     progress=True,
     plots=True,
     live_meshcat=False,
+    replay=True,
 ):
-    """Loads, builds and simulates a scenario; writes replay.html, log.npz
-    and plots into ``out_dir``. Returns a RunResult.
+    """Loads, builds and simulates a scenario; writes replay.html (unless
+    ``replay`` is False: nothing is recorded), log.npz and plots into
+    ``out_dir``. Returns a RunResult.
 
     The scenario is loaded and checked, and ``out_dir`` created, before a
     Meshcat is made (``live_meshcat`` prints its URL) and the diagram built.
@@ -179,7 +181,8 @@ def run_scenario(
     built = build_scenario(module, scenario, meshcat, path)
     simulator = Simulator(built.diagram)
     root_context = simulator.get_mutable_context()
-    meshcat.StartRecording(frames_per_second=30.0)
+    if replay:
+        meshcat.StartRecording(frames_per_second=30.0)
     simulator.Initialize()
 
     start = time.perf_counter()
@@ -187,13 +190,13 @@ def run_scenario(
         simulator, scenario.duration, progress, label=scenario.diagram
     )
     wall_time = time.perf_counter() - start
-    meshcat.StopRecording()
-    meshcat.PublishRecording()
-
     files = []
-    replay = out_dir / "replay.html"
-    replay.write_text(meshcat.StaticHtml())
-    files.append(replay)
+    if replay:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        replay_path = out_dir / "replay.html"
+        replay_path.write_text(meshcat.StaticHtml())
+        files.append(replay_path)
 
     log = collect_log(built, root_context)
     if built.finish is not None:

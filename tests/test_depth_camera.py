@@ -17,11 +17,11 @@ from closerange.systems.perception.depth_camera import (
     AddDepthCamera,
     DepthCameraConfig,
     KinectNoise,
-    incidence_cosine,
     kinect_raw_to_depth,
     pixel_ray_directions,
 )
 from tests.fixtures.side_by_side import run_side_by_side
+from tests.reference.kinect_incidence import incidence_cosine
 
 
 def wall_scene(X_WWall, camera_config, size=(20.0, 20.0, 0.1)):
@@ -140,7 +140,7 @@ def test_valid_range(z_wall, expect_valid):
     assert np.all(np.isfinite(depth) == expect_valid)
 
 
-def test_incidence_cosine_of_analytic_plane():
+def test_reference_incidence_cosine_of_analytic_plane():
     cfg = quiet_config()
     info = cfg.camera_info()
     d = pixel_ray_directions(info)
@@ -151,6 +151,66 @@ def test_incidence_cosine_of_analytic_plane():
     expected = np.abs(d @ n) / np.linalg.norm(d, axis=2)
     # Differences of points on a plane span the plane exactly: only rounding.
     np.testing.assert_allclose(cos, expected, atol=1e-9)
+
+
+def bumpy_depth(cfg, seed):
+    """A smooth random surface with depth edges and holes: z in [1, 3] m
+    over a sum of random sinusoids, a nearer box, NaN/0/inf pixels."""
+    rng = np.random.default_rng(seed)
+    v, u = np.mgrid[0 : cfg.height, 0 : cfg.width] / 20.0
+    z = 2.0 + sum(
+        rng.uniform(0.05, 0.4)
+        * np.sin(rng.uniform(0.2, 2) * u + rng.uniform(0.2, 2) * v + ph)
+        for ph in rng.uniform(0, 6, 4)
+    )
+    z[10:20, 30:45] -= 0.7  # a depth edge
+    holes = rng.random(z.shape) < 0.03
+    z[holes] = rng.choice([np.nan, 0.0, np.inf], holes.sum())
+    return z.astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("max_angle", [60.0, 75.0, 85.0])
+def test_valid_mask_is_the_reference_incidence_test(seed, max_angle):
+    """Incidence dependence on a random surface with edges and holes: the
+    kernel keeps exactly the pixels whose reference incidence angle is
+    within the limit (and in range)."""
+    cfg = quiet_config(min_range=0.5, max_range=4.5)
+    cfg.noise.max_incidence_angle_deg = max_angle
+    z = bumpy_depth(cfg, seed)
+    out = KinectNoise(cfg).noisy_depth(z, 0.0, 0)
+    cos = incidence_cosine(z, pixel_ray_directions(cfg.camera_info()))
+    expected = cos >= math.cos(math.radians(max_angle))
+    assert 0.05 < expected.mean() < 0.99  # the limit bites
+    np.testing.assert_array_equal(np.isfinite(out), expected)
+    np.testing.assert_array_equal(out[expected], z[expected])
+
+
+@pytest.mark.parametrize("z_true", [0.9, 1.5, 2.5, 3.5])
+def test_noise_mean_and_variance_per_depth_follow_sigma(z_true):
+    """Quantisation off: per depth, the error is N(0, σ(z)²) with σ the
+    config's formula (mean within 4 standard errors, variance within 4 %
+    = 8 standard errors of a 30720-sample variance)."""
+    cfg = DepthCameraConfig(width=192, height=160, max_range=4.5)
+    cfg.noise.quantization_q = 0.0
+    noise = KinectNoise(cfg)
+    z = np.full((160, 192), z_true)
+    err = noise.noisy_depth(z, 0.0, 11).astype(np.float64) - z_true
+    sigma = float(cfg.noise.sigma(z_true))
+    n = err.size
+    assert abs(err.mean()) < 4 * sigma / math.sqrt(n)
+    np.testing.assert_allclose(err.var(), sigma**2, rtol=0.04)
+    # Normal tails: 4.55 % beyond 2σ (binomial sd 0.12 %).
+    assert abs(np.mean(np.abs(err) > 2 * sigma) - 0.0455) < 0.005
+
+
+def test_noise_is_seeded_and_independent_of_the_call_history():
+    cfg = DepthCameraConfig(width=64, height=48)
+    z = np.full((48, 64), 1.8)
+    first = KinectNoise(cfg).noisy_depth(z, 2.0, 5)
+    other = KinectNoise(cfg)
+    other.noisy_depth(z, 0.5, 9)  # another frame and seed in between
+    np.testing.assert_array_equal(other.noisy_depth(z, 2.0, 5), first)
 
 
 def test_grazing_pixels_are_invalid():

@@ -114,3 +114,27 @@ def test_first_run_notice_and_compile_timer(tmp_path, monkeypatch):
     with numba_compile_time() as again:
         fresh(2.5)  # already compiled
     assert again.seconds == 0.0
+
+
+def test_no_replay_records_nothing_and_logs_the_same(tmp_path):
+    code = main(
+        [
+            "run",
+            WALKBY,
+            "--duration",
+            "0.5",
+            "--quiet",
+            "--no-replay",
+            "--out",
+            str(tmp_path / "headless"),
+        ]
+    )
+    assert code == 0
+    assert not (tmp_path / "headless" / "replay.html").exists()
+    replayed = run_scenario(
+        WALKBY, tmp_path / "replayed", duration=0.5, progress=False
+    )
+    assert (tmp_path / "replayed" / "replay.html").exists()
+    headless = np.load(tmp_path / "headless" / "log.npz")
+    for key, value in replayed.log.items():
+        np.testing.assert_array_equal(headless[key], value)

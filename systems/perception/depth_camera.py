@@ -27,7 +27,7 @@ the context (``KinectNoise.SetSeed``), so a run repeats exactly and two
 contexts can differ.
 
 :class:`DepthCamera` (added by :func:`AddDepthCamera`) is the whole sensor
-as one Diagram: RgbdSensorDiscrete at the frame rate, KinectNoise and
+as one Diagram: RgbdSensor held at the frame rate, KinectNoise and
 DepthImageToPointCloud, mounted on a frame of the plant (e.g.
 ``omnirob_lwr::camera_left_mount``) or fixed in the world. The camera frame
 S is Drake's camera frame: +z along the optical axis, +x right, +y down.
@@ -35,6 +35,7 @@ S is Drake's camera frame: +z along the optical axis, +x right, +y down.
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -60,9 +61,9 @@ from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import (
     CameraInfo,
     ImageDepth32F,
+    ImageLabel16I,
     PixelType,
     RgbdSensor,
-    RgbdSensorDiscrete,
 )
 
 from closerange.systems.common.config import (
@@ -310,15 +311,35 @@ def _one_sided_tangent(z, d, i, j, di, dj, px, py, zc):
     return t0, t1, t2
 
 
+class KinectParams(NamedTuple):
+    """The noise model's numbers, as the kernel takes them (SI units)."""
+
+    sigma_a: float  # [m]
+    sigma_b: float  # [1/m]
+    sigma_z0: float  # [m]
+    quantization_q: float  # [1/m]; 0 = off
+    cos_min: float  # cos of the largest valid incidence angle
+    min_range: float  # [m]
+    max_range: float  # [m]
+    enabled: bool  # False: no noise, no quantisation
+
+
 @njit(cache=True)
-def _incidence_cosine(z, d):
-    """|cos| of the angle between viewing ray and surface normal, per pixel,
-    from one-sided differences of the back-projected points (the smaller of
-    the two on each axis, so depth edges don't corrupt the normal). NaN where
-    no normal can be estimated (z invalid, or no valid neighbour on an axis).
-    """
+def _kinect_frame(z, d, normal01, p):
+    """The whole noise model in one pass over the pixels. Incidence: |cos|
+    of the angle between viewing ray and surface normal, the normal from
+    one-sided differences of the back-projected points (the smaller of the
+    two on each axis, so depth edges don't corrupt it); pixels with no
+    normal (no valid neighbour on an axis) or beyond the grazing angle are
+    invalid. Then axial noise, disparity quantisation and the valid range.
+    float32 (H, W), NaN invalid; ``normal01`` is (H, W) standard normal,
+    unused when not enabled."""
+    # Scalars out of the tuple once, before the pixel loop.
+    sigma_a, sigma_b, sigma_z0 = p.sigma_a, p.sigma_b, p.sigma_z0
+    q, cos_min, enabled = p.quantization_q, p.cos_min, p.enabled
+    min_range, max_range = p.min_range, p.max_range
     h, w = z.shape
-    out = np.full((h, w), np.nan)
+    out = np.full((h, w), np.nan, dtype=np.float32)
     for i in range(h):
         for j in range(w):
             zc = z[i, j]
@@ -337,41 +358,8 @@ def _incidence_cosine(z, d):
             if nn == 0.0:
                 continue
             dd = math.sqrt(d[i, j, 0] ** 2 + d[i, j, 1] ** 2 + 1.0)
-            out[i, j] = abs(n0 * d[i, j, 0] + n1 * d[i, j, 1] + n2) / (nn * dd)
-    return out
-
-
-def incidence_cosine(z, directions):
-    """Vectorised (numba) |cos θ| between the viewing ray and the surface
-    normal estimated from the depth image ``z`` (H, W) [m]; NaN where it
-    cannot be estimated."""
-    return _incidence_cosine(
-        np.ascontiguousarray(z, dtype=np.float64), directions
-    )
-
-
-@njit(cache=True)
-def _apply_kinect_model(
-    z,
-    cos_inc,
-    normal01,
-    sigma_a,
-    sigma_b,
-    sigma_z0,
-    q,
-    cos_min,
-    min_range,
-    max_range,
-    enabled,
-):
-    h, w = z.shape
-    out = np.empty((h, w), dtype=np.float32)
-    for i in range(h):
-        for j in range(w):
-            zc = z[i, j]
-            c = cos_inc[i, j]
-            if not (zc > 0.0 and zc < np.inf) or not (c >= cos_min):
-                out[i, j] = np.nan
+            c = abs(n0 * d[i, j, 0] + n1 * d[i, j, 1] + n2) / (nn * dd)
+            if not (c >= cos_min):
                 continue
             if enabled:
                 s = sigma_a + sigma_b * (zc - sigma_z0) ** 2
@@ -380,8 +368,6 @@ def _apply_kinect_model(
                     zc = 1.0 / (np.round(1.0 / (zc * q)) * q)
             if zc >= min_range and zc <= max_range:
                 out[i, j] = zc
-            else:
-                out[i, j] = np.nan
     return out
 
 
@@ -414,8 +400,16 @@ class KinectNoise(LeafSystem):
         self._config = config
         info = config.camera_info()
         self._directions = pixel_ray_directions(info)
-        self._cos_min = math.cos(
-            math.radians(config.noise.max_incidence_angle_deg)
+        noise = config.noise
+        self._params = KinectParams(
+            sigma_a=float(noise.sigma_a),
+            sigma_b=float(noise.sigma_b),
+            sigma_z0=float(noise.sigma_z0),
+            quantization_q=float(noise.quantization_q),
+            cos_min=math.cos(math.radians(noise.max_incidence_angle_deg)),
+            min_range=float(config.min_range),
+            max_range=float(config.max_range),
+            enabled=bool(noise.enabled),
         )
         self._seed_index = self.DeclareNumericParameter(
             BasicVector([float(config.noise.seed)])
@@ -449,25 +443,17 @@ class KinectNoise(LeafSystem):
         """(H, W) float32 depth [m] with NaN invalid, from an (H, W) ideal
         depth image [m]. The pure function behind the output port."""
         noise = self._config.noise
-        cos_inc = incidence_cosine(z_ideal, self._directions)
         k = int(math.floor(time * self._config.rate_hz + 1e-6))
         if noise.enabled:
             rng = np.random.default_rng([int(seed), k])
             normal01 = rng.standard_normal(z_ideal.shape)
         else:
             normal01 = np.zeros((1, 1))
-        return _apply_kinect_model(
+        return _kinect_frame(
             np.ascontiguousarray(z_ideal, dtype=np.float64),
-            cos_inc,
+            self._directions,
             normal01,
-            noise.sigma_a,
-            noise.sigma_b,
-            noise.sigma_z0,
-            noise.quantization_q,
-            self._cos_min,
-            self._config.min_range,
-            self._config.max_range,
-            noise.enabled,
+            self._params,
         )
 
     def CalcDepthImage(self, context, output):
@@ -535,7 +521,8 @@ def resolve_frame(plant, scoped_name):
 
 
 class DepthCamera(Diagram):
-    """A Kinect-like depth camera: RgbdSensorDiscrete at ``rate_hz``,
+    """A Kinect-like depth camera: Drake's RgbdSensor held at ``rate_hz``
+    (only the 32-bit depth, and the labels with ``render_label_image``),
     :class:`KinectNoise` and Drake's DepthImageToPointCloud, fixed to the
     plant frame ``config.parent_frame`` at ``config.X_PS``.
 
@@ -583,18 +570,29 @@ class DepthCamera(Diagram):
         rgbd.set_name(f"rgbd_{config.name}")
         period = 1.0 / config.rate_hz
         builder = DiagramBuilder()
-        sensor = builder.AddNamedSystem(
-            f"rgbd_sensor_{config.name}",
-            RgbdSensorDiscrete(
-                rgbd, period=period, render_label_image=render_label_image
+        # RgbdSensorDiscrete holds colour, 16-bit and 32-bit depth (and
+        # labels) every frame, rendering all of them; the continuous
+        # RgbdSensor renders an image only when its port is evaluated, so
+        # holding just the images that are read renders only those. The
+        # holds are RgbdSensorDiscrete's (period, zero offset, model value
+        # of the image's size): the images are the same, sample for sample.
+        sensor = builder.AddNamedSystem(f"rgbd_sensor_{config.name}", rgbd)
+        depth_hold = builder.AddNamedSystem(
+            f"depth_hold_{config.name}",
+            ZeroOrderHold(
+                period,
+                AbstractValue.Make(ImageDepth32F(config.width, config.height)),
             ),
+        )
+        builder.Connect(
+            sensor.depth_image_32F_output_port(), depth_hold.get_input_port()
         )
         builder.ExportInput(sensor.query_object_input_port(), "query_object")
         noise = builder.AddNamedSystem(
             f"kinect_noise_{config.name}", KinectNoise(config)
         )
         builder.Connect(
-            sensor.depth_image_32F_output_port(),
+            depth_hold.get_output_port(),
             noise.GetInputPort("depth_image_ideal"),
         )
         to_cloud = builder.AddNamedSystem(
@@ -628,7 +626,7 @@ class DepthCamera(Diagram):
         builder.Connect(clock.get_output_port(), hold.get_input_port())
         for port, name in (
             (noise.GetOutputPort("depth_image"), "depth_image"),
-            (sensor.depth_image_32F_output_port(), "ideal_depth_image"),
+            (depth_hold.get_output_port(), "ideal_depth_image"),
             (to_cloud.point_cloud_output_port(), "point_cloud_S"),
             (pose.get_output_port(), "X_WS"),
             (hold.get_output_port(), "capture_time"),
@@ -636,9 +634,19 @@ class DepthCamera(Diagram):
         ):
             builder.ExportOutput(port, name)
         if render_label_image:
-            builder.ExportOutput(
-                sensor.label_image_output_port(), "label_image"
+            label_hold = builder.AddNamedSystem(
+                f"label_hold_{config.name}",
+                ZeroOrderHold(
+                    period,
+                    AbstractValue.Make(
+                        ImageLabel16I(config.width, config.height)
+                    ),
+                ),
             )
+            builder.Connect(
+                sensor.label_image_output_port(), label_hold.get_input_port()
+            )
+            builder.ExportOutput(label_hold.get_output_port(), "label_image")
         builder.BuildInto(self)
         self.set_name(f"depth_camera_{config.name}")
 
