@@ -28,6 +28,11 @@ path keeps occluded / robot-hidden / invalid that the tiles free: must be
 worst frame); ``Ot_*`` and ``coverage*`` compare the fused O(t) and the
 coverage on the same C(t).
 
+The whole cycle as it runs (``cycle_ms``, ``cycle_p99_ms``, per stage
+``cycle_<stage>_ms``; ``_5cm`` at 0.05 m) comes from
+:mod:`closerange.analysis.monitor_cycle`: timers on every monitor
+callback of the running demo diagram, one fusion period per cycle.
+
   python -m closerange.analysis.bench_monitor [--frames 20]
 """
 
@@ -42,6 +47,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F
 from scipy.ndimage import binary_dilation
 
+from closerange.analysis import monitor_cycle
 from closerange.analysis.benchutil import print_table
 from closerange.systems.mapping._voxel_raycast import (
     FLAG_INVALID,
@@ -542,6 +548,9 @@ def run(n_frames=N_FRAMES):
         f"path (ray_tile_px: 1) on the same frames",
         rows,
     )
+    # The whole cycle as it runs in the diagram (timers on every monitor
+    # callback): cycle_ms, its p99 and its stages.
+    result.update(monitor_cycle.run())
     return result
 
 
