@@ -263,3 +263,55 @@ def test_two_simulators_side_by_side_equal_each_alone():
         read,
     )
     assert not np.array_equal(alone[0][-1][0], alone[1][-1][0])
+
+
+def test_robot_only_scan_is_rendered_once_per_robot_state(monkeypatch):
+    """Between scans the fuser reads the filter at its own rate and every
+    state change invalidates the filter's caches: the robot-only scan is
+    re-rendered only when the held positions (or the pose) change, and the
+    kept render gives the classes a fresh context computes."""
+    from closerange.systems.perception import laser_scanner
+
+    renders = []
+    render = laser_scanner.PlanarScanRenderer.render_ranges
+
+    def counted(self, *args):
+        renders.append(self)
+        return render(self, *args)
+
+    monkeypatch.setattr(
+        laser_scanner.PlanarScanRenderer, "render_ranges", counted
+    )
+    scene = build((0.8, 0.9), padding=0.02)
+    diagram, plant, bot, scanner, filt, cfg = scene
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    q0 = plant.GetPositions(plant.GetMyContextFromRoot(context), bot)
+    diagram.GetInputPort("q_measured").FixValue(context, q0)
+    fc = filt.GetMyContextFromRoot(context)
+    port = filt.GetOutputPort("classified_rays")
+    mine = filt.GetSubsystemByName(
+        f"self_filter_classifier_{cfg.name}"
+    )._renderer
+
+    def filter_renders():
+        return sum(r is mine for r in renders)  # not the scanner's own
+
+    def read_at(t):
+        simulator.AdvanceTo(t)
+        return port.Eval(fc)
+
+    first = read_at(0.01)
+    n_first = filter_renders()
+    assert n_first == 2  # padded and unpadded scenes
+    for t in (0.02, 0.03, 0.05):  # no new scan, the state changes
+        later = read_at(t)
+        np.testing.assert_array_equal(later.classes, first.classes)
+    assert filter_renders() == n_first
+    q1 = q0.copy()
+    q1[-1] += 0.4  # the measured arm moves: a new render
+    diagram.GetInputPort("q_measured").FixValue(context, q1)
+    moved = port.Eval(fc)
+    assert filter_renders() == 2 * n_first
+    fresh, _ = run(scene, q0, q1)
+    np.testing.assert_array_equal(moved.classes, fresh["classes"])

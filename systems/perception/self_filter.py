@@ -1050,6 +1050,14 @@ class _DepthClassifier(_RobotClassifier):
         output.set_value(self._virtual_cache.Eval(context))
 
 
+class _RenderedScan(NamedTuple):
+    """A robot-only scan and what it was rendered from (None: nothing)."""
+
+    positions: np.ndarray  # (n_q,) robot positions
+    X_PbS: np.ndarray  # (3, 4) render pose
+    ranges: np.ndarray  # (N,) [m]
+
+
 class _ScanClassifier(_RobotClassifier):
     """The classifier inside :class:`ScanSelfFilter` (see there)."""
 
@@ -1088,9 +1096,11 @@ class _ScanClassifier(_RobotClassifier):
             self.DeclareCacheEntry(
                 f"virtual ranges {k}",
                 ValueProducer(
-                    allocate=lambda: AbstractValue.Make(np.zeros(n)),
-                    calc=lambda context, value, k=k: value.set_value(
-                        self._render(context, k)
+                    allocate=lambda: AbstractValue.Make(
+                        _RenderedScan(None, None, np.zeros(n))
+                    ),
+                    calc=lambda context, value, k=k: self._CalcVirtual(
+                        context, value, k
                     ),
                 ),
                 prerequisites_of_calc=self._render_prerequisites(k),
@@ -1117,18 +1127,34 @@ class _ScanClassifier(_RobotClassifier):
             },
         )
 
-    def _render(self, context, k):
-        X_PbS = self._X_PbS(context)
-        return self._renderer.render_ranges(
+    def _CalcVirtual(self, context, value, k):
+        """The robot-only scan of private scene k. The scene is posed from
+        ``robot_positions`` alone, so the render is a function of the
+        positions and the sensor pose: while both equal those of the
+        render held in this cache entry (the positions hold keeps them
+        between scans), that render is kept. Drake invalidates the entry
+        at every state change (the query objects), which reran a render
+        per fusion where one per scan suffices."""
+        q = np.array(self._positions_port.Eval(context), copy=True)
+        X_PbS = self._X_PbS(context).GetAsMatrix34()
+        held = value.get_value()
+        if (
+            held.positions is not None
+            and np.array_equal(held.positions, q)
+            and np.array_equal(held.X_PbS, X_PbS)
+        ):
+            return
+        ranges = self._renderer.render_ranges(
             self._query_ports[k].Eval(context),
             self._parent_frame_ids[k],
-            X_PbS,
+            self._X_PbS(context),
         )
+        value.set_value(_RenderedScan(q, X_PbS, _read_only(ranges)))
 
     def _Classify(self, context):
         r_m = np.asarray(self._measurement_port.Eval(context), np.float64)
-        r_p = self._virtual_caches[0].Eval(context)
-        r_u = self._virtual_caches[-1].Eval(context)
+        r_p = self._virtual_caches[0].Eval(context).ranges
+        r_u = self._virtual_caches[-1].Eval(context).ranges
         return _Classified.of(
             *_filter_rendered(
                 r_m,
@@ -1144,7 +1170,7 @@ class _ScanClassifier(_RobotClassifier):
         if self._fault(context) != FILTER_OK:  # never pose the scene so
             output.SetFromVector(np.full(output.size(), np.nan))
             return
-        output.SetFromVector(self._virtual_caches[0].Eval(context))
+        output.SetFromVector(self._virtual_caches[0].Eval(context).ranges)
 
 
 # ---------------------------------------------------------------------------
