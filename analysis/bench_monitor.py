@@ -381,8 +381,9 @@ def run(n_frames=N_FRAMES):
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
             _, t_dist = _timed(lambda: distance.compute(tree, X_WG))
             add(f"distance{suffix}_ms", t_dist)
+            # The timed steps summed (cycle_ms is the running diagram's).
             add(
-                f"cycle{suffix}_ms",
+                f"steps_sum{suffix}_ms",
                 t_reach + sum(t_filter.values()) + t_sets + t_fuse + t_dist,
             )
             # OctoMap baseline on the first camera's cloud, in W.
@@ -418,7 +419,7 @@ def run(n_frames=N_FRAMES):
             f"occupancy_laser{suffix}_ms",
             f"fusion{suffix}_ms",
             f"distance{suffix}_ms",
-            f"cycle{suffix}_ms",
+            f"steps_sum{suffix}_ms",
             f"octomap_insert{suffix}_ms",
         ):
             ratio = result[key] / base if key.startswith("kinect_sets") else ""

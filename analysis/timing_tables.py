@@ -190,27 +190,128 @@ def readme_timing(context):
             f"| {label} | {number(seed)} | {number(coarse)} | "
             f"{number(fine) if fine is not None else 'same grid'} |"
         )
-    cycle = get("cycle_ms")
-    if cycle is not None:
-        lines.append(
-            # The seed gives no total: its sensors ran in parallel
-            # processes; ours run one after another in one process.
-            "| **whole cycle** (2 Kinects, 2 lasers, one after another) | "
-            f"– | **{number(cycle)}** | "
-            f"{number(get('cycle_5cm_ms'))} |"
-        )
-    octomap, ours = get("octomap_insert_ms"), get("kinect_sets_ms")
-    if octomap is not None and ours is not None:
-        lines += [
-            "",
-            f"OctoMap's own `insertPointCloud` takes {number(octomap)} ms "
-            f"on the same Kinect cloud; our whole per-camera step "
-            f"(`kinect_sets_ms`) {number(ours)} ms, "
-            f"{octomap / ours:.0f}× less.",
-        ]
+    lines += ["", *cycle_rows(context, get)]
+    lines += ["", *peer_rows(context)]
     get.warn()
     lines += ["", *third_party_rows(context)]
     return "\n".join(lines)
+
+
+# The stages of the cycle as it runs (analysis/monitor_cycle.py).
+CYCLE_STAGES = (
+    ("camera_self_filter", "self-filters, 2 Kinects (virtual renders)"),
+    ("laser_self_filter", "self-filters, 2 lasers"),
+    ("camera_sets", "occupied + occluded + free leaves, 2 Kinects"),
+    ("laser_sets", "occupied + occluded + free leaves, 2 lasers"),
+    ("fusion", "fusion (with C(t) on the leaves)"),
+    ("reachability", "reachability grid C(t)"),
+    ("distance", "minimum distance"),
+    ("glue", "glue (poses, holds, muxes, scan → rays)"),
+)
+
+
+def cycle_rows(context, get):
+    """The whole cycle in the running diagram: per stage mean wall and CPU
+    per 1/30 s cycle, the sum (= the mean cycle), the median and p99."""
+    if get("cycle_ms") is None:
+        return []
+    lines = [
+        "The whole cycle as it runs: timers on every monitor callback of "
+        "the demo diagram, one 1/30 s fusion period per cycle "
+        "(`python -m closerange.analysis.monitor_cycle`); stages are means "
+        "per cycle and sum to the mean cycle.",
+        "",
+        "| stage | 0.09 m wall [ms] | CPU [ms] | 0.05 m wall [ms] | "
+        "CPU [ms] |",
+        "|---|---|---|---|---|",
+    ]
+    for stage, label in CYCLE_STAGES:
+        lines.append(
+            f"| {label} | {number(get(f'cycle_{stage}_ms'))} | "
+            f"{number(get(f'cycle_{stage}_cpu_ms'))} | "
+            f"{number(get(f'cycle_5cm_{stage}_ms'))} | "
+            f"{number(get(f'cycle_5cm_{stage}_cpu_ms'))} |"
+        )
+    lines += [
+        f"| **cycle, mean** (sum of the stages) | "
+        f"**{number(get('cycle_mean_ms'))}** | – | "
+        f"{number(get('cycle_5cm_mean_ms'))} | – |",
+        f"| **cycle, median** (`cycle_ms`) | **{number(get('cycle_ms'))}**"
+        f" | {number(get('cycle_cpu_ms'))} | "
+        f"{number(get('cycle_5cm_ms'))} | "
+        f"{number(get('cycle_5cm_cpu_ms'))} |",
+        f"| cycle, p99 | {number(get('cycle_p99_ms'))} | "
+        f"{number(get('cycle_cpu_p99_ms'))} | "
+        f"{number(get('cycle_5cm_p99_ms'))} | "
+        f"{number(get('cycle_5cm_cpu_p99_ms'))} |",
+    ]
+    return lines
+
+
+def _bench_or_none(context, module):
+    from closerange.analysis.evidence import EvidenceError
+
+    try:
+        return context.bench(module)
+    except EvidenceError as error:  # no results for the module
+        print(f"timing_tables: {error}; rows left out", file=sys.stderr)
+        return None
+
+
+def peer_rows(context):
+    """Our per-camera update against OctoMap and Open3D on the same frame
+    (analysis/bench_peers.py), and the demo's real-time factor."""
+    lines = []
+    peers = _bench_or_none(context, "bench_peers")
+    if peers is not None and "kinect_sets_ms" in peers:
+        ours, ours_cpu = peers["kinect_sets_ms"], peers["kinect_sets_cpu_ms"]
+        lines += [
+            "Same frame, one process (`python -m "
+            "closerange.analysis.bench_peers`), per Kinect frame:",
+            "",
+            "| update | wall [ms] | CPU [ms] | ours / it (CPU) |",
+            "|---|---|---|---|",
+            f"| ours: occupied + occluded + free, in the field of view "
+            f"(`kinect_sets_ms`) | {number(ours)} | {number(ours_cpu)} | 1 |",
+        ]
+        for key, label in (
+            (
+                "octomap_same_points",
+                "OctoMap `insertPointCloud`, the same obstacle points, "
+                "default (`discretize=False`)",
+            ),
+            (
+                "octomap_same_points_discretize",
+                "OctoMap, same points, `discretize=True`",
+            ),
+            (
+                "open3d_tsdf",
+                "Open3D TSDF `integrate`, same depth image, one thread "
+                "(no occlusion)",
+            ),
+        ):
+            if f"{key}_ms" in peers:
+                lines.append(
+                    f"| {label} | {number(peers[f'{key}_ms'])} | "
+                    f"{number(peers[f'{key}_cpu_ms'])} | "
+                    f"{number(ours_cpu / peers[f'{key}_cpu_ms'])} |"
+                )
+        if peers.get("open3d_missing"):
+            lines.append(
+                "| Open3D TSDF | not installed (`pip install open3d`) | "
+                "– | – |"
+            )
+    realtime = _bench_or_none(context, "bench_realtime")
+    if realtime is not None and "realtime_factor" in realtime:
+        lines += [
+            "",
+            f"The demo simulates headless at "
+            f"{number(realtime['realtime_factor'])}× real time "
+            f"(`realtime_factor`; simulated s per CPU s: "
+            f"{number(realtime['realtime_factor_cpu'])}; "
+            "`python -m closerange.analysis.bench_realtime`).",
+        ]
+    return lines
 
 
 # (bench module, key, what, goal, unit): the figures on robots no one here

@@ -225,3 +225,42 @@ def test_a_producer_without_its_input_fails_alone(tmp_path):
     failed = evidence.run(["skin_timing"], context, producers)
     assert "run `make bench` first" in failed["skin_timing"]
     assert (root / "docs" / "page.md").read_text() == before
+
+
+def test_readme_timing_shows_the_running_cycle_and_the_peers(tmp_path):
+    from closerange.analysis.timing_tables import CYCLE_STAGES, readme_timing
+
+    monitor = {"cycle_ms": 40.0, "cycle_cpu_ms": 30.0, "cycle_p99_ms": 60.0}
+    for k, (stage, _) in enumerate(CYCLE_STAGES):
+        monitor[f"cycle_{stage}_ms"] = float(k + 1)
+        monitor[f"cycle_{stage}_cpu_ms"] = 0.5 * (k + 1)
+    monitor["cycle_mean_ms"] = sum(range(1, len(CYCLE_STAGES) + 1))
+    peers = {
+        "kinect_sets_ms": 4.0,
+        "kinect_sets_cpu_ms": 3.0,
+        "octomap_same_points_ms": 400.0,
+        "octomap_same_points_cpu_ms": 300.0,
+        "open3d_missing": 1.0,
+    }
+    bench = tmp_path / "bench.json"
+    bench.write_text(
+        json.dumps(
+            {
+                "machine": {"cpus": 2},
+                "runs": {},
+                "results": {
+                    "bench_monitor": monitor,
+                    "bench_peers": peers,
+                },
+            }
+        )
+    )
+    body = readme_timing(EvidenceContext(tmp_path, bench_json=bench))
+    assert "| self-filters, 2 Kinects (virtual renders) | 1 | 0.5 |" in body
+    assert "| **cycle, mean** (sum of the stages) | **36** |" in body
+    assert "| **cycle, median** (`cycle_ms`) | **40** | 30 |" in body
+    assert "| cycle, p99 | 60 |" in body
+    # ours / OctoMap in CPU time: 3 / 300.
+    assert "(`discretize=False`) | 400 | 300 | 0.01 |" in body
+    assert "| Open3D TSDF | not installed" in body
+    assert "real time" not in body  # no bench_realtime results: no line
