@@ -202,7 +202,7 @@ def scenario_chain(path):
             )
         raw = read_scenario_yaml(path)
         chain.append((path, raw))
-        if "base" not in raw:
+        if raw.get("base", "") == "":  # "" = none, as a dumped Scenario
             break
         path = _resolve_base(path, raw["base"])
     return chain[::-1]
