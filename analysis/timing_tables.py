@@ -24,10 +24,15 @@ SEED_MONITOR_MS = {
 
 
 # The budgets the project set per step (key, limit in the key's unit): the
-# monitor cycle within one 30 Hz Kinect frame, the filter and the grid well
+# monitor cycle well within one 30 Hz Kinect frame, the filter and the grid
 # inside it, the observer and the NSB step inside their control periods.
 TARGETS = {
-    "bench_monitor": (("cycle_ms", 33.0), ("occupancy_kinect_5cm_ms", 3.0)),
+    # The cycle as it runs (monitor_cycle): 15 ms at 0.09 m, 25 at 0.05 m.
+    "bench_monitor": (
+        ("cycle_ms", 15.0),
+        ("cycle_5cm_ms", 25.0),
+        ("occupancy_kinect_5cm_ms", 3.0),
+    ),
     "bench_distance": (("distance_ms", 1.5), ("distance_5cm_ms", 4.0)),
     "bench_perception": (("selffilter_cpu_ms", 10.0),),
     "bench_reachability": (("reachability_cpu_ms", 10.0),),
