@@ -2,8 +2,8 @@
 
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
+    [--no-replay] [--record BAG]
 closerange calibrate NAME_OR_YAML [--out DIR]
-closerange run NAME_OR_YAML --record BAG
 closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 closerange warmup
@@ -83,6 +83,7 @@ def _cmd_run(args):
             duration=args.duration,
             progress=not args.quiet,
             live_meshcat=args.meshcat,
+            replay=not args.no_replay,
             record=args.record,
         )
     print(
@@ -170,6 +171,11 @@ def make_parser():
         "--meshcat",
         action="store_true",
         help="serve a live Meshcat on localhost while running",
+    )
+    run.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="record no Meshcat replay (no replay.html; faster)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument(

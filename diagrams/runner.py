@@ -140,9 +140,11 @@ def run_scenario(
     record=None,
     sources=None,
     live_meshcat=False,
+    replay=True,
 ):
-    """Loads, builds and simulates a scenario; writes replay.html, log.npz
-    and plots into ``out_dir``. Returns a RunResult.
+    """Loads, builds and simulates a scenario; writes replay.html (unless
+    ``replay`` is False: nothing is recorded), log.npz and plots into
+    ``out_dir``. Returns a RunResult.
 
     ``record``: a bag path the run's sensor streams are written to (ROS 2,
     MCAP); ``sources``: where the diagram's motion and sensor frames come
@@ -187,7 +189,8 @@ def run_scenario(
     built = build_scenario(module, scenario, meshcat, path, **build_args)
     simulator = Simulator(built.diagram)
     root_context = simulator.get_mutable_context()
-    meshcat.StartRecording(frames_per_second=30.0)
+    if replay:
+        meshcat.StartRecording(frames_per_second=30.0)
     simulator.Initialize()
 
     start = time.perf_counter()
@@ -195,13 +198,13 @@ def run_scenario(
         simulator, scenario.duration, progress, label=scenario.diagram
     )
     wall_time = time.perf_counter() - start
-    meshcat.StopRecording()
-    meshcat.PublishRecording()
-
     files = []
-    replay = out_dir / "replay.html"
-    replay.write_text(meshcat.StaticHtml())
-    files.append(replay)
+    if replay:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        replay_path = out_dir / "replay.html"
+        replay_path.write_text(meshcat.StaticHtml())
+        files.append(replay_path)
 
     log = collect_log(built, root_context)
     if built.finish is not None:
