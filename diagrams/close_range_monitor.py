@@ -121,24 +121,42 @@ class Scenario(ScriptedScenario):
         )
 
 
-def build(scenario, meshcat):
-    builder = DiagramBuilder()
-    scene = add_kinematic_scene(
-        builder,
-        scenario.directives,
-        moving_instances=[scenario.robot_instance, scenario.human_instance],
-    )
+@dataclasses.dataclass
+class CloseRangeMonitor:
+    """The monitor's systems in a diagram (:func:`add_close_range_monitor`).
+
+    Attributes:
+      reachability: the ReachabilityGridSystem computing C(t).
+      close_range: the ZeroOrderHold holding C(t) between samples.
+      fuser: the ObstacleOctreeFuser (O(t) in the robot base frame B).
+      distance: the ObstacleDistance (robot ↔ O(t)).
+      sensors, filters: sensor name → the sensor and its self-filter.
+    """
+
+    reachability: ReachabilityGridSystem
+    close_range: ZeroOrderHold
+    fuser: ObstacleOctreeFuser
+    distance: ObstacleDistance
+    sensors: dict
+    filters: dict
+
+
+def add_close_range_monitor(builder, scene, scenario, robot_positions):
+    """Adds the monitor chain of seed §3.2 to ``builder``: the reachability
+    grid C(t), every camera and laser of ``scenario`` self-filtered, the
+    octree fuser and the robot–O(t) distance.
+
+    Args:
+      scene: the KinematicScene (plant, SceneGraph, position mux).
+      scenario: a :class:`Scenario` (its monitor fields are read).
+      robot_positions: output port of the robot instance's positions, the
+        state the self-filters compare each frame against.
+
+    Returns: CloseRangeMonitor.
+    """
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     query_port = scene.query_output_port()
-
-    # Scripted motion: the robot's path and the person walking up.
-    robot_source = add_scripted_motion(
-        builder, scene, scenario.robot_instance, scenario.robot_motion
-    )
-    human_source = add_scripted_motion(
-        builder, scene, scenario.human_instance, scenario.human_motion
-    )
 
     # The close range C(t) from the full position vector, sampled every
     # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
@@ -187,6 +205,7 @@ def build(scenario, meshcat):
     # Every camera and laser scanner, self-filtered against the robot as it
     # was when the sensor captured (the measured state is the true one),
     # feeds the fuser its rays and its pose.
+    sensors, filters = {}, {}
     for sensor_config in scenario.cameras + scenario.lasers:
         sensor, filt = AddSelfFilteredSensor(
             builder,
@@ -194,7 +213,7 @@ def build(scenario, meshcat):
             scene_graph,
             sensor_config,
             scenario.self_filter,
-            robot_source.get_output_port(),
+            robot_positions,
         )
         name = sensor_config.name
         builder.Connect(
@@ -204,8 +223,9 @@ def build(scenario, meshcat):
         builder.Connect(
             sensor.GetOutputPort("X_WS"), fuser.GetInputPort(f"X_WS_{name}")
         )
+        sensors[name], filters[name] = sensor, filt
 
-    # Minimum distance robot ↔ O(t), and the truth for comparison.
+    # Minimum distance robot ↔ O(t).
     distance = builder.AddNamedSystem(
         "obstacle_distance",
         ObstacleDistance(plant, scene_graph.model_inspector(), [robot]),
@@ -214,6 +234,41 @@ def build(scenario, meshcat):
     builder.Connect(
         fuser.GetOutputPort("octree"), distance.GetInputPort("octree")
     )
+    return CloseRangeMonitor(
+        reachability=reach,
+        close_range=grid_hold,
+        fuser=fuser,
+        distance=distance,
+        sensors=sensors,
+        filters=filters,
+    )
+
+
+def build(scenario, meshcat):
+    builder = DiagramBuilder()
+    scene = add_kinematic_scene(
+        builder,
+        scenario.directives,
+        moving_instances=[scenario.robot_instance, scenario.human_instance],
+    )
+    plant, scene_graph = scene.plant, scene.scene_graph
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    query_port = scene.query_output_port()
+
+    # Scripted motion: the robot's path and the person walking up.
+    robot_source = add_scripted_motion(
+        builder, scene, scenario.robot_instance, scenario.robot_motion
+    )
+    human_source = add_scripted_motion(
+        builder, scene, scenario.human_instance, scenario.human_motion
+    )
+    monitor = add_close_range_monitor(
+        builder, scene, scenario, robot_source.get_output_port()
+    )
+    fuser, distance = monitor.fuser, monitor.distance
+    grid_hold = monitor.close_range
+
+    # The true robot–obstacle distance, for comparison.
     truth = builder.AddNamedSystem(
         "true_distance",
         GroundTruthDistance(
