@@ -31,7 +31,11 @@ import math
 
 import numpy as np
 
-from closerange.systems.common.config import require, require_non_negative
+from closerange.systems.common.config import (
+    ConfigError,
+    require,
+    require_non_negative,
+)
 
 
 @dataclasses.dataclass
@@ -121,3 +125,83 @@ class RegionTable:
 
     def index(self, name):
         return self.names.index(name)
+
+
+#: The ISO/TS 15066 region of each collision geometry of closerange's human
+#: model (``models/human``). Where one geometry spans several regions it
+#: takes the most restrictive (lowest v_max) of them: the head sphere is
+#: the face, a leg capsule (hip to floor) the lower leg.
+HUMAN_MODEL_GEOMETRY_REGIONS = {
+    "head": "face",
+    "neck": "neck",
+    "chest": "chest",
+    "pelvis": "pelvis",
+    "leg_left": "lower_leg",
+    "leg_right": "lower_leg",
+    "shoulder": "back_shoulders",
+    "upper_arm": "upper_arm_elbow",
+    "lower_arm": "lower_arm_wrist",
+    "hand": "hand_finger",
+}
+
+
+@dataclasses.dataclass
+class HumanRegionMap:
+    """Which body region each collision geometry of a person is.
+
+    human_instance: the person's model instance.
+    geometry_regions: collision geometry name (the SDFormat ``<collision>``
+      name, without the model scope) → region name of the region table.
+      Every collision geometry of the person must be named: a geometry
+      without a region would be a contact nobody judges.
+    """
+
+    human_instance: str = "human"
+    geometry_regions: dict[str, str] = dataclasses.field(
+        default_factory=lambda: dict(HUMAN_MODEL_GEOMETRY_REGIONS)
+    )
+
+    def validate(self):
+        require(
+            bool(self.human_instance),
+            self,
+            "human_instance",
+            "must name a model instance",
+        )
+
+
+def geometry_regions(plant, inspector, region_map, region_names):
+    """{GeometryId: region index} of every collision geometry of the
+    person (``region_map.human_instance``), by ``region_names`` (the region
+    table's order). Raises ConfigError naming a geometry without a region
+    or a region that is not in the table."""
+    if not plant.HasModelInstanceNamed(region_map.human_instance):
+        raise ConfigError(
+            f"HumanRegionMap.human_instance = "
+            f"{region_map.human_instance!r}: no such model instance"
+        )
+    instance = plant.GetModelInstanceByName(region_map.human_instance)
+    regions = {}
+    for body_index in plant.GetBodyIndices(instance):
+        body = plant.get_body(body_index)
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            name = inspector.GetName(gid).split("::")[-1]
+            region = region_map.geometry_regions.get(name)
+            if region is None:
+                raise ConfigError(
+                    f"HumanRegionMap.geometry_regions: no region for the "
+                    f"collision geometry {name!r} of body {body.name()!r}"
+                )
+            if region not in region_names:
+                raise ConfigError(
+                    f"HumanRegionMap.geometry_regions[{name!r}] = "
+                    f"{region!r}: not a region of the table "
+                    f"({', '.join(region_names)})"
+                )
+            regions[gid] = region_names.index(region)
+    if not regions:
+        raise ConfigError(
+            f"HumanRegionMap.human_instance = "
+            f"{region_map.human_instance!r}: has no collision geometry"
+        )
+    return regions
