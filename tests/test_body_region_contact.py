@@ -12,9 +12,6 @@ Contact starts at probe position y = -0.255 m.
 
 import numpy as np
 import pytest
-from pydrake.geometry import SceneGraph
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
@@ -22,10 +19,6 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.trajectories import PiecewisePolynomial
 
 from closerange.systems.common.config import ConfigError
-from closerange.systems.common.model_paths import (
-    add_closerange_models,
-    model_url,
-)
 from closerange.systems.contact.body_region_contact import (
     BodyRegionContact,
     BodyRegionContactConfig,
@@ -34,23 +27,9 @@ from closerange.systems.supervisor.body_regions import (
     HumanRegionMap,
     default_body_regions,
 )
+from tests.fixtures.probe_scene import add_probe_and_human
 from tests.fixtures.side_by_side import run_side_by_side
 
-PROBE_SDF = """<?xml version="1.0"?>
-<sdf version="1.9"><model name="probe">
-<link name="probe_base"/>
-<joint name="weld" type="fixed"><parent>world</parent>
-<child>probe_base</child></joint>
-<link name="probe"><inertial><mass>1</mass><inertia><ixx>0.01</ixx>
-<iyy>0.01</iyy><izz>0.01</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz>
-</inertia></inertial>
-<collision name="tip"><pose>0 0 0.72 0 0 0</pose>
-<geometry><sphere><radius>0.03</radius></sphere></geometry></collision>
-</link>
-<joint name="probe_y" type="prismatic"><parent>probe_base</parent>
-<child>probe</child><axis><xyz>0 1 0</xyz>
-<limit><lower>-5</lower><upper>5</upper></limit></axis></joint>
-</model></sdf>"""
 CONTACT_Y = -0.255  # probe position at first contact [m]
 HAND = 9  # hand_finger in the default table
 K_HAND, M_HAND = 75e3, 0.6  # ISO/TS 15066 Table A.3 [N/m, kg]
@@ -61,15 +40,7 @@ def probe_scene(times, probe_y, config):
     against the standing human; returns (diagram, contact system,
     loggers, plant)."""
     builder = DiagramBuilder()
-    scene_graph = builder.AddSystem(SceneGraph())
-    plant = MultibodyPlant(0.0)
-    plant.RegisterAsSourceForSceneGraph(scene_graph)
-    parser = Parser(plant)
-    add_closerange_models(parser)
-    parser.AddModels(url=model_url("human/human.sdf"))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("human_origin"))
-    (probe,) = parser.AddModelsFromString(PROBE_SDF, "sdf")
-    plant.Finalize()
+    plant, scene_graph, probe = add_probe_and_human(builder)
     q0 = plant.GetPositions(plant.CreateDefaultContext())
     k = plant.GetJointByName("probe_y").position_start()
     columns = np.tile(q0[:, None], (1, len(times)))
