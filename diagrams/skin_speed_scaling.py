@@ -26,6 +26,16 @@ decoded level
    hand's collision geometry to the skin support, solved at build time):
    it approaches in steps through every level, touches, withdraws, and
    later slaps onto the skin quickly from afar.
+
+``speed_policy: supervisor`` replaces step 4 with the safety supervisor of
+:mod:`closerange.systems.supervisor.safety_supervisor`: its speed scale is
+the rate of the path's time (a time-scaled copy of the same closed path at
+level 0's speed). With ``supervisor.policy: skin_table`` it reads the same
+decoded level (Table 1 through the supervisor's interface); with
+``ssm_pfl`` it runs speed and separation monitoring and power and force
+limiting on the true robot–person distance (an ideal separation monitor:
+the cell has no 3-D sensing), with the skin's contact as the contact
+detector.
 """
 
 import dataclasses
@@ -34,13 +44,18 @@ import json
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import TrajectorySource
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    Gain,
+    Saturation,
+    TrajectorySource,
+)
 from pydrake.trajectories import PiecewisePolynomial
 
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScenarioBase
 from closerange.diagrams.scene import add_kinematic_scene, model_instance
-from closerange.systems.common.config import require
+from closerange.systems.common.config import choice, require
 from closerange.systems.distance.true_distance import GroundTruthDistance
 from closerange.systems.skin.proximity_skin import (
     ProximitySkin,
@@ -70,6 +85,24 @@ from closerange.systems.skin.tcp_path import (
     TcpPathFollower,
     TcpSpeedMeter,
     TcpSpeedMeterConfig,
+)
+from closerange.systems.supervisor.body_region_label import (
+    BodyRegionLabel,
+    BodyRegionLabelConfig,
+)
+from closerange.systems.supervisor.body_regions import HumanRegionMap
+from closerange.systems.supervisor.person_truth import (
+    PersonTruth,
+    PersonTruthConfig,
+)
+from closerange.systems.supervisor.safety_supervisor import (
+    MODE_NAMES,
+    SafetySupervisor,
+    SafetySupervisorConfig,
+)
+from closerange.systems.supervisor.time_scaled_path import (
+    TimeScaledPath,
+    TimeScaledPathConfig,
 )
 
 
@@ -147,6 +180,18 @@ class Scenario(ScenarioBase):
     #: Steady state: the target speed held (and reached) for at least this
     #: long [s] before a level's speed is compared with Table 1.
     steady_state_min_duration: float = 0.2
+    #: What sets the path speed: ``seed_table`` (the level through the
+    #: jerk-limited speed scaler, the seed's experiment) or ``supervisor``
+    #: (the SafetySupervisor's speed scale; see the module docstring).
+    speed_policy: str = choice("seed_table", "supervisor")
+    #: The supervisor (``speed_policy: supervisor``).
+    supervisor: SafetySupervisorConfig = dataclasses.field(
+        default_factory=SafetySupervisorConfig
+    )
+    #: The time-scaled path the supervisor drives (period, rise rate).
+    supervised_path: TimeScaledPathConfig = dataclasses.field(
+        default_factory=lambda: TimeScaledPathConfig(loop=True)
+    )
 
     def validate(self):
         super().validate()
@@ -168,10 +213,12 @@ def build(scenario, meshcat):
     # 1. The robot on its path at the commanded speed.
     follower = builder.AddSystem(TcpPathFollower(plant, robot, scenario.path))
     follower.set_name("tcp_path")
-    builder.Connect(
-        follower.GetOutputPort("positions"),
-        scene.position_input(scenario.robot_instance),
-    )
+    supervised = scenario.speed_policy == "supervisor"
+    if not supervised:
+        builder.Connect(
+            follower.GetOutputPort("positions"),
+            scene.position_input(scenario.robot_instance),
+        )
     meter = builder.AddSystem(
         TcpSpeedMeter(
             plant,
@@ -251,19 +298,20 @@ def build(scenario, meshcat):
         compare_decoder.GetInputPort("lines"),
     )
 
-    # 4. The speed scaler drives the path.
-    scaler = builder.AddSystem(
-        SpeedScaler(scenario.scaler, start_stopped=True)
-    )
-    scaler.set_name("speed_scaler")
-    builder.Connect(
-        decoder.GetOutputPort("safety_level"),
-        scaler.GetInputPort("safety_level"),
-    )
-    builder.Connect(
-        scaler.GetOutputPort("path_position"),
-        follower.GetInputPort("path_position"),
-    )
+    # 4. The speed scaler drives the path (or the supervisor: below).
+    if not supervised:
+        scaler = builder.AddSystem(
+            SpeedScaler(scenario.scaler, start_stopped=True)
+        )
+        scaler.set_name("speed_scaler")
+        builder.Connect(
+            decoder.GetOutputPort("safety_level"),
+            scaler.GetInputPort("safety_level"),
+        )
+        builder.Connect(
+            scaler.GetOutputPort("path_position"),
+            follower.GetInputPort("path_position"),
+        )
 
     # 5. The hand, scripted by its distance to the skin.
     hand_trajectory, hand_solution = hand_approach_trajectory(
@@ -303,6 +351,28 @@ def build(scenario, meshcat):
         taxels.GetInputPort("element_voltages"),
     )
 
+    if supervised:
+        return _build_supervised(
+            builder,
+            scene,
+            scenario,
+            follower,
+            decoder,
+            classifier,
+            {
+                "safety_level": decoder.GetOutputPort("safety_level"),
+                "proximity_signal": classifier.GetOutputPort(
+                    "proximity_signal"
+                ),
+                "contact": classifier.GetOutputPort("contact"),
+                "tcp_speed_measured": meter.GetOutputPort("tcp_speed"),
+                "p_WTcp": meter.GetOutputPort("p_WTcp"),
+                "hand_skin_distance": hand_distance.GetOutputPort(
+                    "min_distance"
+                ),
+                "contact_force": skin.GetOutputPort("contact_force"),
+            },
+        )
     signals = {
         "safety_level": decoder.GetOutputPort("safety_level"),
         "safety_level_sent": classifier.GetOutputPort("safety_level"),
@@ -357,6 +427,134 @@ def build(scenario, meshcat):
 def contact_force_max(log):
     """(T, 1) largest silicone pad force [N] over the skin per sample."""
     return log["contact_force"].max(axis=1, keepdims=True)
+
+
+def _build_supervised(
+    builder, scene, scenario, follower, decoder, classifier, signals
+):
+    """Step 4 with the safety supervisor: the path at level 0's speed,
+    time-scaled by the supervisor's speed scale."""
+    plant = scene.plant
+    inspector = scene.scene_graph.model_inspector()
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    config = scenario.supervisor
+    v0 = scenario.scaler.level_speeds_mm_s[0] * 1e-3  # [m/s]
+    duration = follower.path_length / v0
+    times = np.linspace(0.0, duration, 401)
+    task = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        times, follower.positions_at(times * v0).T, True
+    )
+    path = builder.AddNamedSystem(
+        "supervised_path", TimeScaledPath(task, scenario.supervised_path)
+    )
+    builder.Connect(
+        path.GetOutputPort("position"),
+        scene.position_input(scenario.robot_instance),
+    )
+    supervisor = builder.AddNamedSystem(
+        "safety_supervisor", SafetySupervisor(plant, [robot], config)
+    )
+    sources = {
+        "robot_state": path.GetOutputPort("state"),
+        "nominal_velocity": path.GetOutputPort("nominal_velocity"),
+        "skin_level": decoder.GetOutputPort("safety_level"),
+        "contact_detected": classifier.GetOutputPort("contact"),
+    }
+    if config.policy == "ssm_pfl":
+        # The ideal separation monitor: the true robot–person distance
+        # (0 while they touch), its pair and body, no sensor fault.
+        region_map = HumanRegionMap(human_instance=scenario.human_instance)
+        truth = builder.AddNamedSystem(
+            "ideal_separation_monitor",
+            PersonTruth(
+                plant,
+                inspector,
+                [robot],
+                PersonTruthConfig(region_map=region_map),
+                config.body_regions,
+            ),
+        )
+        builder.Connect(
+            scene.query_output_port(), truth.GetInputPort("query_object")
+        )
+        clamp = builder.AddSystem(Saturation([0.0], [np.inf]))
+        builder.Connect(
+            truth.GetOutputPort("separation"), clamp.get_input_port()
+        )
+        label = builder.AddNamedSystem(
+            "body_region_label",
+            BodyRegionLabel(
+                plant,
+                inspector,
+                BodyRegionLabelConfig(region_map=region_map),
+                config.body_regions,
+            ),
+        )
+        builder.Connect(
+            scene.query_output_port(), label.GetInputPort("query_object")
+        )
+        builder.Connect(
+            truth.GetOutputPort("closest_points_W"),
+            label.GetInputPort("closest_points_W"),
+        )
+        no_fault = builder.AddSystem(ConstantVectorSource([0.0]))
+        # The true distance observes all of the scene: no unobserved space.
+        all_observed = builder.AddSystem(ConstantVectorSource([np.inf]))
+        sources |= {
+            "min_distance": clamp.get_output_port(),
+            "closest_points_W": truth.GetOutputPort("closest_points_W"),
+            "closest_body": truth.GetOutputPort("robot_body"),
+            "sensor_fault": no_fault.get_output_port(),
+            "unobserved_distance": all_observed.get_output_port(),
+            "body_region": label.GetOutputPort("body_region"),
+        }
+    for name, port in sources.items():
+        builder.Connect(port, supervisor.GetInputPort(name))
+    builder.Connect(
+        supervisor.GetOutputPort("speed_scale"),
+        path.GetInputPort("speed_scale"),
+    )
+    commanded = builder.AddSystem(Gain(v0, 1))
+    builder.Connect(
+        path.GetOutputPort("applied_scale"), commanded.get_input_port()
+    )
+    signals = dict(signals)
+    signals |= {
+        "tcp_speed_commanded": commanded.get_output_port(),
+        "path_time": path.GetOutputPort("path_time"),
+        "cycles": path.GetOutputPort("cycles"),
+    }
+    for name in (
+        "speed_scale",
+        "mode",
+        "s_p",
+        "separation",
+        "v_toward_human",
+        "v_pfl_limit",
+        "fault",
+    ):
+        signals[name] = supervisor.GetOutputPort(name)
+
+    def finish(simulator, root_context, out_dir):
+        from closerange.diagrams.supervised_cell import unsupervised_progress
+
+        unsupervised = unsupervised_progress(
+            task, scenario.supervised_path, root_context.get_time()
+        )
+        return {
+            "mode_names": np.array(MODE_NAMES),
+            "task_duration": np.array([duration]),
+            "unsupervised_progress": np.array([unsupervised]),
+        }
+
+    return BuiltScenario.from_builder(
+        builder,
+        scenario,
+        signals,
+        plot=lambda log, out: plot_supervised(log, out, scenario),
+        finish=finish,
+        keep_alive=[plant],
+    )
 
 
 # --------------------------------------------------------------------------
@@ -809,3 +1007,52 @@ def plot(log, out_dir, scenario):
     fig.savefig(path2, dpi=110)
     plt.close(fig)
     return [path, path2]
+
+
+def plot_supervised(log, out_dir, scenario):
+    """The supervisor's run: the skin's level and the TCP speed with the
+    supervisor's mode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log["t"]
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    ax = axes[0]
+    ax.step(t, log["safety_level"][:, 0], where="post", color="k", lw=0.8)
+    ax.set_ylabel("decoded skin level")
+    twin = ax.twinx()
+    twin.step(t, log["mode"][:, 0], where="post", color="tab:purple")
+    twin.set_yticks(range(len(MODE_NAMES)))
+    twin.set_yticklabels(MODE_NAMES, fontsize=7)
+    ax.set_title(
+        f"IRB 140 under the safety supervisor "
+        f"(policy {scenario.supervisor.policy})"
+    )
+    ax = axes[1]
+    ax.plot(
+        t,
+        log["tcp_speed_commanded"][:, 0] * 1e3,
+        color="tab:orange",
+        lw=2,
+        label="commanded (speed scale x level 0)",
+    )
+    ax.plot(
+        t,
+        log["tcp_speed_measured"][:, 0] * 1e3,
+        color="k",
+        lw=0.8,
+        ls="--",
+        label="measured (SceneGraph)",
+    )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("TCP linear speed [mm/s]")
+    ax.legend(loc="upper right", fontsize=8)
+    for a in axes:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out_dir / f"skin_speed_scaling_{scenario.supervisor.policy}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
