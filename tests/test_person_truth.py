@@ -29,7 +29,8 @@ from tests.fixtures.probe_scene import (
     posed_scene_graph_context,
 )
 
-HAND, FACE = 9, 1  # region indices in the default ISO/TS 15066 table
+# Region indices in the default ISO/TS 15066 table.
+HAND, FACE, LOWER_LEG = 9, 1, 11
 
 
 def scene(probe_y):
@@ -122,8 +123,15 @@ def label_of(p_WO, probe_y=-1.0, config=None):
 
 
 def test_region_label_of_monitored_points():
-    # 0.10 m outside the hand's face: the hand (within a leaf diagonal).
-    assert label_of([0.0, -0.325, 0.72]) == HAND
+    # 0.10 m outside the hand's face (and 0.155 m from the right leg's
+    # geometry, 0.157 m from the lower arm): within 0.12 m only the hand.
+    hand_only = BodyRegionLabelConfig(max_distance=0.12)
+    assert label_of([0.0, -0.325, 0.72], config=hand_only) == HAND
+    # Within a leaf diagonal (0.1559 m) the leg too: the most restrictive
+    # of the two by v_max = F / sqrt(m_H k), lower leg 260 / sqrt(75 *
+    # 60000) = 0.123 m/s against the hand's 280 / sqrt(0.6 * 75000) =
+    # 1.320 m/s (Tables A.2/A.3).
+    assert label_of([0.0, -0.325, 0.72]) == LOWER_LEG
     # Beside the head (sphere r 0.11 at (0, 0, 1.64)): the face.
     assert label_of([0.0, 0.2, 1.64]) == FACE
     # 0.5 m from the person, or undefined: unknown.

@@ -252,6 +252,22 @@ def test_pfl_mode_inside_s_p_and_its_speed():
     assert rig.mode() == "protective_stop" and rig.out("speed_scale") == 0
 
 
+def test_pfl_bounds_the_full_speed_not_its_part_along_the_pair():
+    # The obstacle point 0.3 m beside the slider's point (along y), the
+    # slider moving at 0.5 m/s along x: no speed towards the person, but
+    # an impact's direction is not the pair's, so PFL bounds |v| = 0.5 m/s.
+    # Across its rail the slider is rigid (m_R = inf along y): chest
+    # v_max = 280 / sqrt(40 * 25000) = 0.28 m/s, scale 0.28 / 0.5 = 0.56.
+    # SSM: S_p of the stopped slider is 1.6 * 0.11 + 0.16 = 0.336 > 0.3 m.
+    rig = slider_rig(d=0.3, region=CHEST)
+    rig.fix("closest_points_W", [0.1, 0, 0, 0.1, 0.3, 0])
+    rig.step()
+    assert rig.out("v_toward_human") == pytest.approx(0.0, abs=1e-12)
+    assert rig.out("v_pfl_limit") == pytest.approx(0.28, abs=1e-9)
+    assert rig.mode() == "pfl"
+    assert rig.out("speed_scale") == pytest.approx(0.56, abs=1e-9)
+
+
 def test_pfl_is_off_without_a_contact_detector():
     # PFL relies on the contact staying transient (the robot reacts to
     # it); with no contact_detected input the slider stops inside S_p.

@@ -283,15 +283,23 @@ def closest_pair_limits(robot, braking, params, step):
         v_toward = np.dot(Jn, step.v)
     else:
         v_toward = np.sqrt(np.sum((J @ step.v) ** 2))
+    # PFL bounds the robot point's full speed at scale 1: the direction of
+    # an impact is not the monitored pair's (the person moves, the pair is
+    # quantised to a leaf), and the full speed bounds every direction's.
     if step.v_nominal.shape[0] == 0:
         v_nominal = robot.velocity_limits
         u_nominal = np.dot(lever, robot.velocity_limits)
+        u_pfl = 0.0
+        for i in range(n):
+            column = np.sqrt(J[0, i] ** 2 + J[1, i] ** 2 + J[2, i] ** 2)
+            u_pfl += column * robot.velocity_limits[i]
     else:
         v_nominal = step.v_nominal
+        u_pfl = np.sqrt(np.sum((J @ v_nominal) ** 2))
         if has_direction:
             u_nominal = np.dot(Jn, v_nominal)
         else:
-            u_nominal = np.sqrt(np.sum((J @ v_nominal) ** 2))
+            u_nominal = u_pfl
     # 1 / m_R over the joints free during an impact.
     free = robot.free
     m = free.shape[0]
@@ -361,10 +369,10 @@ def closest_pair_limits(robot, braking, params, step):
         region, v_pfl = chosen, best
     if not step.pfl_enabled:
         scale_pfl = 0.0
-    elif u_nominal <= v_pfl:
+    elif u_pfl <= v_pfl:
         scale_pfl = 1.0
     else:
-        scale_pfl = v_pfl / u_nominal
+        scale_pfl = v_pfl / u_pfl
     return PairLimits(
         params.human_speed * (t_r + t_s),
         max(v_toward, 0.0) * t_r,

@@ -3,11 +3,14 @@
 The supervisor's PFL limit depends on the body region at the monitor's
 closest obstacle point (ISO/TS 15066 Annex A); a person tracker would label
 it in a real cell. In simulation the scene knows it: the region of the
-person's collision geometry nearest to that point, if it lies within
-``max_distance`` (the point is on an octree leaf, within one leaf diagonal
-of the surface that made it); otherwise the point is not on the person and
-the region is unknown (-1), which the supervisor takes as its most
-restrictive one.
+person's collision geometries within ``max_distance`` of that point (the
+point is an octree leaf's, within one leaf diagonal of the surface that
+made it). Where several regions lie that close (a leaf at the chest and
+the pelvis) the point may belong to any of them: the label is the most
+restrictive one, the lowest v_max = F / sqrt(m_H k) (ISO/TS 15066 A.3 for
+a rigid robot, μ = m_H; a finite robot mass raises every region's v_max).
+No region that close: the point is not on the person and the region is
+unknown (-1), which the supervisor takes as its most restrictive one.
 """
 
 import dataclasses
@@ -62,9 +65,9 @@ class BodyRegionLabel(LeafSystem):
       closest_points_W: [6] m, the monitor's closest robot point, then
         obstacle point p_WO, in W.
     Outputs:
-      body_region: [1] index in ``regions`` of the region whose geometry
-        is nearest to p_WO within ``max_distance``; -1 when none is, or
-        p_WO is NaN (the supervisor's ``body_region`` input).
+      body_region: [1] index in ``regions`` of the most restrictive
+        region with a geometry within ``max_distance`` of p_WO; -1 when
+        none is, or p_WO is NaN (the supervisor's ``body_region`` input).
 
     Args:
       plant: the finalized MultibodyPlant of the scene.
@@ -77,7 +80,13 @@ class BodyRegionLabel(LeafSystem):
         super().__init__()
         config = validate_config(config or BodyRegionLabelConfig())
         self._config = config
-        names = tuple(r.name for r in (regions or default_body_regions()))
+        regions = regions or default_body_regions()
+        names = tuple(r.name for r in regions)
+        # v_max with μ = m_H (a rigid robot): the restrictiveness order.
+        self._v_max_rigid = [
+            r.transient_force / math.sqrt(r.effective_mass * r.spring_constant)
+            for r in regions
+        ]
         self._region_of = geometry_regions(
             plant, inspector, config.region_map, names
         )
@@ -89,12 +98,12 @@ class BodyRegionLabel(LeafSystem):
 
     def _CalcBodyRegion(self, context, output):
         p_WO = self._points.Eval(context)[3:]
-        region, nearest = -1, math.inf
+        region, lowest = -1, math.inf
         if np.all(np.isfinite(p_WO)):
             for result in self._query.Eval(
                 context
             ).ComputeSignedDistanceToPoint(p_WO, self._config.max_distance):
                 r = self._region_of.get(result.id_G)
-                if r is not None and result.distance < nearest:
-                    region, nearest = r, result.distance
+                if r is not None and self._v_max_rigid[r] < lowest:
+                    region, lowest = r, self._v_max_rigid[r]
         output.SetAtIndex(0, float(region))

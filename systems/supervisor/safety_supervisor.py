@@ -15,8 +15,9 @@ it must stop:
   leaf edge + the self-filter's margin + ``noise_sigmas`` σ(r) of the depth
   noise at the sensor range r of the closest obstacle point. The speed
   scale is the largest one whose S_p fits in the separation.
-* **PFL** (Annex A): inside S_p the robot may go on while its speed
-  towards the person stays at or below v_max = F / sqrt(μ k) of the body
+* **PFL** (Annex A): inside S_p the robot may go on while the full speed
+  ‖J v‖ of its closest point (an impact's direction is not the monitored
+  pair's) stays at or below v_max = F / sqrt(μ k) of the body
   region it would hit (:mod:`closerange.systems.supervisor.body_regions`),
   μ = (1/m_H + 1/m_R)⁻¹, m_R = 1 / (nᵀ J M⁻¹ Jᵀ n) the robot's effective
   mass along n at the closest point (joints listed in ``locked_joints``
