@@ -615,12 +615,15 @@ def reach_positions(plant, human, visit, joint_names, palm_frame_name):
 
 
 def cycle_time_lost(log):
-    """(t, lost [s]): path time the supervised task is behind a task that
-    ran at scale 1 from the start, at each sample."""
+    """(t, lost [s]): path time the supervised task is behind the
+    unsupervised one (scale 1 from the start), at each sample; the
+    unsupervised run's start-up ramp lag (its end lag) is subtracted, so
+    the curve is exact once that ramp is over."""
     t = log["t"]
     progress = log["cycles"][:, 0] * float(log["task_duration"][0])
     progress = progress + log["path_time"][:, 0]
-    return t, t - progress
+    ramp_lag = t[-1] - float(log["unsupervised_progress"][0])
+    return t, np.maximum(t - progress - ramp_lag, 0.0)
 
 
 def plot(log, out_dir):

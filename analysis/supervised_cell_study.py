@@ -1,0 +1,331 @@
+"""The evidence of docs/supervisor.md's supervised cell: the shipped
+``supervised_cell`` run and randomized visits of it judged against the
+simulation's ground truth (closerange.analysis.supervision_judge), and the
+cycle time each speed policy loses (the IRB 140's skin experiment under
+the seed's stop-on-level scaler, the supervisor's Table 1 policy and
+SSM/PFL; the supervised cell under SSM/PFL).
+
+The variants run the shipped scene, task, monitor chain and supervisor
+with cheaper sensors (:func:`cheap`: cameras at 160 x 120 and 15 Hz, the
+octree and C(t) at 15 Hz, lasers at 1 degree): the supervisor then sees a
+slower monitor (its measured latency) through the same code. One diagram
+is built; each variant swaps the person's trajectory
+(TrajectorySource.UpdateTrajectory) and starts from a fresh context.
+
+  python -m closerange.analysis.supervised_cell_study [--variants N]
+"""
+
+import argparse
+import dataclasses
+import math
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from closerange.analysis.supervision_judge import cycle_time_lost, judge
+from closerange.diagrams import supervised_cell
+from closerange.diagrams.keyframes import keyframe_trajectory
+from closerange.diagrams.runner import collect_log, make_meshcat, run_scenario
+from closerange.diagrams.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "supervisor.md"
+IMAGE = ROOT / "docs" / "images" / "supervised_cell.png"
+BEGIN, END = (
+    "<!-- BEGIN supervised_cell_study -->",
+    "<!-- END supervised_cell_study -->",
+)
+SEED = 18
+VARIANTS = 20
+
+#: The LWR's wrist positions a random reach aims at come from this many
+#: seconds of the task's cycle (its keyframes span 5.6 s).
+TASK_CYCLE = 5.6
+
+
+def cheap(scenario):
+    """The scenario with cheaper sensors (module docstring)."""
+    rate = 15.0
+    cameras = [
+        dataclasses.replace(c, width=160, height=120, rate_hz=rate)
+        for c in scenario.cameras
+    ]
+    lasers = [
+        dataclasses.replace(s, resolution_deg=1.0, oversampling=2)
+        for s in scenario.lasers
+    ]
+    octree = dataclasses.replace(scenario.octree, update_period=1.0 / rate)
+    return dataclasses.replace(
+        scenario,
+        cameras=cameras,
+        lasers=lasers,
+        octree=octree,
+        reachability_period=1.0 / rate,
+        draw_period=1000.0,
+    )
+
+
+def visit_duration(visit, reach_time=1.5):
+    """An upper bound [s] on the visit's end (walks, reach, hold, back)."""
+    walk = math.dist(visit.start_xy, visit.stand_xy) + math.dist(
+        visit.stand_xy, visit.leave_xy
+    )
+    return (
+        visit.enter_time
+        + walk / visit.walk_speed
+        + 2 * reach_time
+        + visit.hold_time
+    )
+
+
+def random_visit(
+    rng, plant, robot, task, approach=(0.6, 1.2), hold=(0.2, 1.0)
+):
+    """A visit whose palm reaches near the LWR's wrist at a random instant
+    of the task, from a random side of it: the person walks ``approach``
+    [m] (uniform) to a stand 0.45-0.6 m from the target at up to 1.6 m/s,
+    reaches with either arm at 0.4-1.0 m/s, holds ``hold`` [s], leaves."""
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(
+        context, robot, task.value(rng.uniform(0, TASK_CYCLE))[:, 0]
+    )
+    wrist = plant.EvalBodyPoseInWorld(
+        context, plant.GetBodyByName("lwr_link_5", robot)
+    ).translation()
+    target = wrist + rng.uniform(-0.05, 0.05, 3)
+    base_xy = np.array([0.35, 0.0])
+    outward = target[:2] - base_xy
+    angle = math.atan2(outward[1], outward[0]) + rng.uniform(-0.5, 0.5)
+    direction = np.array([math.cos(angle), math.sin(angle)])
+    stand = target[:2] + direction * rng.uniform(0.45, 0.6)
+    # Keep the person's feet out of the platform (1.2 x 0.6 m).
+    while abs(stand[0]) < 0.85 and abs(stand[1]) < 0.55:
+        stand = stand + 0.05 * direction
+    start = stand + direction * rng.uniform(*approach)
+    return supervised_cell.PersonVisit(
+        start_xy=start.tolist(),
+        stand_xy=stand.tolist(),
+        leave_xy=start.tolist(),
+        yaw=angle + math.pi,
+        enter_time=float(rng.uniform(0.3, 0.8)),
+        walk_speed=float(rng.uniform(0.4, 1.6)),
+        arm=str(rng.choice(["right", "left"])),
+        reach_target_W=target.tolist(),
+        reach_speed=float(rng.uniform(0.4, 1.0)),
+        hold_time=float(rng.uniform(*hold)),
+    )
+
+
+def build_cheap_cell():
+    """(cheap scenario, its BuiltScenario, the scene's plant)."""
+    _, scenario = load_scenario("supervised_cell")
+    scenario = cheap(scenario)
+    built = supervised_cell.build(scenario, make_meshcat())
+    return scenario, built, built.keep_alive[0]
+
+
+def run_visit(cell, visit, duration):
+    """(scenario with the visit, log) of one run of ``cell``."""
+    scenario, built, plant = cell
+    scenario = dataclasses.replace(scenario, person=visit)
+    human = plant.GetModelInstanceByName(scenario.human_instance)
+    motion = dataclasses.replace(
+        scenario.human_motion,
+        interpolation="linear",
+        keyframes=supervised_cell.visit_keyframes(plant, human, visit),
+    )
+    built.diagram.GetSubsystemByName("person_motion").UpdateTrajectory(
+        keyframe_trajectory(plant, human, motion)
+    )
+    simulator = Simulator(built.diagram)
+    simulator.AdvanceTo(duration)
+    root = simulator.get_context()
+    log = collect_log(built, root)
+    log.update(built.finish(simulator, root, None))
+    return scenario, log
+
+
+def judged(log, scenario):
+    """The judge's result plus whether the person entered C(t) and the
+    cycle time lost."""
+    result = judge(log, scenario)
+    result["visited_close_range"] = bool(
+        np.any(log["person_in_close_range"][:, 0] > 0.5)
+    )
+    result["cycle_time_lost_s"] = cycle_time_lost(log)
+    result["duration_s"] = float(log["t"][-1])
+    return result
+
+
+def random_visits(cell, count, seed=SEED, **visit_ranges):
+    """[(visit, result)] of ``count`` seeded random visits."""
+    scenario, _, plant = cell
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    task = keyframe_trajectory(plant, robot, scenario.robot_motion)
+    rng = np.random.default_rng(seed)
+    results = []
+    for _ in range(count):
+        visit = random_visit(rng, plant, robot, task, **visit_ranges)
+        duration = (
+            visit_duration(visit) + scenario.supervisor.restart_delay + 1.0
+        )
+        variant, log = run_visit(cell, visit, duration)
+        results.append((visit, judged(log, variant)))
+    return results
+
+
+# --------------------------------------------------------------------------
+# Cycle time per policy.
+
+
+def skin_cycle_time_lost(log, scenario):
+    """[s] the IRB 140's path time behind the same path at level 0's speed
+    from t = 0 (the seed's scaler: path_position; the supervisor's
+    time-scaled path: its own unsupervised run, whose start-up ramp both
+    share)."""
+    if "unsupervised_progress" in log:
+        return cycle_time_lost(log)
+    v0 = scenario.scaler.level_speeds_mm_s[0] * 1e-3
+    return float(log["t"][-1] - log["path_position"][-1, 0] / v0)
+
+
+def policy_rows(out_dir):
+    """[(scenario, policy, run [s], cycle time lost [s])]; copies the
+    shipped supervised_cell plot to docs/images."""
+    rows = []
+    for name, policy in (
+        ("skin_speed_scaling", "seed: stop on level (SpeedScaler)"),
+        ("skin_speed_scaling_supervised", "supervisor: Table 1 (skin_table)"),
+        ("skin_speed_scaling_ssm", "supervisor: SSM/PFL (ideal monitor)"),
+    ):
+        result = run_scenario(name, out_dir / name, progress=False)
+        rows.append(
+            (
+                name,
+                policy,
+                float(result.log["t"][-1]),
+                skin_cycle_time_lost(result.log, result.scenario),
+            )
+        )
+    result = run_scenario("supervised_cell", out_dir / "cell", progress=False)
+    IMAGE.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(out_dir / "cell" / "supervised_cell.png", IMAGE)
+    shipped = judged(result.log, result.scenario)
+    rows.append(
+        (
+            "supervised_cell",
+            "supervisor: SSM/PFL (close-range monitor)",
+            shipped["duration_s"],
+            shipped["cycle_time_lost_s"],
+        )
+    )
+    return rows, shipped
+
+
+# --------------------------------------------------------------------------
+# The docs block.
+
+
+def _judge_row(label, r):
+    margin = r["worst_separation_margin_m"]
+    margin = "-" if math.isinf(margin) else f"{margin:.3f}"
+    return (
+        f"| {label} | {r['duration_s']:.1f} | "
+        f"{'yes' if r['visited_close_range'] else 'no'} | "
+        f"{r['max_true_approach_speed']:.3f} | "
+        f"{r['samples_faster_than_pfl']} | {r['separation_violations']} | "
+        f"{margin} | {r['contact_samples']} | {r['peak_force_N']:.1f} | "
+        f"{r['peak_force_ratio']:.2f} | {r['force_violations']} | "
+        f"{r['stopped_samples']} | {r['stuck_stops']} | "
+        f"{r['cycle_time_lost_s']:.2f} |"
+    )
+
+
+def block(rows, shipped, variants):
+    lines = [
+        "`python -m closerange.analysis.supervised_cell_study`",
+        "",
+        "Cycle time lost: path time behind the same task run without the "
+        "supervisor (the IRB 140's closed TCP path at level 0's 400 mm/s; "
+        "the supervised cell's pick-and-place at speed scale 1), at the end "
+        "of each shipped run.",
+        "",
+        "| scenario | speed policy | run [s] | cycle time lost [s] | "
+        "lost [%] |",
+        "|---|---|---|---|---|",
+    ]
+    for name, policy, duration, lost in rows:
+        lines.append(
+            f"| {name} | {policy} | {duration:.1f} | {lost:.2f} | "
+            f"{100 * lost / duration:.1f} |"
+        )
+    lines += [
+        "",
+        "Ground truth (closerange.analysis.supervision_judge) on the "
+        f"shipped run (its own sensors) and {len(variants)} seeded random "
+        f"visits (seed {SEED}: the person's path and side, walking speed "
+        "0.4-1.6 m/s, reach target near the wrist at a random instant of "
+        "the cycle, either arm; cheaper sensors, see the module; each row "
+        "names the walking speed and arm). v_true: the robot's "
+        "largest true speed towards the person; fast: samples where it "
+        "exceeds the true nearest region's v_max; violations: of those, "
+        "true separation < S_p - one leaf diagonal; margin: the smallest "
+        "true separation - (S_p - leaf diagonal) among the fast samples; "
+        "F/F_max: the peak true force over its region's transient limit; "
+        "stuck: samples stopped longer than the restart delay after the "
+        "person left C(t).",
+        "",
+        "| run | run [s] | in C(t) | v_true [m/s] | fast | violations | "
+        "margin [m] | contact samples | peak F [N] | F/F_max | "
+        "force violations | stopped samples | stuck | cycle time lost [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        _judge_row("shipped", shipped),
+    ]
+    for k, (visit, r) in enumerate(variants):
+        lines.append(
+            _judge_row(f"{k} ({visit.walk_speed:.2f} m/s, {visit.arm})", r)
+        )
+    total = [shipped] + [r for _, r in variants]
+    lines += [
+        "",
+        f"Totals over {len(total)} runs: "
+        f"{sum(r['separation_violations'] for r in total)} separation "
+        f"violations, {sum(r['force_violations'] for r in total)} force "
+        f"violations, {sum(r['stuck_stops'] for r in total)} stuck stops; "
+        f"{sum(r['visited_close_range'] for r in total)} runs brought the "
+        "person into C(t).",
+    ]
+    return "\n".join(lines)
+
+
+def write_doc(text):
+    doc = DOC.read_text()
+    if BEGIN not in doc:
+        doc += f"\n{BEGIN}\n{END}\n"
+    doc = re.sub(
+        re.escape(BEGIN) + ".*?" + re.escape(END),
+        lambda m: f"{BEGIN}\n{text}\n{END}",
+        doc,
+        flags=re.S,
+    )
+    DOC.write_text(doc)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--variants", type=int, default=VARIANTS)
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows, shipped = policy_rows(Path(tmp))
+    variants = random_visits(build_cheap_cell(), args.variants)
+    text = block(rows, shipped, variants)
+    print(text)
+    write_doc(text)
+
+
+if __name__ == "__main__":
+    main()
