@@ -120,10 +120,11 @@ def random_visit(
     )
 
 
-def build_cheap_cell():
-    """(cheap scenario, its BuiltScenario, the scene's plant)."""
+def build_cheap_cell(**overrides):
+    """(cheap scenario with ``overrides`` of its fields, its BuiltScenario,
+    the scene's plant)."""
     _, scenario = load_scenario("supervised_cell")
-    scenario = cheap(scenario)
+    scenario = dataclasses.replace(cheap(scenario), **overrides)
     built = supervised_cell.build(scenario, make_meshcat())
     return scenario, built, built.keep_alive[0]
 
@@ -161,18 +162,25 @@ def judged(log, scenario):
     return result
 
 
-def random_visits(cell, count, seed=SEED, **visit_ranges):
-    """[(visit, result)] of ``count`` seeded random visits."""
+def random_visits(cell, count, seed=SEED, tail=None, **visit_ranges):
+    """[(visit, result)] of ``count`` seeded random visits (random_visit's
+    ``visit_ranges``). Each runs until restart_delay + 1 s after a bound
+    on the visit's end (visit_duration), or, with ``tail`` [s], until
+    restart_delay + tail after its last keyframe."""
     scenario, _, plant = cell
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    human = plant.GetModelInstanceByName(scenario.human_instance)
     task = keyframe_trajectory(plant, robot, scenario.robot_motion)
     rng = np.random.default_rng(seed)
     results = []
     for _ in range(count):
         visit = random_visit(rng, plant, robot, task, **visit_ranges)
-        duration = (
-            visit_duration(visit) + scenario.supervisor.restart_delay + 1.0
-        )
+        if tail is None:
+            end, after = visit_duration(visit), 1.0
+        else:
+            keyframes = supervised_cell.visit_keyframes(plant, human, visit)
+            end, after = keyframes[-1].time, tail
+        duration = end + scenario.supervisor.restart_delay + after
         variant, log = run_visit(cell, visit, duration)
         results.append((visit, judged(log, variant)))
     return results
