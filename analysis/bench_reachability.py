@@ -27,18 +27,14 @@ cells over the cells the converged Monte Carlo reference reaches
 The third-party keys are left out where ../shared is absent.
 
   python -m closerange.analysis.bench_reachability [--states 20]
-  [--write-docs]
 
-``--write-docs`` writes the tables into docs/reachability.md.
+docs/reachability.md shows the keys of ``out/bench.json`` (block
+``reachability_timing``, written by ``make evidence``).
 """
 
 import argparse
-import contextlib
-import io
 import itertools
-import re
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,36 +213,8 @@ def run(num_states=20):
     return results
 
 
-def write_docs(printed, command, path=Path("docs/reachability.md")):
-    """Replaces the timing block of docs/reachability.md by the printed
-    tables."""
-    begin = "<!-- reachability_bench:begin -->"
-    end = "<!-- reachability_bench:end -->"
-    block = "\n".join(
-        [begin, f"<!-- written by `{command}` -->", "```", printed.strip()]
-        + ["```", end]
-    )
-    text = path.read_text()
-    text = re.sub(
-        re.escape(begin) + ".*?" + re.escape(end),
-        lambda _: block,
-        text,
-        flags=re.S,
-    )
-    path.write_text(text)
-
-
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--states", type=int, default=20)
-    parser.add_argument("--write-docs", action="store_true")
     args = parser.parse_args()
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        run(args.states)
-    print(printed.getvalue())
-    if args.write_docs:
-        write_docs(
-            printed.getvalue(),
-            "python -m closerange.analysis.bench_reachability --write-docs",
-        )
+    run(args.states)
