@@ -197,4 +197,11 @@ PRODUCERS = (
         "supervisor_evidence:evidence",
         minutes=0.5,
     ),
+    Producer(
+        "supervised_cell_study",
+        "docs/supervisor.md",
+        "supervised_cell_study:evidence",
+        minutes=45,
+        images=("supervised_cell.png",),
+    ),
 )

@@ -13,12 +13,12 @@ is built; each variant swaps the person's trajectory
 (TrajectorySource.UpdateTrajectory) and starts from a fresh context.
 
   python -m closerange.analysis.supervised_cell_study [--variants N]
+  python -m closerange.analysis.evidence supervised_cell_study  # the docs
 """
 
 import argparse
 import dataclasses
 import math
-import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -32,13 +32,8 @@ from closerange.diagrams.keyframes import keyframe_trajectory
 from closerange.diagrams.runner import collect_log, make_meshcat, run_scenario
 from closerange.diagrams.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "supervisor.md"
-IMAGE = ROOT / "docs" / "images" / "supervised_cell.png"
-BEGIN, END = (
-    "<!-- BEGIN supervised_cell_study -->",
-    "<!-- END supervised_cell_study -->",
-)
+IMAGES = Path(__file__).resolve().parents[1] / "docs" / "images"
+IMAGE = "supervised_cell.png"
 SEED = 18
 VARIANTS = 20
 
@@ -201,9 +196,10 @@ def skin_cycle_time_lost(log, scenario):
     return float(log["t"][-1] - log["path_position"][-1, 0] / v0)
 
 
-def policy_rows(out_dir):
-    """[(scenario, policy, run [s], cycle time lost [s])]; copies the
-    shipped supervised_cell plot to docs/images."""
+def policy_rows(out_dir, images=IMAGES):
+    """([(scenario, policy, run [s], cycle time lost [s])], the shipped
+    supervised_cell run's judged result); copies its plot to
+    ``images``/supervised_cell.png."""
     rows = []
     for name, policy in (
         ("skin_speed_scaling", "seed: stop on level (SpeedScaler)"),
@@ -220,8 +216,8 @@ def policy_rows(out_dir):
             )
         )
     result = run_scenario("supervised_cell", out_dir / "cell", progress=False)
-    IMAGE.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copy(out_dir / "cell" / "supervised_cell.png", IMAGE)
+    Path(images).mkdir(parents=True, exist_ok=True)
+    shutil.copy(out_dir / "cell" / IMAGE, Path(images) / IMAGE)
     shipped = judged(result.log, result.scenario)
     rows.append(
         (
@@ -310,17 +306,13 @@ def block(rows, shipped, variants):
     return "\n".join(lines)
 
 
-def write_doc(text):
-    doc = DOC.read_text()
-    if BEGIN not in doc:
-        doc += f"\n{BEGIN}\n{END}\n"
-    doc = re.sub(
-        re.escape(BEGIN) + ".*?" + re.escape(END),
-        lambda m: f"{BEGIN}\n{text}\n{END}",
-        doc,
-        flags=re.S,
-    )
-    DOC.write_text(doc)
+def evidence(context, variants=VARIANTS):
+    """Evidence producer of block ``supervised_cell_study``
+    (docs/supervisor.md); writes docs/images/supervised_cell.png."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rows, shipped = policy_rows(Path(tmp), context.images)
+    results = random_visits(build_cheap_cell(), variants)
+    return block(rows, shipped, results)
 
 
 def main(argv=None):
@@ -330,9 +322,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         rows, shipped = policy_rows(Path(tmp))
     variants = random_visits(build_cheap_cell(), args.variants)
-    text = block(rows, shipped, variants)
-    print(text)
-    write_doc(text)
+    print(block(rows, shipped, variants))
 
 
 if __name__ == "__main__":
