@@ -54,6 +54,7 @@ def _replay(name, page, scenario, image, alt, minutes=1.0, **options):
 MONITOR = "docs/close_range_monitor.md"
 REACH = "docs/reachability.md"
 SKIN = "docs/skin.md"
+RECORDING = "docs/recording.md"
 SKIN_IMAGES = (
     "skin_speed_scaling.png",
     "skin_levels_gray_vs_binary.png",
@@ -69,6 +70,15 @@ NSB_IMAGES = tuple(
 # The index of every generated block, page by page.
 PRODUCERS = (
     _bench("readme_timing", "README.md", "readme_timing"),
+    _replay(
+        "iiwa_close_range_replay",
+        "README.md",
+        "iiwa_close_range",
+        "iiwa_close_range.png",
+        "the close-range monitor on the iiwa 14",
+        minutes=5,
+        duration=3.4,  # the person's reach
+    ),
     _replay(
         "walkby_replay",
         "README.md",
@@ -203,5 +213,25 @@ PRODUCERS = (
         "supervised_cell_study:evidence",
         minutes=45,
         images=("supervised_cell.png",),
+    ),
+    Producer(
+        "recording_round_trip",
+        RECORDING,
+        "recording_round_trip:evidence",
+        (("duration", 3.0),),
+        minutes=5,
+    ),
+    Producer(
+        "real_frames",
+        RECORDING,
+        "bench_real_data:evidence_comparison",
+        minutes=1,
+        images=("real_kinect_octree_vs_octomap.png",),
+    ),
+    Producer(
+        "real_frame_timing",
+        RECORDING,
+        "bench_real_data:evidence_timing",
+        from_bench=True,
     ),
 )

@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 
-from closerange.diagrams.keyframes import add_scripted_motion
+from closerange.diagrams.recording import LiveSources, add_scene_recorders
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
@@ -45,10 +45,7 @@ from closerange.systems.perception.depth_camera import (
     resolve_frame,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
-from closerange.systems.perception.self_filter import (
-    AddSelfFilteredSensor,
-    SelfFilterConfig,
-)
+from closerange.systems.perception.self_filter import SelfFilterConfig
 from closerange.systems.reachability.reachability_grid import (
     ReachabilityGridConfig,
     ReachabilityGridSystem,
@@ -130,18 +127,22 @@ class CloseRangeMonitor:
       close_range: the ZeroOrderHold holding C(t) between samples.
       fuser: the ObstacleOctreeFuser (O(t) in the robot base frame B).
       distance: the ObstacleDistance (robot ↔ O(t)).
-      sensors, filters: sensor name → the sensor and its self-filter.
+      X_WB: output port of the robot base's pose in W.
+      sensors: [(sensor config, recording.SensorPorts)] of every camera and
+        laser, in the scenario's order.
     """
 
     reachability: ReachabilityGridSystem
     close_range: ZeroOrderHold
     fuser: ObstacleOctreeFuser
     distance: ObstacleDistance
-    sensors: dict
-    filters: dict
+    X_WB: object
+    sensors: list
 
 
-def add_close_range_monitor(builder, scene, scenario, robot_positions):
+def add_close_range_monitor(
+    builder, scene, scenario, robot_positions, sources=None
+):
     """Adds the monitor chain of seed §3.2 to ``builder``: the reachability
     grid C(t), every camera and laser of ``scenario`` self-filtered, the
     octree fuser and the robot–O(t) distance.
@@ -151,9 +152,12 @@ def add_close_range_monitor(builder, scene, scenario, robot_positions):
       scenario: a :class:`Scenario` (its monitor fields are read).
       robot_positions: output port of the robot instance's positions, the
         state the self-filters compare each frame against.
+      sources: where the sensor frames come from
+        (``closerange.diagrams.recording``; default LiveSources()).
 
     Returns: CloseRangeMonitor.
     """
+    sources = sources or LiveSources()
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     query_port = scene.query_output_port()
@@ -205,25 +209,19 @@ def add_close_range_monitor(builder, scene, scenario, robot_positions):
     # Every camera and laser scanner, self-filtered against the robot as it
     # was when the sensor captured (the measured state is the true one),
     # feeds the fuser its rays and its pose.
-    sensors, filters = {}, {}
+    sensors = []
     for sensor_config in scenario.cameras + scenario.lasers:
-        sensor, filt = AddSelfFilteredSensor(
+        ports = sources.add_sensor(
             builder,
-            plant,
-            scene_graph,
+            scene,
             sensor_config,
             scenario.self_filter,
             robot_positions,
         )
         name = sensor_config.name
-        builder.Connect(
-            filt.GetOutputPort("classified_rays"),
-            fuser.GetInputPort(f"rays_{name}"),
-        )
-        builder.Connect(
-            sensor.GetOutputPort("X_WS"), fuser.GetInputPort(f"X_WS_{name}")
-        )
-        sensors[name], filters[name] = sensor, filt
+        builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
+        builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
+        sensors.append((sensor_config, ports))
 
     # Minimum distance robot ↔ O(t).
     distance = builder.AddNamedSystem(
@@ -239,12 +237,17 @@ def add_close_range_monitor(builder, scene, scenario, robot_positions):
         close_range=grid_hold,
         fuser=fuser,
         distance=distance,
+        X_WB=base.GetOutputPort("X_WS"),
         sensors=sensors,
-        filters=filters,
     )
 
 
-def build(scenario, meshcat):
+def build(scenario, meshcat, sources=None, recording=None):
+    """The monitor's diagram. ``sources``: where the motion and the sensor
+    frames come from (``closerange.diagrams.recording``: LiveSources, the
+    default, or ReplaySources for a bag); ``recording``: a BagWriter that
+    receives the live run's streams (``closerange run --record``)."""
+    sources = sources or LiveSources(render_labels=recording is not None)
     builder = DiagramBuilder()
     scene = add_kinematic_scene(
         builder,
@@ -256,17 +259,15 @@ def build(scenario, meshcat):
     query_port = scene.query_output_port()
 
     # Scripted motion: the robot's path and the person walking up.
-    robot_source = add_scripted_motion(
-        builder, scene, scenario.robot_instance, scenario.robot_motion
-    )
-    human_source = add_scripted_motion(
+    robot_positions = sources.robot_positions(builder, scene, scenario)
+    human_positions = sources.positions(
         builder, scene, scenario.human_instance, scenario.human_motion
     )
     monitor = add_close_range_monitor(
-        builder, scene, scenario, robot_source.get_output_port()
+        builder, scene, scenario, robot_positions, sources
     )
     fuser, distance = monitor.fuser, monitor.distance
-    grid_hold = monitor.close_range
+    grid_hold, sensors = monitor.close_range, monitor.sensors
 
     # The true robot–obstacle distance, for comparison.
     truth = builder.AddNamedSystem(
@@ -321,9 +322,26 @@ def build(scenario, meshcat):
         "n_occluded": fuser.GetOutputPort("n_occluded"),
         "coverage": fuser.GetOutputPort("coverage"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
-        "q_robot": robot_source.get_output_port(),
-        "q_human": human_source.get_output_port(),
+        "q_robot": robot_positions,
+        "q_human": human_positions,
     }
+    if recording is not None:
+        add_scene_recorders(
+            builder,
+            recording,
+            scenario,
+            scene,
+            sensors,
+            robot_positions,
+            {scenario.human_instance: human_positions},
+            monitor.X_WB,
+            truth.GetOutputPort("min_distance"),
+            [
+                scenario.octree.update_period,
+                scenario.reachability_period,
+                scenario.log_period,
+            ],
+        )
 
     def finish(simulator, root_context, out_dir):
         tree = fuser.GetOutputPort("octree").Eval(

@@ -328,6 +328,11 @@ def build(scenario, meshcat):
         buffer.GetInputPort("direction_W"),
     )
     builder.Connect(positions, buffer.GetInputPort("positions"))
+    # A sensor fault makes the buffer's outputs the most restrictive, and a
+    # buffer fault stops the controller.
+    builder.Connect(
+        sensors.GetOutputPort("fault"), buffer.GetInputPort("sensor_fault")
+    )
 
     controller = builder.AddSystem(
         NsbController(plant, controller_config, len(ir_config.sensors))
@@ -376,6 +381,10 @@ def build(scenario, meshcat):
         sensors.GetOutputPort("distance"), controller.GetInputPort("distance")
     )
     builder.Connect(
+        buffer.GetOutputPort("fault"),
+        controller.GetInputPort("upstream_fault"),
+    )
+    builder.Connect(
         controller.GetOutputPort("qdot"), integrator.get_input_port()
     )
 
@@ -420,6 +429,7 @@ def build(scenario, meshcat):
         "q": q_controlled.get_output_port(),
         "saturated": controller.GetOutputPort("saturated"),
         "joints_at_limit": controller.GetOutputPort("joints_at_limit"),
+        "fault": controller.GetOutputPort("fault"),
         "closest_points_W": truth.GetOutputPort("closest_points_W"),
         "energies": buffer.GetOutputPort("energies"),
         "distance": sensors.GetOutputPort("distance"),

@@ -458,13 +458,13 @@ def supervisor_sources(builder, scenario, monitor):
         latency = builder.AddNamedSystem(
             "monitor_latency",
             MonitorLatency(
-                list(monitor.filters), scenario.octree.update_period
+                [config.name for config, _ in monitor.sensors],
+                scenario.octree.update_period,
             ),
         )
-        for name, filt in monitor.filters.items():
+        for config, ports in monitor.sensors:
             builder.Connect(
-                filt.GetOutputPort("classified_rays"),
-                latency.GetInputPort(f"rays_{name}"),
+                ports.rays, latency.GetInputPort(f"rays_{config.name}")
             )
         sources["monitor_latency"] = latency.GetOutputPort("latency")
     return sources
