@@ -27,6 +27,7 @@ from closerange.diagrams.recording import LiveSources, add_scene_recorders
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
+    ModelInstancePositionMux,
     add_kinematic_scene,
     add_meshcat_visualizers,
 )
@@ -40,9 +41,14 @@ from closerange.systems.mapping.obstacle_octree import (
     OctreeBtWriter,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
+from closerange.systems.mapping.robot_volume import RobotVolume
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
+)
+from closerange.systems.perception.fault_injection import (
+    AddSignalFaults,
+    faults_of,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.perception.self_filter import SelfFilterConfig
@@ -97,6 +103,13 @@ class Scenario(ScriptedScenario):
     draw_period: float = 0.1
     export_bt: str = choice("last", "every_frame", "none")
 
+    def fault_targets(self):
+        """Every camera and laser, and the measured robot positions (the
+        self-filters' and the reachability grid's)."""
+        return [s.name for s in self.cameras + self.lasers] + [
+            "robot_positions"
+        ]
+
     def validate(self):
         super().validate()
         kinds = {s.name: s.kind for s in self.octree.sensors}
@@ -128,6 +141,8 @@ class CloseRangeMonitor:
       fuser: the ObstacleOctreeFuser (O(t) in the robot base frame B).
       distance: the ObstacleDistance (robot ↔ O(t)).
       X_WB: output port of the robot base's pose in W.
+      measured_positions: output port of the robot positions the monitor
+        reads (``robot_positions`` through the scenario's faults).
       sensors: [(sensor config, recording.SensorPorts)] of every camera and
         laser, in the scenario's order.
     """
@@ -137,21 +152,25 @@ class CloseRangeMonitor:
     fuser: ObstacleOctreeFuser
     distance: ObstacleDistance
     X_WB: object
+    measured_positions: object
     sensors: list
 
 
 def add_close_range_monitor(
-    builder, scene, scenario, robot_positions, sources=None
+    builder, scene, scenario, robot_positions, human_positions, sources=None
 ):
     """Adds the monitor chain of seed §3.2 to ``builder``: the reachability
     grid C(t), every camera and laser of ``scenario`` self-filtered, the
-    octree fuser and the robot–O(t) distance.
+    octree fuser and the robot–O(t) distance, with the scenario's faults.
 
     Args:
       scene: the KinematicScene (plant, SceneGraph, position mux).
       scenario: a :class:`Scenario` (its monitor fields are read).
-      robot_positions: output port of the robot instance's positions, the
-        state the self-filters compare each frame against.
+      robot_positions: output port of the robot instance's true positions;
+        the self-filters and C(t) read them through the scenario's
+        ``robot_positions`` faults.
+      human_positions: output port of the person's positions (C(t)'s full
+        position vector when the measured robot positions differ).
       sources: where the sensor frames come from
         (``closerange.diagrams.recording``; default LiveSources()).
 
@@ -161,6 +180,29 @@ def add_close_range_monitor(
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     query_port = scene.query_output_port()
+
+    # The measured robot positions the monitor reads (faults: a scenario's
+    # robot_positions faults); the scene itself moves with the truth.
+    measured = AddSignalFaults(
+        builder, robot_positions, scenario.faults, "robot_positions"
+    )
+    positions = scene.position_mux.get_output_port()
+    if measured is not robot_positions:
+        mux = builder.AddNamedSystem(
+            "measured_position_mux",
+            ModelInstancePositionMux(
+                plant,
+                [robot, plant.GetModelInstanceByName(scenario.human_instance)],
+            ),
+        )
+        builder.Connect(
+            measured, mux.GetInputPort(f"{scenario.robot_instance}_positions")
+        )
+        builder.Connect(
+            human_positions,
+            mux.GetInputPort(f"{scenario.human_instance}_positions"),
+        )
+        positions = mux.get_output_port()
 
     # The close range C(t) from the full position vector, sampled every
     # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
@@ -176,9 +218,7 @@ def add_close_range_monitor(
         "reachability",
         ReachabilityGridSystem(plant, scene_graph, [robot], reach_config),
     )
-    builder.Connect(
-        scene.position_mux.get_output_port(), reach.GetInputPort("positions")
-    )
+    builder.Connect(positions, reach.GetInputPort("positions"))
     grid_hold = builder.AddNamedSystem(
         "reachability_hold",
         ZeroOrderHold(
@@ -202,23 +242,36 @@ def add_close_range_monitor(
     )
     builder.Connect(query_port, base.GetInputPort("query_object"))
     builder.Connect(base.GetOutputPort("X_WS"), fuser.GetInputPort("X_WB"))
+    # The leaves the robot itself fills: no body hides there.
+    volume = builder.AddNamedSystem(
+        "robot_volume",
+        RobotVolume(plant, scene_graph.model_inspector(), [robot], fuser.grid),
+    )
+    builder.Connect(query_port, volume.GetInputPort("query_object"))
+    builder.Connect(base.GetOutputPort("X_WS"), volume.GetInputPort("X_WB"))
+    builder.Connect(
+        volume.GetOutputPort("robot_volume"),
+        fuser.GetInputPort("robot_volume"),
+    )
     builder.Connect(
         grid_hold.get_output_port(), fuser.GetInputPort("close_range")
     )
 
-    # Every camera and laser scanner, self-filtered against the robot as it
-    # was when the sensor captured (the measured state is the true one),
-    # feeds the fuser its rays and its pose.
+    # Every camera and laser scanner (through its scheduled faults),
+    # self-filtered against the robot as it was measured when the sensor
+    # captured, feeds the fuser its rays and its pose.
     sensors = []
     for sensor_config in scenario.cameras + scenario.lasers:
+        name = sensor_config.name
         ports = sources.add_sensor(
             builder,
             scene,
             sensor_config,
             scenario.self_filter,
-            robot_positions,
+            measured,
+            faults=faults_of(scenario.faults, name),
+            fault_seed=scenario.random_seed,
         )
-        name = sensor_config.name
         builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
         builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
         sensors.append((sensor_config, ports))
@@ -238,6 +291,7 @@ def add_close_range_monitor(
         fuser=fuser,
         distance=distance,
         X_WB=base.GetOutputPort("X_WS"),
+        measured_positions=measured,
         sensors=sensors,
     )
 
@@ -263,11 +317,13 @@ def build(scenario, meshcat, sources=None, recording=None):
     human_positions = sources.positions(
         builder, scene, scenario.human_instance, scenario.human_motion
     )
+
     monitor = add_close_range_monitor(
-        builder, scene, scenario, robot_positions, sources
+        builder, scene, scenario, robot_positions, human_positions, sources
     )
     fuser, distance = monitor.fuser, monitor.distance
     grid_hold, sensors = monitor.close_range, monitor.sensors
+    measured = monitor.measured_positions
 
     # The true robot–obstacle distance, for comparison.
     truth = builder.AddNamedSystem(
@@ -318,11 +374,20 @@ def build(scenario, meshcat, sources=None, recording=None):
         "closest_points_W": distance.GetOutputPort("closest_points_W"),
         "per_body_distance": distance.GetOutputPort("per_body_distance"),
         "true_distance": truth.GetOutputPort("min_distance"),
+        "unobserved_distance": distance.GetOutputPort("unobserved_distance"),
+        "unobserved_closest_points_W": distance.GetOutputPort(
+            "unobserved_closest_points_W"
+        ),
+        "blind_spot": distance.GetOutputPort("blind_spot"),
         "n_occupied": fuser.GetOutputPort("n_occupied"),
         "n_occluded": fuser.GetOutputPort("n_occluded"),
+        "n_unobserved": fuser.GetOutputPort("n_unobserved"),
         "coverage": fuser.GetOutputPort("coverage"),
+        "unobserved_share": fuser.GetOutputPort("unobserved_share"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
+        "monitor_latency": fuser.GetOutputPort("monitor_latency"),
         "q_robot": robot_positions,
+        "q_robot_measured": measured,
         "q_human": human_positions,
     }
     if recording is not None:
@@ -389,6 +454,15 @@ def plot(log, out_dir):
         np.nan,
     )
     axes[0].plot(t, d, color="tab:red", label="robot – O(t) (octree)")
+    if "unobserved_distance" in log:
+        u = log["unobserved_distance"][:, 0]
+        axes[0].plot(
+            t,
+            np.where(np.isfinite(u), u, np.nan),
+            color="tab:purple",
+            ls=":",
+            label="robot – U(t) (unobserved)",
+        )
     axes[0].plot(
         t,
         log["true_distance"][:, 0],
@@ -408,6 +482,14 @@ def plot(log, out_dir):
     axes[2].plot(
         t, log["coverage"][:, 0], color="tab:green", label="coverage of C(t)"
     )
+    if "unobserved_share" in log:
+        axes[2].plot(
+            t,
+            log["unobserved_share"][:, 0],
+            color="tab:purple",
+            ls=":",
+            label="unobserved share of C(t)",
+        )
     faults = np.any(log["sensor_fault"] > 0, axis=1).astype(float)
     axes[2].plot(t, faults, color="tab:gray", ls="--", label="sensor fault")
     axes[2].set_ylim(-0.05, 1.05)

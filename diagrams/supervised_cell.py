@@ -236,7 +236,11 @@ def build(scenario, meshcat):
 
     # 3. The close-range monitor, self-filtered against the path's state.
     monitor = close_range_monitor.add_close_range_monitor(
-        builder, scene, scenario, path.GetOutputPort("position")
+        builder,
+        scene,
+        scenario,
+        path.GetOutputPort("position"),
+        human_source.get_output_port(),
     )
 
     # 4. The true contact, the observer's flag, the region label.

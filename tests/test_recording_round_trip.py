@@ -221,10 +221,11 @@ def copy_bag_without(source, target, drop):
 
 def test_a_gap_in_a_replayed_camera_is_a_sensor_fault(round_trip):
     """kinect_left's frames of (0.2 s, 0.6 s) lost: the monitor flags the
-    camera stale (SENSOR_STALE) at the fusions where its newest frame (0.2
-    s) is older than max_data_age (0.25 s), as it would a live camera that
-    stopped; the other sensors stay healthy and the run up to the gap is
-    the live run's."""
+    camera stale (SENSOR_STALE) from the fusion where its newest frame (0.2
+    s) is older than its period + stale_margin, latched until
+    fault_clear_frames new frames after the gap, as it would a live camera
+    that stopped; the other sensors stay healthy and the run up to the gap
+    is the live run's."""
     from closerange.systems.mapping.obstacle_octree import SENSOR_STALE
 
     live, _, root = round_trip
@@ -245,11 +246,18 @@ def test_a_gap_in_a_replayed_camera_is_a_sensor_fault(round_trip):
     fault = replay.log["sensor_fault"][1 : len(t) + 1]
     assert np.all(live.log["sensor_fault"][1:] == 0)
     # Fusions at k / 30 s; the log at t shows the last fusion at or before
-    # t. Its age of the 0.2 s frame exceeds 0.25 s from the fusion at
-    # 14 / 30 s (0.467 s) to the one at 18 / 30 s (the 0.6 s frame arrives
-    # 1 us after its stamp, after that fusion): log samples 0.5 to 0.6 s.
-    stale = (t > 0.47) & (t < 0.62)
-    assert stale.sum() == 3
+    # t, which sees the frames stamped before it (a frame arrives 1 us after
+    # its stamp). Stale once the 0.2 s frame is older than one period +
+    # stale_margin; cleared at the fusion that has seen fault_clear_frames
+    # frames after the gap (0.6 s, 0.633 s, ...).
+    octree = load_scenario(root / "monitor.yaml")[1].octree
+    period = 1.0 / 30.0
+    fused = np.floor(t / period + 1e-6) * period
+    clear = 0.6 + octree.fault_clear_frames * period
+    stale = (fused - 0.2 > period + octree.stale_margin) & (
+        fused < clear - 1e-6
+    )
+    assert stale.sum() >= 7
     assert np.array_equal(fault[:, 0], np.where(stale, SENSOR_STALE, 0))
     assert np.all(fault[:, 1:] == 0)
     before = live.log["t"] <= 0.2 + 1e-9

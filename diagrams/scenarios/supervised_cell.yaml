@@ -77,7 +77,7 @@ supervisor:
   # as the true contact model assumes): its effective mass is infinite.
   locked_joints: [omnirob_x, omnirob_y, omnirob_yaw, lwr_joint_1, lwr_joint_2, lwr_joint_3, lwr_joint_4, lwr_joint_5, lwr_joint_6, lwr_joint_7]
   blind_spot_rule: accept
-  blind_spot_reason: "the monitor reports no unobserved-space distance yet; the seed's assumption (section 3.2): the Kinects watch the arm's space, the lasers the platform's sides in one plane, and nothing overhangs beside the platform"
+  blind_spot_reason: "the seed's assumption (section 3.2): the Kinects watch the arm's space, the lasers the platform's sides in one plane, and nothing overhangs beside the platform"
   restart_delay: 0.5
 observer:
   period: 0.005

@@ -216,6 +216,9 @@ class ReachabilityGrid:
       time: simulation time [s] at which it was computed from the robot
         state (the system recomputes it only when the positions
         change).
+      positions_valid: false when the positions were not finite: the grid
+        holds no cell and the close range is unknown (a fuser then takes
+        its whole box).
     """
 
     resolution: float
@@ -225,6 +228,7 @@ class ReachabilityGrid:
     boolean_mode: bool = False
     covering_radius: float = 0.0
     time: float = 0.0
+    positions_valid: bool = True
 
     @staticmethod
     def empty(resolution=1.0, time_horizon=1.0):
@@ -546,21 +550,6 @@ class RobotSweepModel:
         if link.joint_kind == "revolute" and d_hi - d_lo > 2 * math.pi:
             d_lo, d_hi = -math.pi, math.pi
         return d_lo, d_hi
-
-    def check_positions(self, q):
-        """Raises ValueError naming the first robot joint whose position in
-        the plant position vector ``q`` is not finite."""
-        if np.all(np.isfinite(q)):
-            return
-        for link in self.links:
-            if link.q_index >= 0 and not math.isfinite(q[link.q_index]):
-                raise ValueError(
-                    f"ReachabilityGridSystem: joint {link.joint_name!r} "
-                    f"position is {q[link.q_index]!r}"
-                )
-        raise ValueError(
-            f"ReachabilityGridSystem: positions hold non-finite values {q!r}"
-        )
 
     def _joint_sweep(self, link, q, R_PC, p_PC):
         """The JointSweep of ``link``'s joint from positions q, placed by
@@ -973,8 +962,10 @@ class ReachabilityGridSystem(LeafSystem):
     world) is a root: it is swept about its own joint and posed by the plant;
     a parent outside the robot is taken as fixed, so list every moving
     instance (e.g. the arm and a separately modelled base). Positions
-    outside the joint limits are allowed to stay where they are; NaN
-    positions raise naming the joint.
+    outside the joint limits are allowed to stay where they are;
+    non-finite positions give a grid with ``positions_valid`` false and no
+    cells (a flagged fault: the close range is unknown, never empty to a
+    consumer that checks the flag, as ObstacleOctreeFuser does).
 
     ``sweep_model`` is the :class:`RobotSweepModel` the output is computed
     with (``sweep_model.compute(plant_context)`` gives the same grid without
@@ -1022,10 +1013,21 @@ class ReachabilityGridSystem(LeafSystem):
     def _CalcPlantContext(self, context, abstract_value):
         plant_context = abstract_value.get_mutable_value()
         q = self._positions_port.Eval(context)
-        self._model.check_positions(q)
-        self._plant.SetPositions(plant_context, q)
+        if np.all(np.isfinite(q)):  # else CalcReachabilityGrid flags it
+            self._plant.SetPositions(plant_context, q)
 
     def CalcReachabilityGrid(self, context, output):
+        if not np.all(np.isfinite(self._positions_port.Eval(context))):
+            output.set_value(
+                dataclasses.replace(
+                    ReachabilityGrid.empty(
+                        self._config.resolution, self._config.time_horizon
+                    ),
+                    time=context.get_time(),
+                    positions_valid=False,
+                )
+            )
+            return
         plant_context = self._plant_context_entry.Eval(context)
         output.set_value(
             self._model.compute(plant_context, time=context.get_time())

@@ -47,11 +47,13 @@ def _check_period(period, offset, who):
 def _due(port, context, period):
     """True if the held frame was captured one period before now (the
     event of k·P sees frame k - 1); False for the initial value a sensor
-    holds before its first capture (at t = 0). Without ``capture_time``:
-    always."""
+    holds before its first capture (at t = 0; -inf from a DepthCamera: no
+    frame yet). Without ``capture_time``: always."""
     if not port.HasValue(context):
         return True
     capture = float(port.Eval(context)[0])
+    if not math.isfinite(capture):
+        return False
     return capture + period <= context.get_time() + 1e-9
 
 
