@@ -57,6 +57,7 @@ from pydrake.systems.framework import (
     DiagramBuilder,
     LeafSystem,
 )
+from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import (
     CameraInfo,
     ImageDepth32F,
