@@ -209,6 +209,13 @@ PRODUCERS = (
         minutes=0.5,
     ),
     Producer(
+        "supervised_cell_study",
+        "docs/supervisor.md",
+        "supervised_cell_study:evidence",
+        minutes=45,
+        images=("supervised_cell.png",),
+    ),
+    Producer(
         "recording_round_trip",
         RECORDING,
         "recording_round_trip:evidence",
