@@ -28,6 +28,11 @@ path keeps occluded / robot-hidden / invalid that the tiles free: must be
 worst frame); ``Ot_*`` and ``coverage*`` compare the fused O(t) and the
 coverage on the same C(t).
 
+The whole cycle as it runs (``cycle_ms``, ``cycle_p99_ms``, per stage
+``cycle_<stage>_ms``; ``_5cm`` at 0.05 m) comes from
+:mod:`closerange.analysis.monitor_cycle`: timers on every monitor
+callback of the running demo diagram, one fusion period per cycle.
+
   python -m closerange.analysis.bench_monitor [--frames 20]
 """
 
@@ -42,7 +47,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F
 from scipy.ndimage import binary_dilation
 
+from closerange.analysis import monitor_cycle
 from closerange.analysis.benchutil import print_table
+from closerange.systems.mapping import free_space_expiry
 from closerange.systems.mapping._voxel_raycast import (
     FLAG_INVALID,
     FLAG_OCCLUDED,
@@ -375,9 +382,34 @@ def run(n_frames=N_FRAMES):
             X_WG = [query.GetPoseInWorld(g) for g in distance._ids]
             _, t_dist = _timed(lambda: distance.compute(tree, X_WG))
             add(f"distance{suffix}_ms", t_dist)
+            # The blind-spot output: the distance to U(t) (fusion_ms holds
+            # the expiry rule's distance transform; timed alone here).
+            _, t_unobs = _timed(
+                lambda: distance.compute(tree, X_WG, leaves="unobserved")
+            )
+            add(f"unobserved_distance{suffix}_ms", t_unobs)
             add(
-                f"cycle{suffix}_ms",
-                t_reach + sum(t_filter.values()) + t_sets + t_fuse + t_dist,
+                f"expiry{suffix}_ms",
+                _timed(
+                    lambda: free_space_expiry.free_until(
+                        tree.labels == 1,
+                        np.full(fuser.grid.n_leaves, -np.inf),
+                        root.get_time(),
+                        fuser.grid,
+                        fuser.config.floor_z,
+                        fuser.config.human_speed,
+                    )
+                )[1],
+            )
+            # The timed steps summed (cycle_ms is the running diagram's).
+            add(
+                f"steps_sum{suffix}_ms",
+                t_reach
+                + sum(t_filter.values())
+                + t_sets
+                + t_fuse
+                + t_dist
+                + t_unobs,
             )
             # OctoMap baseline on the first camera's cloud, in W.
             r0 = rays[cameras[0]]
@@ -411,8 +443,10 @@ def run(n_frames=N_FRAMES):
             f"kinect_sets_2threads{suffix}_ms",
             f"occupancy_laser{suffix}_ms",
             f"fusion{suffix}_ms",
+            f"expiry{suffix}_ms",
             f"distance{suffix}_ms",
-            f"cycle{suffix}_ms",
+            f"unobserved_distance{suffix}_ms",
+            f"steps_sum{suffix}_ms",
             f"octomap_insert{suffix}_ms",
         ):
             ratio = result[key] / base if key.startswith("kinect_sets") else ""
@@ -542,6 +576,9 @@ def run(n_frames=N_FRAMES):
         f"path (ray_tile_px: 1) on the same frames",
         rows,
     )
+    # The whole cycle as it runs in the diagram (timers on every monitor
+    # callback): cycle_ms, its p99 and its stages.
+    result.update(monitor_cycle.run())
     return result
 
 

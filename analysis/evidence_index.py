@@ -102,6 +102,7 @@ PRODUCERS = (
     _bench("monitor_tiles", MONITOR, "monitor_tiles"),
     _bench("distance_timing", MONITOR, "distance"),
     Producer("safety_study", MONITOR, "safety_monitor:evidence", minutes=15),
+    Producer("fault_table", MONITOR, "fault_evidence:evidence", minutes=4),
     _figure(
         "self_filter_demo_figure",
         "docs/perception.md",
@@ -206,6 +207,13 @@ PRODUCERS = (
         "docs/supervisor.md",
         "supervisor_evidence:evidence",
         minutes=0.5,
+    ),
+    Producer(
+        "supervised_cell_study",
+        "docs/supervisor.md",
+        "supervised_cell_study:evidence",
+        minutes=45,
+        images=("supervised_cell.png",),
     ),
     Producer(
         "recording_round_trip",

@@ -27,6 +27,7 @@ from closerange.diagrams.recording import LiveSources, add_scene_recorders
 from closerange.diagrams.runner import BuiltScenario
 from closerange.diagrams.scenario import ScriptedScenario
 from closerange.diagrams.scene import (
+    ModelInstancePositionMux,
     add_kinematic_scene,
     add_meshcat_visualizers,
 )
@@ -40,9 +41,14 @@ from closerange.systems.mapping.obstacle_octree import (
     OctreeBtWriter,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
+from closerange.systems.mapping.robot_volume import RobotVolume
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
+)
+from closerange.systems.perception.fault_injection import (
+    AddSignalFaults,
+    faults_of,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.perception.self_filter import SelfFilterConfig
@@ -97,6 +103,13 @@ class Scenario(ScriptedScenario):
     draw_period: float = 0.1
     export_bt: str = choice("last", "every_frame", "none")
 
+    def fault_targets(self):
+        """Every camera and laser, and the measured robot positions (the
+        self-filters' and the reachability grid's)."""
+        return [s.name for s in self.cameras + self.lasers] + [
+            "robot_positions"
+        ]
+
     def validate(self):
         super().validate()
         kinds = {s.name: s.kind for s in self.octree.sensors}
@@ -116,6 +129,171 @@ class Scenario(ScriptedScenario):
             "reachability_period",
             "must be > 0 s",
         )
+
+
+@dataclasses.dataclass
+class CloseRangeMonitor:
+    """The monitor's systems in a diagram (:func:`add_close_range_monitor`).
+
+    Attributes:
+      reachability: the ReachabilityGridSystem computing C(t).
+      close_range: the ZeroOrderHold holding C(t) between samples.
+      fuser: the ObstacleOctreeFuser (O(t) in the robot base frame B).
+      distance: the ObstacleDistance (robot ↔ O(t)).
+      X_WB: output port of the robot base's pose in W.
+      measured_positions: output port of the robot positions the monitor
+        reads (``robot_positions`` through the scenario's faults).
+      sensors: [(sensor config, recording.SensorPorts)] of every camera and
+        laser, in the scenario's order.
+    """
+
+    reachability: ReachabilityGridSystem
+    close_range: ZeroOrderHold
+    fuser: ObstacleOctreeFuser
+    distance: ObstacleDistance
+    X_WB: object
+    measured_positions: object
+    sensors: list
+
+
+def add_close_range_monitor(
+    builder, scene, scenario, robot_positions, human_positions, sources=None
+):
+    """Adds the monitor chain of seed §3.2 to ``builder``: the reachability
+    grid C(t), every camera and laser of ``scenario`` self-filtered, the
+    octree fuser and the robot–O(t) distance, with the scenario's faults.
+
+    Args:
+      scene: the KinematicScene (plant, SceneGraph, position mux).
+      scenario: a :class:`Scenario` (its monitor fields are read).
+      robot_positions: output port of the robot instance's true positions;
+        the self-filters and C(t) read them through the scenario's
+        ``robot_positions`` faults.
+      human_positions: output port of the person's positions (C(t)'s full
+        position vector when the measured robot positions differ).
+      sources: where the sensor frames come from
+        (``closerange.diagrams.recording``; default LiveSources()).
+
+    Returns: CloseRangeMonitor.
+    """
+    sources = sources or LiveSources()
+    plant, scene_graph = scene.plant, scene.scene_graph
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    query_port = scene.query_output_port()
+
+    # The measured robot positions the monitor reads (faults: a scenario's
+    # robot_positions faults); the scene itself moves with the truth.
+    measured = AddSignalFaults(
+        builder, robot_positions, scenario.faults, "robot_positions"
+    )
+    positions = scene.position_mux.get_output_port()
+    if measured is not robot_positions:
+        mux = builder.AddNamedSystem(
+            "measured_position_mux",
+            ModelInstancePositionMux(
+                plant,
+                [robot, plant.GetModelInstanceByName(scenario.human_instance)],
+            ),
+        )
+        builder.Connect(
+            measured, mux.GetInputPort(f"{scenario.robot_instance}_positions")
+        )
+        builder.Connect(
+            human_positions,
+            mux.GetInputPort(f"{scenario.human_instance}_positions"),
+        )
+        positions = mux.get_output_port()
+
+    # The close range C(t) from the full position vector, sampled every
+    # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
+    # and the drawing share one grid per cycle.
+    # Held for up to one period: extend the horizon by it (see Scenario).
+    reach_config = dataclasses.replace(
+        scenario.reachability,
+        time_horizon=(
+            scenario.reachability.time_horizon + scenario.reachability_period
+        ),
+    )
+    reach = builder.AddNamedSystem(
+        "reachability",
+        ReachabilityGridSystem(plant, scene_graph, [robot], reach_config),
+    )
+    builder.Connect(positions, reach.GetInputPort("positions"))
+    grid_hold = builder.AddNamedSystem(
+        "reachability_hold",
+        ZeroOrderHold(
+            scenario.reachability_period,
+            reach.GetOutputPort("reachability_grid").Allocate(),
+        ),
+    )
+    builder.Connect(
+        reach.GetOutputPort("reachability_grid"), grid_hold.get_input_port()
+    )
+
+    # The octree fuser, in the robot base frame B.
+    fuser = builder.AddNamedSystem(
+        "octree_fuser", ObstacleOctreeFuser(scenario.octree)
+    )
+    base = builder.AddNamedSystem(
+        "X_WB",
+        FramePoseInWorld(
+            plant, resolve_frame(plant, scenario.robot_base_frame)
+        ),
+    )
+    builder.Connect(query_port, base.GetInputPort("query_object"))
+    builder.Connect(base.GetOutputPort("X_WS"), fuser.GetInputPort("X_WB"))
+    # The leaves the robot itself fills: no body hides there.
+    volume = builder.AddNamedSystem(
+        "robot_volume",
+        RobotVolume(plant, scene_graph.model_inspector(), [robot], fuser.grid),
+    )
+    builder.Connect(query_port, volume.GetInputPort("query_object"))
+    builder.Connect(base.GetOutputPort("X_WS"), volume.GetInputPort("X_WB"))
+    builder.Connect(
+        volume.GetOutputPort("robot_volume"),
+        fuser.GetInputPort("robot_volume"),
+    )
+    builder.Connect(
+        grid_hold.get_output_port(), fuser.GetInputPort("close_range")
+    )
+
+    # Every camera and laser scanner (through its scheduled faults),
+    # self-filtered against the robot as it was measured when the sensor
+    # captured, feeds the fuser its rays and its pose.
+    sensors = []
+    for sensor_config in scenario.cameras + scenario.lasers:
+        name = sensor_config.name
+        ports = sources.add_sensor(
+            builder,
+            scene,
+            sensor_config,
+            scenario.self_filter,
+            measured,
+            faults=faults_of(scenario.faults, name),
+            fault_seed=scenario.random_seed,
+        )
+        builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
+        builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
+        sensors.append((sensor_config, ports))
+
+    # Minimum distance robot ↔ O(t).
+    distance = builder.AddNamedSystem(
+        "obstacle_distance",
+        ObstacleDistance(plant, scene_graph.model_inspector(), [robot]),
+    )
+    builder.Connect(query_port, distance.GetInputPort("query_object"))
+    builder.Connect(
+        fuser.GetOutputPort("octree"), distance.GetInputPort("octree")
+    )
+    return CloseRangeMonitor(
+        reachability=reach,
+        close_range=grid_hold,
+        fuser=fuser,
+        distance=distance,
+        X_WB=base.GetOutputPort("X_WS"),
+        measured_positions=measured,
+        sensors=sensors,
+    )
 
 
 def build(scenario, meshcat, sources=None, recording=None):
@@ -140,76 +318,14 @@ def build(scenario, meshcat, sources=None, recording=None):
         builder, scene, scenario.human_instance, scenario.human_motion
     )
 
-    # The close range C(t) from the full position vector, sampled every
-    # reachability_period (the seed's grid ran at 12 Hz) so that the fuser
-    # and the drawing share one grid per cycle.
-    # Held for up to one period: extend the horizon by it (see Scenario).
-    reach_config = dataclasses.replace(
-        scenario.reachability,
-        time_horizon=(
-            scenario.reachability.time_horizon + scenario.reachability_period
-        ),
+    monitor = add_close_range_monitor(
+        builder, scene, scenario, robot_positions, human_positions, sources
     )
-    reach = builder.AddNamedSystem(
-        "reachability",
-        ReachabilityGridSystem(plant, scene_graph, [robot], reach_config),
-    )
-    builder.Connect(
-        scene.position_mux.get_output_port(), reach.GetInputPort("positions")
-    )
-    grid_hold = builder.AddNamedSystem(
-        "reachability_hold",
-        ZeroOrderHold(
-            scenario.reachability_period,
-            reach.GetOutputPort("reachability_grid").Allocate(),
-        ),
-    )
-    builder.Connect(
-        reach.GetOutputPort("reachability_grid"), grid_hold.get_input_port()
-    )
+    fuser, distance = monitor.fuser, monitor.distance
+    grid_hold, sensors = monitor.close_range, monitor.sensors
+    measured = monitor.measured_positions
 
-    # The octree fuser, in the robot base frame B.
-    fuser = builder.AddNamedSystem(
-        "octree_fuser", ObstacleOctreeFuser(scenario.octree)
-    )
-    base = builder.AddNamedSystem(
-        "X_WB",
-        FramePoseInWorld(
-            plant, resolve_frame(plant, scenario.robot_base_frame)
-        ),
-    )
-    builder.Connect(query_port, base.GetInputPort("query_object"))
-    builder.Connect(base.GetOutputPort("X_WS"), fuser.GetInputPort("X_WB"))
-    builder.Connect(
-        grid_hold.get_output_port(), fuser.GetInputPort("close_range")
-    )
-
-    # Every camera and laser scanner, self-filtered against the robot as it
-    # was when the sensor captured (the measured state is the true one),
-    # feeds the fuser its rays and its pose.
-    sensors = []
-    for sensor_config in scenario.cameras + scenario.lasers:
-        ports = sources.add_sensor(
-            builder,
-            scene,
-            sensor_config,
-            scenario.self_filter,
-            robot_positions,
-        )
-        name = sensor_config.name
-        builder.Connect(ports.rays, fuser.GetInputPort(f"rays_{name}"))
-        builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
-        sensors.append((sensor_config, ports))
-
-    # Minimum distance robot ↔ O(t), and the truth for comparison.
-    distance = builder.AddNamedSystem(
-        "obstacle_distance",
-        ObstacleDistance(plant, scene_graph.model_inspector(), [robot]),
-    )
-    builder.Connect(query_port, distance.GetInputPort("query_object"))
-    builder.Connect(
-        fuser.GetOutputPort("octree"), distance.GetInputPort("octree")
-    )
+    # The true robot–obstacle distance, for comparison.
     truth = builder.AddNamedSystem(
         "true_distance",
         GroundTruthDistance(
@@ -223,20 +339,23 @@ def build(scenario, meshcat, sources=None, recording=None):
     )
     builder.Connect(query_port, truth.GetInputPort("query_object"))
 
-    add_meshcat_visualizers(builder, scene_graph, meshcat)
-    drawer = builder.AddSystem(
-        CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
-    )
-    builder.Connect(
-        fuser.GetOutputPort("octree"), drawer.GetInputPort("octree")
-    )
-    builder.Connect(
-        grid_hold.get_output_port(), drawer.GetInputPort("reachability_grid")
-    )
-    builder.Connect(
-        distance.GetOutputPort("closest_points_W"),
-        drawer.GetInputPort("closest_points_W"),
-    )
+    # meshcat None: headless (no drawing; e.g. the real-time benchmark).
+    if meshcat is not None:
+        add_meshcat_visualizers(builder, scene_graph, meshcat)
+        drawer = builder.AddSystem(
+            CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
+        )
+        builder.Connect(
+            fuser.GetOutputPort("octree"), drawer.GetInputPort("octree")
+        )
+        builder.Connect(
+            grid_hold.get_output_port(),
+            drawer.GetInputPort("reachability_grid"),
+        )
+        builder.Connect(
+            distance.GetOutputPort("closest_points_W"),
+            drawer.GetInputPort("closest_points_W"),
+        )
 
     # Per-fusion .bt files: written during the run by a publish event into
     # a fresh folder (the run's out_dir is known only at finish, which
@@ -258,11 +377,20 @@ def build(scenario, meshcat, sources=None, recording=None):
         "closest_points_W": distance.GetOutputPort("closest_points_W"),
         "per_body_distance": distance.GetOutputPort("per_body_distance"),
         "true_distance": truth.GetOutputPort("min_distance"),
+        "unobserved_distance": distance.GetOutputPort("unobserved_distance"),
+        "unobserved_closest_points_W": distance.GetOutputPort(
+            "unobserved_closest_points_W"
+        ),
+        "blind_spot": distance.GetOutputPort("blind_spot"),
         "n_occupied": fuser.GetOutputPort("n_occupied"),
         "n_occluded": fuser.GetOutputPort("n_occluded"),
+        "n_unobserved": fuser.GetOutputPort("n_unobserved"),
         "coverage": fuser.GetOutputPort("coverage"),
+        "unobserved_share": fuser.GetOutputPort("unobserved_share"),
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
+        "monitor_latency": fuser.GetOutputPort("monitor_latency"),
         "q_robot": robot_positions,
+        "q_robot_measured": measured,
         "q_human": human_positions,
     }
     if recording is not None:
@@ -274,7 +402,7 @@ def build(scenario, meshcat, sources=None, recording=None):
             sensors,
             robot_positions,
             {scenario.human_instance: human_positions},
-            base.GetOutputPort("X_WS"),
+            monitor.X_WB,
             truth.GetOutputPort("min_distance"),
             [
                 scenario.octree.update_period,
@@ -329,6 +457,15 @@ def plot(log, out_dir):
         np.nan,
     )
     axes[0].plot(t, d, color="tab:red", label="robot – O(t) (octree)")
+    if "unobserved_distance" in log:
+        u = log["unobserved_distance"][:, 0]
+        axes[0].plot(
+            t,
+            np.where(np.isfinite(u), u, np.nan),
+            color="tab:purple",
+            ls=":",
+            label="robot – U(t) (unobserved)",
+        )
     axes[0].plot(
         t,
         log["true_distance"][:, 0],
@@ -348,6 +485,14 @@ def plot(log, out_dir):
     axes[2].plot(
         t, log["coverage"][:, 0], color="tab:green", label="coverage of C(t)"
     )
+    if "unobserved_share" in log:
+        axes[2].plot(
+            t,
+            log["unobserved_share"][:, 0],
+            color="tab:purple",
+            ls=":",
+            label="unobserved share of C(t)",
+        )
     faults = np.any(log["sensor_fault"] > 0, axis=1).astype(float)
     axes[2].plot(t, faults, color="tab:gray", ls="--", label="sensor fault")
     axes[2].set_ylim(-0.05, 1.05)

@@ -174,7 +174,8 @@ def test_a_real_frame_replays_through_the_monitor(tmp_path, capsys):
     """closerange import person.pcd, then closerange replay through the
     shipped real_kinect_replay scenario: the one frame (no joint states:
     the robot held at its first keyframe) feeds the monitor's octree for
-    the scenario's 0.2 s, healthy and held (younger than max_data_age)."""
+    the scenario's 0.2 s, healthy and held (younger than one period +
+    the scenario's stale_margin)."""
     from closerange.diagrams.scenario import SCENARIO_DIR, load_scenario
 
     pcd = real_dir() / "pcl_kinect" / "person.pcd"

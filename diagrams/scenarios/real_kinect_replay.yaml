@@ -21,5 +21,9 @@ cameras:
   X_PS: {translation: [2.6, 0.0, 1.0], rotation: !Rpy {deg: [-90, 0, 90]}}
 lasers: []
 octree:
+  # The frame's pose is assumed, not calibrated: no floor checks; the one
+  # frame stands for the scene for the whole run, so it is not stale.
+  floor_checks: false
+  stale_margin: 0.25
   sensors:
   - {name: kinect, kind: camera}
