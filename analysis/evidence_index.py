@@ -235,4 +235,11 @@ PRODUCERS = (
         "bench_real_data:evidence_timing",
         from_bench=True,
     ),
+    Producer(
+        "placement_omnirob",
+        "docs/placement.md",
+        "placement_study:evidence",
+        minutes=8,
+        images=("placement_omnirob_coverage_vs_sensor_count.png",),
+    ),
 )
