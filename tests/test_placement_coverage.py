@@ -105,7 +105,10 @@ LASER = LaserScannerConfig(
     min_range=0.05,
     max_range=5.0,
     parent_frame="robot::base",
-    X_PS=Transform(RigidTransform([0.33, 0.27, 0.153])),
+    # Facing -x: the robot body and both props are in its fan.
+    X_PS=Transform(
+        RigidTransform(RotationMatrix.MakeZRotation(3.0), [0.33, 0.27, 0.153])
+    ),
 )
 
 
@@ -181,17 +184,18 @@ def _reference(o_W, d_W, valid_range, z_scale, laser, robot_hides_only):
     hi_t = np.minimum(l_out, w1[:, None])
     view = (hi_t > lo_t).any(axis=0)
 
-    # Laser beams are all classed obstacle (ScanToClassifiedRays' rule).
-    robot_class = hit_robot & (not laser)
-    hides = ~valid | (~floor & (robot_class | (not robot_hides_only)))
+    hides = ~valid | (~floor & (hit_robot | (not robot_hides_only)))
     start = np.where(valid, np.maximum(t_hit, w0), w0)
     start = np.where(valid & (t_hit > w1), np.inf, start)  # beyond the box
     blocked_lo = np.maximum(l_in, start[:, None])
     blocked = ((hi_t > blocked_lo) & hides[:, None]).any(axis=0)
+    # Laser column rule: an obstacle hit marks its column (a robot hit too
+    # where every valid beam is classed obstacle, i.e. shadows hide).
+    columns = valid & (~hit_robot if robot_hides_only else True)
     if laser and not robot_hides_only:
         p = o_W + d_W * np.where(valid, t_hit, 0.0)[:, None]
         cell = np.floor((p - BOX_MIN) / LEAF).astype(int)
-        inside = valid & np.all(cell >= 0, 1) & np.all(cell < shape, 1)
+        inside = columns & np.all(cell >= 0, 1) & np.all(cell < shape, 1)
         cols = np.zeros(shape[:2], bool)
         cols[cell[inside, 0], cell[inside, 1]] = True
         blocked |= np.repeat(cols.reshape(-1), shape[2])

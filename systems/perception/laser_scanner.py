@@ -34,6 +34,7 @@ from pydrake.common.schema import Transform
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     ClippingRange,
+    ColorRenderCamera,
     DepthRange,
     DepthRenderCamera,
     QueryObject,
@@ -281,6 +282,22 @@ class PlanarScanRenderer:
             )
             ranges[s["beam_index"]] = z / s["cos_alpha"]
         return ranges
+
+    def render_labels(self, query_object, parent_frame_id, X_PS):
+        """(N,) int render label of the surface each beam meets (the nearest
+        rendered column; RenderLabel.kDontCare etc. where no return), for a
+        ground-truth classification of the beams."""
+        labels = np.empty(self.num_beams, np.int64)
+        for s in self._sectors:
+            image = query_object.RenderLabelImage(
+                ColorRenderCamera(s["camera"].core(), False),
+                parent_frame_id,
+                X_PS @ s["X_SC"],
+            )
+            row = image.data[1, :, 0]
+            u = np.clip(np.rint(s["u_star"]).astype(np.int64), 0, len(row) - 1)
+            labels[s["beam_index"]] = row[u]
+        return labels
 
 
 def apply_valid_range(ranges, config):

@@ -20,9 +20,12 @@ output, which counts occluded leaves as observed, hiding only the robot's
 shadow and invalid rays). Hits below ``floor_z + floor_clearance`` of the
 octree config are the floor and hide nothing.
 
-Camera rays are classified by the label image (robot bodies → robot), the
-ideal self-filter; laser beams as the monitor's ScanToClassifiedRays does
-(valid → obstacle).
+Rays are classified by the label image (robot bodies → robot), the ideal
+self-filter (the monitor self-filters cameras and lasers), when the class
+matters (``obstacle_shadow: observed``); otherwise every valid ray is an
+obstacle: a robot hit hides what is behind it either way, and a laser's
+robot hit then marks its column (the octree's laser rule), which hides
+at least as much.
 """
 
 import dataclasses
@@ -192,10 +195,14 @@ class CoverageEvaluator:
             renderer.render_ranges(query_object, frame_id, X_BodyS), laser
         )
         valid = np.isfinite(ranges)
+        classes = np.where(valid, OBSTACLE, INVALID).astype(np.uint8)
+        if self._config.obstacle_shadow == "observed":
+            label = renderer.render_labels(query_object, frame_id, X_BodyS)
+            classes[valid & np.isin(label, self._robot_labels)] = ROBOT
         rays = ClassifiedRays(
             laser.beam_directions_S(),
             ranges,
-            np.where(valid, OBSTACLE, INVALID).astype(np.uint8),
+            classes,
             laser.min_range,
             laser.max_range,
             0.0,
