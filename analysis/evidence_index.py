@@ -242,4 +242,10 @@ PRODUCERS = (
         minutes=8,
         images=("placement_omnirob_coverage_vs_sensor_count.png",),
     ),
+    Producer(
+        "placement_monitor_check",
+        "docs/placement.md",
+        "placement_study:monitor_check",
+        minutes=4,
+    ),
 )

@@ -10,7 +10,11 @@ import argparse
 import shutil
 from pathlib import Path
 
-from closerange.diagrams.place import place
+import numpy as np
+
+from closerange.diagrams.place import PlacementScene, place
+from closerange.diagrams.scenario import load_scenario
+from closerange.systems.placement.greedy import shares
 
 ROOT = Path(__file__).resolve().parents[1]
 MOUNTS = ROOT / "diagrams/scenarios/placement/omnirob_lwr_mounts.yaml"
@@ -52,6 +56,52 @@ def evidence(context):
         + table(rows)
         + "\n\n"
         + context.image_link(IMAGE, "coverage versus sensor count")
+    )
+
+
+def monitor_check(context):
+    """Evidence producer of block ``placement_monitor_check``: the placed
+    mounts of block ``placement_omnirob`` (its overlay under out/) in a
+    full monitor run, its ``coverage`` output against the search's estimate
+    at the search's instants."""
+    from closerange.diagrams.runner import run_scenario
+
+    overlay = context.out_dir / "placement_omnirob" / "placed.yaml"
+    if not overlay.exists():
+        raise FileNotFoundError(
+            f"{overlay}: run the placement_omnirob block first"
+        )
+    _, scenario = load_scenario(str(overlay))
+    scene = PlacementScene(scenario, "observed")
+    sensors = scenario.cameras + scenario.lasers
+    times = np.linspace(0.0, scenario.duration, 5)[1:]  # t = 0: no fusion yet
+    estimate = [
+        shares(scene.observed(sensors).any(0)[None], scene.pose_at(t)[None])[0]
+        for t in times
+    ]
+    run_dir = context.out_dir / "placement_monitor_check"
+    run_scenario(str(overlay), run_dir, progress=False, replay=False)
+    log = np.load(run_dir / "log.npz")
+    t_log, coverage = log["t"], log["coverage"][:, 0]
+    measured = [coverage[np.argmin(np.abs(t_log - t))] for t in times]
+    lines = [
+        "| t [s] | search estimate | monitor `coverage` | difference |",
+        "|---|---|---|---|",
+    ]
+    for t, e, m in zip(times, estimate, measured):
+        lines.append(
+            f"| {t:.1f} | {100 * e:.1f} % | {100 * m:.1f} % | "
+            f"{100 * (m - e):+.1f} pp |"
+        )
+    lines.append(
+        f"| mean | {100 * np.mean(estimate):.1f} % | "
+        f"{100 * np.mean(measured):.1f} % | "
+        f"{100 * (np.mean(measured) - np.mean(estimate)):+.1f} pp |"
+    )
+    return (
+        f"`closerange run {overlay.relative_to(context.root)}` (the placed "
+        "mounts, Kinect noise and the padded self-filter on) against the "
+        "search's estimate at the same instants:\n\n" + "\n".join(lines)
     )
 
 
