@@ -1,7 +1,9 @@
 """The ``closerange`` command.
 
 closerange list
-closerange run NAME_OR_YAML [--duration S] [--out DIR] [--meshcat]
+closerange run NAME_OR_YAML [--duration S] [--seed N] [--out DIR] [--meshcat]
+closerange validate NAME_OR_YAML --samples N [--seed S] [--backend local|ray]
+    [--address ADDR] [--workers W] [--duration S] --out DIR
 closerange calibrate NAME_OR_YAML [--out DIR]
 closerange warmup
 
@@ -80,6 +82,7 @@ def _cmd_run(args):
             duration=args.duration,
             progress=not args.quiet,
             live_meshcat=args.meshcat,
+            seed=args.seed,
         )
     print(
         f"simulated {result.scenario.duration:g} s in "
@@ -98,6 +101,38 @@ def _cmd_run(args):
             "press Enter to quit."
         )
     return 0
+
+
+def _seed(text):
+    """argparse type of --seed: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an integer"
+        ) from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
+    return value
+
+
+def _count(text):
+    """argparse type of --samples and --workers: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an integer"
+        ) from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 1")
+    return value
+
+
+def _cmd_validate(args):
+    from closerange.diagrams.validate import main
+
+    return main(args)
 
 
 def _cmd_calibrate(args):
@@ -155,7 +190,68 @@ def make_parser():
         action="store_true",
         help="serve a live Meshcat on localhost while running",
     )
+    run.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="run sample N of the scenario's randomize: section (the "
+        "scene `closerange validate` ran as that seed)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    validate = commands.add_parser(
+        "validate",
+        help="Monte Carlo validation over a randomized scenario",
+        parents=[common],
+    )
+    validate.add_argument(
+        "scenario", help="a randomized scenario (name or YAML path)"
+    )
+    validate.add_argument(
+        "--samples", type=_count, required=True, help="number of samples"
+    )
+    validate.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of the first sample (samples are seeds S .. S+N-1)",
+    )
+    validate.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool on this machine (default); ray: tasks "
+        "on a Ray cluster (--address or RAY_ADDRESS; else a local one)",
+    )
+    validate.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join (default: $RAY_ADDRESS, else start one)",
+    )
+    validate.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        help="worker processes (default: the machine's cores)",
+    )
+    validate.add_argument(
+        "--duration",
+        type=_seconds,
+        default=None,
+        help="simulated time per sample [s] (default: the scenario's)",
+    )
+    validate.add_argument(
+        "--sample-timeout",
+        type=_seconds,
+        default=None,
+        help="wall seconds after which a sample is stopped and recorded "
+        "as an error (default: none)",
+    )
+    validate.add_argument(
+        "--out", required=True, help="results folder (reruns resume it)"
+    )
+    validate.add_argument(
+        "--quiet", action="store_true", help="no progress bar"
+    )
     calibrate = commands.add_parser(
         "calibrate",
         help="extrinsic camera calibration with the arm as the "
@@ -187,6 +283,7 @@ def main(argv=None):
     handlers = {
         "list": _cmd_list,
         "run": _cmd_run,
+        "validate": _cmd_validate,
         "calibrate": _cmd_calibrate,
         "warmup": _cmd_warmup,
     }

@@ -14,6 +14,7 @@ leaves. Meshcat shows the reachability grid, occupied (red) and occluded
 """
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,11 @@ from closerange.systems.distance.true_distance import GroundTruthDistance
 from closerange.systems.mapping.obstacle_octree import (
     ObstacleOctreeConfig,
     ObstacleOctreeFuser,
+)
+from closerange.systems.mapping.octree_audit import (
+    AUDIT_COLUMNS,
+    OctreeAuditConfig,
+    OctreeGroundTruthAudit,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
 from closerange.systems.perception.depth_camera import (
@@ -80,6 +86,9 @@ class Scenario(ScriptedScenario):
       draw_period: [s] Meshcat redraw period of leaves and grid.
       export_bt: "last" (one .bt at the end), "every_frame" (one per fusion,
         in bt/), or "none".
+      audit: the ground-truth leaf audit (missed and false-alarm leaves
+        against rendered label images; period 0 = off), logged as
+        ``leaf_audit`` for validation.
     """
 
     robot_base_frame: str = "omnirob_lwr::omnirob_base"
@@ -100,6 +109,9 @@ class Scenario(ScriptedScenario):
     reachability_period: float = 0.1
     draw_period: float = 0.1
     export_bt: str = "last"
+    audit: OctreeAuditConfig = dataclasses.field(
+        default_factory=OctreeAuditConfig
+    )
 
     def validate(self):
         super().validate()
@@ -280,18 +292,20 @@ def build(scenario, meshcat):
     truth.set_name("true_distance")
     builder.Connect(query_port, truth.get_input_port())
 
-    add_meshcat_visualizers(builder, scene_graph, meshcat)
-    drawer = builder.AddSystem(
-        CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
-    )
-    builder.Connect(fuser.octree_port, drawer.GetInputPort("octree"))
-    builder.Connect(
-        grid_hold.get_output_port(), drawer.GetInputPort("reachability_grid")
-    )
-    builder.Connect(
-        distance.GetOutputPort("closest_points_W"),
-        drawer.GetInputPort("closest_points_W"),
-    )
+    if meshcat is not None:  # None: headless (validation)
+        add_meshcat_visualizers(builder, scene_graph, meshcat)
+        drawer = builder.AddSystem(
+            CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
+        )
+        builder.Connect(fuser.octree_port, drawer.GetInputPort("octree"))
+        builder.Connect(
+            grid_hold.get_output_port(),
+            drawer.GetInputPort("reachability_grid"),
+        )
+        builder.Connect(
+            distance.GetOutputPort("closest_points_W"),
+            drawer.GetInputPort("closest_points_W"),
+        )
 
     bt_frames = []
     if scenario.export_bt == "every_frame":
@@ -314,7 +328,29 @@ def build(scenario, meshcat):
         "sensor_fault": fuser.GetOutputPort("sensor_fault"),
         "q_robot": robot_source.get_output_port(),
         "q_human": human_source.get_output_port(),
+        "true_closest_points_W": truth.GetOutputPort("closest_points_W"),
     }
+    if scenario.audit.period > 0:
+        audit = builder.AddSystem(
+            OctreeGroundTruthAudit(
+                plant,
+                scenario.cameras,
+                [robot],
+                scenario.octree,
+                scenario.audit,
+            )
+        )
+        audit.set_name("octree_audit")
+        builder.Connect(query_port, audit.GetInputPort("query_object"))
+        builder.Connect(fuser.octree_port, audit.GetInputPort("octree"))
+        builder.Connect(
+            truth.GetOutputPort("closest_points_W"),
+            audit.GetInputPort("true_closest_points_W"),
+        )
+        signals["leaf_audit"] = audit.GetOutputPort("leaf_audit")
+        signals["true_closest_in_close_range"] = audit.GetOutputPort(
+            "true_closest_in_close_range"
+        )
 
     def finish(simulator, root_context, out_dir):
         tree = fuser.octree_port.Eval(fuser.GetMyContextFromRoot(root_context))
@@ -393,3 +429,101 @@ def plot(log, out_dir):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
+
+
+# Validation (closerange.diagrams.validate) ---------------------------------
+
+#: build(scenario, None) draws nothing (validation runs headless).
+HEADLESS_BUILD = True
+#: The metric a validation ranks its worst samples by.
+METRICS_WORST = "distance_excess_m"
+#: What each metric of :func:`metrics` is (the validation report's legend).
+METRIC_NOTES = {
+    "event_distance_miss": "some logged instant without a sensor fault "
+    "whose true closest obstacle point is in C(t) has a monitored "
+    "distance above the true one by more than a leaf diagonal",
+    "distance_excess_m": "largest monitored minus true distance [m] over "
+    "those instants (inf: no obstacle leaf while one was in C(t))",
+    "distance_excess_flagged_m": "the same over instants with a sensor "
+    "fault raised [m]",
+    "min_true_distance_m": "smallest true robot-obstacle distance [m]",
+    "event_leaf_miss": "a leaf of C(t) holding a visible obstacle point "
+    "(label images) was not in O(t) at some audit",
+    "event_leaf_miss_isolated": "such a leaf had no O(t) leaf in its "
+    "26-neighbourhood either",
+    "missed_leaf_share": "missed truth leaves / truth leaves, all audits",
+    "false_alarm_share": "O(t) leaves that a camera sees to be empty / "
+    "O(t) leaves, all audits",
+    "event_fault_flag": "a sensor fault was raised after every sensor had "
+    "delivered (no fault is injected: a false fault alarm)",
+    "cycle_wall_ms": "wall time of the whole headless diagram per fusion "
+    "cycle [ms] (loaded machine: noisy)",
+    "cycle_cpu_ms": "CPU time of the same [ms]",
+    "unobserved_covered": "not measured: the monitor has no unobserved-"
+    "space output yet (issue #15)",
+    "fault_detection_delay_s": "not measured: the scenario has no faults: "
+    "section yet (issue #15)",
+}
+
+
+def metrics(log, scenario, timing):
+    """Per-sample validation metrics (keys and meaning: METRIC_NOTES)."""
+    t = log["t"]
+    d_monitor = log["min_distance"][:, 0]
+    d_true = log["true_distance"][:, 0]
+    fault = np.any(log["sensor_fault"] > 0, axis=1)
+    if "true_closest_in_close_range" in log:
+        claimed = log["true_closest_in_close_range"][:, 0] > 0.5
+    else:  # no audit: every instant (cautious: may count far obstacles)
+        claimed = np.ones(len(t), bool)
+    with np.errstate(invalid="ignore"):
+        excess = d_monitor - d_true
+    leaf_diagonal = math.sqrt(3.0) * scenario.octree.leaf_size
+    clear = claimed & ~fault
+    out = {
+        "event_distance_miss": float(
+            np.any(clear & ~(excess <= leaf_diagonal))
+        ),
+        "distance_excess_m": _max_or_nan(excess[clear]),
+        "distance_excess_flagged_m": _max_or_nan(excess[claimed & fault]),
+        "min_true_distance_m": _min_or_nan(d_true),
+    }
+    if "leaf_audit" in log and len(t):
+        totals = dict(zip(AUDIT_COLUMNS, log["leaf_audit"][-1]))
+        audited = totals["audits"] > 0
+        out["event_leaf_miss"] = (
+            float(totals["missed_leaves"] > 0) if audited else math.nan
+        )
+        out["event_leaf_miss_isolated"] = (
+            float(totals["missed_isolated"] > 0) if audited else math.nan
+        )
+        out["missed_leaves"] = totals["missed_leaves"]
+        out["missed_leaf_share"] = _share(
+            totals["missed_leaves"], totals["truth_leaves"]
+        )
+        out["false_alarm_share"] = _share(
+            totals["false_alarm_leaves"], totals["obstacle_leaves"]
+        )
+        out["audits"] = totals["audits"]
+    all_delivered = np.flatnonzero(~fault)
+    out["event_fault_flag"] = (
+        float(np.any(fault[all_delivered[0] :])) if len(all_delivered) else 1.0
+    )
+    cycles = timing["sim_time_s"] / scenario.octree.update_period
+    out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
+    out["cycle_cpu_ms"] = 1e3 * timing["cpu_time_s"] / cycles
+    out["unobserved_covered"] = math.nan
+    out["fault_detection_delay_s"] = math.nan
+    return out
+
+
+def _max_or_nan(values):
+    return float(np.max(values)) if len(values) else math.nan
+
+
+def _min_or_nan(values):
+    return float(np.min(values)) if len(values) else math.nan
+
+
+def _share(part, whole):
+    return float(part / whole) if whole > 0 else math.nan

@@ -138,9 +138,13 @@ def run_scenario(
     progress=True,
     plots=True,
     live_meshcat=False,
+    seed=None,
 ):
     """Loads, builds and simulates a scenario; writes replay.html, log.npz
     and plots into ``out_dir``. Returns a RunResult.
+
+    ``seed`` runs sample ``seed`` of the scenario's ``randomize:`` section
+    (the scene a validation ran) and writes it as ``scenario.yaml``.
 
     The scenario is loaded and checked, and ``out_dir`` created, before a
     Meshcat is made (``live_meshcat`` prints its URL) and the diagram built.
@@ -148,7 +152,7 @@ def run_scenario(
     builder cannot find raise ConfigError (ScenarioBuildError for the
     latter) naming the file and field."""
     path = resolve_scenario_path(name_or_path)
-    module, scenario = load_scenario(path)
+    module, scenario = load_scenario(path, seed=seed)
     if duration is not None:
         if not (
             isinstance(duration, (int, float))
@@ -167,6 +171,15 @@ def run_scenario(
         raise ConfigError(
             f"out_dir = {str(out_dir)!r}: cannot create it: {e.strerror or e}"
         ) from e
+    files = []
+    if seed is not None:
+        from pydrake.common.yaml import yaml_dump_typed
+
+        sample_path = out_dir / "scenario.yaml"
+        sample_path.write_text(
+            f"# Sample {seed} of {path}\n" + yaml_dump_typed(scenario)
+        )
+        files.append(sample_path)
     if meshcat is None:
         meshcat = make_meshcat(live=live_meshcat)
     meshcat.Delete()
@@ -190,7 +203,6 @@ def run_scenario(
     meshcat.StopRecording()
     meshcat.PublishRecording()
 
-    files = []
     replay = out_dir / "replay.html"
     replay.write_text(meshcat.StaticHtml())
     files.append(replay)

@@ -14,6 +14,10 @@ overrides on ``defaults=``: nested mappings merge key by key, lists (the
 directives, keyframes, sensors) are replaced whole. Bases can have bases;
 every file of the chain names the same ``diagram`` (or leaves it out).
 The merged result is validated as one scenario.
+
+A ``randomize:`` section (``closerange.diagrams.randomize``) gives
+distributions over the scenario's fields; ``load_scenario(path, seed=N)``
+returns sample N of them (``closerange run SCENARIO --seed N``).
 """
 
 import dataclasses
@@ -26,6 +30,11 @@ from pydrake.common.yaml import yaml_load
 from pydrake.multibody.parsing import ModelDirective
 
 from closerange.diagrams.keyframes import KeyframeMotion
+from closerange.diagrams.randomize import (
+    Randomization,
+    check_randomization,
+    sample_scenario,
+)
 from closerange.systems.common.config import (
     ConfigError,
     load_config,
@@ -55,6 +64,8 @@ class ScenarioBase:
         robots); add your own with ``add_model`` + ``add_weld``.
       camera_position, camera_target: the Meshcat viewpoint [m, world frame]
         of the replay and the live view.
+      randomize: distributions over this scenario's fields and added
+        objects (``closerange.diagrams.randomize``); empty: one fixed scene.
     """
 
     diagram: str = ""
@@ -70,6 +81,7 @@ class ScenarioBase:
     camera_target: list[float] = dataclasses.field(
         default_factory=lambda: [0.5, 0.2, 0.8]
     )
+    randomize: Randomization = dataclasses.field(default_factory=Randomization)
 
     def validate(self):
         require(
@@ -246,9 +258,9 @@ def diagram_module(name):
     return module
 
 
-def load_scenario(name_or_path):
+def load_scenario(name_or_path, seed=None):
     """Loads a scenario by shipped name or YAML path, its ``base:`` chain
-    applied.
+    applied; with ``seed``, sample ``seed`` of its ``randomize:`` section.
 
     Returns (module, scenario): the diagram module and its validated
     Scenario dataclass. Errors are ConfigError naming the file and field."""
@@ -269,9 +281,22 @@ def load_scenario(name_or_path):
         )
     try:
         validate_config(scenario)
+        if not scenario.randomize.is_empty():
+            check_randomization(scenario)
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}") from e
-    return module, scenario
+    if seed is None:
+        return module, scenario
+    if scenario.randomize.is_empty():
+        raise ConfigError(
+            f"{path}: seed = {seed!r}: the scenario has no randomize: "
+            "section to draw from"
+        )
+    try:
+        sample = validate_config(sample_scenario(scenario, seed))
+    except ConfigError as e:
+        raise ConfigError(f"{path}: sample {seed}: {e}") from e
+    return module, sample
 
 
 def scenario_description(name):
