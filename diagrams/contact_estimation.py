@@ -144,7 +144,7 @@ class Scenario(ScenarioBase):
       observer_mass_scale: per-link factors on the masses in the observer's
         model (robustness to model error); empty: exact model.
       depth_camera_eye, depth_camera_target: the depth camera's position
-        and the point it looks at [m] in W (sets ``camera.X_PC``; the
+        and the point it looks at [m] in W (sets ``camera.X_PS``; the
         camera's x axis is kept horizontal).
       camera_position, camera_target: the Meshcat viewpoint (front-left of
         the arm; the depth camera is behind it).
@@ -353,7 +353,7 @@ def _add_contact_locator(builder, scenario, plant, scene_graph, robot, q):
     """Camera ─► self-filter ─► contact locator (seed Figure 21)."""
     X_WS = look_at(scenario.depth_camera_eye, scenario.depth_camera_target)
     camera_config = dataclasses.replace(
-        scenario.camera, parent_frame="world", X_PC=Transform(X_WS)
+        scenario.camera, parent_frame="world", X_PS=Transform(X_WS)
     )
     filter_config = dataclasses.replace(
         scenario.self_filter,
@@ -370,7 +370,8 @@ def _add_contact_locator(builder, scenario, plant, scene_graph, robot, q):
         DepthSelfFilter(plant, scene_graph, camera_config, filter_config)
     )
     builder.Connect(
-        camera.depth_image_port, self_filter.GetInputPort("depth_image")
+        camera.GetOutputPort("depth_image"),
+        self_filter.GetInputPort("depth_image"),
     )
     builder.Connect(q, self_filter.GetInputPort("robot_positions"))
     builder.Connect(

@@ -198,7 +198,7 @@ class OctreeGroundTruthAudit(LeafSystem):
             frame = resolve_frame(plant, camera.parent_frame)
             X_BS = (
                 frame.GetFixedPoseInBodyFrame()
-                @ camera.X_PC.GetDeterministicValue()
+                @ camera.X_PS.GetDeterministicValue()
             )
             depth_camera = scaled.depth_render_camera()
             info = scaled.camera_info()
