@@ -146,19 +146,19 @@ def _meshcat_for(module):
 
 def simulate_sample(diagram, scenario_yaml, seed, duration):
     """Builds and simulates sample ``seed``; returns (metrics dict, timing
-    dict). Raises whatever the sample raises."""
+    dict with the drawn ``values``). Raises whatever the sample raises."""
     import tempfile
 
     from pydrake.systems.analysis import Simulator
 
-    from closerange.diagrams.randomize import sample_scenario
+    from closerange.diagrams.randomize import sample_scenario, sample_values
     from closerange.diagrams.runner import build_scenario, collect_log
     from closerange.diagrams.scenario import diagram_module
     from closerange.systems.common.config import load_config, validate_config
 
     module = diagram_module(diagram)
-    scenario = load_config(module.Scenario, data=scenario_yaml)
-    scenario = validate_config(sample_scenario(scenario, seed))
+    randomized = load_config(module.Scenario, data=scenario_yaml)
+    scenario = validate_config(sample_scenario(randomized, seed))
     scenario.duration = float(duration)
     t0 = time.perf_counter()
     built = build_scenario(module, scenario, _meshcat_for(module))
@@ -180,7 +180,21 @@ def simulate_sample(diagram, scenario_yaml, seed, duration):
     }
     metrics = module.metrics(log, scenario, timing)
     metrics = {str(k): float(v) for k, v in metrics.items()}
+    timing["values"] = _plain(sample_values(randomized, seed))
     return metrics, timing
+
+
+def _plain(values):
+    """The drawn values as JSON numbers, strings and lists."""
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, (list, tuple)):
+            out[key] = [float(v) for v in value]
+        elif isinstance(value, str):
+            out[key] = value
+        else:
+            out[key] = float(value)
+    return out
 
 
 def run_sample(diagram, scenario_yaml, seed, duration):
@@ -238,6 +252,15 @@ class ResultsFile:
         return records
 
     def append(self, record):
+        # Ctrl-C waits until the record is on disk.
+        stop = {signal.SIGINT, signal.SIGTERM}
+        signal.pthread_sigmask(signal.SIG_BLOCK, stop)
+        try:
+            self._append(record)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, stop)
+
+    def _append(self, record):
         # A line cut short by a crash has no newline; start on a new line.
         lead = ""
         if self.path.exists() and self.path.stat().st_size > 0:
@@ -287,7 +310,24 @@ def _check_run_file(out_dir, setup):
                 "a new one"
             )
         return
+    wanted["code_version"] = _code_version()
     path.write_text(json.dumps(wanted, indent=1))
+
+
+def _code_version():
+    """``git describe`` of the closerange checkout, if it is one."""
+    import subprocess
+
+    try:
+        return subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
 
 
 # Backends ------------------------------------------------------------------
@@ -596,6 +636,12 @@ def run_validation(
         return [(s, args_of[s])] if retry else []
 
     interrupted = False
+    # SIGINT and SIGTERM stop the run cleanly, also when started in the
+    # background (where a shell ignores SIGINT for its jobs).
+    previous = {
+        sig: signal.signal(sig, _interrupt)
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     # Bound numba/BLAS threads in workers: one sample per core.
     for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):
         os.environ.setdefault(name, "1")
@@ -606,6 +652,8 @@ def run_validation(
         interrupted = True
     finally:
         bar.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     final = final_records(results.read(), seeds, retries)
     result = ValidationResult(out_dir, final, ran, interrupted)
     if report and not interrupted and final:
@@ -613,6 +661,10 @@ def run_validation(
 
         result.report = write_report(out_dir, setup, final, worst_key)
     return result
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 class _Progress:
