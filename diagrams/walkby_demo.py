@@ -56,9 +56,10 @@ def build(scenario, meshcat):
         scene.query_output_port(), distance.GetInputPort("query_object")
     )
 
-    add_meshcat_visualizers(
-        builder, scene.scene_graph, meshcat, scenario.show_collision
-    )
+    if meshcat is not None:  # None: headless (validation)
+        add_meshcat_visualizers(
+            builder, scene.scene_graph, meshcat, scenario.show_collision
+        )
 
     signals = {
         "q_robot": robot_source.get_output_port(),
@@ -98,3 +99,28 @@ def closest_approach(log):
     """(time [s], distance [m]) of the closest robot–human approach."""
     k = int(np.argmin(log["robot_human_distance"][:, 0]))
     return log["t"][k], log["robot_human_distance"][k, 0]
+
+
+# Validation (closerange.diagrams.validate) ---------------------------------
+
+#: build(scenario, None) draws nothing (validation runs headless).
+HEADLESS_BUILD = True
+#: The metric a validation ranks its worst samples by (largest first).
+METRICS_WORST = "closeness_m"
+METRIC_NOTES = {
+    "event_contact": "the person touched the robot (true distance <= 0)",
+    "min_distance_m": "closest robot-person distance [m]",
+    "closeness_m": "minus min_distance_m [m] (largest: the closest pass)",
+    "closest_time_s": "when the closest approach happened [s]",
+}
+
+
+def metrics(log, scenario, timing):
+    """Per-sample validation metrics (keys: METRIC_NOTES)."""
+    t, d = closest_approach(log)
+    return {
+        "event_contact": float(d <= 0.0),
+        "min_distance_m": float(d),
+        "closeness_m": -float(d),
+        "closest_time_s": float(t),
+    }
