@@ -345,7 +345,10 @@ def _worker_main(connection, task):
             return
         if job is None:
             return
-        connection.send(task(*job))
+        # "started" starts the sample's clock: a fresh worker first spends
+        # seconds importing pydrake.
+        connection.send(("started", None))
+        connection.send(("done", task(*job)))
 
 
 class LocalBackend:
@@ -389,7 +392,8 @@ class LocalBackend:
                     if worker[2] is None and queue:
                         seed, args = queue.pop(0)
                         worker[1].send(args)
-                        worker[2] = (seed, time.monotonic())
+                        # No clock until the worker says it started.
+                        worker[2] = (seed, math.inf)
                 busy = [w for w in self._workers if w[2]]
                 if not busy:
                     continue
@@ -400,11 +404,17 @@ class LocalBackend:
                 for worker in busy:
                     process, connection, (seed, started) = worker
                     record = None
-                    if connection in ready:
+                    while connection in ready and connection.poll():
                         try:
-                            record = connection.recv()
+                            kind, record = connection.recv()
                         except (EOFError, OSError):
                             record = None
+                            break
+                        if kind == "started":
+                            started = time.monotonic()
+                            worker[2] = (seed, started)
+                        else:
+                            break
                     if record is not None:
                         worker[2] = None
                     elif process.sentinel in ready or not process.is_alive():
@@ -413,7 +423,7 @@ class LocalBackend:
                         self._retire(worker)
                     elif (
                         self._timeout is not None
-                        and time.monotonic() - started > self._timeout
+                        and time.monotonic() > started + self._timeout
                     ):
                         record = _timed_out(seed, self._timeout)
                         self._retire(worker, kill=True)
