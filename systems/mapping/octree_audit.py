@@ -10,7 +10,9 @@ the tree fused from that very capture:
 * a **truth leaf** is a leaf of C(t) holding a visible obstacle point: a
   pixel whose label is neither the robot nor a background instance (the
   floor), within the camera's valid range, above the fuser's floor
-  clearance;
+  clearance. Every such pixel counts, also where the camera model returns
+  nothing (grazing incidence, the edges of thin legs): a leaf seen only
+  through such pixels is missed by the sensor, and the audit says so;
 * a **missed leaf** is a truth leaf not in O(t); it is **isolated** when no
   leaf of its 26-neighbourhood is in O(t) either (noise moves a point by
   a few mm across a leaf boundary; an isolated miss is an obstacle the
@@ -268,7 +270,7 @@ class OctreeGroundTruthAudit(LeafSystem):
         pending = context.get_abstract_state(int(self._pending)).get_value()
         tree = self._octree_port.Eval(context)
         if pending.pending and isinstance(tree, ObstacleOctree):
-            if tree.time > pending.time + 1e-9:
+            if self.is_tree_of(tree, pending):
                 totals = np.array(
                     context.get_discrete_state(self._totals).value()
                 )
@@ -285,6 +287,12 @@ class OctreeGroundTruthAudit(LeafSystem):
                 self._query_port.Eval(context), context.get_time()
             )
         state.get_mutable_abstract_state(int(self._pending)).set_value(pending)
+
+    @staticmethod
+    def is_tree_of(tree, truth):
+        """Whether ``tree`` is the one fused from the capture ``truth``
+        renders: the first tree fused after it (see module docstring)."""
+        return tree.time > truth.time + 1e-9
 
     def render(self, query, time):
         """The truth of this instant: obstacle points and depth per
