@@ -247,6 +247,13 @@ def make_parser():
         "as an error (default: none)",
     )
     validate.add_argument(
+        "--samples-per-worker",
+        type=_count,
+        default=8,
+        help="samples a worker process runs before a fresh one replaces "
+        "it (default 8; building a diagram leaks memory)",
+    )
+    validate.add_argument(
         "--out", required=True, help="results folder (reruns resume it)"
     )
     validate.add_argument(

@@ -58,6 +58,9 @@ RESULTS_FILE = "results.jsonl"
 RUN_FILE = "run.json"
 #: Attempts per sample: the first and one retry.
 DEFAULT_RETRIES = 1
+#: Samples a worker process runs before a fresh one replaces it (see
+#: LocalBackend: building the monitor's diagram leaks memory).
+DEFAULT_SAMPLES_PER_WORKER = 8
 
 
 @dataclasses.dataclass
@@ -355,16 +358,28 @@ class LocalBackend:
     """A pool of worker processes on this machine (spawned: a fork of a
     process holding VTK and pydrake state is not safe). Knows which sample
     each worker runs, so a worker that dies or overruns its time is
-    charged to that sample alone and replaced."""
+    charged to that sample alone and replaced. A worker is replaced after
+    ``samples_per_worker`` samples: building a monitor diagram leaks
+    memory (about 340 MB per sample of the monitor scenario: its cameras'
+    renderers are not freed with the diagram), so a long-lived worker
+    would run the machine out of memory."""
 
     name = "local"
 
-    def __init__(self, workers, task=run_sample, timeout=None):
+    def __init__(
+        self,
+        workers,
+        task=run_sample,
+        timeout=None,
+        samples_per_worker=DEFAULT_SAMPLES_PER_WORKER,
+    ):
         self._n = int(workers)
         self._task = task
         self._timeout = timeout
+        self._per_worker = int(samples_per_worker)
         self._context = multiprocessing.get_context("spawn")
-        self._workers = []  # [process, connection, (job, started) | None]
+        # [process, connection, (seed, started) | None, samples done]
+        self._workers = []
 
     def describe(self):
         return f"local pool of {self._n} worker processes"
@@ -376,7 +391,7 @@ class LocalBackend:
         )
         process.start()
         child.close()
-        worker = [process, parent, None]
+        worker = [process, parent, None, 0]
         self._workers.append(worker)
         return worker
 
@@ -402,7 +417,7 @@ class LocalBackend:
                     timeout=1.0,
                 )
                 for worker in busy:
-                    process, connection, (seed, started) = worker
+                    process, connection, (seed, started), _ = worker
                     record = None
                     while connection in ready and connection.poll():
                         try:
@@ -417,6 +432,9 @@ class LocalBackend:
                             break
                     if record is not None:
                         worker[2] = None
+                        worker[3] += 1
+                        if worker[3] >= self._per_worker:
+                            self._stop(worker)
                     elif process.sentinel in ready or not process.is_alive():
                         process.join(timeout=1.0)
                         record = _died(seed, process.exitcode)
@@ -432,8 +450,18 @@ class LocalBackend:
         finally:
             self.close()
 
+    def _stop(self, worker):
+        """Lets an idle worker exit (a fresh one takes its place)."""
+        process, connection = worker[0], worker[1]
+        try:
+            connection.send(None)
+        except OSError:
+            pass
+        process.join(timeout=30.0)
+        self._retire(worker, kill=True)
+
     def _retire(self, worker, kill=False):
-        process, connection, _ = worker
+        process, connection = worker[0], worker[1]
         if kill and process.is_alive():
             process.kill()
             process.join(timeout=5.0)
@@ -441,14 +469,14 @@ class LocalBackend:
         self._workers.remove(worker)
 
     def close(self):
-        for process, connection, job in self._workers:
+        for process, connection, job, _ in self._workers:
             try:
                 if job is None:
                     connection.send(None)
             except OSError:
                 pass
         deadline = time.monotonic() + 5.0
-        for process, connection, job in self._workers:
+        for process, connection, job, _ in self._workers:
             if job is not None:
                 process.kill()  # interrupted mid-sample: its result is lost
             process.join(timeout=max(0.1, deadline - time.monotonic()))
@@ -488,7 +516,14 @@ class RayBackend:
 
     name = "ray"
 
-    def __init__(self, workers, address=None, task=run_sample, timeout=None):
+    def __init__(
+        self,
+        workers,
+        address=None,
+        task=run_sample,
+        timeout=None,
+        samples_per_worker=DEFAULT_SAMPLES_PER_WORKER,
+    ):
         try:
             import ray
         except ImportError as e:
@@ -500,6 +535,7 @@ class RayBackend:
         self._workers = workers
         self._task = task
         self._timeout = timeout
+        self._per_worker = int(samples_per_worker)
         self._started = False
 
     def describe(self):
@@ -530,7 +566,11 @@ class RayBackend:
     def run(self, jobs, on_record):
         ray = self._ray
         self._init()
-        remote = ray.remote(num_cpus=1, max_retries=0)(self._task)
+        # max_calls: a Ray worker process is replaced after that many
+        # samples, as in the local pool (memory).
+        remote = ray.remote(
+            num_cpus=1, max_retries=0, max_calls=self._per_worker
+        )(self._task)
         queue = list(jobs)
         window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
         running = {}  # ObjectRef -> (seed, started)
@@ -598,6 +638,7 @@ def run_validation(
     retries=DEFAULT_RETRIES,
     report=True,
     task=run_sample,
+    samples_per_worker=DEFAULT_SAMPLES_PER_WORKER,
 ):
     """Runs (or resumes) a validation; returns a ValidationResult. See the
     module docstring. ``task`` is the per-sample function (tests swap it
@@ -622,9 +663,13 @@ def run_validation(
     }
     workers = int(workers or os.cpu_count() or 1)
     if backend == "ray":
-        engine = RayBackend(workers, address, task, sample_timeout)
+        engine = RayBackend(
+            workers, address, task, sample_timeout, samples_per_worker
+        )
     elif backend == "local":
-        engine = LocalBackend(workers, task, sample_timeout)
+        engine = LocalBackend(
+            workers, task, sample_timeout, samples_per_worker
+        )
     else:
         raise ConfigError(f"--backend {backend!r}: must be local or ray")
     worst_key = getattr(module, "METRICS_WORST", None)
@@ -748,6 +793,7 @@ def main(args):
         duration=args.duration,
         sample_timeout=args.sample_timeout,
         progress=not args.quiet,
+        samples_per_worker=args.samples_per_worker,
     )
     n_ok = sum(r["status"] == "ok" for r in result.records)
     n_failed = len(result.records) - n_ok

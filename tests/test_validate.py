@@ -65,7 +65,9 @@ def by_seed(records):
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("local") / "validation"
-    result = run_validation(SCENARIO, 20, out, workers=2, progress=False)
+    result = run_validation(
+        SCENARIO, 20, out, workers=2, progress=False, samples_per_worker=4
+    )
     return out, result
 
 
@@ -92,6 +94,10 @@ def test_local_validation_of_20_samples(local_run):
             )
     assert len(result.records) == 20
     assert result.report is not None and result.report.exists()
+    # Workers are replaced after 4 samples (attempts) each.
+    pids = [r["pid"] for r in records]
+    assert max(pids.count(p) for p in set(pids)) <= 4
+    assert len(set(pids)) >= len(records) / 4
 
 
 def test_a_sample_replays_exactly(local_run, tmp_path):
