@@ -1,0 +1,264 @@
+"""The validation numbers of docs/validation.md, from a validation's results
+folder (``closerange validate ... --out DIR``) and ``out/bench.json``.
+
+Writes the block ``<!-- evidence:validation-monitor -->`` of
+docs/validation.md: the run's arguments and how far it got, each event's
+rate with its 95 % Clopper–Pearson upper bound, the distance excess and the
+audit's shares, the worst samples with their replay commands, the run's own
+throughput; and the throughput block ``validation-throughput`` from
+``make bench`` (bench_validate). It also (re)writes the run's report.html
+from the samples finished so far, and the distance-excess histogram in
+docs/images/.
+
+  python -m closerange.analysis.validation_evidence
+      [--results out/validate_monitor_2s] [--bench out/bench.json]
+"""
+
+import argparse
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGE = ROOT / "docs" / "validation.md"
+RESULTS = ROOT / "out" / "validate_monitor_2s"
+COMMAND = "python -m closerange.analysis.validation_evidence"
+
+
+def _load(results_dir):
+    from closerange.diagrams.validate import (
+        RESULTS_FILE,
+        RUN_FILE,
+        ResultsFile,
+        ValidationSetup,
+        final_records,
+    )
+
+    results_dir = Path(results_dir)
+    run = json.loads((results_dir / RUN_FILE).read_text())
+    setup = ValidationSetup(
+        **{k: run[k] for k in ValidationSetup.__dataclass_fields__}
+    )
+    records = ResultsFile(results_dir / RESULTS_FILE).read()
+    seeds = sorted({int(r["seed"]) for r in records})
+    return run, setup, records, final_records(records, seeds)
+
+
+def _f(value, digits=3):
+    if isinstance(value, float) and math.isinf(value):
+        return "inf"
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    return f"{value:.{digits}g}"
+
+
+def monitor_markdown(results_dir=RESULTS, planned=None):
+    """The Markdown of the validation-monitor block."""
+    from closerange.diagrams.validation_report import (
+        clopper_pearson_upper,
+        event_rates,
+        replay_command,
+        worst_samples,
+        write_report,
+    )
+
+    run, setup, records, final = _load(results_dir)
+    ok = [r for r in final if r["status"] == "ok"]
+    failed = [r for r in final if r["status"] != "ok"]
+    rates = event_rates(final)
+    write_report(results_dir, setup, final, "distance_excess_m")
+    finished = sorted(r["finished_at"] for r in records)
+    hours = (finished[-1] - finished[0]) / 3600.0 if len(finished) > 1 else 0
+    lines = [
+        f"Run: `closerange validate {setup.scenario} --samples "
+        f"{planned or '?'} --seed 0 --duration {setup.duration:g} "
+        f"--workers 2 --out {Path(results_dir).relative_to(ROOT)}` "
+        f"under `nice -n 19` on this 2-core machine, shared with other "
+        f"work (load 10–15), started at code {run.get('code_version', '?')}. "
+        f"State "
+        f"at {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: "
+        f"**{len(final)} samples done** ({len(ok)} ok, {len(failed)} "
+        f"failed on every attempt)"
+        + (f" of the {planned} planned" if planned else "")
+        + ".",
+        "",
+        "| event | k | n | rate | 95 % upper bound | failed as events |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, (k, n, rate, upper) in rates.items():
+        cautious = clopper_pearson_upper(k + len(failed), n + len(failed))
+        lines.append(
+            f"| `{key}` | {k} | {n} | {_f(rate)} | < {upper:.2g} | "
+            f"< {cautious:.2g} |"
+        )
+    excess = np.array(
+        [r["metrics"]["distance_excess_m"] for r in ok], dtype=float
+    )
+    finite = excess[np.isfinite(excess)]
+    shares = {
+        key: [
+            r["metrics"][key]
+            for r in ok
+            if key in r["metrics"] and not math.isnan(r["metrics"][key])
+        ]
+        for key in ("false_alarm_share", "missed_leaf_share")
+    }
+    lines += [
+        "",
+        "| metric | median | 95th percentile | max |",
+        "|---|---|---|---|",
+    ]
+    if len(finite):
+        lines.append(
+            f"| `distance_excess_m` [m] (monitored − true, worst instant) | "
+            f"{_f(float(np.median(finite)))} | "
+            f"{_f(float(np.percentile(finite, 95)))} | "
+            f"{_f(float(excess.max()))} |"
+        )
+    for key, values in shares.items():
+        if values:
+            lines.append(
+                f"| `{key}` | {_f(statistics.median(values))} | "
+                f"{_f(float(np.percentile(values, 95)))} | "
+                f"{_f(max(values))} |"
+            )
+    cpu = [r["cpu_time_s"] + r["build_time_s"] for r in ok]
+    if cpu:
+        lines.append(
+            f"| CPU per sample [s] (build + simulation, wall larger: "
+            f"shared cores) | {_f(statistics.median(cpu))} | "
+            f"{_f(float(np.percentile(cpu, 95)))} | {_f(max(cpu))} |"
+        )
+    if hours > 0:
+        lines += [
+            "",
+            f"The run finished {len(records)} attempts in {hours:.1f} h "
+            f"of wall time ({len(records) / hours:.0f} per hour at nice 19 "
+            "on the shared machine).",
+        ]
+    lines += [
+        "",
+        "Worst samples by `distance_excess_m` (replay each with the command):",
+        "",
+        "| seed | distance excess [m] | shadow object | events | replay |",
+        "|---|---|---|---|---|",
+    ]
+    for r in worst_samples(final, "distance_excess_m", 10):
+        events = ", ".join(
+            k.removeprefix("event_")
+            for k, v in r["metrics"].items()
+            if k.startswith("event_") and v > 0.5
+        )
+        shadow = r.get("values", {}).get("objects.shadow_object.count", "?")
+        lines.append(
+            f"| {r['seed']} | {_f(r['metrics']['distance_excess_m'])} | "
+            f"{_f(shadow)} | {events or '–'} | "
+            f"`{replay_command(setup, r['seed'])}` |"
+        )
+    if failed:
+        lines += ["", "Failed samples:", ""]
+        for r in failed:
+            lines.append(f"- seed {r['seed']}: {r.get('error', '')}")
+    image = _excess_histogram(excess)
+    if image:
+        lines += [
+            "",
+            f"![distance excess over {len(ok)} samples](images/{image})",
+        ]
+    report = Path(results_dir) / "report.html"
+    lines += [
+        "",
+        f"The full report (every metric, histograms, failed samples): "
+        f"`{report.relative_to(ROOT)}`.",
+    ]
+    return "\n".join(lines)
+
+
+def _excess_histogram(excess):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    finite = excess[np.isfinite(excess)]
+    if not len(finite):
+        return None
+    name = "validation_monitor_distance_excess.png"
+    fig, ax = plt.subplots(figsize=(6.5, 3.0))
+    ax.hist(finite, bins=min(40, max(8, len(finite) // 3)), color="C0")
+    ax.axvline(
+        math.sqrt(3) * 0.09, color="C3", ls="--", label="one leaf diagonal"
+    )
+    n_inf = int(np.count_nonzero(np.isinf(excess)))
+    ax.set_xlabel("worst monitored − true distance in the sample [m]")
+    ax.set_ylabel("samples")
+    ax.set_title(
+        f"{len(excess)} samples"
+        + (f" ({n_inf} at +inf not shown)" if n_inf else ""),
+        fontsize=10,
+    )
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(ROOT / "docs" / "images" / name, dpi=100)
+    plt.close(fig)
+    return name
+
+
+def throughput_markdown(bench_json):
+    """The validation-throughput block from out/bench.json."""
+    results = json.loads(Path(bench_json).read_text())["results"]
+    r = results.get("bench_validate")
+    if r is None:
+        return "(not measured yet: `make bench` writes it)"
+    return "\n".join(
+        [
+            "| | local pool | serial peer (same process) |",
+            "|---|---|---|",
+            f"| workers | {r['workers']:.0f} | 1 |",
+            f"| samples per hour (6 s each) | "
+            f"{r['validate_samples_per_hour']:.0f} | "
+            f"{r['serial_samples_per_hour']:.0f} |",
+            f"| pool efficiency | {r['pool_efficiency']:.2f} | |",
+            f"| per sample: build / simulation wall / CPU [s] | "
+            f"{r['sample_build_s']:.1f} / {r['sample_sim_wall_s']:.1f} / "
+            f"{r['sample_cpu_s']:.1f} | |",
+        ]
+    )
+
+
+def replace_block(page, name, body):
+    text = page.read_text()
+    start = f"<!-- evidence:{name} -->"
+    end = f"<!-- /evidence:{name} -->"
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    block = f"{start}\n<!-- generated by {COMMAND} -->\n{body}\n{end}"
+    page.write_text(head + block + tail)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--results", default=str(RESULTS))
+    parser.add_argument("--planned", type=int, default=1000)
+    parser.add_argument("--bench", default=str(ROOT / "out" / "bench.json"))
+    args = parser.parse_args(argv)
+    replace_block(
+        PAGE,
+        "validation-monitor",
+        monitor_markdown(Path(args.results).resolve(), args.planned),
+    )
+    if Path(args.bench).exists():
+        replace_block(
+            PAGE, "validation-throughput", throughput_markdown(args.bench)
+        )
+    print(f"wrote {PAGE}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
