@@ -63,11 +63,11 @@ from closerange.systems.perception.depth_camera import (
     ensure_vtk_renderer,
     resolve_frame,
 )
+from closerange.systems.perception.label_score import LabelScore
 from closerange.systems.perception.self_filter import (
     DepthSelfFilter,
     SelfFilterConfig,
 )
-from closerange.systems.perception.self_filter_score import SelfFilterScore
 
 LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 LWR_BODIES = [f"lwr_link_{i}" for i in range(0, 8)]
@@ -346,9 +346,12 @@ def build(scenario, meshcat):
             scene.position_mux.GetOutputPort("positions"),
             calibrator.get_plant_positions_input_port(),
         )
-        to_parent = builder.AddSystem(PoseInFixedFrame(X_BP.inverse()))
+        # The calibrated camera (sensor S) pose in the mount's parent P.
+        to_parent = builder.AddSystem(
+            PoseInFixedFrame(X_BP.inverse(), "X_BS", "X_PS")
+        )
         builder.Connect(
-            calibrator.get_X_BC_output_port(), to_parent.GetInputPort("X_BC")
+            calibrator.get_X_BC_output_port(), to_parent.GetInputPort("X_BS")
         )
         calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = (
@@ -395,7 +398,7 @@ def build(scenario, meshcat):
             )
             if variant == "calibrated":
                 builder.Connect(
-                    to_parent.GetOutputPort("X_PC"), filt.GetInputPort("X_PS")
+                    to_parent.GetOutputPort("X_PS"), filt.GetInputPort("X_PS")
                 )
             elif variant == "true":
                 builder.Connect(
@@ -406,9 +409,7 @@ def build(scenario, meshcat):
                     plate_source.get_output_port(), filt.GetInputPort("X_PS")
                 )
             score = builder.AddSystem(
-                SelfFilterScore(
-                    cam.camera.width, cam.camera.height, robot_labels
-                )
+                LabelScore(robot_labels, cam.camera.width, cam.camera.height)
             )
             builder.Connect(
                 filt.GetOutputPort("class_image"),
@@ -419,7 +420,7 @@ def build(scenario, meshcat):
                 score.GetInputPort("label_image"),
             )
             signals[f"selffilter_{variant}_{cam.camera.name}"] = (
-                score.GetOutputPort("score")
+                score.GetOutputPort("counts")
             )
 
     if meshcat is not None:

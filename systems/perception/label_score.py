@@ -21,11 +21,15 @@ class LabelScore(LeafSystem):
         - label_image
         output_ports:
         - correct_fraction
+        - counts
 
     * ``class_image``: ImageGrey8U, a DepthSelfFilter's classes.
     * ``label_image``: ImageLabel16I, the camera's labels (body indices).
     * ``correct_fraction``: BasicVector(1) in [0, 1] over the valid
       pixels; NaN when no pixel is valid.
+    * ``counts``: BasicVector(3) [pixels]: robot pixels with valid depth;
+      of those, the ones left as OBSTACLE (missed robot); other pixels
+      classified ROBOT (a swallowed obstacle or background).
 
     ``robot_labels``: the body indices of the robot (e.g.
     ``plant.GetBodyIndices(robot)``).
@@ -41,6 +45,7 @@ class LabelScore(LeafSystem):
             "label_image", AbstractValue.Make(ImageLabel16I(width, height))
         )
         self.DeclareVectorOutputPort("correct_fraction", 1, self.CalcScore)
+        self.DeclareVectorOutputPort("counts", 3, self.CalcCounts)
 
     def CalcScore(self, context, output):
         classes = self._classes.Eval(context).data[:, :, 0]
@@ -51,4 +56,16 @@ class LabelScore(LeafSystem):
         output.SetAtIndex(
             0,
             np.count_nonzero((classes == truth) & valid) / n if n else np.nan,
+        )
+
+    def CalcCounts(self, context, output):
+        classes = self._classes.Eval(context).data[:, :, 0]
+        labels = self._labels.Eval(context).data[:, :, 0]
+        robot = np.isin(labels, self._robot_labels)
+        output.SetFromVector(
+            [
+                np.count_nonzero(robot & (classes != 0)),
+                np.count_nonzero(robot & (classes == OBSTACLE)),
+                np.count_nonzero(~robot & (classes == ROBOT)),
+            ]
         )
