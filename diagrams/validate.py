@@ -384,6 +384,9 @@ class LocalBackend:
     def describe(self):
         return f"local pool of {self._n} worker processes"
 
+    def start(self):
+        pass  # workers start with the first jobs
+
     def _start_worker(self):
         parent, child = self._context.Pipe()
         process = self._context.Process(
@@ -487,6 +490,22 @@ class LocalBackend:
         self._workers = []
 
 
+def _check_reachable(address, timeout=10.0):
+    """A TCP connection to a Ray head ``host:port`` (or ``ray://host:port``)
+    within ``timeout``: ray.init retries an unreachable address for
+    minutes."""
+    target = address.split("://", 1)[-1]
+    host, _, port = target.rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as e:
+        raise ConfigError(
+            f"--address {address}: cannot reach a Ray head there "
+            f"({_one_line(e)}); start one with `ray start --head` or pass "
+            "no address to start a local instance"
+        ) from e
+
+
 def _died(seed, exitcode):
     how = (
         f"killed by signal {-exitcode}"
@@ -542,10 +561,13 @@ class RayBackend:
         where = self._address or f"a local instance, {self._workers} CPUs"
         return f"Ray ({where})"
 
-    def _init(self):
+    def start(self):
+        """Joins or starts the cluster (before any progress is shown)."""
         ray = self._ray
         if ray.is_initialized():
             return
+        if self._address and self._address != "auto":
+            _check_reachable(self._address)
         kwargs = dict(
             include_dashboard=False,
             log_to_driver=False,
@@ -565,7 +587,7 @@ class RayBackend:
 
     def run(self, jobs, on_record):
         ray = self._ray
-        self._init()
+        self.start()
         # max_calls: a Ray worker process is replaced after that many
         # samples, as in the local pool (memory).
         remote = ray.remote(
@@ -673,6 +695,8 @@ def run_validation(
     else:
         raise ConfigError(f"--backend {backend!r}: must be local or ray")
     worst_key = getattr(module, "METRICS_WORST", None)
+    if todo:
+        engine.start()
     bar = _Progress(
         len(seeds), len(seeds) - len(todo), worst_key, progress, engine
     )

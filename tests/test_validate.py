@@ -343,3 +343,24 @@ def test_timing_fields_are_plain_numbers(local_run):
             assert math.isfinite(record[key]) and record[key] >= 0
         assert record["sim_time_s"] == pytest.approx(0.3)
         assert "values" in record and "speed" in record["values"]
+
+
+def test_an_unreachable_ray_address_is_one_line(tmp_path, capsys):
+    """ray.init retries an unreachable head for minutes (measured: still
+    waiting after 5 min); the command checks it first."""
+    pytest.importorskip("ray")
+    argv = [
+        "validate",
+        str(SCENARIO),
+        "--samples",
+        "2",
+        "--backend",
+        "ray",
+        "--address",
+        "127.0.0.1:1",
+        "--out",
+        str(tmp_path),
+    ]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot reach a Ray head" in err and len(err.splitlines()) == 1
