@@ -175,10 +175,12 @@ def run_scenario(
     if seed is not None:
         from pydrake.common.yaml import yaml_dump_typed
 
+        # The sample stands alone: its base chain is applied already, and
+        # a base named relative to the original file would not resolve
+        # from out_dir (nor should the base's randomize: merge back in).
+        text = re.sub(r"(?m)^base: .*\n", "", yaml_dump_typed(scenario))
         sample_path = out_dir / "scenario.yaml"
-        sample_path.write_text(
-            f"# Sample {seed} of {path}\n" + yaml_dump_typed(scenario)
-        )
+        sample_path.write_text(f"# Sample {seed} of {path}\n" + text)
         files.append(sample_path)
     if meshcat is None:
         meshcat = make_meshcat(live=live_meshcat)

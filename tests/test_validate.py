@@ -3,10 +3,14 @@ on a local Ray instance with 2 workers (started and stopped by the run),
 the results file, the resume after an interrupted run, samples that raise,
 workers that die or hang, and the report.
 
-The scenario is tests/fixtures/walkby_random.yaml (the walk-by demo: no
-sensors, 0.3 s per sample), so the whole file takes about a minute. The
-references: each sample replayed on its own with ``closerange run --seed``
-(in this process), the seeds whose scenario fails to load in this process,
+The 20- and 8-sample validations run the real monitor:
+tests/fixtures/monitor_random_small.yaml (close_range_monitor_random with
+small cameras, 0.2 s per sample, about 6 s each, one seed in five raising).
+The mechanics that need many runs (interrupt and resume, dying and hanging
+workers) use tests/fixtures/walkby_random.yaml (the walk-by demo: no
+sensors, 0.3 s per sample). The references: a sample replayed on its own
+with ``closerange run --seed`` (in this process), the seeds whose scenario
+fails to load in this process, the local pool's results for the Ray run,
 and the binomial distribution for the confidence bounds.
 """
 
@@ -22,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_dump_typed
 from scipy.stats import binom
 
 from closerange.diagrams import cli
@@ -37,22 +42,38 @@ from closerange.diagrams.validation_report import (
     clopper_pearson_upper,
     rate_sentence,
 )
-from closerange.diagrams.walkby_demo import closest_approach
 from closerange.systems.common.config import ConfigError
 
-SCENARIO = Path(__file__).resolve().parent / "fixtures" / "walkby_random.yaml"
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+SCENARIO = FIXTURES / "walkby_random.yaml"
+MONITOR = FIXTURES / "monitor_random_small.yaml"
+#: Metrics that are wall or CPU times (differ between runs of a sample).
+TIMING_METRICS = {"cycle_wall_ms", "cycle_cpu_ms"}
 
 
-def failing_seeds(seeds):
+def failing_seeds(seeds, scenario=SCENARIO):
     """Seeds whose sample does not load here (the reference for which
     samples must be recorded as errors)."""
     bad = set()
     for seed in seeds:
         try:
-            load_scenario(SCENARIO, seed=seed)
+            load_scenario(scenario, seed=seed)
         except ConfigError:
             bad.add(seed)
     return bad
+
+
+def outcome(metrics):
+    """A sample's metrics without its timings."""
+    return {k: v for k, v in metrics.items() if k not in TIMING_METRICS}
+
+
+def same_outcome(a, b):
+    """Equal metrics (NaN equal to NaN), timings left out."""
+    a, b = outcome(a), outcome(b)
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])) for k in a
+    )
 
 
 def by_seed(records):
@@ -66,87 +87,95 @@ def by_seed(records):
 def local_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("local") / "validation"
     result = run_validation(
-        SCENARIO, 20, out, workers=2, progress=False, samples_per_worker=4
+        MONITOR, 20, out, workers=2, progress=False, samples_per_worker=6
     )
     return out, result
 
 
-def test_local_validation_of_20_samples(local_run):
+def test_local_validation_of_20_monitor_samples(local_run):
     out, result = local_run
     records = ResultsFile(out / RESULTS_FILE).read()
     seeds = by_seed(records)
     assert sorted(seeds) == list(range(20))
-    bad = failing_seeds(range(20))
+    bad = failing_seeds(range(20), MONITOR)
     assert 0 < len(bad) < 20  # the fixture makes some, not all, fail
     for seed, attempts in seeds.items():
         if seed in bad:
             # Raised on the first attempt, retried once, raised again.
             assert [r["attempt"] for r in attempts] == [1, 2]
             assert all(r["status"] == "error" for r in attempts)
-            assert "keyframes" in attempts[-1]["error"]
+            assert "leaf_size = -0.09" in attempts[-1]["error"]
         else:
             assert [(r["attempt"], r["status"]) for r in attempts] == [
                 (1, "ok")
             ]
             metrics = attempts[0]["metrics"]
-            assert metrics["event_contact"] == float(
-                metrics["min_distance_m"] <= 0
+            # The monitor ran: it fused and audited (an audit at 0.1 s
+            # and one at 0.2 s at most), and the event follows the excess
+            # (its threshold: one leaf diagonal of 0.09 m leaves).
+            assert 1 <= metrics["audits"] <= 3
+            assert math.isfinite(metrics["min_true_distance_m"])
+            assert metrics["event_distance_miss"] == float(
+                not metrics["distance_excess_m"] <= math.sqrt(3) * 0.09
             )
     assert len(result.records) == 20
     assert result.report is not None and result.report.exists()
-    # Workers are replaced after 4 samples (attempts) each.
+    # Workers are replaced after 6 samples (attempts) each.
     pids = [r["pid"] for r in records]
-    assert max(pids.count(p) for p in set(pids)) <= 4
-    assert len(set(pids)) >= len(records) / 4
+    assert max(pids.count(p) for p in set(pids)) <= 6
+    assert len(set(pids)) >= len(records) / 6
 
 
 def test_a_sample_replays_exactly(local_run, tmp_path):
     """(scenario, seed) fixes a sample: ``closerange run --seed`` in this
-    process reproduces what a worker measured."""
-    out, result = local_run
-    ok = [r for r in result.records if r["status"] == "ok"][:2]
-    for record in ok:
-        run = run_scenario(
-            SCENARIO,
-            tmp_path / str(record["seed"]),
-            progress=False,
-            plots=False,
-            seed=record["seed"],
-        )
-        t, d = closest_approach(run.log)
-        assert d == record["metrics"]["min_distance_m"]
-        assert t == record["metrics"]["closest_time_s"]
-        # The sample's own scenario file reloads to the same scenario.
-        again = cli.main(
-            [
-                "run",
-                str(tmp_path / str(record["seed"]) / "scenario.yaml"),
-                "--out",
-                str(tmp_path / f"again_{record['seed']}"),
-                "--quiet",
-            ]
-        )
-        assert again == 0
-        log = np.load(tmp_path / f"again_{record['seed']}" / "log.npz")
-        np.testing.assert_array_equal(
-            log["robot_human_distance"], run.log["robot_human_distance"]
-        )
+    process reproduces what a worker measured, and the worker's distance
+    excess is the logged monitored minus true distance."""
+    from closerange.diagrams.close_range_monitor import metrics as judge
+
+    _, result = local_run
+    record = next(r for r in result.records if r["status"] == "ok")
+    seed = record["seed"]
+    run = run_scenario(
+        MONITOR, tmp_path / "replay", progress=False, plots=False, seed=seed
+    )
+    log = run.log
+    timing = {k: record[k] for k in ("wall_time_s", "cpu_time_s")}
+    timing["sim_time_s"] = record["sim_time_s"]
+    _, sample = load_scenario(MONITOR, seed=seed)
+    assert same_outcome(judge(log, sample, timing), record["metrics"])
+    # The excess from the log by hand: over the instants whose true
+    # closest point is in C(t) and no sensor is faulted.
+    claimed = log["true_closest_in_close_range"][:, 0] > 0.5
+    clear = claimed & ~np.any(log["sensor_fault"] > 0, axis=1)
+    excess = log["min_distance"][clear, 0] - log["true_distance"][clear, 0]
+    expected = float(excess.max()) if clear.any() else math.nan
+    assert record["metrics"]["distance_excess_m"] == pytest.approx(
+        expected, rel=0, abs=0, nan_ok=True
+    )
+    # The sample's own scenario file reloads to the same scenario.
+    _, again = load_scenario(tmp_path / "replay" / "scenario.yaml")
+    assert again.randomize.is_empty()
+    # (standalone: the base chain it came from is applied already)
+    assert again.base == ""
+    sample.base = ""
+    assert yaml_dump_typed(again) == yaml_dump_typed(sample)
 
 
 def test_report_rates_and_worst_samples(local_run):
     out, result = local_run
     ok = [r for r in result.records if r["status"] == "ok"]
     text = (out / "report.html").read_text()
-    k = sum(r["metrics"]["event_contact"] > 0.5 for r in ok)
-    upper = clopper_pearson_upper(k, len(ok))
-    sentence = rate_sentence("event_contact", k, len(ok), upper)
-    assert html.escape(sentence) in text
-    # The worst sample by closeness (the closest pass) is listed with the
-    # command that replays it.
-    worst = max(ok, key=lambda r: r["metrics"]["closeness_m"])
+    for key in ("event_distance_miss", "event_leaf_miss"):
+        k = sum(r["metrics"][key] > 0.5 for r in ok)
+        upper = clopper_pearson_upper(k, len(ok))
+        sentence = rate_sentence(key, k, len(ok), upper)
+        assert html.escape(sentence) in text
+    # The worst sample by distance excess is listed with the command that
+    # replays it.
+    worst = max(ok, key=lambda r: r["metrics"]["distance_excess_m"])
     assert f"--seed {worst['seed']} " in text
-    assert "Failed samples" in text and "keyframes" in text
-    assert (out / "histogram_closeness_m.png").exists()
+    assert "Failed samples" in text and "leaf_size" in text
+    assert (out / "histogram_distance_excess_m.png").exists()
 
 
 def test_clopper_pearson_upper_bound_against_the_binomial():
@@ -168,20 +197,20 @@ def test_rerun_skips_what_is_done_and_other_arguments_are_refused(
 ):
     out, _ = local_run
     before = (out / RESULTS_FILE).read_text()
-    again = run_validation(SCENARIO, 20, out, workers=2, progress=False)
+    again = run_validation(MONITOR, 20, out, workers=2, progress=False)
     assert again.ran == 0
     assert (out / RESULTS_FILE).read_text() == before
     with pytest.raises(ConfigError, match="another scenario or duration"):
-        run_validation(SCENARIO, 20, out, duration=0.2, progress=False)
+        run_validation(MONITOR, 20, out, duration=0.1, progress=False)
 
 
-def _command(out, samples, *extra):
+def _command(out, samples, *extra, scenario=SCENARIO):
     return [
         sys.executable,
         "-m",
         "closerange.diagrams.cli",
         "validate",
-        str(SCENARIO),
+        str(scenario),
         "--samples",
         str(samples),
         "--out",
@@ -231,7 +260,7 @@ def test_interrupted_run_keeps_finished_samples_and_resumes(tmp_path):
         assert statuses == (["error", "error"] if seed in bad else ["ok"])
 
 
-def test_ray_validation_of_8_samples_on_2_workers(local_run, tmp_path):
+def test_ray_validation_of_8_monitor_samples_on_2_workers(local_run, tmp_path):
     """A local Ray instance with 2 CPUs, started and stopped by the run;
     every sample measures what the local pool measured for its seed."""
     pytest.importorskip("ray")
@@ -239,7 +268,16 @@ def test_ray_validation_of_8_samples_on_2_workers(local_run, tmp_path):
     env = dict(os.environ)
     env.pop("RAY_ADDRESS", None)  # start our own instance, join none
     done = subprocess.run(
-        _command(out, 8, "--backend", "ray", "--workers", "2", "--quiet"),
+        _command(
+            out,
+            8,
+            "--backend",
+            "ray",
+            "--workers",
+            "2",
+            "--quiet",
+            scenario=MONITOR,
+        ),
         capture_output=True,
         text=True,
         timeout=600,
@@ -256,7 +294,7 @@ def test_ray_validation_of_8_samples_on_2_workers(local_run, tmp_path):
         s for s in range(8) if local[s]["status"] == "ok"
     }
     for seed, record in ray_records.items():
-        assert record["metrics"] == local[seed]["metrics"]
+        assert same_outcome(record["metrics"], local[seed]["metrics"]), seed
     assert (out / "report.html").exists()
 
 
@@ -341,7 +379,7 @@ def test_timing_fields_are_plain_numbers(local_run):
             continue
         for key in ("build_time_s", "wall_time_s", "cpu_time_s"):
             assert math.isfinite(record[key]) and record[key] >= 0
-        assert record["sim_time_s"] == pytest.approx(0.3)
+        assert record["sim_time_s"] == pytest.approx(0.2)
         assert "values" in record and "speed" in record["values"]
 
 
