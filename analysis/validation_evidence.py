@@ -17,6 +17,7 @@ docs/images/.
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 from pathlib import Path
@@ -56,7 +57,9 @@ def _f(value, digits=3):
     return f"{value:.{digits}g}"
 
 
-def monitor_markdown(results_dir=RESULTS, planned=None):
+def monitor_markdown(
+    results_dir=RESULTS, planned=None, workers=1, priority=""
+):
     """The Markdown of the validation-monitor block."""
     from closerange.diagrams.validation_report import (
         clopper_pearson_upper,
@@ -71,14 +74,23 @@ def monitor_markdown(results_dir=RESULTS, planned=None):
     failed = [r for r in final if r["status"] != "ok"]
     rates = event_rates(final)
     write_report(results_dir, setup, final, "distance_excess_m")
-    finished = sorted(r["finished_at"] for r in records)
-    hours = (finished[-1] - finished[0]) / 3600.0 if len(finished) > 1 else 0
+    # The run's wall time: from the first attempt's start (its finish
+    # less its build and simulation) to the last finish.
+    first = min(records, key=lambda r: r["finished_at"])
+    started = first["finished_at"] - first.get("build_time_s", 0.0)
+    started -= first.get("wall_time_s", 0.0)
+    last = max(r["finished_at"] for r in records)
+    hours = (last - started) / 3600.0
+    load = os.getloadavg()[1]
     lines = [
-        f"Run: `closerange validate {setup.scenario} --samples "
-        f"{planned or '?'} --seed 0 --duration {setup.duration:g} "
-        f"--workers 2 --out {Path(results_dir).relative_to(ROOT)}` "
-        f"under `nice -n 19` on this 2-core machine, shared with other "
-        f"work (load 10–15), started at code {run.get('code_version', '?')}. "
+        f"Run: `closerange validate {setup.scenario} "
+        f"--samples {planned or '?'} --seed 0 --duration "
+        f"{setup.duration:g} --workers {workers} --out "
+        f"{Path(results_dir).relative_to(ROOT)}` in the background "
+        f"({priority or 'nice 0'}) on "
+        f"this 2-core machine, shared with four other sessions' builds "
+        f"and tests (load average {load:.1f} over the last 5 min when "
+        f"this block was written), code {run.get('code_version', '?')}. "
         f"State "
         f"at {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: "
         f"**{len(final)} samples done** ({len(ok)} ok, {len(failed)} "
@@ -127,6 +139,7 @@ def monitor_markdown(results_dir=RESULTS, planned=None):
                 f"{_f(max(values))} |"
             )
     cpu = [r["cpu_time_s"] + r["build_time_s"] for r in ok]
+    wall = [r["wall_time_s"] + r["build_time_s"] for r in ok]
     if cpu:
         lines.append(
             f"| CPU per sample [s] (build + simulation, wall larger: "
@@ -136,9 +149,12 @@ def monitor_markdown(results_dir=RESULTS, planned=None):
     if hours > 0:
         lines += [
             "",
-            f"The run finished {len(records)} attempts in {hours:.1f} h "
-            f"of wall time ({len(records) / hours:.0f} per hour at nice 19 "
-            "on the shared machine).",
+            f"The run finished {len(records)} attempts in {hours:.2f} h "
+            f"of wall time: {len(records) / hours:.0f} per hour with "
+            f"{workers} worker on the shared machine; "
+            f"wall per sample (build + simulation) median "
+            f"{_f(statistics.median(wall))} s, for a median "
+            f"{_f(statistics.median(cpu))} s of CPU.",
         ]
     lines += [
         "",
@@ -245,12 +261,24 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--results", default=str(RESULTS))
     parser.add_argument("--planned", type=int, default=1000)
+    # How the run was started (run.json does not hold them: a resumed run
+    # may use other workers).
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--priority",
+        default="nice 10 for its first 6 samples, nice 0 from 12:03 UTC",
+    )
     parser.add_argument("--bench", default=str(ROOT / "out" / "bench.json"))
     args = parser.parse_args(argv)
     replace_block(
         PAGE,
         "validation-monitor",
-        monitor_markdown(Path(args.results).resolve(), args.planned),
+        monitor_markdown(
+            Path(args.results).resolve(),
+            args.planned,
+            args.workers,
+            args.priority,
+        ),
     )
     if Path(args.bench).exists():
         replace_block(
