@@ -547,7 +547,8 @@ class RayBackend:
             import ray
         except ImportError as e:
             raise ConfigError(
-                "--backend ray: ray is not installed (pip install ray)"
+                "--backend ray: ray is not installed "
+                "(pip install 'closerange[ray]')"
             ) from e
         self._ray = ray
         self._address = address or os.environ.get("RAY_ADDRESS") or None
