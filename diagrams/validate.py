@@ -531,7 +531,9 @@ class RayBackend:
     """Ray tasks: joins ``address`` (or $RAY_ADDRESS), else starts a local
     instance with ``workers`` CPUs and stops it at the end. Each task is
     :func:`run_sample` on one CPU; a task whose worker dies is charged to
-    its sample (Ray's own retries are off, ours are recorded)."""
+    its sample (Ray's own retries are off, ours are recorded). A sample's
+    timeout counts from its submission, so it includes a fresh Ray
+    worker's start-up (seconds: importing pydrake)."""
 
     name = "ray"
 
@@ -595,7 +597,11 @@ class RayBackend:
             num_cpus=1, max_retries=0, max_calls=self._per_worker
         )(self._task)
         queue = list(jobs)
-        window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        # Two tasks per CPU in flight keep the workers busy; with a
+        # timeout, one per CPU: the clock starts at submission (Ray does
+        # not say when a task starts), so a task must not wait for a CPU.
+        window = cpus if self._timeout is not None else 2 * cpus
         running = {}  # ObjectRef -> (seed, started)
         try:
             while queue or running:
