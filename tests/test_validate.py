@@ -295,6 +295,16 @@ def test_ray_validation_of_8_monitor_samples_on_2_workers(local_run, tmp_path):
     }
     for seed, record in ray_records.items():
         assert same_outcome(record["metrics"], local[seed]["metrics"]), seed
+    # A sample that raises in a Ray task: recorded twice (retried once).
+    bad = failing_seeds(range(8), MONITOR)
+    assert bad
+    attempts = by_seed(ResultsFile(out / RESULTS_FILE).read())
+    for seed in bad:
+        assert [(r["attempt"], r["status"]) for r in attempts[seed]] == [
+            (1, "error"),
+            (2, "error"),
+        ]
+        assert "leaf_size = -0.09" in attempts[seed][-1]["error"]
     assert (out / "report.html").exists()
 
 
