@@ -16,7 +16,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from closerange.analysis.bench_framework import _PythonDiscreteGain
+from closerange.analysis.bench_framework import PythonDiscreteGain
 from closerange.analysis.benchutil import median_wall_cpu, print_table
 from closerange.systems.common.model_paths import (
     add_closerange_models,
@@ -92,7 +92,7 @@ def supervisor_simulator(config=None):
 def _peer_simulator():
     builder = DiagramBuilder()
     source = builder.AddSystem(ConstantVectorSource(np.ones(7)))
-    gain = builder.AddSystem(_PythonDiscreteGain(7))
+    gain = builder.AddSystem(PythonDiscreteGain(7))
     builder.Connect(source.get_output_port(), gain.get_input_port())
     simulator = Simulator(builder.Build())
     simulator.Initialize()

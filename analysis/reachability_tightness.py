@@ -15,13 +15,13 @@ reached time; must be 0). References are cached under
 a quiet machine, once).
 
   python -m closerange.analysis.reachability_tightness [--robots ...]
-  [--write-docs]
+
+docs/reachability.md shows the table (block ``reachability_tightness``,
+written by ``make evidence``).
 """
 
 import argparse
-import re
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,10 +38,6 @@ from tests.reference.reachability_reached_cells import (
     cached_reached_cells,
     start_states,
 )
-
-DOCS = Path("docs/reachability.md")
-BEGIN = "<!-- reachability_tightness:begin -->"
-END = "<!-- reachability_tightness:end -->"
 
 
 def tightness(robot, model=None, count=4):
@@ -116,13 +112,10 @@ COLUMNS = (
 )
 
 
-def write_docs(rows, command):
-    """Replaces the block between BEGIN and END in docs/reachability.md by
-    the table (a Markdown table; the first line names the command)."""
+def markdown(rows):
+    """The table of ``rows`` and a sentence with the largest ratio per
+    robot and the misses in all."""
     lines = [
-        BEGIN,
-        f"<!-- written by `{command}` -->",
-        "",
         "| " + " | ".join(COLUMNS) + " |",
         "|" + "---|" * len(COLUMNS),
     ]
@@ -138,26 +131,20 @@ def write_docs(rows, command):
             f"{name} {max(values):.3f}" for name, values in by_robot.items()
         )
         + f"; misses in all: {sum(int(row[6]) for row in rows)}.",
-        END,
     ]
-    text = DOCS.read_text()
-    block = "\n".join(lines)
-    if BEGIN in text:
-        text = re.sub(
-            re.escape(BEGIN) + ".*?" + re.escape(END),
-            lambda _: block,
-            text,
-            flags=re.S,
-        )
-    else:
-        text += "\n" + block + "\n"
-    DOCS.write_text(text)
+    return "\n".join(lines)
+
+
+def evidence(context):
+    """Evidence producer of block ``reachability_tightness`` in
+    docs/reachability.md: every robot (third-party ones where ../shared is
+    present), four start states each."""
+    return markdown(evaluate())
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robots", nargs="*", default=list(ROBOTS))
-    parser.add_argument("--write-docs", action="store_true")
     args = parser.parse_args(argv)
     rows = evaluate(args.robots)
     print_table(
@@ -166,12 +153,6 @@ def main(argv=None):
         rows,
         columns=COLUMNS,
     )
-    if args.write_docs:
-        write_docs(
-            rows,
-            "python -m closerange.analysis.reachability_tightness "
-            "--write-docs",
-        )
     ratios = [float(row[5]) for row in rows]
     return {"max_ratio": max(ratios) if ratios else np.nan}
 
