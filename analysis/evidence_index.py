@@ -197,4 +197,26 @@ PRODUCERS = (
         "supervisor_evidence:evidence",
         minutes=0.5,
     ),
+    # Reads the 1000-sample run's folder (the run itself takes hours).
+    Producer(
+        "validation-monitor",
+        "docs/validation.md",
+        "validation_evidence:monitor_block",
+        (
+            ("workers", 1),
+            (
+                "priority",
+                "nice 10 for its first 6 samples, nice 0 from 12:03 UTC; "
+                "stopped for a merge of main at 12:08 and resumed",
+            ),
+        ),
+        minutes=0.1,
+        images=("validation_monitor_distance_excess.png",),
+    ),
+    Producer(
+        "validation-throughput",
+        "docs/validation.md",
+        "validation_evidence:throughput_block",
+        from_bench=True,
+    ),
 )

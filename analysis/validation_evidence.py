@@ -1,20 +1,22 @@
 """The validation numbers of docs/validation.md, from a validation's results
 folder (``closerange validate ... --out DIR``) and ``out/bench.json``.
 
-Writes the block ``<!-- evidence:validation-monitor -->`` of
-docs/validation.md: the run's arguments and how far it got, each event's
-rate with its 95 % Clopper–Pearson upper bound, the distance excess and the
-audit's shares, the worst samples with their replay commands, the run's own
-throughput; and the throughput block ``validation-throughput`` from
-``make bench`` (bench_validate). It also (re)writes the run's report.html
-from the samples finished so far, and the distance-excess histogram in
-docs/images/.
+Evidence producers (analysis/evidence_index.py):
 
-  python -m closerange.analysis.validation_evidence
-      [--results out/validate_monitor_2s] [--bench out/bench.json]
+* ``monitor_block`` writes block ``validation-monitor``: the run's
+  arguments and how far it got, each event's rate with its 95 %
+  Clopper–Pearson upper bound, the distance excess and the audit's shares,
+  the worst samples with their replay commands, the run's own throughput;
+  it also (re)writes the run's report.html from the samples finished so
+  far, and the distance-excess histogram in docs/images/. It reads the
+  results folder (the run takes hours: make evidence does not start it);
+* ``throughput_block`` writes ``validation-throughput`` from ``make
+  bench`` (bench_validate).
+
+  python -m closerange.analysis.evidence validation-monitor
+  python -m closerange.analysis.evidence validation-throughput
 """
 
-import argparse
 import json
 import math
 import os
@@ -24,10 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-PAGE = ROOT / "docs" / "validation.md"
-RESULTS = ROOT / "out" / "validate_monitor_2s"
-COMMAND = "python -m closerange.analysis.validation_evidence"
+RESULTS = "out/validate_monitor_2s"
+HISTOGRAM = "validation_monitor_distance_excess.png"
 
 
 def _load(results_dir):
@@ -57,10 +57,14 @@ def _f(value, digits=3):
     return f"{value:.{digits}g}"
 
 
-def monitor_markdown(
-    results_dir=RESULTS, planned=None, workers=1, priority=""
+def monitor_block(
+    context, results=RESULTS, planned=1000, workers=1, priority="nice 0"
 ):
-    """The Markdown of the validation-monitor block."""
+    """Evidence producer of block ``validation-monitor``. ``results``: the
+    run's folder (relative to the repository); ``planned``, ``workers``,
+    ``priority``: how the run was started (run.json does not hold them: a
+    resumed run may use other workers)."""
+    from closerange.analysis.evidence import EvidenceError
     from closerange.diagrams.validation_report import (
         clopper_pearson_upper,
         event_rates,
@@ -69,6 +73,14 @@ def monitor_markdown(
         write_report,
     )
 
+    results_dir = Path(context.root) / results
+    if not (results_dir / "run.json").exists():
+        raise EvidenceError(
+            f"{results_dir} holds no validation: run `closerange validate "
+            f"close_range_monitor_random --samples {planned} --duration 2 "
+            f"--workers {workers} --out {results}` first (hours; stop it "
+            "with Ctrl-C at any time, the same command resumes)"
+        )
     run, setup, records, final = _load(results_dir)
     ok = [r for r in final if r["status"] == "ok"]
     failed = [r for r in final if r["status"] != "ok"]
@@ -86,11 +98,11 @@ def monitor_markdown(
         f"Run: `closerange validate {setup.scenario} "
         f"--samples {planned or '?'} --seed 0 --duration "
         f"{setup.duration:g} --workers {workers} --out "
-        f"{Path(results_dir).relative_to(ROOT)}` in the background "
-        f"({priority or 'nice 0'}) on "
+        f"{results}` in the background ({priority}) on "
         f"this 2-core machine, shared with four other sessions' builds "
         f"and tests (load average {load:.1f} over the last 5 min when "
-        f"this block was written), code {run.get('code_version', '?')}. "
+        f"this block was written), started at code "
+        f"{run.get('code_version', '?')}. "
         f"State "
         f"at {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: "
         f"**{len(final)} samples done** ({len(ok)} ok, {len(failed)} "
@@ -179,33 +191,29 @@ def monitor_markdown(
         lines += ["", "Failed samples:", ""]
         for r in failed:
             lines.append(f"- seed {r['seed']}: {r.get('error', '')}")
-    image = _excess_histogram(excess)
-    if image:
-        lines += [
-            "",
-            f"![distance excess over {len(ok)} samples](images/{image})",
-        ]
-    report = Path(results_dir) / "report.html"
+    _excess_histogram(excess, context.images / HISTOGRAM)
     lines += [
         "",
+        context.image_link(
+            HISTOGRAM, f"distance excess over {len(ok)} samples"
+        ),
+        "",
         f"The full report (every metric, histograms, failed samples): "
-        f"`{report.relative_to(ROOT)}`.",
+        f"`{results}/report.html`.",
     ]
     return "\n".join(lines)
 
 
-def _excess_histogram(excess):
+def _excess_histogram(excess, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     finite = excess[np.isfinite(excess)]
-    if not len(finite):
-        return None
-    name = "validation_monitor_distance_excess.png"
     fig, ax = plt.subplots(figsize=(6.5, 3.0))
-    ax.hist(finite, bins=min(40, max(8, len(finite) // 3)), color="C0")
+    if len(finite):
+        ax.hist(finite, bins=min(40, max(8, len(finite) // 3)), color="C0")
     ax.axvline(
         math.sqrt(3) * 0.09, color="C3", ls="--", label="one leaf diagonal"
     )
@@ -220,17 +228,15 @@ def _excess_histogram(excess):
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(ROOT / "docs" / "images" / name, dpi=100)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
-    return name
 
 
-def throughput_markdown(bench_json):
-    """The validation-throughput block from out/bench.json."""
-    results = json.loads(Path(bench_json).read_text())["results"]
-    r = results.get("bench_validate")
-    if r is None:
-        return "(not measured yet: `make bench` writes it)"
+def throughput_block(context):
+    """Evidence producer of block ``validation-throughput``
+    (out/bench.json's bench_validate)."""
+    r = context.bench("bench_validate")
     return "\n".join(
         [
             "| | local pool | serial peer (same process) |",
@@ -245,48 +251,3 @@ def throughput_markdown(bench_json):
             f"{r['sample_cpu_s']:.1f} | |",
         ]
     )
-
-
-def replace_block(page, name, body):
-    text = page.read_text()
-    start = f"<!-- evidence:{name} -->"
-    end = f"<!-- /evidence:{name} -->"
-    head, rest = text.split(start, 1)
-    _, tail = rest.split(end, 1)
-    block = f"{start}\n<!-- generated by {COMMAND} -->\n{body}\n{end}"
-    page.write_text(head + block + tail)
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--results", default=str(RESULTS))
-    parser.add_argument("--planned", type=int, default=1000)
-    # How the run was started (run.json does not hold them: a resumed run
-    # may use other workers).
-    parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument(
-        "--priority",
-        default="nice 10 for its first 6 samples, nice 0 from 12:03 UTC",
-    )
-    parser.add_argument("--bench", default=str(ROOT / "out" / "bench.json"))
-    args = parser.parse_args(argv)
-    replace_block(
-        PAGE,
-        "validation-monitor",
-        monitor_markdown(
-            Path(args.results).resolve(),
-            args.planned,
-            args.workers,
-            args.priority,
-        ),
-    )
-    if Path(args.bench).exists():
-        replace_block(
-            PAGE, "validation-throughput", throughput_markdown(args.bench)
-        )
-    print(f"wrote {PAGE}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
