@@ -168,6 +168,7 @@ def monitor_block(
             f"{_f(statistics.median(wall))} s, for a median "
             f"{_f(statistics.median(cpu))} s of CPU.",
         ]
+    lines += ["", *_miss_by_object(ok)]
     lines += [
         "",
         "Worst samples by `distance_excess_m` (replay each with the command):",
@@ -202,6 +203,41 @@ def monitor_block(
         f"`{results}/report.html`.",
     ]
     return "\n".join(lines)
+
+
+def _miss_by_object(ok):
+    """Distance misses split by the added objects each sample drew (which
+    kind of scene the misses come from)."""
+    from closerange.diagrams.validation_report import clopper_pearson_upper
+
+    lines = [
+        "Distance misses by the objects a sample drew:",
+        "",
+        "| samples | n | distance misses | rate | 95 % upper bound |",
+        "|---|---|---|---|---|",
+    ]
+    groups = {
+        "with an object in the robot's shadow": lambda c: c["shadow"] > 0,
+        "without one": lambda c: c["shadow"] == 0,
+        "with an object above the laser plane": lambda c: c["hanging"] > 0,
+        "with neither": lambda c: c["shadow"] == 0 and c["hanging"] == 0,
+    }
+    counts = [
+        {
+            "shadow": r["values"].get("objects.shadow_object.count", 0),
+            "hanging": r["values"].get("objects.hanging_object.count", 0),
+            "miss": r["metrics"]["event_distance_miss"] > 0.5,
+        }
+        for r in ok
+    ]
+    for label, member in groups.items():
+        group = [c for c in counts if member(c)]
+        k, n = sum(c["miss"] for c in group), len(group)
+        lines.append(
+            f"| {label} | {n} | {k} | {_f(k / n if n else math.nan)} | "
+            f"< {clopper_pearson_upper(k, n):.2g} |"
+        )
+    return lines
 
 
 def _excess_histogram(excess, path):
