@@ -5,6 +5,9 @@ closerange run NAME_OR_YAML [--duration S] [--seed N] [--out DIR] [--meshcat]
 closerange validate NAME_OR_YAML --samples N [--seed S] [--backend local|ray]
     [--address ADDR] [--workers W] [--duration S] --out DIR
 closerange calibrate NAME_OR_YAML [--out DIR]
+closerange run NAME_OR_YAML --record BAG
+closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
+closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 closerange warmup
 
 A bad command line, scenario file or name in a scenario ends in one or two
@@ -83,6 +86,7 @@ def _cmd_run(args):
             progress=not args.quiet,
             live_meshcat=args.meshcat,
             seed=args.seed,
+            record=args.record,
         )
     print(
         f"simulated {result.scenario.duration:g} s in "
@@ -139,6 +143,18 @@ def _cmd_calibrate(args):
     from closerange.diagrams import calibrate
 
     return calibrate.main(args)
+
+
+def _cmd_replay(args):
+    from closerange.diagrams.recording import replay_command
+
+    return replay_command(args)
+
+
+def _cmd_import(args):
+    from closerange.systems.recording.real_frames import import_command
+
+    return import_command(args)
 
 
 def _cmd_warmup(args):
@@ -198,6 +214,37 @@ def make_parser():
         "scene `closerange validate` ran as that seed)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--record",
+        default=None,
+        metavar="BAG",
+        help="also write the run's sensor streams to a ROS 2 bag (MCAP), "
+        "e.g. run.mcap",
+    )
+    replay = commands.add_parser(
+        "replay",
+        help="play a recorded bag through a scenario's diagram",
+        parents=[common],
+    )
+    replay.add_argument("bag", help="ROS 1 .bag, ROS 2 bag folder or .mcap")
+    replay.add_argument(
+        "--scenario", required=True, help="name or YAML of the diagram"
+    )
+    replay.add_argument("--out", default=None, help="output directory")
+    replay.add_argument(
+        "--playback",
+        default=None,
+        help="YAML mapping the bag's topics to the scenario's sensors "
+        "(default: the topics closerange run --record writes)",
+    )
+    replay.add_argument(
+        "--duration",
+        type=_seconds,
+        default=None,
+        help="[s] (default: the bag's span, or the scenario's duration "
+        "for a single frame)",
+    )
+    replay.add_argument("--quiet", action="store_true", help="no progress bar")
     validate = commands.add_parser(
         "validate",
         help="Monte Carlo validation over a randomized scenario",
@@ -270,6 +317,30 @@ def make_parser():
     calibrate.add_argument(
         "--quiet", action="store_true", help="no progress bar"
     )
+    imp = commands.add_parser(
+        "import",
+        help="real depth frames (organised .pcd, 16-bit TIFF/PNG with "
+        "OpenNI .xml intrinsics) into a bag for replay",
+        parents=[common],
+    )
+    imp.add_argument("sources", nargs="+", help=".pcd files or depth images")
+    imp.add_argument("--out", required=True, help="bag to write")
+    imp.add_argument(
+        "--intrinsics",
+        type=float,
+        nargs=4,
+        metavar=("FX", "FY", "CX", "CY"),
+        default=None,
+        help="[px] (default: the .xml beside each image, or fitted to an "
+        "organised cloud)",
+    )
+    imp.add_argument(
+        "--rate", type=float, default=None, help="[Hz] for unstamped files"
+    )
+    imp.add_argument("--topic", default="/camera/depth/image")
+    imp.add_argument(
+        "--format", choices=("mcap", "sqlite3", "ros1"), default="mcap"
+    )
     warmup = commands.add_parser(
         "warmup",
         help="compile the numba kernels once (make does this at install)",
@@ -292,6 +363,8 @@ def main(argv=None):
         "run": _cmd_run,
         "validate": _cmd_validate,
         "calibrate": _cmd_calibrate,
+        "import": _cmd_import,
+        "replay": _cmd_replay,
         "warmup": _cmd_warmup,
     }
     debug = getattr(args, "debug", False)
