@@ -43,6 +43,7 @@ from closerange.systems.common.config import (
     validate_config,
     yaml_syntax_message,
 )
+from closerange.systems.perception.fault_injection import FaultConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -66,6 +67,10 @@ class ScenarioBase:
         of the replay and the live view.
       randomize: distributions over this scenario's fields and added
         objects (``closerange.diagrams.randomize``); empty: one fixed scene.
+      faults: scheduled sensor and robot-signal faults
+        (``closerange.systems.perception.fault_injection.FaultConfig``:
+        target, kind, start, duration, ...); a diagram applies those whose
+        target is one of its ``fault_targets()`` and refuses the others.
     """
 
     diagram: str = ""
@@ -82,6 +87,11 @@ class ScenarioBase:
         default_factory=lambda: [0.5, 0.2, 0.8]
     )
     randomize: Randomization = dataclasses.field(default_factory=Randomization)
+    faults: list[FaultConfig] = dataclasses.field(default_factory=list)
+
+    def fault_targets(self):
+        """The sensors and robot signals this diagram can fault (none)."""
+        return ()
 
     def validate(self):
         require(
@@ -98,6 +108,14 @@ class ScenarioBase:
                 name,
                 "must be [x, y, z] in metres",
             )
+        targets = tuple(self.fault_targets())
+        for k, fault in enumerate(self.faults):
+            if fault.target not in targets:
+                raise ConfigError(
+                    f"faults[{k}].target = {fault.target!r}: diagram "
+                    f"{self.diagram!r} can fault "
+                    + (", ".join(map(repr, targets)) or "nothing")
+                )
 
 
 @dataclasses.dataclass

@@ -56,7 +56,6 @@ from pydrake.systems.framework import (
     DiagramBuilder,
     LeafSystem,
 )
-from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import (
     CameraInfo,
     ImageDepth32F,
@@ -124,6 +123,11 @@ class DepthCameraConfig:
     height: int = 480  # [px]
     fov_x_deg: float = 57.0  # horizontal field of view [°]
     fov_y_deg: float = 43.0  # vertical field of view [°]
+    # (cx, cy) [px] in Drake's convention (pixel centres at integer
+    # coordinates); None: the image centre ((width − 1)/2, (height − 1)/2).
+    # A real camera's calibration (e.g. OpenNI's cx = 320, cy = 240 at
+    # 640 × 480) goes here, so a recording of it replays with its own rays.
+    principal_point_px: list[float] | None = None
     min_range: float = 0.8  # valid z depth [m]
     max_range: float = 4.0  # [m]
     rate_hz: float = 30.0  # frame rate [Hz]
@@ -161,6 +165,17 @@ class DepthCameraConfig:
                 f,
                 "must be in (0, 180) degrees",
             )
+        if self.principal_point_px is not None:
+            point = np.asarray(self.principal_point_px, dtype=float)
+            require(
+                point.shape == (2,)
+                and np.all(np.isfinite(point))
+                and 0 <= point[0] <= self.width - 1
+                and 0 <= point[1] <= self.height - 1,
+                self,
+                "principal_point_px",
+                "must be [cx, cy] inside the image [px]",
+            )
         require_positive(
             self,
             "min_range",
@@ -190,20 +205,18 @@ class DepthCameraConfig:
 
     def camera_info(self):
         """Pinhole intrinsics for back-projection: fx, fy from the two
-        fields of view, principal point at the image centre in Drake's
-        convention (pixel centres at integer coordinates, cx = (width − 1)/2):
-        pixel (u, v) sees the ray ((u − cx)/fx, (v − cy)/fy, 1). This is what
-        DepthImageToPointCloud and :func:`pixel_ray_directions` use."""
+        fields of view, the principal point ``principal_point_px`` (default:
+        the image centre) in Drake's convention (pixel centres at integer
+        coordinates, centre cx = (width − 1)/2): pixel (u, v) sees the ray
+        ((u − cx)/fx, (v − cy)/fy, 1). This is what DepthImageToPointCloud
+        and :func:`pixel_ray_directions` use."""
         fx = 0.5 * self.width / math.tan(math.radians(self.fov_x_deg) / 2)
         fy = 0.5 * self.height / math.tan(math.radians(self.fov_y_deg) / 2)
-        return CameraInfo(
-            self.width,
-            self.height,
-            fx,
-            fy,
+        cx, cy = self.principal_point_px or (
             (self.width - 1) / 2.0,
             (self.height - 1) / 2.0,
         )
+        return CameraInfo(self.width, self.height, fx, fy, cx, cy)
 
     def render_camera_info(self):
         """The intrinsics handed to RenderEngineVtk. Drake 1.58's VTK
@@ -488,17 +501,23 @@ class KinectNoise(LeafSystem):
         output.SetAtIndex(0, float(np.count_nonzero(np.isfinite(z))) / z.size)
 
 
-class SimulationClock(LeafSystem):
-    """Outputs the simulation time [s] as a 1-vector (port ``time``)."""
+class CaptureClock(LeafSystem):
+    """The time [s] of the latest capture instant k · period (port
+    ``capture_time``, discrete state): -inf before the first one, so that
+    the blank image a discrete camera holds before its first sample reads
+    as "no frame yet" downstream."""
 
-    def __init__(self):
+    def __init__(self, period):
         super().__init__()
-        self.DeclareVectorOutputPort(
-            "time",
-            1,
-            lambda context, output: output.SetAtIndex(0, context.get_time()),
-            prerequisites_of_calc={self.time_ticket()},
+        state = self.DeclareDiscreteState([-np.inf])
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period,
+            0.0,
+            lambda context, discrete_state: discrete_state.set_value(
+                state, [context.get_time()]
+            ),
         )
+        self.DeclareStateOutputPort("capture_time", state)
 
 
 def ensure_vtk_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
@@ -564,7 +583,7 @@ class DepthCamera(Diagram):
       invalid).
     * ``X_WS``: RigidTransform, the camera frame S in the world now.
     * ``capture_time``: BasicVector(1) [s], when the held image was
-      captured.
+      captured (-inf before the first capture).
     * ``valid_fraction``: BasicVector(1), share of valid pixels.
 
     Attributes: ``config``, ``parent_frame`` (the plant Frame P), ``X_PS``.
@@ -616,22 +635,18 @@ class DepthCamera(Diagram):
             f"X_WS_{config.name}", FramePoseInWorld(plant, frame, self.X_PS)
         )
         builder.ConnectInput("query_object", pose.get_input_port())
-        # Capture time of the held image: the clock sampled by a hold with
-        # the sensor's own period (Drake 1.58's RgbdSensorDiscrete.image_time
-        # port carries a RigidTransform from Python, so it cannot be used).
-        clock = builder.AddNamedSystem(
-            f"clock_{config.name}", SimulationClock()
-        )
+        # Capture time of the held image, sampled with the sensor's own
+        # period (Drake 1.58's RgbdSensorDiscrete.image_time port carries a
+        # RigidTransform from Python, so it cannot be used).
         hold = builder.AddNamedSystem(
-            f"capture_time_{config.name}", ZeroOrderHold(period, 1)
+            f"capture_time_{config.name}", CaptureClock(period)
         )
-        builder.Connect(clock.get_output_port(), hold.get_input_port())
         for port, name in (
             (noise.GetOutputPort("depth_image"), "depth_image"),
             (sensor.depth_image_32F_output_port(), "ideal_depth_image"),
             (to_cloud.point_cloud_output_port(), "point_cloud_S"),
             (pose.get_output_port(), "X_WS"),
-            (hold.get_output_port(), "capture_time"),
+            (hold.GetOutputPort("capture_time"), "capture_time"),
             (noise.GetOutputPort("valid_fraction"), "valid_fraction"),
         ):
             builder.ExportOutput(port, name)

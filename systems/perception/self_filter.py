@@ -111,6 +111,9 @@ from closerange.systems.perception.depth_camera import (
     pixel_ray_directions,
     resolve_frame,
 )
+from closerange.systems.perception.fault_injection import (
+    SensorFaultInjector,
+)
 from closerange.systems.perception.laser_scanner import (
     AddLaserScanner,
     LaserScannerConfig,
@@ -616,13 +619,15 @@ class _RayModel(NamedTuple):
     max_range: float
     sensor_name: str
     image_shape: tuple
+    period: float  # [s] the sensor's frame period
 
 
 class _RobotClassifier(LeafSystem):
     """The classifier inside :class:`DepthSelfFilter` and
     :class:`ScanSelfFilter`: what a depth image and a scan share. Input
     ports: the private robot scenes' query objects, ``robot_positions``,
-    the measurement, ``X_PS``, ``capture_time``; one cached classification
+    the measurement, ``X_PS``, ``capture_time``, ``sequence``; one cached
+    classification
     per input change (the subclass's ``_Classify``); output ports
     ``obstacle_cloud_S``, ``robot_cloud_S``, ``counts``,
     ``classified_rays`` and ``fault``. Non-finite positions or pose make
@@ -672,6 +677,7 @@ class _RobotClassifier(LeafSystem):
         self._capture_time_port = self.DeclareVectorInputPort(
             "capture_time", 1
         )
+        self._sequence_port = self.DeclareVectorInputPort("sequence", 1)
         n = len(rays.directions_S)
         self._class_cache = self.DeclareCacheEntry(
             "classification",
@@ -708,9 +714,10 @@ class _RobotClassifier(LeafSystem):
                     np.zeros(n, np.uint8),
                     rays.min_range,
                     rays.max_range,
-                    0.0,
+                    -np.inf,  # no frame yet
                     rays.sensor_name,
                     rays.image_shape,
+                    period=rays.period,
                 )
             ),
             self.CalcClassifiedRays,
@@ -781,6 +788,11 @@ class _RobotClassifier(LeafSystem):
             if self._capture_time_port.HasValue(context)
             else context.get_time()
         )
+        if self._sequence_port.HasValue(context):
+            sequence = self._sequence_port.Eval(context)[0]
+        else:  # a periodic sensor: the index of its capture instant
+            sequence = time / r.period
+        sequence = int(round(sequence)) if np.isfinite(sequence) else -1
         output.set_value(
             ClassifiedRays(
                 directions_S=r.directions_S,
@@ -791,6 +803,9 @@ class _RobotClassifier(LeafSystem):
                 time=time,
                 sensor_name=r.sensor_name,
                 image_shape=r.image_shape,
+                sequence=sequence,
+                period=r.period,
+                fault=c.fault,
             )
         )
 
@@ -832,6 +847,7 @@ class _DepthClassifier(_RobotClassifier):
                 cam.max_range,
                 cam.name,
                 (h, w),
+                1.0 / cam.rate_hz,
             ),
             ("depth_image", AbstractValue.Make(ImageDepth32F(w, h))),
             parent_frame_ids,
@@ -1074,6 +1090,7 @@ class _ScanClassifier(_RobotClassifier):
                 laser_config.max_range,
                 laser_config.name,
                 (1, n),
+                1.0 / laser_config.rate_hz,
             ),
             ("ranges", n),
             parent_frame_ids,
@@ -1234,7 +1251,8 @@ def _build_into(
     """Builds a self-filter into ``diagram``: the private robot scene(s)
     and the classifier (``classifier(parent_frame_ids, X_PbP, X_PS,
     num_robot_positions, **geometry)`` makes it), the input ports
-    ``measurement`` (its name), X_PS, capture_time and robot_positions, the
+    ``measurement`` (its name), X_PS, capture_time, sequence and
+    robot_positions, the
     outputs every filter has plus ``sensor_outputs``; keeps ``config`` and
     ``excluded_geometries`` (the padded geometry left out because it
     encloses the sensor) on ``diagram``.
@@ -1311,7 +1329,7 @@ def _build_into(
         )
     )
     system.set_name(f"self_filter_classifier_{name}")
-    for port in (measurement, "X_PS", "capture_time"):
+    for port in (measurement, "X_PS", "capture_time", "sequence"):
         builder.ExportInput(system.GetInputPort(port), port)
     for k, (s, port) in enumerate(
         zip(scenes, ("query_object_padded", "query_object_unpadded"))
@@ -1343,6 +1361,7 @@ class DepthSelfFilter(Diagram):
         - robot_positions
         - X_PS (optional)
         - capture_time (optional)
+        - sequence (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -1365,6 +1384,10 @@ class DepthSelfFilter(Diagram):
     * ``capture_time``: BasicVector(1) [s], when the depth image was
       captured (the DepthCamera's ``capture_time``); stamps
       ``classified_rays.time``. Unconnected: the current time.
+    * ``sequence``: BasicVector(1), the frame's number (a recording's
+      header seq, a fault injector's); stamps ``classified_rays.sequence``.
+      Unconnected: round(capture_time · rate_hz), the index of the capture
+      instant.
     * ``X_PS``: RigidTransform, the camera's pose in its parent frame P
       (``camera_config.parent_frame``), e.g. from a calibration. Unconnected:
       the camera config's X_PS. Non-finite: a fault; not a proper rigid
@@ -1375,9 +1398,10 @@ class DepthSelfFilter(Diagram):
       (``closerange.systems.perception.classified_rays`` constants).
     * ``counts``: BasicVector(3), number of pixels [invalid, robot, obstacle].
     * ``classified_rays``: :class:`ClassifiedRays`, all pixels in row-major
-      order, ranges = Euclidean distance along the ray [m] (not z depth).
-      Its arrays are read-only (shared with the other outputs): copy to
-      modify.
+      order, ranges = Euclidean distance along the ray [m] (not z depth),
+      stamped with the capture time, sequence, the camera's period and the
+      ``fault`` code (time -inf before the first frame). Its arrays are
+      read-only (shared with the other outputs): copy to modify.
     * ``virtual_depth_image``: ImageDepth32F [m], the robot-only depth of
       the padded robot (+inf where no robot; NaN in a faulted frame): the
       VTK render of the bodies welded to the camera's body (their curved
@@ -1425,6 +1449,7 @@ class ScanSelfFilter(Diagram):
         - robot_positions
         - X_PS (optional)
         - capture_time (optional)
+        - sequence (optional)
         output_ports:
         - obstacle_cloud_S
         - robot_cloud_S
@@ -1440,6 +1465,8 @@ class ScanSelfFilter(Diagram):
     * ``capture_time``: BasicVector(1) [s], when the scan was taken
       (``LaserScanner`` ``scan_time``); stamps ``classified_rays.time``.
       Unconnected: the current time.
+    * ``sequence``: BasicVector(1), the scan's number, as for
+      DepthSelfFilter.
     * ``X_PS``: RigidTransform of the scanner in its parent frame
       (unconnected: the laser config's X_PS; non-finite: a fault; improper:
       ValueError).
@@ -1506,6 +1533,17 @@ def AddScanSelfFilter(builder, plant, scene_graph, scanner, config):
     return filt
 
 
+class SelfFilteredSensor(NamedTuple):
+    """What :func:`AddSelfFilteredSensor` added: the sensor, its filter,
+    and the two ports an ObstacleOctreeFuser takes from them."""
+
+    sensor: object  # the DepthCamera or LaserScanner
+    filter: object  # its DepthSelfFilter or ScanSelfFilter
+    rays: object  # OutputPort: the filter's classified_rays
+    X_WS: object  # OutputPort: the sensor pose as the monitor sees it
+    injector: object = None  # the SensorFaultInjector, if faults are given
+
+
 def AddSelfFilteredSensor(
     builder,
     plant,
@@ -1514,6 +1552,8 @@ def AddSelfFilteredSensor(
     config: SelfFilterConfig,
     robot_positions,
     render_label_image=False,
+    faults=(),
+    fault_seed=0,
 ):
     """Adds a depth camera (a DepthCameraConfig) or a laser scanner (a
     LaserScannerConfig) and its self-filter, fed ``robot_positions`` (the
@@ -1521,21 +1561,63 @@ def AddSelfFilteredSensor(
     ``robot_positions``) sampled by a ZeroOrderHold at the sensor's own
     period and phase, so that a held frame is classified against the robot
     as it was when the frame was captured (a later state would turn a
-    moving arm's trail into obstacles). Returns (sensor, filter); the
-    filter's ``classified_rays`` and the sensor's ``X_WS`` are what an
-    ObstacleOctreeFuser takes."""
+    moving arm's trail into obstacles). ``faults``: the sensor's
+    FaultConfig list; if any, a SensorFaultInjector sits between the sensor
+    and the filter (measurement, capture time, sequence, X_PS) and on the
+    pose handed on (``fault_seed``: its noise seed). Returns a
+    :class:`SelfFilteredSensor`."""
     if isinstance(sensor_config, DepthCameraConfig):
         sensor = AddDepthCamera(
             builder, plant, scene_graph, sensor_config, render_label_image
         )
-        filt = AddDepthSelfFilter(builder, plant, scene_graph, sensor, config)
+        measurement, capture = "depth_image", "capture_time"
+        filt = builder.AddSystem(
+            DepthSelfFilter(plant, scene_graph, sensor_config, config)
+        )
     elif isinstance(sensor_config, LaserScannerConfig):
         sensor = AddLaserScanner(builder, plant, scene_graph, sensor_config)
-        filt = AddScanSelfFilter(builder, plant, scene_graph, sensor, config)
+        measurement, capture = "ranges", "scan_time"
+        filt = builder.AddSystem(
+            ScanSelfFilter(plant, scene_graph, sensor_config, config)
+        )
     else:
         raise TypeError(
             f"AddSelfFilteredSensor: {type(sensor_config).__name__} is "
             f"neither a DepthCameraConfig nor a LaserScannerConfig"
+        )
+    X_WS, injector = sensor.GetOutputPort("X_WS"), None
+    if faults:
+        injector = builder.AddNamedSystem(
+            f"faults_{sensor_config.name}",
+            SensorFaultInjector(sensor_config, faults, fault_seed),
+        )
+        for src, dst in (
+            (measurement, "measurement"),
+            (capture, "capture_time"),
+            ("X_WS", "X_WS"),
+        ):
+            builder.Connect(
+                sensor.GetOutputPort(src), injector.GetInputPort(dst)
+            )
+        for port in ("capture_time", "sequence"):
+            builder.Connect(
+                injector.GetOutputPort(port), filt.GetInputPort(port)
+            )
+        builder.Connect(
+            injector.GetOutputPort("measurement"),
+            filt.GetInputPort(measurement),
+        )
+        if any(f.kind in ("nan", "pose_error") for f in faults):
+            builder.Connect(
+                injector.GetOutputPort("X_PS"), filt.GetInputPort("X_PS")
+            )
+        X_WS = injector.GetOutputPort("X_WS")
+    else:
+        builder.Connect(
+            sensor.GetOutputPort(measurement), filt.GetInputPort(measurement)
+        )
+        builder.Connect(
+            sensor.GetOutputPort(capture), filt.GetInputPort("capture_time")
         )
     hold = builder.AddNamedSystem(
         f"robot_positions_at_{sensor_config.name}",
@@ -1545,4 +1627,6 @@ def AddSelfFilteredSensor(
     builder.Connect(
         hold.get_output_port(), filt.GetInputPort("robot_positions")
     )
-    return sensor, filt
+    return SelfFilteredSensor(
+        sensor, filt, filt.GetOutputPort("classified_rays"), X_WS, injector
+    )
