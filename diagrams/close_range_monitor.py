@@ -502,8 +502,14 @@ METRIC_NOTES = {
     "cycle_wall_ms": "wall time of the whole headless diagram per fusion "
     "cycle [ms] (loaded machine: noisy)",
     "cycle_cpu_ms": "CPU time of the same [ms]",
-    "unobserved_covered": "not measured: the monitor has no unobserved-"
-    "space output yet (issue #15)",
+    "unobserved_covered": "over the instants of a distance miss, "
+    "min(min_distance, unobserved_distance) came within a leaf diagonal of "
+    "the true distance at every one (1), not at some (0); NaN: no miss",
+    "covered_excess_m": "largest min(min_distance, unobserved_distance) "
+    "minus true distance [m] over the instants of distance_excess_m",
+    "event_uncovered_miss": "some such instant has min(min_distance, "
+    "unobserved_distance) above the true distance by more than a leaf "
+    "diagonal: neither O(t) nor the unobserved space U(t) warned",
     "fault_detection_delay_s": "not measured: the scenario has no faults: "
     "section yet (issue #15)",
 }
@@ -555,7 +561,24 @@ def metrics(log, scenario, timing):
     cycles = timing["sim_time_s"] / scenario.octree.update_period
     out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
     out["cycle_cpu_ms"] = 1e3 * timing["cpu_time_s"] / cycles
-    out["unobserved_covered"] = math.nan
+    if "unobserved_distance" in log:
+        # What the monitor claims: the robot is at least
+        # min(min_distance, unobserved_distance) from any obstacle.
+        d_claim = np.fmin(d_monitor, log["unobserved_distance"][:, 0])
+        with np.errstate(invalid="ignore"):
+            claim_excess = d_claim - d_true
+        missed = clear & ~(excess <= leaf_diagonal)
+        out["unobserved_covered"] = (
+            float(np.all(claim_excess[missed] <= leaf_diagonal))
+            if missed.any()
+            else math.nan
+        )
+        out["covered_excess_m"] = _max_or_nan(claim_excess[clear])
+        out["event_uncovered_miss"] = float(
+            np.any(clear & ~(claim_excess <= leaf_diagonal))
+        )
+    else:
+        out["unobserved_covered"] = math.nan
     out["fault_detection_delay_s"] = math.nan
     return out
 

@@ -118,6 +118,11 @@ def test_local_validation_of_20_monitor_samples(local_run):
             assert metrics["event_distance_miss"] == float(
                 not metrics["distance_excess_m"] <= math.sqrt(3) * 0.09
             )
+            # The claim min(O(t), U(t) distance) is never farther than O(t)'s.
+            assert metrics["covered_excess_m"] <= metrics["distance_excess_m"]
+            assert metrics["event_uncovered_miss"] == float(
+                not metrics["covered_excess_m"] <= math.sqrt(3) * 0.09
+            )
     assert len(result.records) == 20
     assert result.report is not None and result.report.exists()
     # Workers are replaced after 6 samples (attempts) each.
@@ -150,6 +155,15 @@ def test_a_sample_replays_exactly(local_run, tmp_path):
     excess = log["min_distance"][clear, 0] - log["true_distance"][clear, 0]
     expected = float(excess.max()) if clear.any() else math.nan
     assert record["metrics"]["distance_excess_m"] == pytest.approx(
+        expected, rel=0, abs=0, nan_ok=True
+    )
+    # And with the unobserved space: the smaller of the two distances.
+    claim = np.fmin(
+        log["min_distance"][clear, 0], log["unobserved_distance"][clear, 0]
+    )
+    covered = claim - log["true_distance"][clear, 0]
+    expected = float(covered.max()) if clear.any() else math.nan
+    assert record["metrics"]["covered_excess_m"] == pytest.approx(
         expected, rel=0, abs=0, nan_ok=True
     )
     # The sample's own scenario file reloads to the same scenario.
