@@ -238,7 +238,9 @@ PRODUCERS = (
             (
                 "priority",
                 "nice 10 for its first 6 samples, nice 0 from 12:03 UTC; "
-                "stopped for a merge of main at 12:08 and resumed",
+                "stopped for merges of main at 12:08 and 12:45 and resumed; "
+                "stopped at 13:04 for the merge of the faults branch (which "
+                "changes the monitor and the scenario schema)",
             ),
         ),
         minutes=0.1,
