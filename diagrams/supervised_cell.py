@@ -69,7 +69,6 @@ from closerange.systems.supervisor.body_region_label import (
     BodyRegionLabel,
     BodyRegionLabelConfig,
 )
-from closerange.systems.supervisor.monitor_latency import MonitorLatency
 from closerange.systems.supervisor.person_truth import (
     PersonTruth,
     PersonTruthConfig,
@@ -445,32 +444,18 @@ MONITOR_OUTPUTS = {
     "closest_body": ("distance", "closest_body"),
     "sensor_fault": ("fuser", "sensor_fault"),
     "unobserved_distance": ("distance", "unobserved_distance"),
-    "monitor_latency": ("fuser", "latency"),
+    "monitor_latency": ("fuser", "monitor_latency"),
 }
 
 
 def supervisor_sources(builder, scenario, monitor):
     """{supervisor input: output port} of what ``monitor`` offers
-    (:data:`MONITOR_OUTPUTS`); the latency is measured from the fused
-    rays' capture times when the fuser does not report it."""
+    (:data:`MONITOR_OUTPUTS`)."""
     sources = {}
     for name, (system_name, port_name) in MONITOR_OUTPUTS.items():
         system = getattr(monitor, system_name)
         if system.HasOutputPort(port_name):
             sources[name] = system.GetOutputPort(port_name)
-    if "monitor_latency" not in sources:
-        latency = builder.AddNamedSystem(
-            "monitor_latency",
-            MonitorLatency(
-                [config.name for config, _ in monitor.sensors],
-                scenario.octree.update_period,
-            ),
-        )
-        for config, ports in monitor.sensors:
-            builder.Connect(
-                ports.rays, latency.GetInputPort(f"rays_{config.name}")
-            )
-        sources["monitor_latency"] = latency.GetOutputPort("latency")
     return sources
 
 
