@@ -2,10 +2,10 @@
 
 closerange list
 closerange run NAME_OR_YAML [--duration S] [--seed N] [--out DIR] [--meshcat]
+    [--no-replay] [--record BAG]
 closerange validate NAME_OR_YAML --samples N [--seed S] [--backend local|ray]
     [--address ADDR] [--workers W] [--duration S] --out DIR
 closerange calibrate NAME_OR_YAML [--out DIR]
-closerange run NAME_OR_YAML --record BAG
 closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 closerange warmup
@@ -86,6 +86,7 @@ def _cmd_run(args):
             progress=not args.quiet,
             live_meshcat=args.meshcat,
             seed=args.seed,
+            replay=not args.no_replay,
             record=args.record,
         )
     print(
@@ -212,6 +213,11 @@ def make_parser():
         default=None,
         help="run sample N of the scenario's randomize: section (the "
         "scene `closerange validate` ran as that seed)",
+    )
+    run.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="record no Meshcat replay (no replay.html; faster)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument(

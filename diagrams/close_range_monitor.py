@@ -143,27 +143,55 @@ class Scenario(ScriptedScenario):
         )
 
 
-def build(scenario, meshcat, sources=None, recording=None):
-    """The monitor's diagram. ``sources``: where the motion and the sensor
-    frames come from (``closerange.diagrams.recording``: LiveSources, the
-    default, or ReplaySources for a bag); ``recording``: a BagWriter that
-    receives the live run's streams (``closerange run --record``)."""
-    sources = sources or LiveSources(render_labels=recording is not None)
-    builder = DiagramBuilder()
-    scene = add_kinematic_scene(
-        builder,
-        scenario.directives,
-        moving_instances=[scenario.robot_instance, scenario.human_instance],
-    )
+@dataclasses.dataclass
+class CloseRangeMonitor:
+    """The monitor's systems in a diagram (:func:`add_close_range_monitor`).
+
+    Attributes:
+      reachability: the ReachabilityGridSystem computing C(t).
+      close_range: the ZeroOrderHold holding C(t) between samples.
+      fuser: the ObstacleOctreeFuser (O(t) in the robot base frame B).
+      distance: the ObstacleDistance (robot ↔ O(t)).
+      X_WB: output port of the robot base's pose in W.
+      measured_positions: output port of the robot positions the monitor
+        reads (``robot_positions`` through the scenario's faults).
+      sensors: [(sensor config, recording.SensorPorts)] of every camera and
+        laser, in the scenario's order.
+    """
+
+    reachability: ReachabilityGridSystem
+    close_range: ZeroOrderHold
+    fuser: ObstacleOctreeFuser
+    distance: ObstacleDistance
+    X_WB: object
+    measured_positions: object
+    sensors: list
+
+
+def add_close_range_monitor(
+    builder, scene, scenario, robot_positions, human_positions, sources=None
+):
+    """Adds the monitor chain of seed §3.2 to ``builder``: the reachability
+    grid C(t), every camera and laser of ``scenario`` self-filtered, the
+    octree fuser and the robot–O(t) distance, with the scenario's faults.
+
+    Args:
+      scene: the KinematicScene (plant, SceneGraph, position mux).
+      scenario: a :class:`Scenario` (its monitor fields are read).
+      robot_positions: output port of the robot instance's true positions;
+        the self-filters and C(t) read them through the scenario's
+        ``robot_positions`` faults.
+      human_positions: output port of the person's positions (C(t)'s full
+        position vector when the measured robot positions differ).
+      sources: where the sensor frames come from
+        (``closerange.diagrams.recording``; default LiveSources()).
+
+    Returns: CloseRangeMonitor.
+    """
+    sources = sources or LiveSources()
     plant, scene_graph = scene.plant, scene.scene_graph
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
     query_port = scene.query_output_port()
-
-    # Scripted motion: the robot's path and the person walking up.
-    robot_positions = sources.robot_positions(builder, scene, scenario)
-    human_positions = sources.positions(
-        builder, scene, scenario.human_instance, scenario.human_motion
-    )
 
     # The measured robot positions the monitor reads (faults: a scenario's
     # robot_positions faults); the scene itself moves with the truth.
@@ -260,7 +288,7 @@ def build(scenario, meshcat, sources=None, recording=None):
         builder.Connect(ports.X_WS, fuser.GetInputPort(f"X_WS_{name}"))
         sensors.append((sensor_config, ports))
 
-    # Minimum distance robot ↔ O(t), and the truth for comparison.
+    # Minimum distance robot ↔ O(t).
     distance = builder.AddNamedSystem(
         "obstacle_distance",
         ObstacleDistance(plant, scene_graph.model_inspector(), [robot]),
@@ -269,6 +297,47 @@ def build(scenario, meshcat, sources=None, recording=None):
     builder.Connect(
         fuser.GetOutputPort("octree"), distance.GetInputPort("octree")
     )
+    return CloseRangeMonitor(
+        reachability=reach,
+        close_range=grid_hold,
+        fuser=fuser,
+        distance=distance,
+        X_WB=base.GetOutputPort("X_WS"),
+        measured_positions=measured,
+        sensors=sensors,
+    )
+
+
+def build(scenario, meshcat, sources=None, recording=None):
+    """The monitor's diagram. ``sources``: where the motion and the sensor
+    frames come from (``closerange.diagrams.recording``: LiveSources, the
+    default, or ReplaySources for a bag); ``recording``: a BagWriter that
+    receives the live run's streams (``closerange run --record``)."""
+    sources = sources or LiveSources(render_labels=recording is not None)
+    builder = DiagramBuilder()
+    scene = add_kinematic_scene(
+        builder,
+        scenario.directives,
+        moving_instances=[scenario.robot_instance, scenario.human_instance],
+    )
+    plant, scene_graph = scene.plant, scene.scene_graph
+    robot = plant.GetModelInstanceByName(scenario.robot_instance)
+    query_port = scene.query_output_port()
+
+    # Scripted motion: the robot's path and the person walking up.
+    robot_positions = sources.robot_positions(builder, scene, scenario)
+    human_positions = sources.positions(
+        builder, scene, scenario.human_instance, scenario.human_motion
+    )
+
+    monitor = add_close_range_monitor(
+        builder, scene, scenario, robot_positions, human_positions, sources
+    )
+    fuser, distance = monitor.fuser, monitor.distance
+    grid_hold, sensors = monitor.close_range, monitor.sensors
+    measured = monitor.measured_positions
+
+    # The true robot–obstacle distance, for comparison.
     truth = builder.AddNamedSystem(
         "true_distance",
         GroundTruthDistance(
@@ -282,7 +351,8 @@ def build(scenario, meshcat, sources=None, recording=None):
     )
     builder.Connect(query_port, truth.GetInputPort("query_object"))
 
-    if meshcat is not None:  # None: headless (validation)
+    # meshcat None: headless (validation, the real-time benchmark).
+    if meshcat is not None:
         add_meshcat_visualizers(builder, scene_graph, meshcat)
         drawer = builder.AddSystem(
             CloseRangeMeshcatDrawer(meshcat, scenario.draw_period)
@@ -368,7 +438,7 @@ def build(scenario, meshcat, sources=None, recording=None):
             sensors,
             robot_positions,
             {scenario.human_instance: human_positions},
-            base.GetOutputPort("X_WS"),
+            monitor.X_WB,
             truth.GetOutputPort("min_distance"),
             [
                 scenario.octree.update_period,
