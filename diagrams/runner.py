@@ -140,11 +140,15 @@ def run_scenario(
     record=None,
     sources=None,
     live_meshcat=False,
+    seed=None,
     replay=True,
 ):
     """Loads, builds and simulates a scenario; writes replay.html (unless
     ``replay`` is False: nothing is recorded), log.npz and plots into
     ``out_dir``. Returns a RunResult.
+
+    ``seed`` runs sample ``seed`` of the scenario's ``randomize:`` section
+    (the scene a validation ran) and writes it as ``scenario.yaml``.
 
     ``record``: a bag path the run's sensor streams are written to (ROS 2,
     MCAP); ``sources``: where the diagram's motion and sensor frames come
@@ -157,7 +161,7 @@ def run_scenario(
     builder cannot find raise ConfigError (ScenarioBuildError for the
     latter) naming the file and field."""
     path = resolve_scenario_path(name_or_path)
-    module, scenario = load_scenario(path)
+    module, scenario = load_scenario(path, seed=seed)
     if duration is not None:
         if not (
             isinstance(duration, (int, float))
@@ -176,6 +180,17 @@ def run_scenario(
         raise ConfigError(
             f"out_dir = {str(out_dir)!r}: cannot create it: {e.strerror or e}"
         ) from e
+    files = []
+    if seed is not None:
+        from pydrake.common.yaml import yaml_dump_typed
+
+        # The sample stands alone: its base chain is applied already, and
+        # a base named relative to the original file would not resolve
+        # from out_dir (nor should the base's randomize: merge back in).
+        text = re.sub(r"(?m)^base: .*\n", "", yaml_dump_typed(scenario))
+        sample_path = out_dir / "scenario.yaml"
+        sample_path.write_text(f"# Sample {seed} of {path}\n" + text)
+        files.append(sample_path)
     if meshcat is None:
         meshcat = make_meshcat(live=live_meshcat)
     meshcat.Delete()
@@ -198,7 +213,6 @@ def run_scenario(
         simulator, scenario.duration, progress, label=scenario.diagram
     )
     wall_time = time.perf_counter() - start
-    files = []
     if replay:
         meshcat.StopRecording()
         meshcat.PublishRecording()
