@@ -248,4 +248,28 @@ PRODUCERS = (
         "placement_study:monitor_check",
         minutes=4,
     ),
+    # Reads the 1000-sample run's folder (the run itself takes hours).
+    Producer(
+        "validation-monitor",
+        "docs/validation.md",
+        "validation_evidence:monitor_block",
+        (
+            ("workers", 1),
+            (
+                "priority",
+                "nice 10 for its first 6 samples, nice 0 from 12:03 UTC; "
+                "stopped for merges of main at 12:08 and 12:45 and resumed; "
+                "stopped at 13:04 for the merge of the faults branch (which "
+                "changes the monitor and the scenario schema)",
+            ),
+        ),
+        minutes=0.1,
+        images=("validation_monitor_distance_excess.png",),
+    ),
+    Producer(
+        "validation-throughput",
+        "docs/validation.md",
+        "validation_evidence:throughput_block",
+        from_bench=True,
+    ),
 )

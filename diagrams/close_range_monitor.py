@@ -14,6 +14,7 @@ leaves. Meshcat shows the reachability grid, occupied (red) and occluded
 """
 
 import dataclasses
+import math
 import shutil
 import tempfile
 import uuid
@@ -39,6 +40,11 @@ from closerange.systems.mapping.obstacle_octree import (
     ObstacleOctreeConfig,
     ObstacleOctreeFuser,
     OctreeBtWriter,
+)
+from closerange.systems.mapping.octree_audit import (
+    AUDIT_COLUMNS,
+    OctreeAuditConfig,
+    OctreeGroundTruthAudit,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
 from closerange.systems.mapping.robot_volume import RobotVolume
@@ -82,6 +88,9 @@ class Scenario(ScriptedScenario):
       draw_period: [s] Meshcat redraw period of leaves and grid.
       export_bt: "last" (one .bt at the end), "every_frame" (one per fusion,
         in bt/), or "none".
+      audit: the ground-truth leaf audit (missed and false-alarm leaves
+        against rendered label images; period 0 = off), logged as
+        ``leaf_audit`` for validation.
     """
 
     robot_base_frame: str = "omnirob_lwr::omnirob_base"
@@ -102,6 +111,9 @@ class Scenario(ScriptedScenario):
     reachability_period: float = 0.1
     draw_period: float = 0.1
     export_bt: str = choice("last", "every_frame", "none")
+    audit: OctreeAuditConfig = dataclasses.field(
+        default_factory=OctreeAuditConfig
+    )
 
     def fault_targets(self):
         """Every camera and laser, and the measured robot positions (the
@@ -339,7 +351,7 @@ def build(scenario, meshcat, sources=None, recording=None):
     )
     builder.Connect(query_port, truth.GetInputPort("query_object"))
 
-    # meshcat None: headless (no drawing; e.g. the real-time benchmark).
+    # meshcat None: headless (validation, the real-time benchmark).
     if meshcat is not None:
         add_meshcat_visualizers(builder, scene_graph, meshcat)
         drawer = builder.AddSystem(
@@ -392,7 +404,31 @@ def build(scenario, meshcat, sources=None, recording=None):
         "q_robot": robot_positions,
         "q_robot_measured": measured,
         "q_human": human_positions,
+        "true_closest_points_W": truth.GetOutputPort("closest_points_W"),
     }
+    if scenario.audit.period > 0:
+        audit = builder.AddNamedSystem(
+            "octree_audit",
+            OctreeGroundTruthAudit(
+                plant,
+                scenario.cameras,
+                [robot],
+                scenario.octree,
+                scenario.audit,
+            ),
+        )
+        builder.Connect(query_port, audit.GetInputPort("query_object"))
+        builder.Connect(
+            fuser.GetOutputPort("octree"), audit.GetInputPort("octree")
+        )
+        builder.Connect(
+            truth.GetOutputPort("closest_points_W"),
+            audit.GetInputPort("true_closest_points_W"),
+        )
+        signals["leaf_audit"] = audit.GetOutputPort("leaf_audit")
+        signals["true_closest_in_close_range"] = audit.GetOutputPort(
+            "true_closest_in_close_range"
+        )
     if recording is not None:
         add_scene_recorders(
             builder,
@@ -506,3 +542,124 @@ def plot(log, out_dir):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
+
+
+# Validation (closerange.diagrams.validate) ---------------------------------
+
+#: build(scenario, None) draws nothing (validation runs headless).
+HEADLESS_BUILD = True
+#: The metric a validation ranks its worst samples by.
+METRICS_WORST = "distance_excess_m"
+#: What each metric of :func:`metrics` is (the validation report's legend).
+METRIC_NOTES = {
+    "event_distance_miss": "some logged instant without a sensor fault "
+    "whose true closest obstacle point is in C(t) has a monitored "
+    "distance above the true one by more than a leaf diagonal",
+    "distance_excess_m": "largest monitored minus true distance [m] over "
+    "those instants (inf: no obstacle leaf while one was in C(t))",
+    "distance_excess_flagged_m": "the same over instants with a sensor "
+    "fault raised [m]",
+    "min_true_distance_m": "smallest true robot-obstacle distance [m]",
+    "event_leaf_miss": "a leaf of C(t) holding a visible obstacle point "
+    "(label images) was not in O(t) at some audit",
+    "event_leaf_miss_isolated": "such a leaf had no O(t) leaf in its "
+    "26-neighbourhood either",
+    "missed_leaf_share": "missed truth leaves / truth leaves, all audits",
+    "false_alarm_share": "O(t) leaves that a camera sees to be empty / "
+    "O(t) leaves, all audits",
+    "event_fault_flag": "a sensor fault was raised after every sensor had "
+    "delivered (no fault is injected: a false fault alarm)",
+    "cycle_wall_ms": "wall time of the whole headless diagram per fusion "
+    "cycle [ms] (loaded machine: noisy)",
+    "cycle_cpu_ms": "CPU time of the same [ms]",
+    "unobserved_covered": "over the instants of a distance miss, "
+    "min(min_distance, unobserved_distance) came within a leaf diagonal of "
+    "the true distance at every one (1), not at some (0); NaN: no miss",
+    "covered_excess_m": "largest min(min_distance, unobserved_distance) "
+    "minus true distance [m] over the instants of distance_excess_m",
+    "event_uncovered_miss": "some such instant has min(min_distance, "
+    "unobserved_distance) above the true distance by more than a leaf "
+    "diagonal: neither O(t) nor the unobserved space U(t) warned",
+    "fault_detection_delay_s": "not measured: the scenario has no faults: "
+    "section yet (issue #15)",
+}
+
+
+def metrics(log, scenario, timing):
+    """Per-sample validation metrics (keys and meaning: METRIC_NOTES)."""
+    t = log["t"]
+    d_monitor = log["min_distance"][:, 0]
+    d_true = log["true_distance"][:, 0]
+    fault = np.any(log["sensor_fault"] > 0, axis=1)
+    if "true_closest_in_close_range" in log:
+        claimed = log["true_closest_in_close_range"][:, 0] > 0.5
+    else:  # no audit: every instant (cautious: may count far obstacles)
+        claimed = np.ones(len(t), bool)
+    with np.errstate(invalid="ignore"):
+        excess = d_monitor - d_true
+    leaf_diagonal = math.sqrt(3.0) * scenario.octree.leaf_size
+    clear = claimed & ~fault
+    out = {
+        "event_distance_miss": float(
+            np.any(clear & ~(excess <= leaf_diagonal))
+        ),
+        "distance_excess_m": _max_or_nan(excess[clear]),
+        "distance_excess_flagged_m": _max_or_nan(excess[claimed & fault]),
+        "min_true_distance_m": _min_or_nan(d_true),
+    }
+    if "leaf_audit" in log and len(t):
+        totals = dict(zip(AUDIT_COLUMNS, log["leaf_audit"][-1]))
+        audited = totals["audits"] > 0
+        out["event_leaf_miss"] = (
+            float(totals["missed_leaves"] > 0) if audited else math.nan
+        )
+        out["event_leaf_miss_isolated"] = (
+            float(totals["missed_isolated"] > 0) if audited else math.nan
+        )
+        out["missed_leaves"] = totals["missed_leaves"]
+        out["missed_leaf_share"] = _share(
+            totals["missed_leaves"], totals["truth_leaves"]
+        )
+        out["false_alarm_share"] = _share(
+            totals["false_alarm_leaves"], totals["obstacle_leaves"]
+        )
+        out["audits"] = totals["audits"]
+    all_delivered = np.flatnonzero(~fault)
+    out["event_fault_flag"] = (
+        float(np.any(fault[all_delivered[0] :])) if len(all_delivered) else 1.0
+    )
+    cycles = timing["sim_time_s"] / scenario.octree.update_period
+    out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
+    out["cycle_cpu_ms"] = 1e3 * timing["cpu_time_s"] / cycles
+    if "unobserved_distance" in log:
+        # What the monitor claims: the robot is at least
+        # min(min_distance, unobserved_distance) from any obstacle.
+        d_claim = np.fmin(d_monitor, log["unobserved_distance"][:, 0])
+        with np.errstate(invalid="ignore"):
+            claim_excess = d_claim - d_true
+        missed = clear & ~(excess <= leaf_diagonal)
+        out["unobserved_covered"] = (
+            float(np.all(claim_excess[missed] <= leaf_diagonal))
+            if missed.any()
+            else math.nan
+        )
+        out["covered_excess_m"] = _max_or_nan(claim_excess[clear])
+        out["event_uncovered_miss"] = float(
+            np.any(clear & ~(claim_excess <= leaf_diagonal))
+        )
+    else:
+        out["unobserved_covered"] = math.nan
+    out["fault_detection_delay_s"] = math.nan
+    return out
+
+
+def _max_or_nan(values):
+    return float(np.max(values)) if len(values) else math.nan
+
+
+def _min_or_nan(values):
+    return float(np.min(values)) if len(values) else math.nan
+
+
+def _share(part, whole):
+    return float(part / whole) if whole > 0 else math.nan
