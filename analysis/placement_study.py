@@ -75,10 +75,12 @@ def monitor_check(context):
     scene = PlacementScene(scenario, "observed")
     sensors = scenario.cameras + scenario.lasers
     times = np.linspace(0.0, scenario.duration, 5)[1:]  # t = 0: no fusion yet
-    estimate = [
-        shares(scene.observed(sensors).any(0)[None], scene.pose_at(t)[None])[0]
-        for t in times
-    ]
+    estimate = []
+    for t in times:
+        C = scene.pose_at(t)  # pose first: the sets are of this instant
+        estimate.append(
+            shares(scene.observed(sensors).any(0)[None], C[None])[0]
+        )
     run_dir = context.out_dir / "placement_monitor_check"
     run_scenario(str(overlay), run_dir, progress=False, replay=False)
     log = np.load(run_dir / "log.npz")

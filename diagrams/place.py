@@ -56,7 +56,7 @@ class PlacementScene:
     """The scenario's scene posed at instants of its task motion: the
     evaluator, and per instant the close range on the leaves."""
 
-    def __init__(self, scenario, obstacle_shadow):
+    def __init__(self, scenario, obstacle_shadow, camera_model="kinect"):
         for f in ("octree", "robot_base_frame", "reachability", "cameras"):
             if not hasattr(scenario, f):
                 raise ConfigError(
@@ -100,7 +100,9 @@ class PlacementScene:
             [robot],
             scenario.robot_base_frame,
             CoverageConfig(
-                obstacle_shadow=obstacle_shadow, octree=scenario.octree
+                obstacle_shadow=obstacle_shadow,
+                camera_model=camera_model,
+                octree=scenario.octree,
             ),
         )
 
@@ -195,7 +197,9 @@ def place(scenario_name, mounts_path, out_dir, progress=True):
         raise ConfigError(f"mounts file {str(mounts_path)!r}: no such file")
     config = load_config(PlacementConfig, filename=str(mounts_path))
     candidates = sample_candidates(config)
-    scene = PlacementScene(scenario, config.obstacle_shadow)
+    scene = PlacementScene(
+        scenario, config.obstacle_shadow, config.camera_model
+    )
     seed_sensors = list(scenario.cameras) + list(scenario.lasers)
     times = np.linspace(0.0, scenario.duration, config.instants)
     n_leaves = scene.evaluator.grid.n_leaves

@@ -112,7 +112,7 @@ LASER = LaserScannerConfig(
 )
 
 
-def _scene(obstacle_shadow):
+def _scene(obstacle_shadow, camera_model="ideal"):
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     robot_sdf, scene_sdf = _sdf()
@@ -134,7 +134,11 @@ def _scene(obstacle_shadow):
         scene_graph,
         [robot],
         "robot::base",
-        CoverageConfig(obstacle_shadow=obstacle_shadow, octree=octree),
+        CoverageConfig(
+            obstacle_shadow=obstacle_shadow,
+            camera_model=camera_model,
+            octree=octree,
+        ),
     )
     query = scene_graph.get_query_output_port().Eval(
         scene_graph.GetMyContextFromRoot(context)
@@ -281,6 +285,16 @@ def test_robot_hides_what_is_behind_it():
     finally:
         BOXES.insert(0, no_robot)
     assert np.count_nonzero(free & ~seen) > 5
+
+
+def test_kinect_model_only_removes_observed_leaves():
+    """The Kinect model's grazing-angle rule invalidates pixels: it can
+    only take leaves away (an invalid ray hides its whole window)."""
+    ideal, query, plant_context = _scene("observed", "ideal")
+    kinect, query_k, plant_context_k = _scene("observed", "kinect")
+    a = ideal.observed_sets(query, plant_context, CAMERAS)
+    b = kinect.observed_sets(query_k, plant_context_k, CAMERAS)
+    assert not np.any(b & ~a)
 
 
 def test_bad_config_names_field():

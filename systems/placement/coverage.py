@@ -54,6 +54,7 @@ from closerange.systems.perception.classified_rays import (
 )
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
+    KinectNoise,
     pixel_ray_directions,
     resolve_frame,
 )
@@ -70,12 +71,18 @@ class CoverageConfig:
 
     obstacle_shadow: ``unobserved`` (leaves behind an obstacle hit are not
       observed) or ``observed`` (the monitor's ``coverage`` definition).
+    camera_model: ``kinect`` (default: the deterministic part of the
+      cameras' KinectNoise model, as the monitor's cameras apply it: pixels
+      beyond the grazing incidence angle or without a surface normal are
+      invalid; no random noise) or ``ideal`` (every rendered pixel in the
+      valid range is valid).
     octree: the leaves (box in B, leaf size, floor, tiling) the coverage is
       counted on; its ``sensors`` list is ignored (the mounts are given to
       :meth:`CoverageEvaluator.observed_sets`).
     """
 
     obstacle_shadow: str = choice("unobserved", "observed")
+    camera_model: str = choice("kinect", "ideal")
     octree: ObstacleOctreeConfig = dataclasses.field(
         default_factory=ObstacleOctreeConfig
     )
@@ -160,6 +167,13 @@ class CoverageEvaluator:
         z = query_object.RenderDepthImage(
             depth_camera, frame_id, X_BodyS
         ).data[:, :, 0]
+        if self._config.camera_model == "kinect":
+            # The monitor's own sensor model, its random part switched off.
+            model = dataclasses.replace(
+                camera,
+                noise=dataclasses.replace(camera.noise, enabled=False),
+            )
+            z = KinectNoise(model).noisy_depth(z, 0.0, 0)
         z = np.asarray(z, float).reshape(-1)
         d = pixel_ray_directions(camera.camera_info()).reshape(-1, 3)
         norms = np.linalg.norm(d, axis=1)

@@ -140,6 +140,8 @@ class PlacementConfig:
       or ``worst`` (its minimum over the instants).
     obstacle_shadow: see CoverageConfig (``observed``: the monitor's
       ``coverage`` definition).
+    camera_model: see CoverageConfig (``kinect``: the grazing-angle rule of
+      the cameras' Kinect model).
     seed: random seed of the candidate poses.
     refine_evals: evaluations of each chosen pose's local refinement
       (Nelder–Mead within its region; 0 = no refinement).
@@ -151,6 +153,7 @@ class PlacementConfig:
     instants: int = 5
     objective: str = choice("mean", "worst")
     obstacle_shadow: str = choice("observed", "unobserved")
+    camera_model: str = choice("kinect", "ideal")
     seed: int = 0
     refine_evals: int = 0
 
