@@ -235,6 +235,19 @@ PRODUCERS = (
         "bench_real_data:evidence_timing",
         from_bench=True,
     ),
+    Producer(
+        "placement_omnirob",
+        "docs/placement.md",
+        "placement_study:evidence",
+        minutes=8,
+        images=("placement_omnirob_coverage_vs_sensor_count.png",),
+    ),
+    Producer(
+        "placement_monitor_check",
+        "docs/placement.md",
+        "placement_study:monitor_check",
+        minutes=4,
+    ),
     # Reads the 1000-sample run's folder (the run itself takes hours).
     Producer(
         "validation-monitor",

@@ -6,6 +6,7 @@ closerange run NAME_OR_YAML [--duration S] [--seed N] [--out DIR] [--meshcat]
 closerange validate NAME_OR_YAML --samples N [--seed S] [--backend local|ray]
     [--address ADDR] [--workers W] [--duration S] --out DIR
 closerange calibrate NAME_OR_YAML [--out DIR]
+closerange place NAME_OR_YAML --mounts MOUNTS.yaml [--out DIR]
 closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 closerange warmup
@@ -144,6 +145,12 @@ def _cmd_calibrate(args):
     from closerange.diagrams import calibrate
 
     return calibrate.main(args)
+
+
+def _cmd_place(args):
+    from closerange.diagrams import place
+
+    return place.main(args)
 
 
 def _cmd_replay(args):
@@ -323,6 +330,15 @@ def make_parser():
     calibrate.add_argument(
         "--quiet", action="store_true", help="no progress bar"
     )
+    place = commands.add_parser(
+        "place",
+        help="choose sensor mounts that watch the close range",
+        parents=[common],
+    )
+    place.add_argument("scenario")
+    place.add_argument("--mounts", required=True, help="candidate mounts YAML")
+    place.add_argument("--out", default=None)
+    place.add_argument("--quiet", action="store_true", help="no progress bar")
     imp = commands.add_parser(
         "import",
         help="real depth frames (organised .pcd, 16-bit TIFF/PNG with "
@@ -369,6 +385,7 @@ def main(argv=None):
         "run": _cmd_run,
         "validate": _cmd_validate,
         "calibrate": _cmd_calibrate,
+        "place": _cmd_place,
         "import": _cmd_import,
         "replay": _cmd_replay,
         "warmup": _cmd_warmup,
