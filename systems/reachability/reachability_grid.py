@@ -112,12 +112,13 @@ POLAR_VISIT_CAP = 400000.0
 # each); an arc-marking column visit costs about ARC_COLUMN_WORK of them,
 # a ball-marking column BALL_COLUMN_WORK, a world grid cell per time level
 # or per cell shift of a base's translation GRID_CELL_WORK, a point a
-# gather moves or copies POINT_WORK. WORK_BUDGET keeps the OmniRob + LWR
-# (the seed's robot) at about the time of the earlier fixed visit budgets.
-# 1000 x 1.2^k up to about 6000: above it the arc marking of a fixed arm
-# alone costs more than the time target.
-CELL_BUDGETS = tuple(round(1000 * 1.2**k) for k in range(11))
-WORK_BUDGET = 1400000.0
+# gather moves or copies POINT_WORK. WORK_BUDGET keeps every robot within
+# the 10 ms target (OmniRob + LWR, LWR, youBot, the iiwa 14 with mesh
+# collision, the UR3e) and, at 0.09 m, under 1.6x the cells a converged
+# Monte Carlo reference reaches; steps of 1.1 (steps of 1.2 left the
+# iiwa's budget one step short of that bound: 1.63x), up to about 9000.
+CELL_BUDGETS = tuple(round(1000 * 1.1**k) for k in range(24))
+WORK_BUDGET = 1600000.0
 ARC_COLUMN_WORK = 2.5
 BALL_COLUMN_WORK = 1.0
 GRID_CELL_WORK = 0.3
@@ -915,7 +916,10 @@ class RobotSweepModel:
         for arc in arcs:
             arc_kernels.accumulate_arcs(diff, lo, s, arc, self.time_levels)
         kernels.resolve_levels(grid, diff, self.time_levels)
-        work[0] += GRID_CELL_WORK * grid.size * len(self.time_levels)
+        # Counted at the min-time levels in boolean mode too: a robot gets
+        # one cell budget in both modes, so boolean mode marks exactly the
+        # min-time grid's cells.
+        work[0] += GRID_CELL_WORK * grid.size * (self.config.time_levels + 1)
         for translation in translations:
             if translation.D_hi > translation.D_lo:
                 grid = kernels.dilate_along_axis(
