@@ -39,8 +39,8 @@ def _problem():
         p, n = surface.posed_in(scene.plant, context, frame_B)
         model_p.append(p)
         model_n.append(n)
-        clouds.append(scene.cloud_C(q, rng, 0.0015, 0.1))
-    X0 = perturb(scene.X_BC, 0.05, np.radians(5.0), rng)
+        clouds.append(scene.cloud_S(q, rng, 0.0015, 0.1))
+    X0 = perturb(scene.X_BS, 0.05, np.radians(5.0), rng)
     return model_p, model_n, clouds, X0, config
 
 

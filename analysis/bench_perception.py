@@ -100,14 +100,14 @@ def run():
     # Depth only (render_truth also renders the label image: time depth).
     sg = h.scene.scene_graph
     depth_camera = cam.depth_render_camera()
-    frame_id, X_BC = h._mounts[0]
+    frame_id, X_BS = h._mounts[0]
 
     def render_depth():
         h.set_positions(dict(human, **{ROBOT: next_q()}))
         query = sg.get_query_output_port().Eval(
             sg.GetMyContextFromRoot(h.context)
         )
-        return query.RenderDepthImage(depth_camera, frame_id, X_BC)
+        return query.RenderDepthImage(depth_camera, frame_id, X_BS)
 
     camera_render = timed(render_depth)
     z = render()

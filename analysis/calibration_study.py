@@ -36,13 +36,13 @@ IMAGE = ROOT / "docs" / "images" / "calibration_errors.png"
 
 
 def random_initial(
-    X_BC_true,
+    X_BS_true,
     rng,
     max_translation=0.05,
     max_angle=np.radians(5.0),
     at_max=False,
 ):
-    """X_BC_true with a random error: |translation| uniform in [0, 5 cm],
+    """X_BS_true with a random error: |translation| uniform in [0, 5 cm],
     angle uniform in [0, 5 deg] (``at_max``: exactly 5 cm and 5 deg), both
     in random directions."""
     axis = rng.normal(size=3)
@@ -53,8 +53,8 @@ def random_initial(
     translation = (
         max_translation if at_max else rng.uniform(0, max_translation)
     )
-    R = RotationMatrix(AngleAxis(angle, axis)) @ X_BC_true.rotation()
-    X = RigidTransform(R, X_BC_true.translation() + translation * direction)
+    R = RotationMatrix(AngleAxis(angle, axis)) @ X_BS_true.rotation()
+    X = RigidTransform(R, X_BS_true.translation() + translation * direction)
     return X, translation, angle
 
 
@@ -84,7 +84,7 @@ def run_study(
     for cam in scenario.cameras:
         name = cam.camera.name
         calibrator = calibrators[f"calibrator_{name}"]
-        X_BC_true = RigidTransform(log[f"X_BC_true_{name}"])
+        X_BS_true = RigidTransform(log[f"X_BS_true_{name}"])
         context = calibrator.GetMyContextFromRoot(root)
         model_p, model_n, measured, labels = calibrator.registration_inputs(
             calibrator.captures(context)
@@ -92,7 +92,7 @@ def run_study(
         workspace = np.vstack(model_p)
         rows = []
         for _ in range(trials):
-            X0, dt0, angle0 = random_initial(X_BC_true, rng, at_max=at_max)
+            X0, dt0, angle0 = random_initial(X_BS_true, rng, at_max=at_max)
             t0 = time.perf_counter()
             try:
                 result = register_camera_to_arm(
@@ -104,7 +104,7 @@ def run_study(
                     labels,
                 )
                 e = arm_calibration.pose_errors(
-                    result.X_BC, X_BC_true, workspace
+                    result.X_BS, X_BS_true, workspace
                 )
                 print(
                     f"{name} trial {len(rows)}: start {dt0 * 1e3:.0f} mm "
@@ -133,16 +133,16 @@ def run_study(
                     + [time.perf_counter() - t0]
                 )
         results[f"arm_{name}"] = np.array(rows)
-        X_BC_nominal = (
-            RigidTransform(log[f"X_BC_true_{name}"]) @ cam.X_error().inverse()
+        X_BS_nominal = (
+            RigidTransform(log[f"X_BS_true_{name}"]) @ cam.X_error().inverse()
         )
         plate_rows = []
         for k in range(plates):
             try:
                 X_plate, _ = arm_calibration.plate_baseline(
-                    scenario, cam, X_BC_nominal, X_BC_true, 500 + k
+                    scenario, cam, X_BS_nominal, X_BS_true, 500 + k
                 )
-                e = arm_calibration.pose_errors(X_plate, X_BC_true, workspace)
+                e = arm_calibration.pose_errors(X_plate, X_BS_true, workspace)
                 plate_rows.append(
                     [
                         e["translation_m"],
@@ -217,7 +217,7 @@ def markdown(scenario, results, trials, plates, at_max=False):
         "'true' = the filter given the simulated true mount, its own "
         "floor):",
         "",
-        "| camera | filter's X_PC | robot pixels | left as obstacle "
+        "| camera | filter's X_PS | robot pixels | left as obstacle "
         "| share | other pixels swallowed as robot |",
         "|---|---|---|---|---|---|",
     ]

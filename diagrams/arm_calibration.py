@@ -5,18 +5,18 @@ Timeline (kinematic scene, platform at rest):
   1. calibration: the arm holds each camera's K chosen poses for ``dwell`` s
      (camera 0's poses, then camera 1's, ...); each camera's
      ArmCameraCalibrator captures its cloud in the middle of each of its own
-     poses and, after the K-th, estimates X_BC;
+     poses and, after the K-th, estimates X_BS;
   2. validation: the arm holds ``validation_poses`` (new random poses) while
      four self-filters per camera classify the same frames, given the
      nominal mount (before calibration), the plate baseline's mount, the
-     calibrated X_PC and the simulated true mount (the filter's own floor);
+     calibrated X_PS and the simulated true mount (the filter's own floor);
      a scorer counts the robot pixels (label ground truth) left as obstacles.
 
 The simulated cameras sit at the nominal mount composed with a mounting error
 (``mounting_error_*``): that error is what the calibration must find. The
 calibrators start from the nominal mount. The plate baseline renders, per
 camera, a plate at a known pose away from the arm with the same camera and
-noise, and fits X_BC from it
+noise, and fits X_BS from it
 (closerange.systems.calibration.plate_calibration).
 """
 
@@ -71,7 +71,7 @@ from closerange.systems.perception.self_filter import (
 
 LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 LWR_BODIES = [f"lwr_link_{i}" for i in range(0, 8)]
-# Self-filter variants run on the same frames: the X_PC they are given.
+# Self-filter variants run on the same frames: the X_PS they are given.
 FILTER_VARIANTS = ("nominal", "plate", "calibrated", "true")
 
 
@@ -80,7 +80,7 @@ class CalibratedCamera:
     """One camera to calibrate.
 
     Attributes:
-      camera: the depth camera; ``parent_frame`` + ``X_PC`` are the
+      camera: the depth camera; ``parent_frame`` + ``X_PS`` are the
         *nominal* mount (what the calibration starts from).
       mounting_error_xyz: translation [m] of the true camera from the
         nominal one, in the nominal camera frame.
@@ -117,7 +117,7 @@ class CalibratedCamera:
             )
 
     def X_error(self):
-        """X_CnCt: the true camera in the nominal camera frame."""
+        """X_SnSt: the true camera in the nominal camera frame."""
         return RigidTransform(
             RollPitchYaw(np.radians(self.mounting_error_rpy_deg)),
             np.array(self.mounting_error_xyz, float),
@@ -200,12 +200,12 @@ def _arm_positions(plant, robot, arm_joints, q_arm, q_instance_default):
 
 
 def nominal_and_true_X_BC(plant, frame_B, cam):
-    """(X_BC nominal, X_BC true, X_BP) of a CalibratedCamera."""
+    """(X_BS nominal, X_BS true, X_BP) of a CalibratedCamera."""
     frame = resolve_frame(plant, cam.camera.parent_frame)
     context = plant.CreateDefaultContext()
     X_BP = plant.CalcRelativeTransform(context, frame_B, frame)
-    X_PC = cam.camera.X_PS.GetDeterministicValue()
-    return X_BP @ X_PC, X_BP @ X_PC @ cam.X_error(), X_BP
+    X_PS = cam.camera.X_PS.GetDeterministicValue()
+    return X_BP @ X_PS, X_BP @ X_PS @ cam.X_error(), X_BP
 
 
 def choose_poses(scenario, plant, robot, frame_B, surface, cam):
@@ -214,7 +214,7 @@ def choose_poses(scenario, plant, robot, frame_B, surface, cam):
     angles."""
     if scenario.arm_poses:
         return np.array(scenario.arm_poses, float)
-    X_BC_nominal, _, _ = nominal_and_true_X_BC(plant, frame_B, cam)
+    X_BS_nominal, _, _ = nominal_and_true_X_BC(plant, frame_B, cam)
     context = plant.CreateDefaultContext()
     joints = [plant.GetJointByName(n, robot) for n in scenario.arm_joints]
     selection = select_calibration_poses(
@@ -223,7 +223,7 @@ def choose_poses(scenario, plant, robot, frame_B, surface, cam):
         frame_B,
         [j.name() for j in joints],
         plant.GetPositions(context),
-        X_BC_nominal,
+        X_BS_nominal,
         cam.camera.camera_info(),
         cam.camera.min_range,
         cam.camera.max_range,
@@ -306,7 +306,7 @@ def build(scenario, meshcat):
     plate_results = []
     offset = 0
     for k, cam in enumerate(scenario.cameras):
-        X_BC_nominal, X_BC_true, X_BP = nominal_and_true_X_BC(
+        X_BS_nominal, X_BS_true, X_BP = nominal_and_true_X_BC(
             plant, frame_B, cam
         )
         true_config = dataclasses.replace(
@@ -332,7 +332,7 @@ def build(scenario, meshcat):
                     capture_period=scenario.dwell,
                     num_poses=K,
                 ),
-                X_BC_nominal,
+                X_BS_nominal,
                 camera_name=cam.camera.name,
             )
         )
@@ -340,7 +340,7 @@ def build(scenario, meshcat):
         offset += K
         builder.Connect(
             camera.GetOutputPort("point_cloud_S"),
-            calibrator.GetInputPort("point_cloud_C"),
+            calibrator.GetInputPort("point_cloud_S"),
         )
         builder.Connect(
             scene.position_mux.GetOutputPort("positions"),
@@ -351,31 +351,31 @@ def build(scenario, meshcat):
             PoseInFixedFrame(X_BP.inverse(), "X_BS", "X_PS")
         )
         builder.Connect(
-            calibrator.GetOutputPort("X_BC"), to_parent.GetInputPort("X_BS")
+            calibrator.GetOutputPort("X_BS"), to_parent.GetInputPort("X_BS")
         )
-        calibrators.append((cam, calibrator, X_BC_nominal, X_BC_true, K))
+        calibrators.append((cam, calibrator, X_BS_nominal, X_BS_true, K))
         signals[f"calibration_status_{cam.camera.name}"] = (
             calibrator.GetOutputPort("calibration_status")
         )
         # Self-filters on the same frames: nominal mount, calibrated mount,
         # and the true mount (the filter's own floor, for reference).
-        X_PC_true = X_BP.inverse() @ X_BC_true
+        X_PS_true = X_BP.inverse() @ X_BS_true
         true_source = builder.AddSystem(
-            ConstantValueSource(AbstractValue.Make(X_PC_true))
+            ConstantValueSource(AbstractValue.Make(X_PS_true))
         )
         # The conventional baseline's mount, fitted before the run (its own
         # render of the plate), so its filter sees the same frames too.
-        X_BC_plate, _ = plate_baseline(
+        X_BS_plate, _ = plate_baseline(
             scenario,
             cam,
-            X_BC_nominal,
-            X_BC_true,
+            X_BS_nominal,
+            X_BS_true,
             scenario.random_seed + 100 + k,
         )
-        plate_results.append(X_BC_plate)
+        plate_results.append(X_BS_plate)
         plate_source = builder.AddSystem(
             ConstantValueSource(
-                AbstractValue.Make(X_BP.inverse() @ X_BC_plate)
+                AbstractValue.Make(X_BP.inverse() @ X_BS_plate)
             )
         )
         for variant in FILTER_VARIANTS:
@@ -475,9 +475,9 @@ def workspace_points(
     return np.vstack(points)
 
 
-def plate_baseline(scenario, cam, X_BC_nominal, X_BC_true, seed):
+def plate_baseline(scenario, cam, X_BS_nominal, X_BS_true, seed):
     """Renders the plate (facing the camera at plate_position_B, the arm at
-    its default pose) with the true camera and its noise; fits X_BC."""
+    its default pose) with the true camera and its noise; fits X_BS."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     load_directives(plant, scenario.directives)
@@ -486,7 +486,7 @@ def plate_baseline(scenario, cam, X_BC_nominal, X_BC_true, seed):
     frame_B = resolve_base_frame(plant, scenario.registration)
     # The plate's z (front normal) points at the camera; x horizontal.
     p_BT = np.array(cam.plate_position_B, float)
-    z = X_BC_nominal.translation() - p_BT
+    z = X_BS_nominal.translation() - p_BT
     z /= np.linalg.norm(z)
     x = np.cross([0, 0, 1.0], z)
     x /= np.linalg.norm(x)
@@ -507,13 +507,13 @@ def plate_baseline(scenario, cam, X_BC_nominal, X_BC_true, seed):
     )
     world_id = plant.GetBodyFrameIdOrThrow(plant.world_body().index())
     ideal = query.RenderDepthImage(
-        cam.camera.depth_render_camera(), world_id, X_WB @ X_BC_true
+        cam.camera.depth_render_camera(), world_id, X_WB @ X_BS_true
     )
     config = dataclasses.replace(cam.camera)
     config.noise = dataclasses.replace(cam.camera.noise, seed=seed)
     depth = KinectNoise(config).noisy_depth(ideal.data[:, :, 0], 0.0, seed)
     return calibrate_with_plate(
-        depth, cam.camera.camera_info(), X_BT, X_BC_nominal, scenario.plate
+        depth, cam.camera.camera_info(), X_BT, X_BS_nominal, scenario.plate
     ), X_BT
 
 
@@ -542,15 +542,15 @@ def finish_calibration(
     plate_results,
 ):
     """Collects the estimates, the plate baseline and writes
-    ``calibration.yaml`` (the calibrated X_PC of every camera)."""
+    ``calibration.yaml`` (the calibrated X_PS of every camera)."""
     results = {}
     lines = []
-    for k, (cam, calibrator, X_BC_nominal, X_BC_true, K) in enumerate(
+    for k, (cam, calibrator, X_BS_nominal, X_BS_true, K) in enumerate(
         calibrators
     ):
         name = cam.camera.name
         context = calibrator.GetMyContextFromRoot(root_context)
-        X_BC = calibrator.GetOutputPort("X_BC").Eval(context)
+        X_BS = calibrator.GetOutputPort("X_BS").Eval(context)
         status = calibrator.GetOutputPort("calibration_status").Eval(context)
         workspace = workspace_points(
             plant,
@@ -561,28 +561,28 @@ def finish_calibration(
             per_camera_poses[k],
             q_robot_default,
         )
-        X_BC_plate = plate_results[k]
+        X_BS_plate = plate_results[k]
         rows = np.array(
             [
-                _errors_row(X, X_BC_true, workspace)
-                for X in (X_BC_nominal, X_BC, X_BC_plate)
+                _errors_row(X, X_BS_true, workspace)
+                for X in (X_BS_nominal, X_BS, X_BS_plate)
             ]
         )
         results[f"errors_{name}"] = rows
-        results[f"X_BC_estimate_{name}"] = X_BC.GetAsMatrix4()
-        results[f"X_BC_true_{name}"] = X_BC_true.GetAsMatrix4()
-        results[f"X_BC_plate_{name}"] = X_BC_plate.GetAsMatrix4()
+        results[f"X_BS_estimate_{name}"] = X_BS.GetAsMatrix4()
+        results[f"X_BS_true_{name}"] = X_BS_true.GetAsMatrix4()
+        results[f"X_BS_plate_{name}"] = X_BS_plate.GetAsMatrix4()
         results[f"calibration_poses_{name}"] = per_camera_poses[k]
         frame = resolve_frame(plant, cam.camera.parent_frame)
         X_BP = plant.CalcRelativeTransform(
             plant.CreateDefaultContext(), frame_B, frame
         )
-        X_PC = X_BP.inverse() @ X_BC
-        rpy = RollPitchYaw(X_PC.rotation()).vector()
+        X_PS = X_BP.inverse() @ X_BS
+        rpy = RollPitchYaw(X_PS.rotation()).vector()
         lines.append(
             f"{name}:\n  parent_frame: {cam.camera.parent_frame}\n"
             f"  X_PS:\n    translation: "
-            f"{np.round(X_PC.translation(), 6).tolist()}\n"
+            f"{np.round(X_PS.translation(), 6).tolist()}\n"
             f"    rotation: !Rpy {{ deg: "
             f"{np.round(np.degrees(rpy), 5).tolist()} }}\n"
             f"  # rms residual {status[2] * 1e3:.2f} mm, "
@@ -619,7 +619,7 @@ def print_summary(log, scenario):
         for variant in FILTER_VARIANTS:
             s = log[f"selffilter_{variant}_{name}"][after]
             print(
-                f"{name}: self-filter with {variant} X_PC: robot pixels "
+                f"{name}: self-filter with {variant} X_PS: robot pixels "
                 f"left as obstacle {int(s[:, 1].sum())} of "
                 f"{int(s[:, 0].sum())} over {len(s)} frames"
             )
@@ -656,7 +656,7 @@ def plot(log, out_dir):
                 t,
                 s[:, 1],
                 color=color,
-                label=f"robot pixels left as obstacle ({variant} X_PC)",
+                label=f"robot pixels left as obstacle ({variant} X_PS)",
             )
         ax.axvline(float(log["validation_start"][0]), color="k", lw=0.5)
         ax.set_ylabel(name)

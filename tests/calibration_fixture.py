@@ -61,29 +61,29 @@ ARM_POSES = np.array(
 
 # Camera C in the base B: 1.3 m in front, 0.9 m up, looking at the arm.
 def true_X_BC():
-    p_BC = np.array([1.3, -0.35, 0.95])
+    p_BS = np.array([1.3, -0.35, 0.95])
     target = np.array([0.0, 0.0, 0.55])
-    z = target - p_BC
+    z = target - p_BS
     z /= np.linalg.norm(z)
     x = np.cross(z, [0, 0, 1.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), p_BC)
+    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), p_BS)
 
 
 class RenderedArmScene:
     """The test arm (welded base = B = world), a clutter box and a 160x120
-    depth camera at ``X_BC`` (defaults to true_X_BC())."""
+    depth camera at ``X_BS`` (defaults to true_X_BC())."""
 
     def __init__(
         self,
-        X_BC=None,
+        X_BS=None,
         width=160,
         height=120,
         fov_y=np.pi / 3,
         with_clutter=True,
     ):
-        self.X_BC = X_BC if X_BC is not None else true_X_BC()
+        self.X_BS = X_BS if X_BS is not None else true_X_BC()
         builder = DiagramBuilder()
         self.scene_graph = builder.AddSystem(SceneGraph())
         self.plant = MultibodyPlant(0.0)
@@ -127,7 +127,7 @@ class RenderedArmScene:
                 self.plant.GetBodyFrameIdOrThrow(
                     self.plant.world_body().index()
                 ),
-                self.X_BC,
+                self.X_BS,
                 DepthRenderCamera(core, DepthRange(0.2, 6.0)),
             )
         )
@@ -148,8 +148,8 @@ class RenderedArmScene:
         )
         return np.array(image.data[:, :, 0], float)
 
-    def cloud_C(self, q, rng=None, sigma_at_1m=0.0015, outlier_fraction=0.0):
-        """Points [m] in C from the rendered depth; axial Gaussian noise
+    def cloud_S(self, q, rng=None, sigma_at_1m=0.0015, outlier_fraction=0.0):
+        """Points [m] in S from the rendered depth; axial Gaussian noise
         sigma = sigma_at_1m * z^2 (Kinect-like), plus uniformly scattered
         outliers (a fraction of the valid points) in the view frustum."""
         return depth_to_cloud_C(
@@ -237,13 +237,13 @@ def build_stepping_diagram(
     arm_poses,
     dwell,
     config,
-    X_BC_initial,
-    X_BC_true,
+    X_BS_initial,
+    X_BS_true,
     width=160,
     height=120,
 ):
     """Test arm + clutter stepping through ``arm_poses`` (held ``dwell`` s
-    each) -> SceneGraph -> RgbdSensor at X_BC_true -> DepthImageToPointCloud
+    each) -> SceneGraph -> RgbdSensor at X_BS_true -> DepthImageToPointCloud
     -> ArmCameraCalibrator. Returns (diagram, calibrator)."""
     from pydrake.perception import DepthImageToPointCloud
     from pydrake.systems.primitives import TrajectorySource
@@ -286,7 +286,7 @@ def build_stepping_diagram(
     camera = builder.AddSystem(
         RgbdSensor(
             plant.GetBodyFrameIdOrThrow(plant.world_body().index()),
-            X_BC_true,
+            X_BS_true,
             DepthRenderCamera(core, DepthRange(0.2, 6.0)),
         )
     )
@@ -304,13 +304,13 @@ def build_stepping_diagram(
             plant,
             scene_graph.model_inspector(),
             config,
-            X_BC_initial,
+            X_BS_initial,
             camera_name="test_camera",
         )
     )
     builder.Connect(
         to_cloud.point_cloud_output_port(),
-        calibrator.GetInputPort("point_cloud_C"),
+        calibrator.GetInputPort("point_cloud_S"),
     )
     builder.Connect(
         source.get_output_port(), calibrator.GetInputPort("plant_positions")

@@ -48,7 +48,7 @@ def _model_and_clouds(scene, config, poses, rng, sigma=0.0015, outliers=0.1):
         p, n = surface.posed_in(scene.plant, plant_context, frame_B)
         model_p.append(p)
         model_n.append(n)
-        clouds.append(scene.cloud_C(q, rng, sigma, outliers))
+        clouds.append(scene.cloud_S(q, rng, sigma, outliers))
     return model_p, model_n, clouds
 
 
@@ -65,11 +65,11 @@ def test_recovers_true_pose_from_5cm_5deg_initial_errors(scene, noisy_data):
     model_p, model_n, clouds = noisy_data
     rng = np.random.default_rng(42)
     for _ in range(3):
-        X_BC_initial = perturb(scene.X_BC, 0.05, np.radians(5.0), rng)
+        X_BS_initial = perturb(scene.X_BS, 0.05, np.radians(5.0), rng)
         result = register_camera_to_arm(
-            model_p, model_n, clouds, X_BC_initial, _config()
+            model_p, model_n, clouds, X_BS_initial, _config()
         )
-        errors = pose_errors(result.X_BC, scene.X_BC)
+        errors = pose_errors(result.X_BS, scene.X_BS)
         # ~4500 inliers with ~2.7 mm noise: the statistical error is well
         # below a millimetre; the spec is 5 mm / 0.5 deg. 2 mm / 0.15 deg
         # leaves margin for the 13 mm pixel footprint at 160x120 while still
@@ -88,20 +88,20 @@ def test_single_start_icp_fails_where_multi_start_succeeds(scene, noisy_data):
     rng = np.random.default_rng(1)
     found_failure = False
     for _ in range(12):
-        X_BC_initial = perturb(scene.X_BC, 0.05, np.radians(5.0), rng)
+        X_BS_initial = perturb(scene.X_BS, 0.05, np.radians(5.0), rng)
         single = register_camera_to_arm(
             model_p,
             model_n,
             clouds,
-            X_BC_initial,
+            X_BS_initial,
             _config(num_starts=0, min_points_per_pose=6, min_information=0),
         )
-        if pose_errors(single.X_BC, scene.X_BC)["translation_m"] > 0.01:
+        if pose_errors(single.X_BS, scene.X_BS)["translation_m"] > 0.01:
             found_failure = True
             multi = register_camera_to_arm(
-                model_p, model_n, clouds, X_BC_initial, _config()
+                model_p, model_n, clouds, X_BS_initial, _config()
             )
-            assert pose_errors(multi.X_BC, scene.X_BC)["translation_m"] < 2e-3
+            assert pose_errors(multi.X_BS, scene.X_BS)["translation_m"] < 2e-3
             break
     assert found_failure, "expected at least one single-start failure"
 
@@ -110,24 +110,24 @@ def test_too_few_poses_is_an_error(scene, noisy_data):
     model_p, model_n, clouds = noisy_data
     with pytest.raises(CalibrationError, match=r"only 2 calibration pose"):
         register_camera_to_arm(
-            model_p[:2], model_n[:2], clouds[:2], scene.X_BC, _config()
+            model_p[:2], model_n[:2], clouds[:2], scene.X_BS, _config()
         )
 
 
 def test_pose_without_arm_points_is_named(scene, noisy_data):
     model_p, model_n, clouds = noisy_data
     # At pose 2 the arm is "occluded": drop every measured point within 6 cm
-    # of the arm's true surface (ground truth via the true X_BC).
+    # of the arm's true surface (ground truth via the true X_BS).
     from scipy.spatial import cKDTree
 
-    X = scene.X_BC
+    X = scene.X_BS
     p_B = clouds[2] @ X.rotation().matrix().T + X.translation()
     distance, _ = cKDTree(model_p[2]).query(p_B)
     occluded = list(clouds)
     occluded[2] = clouds[2][distance > 0.06]
     with pytest.raises(CalibrationError, match=r"^pose 2: only \d+ measured"):
         register_camera_to_arm(
-            model_p, model_n, occluded, scene.X_BC, _config(crop_margin=0.05)
+            model_p, model_n, occluded, scene.X_BS, _config(crop_margin=0.05)
         )
 
 
@@ -143,12 +143,12 @@ def test_symmetric_target_is_reported_unconstrained(scene):
     # Measured: only the rendered points on link1 (ground-truth selection).
     from scipy.spatial import cKDTree
 
-    X = scene.X_BC
+    X = scene.X_BS
     p_B = clouds[0] @ X.rotation().matrix().T + X.translation()
     distance, _ = cKDTree(model_p[0]).query(p_B)
     clouds = [clouds[0][distance < 0.01]]
     with pytest.raises(CalibrationError, match="unconstrained") as info:
-        register_camera_to_arm(model_p, model_n, clouds, scene.X_BC, config)
+        register_camera_to_arm(model_p, model_n, clouds, scene.X_BS, config)
     # The reported direction is the cylinder's axis (B's z: link1 is upright).
     axis = np.array(
         eval(str(info.value).split("about/along ")[1].split(" in B")[0])
@@ -192,8 +192,8 @@ def test_unknown_model_instance_is_a_config_error(scene):
 
 def test_calibrator_system_in_a_rendered_diagram():
     """Arm stepping through 4 poses (zero-order hold), camera rendered at the
-    true X_BC, Drake's DepthImageToPointCloud, the calibrator started 4 cm /
-    4 deg off; after the 4th capture X_BC equals the truth."""
+    true X_BS, Drake's DepthImageToPointCloud, the calibrator started 4 cm /
+    4 deg off; after the 4th capture X_BS equals the truth."""
     scene = RenderedArmScene(with_clutter=True)
     builder = DiagramBuilder()
     diagram, calibrator = build_stepping_diagram(
@@ -206,10 +206,10 @@ def test_calibrator_system_in_a_rendered_diagram():
             capture_period=1.0,
             num_poses=4,
         ),
-        X_BC_initial=perturb(
-            scene.X_BC, 0.04, np.radians(4.0), np.random.default_rng(7)
+        X_BS_initial=perturb(
+            scene.X_BS, 0.04, np.radians(4.0), np.random.default_rng(7)
         ),
-        X_BC_true=scene.X_BC,
+        X_BS_true=scene.X_BS,
     )
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -224,8 +224,8 @@ def test_calibrator_system_in_a_rendered_diagram():
         calibrator_context
     )
     assert status[0] == 4 and status[1] == 1
-    X_BC = calibrator.GetOutputPort("X_BC").Eval(calibrator_context)
-    errors = pose_errors(X_BC, scene.X_BC)
+    X_BS = calibrator.GetOutputPort("X_BS").Eval(calibrator_context)
+    errors = pose_errors(X_BS, scene.X_BS)
     # Noise-free rendering, 4 poses: same bound as the noisy joint test.
     assert errors["translation_m"] < 2e-3, errors
     assert np.degrees(errors["rotation_rad"]) < 0.15, errors
@@ -248,7 +248,7 @@ def test_bad_config_in_constructor_names_field_and_value(scene):
         ),
     ]:
         with pytest.raises(ConfigError, match=match):
-            ArmCameraCalibrator(scene.plant, inspector, config, scene.X_BC)
+            ArmCameraCalibrator(scene.plant, inspector, config, scene.X_BS)
 
 
 def test_two_simulators_side_by_side_equal_each_alone(scene, noisy_data):
@@ -265,14 +265,14 @@ def test_two_simulators_side_by_side_equal_each_alone(scene, noisy_data):
 
     _, _, clouds = noisy_data
     poses = ARM_POSES[:4]
-    X_CD = RigidTransform(
+    X_SD = RigidTransform(
         RollPitchYaw(0.0, np.radians(1.0), 0.0), [0.01, 0, 0]
     )
     cameras = [
-        (scene.X_BC, clouds[:4]),
+        (scene.X_BS, clouds[:4]),
         (
-            scene.X_BC @ X_CD,
-            [X_CD.inverse().multiply(c.T).T for c in clouds[:4]],
+            scene.X_BS @ X_SD,
+            [X_SD.inverse().multiply(c.T).T for c in clouds[:4]],
         ),
     ]
     calibrator = ArmCameraCalibrator(
@@ -284,7 +284,7 @@ def test_two_simulators_side_by_side_equal_each_alone(scene, noisy_data):
             capture_period=1.0,
             num_poses=4,
         ),
-        perturb(scene.X_BC, 0.02, np.radians(2.0), np.random.default_rng(3)),
+        perturb(scene.X_BS, 0.02, np.radians(2.0), np.random.default_rng(3)),
     )
 
     def cloud(points):
@@ -298,13 +298,13 @@ def test_two_simulators_side_by_side_equal_each_alone(scene, noisy_data):
         for k, q in enumerate(poses):
             for sim, i in zip(sims, which):
                 context = sim.get_mutable_context()
-                calibrator.GetInputPort("point_cloud_C").FixValue(
+                calibrator.GetInputPort("point_cloud_S").FixValue(
                     context, cloud(cameras[i][1][k])
                 )
                 calibrator.GetInputPort("plant_positions").FixValue(context, q)
                 sim.AdvanceTo(0.6 + k)
         return [
-            calibrator.GetOutputPort("X_BC")
+            calibrator.GetOutputPort("X_BS")
             .Eval(sim.get_context())
             .GetAsMatrix4()
             for sim in sims
@@ -322,7 +322,7 @@ def test_mesh_arm_is_registered_against_its_true_surface(tmp_path):
     """The iiwa 14 with mesh collision (each link its collision OBJ) as the
     target: measured clouds are points of its true surface facing the
     camera (another sampling than the model's, with 1 mm noise), at a
-    known X_BC; the registration from 3 cm / 3 deg off recovers it."""
+    known X_BS; the registration from 3 cm / 3 deg off recovers it."""
     from pydrake.geometry import SceneGraph
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.multibody.plant import MultibodyPlant
@@ -356,7 +356,7 @@ def test_mesh_arm_is_registered_against_its_true_surface(tmp_path):
     truth = sample_robot_surfaces(
         plant, inspector, [plant.GetModelInstanceByName("iiwa14")], 0.005
     )
-    X_BC = RigidTransform(
+    X_BS = RigidTransform(
         RollPitchYaw(-np.pi / 2 - 0.4, 0.0, -np.pi / 2 - 0.3), [1.6, -0.5, 1.2]
     )
     rng = np.random.default_rng(5)
@@ -376,19 +376,19 @@ def test_mesh_arm_is_registered_against_its_true_surface(tmp_path):
             )
             p_B = X_BL.multiply(s.p_BQ.T).T
             n_B = s.n_BQ @ X_BL.rotation().matrix().T
-            facing = np.einsum("ij,ij->i", n_B, X_BC.translation() - p_B) > 0
+            facing = np.einsum("ij,ij->i", n_B, X_BS.translation() - p_B) > 0
             points.append(p_B[facing])
         p_B = np.vstack(points)
-        p_C = X_BC.inverse().multiply(p_B.T).T
-        clouds.append(p_C + rng.normal(0, 0.001, p_C.shape))
+        p_S = X_BS.inverse().multiply(p_B.T).T
+        clouds.append(p_S + rng.normal(0, 0.001, p_S.shape))
     result = register_camera_to_arm(
         model_p,
         model_n,
         clouds,
-        perturb(X_BC, 0.03, np.radians(3.0), rng),
+        perturb(X_BS, 0.03, np.radians(3.0), rng),
         config,
     )
-    errors = pose_errors(result.X_BC, X_BC)
+    errors = pose_errors(result.X_BS, X_BS)
     # Thousands of inliers with 1 mm noise on the true surface: sub-mm;
     # a hull model would be biased by the hull's stand-off (cm).
     assert errors["translation_m"] < 1.5e-3, errors

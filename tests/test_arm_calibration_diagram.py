@@ -65,8 +65,8 @@ def test_procedure_finds_the_mount_and_improves_the_self_filter(tmp_path):
     assert arm[0] < 3e-3 and arm[1] < 0.3, arm
     # Independent of our own error metric: the logged estimate vs the truth.
     X_est, X_true = (
-        log["X_BC_estimate_kinect_left"],
-        log["X_BC_true_kinect_left"],
+        log["X_BS_estimate_kinect_left"],
+        log["X_BS_true_kinect_left"],
     )
     assert np.linalg.norm(X_est[:3, 3] - X_true[:3, 3]) < 3e-3
     # Self-filter on the validation frame: the calibrated mount leaves far

@@ -46,7 +46,7 @@ def test_visible_points_agree_with_the_rendered_depth(setup):
         visible, pixel = visible_points(
             p_B,
             n_B,
-            scene.X_BC,
+            scene.X_BS,
             info,
             0.2,
             6.0,
@@ -54,8 +54,8 @@ def test_visible_points_agree_with_the_rendered_depth(setup):
             zbuffer_tolerance=0.02,
         )
         depth = scene.depth_image(q)
-        X_CB = scene.X_BC.inverse()
-        z = (p_B @ X_CB.rotation().matrix().T + X_CB.translation())[:, 2]
+        X_SB = scene.X_BS.inverse()
+        z = (p_B @ X_SB.rotation().matrix().T + X_SB.translation())[:, 2]
         rendered = depth[pixel[visible, 1], pixel[visible, 0]]
         # Points we call visible lie on the rendered surface of their pixel
         # (2 cm z-buffer tolerance + the 13 mm pixel footprint on slanted
@@ -82,7 +82,7 @@ def test_greedy_choice_is_near_the_best_subset(setup):
         frame_B,
         ["j1", "j2", "j3"],
         np.zeros(3),
-        scene.X_BC,
+        scene.X_BS,
         info,
         0.2,
         6.0,
@@ -102,7 +102,7 @@ def test_greedy_choice_is_near_the_best_subset(setup):
         q = mid + half * rng.uniform(-1, 1, 3)
         scene.plant.SetPositions(context, q)
         p, n = surface.posed_in(scene.plant, context, frame_B)
-        vis, _ = visible_points(p, n, scene.X_BC, info, 0.2, 6.0, 2, 0.02)
+        vis, _ = visible_points(p, n, scene.X_BS, info, 0.2, 6.0, 2, 0.02)
         if vis.sum() >= config.min_visible_points:
             data.append((q, p[vis], n[vis]))
     stacked = np.vstack([d[1] for d in data])
@@ -144,7 +144,7 @@ def test_no_usable_candidate_is_an_error(setup):
             frame_B,
             ["j1", "j2", "j3"],
             np.zeros(3),
-            scene.X_BC,
+            scene.X_BS,
             info,
             0.2,
             6.0,

@@ -12,12 +12,12 @@ primitives, and Mesh and Convex shapes from OBJ or glTF on their true
 surface, not their hull, which would stand off a link's concave parts) and
 posed in the base
 frame B by the plant's forward kinematics at each of the K known joint states.
-The measured side is the camera's cloud at each pose, in the camera frame C,
+The measured side is the camera's cloud at each pose, in the camera frame S,
 cropped to the neighbourhood of the expected arm (points of other objects are
-outliers). All K poses are registered jointly to one X_BC by robust
+outliers). All K poses are registered jointly to one X_BS by robust
 point-to-plane Gauss-Newton ICP:
 
-  minimise over X_BC   sum_k sum_i  rho( n_Bq_ki . (X_BC p_Cp_ki - p_Bq_ki) )
+  minimise over X_BS   sum_k sum_i  rho( n_Bq_ki . (X_BS p_Sp_ki - p_Bq_ki) )
 
 where q_ki is the model point nearest (scipy ``cKDTree``) to the measured point
 p_ki mapped into B, n its outward model normal, and rho the Huber loss.
@@ -52,7 +52,7 @@ from closerange.systems.common.mesh_geometry import sample_robot_surfaces
 
 
 class CalibrationError(RuntimeError):
-    """The calibration data cannot determine X_BC (too few poses, too few arm
+    """The calibration data cannot determine X_BS (too few poses, too few arm
     points in view at a pose, or poses that leave a direction unconstrained).
     The message names the pose and the reason."""
 
@@ -67,7 +67,7 @@ class ArmCalibrationConfig:
     # Optional subset of bodies (names) of those instances; empty = all with
     # collision geometry.
     arm_body_names: list[str] = field(default_factory=list)
-    # The frame B in which X_BC is estimated (body or frame name) and,
+    # The frame B in which X_BS is estimated (body or frame name) and,
     # optionally, the model instance it belongs to ("" = unique name).
     base_frame: str = ""
     base_frame_model_instance: str = ""
@@ -83,7 +83,7 @@ class ArmCalibrationConfig:
     normal_radius: float = 0.03
     normal_neighbours: int = 20
     # Measured points farther than this from the expected arm (posed with the
-    # initial X_BC) are dropped before registration [m]. Must exceed the
+    # initial X_BS) are dropped before registration [m]. Must exceed the
     # largest expected displacement of an arm point by the initial error.
     crop_margin: float = 0.25
     # Coarse-to-fine correspondence distance gates [m], one ICP stage each.
@@ -134,7 +134,7 @@ class ArmCalibrationConfig:
             isinstance(self.base_frame, str) and self.base_frame != "",
             self,
             "base_frame",
-            "name the frame B of X_BC",
+            "name the frame B of X_BS",
         )
         require_positive(
             self,
@@ -222,7 +222,7 @@ class CalibrationResult:
     """Result of :func:`register_camera_to_arm`.
 
     Attributes:
-      X_BC: the estimated pose of the camera frame C in the base frame B.
+      X_BS: the estimated pose of the camera frame S in the base frame B.
       rms_residual: RMS point-to-plane residual of the final inliers [m].
       inliers_per_pose: (K,) final inlier correspondences per pose.
       cropped_points_per_pose: (K,) measured points kept near the arm.
@@ -231,7 +231,7 @@ class CalibrationResult:
       iterations: Gauss-Newton iterations run in total.
     """
 
-    X_BC: RigidTransform
+    X_BS: RigidTransform
     rms_residual: float
     inliers_per_pose: np.ndarray
     cropped_points_per_pose: np.ndarray
@@ -332,25 +332,25 @@ def sample_arm_surface(plant, inspector, config):
     )
 
 
-def prepare_measured_cloud(p_CQ, config, keep=None):
+def prepare_measured_cloud(p_SQ, config, keep=None):
     """Finite points, voxel-downsampled, optionally cropped, with normals
     estimated by Drake.
 
     ``keep``: optional ``f(points (M, 3)) -> mask (M,)`` applied to the
     down-sampled points before the (costlier) normal estimation. Returns
-    ``(p_CQ, n_CQ)`` (M, 3) each; points whose normal could not be estimated
+    ``(p_SQ, n_SQ)`` (M, 3) each; points whose normal could not be estimated
     are dropped (they have too few neighbours to be a surface).
     """
-    p_CQ = np.asarray(p_CQ, dtype=float)
-    if p_CQ.ndim != 2 or p_CQ.shape[1] != 3:
+    p_SQ = np.asarray(p_SQ, dtype=float)
+    if p_SQ.ndim != 2 or p_SQ.shape[1] != 3:
         raise ValueError(
-            f"measured cloud has shape {p_CQ.shape}; "
+            f"measured cloud has shape {p_SQ.shape}; "
             f"expected (M, 3) [m] in the camera frame"
         )
-    p_CQ = p_CQ[np.all(np.isfinite(p_CQ), axis=1)]
-    cloud = PointCloud(len(p_CQ), Fields(BaseField.kXYZs))
-    cloud.mutable_xyzs()[:] = p_CQ.T
-    if config.voxel_size > 0 and len(p_CQ) > 0:
+    p_SQ = p_SQ[np.all(np.isfinite(p_SQ), axis=1)]
+    cloud = PointCloud(len(p_SQ), Fields(BaseField.kXYZs))
+    cloud.mutable_xyzs()[:] = p_SQ.T
+    if config.voxel_size > 0 and len(p_SQ) > 0:
         cloud = cloud.VoxelizedDownSample(config.voxel_size)
     points = cloud.xyzs().T.copy()
     if keep is not None and len(points):
@@ -380,10 +380,10 @@ def _correspondences(
     """Per pose: measured point index, model point index and point-to-plane
     residual for the gated correspondences (vectorised per pose)."""
     rows = []
-    for k, (tree, n_model, p_C, n_C) in enumerate(
+    for k, (tree, n_model, p_S, n_S) in enumerate(
         zip(trees, model_n, measured_p, measured_n)
     ):
-        p_B = p_C @ R.T + t
+        p_B = p_S @ R.T + t
         distance, index = tree.query(p_B, distance_upper_bound=d_max)
         ok = np.isfinite(distance)
         i_meas = np.nonzero(ok)[0]
@@ -394,7 +394,7 @@ def _correspondences(
         facing = np.einsum("ij,ij->i", n_B, t - q_B) > 0
         # Measured normal (sign-free) compatible with the model normal.
         compatible = (
-            np.abs(np.einsum("ij,ij->i", n_B, n_C[i_meas] @ R.T)) >= cos_gate
+            np.abs(np.einsum("ij,ij->i", n_B, n_S[i_meas] @ R.T)) >= cos_gate
         )
         keep = facing & compatible
         i_meas, i_model = i_meas[keep], i_model[keep]
@@ -434,12 +434,12 @@ def _normal_equations(
     g = np.zeros(6)
     count = 0
     sum_sq = 0.0
-    for (i_meas, i_model, residual), mask, tree, n_model, p_C in zip(
+    for (i_meas, i_model, residual), mask, tree, n_model, p_S in zip(
         rows, masks, trees, model_n, measured_p
     ):
         if not np.any(mask):
             continue
-        p_B = p_C[i_meas[mask]] @ R.T + t
+        p_B = p_S[i_meas[mask]] @ R.T + t
         if point_to_point:
             e = p_B - tree.data[i_model[mask]]
             a = np.repeat(np.linalg.norm(e, axis=1), 3)
@@ -543,7 +543,7 @@ def _inlier_score(problem, R, t, d_gate=None):
 
 
 def _coarse_rotation_starts(problem, R, t):
-    """The best ``num_starts`` rotations R R_C(rx, ry, rz) on a grid of
+    """The best ``num_starts`` rotations R R_S(rx, ry, rz) on a grid of
     +-coarse_search_deg in steps of coarse_search_step_deg (about C's axes,
     C's origin fixed), scored by the points explained within
     coarse_search_gate. Vectorised KD-tree queries, one per grid rotation."""
@@ -566,10 +566,10 @@ def _coarse_rotation_starts(problem, R, t):
             continue
         R_try = R @ _rotation_from_vector(rotation_vector)
         score = 0
-        for tree, p_C in zip(problem.trees, problem.measured_p):
+        for tree, p_S in zip(problem.trees, problem.measured_p):
             # Every 4th point: the score only ranks grid rotations.
             distance, _ = tree.query(
-                p_C[::4] @ R_try.T + t,
+                p_S[::4] @ R_try.T + t,
                 distance_upper_bound=config.coarse_search_gate,
             )
             score += int(np.count_nonzero(np.isfinite(distance)))
@@ -582,7 +582,7 @@ def register_camera_to_arm(
     model_points_B,
     model_normals_B,
     measured_points_C,
-    X_BC_initial,
+    X_BS_initial,
     config,
     pose_labels=None,
 ):
@@ -592,8 +592,8 @@ def register_camera_to_arm(
       model_points_B, model_normals_B: lists of K (N_k, 3) arrays: the arm
         surface [m] and its outward unit normals, in B, at pose k.
       measured_points_C: list of K (M_k, 3) arrays: the camera's points [m]
-        in C at pose k (non-finite rows are ignored).
-      X_BC_initial: the starting guess (the nominal mount pose).
+        in S at pose k (non-finite rows are ignored).
+      X_BS_initial: the starting guess (the nominal mount pose).
       config: ArmCalibrationConfig.
       pose_labels: optional K strings naming the poses in error messages.
 
@@ -619,15 +619,15 @@ def register_camera_to_arm(
             f"arm poses to break the arm's partial symmetries"
         )
 
-    R = X_BC_initial.rotation().matrix().copy()
-    t = X_BC_initial.translation().copy()
+    R = X_BS_initial.rotation().matrix().copy()
+    t = X_BS_initial.translation().copy()
     trees = [cKDTree(p) for p in model_points_B]
     model_n = [np.asarray(n, float) for n in model_normals_B]
 
     # Measured side: finite, down-sampled, normals, cropped near the arm.
     measured_p, measured_n, cropped = [], [], []
     for k in range(K):
-        # Crop to the expected arm (at the initial X_BC): first a box around
+        # Crop to the expected arm (at the initial X_BS): first a box around
         # it on the raw points, then the KD-tree distance after down-sampling.
         raw = np.asarray(measured_points_C[k], dtype=float)
         if raw.ndim == 2 and raw.shape[1] == 3 and len(raw):
@@ -643,27 +643,27 @@ def register_camera_to_arm(
             )
             return np.isfinite(distance)
 
-        p_C, n_C = prepare_measured_cloud(raw, config, keep=near_arm)
-        cropped.append(len(p_C))
+        p_S, n_S = prepare_measured_cloud(raw, config, keep=near_arm)
+        cropped.append(len(p_S))
         if (
             config.max_points_per_pose
-            and len(p_C) > config.max_points_per_pose
+            and len(p_S) > config.max_points_per_pose
         ):
             subset = np.random.default_rng(k).choice(
-                len(p_C), config.max_points_per_pose, replace=False
+                len(p_S), config.max_points_per_pose, replace=False
             )
-            p_C, n_C = p_C[np.sort(subset)], n_C[np.sort(subset)]
-        if len(p_C) < config.min_points_per_pose:
+            p_S, n_S = p_S[np.sort(subset)], n_S[np.sort(subset)]
+        if len(p_S) < config.min_points_per_pose:
             raise CalibrationError(
-                f"{pose_labels[k]}: only {len(p_C)} measured points lie "
+                f"{pose_labels[k]}: only {len(p_S)} measured points lie "
                 "within "
                 f"crop_margin = {config.crop_margin} m of the expected arm "
                 f"(need min_points_per_pose = {config.min_points_per_pose}); "
                 f"the arm is out of the camera's view or occluded at this "
-                f"pose, or the initial X_BC is too far off"
+                f"pose, or the initial X_BS is too far off"
             )
-        measured_p.append(p_C)
-        measured_n.append(n_C)
+        measured_p.append(p_S)
+        measured_n.append(n_S)
 
     cos_gate = np.cos(np.radians(config.normal_gate_deg))
     all_model = np.vstack([p for p in model_points_B])
@@ -748,7 +748,7 @@ def register_camera_to_arm(
         axis = direction[:3] if kind == "rotation" else direction[3:]
         axis = axis / np.linalg.norm(axis)
         raise CalibrationError(
-            f"the {K} poses ({', '.join(pose_labels)}) leave X_BC "
+            f"the {K} poses ({', '.join(pose_labels)}) leave X_BS "
             f"unconstrained: smallest information eigenvalue "
             f"{eigenvalues[0]:.2e} < min_information = "
             f"{config.min_information} along a {kind} about/along "
@@ -756,9 +756,9 @@ def register_camera_to_arm(
             f"symmetry); add poses that present surfaces across that axis"
         )
     U, _, Vt = np.linalg.svd(R)  # re-orthonormalise
-    X_BC = RigidTransform(RotationMatrix(U @ Vt), t)
+    X_BS = RigidTransform(RotationMatrix(U @ Vt), t)
     return CalibrationResult(
-        X_BC=X_BC,
+        X_BS=X_BS,
         rms_residual=float(np.sqrt(sum_sq / max(count, 1))),
         inliers_per_pose=inliers,
         cropped_points_per_pose=np.array(cropped),
@@ -767,14 +767,14 @@ def register_camera_to_arm(
     )
 
 
-def pose_errors(X_BC_estimate, X_BC_true, p_B_workspace=None):
+def pose_errors(X_BS_estimate, X_BS_true, p_B_workspace=None):
     """Errors of an estimate: translation [m], rotation angle [rad], and, if
     workspace points p_B (N, 3) are given, the RMS and max displacement [m]
     of those points when measured with the estimate instead of the truth
-    (p_hat = X_BC_estimate X_BC_true^-1 p)."""
-    X_err = X_BC_estimate @ X_BC_true.inverse()
+    (p_hat = X_BS_estimate X_BS_true^-1 p)."""
+    X_err = X_BS_estimate @ X_BS_true.inverse()
     translation = float(
-        np.linalg.norm(X_BC_estimate.translation() - X_BC_true.translation())
+        np.linalg.norm(X_BS_estimate.translation() - X_BS_true.translation())
     )
     rotation = float(X_err.rotation().ToAngleAxis().angle())
     out = {"translation_m": translation, "rotation_rad": rotation}
@@ -814,28 +814,28 @@ class ArmCalibratorSystemConfig:
 
 class ArmCameraCalibrator(LeafSystem):
     """Captures the camera's cloud and the plant's joint state at K scheduled
-    times and, after the K-th capture, estimates X_BC by
+    times and, after the K-th capture, estimates X_BS by
     :func:`register_camera_to_arm`.
 
     .. pydrake_system::
 
         name: ArmCameraCalibrator
         input_ports:
-        - point_cloud_C
+        - point_cloud_S
         - plant_positions
         output_ports:
-        - X_BC
+        - X_BS
         - calibration_status
 
-    - ``point_cloud_C`` (abstract ``PointCloud``): the camera's cloud [m] in
-      its optical frame C (e.g. a DepthCamera's ``point_cloud_S``);
+    - ``point_cloud_S`` (abstract ``PointCloud``): the camera's cloud [m] in
+      its optical frame S (e.g. a DepthCamera's ``point_cloud_S``);
       non-finite points are ignored. The back-projection must match the
       renderer's pixel centres (see docs/calibration.md: a half-pixel offset
-      becomes a rotation bias of X_BC).
+      becomes a rotation bias of X_BS).
     - ``plant_positions`` (vector, ``plant.num_positions()``): the full
       position vector q of ``plant`` [m, rad] at the time of capture.
-    - ``X_BC`` (abstract ``RigidTransform``): the calibrated pose of C in the
-      base frame B; equals ``X_BC_initial`` until the calibration is done.
+    - ``X_BS`` (abstract ``RigidTransform``): the calibrated pose of C in the
+      base frame B; equals ``X_BS_initial`` until the calibration is done.
     - ``calibration_status`` (vector, 5): [poses captured, done (0/1),
       RMS point-to-plane residual [m] (NaN until done), total inliers,
       smallest information eigenvalue (NaN until done)].
@@ -851,20 +851,20 @@ class ArmCameraCalibrator(LeafSystem):
         plant,
         scene_graph_inspector,
         config,
-        X_BC_initial,
+        X_BS_initial,
         camera_name="camera",
     ):
         super().__init__()
         self._plant = plant
         self._config = validate_config(config)
         self._camera_name = camera_name
-        self._X_BC_initial = RigidTransform(X_BC_initial)
+        self._X_BC_initial = RigidTransform(X_BS_initial)
         self._surface = sample_arm_surface(
             plant, scene_graph_inspector, config.registration
         )
         self._frame_B = resolve_base_frame(plant, config.registration)
         self._cloud_port = self.DeclareAbstractInputPort(
-            "point_cloud_C", AbstractValue.Make(PointCloud())
+            "point_cloud_S", AbstractValue.Make(PointCloud())
         )
         self._positions_port = self.DeclareVectorInputPort(
             "plant_positions", plant.num_positions()
@@ -876,7 +876,7 @@ class ArmCameraCalibrator(LeafSystem):
             AbstractValue.Make(_NoResult())
         )
         self.DeclareAbstractOutputPort(
-            "X_BC",
+            "X_BS",
             lambda: AbstractValue.Make(RigidTransform()),
             self.CalcX_BC,
             prerequisites_of_calc={
@@ -911,7 +911,7 @@ class ArmCameraCalibrator(LeafSystem):
                 f"contain non-finite values {q}"
             )
         cloud = self._cloud_port.Eval(context)
-        p_CQ = (
+        p_SQ = (
             np.array(cloud.xyzs().T, float)
             if cloud.has_xyzs()
             else np.zeros((0, 3))
@@ -919,8 +919,8 @@ class ArmCameraCalibrator(LeafSystem):
         # A new tuple of read-only arrays: the state value is shared with
         # clones of the context (never appended to in place).
         q.setflags(write=False)
-        p_CQ.setflags(write=False)
-        captures = (*captures, (label, q, p_CQ))
+        p_SQ.setflags(write=False)
+        captures = (*captures, (label, q, p_SQ))
         state.get_mutable_abstract_state(self._captures_index).set_value(
             captures
         )
@@ -931,7 +931,7 @@ class ArmCameraCalibrator(LeafSystem):
             )
 
     def captures(self, context):
-        """The (label, q, p_CQ) captures held in ``context`` so far."""
+        """The (label, q, p_SQ) captures held in ``context`` so far."""
         return list(
             context.get_abstract_state(self._captures_index).get_value()
         )
@@ -941,19 +941,19 @@ class ArmCameraCalibrator(LeafSystem):
         captures, the arguments of :func:`register_camera_to_arm`."""
         plant_context = self._plant.CreateDefaultContext()
         model_p, model_n, measured, labels = [], [], [], []
-        for label, q, p_CQ in captures:
+        for label, q, p_SQ in captures:
             self._plant.SetPositions(plant_context, q)
             p, n = self._surface.posed_in(
                 self._plant, plant_context, self._frame_B
             )
             model_p.append(p)
             model_n.append(n)
-            measured.append(p_CQ)
+            measured.append(p_SQ)
             labels.append(label)
         return model_p, model_n, measured, labels
 
     def Calibrate(self, captures):
-        """Registers a list of (label, q, p_CQ) captures; returns the
+        """Registers a list of (label, q, p_SQ) captures; returns the
         CalibrationResult (raises CalibrationError)."""
         model_p, model_n, measured, labels = self.registration_inputs(captures)
         return register_camera_to_arm(
@@ -968,7 +968,7 @@ class ArmCameraCalibrator(LeafSystem):
     def CalcX_BC(self, context, output):
         result = context.get_abstract_state(self._result_index).get_value()
         output.set_value(
-            result.X_BC
+            result.X_BS
             if isinstance(result, CalibrationResult)
             else self._X_BC_initial
         )

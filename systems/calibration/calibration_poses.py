@@ -4,7 +4,7 @@
 from partial symmetry of the arm, point clouds of several different arm poses
 are incorporated in the registration process."
 
-Criterion. The registration estimates six numbers (X_BC). Near the solution
+Criterion. The registration estimates six numbers (X_BS). Near the solution
 its Gauss-Newton information matrix is H = sum_i J_i^T J_i over the visible
 arm points, J_i = [((p_i - c) x n_i) / L, n_i] (rotation about a fixed centre
 c scaled by a length L, so all six are in metres). A partial symmetry of the
@@ -19,7 +19,7 @@ image** (fraction of the cells of a coarse grid over the image that contain a
 visible arm point), so the poses also spread over the camera's view, as the
 seed asks. Candidates are random joint configurations inside a fraction of
 the joint limits, kept only if enough arm points are visible (projected with
-the nominal X_BC, normal facing the camera, front-most in a z-buffer) and, if
+the nominal X_BS, normal facing the camera, front-most in a z-buffer) and, if
 given, a collision check accepts them.
 """
 
@@ -106,7 +106,7 @@ class PoseSelectionConfig:
 def visible_points(
     p_BQ,
     n_BQ,
-    X_BC,
+    X_BS,
     camera_info,
     min_range,
     max_range,
@@ -121,19 +121,19 @@ def visible_points(
     pixel. Returns (mask (N,), pixel (N, 2) int of the downsampled image).
     Vectorised: a z-buffer by ``np.minimum.at``.
     """
-    X_CB = X_BC.inverse()
-    R = X_CB.rotation().matrix()
-    p_C = p_BQ @ R.T + X_CB.translation()
-    n_C = n_BQ @ R.T
-    z = p_C[:, 2]
+    X_SB = X_BS.inverse()
+    R = X_SB.rotation().matrix()
+    p_S = p_BQ @ R.T + X_SB.translation()
+    n_S = n_BQ @ R.T
+    z = p_S[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u = (
-            camera_info.focal_x() * p_C[:, 0] / z
+            camera_info.focal_x() * p_S[:, 0] / z
             + camera_info.center_x()
             + 0.5
         ) / downsample
         v = (
-            camera_info.focal_y() * p_C[:, 1] / z
+            camera_info.focal_y() * p_S[:, 1] / z
             + camera_info.center_y()
             + 0.5
         ) / downsample
@@ -146,7 +146,7 @@ def visible_points(
         & (u < width)
         & (v >= 0)
         & (v < height)
-        & (np.einsum("ij,ij->i", n_C, p_C) < 0)
+        & (np.einsum("ij,ij->i", n_S, p_S) < 0)
     )
     pixel = np.zeros((len(z), 2), dtype=int)
     pixel[candidate, 0] = u[candidate].astype(int)
@@ -194,7 +194,7 @@ def select_calibration_poses(
     frame_B,
     arm_joint_names,
     q_default,
-    X_BC_nominal,
+    X_BS_nominal,
     camera_info,
     min_range,
     max_range,
@@ -207,11 +207,11 @@ def select_calibration_poses(
       plant: the finalized MultibodyPlant.
       surface: closerange.systems.calibration.arm_calibration.ArmModelSurface
       of the arm.
-      frame_B: the base frame of X_BC.
+      frame_B: the base frame of X_BS.
       arm_joint_names: names of the (1-DoF) joints varied; each must have
         finite limits.
       q_default: (n,) full plant positions for all other joints.
-      X_BC_nominal: the nominal camera pose in B.
+      X_BS_nominal: the nominal camera pose in B.
       camera_info: the camera's CameraInfo (back-projection convention,
         pixel centres at integers + 0.5 in the renderer: see depth_camera).
       min_range, max_range: the camera's valid depth [m].
@@ -263,7 +263,7 @@ def select_calibration_poses(
         visible, pixel = visible_points(
             p_B,
             n_B,
-            X_BC_nominal,
+            X_BS_nominal,
             camera_info,
             min_range,
             max_range,
@@ -285,7 +285,7 @@ def select_calibration_poses(
             f"select_calibration_poses: only {len(candidates)} of "
             f"{config.num_candidates} candidate poses are usable (rejected: "
             f"{rejected}); need num_poses = {config.num_poses}. Is the arm "
-            f"in the camera's view (X_BC_nominal, ranges "
+            f"in the camera's view (X_BS_nominal, ranges "
             f"[{min_range}, {max_range}] m)?"
         )
     stacked = np.vstack([p for p, _ in all_visible])

@@ -8,7 +8,7 @@ X_BT in the base frame, where it can be placed: away from the arm, in the
 camera's view. From one depth image we fit the plate's plane (RANSAC, then a
 least-squares refit) and its edges (the plate's boundary pixels projected into
 the plane, a rectangle of the known size fitted to them with a robust loss),
-which gives X_CT and hence X_BC = X_BT X_CT^-1. Depth noise and the pixel
+which gives X_ST and hence X_BS = X_BT X_ST^-1. Depth noise and the pixel
 footprint at the plate's range limit this; its rotation error is then
 magnified by the lever arm from the plate to the arm's workspace, which is
 the seed's point.
@@ -80,7 +80,7 @@ def plate_sdf(config, name="calibration_plate"):
 
 
 def back_project(depth, camera_info):
-    """(H, W, 3) points [m] in C of a z-depth image (NaN where invalid), with
+    """(H, W, 3) points [m] in S of a z-depth image (NaN where invalid), with
     the back-projection convention of ``camera_info`` (integer pixel
     centres, as
     closerange.systems.perception.depth_camera.DepthCameraConfig.camera_info)."""
@@ -102,8 +102,8 @@ def _fit_plane(points):
     return centroid, Vt[2]
 
 
-def estimate_X_CT(depth, camera_info, X_CT_guess, config):
-    """The plate's pose in C from one depth image.
+def estimate_X_CT(depth, camera_info, X_ST_guess, config):
+    """The plate's pose in S (the camera frame) from one depth image.
 
     Raises ValueError naming the reason if the plate is not found (too few
     points near the expected plate, no dominant plane, too few edge pixels).
@@ -113,8 +113,8 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
     H, W, _ = P.shape
     flat = P.reshape(-1, 3)
     valid = np.all(np.isfinite(flat), axis=1)
-    X_TC = X_CT_guess.inverse()
-    p_T = flat @ X_TC.rotation().matrix().T + X_TC.translation()
+    X_TS = X_ST_guess.inverse()
+    p_T = flat @ X_TS.rotation().matrix().T + X_TS.translation()
     m = config.crop_margin
     near = (
         valid
@@ -171,7 +171,7 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
     if len(edge_points) < 20:
         raise ValueError(f"plate target: only {len(edge_points)} edge pixels")
     # In-plane basis: x along the guess's x projected into the plane.
-    x_guess = X_CT_guess.rotation().matrix()[:, 0]
+    x_guess = X_ST_guess.rotation().matrix()[:, 0]
     e1 = x_guess - (x_guess @ normal) * normal
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(normal, e1)
@@ -193,7 +193,7 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
         outside = np.linalg.norm(np.maximum(q, 0), axis=1)
         return outside + np.minimum(np.max(q, axis=1), 0)
 
-    p_guess = X_CT_guess.translation()
+    p_guess = X_ST_guess.translation()
     x0 = np.array([0.0, (p_guess - centroid) @ e1, (p_guess - centroid) @ e2])
     fit = least_squares(residuals, x0, loss="soft_l1", f_scale=footprint)
     theta, cu, cv = fit.x
@@ -228,15 +228,15 @@ def estimate_X_CT(depth, camera_info, X_CT_guess, config):
         )
     x_axis = np.cos(theta) * e1 + np.sin(theta) * e2
     y_axis = np.cross(normal, x_axis)
-    R_CT = RotationMatrix(np.column_stack([x_axis, y_axis, normal]))
+    R_ST = RotationMatrix(np.column_stack([x_axis, y_axis, normal]))
     # The fitted plane is the front face (z_T = 0 by the frame definition).
-    p_CT = centroid + cu * e1 + cv * e2
-    return RigidTransform(R_CT, p_CT)
+    p_ST = centroid + cu * e1 + cv * e2
+    return RigidTransform(R_ST, p_ST)
 
 
-def calibrate_with_plate(depth, camera_info, X_BT, X_BC_guess, config):
-    """X_BC from one depth image of the plate at the known pose X_BT."""
-    X_CT = estimate_X_CT(
-        depth, camera_info, X_BC_guess.inverse() @ X_BT, config
+def calibrate_with_plate(depth, camera_info, X_BT, X_BS_guess, config):
+    """X_BS from one depth image of the plate at the known pose X_BT."""
+    X_ST = estimate_X_CT(
+        depth, camera_info, X_BS_guess.inverse() @ X_BT, config
     )
-    return X_BT @ X_CT.inverse()
+    return X_BT @ X_ST.inverse()

@@ -275,7 +275,7 @@ class RobotOnlyScene:
 
     * ``positions_input``: the input port to feed the robot positions;
     * ``query_output``: the private SceneGraph's QueryObject port;
-    * :meth:`camera_mount` gives (FrameId, X_FC) for a camera mounted on a
+    * :meth:`camera_mount` gives (FrameId, X_FS) for a camera mounted on a
       frame of the source plant, in the private scene.
     """
 
@@ -548,17 +548,17 @@ class RobotOnlyScene:
         self.positions_input = permute.get_input_port()
         self.query_output = sg.get_query_output_port()
 
-    def camera_mount(self, frame, X_FC):
-        """(FrameId in the private SceneGraph, X_PC) for a sensor fixed at
-        X_FC to the source-plant frame ``frame``."""
+    def camera_mount(self, frame, X_FS):
+        """(FrameId in the private SceneGraph, X_PS) for a sensor fixed at
+        X_FS to the source-plant frame ``frame``."""
         body = frame.body()
-        X_BC = frame.GetFixedPoseInBodyFrame() @ X_FC
+        X_BS = frame.GetFixedPoseInBodyFrame() @ X_FS
         if body.index() in self._bodies:
             new_body = self._bodies[body.index()]
-            return self.plant.GetBodyFrameIdOrThrow(new_body.index()), X_BC
+            return self.plant.GetBodyFrameIdOrThrow(new_body.index()), X_BS
         X_WB = self._world_fixed_pose(body.body_frame())
         world_id = self.scene_graph.model_inspector().world_frame_id()
-        return world_id, X_WB @ X_BC
+        return world_id, X_WB @ X_BS
 
     def private_body_frame_id(self, source_body_index):
         """FrameId in the private SceneGraph of the copy of a robot body."""
