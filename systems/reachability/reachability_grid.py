@@ -112,11 +112,12 @@ POLAR_VISIT_CAP = 400000.0
 # each); an arc-marking column visit costs about ARC_COLUMN_WORK of them,
 # a ball-marking column BALL_COLUMN_WORK, a world grid cell per time level
 # or per cell shift of a base's translation GRID_CELL_WORK, a point a
-# gather moves or copies POINT_WORK. WORK_BUDGET keeps every robot within
-# the 10 ms target (OmniRob + LWR, LWR, youBot, the iiwa 14 with mesh
-# collision, the UR3e) and, at 0.09 m, under 1.6x the cells a converged
-# Monte Carlo reference reaches; steps of 1.1 (steps of 1.2 left the
-# iiwa's budget one step short of that bound: 1.63x), up to about 9000.
+# gather moves or copies POINT_WORK. WORK_BUDGET puts every robot at about
+# 9-11 ms of one core (OmniRob + LWR, LWR, youBot, the iiwa 14 with mesh
+# collision, the UR3e: bench_reachability) and, at 0.09 m, under 1.6x the
+# cells a converged Monte Carlo reference reaches; steps of 1.1 (steps of
+# 1.2 left the iiwa's budget one step short of that bound: 1.63x), up to
+# about 9000.
 CELL_BUDGETS = tuple(round(1000 * 1.1**k) for k in range(24))
 WORK_BUDGET = 1600000.0
 ARC_COLUMN_WORK = 2.5
