@@ -109,30 +109,26 @@ def _cmd_run(args):
     return 0
 
 
-def _seed(text):
-    """argparse type of --seed: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not an integer"
-        ) from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
-    return value
+def _integer_at_least(minimum):
+    """An argparse type: an integer >= ``minimum``, else a one-line error."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not an integer"
+            ) from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be >= {minimum}")
+        return value
+
+    return parse
 
 
-def _count(text):
-    """argparse type of --samples and --workers: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not an integer"
-        ) from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 1")
-    return value
+# --seed; --samples and --workers.
+_seed = _integer_at_least(0)
+_count = _integer_at_least(1)
 
 
 def _cmd_validate(args):
