@@ -7,6 +7,7 @@ closerange validate NAME_OR_YAML --samples N [--seed S] [--backend local|ray]
     [--address ADDR] [--workers W] [--duration S] --out DIR
 closerange calibrate NAME_OR_YAML [--out DIR]
 closerange place NAME_OR_YAML --mounts MOUNTS.yaml [--out DIR]
+    [--backend local|ray] [--workers W] [--address ADDR] [--no-replay]
 closerange replay BAG --scenario NAME_OR_YAML [--out DIR] [--playback YAML]
 closerange import SOURCE... --out BAG [--intrinsics FX FY CX CY] [--rate HZ]
 closerange warmup
@@ -335,6 +336,23 @@ def make_parser():
     place.add_argument("--mounts", required=True, help="candidate mounts YAML")
     place.add_argument("--out", default=None)
     place.add_argument("--quiet", action="store_true", help="no progress bar")
+    place.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where the frames are evaluated: local process pool "
+        "(default) or Ray (as closerange validate)",
+    )
+    place.add_argument("--address", default=None, help="Ray cluster to join")
+    place.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        help="worker processes (default: the machine's cores)",
+    )
+    place.add_argument(
+        "--no-replay", action="store_true", help="no replay.html"
+    )
     imp = commands.add_parser(
         "import",
         help="real depth frames (organised .pcd, 16-bit TIFF/PNG with "

@@ -136,8 +136,18 @@ class PlacementConfig:
     samples_per_mount: candidate poses drawn per region and kind (>= 1).
     instants: instants of the task motion the coverage is averaged over
       (evenly spaced over the scenario's duration, ends included; >= 1).
-    objective: ``mean`` (mean over instants of the share of C(t) observed)
-      or ``worst`` (its minimum over the instants).
+    random_scenes: 0 (default: the scenario as given) or the number of
+      samples of the scenario's ``randomize:`` section (seeds 0 .. n - 1,
+      as ``closerange run --seed``) the coverage is averaged over, each at
+      ``instants`` instants.
+    objective: ``mean`` (mean over the frames, i.e. instants of every
+      scene, of the share of C(t) observed) or ``worst`` (its minimum).
+    weighting: ``uniform`` (every leaf of C(t) counts alike) or
+      ``reach_time`` (a leaf counts 1 - t/T: t the reachability grid's
+      minimum time to it, T its horizon; leaves the robot reaches soonest
+      count most, the last time level 1/time_levels).
+    redundancy: 1 (observed by at least one sensor) or 2 (by at least two,
+      so one faulty sensor does not blind it).
     obstacle_shadow: see CoverageConfig (``observed``: the monitor's
       ``coverage`` definition).
     camera_model: see CoverageConfig (``kinect``: the grazing-angle rule of
@@ -151,7 +161,10 @@ class PlacementConfig:
     sensors: list[SensorSlot] = dataclasses.field(default_factory=list)
     samples_per_mount: int = 24
     instants: int = 5
+    random_scenes: int = 0
     objective: str = choice("mean", "worst")
+    weighting: str = choice("uniform", "reach_time")
+    redundancy: int = 1
     obstacle_shadow: str = choice("observed", "unobserved")
     camera_model: str = choice("kinect", "ideal")
     seed: int = 0
@@ -167,6 +180,21 @@ class PlacementConfig:
         )
         require(len(self.mounts) > 0, self, "mounts", "must not be empty")
         require(len(self.sensors) > 0, self, "sensors", "must not be empty")
+        require(
+            self.redundancy in (1, 2)
+            and not isinstance(self.redundancy, bool),
+            self,
+            "redundancy",
+            "must be 1 or 2",
+        )
+        require(
+            isinstance(self.random_scenes, int)
+            and not isinstance(self.random_scenes, bool)
+            and 0 <= self.random_scenes <= 10000,
+            self,
+            "random_scenes",
+            "must be an integer in [0, 10000]",
+        )
         for f, hi in (("samples_per_mount", 4096), ("instants", 1000)):
             v = getattr(self, f)
             require(

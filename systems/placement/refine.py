@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import minimize
 
-from closerange.systems.placement.greedy import objective_value, shares
+from closerange.systems.placement.greedy import _as_objective
 from closerange.systems.placement.mounts import pose_transform
 
 
@@ -26,13 +26,26 @@ def _box(region):
 
 
 def refine_sensor(
-    sensor, params, region, others_once, C, observed_fn, objective, max_evals
+    sensor,
+    params,
+    region,
+    others_once,
+    W,
+    observed_fn,
+    objective,
+    max_evals,
+    others_twice=None,
 ):
     """(sensor, value): the best pose of ``sensor`` (drawn at ``params``,
     see Candidate) in ``region`` found by Nelder–Mead with ``others_once``
-    (T, L) bool observed by the others. ``observed_fn(sensor) -> (T, L)``
-    bool evaluates a pose; the start is evaluated first, so the result is
-    never worse than it."""
+    / ``others_twice`` (T, L) bool observed by >= 1 / >= 2 of the others
+    (``objective``: an Objective or ``mean``/``worst``; W: C(t) per frame,
+    bool or weights). ``observed_fn(sensor) -> (T, L)`` bool evaluates a
+    pose; the start is evaluated first, so the result is never worse than
+    it."""
+    objective = _as_objective(objective)
+    if others_twice is None:
+        others_twice = np.zeros_like(others_once)
     lo, hi = _box(region)
     free = hi > lo
     x0 = np.clip(np.asarray(params, float), lo, hi)
@@ -45,9 +58,10 @@ def refine_sensor(
 
     def cost(u):
         candidate = make(u)
+        sets = observed_fn(candidate)
         value = float(
-            objective_value(
-                shares(others_once | observed_fn(candidate), C), objective
+            objective.value(
+                others_once | sets, others_twice | (others_once & sets), W
             )
         )
         if value > best["value"]:
@@ -78,7 +92,7 @@ def refine_sensor(
 
 
 def refine(
-    sensors, params, regions, sets, C, observed_fn, objective, max_evals
+    sensors, params, regions, sets, W, observed_fn, objective, max_evals
 ):
     """Coordinate descent: each sensor refined once in turn, the others'
     sets fixed. ``sets``: (n, T, L) bool of the sensors as given. Returns
@@ -86,16 +100,17 @@ def refine(
     sensors = list(sensors)
     sets = np.array(sets, bool)
     for i in range(len(sensors)):
-        others = np.delete(sets, i, axis=0).any(axis=0)
+        others = np.delete(sets, i, axis=0)
         sensors[i], _ = refine_sensor(
             sensors[i],
             params[i],
             regions[i],
-            others,
-            C,
+            others.any(axis=0),
+            W,
             observed_fn,
             objective,
             max_evals,
+            others_twice=others.sum(axis=0) >= 2,
         )
         sets[i] = observed_fn(sensors[i])
     return sensors, sets
