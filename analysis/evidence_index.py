@@ -248,6 +248,26 @@ PRODUCERS = (
         "placement_study:monitor_check",
         minutes=4,
     ),
+    Producer(
+        "placement_random_scenes",
+        "docs/placement.md",
+        "placement_study:random_scenes",
+        minutes=3,
+    ),
+    Producer(
+        "placement_sensor_count_omnirob",
+        "docs/placement.md",
+        "placement_study:sensor_count",
+        (("cell", "omnirob"),),
+        minutes=6,
+    ),
+    Producer(
+        "placement_sensor_count_iiwa",
+        "docs/placement.md",
+        "placement_study:sensor_count",
+        (("cell", "iiwa"),),
+        minutes=3,
+    ),
     # Reads the 1000-sample run's folder (the run itself takes hours).
     Producer(
         "validation-monitor",

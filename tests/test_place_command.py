@@ -175,10 +175,14 @@ def test_random_scenes_need_a_randomize_section(tmp_path):
         place("close_range_monitor", mounts, tmp_path, progress=False)
 
 
-def test_local_workers_return_the_in_process_frames(tmp_path):
-    """The frames evaluated by validate's local process pool equal the
-    ones evaluated here, bit for bit."""
+@pytest.mark.parametrize("backend", ["local", "ray"])
+def test_workers_return_the_in_process_frames(backend):
+    """The frames evaluated by validate's local process pool or by Ray
+    tasks equal the ones evaluated here, bit for bit."""
     from closerange.diagrams.place import SceneSpec
+
+    if backend == "ray":
+        pytest.importorskip("ray")
 
     config = load_config(PlacementConfig, data=MOUNTS)
     candidates = sample_candidates(config)
@@ -187,7 +191,7 @@ def test_local_workers_return_the_in_process_frames(tmp_path):
     frames = [(0, 0.0), (0, 3.0)]
     here = evaluate_frames(specs, frames, MOUNTS, candidates, {}, None)
     pool = evaluate_frames(
-        specs, frames, MOUNTS, candidates, {}, make_backend("local", 1)
+        specs, frames, MOUNTS, candidates, {}, make_backend(backend, 1)
     )
     for a, b in zip(here, pool):
         for key in ("C", "weight", "observed"):
