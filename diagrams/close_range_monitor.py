@@ -53,6 +53,7 @@ from closerange.systems.perception.depth_camera import (
     resolve_frame,
 )
 from closerange.systems.perception.fault_injection import (
+    ROBOT_SIGNALS,
     AddSignalFaults,
     faults_of,
 )
@@ -580,8 +581,19 @@ METRIC_NOTES = {
     "event_uncovered_miss": "some such instant has min(min_distance, "
     "unobserved_distance) above the true distance by more than a leaf "
     "diagonal: neither O(t) nor the unobserved space U(t) warned",
-    "fault_detection_delay_s": "not measured: the scenario has no faults: "
-    "section yet (issue #15)",
+    "fault_detection_delay_s": "[s] from the first frame an injected "
+    "sensor fault touches to the first fused tree that flags that sensor "
+    "(NaN: no fault injected, or never flagged)",
+    "event_fault_late": "an injected fault of a kind the health checks "
+    "claim to catch (FAULT_KINDS_DETECTED) was not flagged within one frame "
+    "period of the first frame it touches (NaN: none injected)",
+}
+
+#: Injected sensor faults the fuser's health checks claim to flag within a
+#: frame (systems/mapping/sensor_health.py): lasers get no blind check.
+FAULT_KINDS_DETECTED = {
+    "camera": ("freeze", "blind", "nan", "drop", "delay"),
+    "laser": ("freeze", "nan", "drop", "delay"),
 }
 
 
@@ -624,9 +636,20 @@ def metrics(log, scenario, timing):
             totals["false_alarm_leaves"], totals["obstacle_leaves"]
         )
         out["audits"] = totals["audits"]
+    # A false fault alarm: a fault raised after every sensor had delivered
+    # and before any injected fault began.
+    injected = [
+        f
+        for f in scenario.faults
+        if f.start < timing["sim_time_s"] and f.target not in ROBOT_SIGNALS
+    ]
+    fused_at = t - scenario.octree.update_period  # the tree each row shows
+    before = fused_at < min((f.start for f in injected), default=math.inf)
     all_delivered = np.flatnonzero(~fault)
     out["event_fault_flag"] = (
-        float(np.any(fault[all_delivered[0] :])) if len(all_delivered) else 1.0
+        float(np.any((fault & before)[all_delivered[0] :]))
+        if len(all_delivered)
+        else 1.0
     )
     cycles = timing["sim_time_s"] / scenario.octree.update_period
     out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
@@ -649,8 +672,38 @@ def metrics(log, scenario, timing):
         )
     else:
         out["unobserved_covered"] = math.nan
-    out["fault_detection_delay_s"] = math.nan
+    out.update(_fault_detection(log, scenario, injected, fused_at))
     return out
+
+
+def _fault_detection(log, scenario, injected, fused_at):
+    """Detection delay of the first injected sensor fault (validation)."""
+    if not injected:
+        return {
+            "fault_detection_delay_s": math.nan,
+            "event_fault_late": math.nan,
+        }
+    fault = min(injected, key=lambda f: f.start)
+    names = [s.name for s in scenario.octree.sensors]
+    kinds = {s.name: s.kind for s in scenario.octree.sensors}
+    rates = {c.name: c.rate_hz for c in scenario.cameras + scenario.lasers}
+    period = 1.0 / rates[fault.target]
+    column = log["sensor_fault"][:, names.index(fault.target)]
+    # The first frame the fault touches (one that starts between two
+    # frames shows in the next one).
+    first = math.ceil(fault.start / period - 1e-6) * period
+    raised = (column > 0) & (fused_at >= fault.start - 1e-9)
+    delay = (
+        float(fused_at[np.argmax(raised)] - first)
+        if raised.any()
+        else math.nan
+    )
+    claimed = fault.kind in FAULT_KINDS_DETECTED[kinds[fault.target]]
+    late = not delay <= period + 1e-6
+    return {
+        "fault_detection_delay_s": delay,
+        "event_fault_late": float(late) if claimed else math.nan,
+    }
 
 
 def _max_or_nan(values):

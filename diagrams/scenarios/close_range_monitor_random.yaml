@@ -6,8 +6,10 @@
 # heading, reach and posture; the arm's start state and task motion; the
 # poses of the room's props; objects added in the robot's shadow (beside
 # the platform, above the laser plane at 0.15 m), hanging above the laser
-# plane, and on the floor; the sensors' noise seeds. The ground-truth audit
-# compares O(t) with the rendered label images every 0.25 s.
+# plane, and on the floor; the sensors' noise seeds; in 40 % of the samples
+# one sensor fault (issue #15: freeze, blind, nan pose, drop or delay of one
+# camera or laser from 0.6-1.4 s on). The ground-truth audit compares O(t)
+# with the rendered label images every 0.25 s.
 # `closerange run close_range_monitor_random --seed N` replays sample N.
 base: close_range_monitor
 description: Close-range monitor over randomized scenes (person, arm motion, props, shadow objects, noise) for closerange validate
@@ -21,6 +23,8 @@ human_motion:
   - {time: 1.5, positions: {human_x: 0.5, human_y: 1.0, human_yaw: 0.0, shoulder_r_pitch: 0.0, elbow_r: 0.0, shoulder_l_pitch: 0.0, waist_pitch: 0.0}}
   - {time: 2.5, positions: {shoulder_r_pitch: 1.3, elbow_r: 0.2, shoulder_l_pitch: 0.3, waist_pitch: 0.2}}
   - {time: 8.0, positions: {shoulder_r_pitch: 1.3}}
+faults:  # a placeholder: drawn by randomize (start 1000 s: no fault)
+- {target: kinect_left, kind: freeze, start: 1000.0, latency: 0.2}
 robot_motion:
   keyframes:  # placeholders: drawn by randomize
   - {time: 0.0, positions: {omnirob_x: 0.0, lwr_joint_1: 0.0, lwr_joint_2: 0.6, lwr_joint_4: -1.2, lwr_joint_6: 0.6}}
@@ -95,6 +99,11 @@ randomize:
     directives[add_weld.child=column::column].add_weld.X_PC.translation[1]: {normal: [-1.25, 0.08], bounds: [-1.45, -1.05]}
     cameras[*].noise.seed: {integers: [0, 2147483646]}
     lasers[*].seed: {integers: [0, 2147483646]}
+    # One sensor fault in 40 % of the samples, to the end of the run (a
+    # delay delivers frames 0.2 s old: several periods of either sensor).
+    faults[0].target: {choice: [kinect_left, kinect_right, laser_front, laser_rear]}
+    faults[0].kind: {choice: [freeze, blind, nan, drop, delay]}
+    faults[0].start: {expr: "uniform(0.6, 1.4) if uniform(0, 1) < 0.4 else 1000.0"}
   objects:
   # Beside the platform, above the laser plane, below the masts' view
   # (issue #15's box in the robot's shadow), in a third of the samples.
