@@ -254,13 +254,12 @@ PRODUCERS = (
         "docs/validation.md",
         "validation_evidence:monitor_block",
         (
-            ("workers", 1),
+            ("workers", 2),
             (
                 "priority",
-                "nice 10 for its first 6 samples, nice 0 from 12:03 UTC; "
-                "stopped for merges of main at 12:08 and 12:45 and resumed; "
-                "stopped at 13:04 for the merge of the faults branch (which "
-                "changes the monitor and the scenario schema)",
+                "nice 0, its process group's scheduler weight raised "
+                "(autogroup nice -8) from 14:51 UTC so that the helpers' "
+                "tests did not starve it",
             ),
         ),
         minutes=0.1,

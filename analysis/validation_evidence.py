@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-RESULTS = "out/validate_monitor_2s"
+RESULTS = "out/validate_1000"
 HISTOGRAM = "validation_monitor_distance_excess.png"
 
 
@@ -58,12 +58,19 @@ def _f(value, digits=3):
 
 
 def monitor_block(
-    context, results=RESULTS, planned=1000, workers=1, priority="nice 0"
+    context,
+    results=RESULTS,
+    planned=1000,
+    workers=2,
+    priority="nice 0",
+    shared_with="the same session's helpers editing and running targeted "
+    "tests at nice 10",
 ):
     """Evidence producer of block ``validation-monitor``. ``results``: the
     run's folder (relative to the repository); ``planned``, ``workers``,
-    ``priority``: how the run was started (run.json does not hold them: a
-    resumed run may use other workers)."""
+    ``priority``, ``shared_with``: how the run was started and what else
+    ran (run.json does not hold them: a resumed run may use other
+    workers)."""
     from closerange.analysis.evidence import EvidenceError
     from closerange.diagrams.validation_report import (
         clopper_pearson_upper,
@@ -99,8 +106,8 @@ def monitor_block(
         f"--samples {planned or '?'} --seed 0 --duration "
         f"{setup.duration:g} --workers {workers} --out "
         f"{results}` in the background ({priority}) on "
-        f"this 2-core machine, shared with four other sessions' builds "
-        f"and tests (load average {load:.1f} over the last 5 min when "
+        f"this 2-core machine, shared with {shared_with} "
+        f"(load average {load:.1f} over the last 5 min when "
         f"this block was written), started at code "
         f"{run.get('code_version', '?')}. "
         f"State "
@@ -163,12 +170,18 @@ def monitor_block(
             "",
             f"The run finished {len(records)} attempts in {hours:.2f} h "
             f"of wall time: {len(records) / hours:.0f} per hour with "
-            f"{workers} worker on the shared machine; "
+            f"{workers} worker{'s' if workers > 1 else ''} on the shared "
+            "machine; "
             f"wall per sample (build + simulation) median "
             f"{_f(statistics.median(wall))} s, for a median "
             f"{_f(statistics.median(cpu))} s of CPU.",
         ]
-    lines += ["", *_miss_by_object(ok)]
+    lines += [
+        "",
+        *_miss_by_object(ok),
+        "",
+        *_fault_table(ok, run.get("code_version", "?")),
+    ]
     lines += [
         "",
         "Worst samples by `distance_excess_m` (replay each with the command):",
@@ -236,6 +249,73 @@ def _miss_by_object(ok):
         lines.append(
             f"| {label} | {n} | {k} | {_f(k / n if n else math.nan)} | "
             f"< {clopper_pearson_upper(k, n):.2g} |"
+        )
+    return lines
+
+
+def _ms(seconds):
+    return f"{1e3 * seconds:.1f}"
+
+
+def _fault_table(ok, code):
+    """False fault alarms without a fault; injected faults by sensor type
+    and kind: how many, how many flagged within one frame, the detection
+    delays, and the worst distance excess while flagged."""
+    from closerange.diagrams.validation_report import clopper_pearson_upper
+
+    rows = {}
+    for r in ok:
+        values, m = r["values"], r["metrics"]
+        if values.get("faults[0].start", math.inf) >= r["sim_time_s"]:
+            continue
+        sensor = values["faults[0].target"]
+        kind = "camera" if sensor.startswith("kinect") else "laser"
+        rows.setdefault((kind, values["faults[0].kind"]), []).append(m)
+    clean = [
+        r["metrics"]["event_fault_flag"]
+        for r in ok
+        if r["values"].get("faults[0].start", math.inf) >= r["sim_time_s"]
+    ]
+    k, n = int(sum(clean)), len(clean)
+    lines = [
+        f"False fault alarms in the samples with no injected fault: {k} of "
+        f"{n} (rate {_f(k / n if n else math.nan)}, 95 % upper bound "
+        f"{clopper_pearson_upper(k, n):.2g}); `event_fault_flag` above also "
+        "counts, in samples with a fault, flags of rows logged at or after "
+        "its start whose tree was fused from older frames (the run's code "
+        f"{code}; main now counts only rows logged before the start).",
+        "",
+        "Injected faults (one per sample, to the end of the run) and their "
+        "detection, from the first frame the fault touches to the first "
+        "logged row (every 0.05 s in this run) flagging the sensor, less "
+        "one fusion period: within −17 / +50 ms of the delay at fusion "
+        "resolution, which docs/close_range_monitor.md's fault table "
+        "measures (main's `close_range_monitor_random` now logs at the "
+        "fusion period):",
+        "",
+        "| sensor | fault | n | flagged | late (> 1 frame) | delay median "
+        "[ms] | delay max [ms] | worst excess while flagged [m] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (kind, fault), group in sorted(rows.items()):
+        delays = [
+            m["fault_detection_delay_s"]
+            for m in group
+            if math.isfinite(m["fault_detection_delay_s"])
+        ]
+        late = [m["event_fault_late"] for m in group]
+        claimed = [v for v in late if not math.isnan(v)]
+        flagged = [
+            m["distance_excess_flagged_m"]
+            for m in group
+            if math.isfinite(m["distance_excess_flagged_m"])
+        ]
+        lines.append(
+            f"| {kind} | {fault} | {len(group)} | {len(delays)} | "
+            + (f"{int(sum(claimed))}" if claimed else "not claimed")
+            + f" | {_ms(statistics.median(delays)) if delays else '–'}"
+            f" | {_ms(max(delays)) if delays else '–'} | "
+            f"{_f(max(flagged)) if flagged else '–'} |"
         )
     return lines
 

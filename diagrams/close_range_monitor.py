@@ -582,8 +582,9 @@ METRIC_NOTES = {
     "unobserved_distance) above the true distance by more than a leaf "
     "diagonal: neither O(t) nor the unobserved space U(t) warned",
     "fault_detection_delay_s": "[s] from the first frame an injected "
-    "sensor fault touches to the first fused tree that flags that sensor "
-    "(NaN: no fault injected, or never flagged)",
+    "sensor fault touches to the capture time of the frames in the first "
+    "tree logged after the start that flags that sensor (0: flagged in a "
+    "tree of older frames; NaN: no fault injected, or never flagged)",
     "event_fault_late": "an injected fault of a kind the health checks "
     "claim to catch (FAULT_KINDS_DETECTED) was not flagged within one frame "
     "period of the first frame it touches (NaN: none injected)",
@@ -643,8 +644,10 @@ def metrics(log, scenario, timing):
         for f in scenario.faults
         if f.start < timing["sim_time_s"] and f.target not in ROBOT_SIGNALS
     ]
-    fused_at = t - scenario.octree.update_period  # the tree each row shows
-    before = fused_at < min((f.start for f in injected), default=math.inf)
+    # Causal: a row logged before the injected fault began cannot show it
+    # (a pose fault can show in a tree fused from frames that predate it:
+    # the pose is read at the fusion).
+    before = t < min((f.start for f in injected), default=math.inf)
     all_delivered = np.flatnonzero(~fault)
     out["event_fault_flag"] = (
         float(np.any((fault & before)[all_delivered[0] :]))
@@ -672,12 +675,21 @@ def metrics(log, scenario, timing):
         )
     else:
         out["unobserved_covered"] = math.nan
-    out.update(_fault_detection(log, scenario, injected, fused_at))
+    out.update(_fault_detection(log, scenario, injected))
     return out
 
 
-def _fault_detection(log, scenario, injected, fused_at):
-    """Detection delay of the first injected sensor fault (validation)."""
+def _fault_detection(log, scenario, injected):
+    """Detection delay of the first injected sensor fault (validation).
+
+    The row logged at t shows the tree fused at the last fusion instant
+    t_f <= t, from the frames captured one fusion period before it (the
+    fuser at t_k reads the images captured at t_(k-1)); the delay runs
+    from the first frame the fault touches to that capture time, at the
+    first row logged after the start that flags the sensor (0 when a pose
+    fault shows in a tree of older frames). Exact when the log period is
+    the fusion period (close_range_monitor_random); coarser rows give an
+    upper bound."""
     if not injected:
         return {
             "fault_detection_delay_s": math.nan,
@@ -688,13 +700,16 @@ def _fault_detection(log, scenario, injected, fused_at):
     kinds = {s.name: s.kind for s in scenario.octree.sensors}
     rates = {c.name: c.rate_hz for c in scenario.cameras + scenario.lasers}
     period = 1.0 / rates[fault.target]
+    fusion = scenario.octree.update_period
+    t = log["t"]
     column = log["sensor_fault"][:, names.index(fault.target)]
     # The first frame the fault touches (one that starts between two
     # frames shows in the next one).
     first = math.ceil(fault.start / period - 1e-6) * period
-    raised = (column > 0) & (fused_at >= fault.start - 1e-9)
+    captured = (np.floor(t / fusion + 1e-6) - 1.0) * fusion
+    raised = (column > 0) & (t >= fault.start - 1e-9)
     delay = (
-        float(fused_at[np.argmax(raised)] - first)
+        max(float(captured[np.argmax(raised)] - first), 0.0)
         if raised.any()
         else math.nan
     )

@@ -102,3 +102,19 @@ def test_an_unclaimed_or_absent_fault_gives_no_event(scenario):
     out = close_range_monitor.metrics(hand_log(scenario), scenario, TIMING)
     assert math.isnan(out["event_fault_late"])
     assert out["event_fault_flag"] == 0.0
+
+
+def test_a_pose_fault_flagged_in_a_tree_of_older_frames_is_no_false_alarm(
+    scenario,
+):
+    # The pose is read at the fusion: the tree fused at 1.3 s from frames
+    # captured at 1.2667 s flags a NaN pose that began at 1.29 s.
+    scenario.faults = [
+        FaultConfig(target="kinect_left", kind="nan", start=1.29)
+    ]
+    out = close_range_monitor.metrics(
+        hand_log(scenario, raised_from=1.3 - PERIOD), scenario, TIMING
+    )
+    assert out["event_fault_flag"] == 0.0
+    assert out["fault_detection_delay_s"] == 0.0
+    assert out["event_fault_late"] == 0.0

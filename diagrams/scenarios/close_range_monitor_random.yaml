@@ -15,6 +15,8 @@ base: close_range_monitor
 description: Close-range monitor over randomized scenes (person, arm motion, props, shadow objects, noise) for closerange validate
 export_bt: none
 audit: {period: 0.25, resolution_scale: 0.5}
+# Rows at the fusion period: the fault detection delays are exact.
+log_period: 0.03333333333333333
 human_motion:
   interpolation: linear
   keyframes:  # placeholders: every value below is drawn by randomize
