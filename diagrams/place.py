@@ -28,10 +28,12 @@ import csv
 import dataclasses
 import functools
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 import yaml
+from pydrake.common.schema import Transform
 from pydrake.geometry import Rgba
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
@@ -291,26 +293,89 @@ _Dumper.add_representer(
 )
 
 
-def _sensor_yaml(sensor):
-    """The fields of a camera/laser config that differ from its defaults
-    (name, parent_frame and X_PS always)."""
-    default = dataclasses.asdict(type(sensor)())
+def _config_yaml(config, always=()):
+    """The fields of a dataclass config that differ from its defaults (and
+    those in ``always``), YAML-ready."""
+    default = type(config)()
     out = {}
-    for key, value in dataclasses.asdict(sensor).items():
-        if key in ("name", "parent_frame"):
-            out[key] = value
-        elif key == "X_PS":
-            out[key] = _transform_yaml(sensor.X_PS)
-        elif value != default[key]:
-            out[key] = value
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        if isinstance(value, Transform):
+            if field.name in always or not _same_transform(
+                value, getattr(default, field.name)
+            ):
+                out[field.name] = _transform_yaml(value)
+        elif field.name in always or value != getattr(default, field.name):
+            out[field.name] = (
+                dataclasses.asdict(value)
+                if dataclasses.is_dataclass(value)
+                else value
+            )
     return out
 
 
-def overlay(scenario_path, sensors):
-    """The scenario overlay (a dict) with ``sensors`` as its only ones."""
+def _same_transform(a, b):
+    return a.GetDeterministicValue().IsExactlyEqualTo(
+        b.GetDeterministicValue()
+    )
+
+
+def _sensor_yaml(sensor):
+    """The fields of a camera/laser config that differ from its defaults
+    (name, parent_frame and X_PS always)."""
+    return _config_yaml(sensor, always=("name", "parent_frame", "X_PS"))
+
+
+def _fault_overlay(scenario, sensors):
+    """The ``faults`` (and the ``randomize:`` fields drawing their
+    targets) of the scenario with every fault on one of its own sensors
+    moved to a placed sensor of the same kind (the k-th camera's to the
+    k-th placed camera, cycling; to the first placed sensor when none is
+    of that kind): the scenario's fault injection, on the new sensors."""
+    faults = list(getattr(scenario, "faults", None) or [])
+    own = {"camera": [s.name for s in scenario.cameras]}
+    own["laser"] = [s.name for s in scenario.lasers]
+    placed = {
+        "camera": [
+            s.name for s in sensors if isinstance(s, DepthCameraConfig)
+        ],
+        "laser": [
+            s.name for s in sensors if isinstance(s, LaserScannerConfig)
+        ],
+    }
+    moved = {}
+    for kind, names in own.items():
+        for k, name in enumerate(names):
+            pool = placed[kind] or [s.name for s in sensors]
+            moved[name] = pool[k % len(pool)]
+    out = {}
+    if faults:
+        out["faults"] = [
+            _config_yaml(
+                dataclasses.replace(f, target=moved.get(f.target, f.target)),
+                always=("target", "kind"),
+            )
+            for f in faults
+        ]
+    randomize = getattr(scenario, "randomize", None)
+    fields = {}
+    for path, distribution in (randomize.fields if randomize else {}).items():
+        if re.fullmatch(r"faults\[\d+\]\.target", path) and (
+            distribution.choice
+        ):
+            names = [moved.get(n, n) for n in distribution.choice]
+            fields[path] = {"choice": list(dict.fromkeys(names))}
+    if fields:
+        out["randomize"] = {"fields": fields}
+    return out
+
+
+def overlay(scenario_path, sensors, scenario=None):
+    """The scenario overlay (a dict) with ``sensors`` as its only ones
+    (and the faults of ``scenario``, if given, on them)."""
     cams = [s for s in sensors if isinstance(s, DepthCameraConfig)]
     lasers = [s for s in sensors if isinstance(s, LaserScannerConfig)]
-    return {
+    out = {
         "base": str(Path(scenario_path).resolve()),
         "description": "sensor mounts chosen by closerange place",
         "cameras": [_sensor_yaml(s) for s in cams],
@@ -320,6 +385,9 @@ def overlay(scenario_path, sensors):
             + [{"name": s.name, "kind": "laser"} for s in lasers]
         },
     }
+    if scenario is not None:
+        out.update(_fault_overlay(scenario, sensors))
+    return out
 
 
 def _frames(config, scenario_path, scenario):
@@ -480,7 +548,7 @@ def place(
     with open(overlay_path, "w") as f:
         f.write(f"# closerange place {scenario_name} --mounts {mounts_path}\n")
         yaml.dump(
-            overlay(scenario_path, chosen),
+            overlay(scenario_path, chosen, scenario),
             f,
             Dumper=_Dumper,
             sort_keys=False,

@@ -156,6 +156,8 @@ def test_random_scenes_average_over_the_samples(tmp_path):
         _, scenario = load_scenario(str(result["overlay"]), seed=seed)
         scene = PlacementScene(scenario, "observed")
         sensors = scenario.cameras + scenario.lasers
+        # The scenario's fault injection moved to the placed sensors.
+        assert {f.target for f in scenario.faults} <= {s.name for s in sensors}
         for k, t in result["frames"]:
             if k == seed:
                 C = scene.pose_at(t)
