@@ -89,3 +89,31 @@ def test_a_fault_that_ends_clears_after_good_frames_and_the_monitor_recovers(
     h = scenario.octree.leaf_size
     assert np.all(d[after] > 0)
     assert abs(np.median(d[after]) - np.median(d[before])) < h
+
+
+def test_the_shadow_box_leaves_no_trace_in_what_the_monitor_reads(tmp_path):
+    """Why no blind-spot rule can both cover the shadow box and let the
+    demo's robot move (docs/close_range_monitor.md, *What a rule can
+    claim*): with and without the box, every sensor's sets and every
+    monitor output are identical at every sample, while the true distance
+    differs. Any rule is a function of what the sensors deliver, so a rule
+    that covers the box reports, in the demo without it, unobserved space
+    at most the box's distance from the robot."""
+    runs = {}
+    for name in ("shadow_box", "frozen_camera"):
+        scenario, _, _ = scenario_for(name, WIDTH, tmp_path, START)
+        scenario.faults = []  # the plain demo, with and without the box
+        runs[name] = simulate(scenario, 0.3, keep_tree=True)
+    box, demo = runs["shadow_box"], runs["frozen_camera"]
+    assert np.array_equal(box["tree"].sensor_flags, demo["tree"].sensor_flags)
+    for key in (
+        "min_distance",
+        "unobserved_distance",
+        "n_unobserved",
+        "sensor_fault",
+    ):
+        assert np.array_equal(box[key], demo[key]), key
+    after = box["t"] > 0.1
+    # The box is really there: the truth differs by more than 0.3 m.
+    gap = demo["true_distance"][after, 0] - box["true_distance"][after, 0]
+    assert np.all(gap > 0.3)
