@@ -47,12 +47,17 @@ from closerange.systems.mapping.octree_audit import (
     OctreeGroundTruthAudit,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
+from closerange.systems.mapping.robot_state_watch import (
+    RobotStateWatch,
+    RobotStateWatchConfig,
+)
 from closerange.systems.mapping.robot_volume import RobotVolume
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
 )
 from closerange.systems.perception.fault_injection import (
+    SIGNAL_SAMPLE_PERIOD,
     AddSignalFaults,
     faults_of,
 )
@@ -267,6 +272,27 @@ def add_close_range_monitor(
     )
     builder.Connect(
         grid_hold.get_output_port(), fuser.GetInputPort("close_range")
+    )
+    # Frozen measured positions carry no stamp: while they repeat bit for
+    # bit and the commanded path moves, every frame is robot_state.
+    watch = builder.AddNamedSystem(
+        "robot_state_watch",
+        RobotStateWatch(
+            plant.num_positions(robot),
+            # Checked at the measured stream's own rate (a faulted stream
+            # is a held sample of SIGNAL_SAMPLE_PERIOD): a freeze shows at
+            # the second check after it, before the next fusion.
+            RobotStateWatchConfig(
+                period=SIGNAL_SAMPLE_PERIOD,
+                clear_samples=scenario.octree.fault_clear_frames,
+            ),
+        ),
+    )
+    builder.Connect(measured, watch.GetInputPort("measured_positions"))
+    builder.Connect(robot_positions, watch.GetInputPort("commanded_positions"))
+    builder.Connect(
+        watch.GetOutputPort("robot_state_fault"),
+        fuser.GetInputPort("robot_state_fault"),
     )
 
     # Every camera and laser scanner (through its scheduled faults),

@@ -31,6 +31,7 @@ CASES = [
     ("delayed_camera", "bad_time"),
     ("shifted_mount", "inconsistent"),
     ("nan_robot_positions", "robot_state"),
+    ("frozen_robot_positions", "robot_state"),
 ]
 
 

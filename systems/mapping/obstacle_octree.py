@@ -908,6 +908,7 @@ class ObstacleOctreeFuser(LeafSystem):
         - rays_<sensor> (one per sensor)
         - X_WS_<sensor> (one per sensor)
         - robot_volume (optional)
+        - robot_state_fault (optional)
         output_ports:
         - octree
         - occupied_centres_W
@@ -938,6 +939,10 @@ class ObstacleOctreeFuser(LeafSystem):
       robot_volume: abstract (n_leaves,) bool, the leaves the robot's own
         geometry fills (``RobotVolume``): no body hides or starts there,
         so they are not in U(t). Unconnected: none.
+      robot_state_fault: [1] nonzero when the measured robot positions
+        the self-filters and C(t) read are not trustworthy
+        (``RobotStateWatch``: frozen): every sensor's frame is then
+        ``robot_state`` and C(t) the whole box. Unconnected: trusted.
 
     Outputs (all from the state written by the periodic update):
       octree: abstract :class:`ObstacleOctree`.
@@ -992,6 +997,9 @@ class ObstacleOctreeFuser(LeafSystem):
         ]
         self._robot_volume_port = self.DeclareAbstractInputPort(
             "robot_volume", AbstractValue.Make(np.zeros(0, bool))
+        )
+        self._robot_state_port = self.DeclareVectorInputPort(
+            "robot_state_fault", 1
         )
         empty = ObstacleOctree.empty(self.grid, self._names)
         self._octree_state = self.DeclareAbstractState(
@@ -1103,6 +1111,11 @@ class ObstacleOctreeFuser(LeafSystem):
         flags = np.zeros((n_s, self.grid.n_leaves), np.uint8)
         fault = np.zeros(n_s, np.int64)
         captures = []
+        # Robot positions the self-filters cannot trust (RobotStateWatch):
+        # every frame is robot_state, C(t) the whole box.
+        robot_state_bad = self._robot_state_port.HasValue(context) and not (
+            self._robot_state_port.Eval(context)[0] == 0
+        )
         for i, name in enumerate(self._names):
             rays = (
                 self._rays_ports[i].Eval(context)
@@ -1122,6 +1135,11 @@ class ObstacleOctreeFuser(LeafSystem):
             verdict, new = health.frame_verdict(
                 rays, before, t, self._rules, pose_ok
             )
+            if robot_state_bad and verdict not in (
+                SENSOR_MISSING,
+                SENSOR_BAD_TIME,
+            ):
+                verdict = SENSOR_ROBOT_STATE
             content = before.verdict
             ranges = before.ranges
             if pose_ok and verdict not in (
@@ -1172,7 +1190,10 @@ class ObstacleOctreeFuser(LeafSystem):
             if self._close_range_port.HasValue(context)
             else None
         )
-        if getattr(close_range, "positions_valid", True) is False:
+        if (
+            getattr(close_range, "positions_valid", True) is False
+            or robot_state_bad
+        ):
             close_range = None
         C, missing = close_range_mask(close_range, self.grid, X_WB)
         t_observed = min(captures) if captures else math.nan

@@ -69,6 +69,9 @@ SENSOR_FAULT_KINDS = (
 )
 SIGNAL_FAULT_KINDS = ("nan", "freeze", "delay")
 ROBOT_SIGNALS = ("robot_positions", "robot_torques")
+# [s] how often a SignalFaultInjector samples its signal (the measured
+# stream the monitor reads is then a held sample of this period).
+SIGNAL_SAMPLE_PERIOD = 0.005
 
 # [s] The sensor injector updates this long after each capture instant, so
 # that it sees the frame captured then (as the recording's playback does).
@@ -495,7 +498,7 @@ class SignalFaultInjector(LeafSystem):
       sample_period: [s] (> 0).
     """
 
-    def __init__(self, size, faults, sample_period=0.005):
+    def __init__(self, size, faults, sample_period=SIGNAL_SAMPLE_PERIOD):
         super().__init__()
         for fault in faults:
             validate_config(fault)
@@ -569,7 +572,9 @@ class SignalFaultInjector(LeafSystem):
         output.SetFromVector(value)
 
 
-def AddSignalFaults(builder, port, faults, name, sample_period=0.005):
+def AddSignalFaults(
+    builder, port, faults, name, sample_period=SIGNAL_SAMPLE_PERIOD
+):
     """``port`` (a vector OutputPort) through a SignalFaultInjector named
     ``faults_<name>`` applying ``faults`` (those whose target is
     ``name``); ``port`` itself when there are none."""
