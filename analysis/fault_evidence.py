@@ -40,14 +40,19 @@ def false_alarm_measures(log):
         "samples": int(len(d)),
         "median_gap_m": float(np.median(truth - d)),
         "share_far_below": float(np.mean(d < truth - FAR_BELOW)),
-        "share_stop_alarm": float(
-            np.mean((d < STOP_DISTANCE) & (truth > CLEAR_DISTANCE))
-        ),
+        "share_stop_alarm": stop_alarm_share(d, truth),
         "share_zero": float(np.mean(d <= 0.0)),
     }
     if "sensor_fault" in log:
         fault = np.asarray(log["sensor_fault"])[ok]
         out["share_sensor_fault"] = float(np.mean(np.any(fault > 0, axis=1)))
+    if "unobserved_distance" in log:
+        u = np.asarray(log["unobserved_distance"])[ok, 0]
+        out["share_stop_alarm_with_unobserved"] = stop_alarm_share(
+            np.fmin(d, u), truth
+        )
+        out["share_unobserved_positive"] = float(np.mean(u > 0))
+        out["unobserved_distance_median_m"] = float(np.median(u))
     if "blind_spot" in log:
         out["share_blind_spot"] = float(
             np.mean(np.asarray(log["blind_spot"])[ok, 0] > 0)
@@ -108,8 +113,10 @@ def fault_table(width, duration=DURATION):
     return header + "\n" + "\n".join(lines)
 
 
-# The seed's two assumptions as options, on the fault-free scenario: how
-# much of C(t) stays unobserved, and how near the robot it is.
+# The seed's two assumptions as options, on the fault-free scenario and on
+# the shadow box: how much of C(t) stays unobserved, how near the robot it
+# is, what a supervisor stopping on min(min_distance, unobserved_distance)
+# would do, and whether the box is still covered.
 ASSUMPTIONS = (
     ("none (default)", {}),
     ("robot_shadow: free", {"robot_shadow": "free"}),
@@ -120,27 +127,75 @@ ASSUMPTIONS = (
 )
 
 
-def assumption_table(width, duration=DURATION):
+def stop_alarm_share(distance, truth):
+    """Share of samples where ``distance`` is below STOP_DISTANCE while
+    the truth is above CLEAR_DISTANCE (a stop with no one near)."""
+    return float(
+        np.mean((distance < STOP_DISTANCE) & (truth > CLEAR_DISTANCE))
+    )
+
+
+def next_to_robot_split(tree, robot_volume):
+    """(n, n_outside_every_view) of the U(t) leaves that touch (face, edge
+    or corner) a leaf the robot fills: how many of them lie in no sensor's
+    field of view at all, i.e. no rule that reads the sensors can ever see
+    them free."""
+    from scipy import ndimage
+
+    shape = tree.grid.shape
+    solid = np.asarray(robot_volume, bool).reshape(shape)
+    touching = ndimage.binary_dilation(solid, np.ones((3, 3, 3), bool))
+    near = tree.unobserved.reshape(shape) & touching & ~solid
+    view = np.bitwise_or.reduce(tree.sensor_flags, axis=0) & 1  # FLAG_VIEW
+    outside = near & (view.reshape(shape) == 0)
+    return int(np.count_nonzero(near)), int(np.count_nonzero(outside))
+
+
+def blind_spot_table(width, duration=DURATION):
     import dataclasses
 
-    from tests.fixtures.fault_study import scenario_for, simulate
+    from tests.fixtures.fault_study import evaluate, scenario_for, simulate
 
     lines = [
-        "| assumptions | unobserved_share (median) | "
-        "unobserved_distance (median) [m] | samples with blind_spot |",
-        "|---|---|---|---|",
+        "| assumptions | unobserved_share (median) | unobserved_distance "
+        "median / max [m] | samples with unobserved_distance > 0 | "
+        "stop alarms, min_distance alone | stop alarms, min(min_distance, "
+        "unobserved_distance) | U(t) leaves touching the robot's filled "
+        "leaves: in no sensor's field of view | shadow box: samples safe |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for label, options in ASSUMPTIONS:
-        scenario, _, _ = scenario_for("frozen_camera", width)
-        scenario.faults = []
-        scenario.octree = dataclasses.replace(scenario.octree, **options)
-        log = simulate(scenario, duration)
-        after = np.isfinite(log["min_distance"][:, 0])
-        share = np.median(log["unobserved_share"][after, 0])
-        u = np.median(log["unobserved_distance"][after, 0])
-        blind = np.mean(log["blind_spot"][after, 0] > 0)
-        lines.append(f"| {label} | {share:.3f} | {u:.3f} | {blind:.0%} |")
-        print(lines[-1], flush=True)
+    with tempfile.TemporaryDirectory() as directory:
+        for label, options in ASSUMPTIONS:
+            runs = {}
+            for name in ("frozen_camera", "shadow_box"):
+                scenario, _, _ = scenario_for(name, width, directory)
+                scenario.faults = []
+                scenario.octree = dataclasses.replace(
+                    scenario.octree, **options
+                )
+                runs[name] = (
+                    simulate(scenario, duration, keep_tree=True),
+                    scenario,
+                )
+            log, scenario = runs["frozen_camera"]
+            after = np.isfinite(log["min_distance"][:, 0])
+            d = log["min_distance"][after, 0]
+            u = log["unobserved_distance"][after, 0]
+            truth = log["true_distance"][after, 0]
+            share = np.median(log["unobserved_share"][after, 0])
+            near, outside = next_to_robot_split(
+                log["tree"], log["robot_volume"]
+            )
+            box = evaluate(*runs["shadow_box"], None)
+            safe = f"{box['samples'] - box['violations']} / {box['samples']}"
+            lines.append(
+                f"| {label} | {share:.3f} | {np.median(u):.3f} / "
+                f"{np.max(u):.3f} | {np.mean(u > 0):.0%} | "
+                f"{stop_alarm_share(d, truth):.0%} | "
+                f"{stop_alarm_share(np.fmin(d, u), truth):.0%} | "
+                f"{outside} of {near} | {safe} |"
+            )
+            print(lines[-1], flush=True)
     return "\n".join(lines)
 
 
@@ -157,7 +212,12 @@ def markdown(width, duration=DURATION):
         "the fault's start.\n\n"
         + fault_table(width, duration)
         + "\n\nU(t) without faults, under the seed's assumptions "
-        "(`ObstacleOctreeConfig`):\n\n" + assumption_table(width, duration)
+        f"(`ObstacleOctreeConfig`), {width}×{width * 3 // 4} cameras, "
+        f"{duration} s. *Stop alarms*: samples below {STOP_DISTANCE} m "
+        f"while the truth is above {CLEAR_DISTANCE} m. *Shadow box*: the "
+        "same run with the box, samples where `min_distance` <= truth + "
+        "one leaf diagonal or `unobserved_distance` <= truth with "
+        "`blind_spot` set.\n\n" + blind_spot_table(width, duration)
     )
 
 
