@@ -151,6 +151,23 @@ def next_to_robot_split(tree, robot_volume):
     return int(np.count_nonzero(near)), int(np.count_nonzero(outside))
 
 
+def box_share_in_unobserved(tree, n=5):
+    """Share of an n³ lattice of points of the shadow box (world frame)
+    whose leaf is in U(t): the box's own space is reported, not only some
+    other blind spot nearer the robot."""
+    from tests.fixtures.fault_study import SHADOW_BOX_CENTRE, SHADOW_BOX_SIZE
+
+    axes = [
+        c + np.linspace(-0.49, 0.49, n) * s
+        for c, s in zip(SHADOW_BOX_CENTRE, SHADOW_BOX_SIZE)
+    ]
+    p_W = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    p_B = tree.X_WB.inverse().multiply(p_W.T).T
+    flat = tree.grid.flat_index_B(p_B)
+    inside = flat >= 0
+    return float(np.mean(inside & tree.unobserved[np.maximum(flat, 0)]))
+
+
 def blind_spot_table(width, duration=DURATION):
     import dataclasses
 
@@ -161,8 +178,9 @@ def blind_spot_table(width, duration=DURATION):
         "median / max [m] | samples with unobserved_distance > 0 | "
         "stop alarms, min_distance alone | stop alarms, min(min_distance, "
         "unobserved_distance) | U(t) leaves touching the robot's filled "
-        "leaves: in no sensor's field of view | shadow box: samples safe |",
-        "|---|---|---|---|---|---|---|---|",
+        "leaves: in no sensor's field of view | shadow box: samples safe | "
+        "shadow box: share of its points in U(t) at the end |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     with tempfile.TemporaryDirectory() as directory:
         for label, options in ASSUMPTIONS:
@@ -188,12 +206,14 @@ def blind_spot_table(width, duration=DURATION):
             )
             box = evaluate(*runs["shadow_box"], None)
             safe = f"{box['samples'] - box['violations']} / {box['samples']}"
+            in_u = box_share_in_unobserved(runs["shadow_box"][0]["tree"])
             lines.append(
                 f"| {label} | {share:.3f} | {np.median(u):.3f} / "
                 f"{np.max(u):.3f} | {np.mean(u > 0):.0%} | "
                 f"{stop_alarm_share(d, truth):.0%} | "
                 f"{stop_alarm_share(np.fmin(d, u), truth):.0%} | "
-                f"{outside} of {near} | {safe} |"
+                f"{outside} of {near} | {safe} | "
+                f"{in_u:.0%} |"
             )
             print(lines[-1], flush=True)
     return "\n".join(lines)
