@@ -18,6 +18,10 @@ from closerange.systems.mapping.robot_state_watch import (
     _Memory,
     verdict,
 )
+from closerange.systems.mapping.sensor_health import (
+    SENSOR_OK,
+    SENSOR_ROBOT_STATE,
+)
 
 PERIOD = 0.1
 CONFIG = RobotStateWatchConfig(period=PERIOD, clear_samples=2)
@@ -135,3 +139,39 @@ def test_bad_config_names_the_field_and_value(field, value):
     config = RobotStateWatchConfig(**{field: value})
     with pytest.raises(ConfigError, match=field):
         RobotStateWatch(1, config)
+
+
+def test_the_fusers_robot_state_input_faults_every_sensor_and_c_of_t():
+    """On the analytic two-camera scene of tests/test_sensor_health.py:
+    while robot_state_fault is set, every sensor is robot_state and C(t)
+    is the whole box (flagged); after it clears, fault_clear_frames good
+    frames clear the sensors."""
+    from tests.test_obstacle_octree import fixed_context
+    from tests.test_sensor_health import POSES, _fuser
+    from tests.test_sensor_health import _frame as frame
+
+    rng = np.random.default_rng(5)
+    fuser, memory, out = _fuser(), None, []
+    # C(t): the lower half of the box.
+    n = fuser.grid.n_leaves
+    half = np.zeros(fuser.grid.shape, bool)
+    half[:, :, : fuser.grid.shape[2] // 2] = True
+    for k, bad in enumerate([0, 0, 1, 1, 0, 0, 0]):
+        a, b = frame(rng, k)
+        context = fixed_context(
+            fuser,
+            {"cam_a": a, "cam_b": b},
+            POSES,
+            close_range=half.reshape(n),
+            t=k / 30.0 + 1e-3,
+        )
+        fuser.GetInputPort("robot_state_fault").FixValue(context, [bad])
+        tree, memory = fuser.compute(context, memory)
+        out.append(([int(c) for c in tree.sensor_fault], tree))
+    codes = [c for c, _ in out]
+    state = SENSOR_ROBOT_STATE
+    ok = [SENSOR_OK, SENSOR_OK]
+    assert codes == [ok, ok, [state] * 2, [state] * 2, [state] * 2, ok, ok]
+    assert [t.close_range_missing for _, t in out][1:4] == [False, True, True]
+    assert np.all(out[2][1].in_close_range)
+    assert np.count_nonzero(out[1][1].in_close_range) < n
