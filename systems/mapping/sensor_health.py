@@ -10,7 +10,9 @@ applies is the frame's verdict):
 * ``bad_time``: the capture time is not finite, lies in the future, or went
   backwards; or the sequence number went backwards.
 * ``robot_state``: the self-filter could not classify the frame (non-finite
-  robot positions).
+  robot positions), or the fuser's ``robot_state_fault`` input says the
+  measured positions are frozen
+  (:mod:`closerange.systems.mapping.robot_state_watch`).
 * ``invalid_pose``: the sensor's pose (X_WS, the self-filter's X_PS or the
   tree's X_WB) is not finite.
 * ``stale``: the frame is older than one period plus ``stale_margin``.
