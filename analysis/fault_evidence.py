@@ -151,6 +151,29 @@ def next_to_robot_split(tree, robot_volume):
     return int(np.count_nonzero(near)), int(np.count_nonzero(outside))
 
 
+def enclosed_not_free(tree, robot_volume):
+    """(leaves, components) of the not-free space (not seen free, not
+    trusted by the expiry rule, not filled by the robot, no O(t) leaf)
+    that is enclosed: 26-connected components touching neither the box's
+    sides or top nor an O(t) leaf. Only such space could a rule clear by
+    "nothing can have entered it" (the laser plane and free space around
+    it); the rest connects to where bodies come from."""
+    from scipy import ndimage
+
+    shape = tree.grid.shape
+    solid = np.asarray(robot_volume, bool).reshape(shape)
+    labels = tree.labels.reshape(shape)
+    trusted = tree.free_until.reshape(shape) > tree.time
+    not_free = ~((labels == 1) | trusted | solid)
+    parts, n = ndimage.label(not_free, np.ones((3, 3, 3), bool))
+    edge = np.zeros(shape, bool)
+    edge[[0, -1]] = edge[:, [0, -1]] = edge[:, :, -1] = True
+    open_ids = np.unique(parts[(edge | (labels >= 2)) & not_free])
+    enclosed = not_free & ~np.isin(parts, open_ids)
+    n_enclosed = len(np.unique(parts[enclosed]))
+    return int(np.count_nonzero(enclosed)), n_enclosed
+
+
 def box_share_in_unobserved(tree, n=5):
     """Share of an n³ lattice of points of the shadow box (world frame)
     whose leaf is in U(t): the box's own space is reported, not only some
@@ -179,8 +202,9 @@ def blind_spot_table(width, duration=DURATION):
         "stop alarms, min_distance alone | stop alarms, min(min_distance, "
         "unobserved_distance) | U(t) leaves touching the robot's filled "
         "leaves: in no sensor's field of view | shadow box: samples safe | "
-        "shadow box: share of its points in U(t) at the end |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "shadow box: share of its points in U(t) at the end | not-free "
+        "leaves enclosed by the robot and free space (components) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     with tempfile.TemporaryDirectory() as directory:
         for label, options in ASSUMPTIONS:
@@ -207,13 +231,16 @@ def blind_spot_table(width, duration=DURATION):
             box = evaluate(*runs["shadow_box"], None)
             safe = f"{box['samples'] - box['violations']} / {box['samples']}"
             in_u = box_share_in_unobserved(runs["shadow_box"][0]["tree"])
+            enclosed, parts = enclosed_not_free(
+                log["tree"], log["robot_volume"]
+            )
             lines.append(
                 f"| {label} | {share:.3f} | {np.median(u):.3f} / "
                 f"{np.max(u):.3f} | {np.mean(u > 0):.0%} | "
                 f"{stop_alarm_share(d, truth):.0%} | "
                 f"{stop_alarm_share(np.fmin(d, u), truth):.0%} | "
                 f"{outside} of {near} | {safe} | "
-                f"{in_u:.0%} |"
+                f"{in_u:.0%} | {enclosed} ({parts}) |"
             )
             print(lines[-1], flush=True)
     return "\n".join(lines)
