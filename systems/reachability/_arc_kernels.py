@@ -45,8 +45,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from closerange.systems.reachability._sweep_kernels import add_z_run
-
 TWO_PI = 2.0 * math.pi
 
 
@@ -128,17 +126,41 @@ def arc_members(cloud, sweep, o_W, s, budget):
 
 
 @njit(cache=True)
-def _arc_box(rho, phi, e_lo, e_hi):
+def _point_square_distance2(px, py, x0, y0, s):
+    """Squared distance from (px, py) to the square [x0, x0 + s] x [y0, y0
+    + s]."""
+    dx = 0.0
+    if px < x0:
+        dx = x0 - px
+    elif px > x0 + s:
+        dx = px - x0 - s
+    dy = 0.0
+    if py < y0:
+        dy = y0 - py
+    elif py > y0 + s:
+        dy = py - y0 - s
+    return dx * dx + dy * dy
+
+
+@njit(cache=True)
+def _time_level(tau, levels, quantum):
+    """Index of the last of ``levels`` (k quantum) that is <= tau."""
+    n_levels = levels.shape[0]
+    level = 0
+    if n_levels > 1:
+        level = min(n_levels - 1, np.int64(math.floor(tau / quantum)))
+        while level > 0 and levels[level] > tau:
+            level -= 1
+    return level
+
+
+@njit(cache=True)
+def _arc_box(rho, a0, width, u_ax, u_ay, u_bx, u_by):
     """(x_lo, x_hi, y_lo, y_hi) about the axis of the arc of radius rho over
-    the angles phi + [e_lo, e_hi]: its end points and the axis extremes it
-    passes."""
-    a0 = phi + e_lo
-    a1 = phi + e_hi
-    x0, y0 = rho * math.cos(a0), rho * math.sin(a0)
-    x1, y1 = rho * math.cos(a1), rho * math.sin(a1)
-    x_lo, x_hi = min(x0, x1), max(x0, x1)
-    y_lo, y_hi = min(y0, y1), max(y0, y1)
-    width = e_hi - e_lo
+    the angles [a0, a0 + width], whose ends are the unit vectors u_a, u_b:
+    its end points and the axis extremes it passes."""
+    x_lo, x_hi = rho * min(u_ax, u_bx), rho * max(u_ax, u_bx)
+    y_lo, y_hi = rho * min(u_ay, u_by), rho * max(u_ay, u_by)
     for q in range(4):
         if _wrap(q * 0.5 * math.pi - a0) <= width:
             if q == 0:
@@ -158,8 +180,19 @@ def arc_index_bounds(arcs, s, lo, hi):
     member's tube can meet (the arc's box grown by r_i)."""
     rho, phi, z, r, o_W = arcs.rho, arcs.phi, arcs.z, arcs.r, arcs.o_W
     e_lo, e_hi = arcs.e_lo, arcs.e_hi
+    cos_lo, sin_lo = math.cos(e_lo), math.sin(e_lo)
+    cos_hi, sin_hi = math.cos(e_hi), math.sin(e_hi)
     for i in range(rho.shape[0]):
-        x_lo, x_hi, y_lo, y_hi = _arc_box(rho[i], phi[i], e_lo, e_hi)
+        c_i, s_i = math.cos(phi[i]), math.sin(phi[i])
+        x_lo, x_hi, y_lo, y_hi = _arc_box(
+            rho[i],
+            phi[i] + e_lo,
+            e_hi - e_lo,
+            c_i * cos_lo - s_i * sin_lo,
+            s_i * cos_lo + c_i * sin_lo,
+            c_i * cos_hi - s_i * sin_hi,
+            s_i * cos_hi + c_i * sin_hi,
+        )
         bounds = (
             (o_W[0] + x_lo, o_W[0] + x_hi),
             (o_W[1] + y_lo, o_W[1] + y_hi),
@@ -228,19 +261,38 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
     arc_w = e_hi - e_lo
     inv_speed = 1.0 / speed
     quantum = levels[1] - levels[0] if n_levels > 1 else 1.0
+    nz = diff.shape[3] - 1
+    lo_z = lo[2]
+    # The arc's ends from cos, sin of phi_i: two sines per member, not four.
+    cos_lo, sin_lo = math.cos(e_lo), math.sin(e_lo)
+    cos_hi, sin_hi = math.cos(e_hi), math.sin(e_hi)
     for i in range(rho.shape[0]):
         rho_i = rho[i]
         r_i = r[i]
-        a_lo = phi[i] + e_lo  # the arc: [a_lo, a_lo + arc_w]
+        rr_i = r_i * r_i
+        z_i = z[i]
+        phi_i = phi[i]
+        a_lo = phi_i + e_lo  # the arc: [a_lo, a_lo + arc_w]
         mu = math.pi
         if r_i < rho_i:
             mu = math.asin(r_i / rho_i)
-        end_ax = o_W[0] + rho_i * math.cos(a_lo)
-        end_ay = o_W[1] + rho_i * math.sin(a_lo)
-        end_bx = o_W[0] + rho_i * math.cos(a_lo + arc_w)
-        end_by = o_W[1] + rho_i * math.sin(a_lo + arc_w)
+        level_i = _time_level(t[i], levels, quantum)
+        # The z run of a column at radial gap 0 (half height r_i).
+        run_lo = max(np.int64(0), np.int64(math.floor((z_i - r_i) / s)) - lo_z)
+        run_hi = min(nz - 1, np.int64(math.floor((z_i + r_i) / s)) - lo_z)
+        c_i, s_i = math.cos(phi_i), math.sin(phi_i)
+        u_ax = c_i * cos_lo - s_i * sin_lo
+        u_ay = s_i * cos_lo + c_i * sin_lo
+        u_bx = c_i * cos_hi - s_i * sin_hi
+        u_by = s_i * cos_hi + c_i * sin_hi
+        end_ax = o_W[0] + rho_i * u_ax
+        end_ay = o_W[1] + rho_i * u_ay
+        end_bx = o_W[0] + rho_i * u_bx
+        end_by = o_W[1] + rho_i * u_by
         # Candidate columns: the arc's box grown by r_i.
-        x_lo, x_hi, y_lo, y_hi = _arc_box(rho_i, phi[i], e_lo, e_hi)
+        x_lo, x_hi, y_lo, y_hi = _arc_box(
+            rho_i, a_lo, arc_w, u_ax, u_ay, u_bx, u_by
+        )
         ix_lo = max(lo[0], np.int64(math.floor((o_W[0] + x_lo - r_i) / s)))
         ix_hi = min(
             lo[0] + nx - 1, np.int64(math.floor((o_W[0] + x_hi + r_i) / s))
@@ -272,60 +324,75 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
                 # Rows whose whole cell lies within |y - o_y| < y_hole.
                 hole_lo = np.int64(math.floor((o_W[1] - y_hole) / s)) + 1
                 hole_hi = np.int64(math.floor((o_W[1] + y_hole) / s)) - 1
-            for iy in range(jy_lo, jy_hi + 1):
-                if hole_lo <= iy <= hole_hi:
-                    continue
-                gy = iy - lo[1]
-                d = max(0.0, rho_min[gx, gy] - rho_i, rho_i - rho_max[gx, gy])
-                if d > r_i:
-                    continue
-                theta_min = 0.0
-                width = beta_w[gx, gy]
-                if width >= 0.0:
-                    b_lo = beta_lo[gx, gy]
-                    # Does the arc meet the span? Offsets of the span's ends
-                    # from the arc's start, mod 2 pi.
-                    start = _wrap(b_lo - a_lo)
-                    overlap = start <= arc_w or start + width >= TWO_PI
-                    if not overlap:
-                        x0 = ix * s
-                        y0 = iy * s
-                        d = min(
-                            _point_square_distance(end_ax, end_ay, x0, y0, s),
-                            _point_square_distance(end_bx, end_by, x0, y0, s),
-                        )
-                        if d > r_i:
-                            continue
-                    # Smallest |theta| in [e_lo, e_hi] whose angle is within
-                    # mu of the span: forward to its start or back to its end.
-                    wide_lo = b_lo - mu
-                    wide_w = width + 2.0 * mu
-                    if wide_w < TWO_PI and _wrap(phi[i] - wide_lo) > wide_w:
-                        forward = _wrap(wide_lo - phi[i])
-                        backward = _wrap(phi[i] - (wide_lo + wide_w))
-                        theta_min = math.inf
-                        if forward <= e_hi:
-                            theta_min = forward
-                        if backward <= -e_lo and backward < theta_min:
-                            theta_min = backward
-                        if theta_min == math.inf:
-                            theta_min = 0.0  # Rounding: stay conservative.
-                tau = max(t[i], theta_min * inv_speed)
-                level = 0
-                if n_levels > 1:
-                    # levels[k] = k quantum: the last level <= tau.
-                    level = min(
-                        n_levels - 1, np.int64(math.floor(tau / quantum))
+            for side in range(2):
+                if side == 0:
+                    row_lo, row_hi = jy_lo, min(jy_hi, hole_lo - 1)
+                else:
+                    row_lo, row_hi = max(jy_lo, hole_hi + 1), jy_hi
+                for iy in range(row_lo, row_hi + 1):
+                    gy = iy - lo[1]
+                    d = max(
+                        0.0, rho_min[gx, gy] - rho_i, rho_i - rho_max[gx, gy]
                     )
-                    while level > 0 and levels[level] > tau:
-                        level -= 1
-                add_z_run(
-                    diff,
-                    level,
-                    gx,
-                    gy,
-                    z[i],
-                    math.sqrt(max(0.0, r_i * r_i - d * d)),
-                    lo[2],
-                    s,
-                )
+                    if d > r_i:
+                        continue
+                    level = level_i
+                    width = beta_w[gx, gy]
+                    if width >= 0.0:
+                        # The span [delta, delta + width] seen from phi_i,
+                        # forward (phi_i and beta_lo are in [0, 2 pi)).
+                        delta = beta_lo[gx, gy] - phi_i
+                        if delta < 0.0:
+                            delta += TWO_PI
+                        start = delta - e_lo  # from the arc's start
+                        if start >= TWO_PI:
+                            start -= TWO_PI
+                        if start > arc_w and start + width < TWO_PI:
+                            # The arc misses the span: its nearer end.
+                            x0 = ix * s
+                            y0 = iy * s
+                            dd = min(
+                                _point_square_distance2(
+                                    end_ax, end_ay, x0, y0, s
+                                ),
+                                _point_square_distance2(
+                                    end_bx, end_by, x0, y0, s
+                                ),
+                            )
+                            if dd > rr_i:
+                                continue
+                            d = math.sqrt(dd)
+                        # Smallest |theta| in [e_lo, e_hi] whose angle is
+                        # within mu of the span: forward to its start or back
+                        # to its end (none needed if phi_i is within).
+                        forward = delta - mu
+                        backward = TWO_PI - (delta + width + mu)
+                        theta_min = min(
+                            forward if forward <= e_hi else math.inf,
+                            backward if backward <= -e_lo else math.inf,
+                        )
+                        outside = (
+                            (forward > 0.0)
+                            & (backward > 0.0)
+                            & (theta_min < math.inf)
+                        )
+                        # theta_min inf: rounding; stay conservative (0).
+                        tau = theta_min * inv_speed if outside else 0.0
+                        if tau > levels[level_i]:
+                            level = max(
+                                level_i, _time_level(tau, levels, quantum)
+                            )
+                    if d == 0.0:
+                        z_lo, z_hi = run_lo, run_hi
+                    else:
+                        h = math.sqrt(max(0.0, rr_i - d * d))
+                        z_lo = max(
+                            np.int64(0),
+                            np.int64(math.floor((z_i - h) / s)) - lo_z,
+                        )
+                        z_hi = min(
+                            nz - 1, np.int64(math.floor((z_i + h) / s)) - lo_z
+                        )
+                    if z_lo <= z_hi:
+                        diff[level, gx, gy, z_lo] += 1
+                        diff[level, gx, gy, z_hi + 1] -= 1
