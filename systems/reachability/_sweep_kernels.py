@@ -616,7 +616,7 @@ def _cell_size(rho, along, phi, span, sizing):
     sizes.append(sizing.s_max)
     lo = 0
     hi = len(sizes) - 1
-    hi_visits, _ = _polar_cost(rho, along, phi, span, sizes[hi])
+    hi_visits = -1.0  # not yet estimated: only for the coarsest size
     while lo < hi:
         mid = (lo + hi) // 2
         visits, cells = _polar_cost(rho, along, phi, span, sizes[mid])
@@ -625,6 +625,8 @@ def _cell_size(rho, along, phi, span, sizing):
             hi_visits = visits
         else:
             lo = mid + 1
+    if hi_visits < 0.0:
+        hi_visits, _ = _polar_cost(rho, along, phi, span, sizes[hi])
     return sizes[lo], hi_visits
 
 

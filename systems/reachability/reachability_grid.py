@@ -589,7 +589,8 @@ class RobotSweepModel:
                     collapsed, visits = kernels.polar_sweep_collapse(
                         cloud, sweep, sizing
                     )
-                    work[0] += visits
+                    if work is not None:
+                        work[0] += visits
                 except ValueError:
                     raise ValueError(
                         "ReachabilityGridSystem: the polar grid of a sweep "
@@ -604,9 +605,10 @@ class RobotSweepModel:
             clouds += [_placed(cloud, sweep) for cloud, sweep in others]
         cloud = _concatenate(clouds)
         kernels.quantise_times(cloud.t, self.time_quantum)
-        work[0] += POINT_WORK * (
-            len(cloud.p) + sum(len(c.p) for c, _ in parts)
-        )
+        if work is not None:
+            work[0] += POINT_WORK * (
+                len(cloud.p) + sum(len(c.p) for c, _ in parts)
+            )
         return cloud
 
     def _sampled_gather(self, parts, s):
@@ -788,6 +790,8 @@ class RobotSweepModel:
                 balls.append(self._gather(fixed_parts, sizing, work))
             if moving_parts:
                 balls.append(self._gather(moving_parts, world_sizing, work))
+        if work is None:
+            return balls, arcs
         s = self.config.resolution
         for arc in arcs:
             work[0] += ARC_COLUMN_WORK * float(
@@ -852,12 +856,12 @@ class RobotSweepModel:
             )
             for link in self.links
         ]
-        return self._grid(X_W, q, self.cell_budget, time, [0.0])
+        return self._grid(X_W, q, self.cell_budget, time, None)
 
     def _grid(self, X_W, q, cell_budget, time, work):
         """The ReachabilityGrid for link poses X_W and positions q, with
         polar cells by ``cell_budget``; the estimated work is added to
-        work[0]."""
+        work[0] (work None: not estimated)."""
         config = self.config
         balls, arcs = self._last_sweeps(X_W, q, cell_budget, work)
 
@@ -920,14 +924,18 @@ class RobotSweepModel:
         # Counted at the min-time levels in boolean mode too: a robot gets
         # one cell budget in both modes, so boolean mode marks exactly the
         # min-time grid's cells.
-        work[0] += GRID_CELL_WORK * grid.size * (self.config.time_levels + 1)
+        if work is not None:
+            work[0] += (
+                GRID_CELL_WORK * grid.size * (self.config.time_levels + 1)
+            )
         for translation in translations:
             if translation.D_hi > translation.D_lo:
                 grid = kernels.dilate_along_axis(
                     grid, translation, s, self.time_quantum
                 )
-                shifts = (translation.D_hi - translation.D_lo) / s + 3
-                work[0] += GRID_CELL_WORK * grid.size * shifts
+                if work is not None:
+                    shifts = (translation.D_hi - translation.D_lo) / s + 3
+                    work[0] += GRID_CELL_WORK * grid.size * shifts
         return ReachabilityGrid(
             resolution=s,
             time_horizon=config.time_horizon,
