@@ -47,12 +47,18 @@ from closerange.systems.mapping.octree_audit import (
     OctreeGroundTruthAudit,
 )
 from closerange.systems.mapping.octree_meshcat import CloseRangeMeshcatDrawer
+from closerange.systems.mapping.robot_state_watch import (
+    RobotStateWatch,
+    RobotStateWatchConfig,
+)
 from closerange.systems.mapping.robot_volume import RobotVolume
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
     resolve_frame,
 )
 from closerange.systems.perception.fault_injection import (
+    ROBOT_SIGNALS,
+    SIGNAL_SAMPLE_PERIOD,
     AddSignalFaults,
     faults_of,
 )
@@ -267,6 +273,27 @@ def add_close_range_monitor(
     )
     builder.Connect(
         grid_hold.get_output_port(), fuser.GetInputPort("close_range")
+    )
+    # Frozen measured positions carry no stamp: while they repeat bit for
+    # bit and the commanded path moves, every frame is robot_state.
+    watch = builder.AddNamedSystem(
+        "robot_state_watch",
+        RobotStateWatch(
+            plant.num_positions(robot),
+            # Checked at the measured stream's own rate (a faulted stream
+            # is a held sample of SIGNAL_SAMPLE_PERIOD): a freeze shows at
+            # the second check after it, before the next fusion.
+            RobotStateWatchConfig(
+                period=SIGNAL_SAMPLE_PERIOD,
+                clear_samples=scenario.octree.fault_clear_frames,
+            ),
+        ),
+    )
+    builder.Connect(measured, watch.GetInputPort("measured_positions"))
+    builder.Connect(robot_positions, watch.GetInputPort("commanded_positions"))
+    builder.Connect(
+        watch.GetOutputPort("robot_state_fault"),
+        fuser.GetInputPort("robot_state_fault"),
     )
 
     # Every camera and laser scanner (through its scheduled faults),
@@ -580,8 +607,20 @@ METRIC_NOTES = {
     "event_uncovered_miss": "some such instant has min(min_distance, "
     "unobserved_distance) above the true distance by more than a leaf "
     "diagonal: neither O(t) nor the unobserved space U(t) warned",
-    "fault_detection_delay_s": "not measured: the scenario has no faults: "
-    "section yet (issue #15)",
+    "fault_detection_delay_s": "[s] from the first frame an injected "
+    "sensor fault touches to the capture time of the frames in the first "
+    "tree logged after the start that flags that sensor (0: flagged in a "
+    "tree of older frames; NaN: no fault injected, or never flagged)",
+    "event_fault_late": "an injected fault of a kind the health checks "
+    "claim to catch (FAULT_KINDS_DETECTED) was not flagged within one frame "
+    "period of the first frame it touches (NaN: none injected)",
+}
+
+#: Injected sensor faults the fuser's health checks claim to flag within a
+#: frame (systems/mapping/sensor_health.py): lasers get no blind check.
+FAULT_KINDS_DETECTED = {
+    "camera": ("freeze", "blind", "nan", "drop", "delay"),
+    "laser": ("freeze", "nan", "drop", "delay"),
 }
 
 
@@ -624,9 +663,22 @@ def metrics(log, scenario, timing):
             totals["false_alarm_leaves"], totals["obstacle_leaves"]
         )
         out["audits"] = totals["audits"]
+    # A false fault alarm: a fault raised after every sensor had delivered
+    # and before any injected fault began.
+    injected = [
+        f
+        for f in scenario.faults
+        if f.start < timing["sim_time_s"] and f.target not in ROBOT_SIGNALS
+    ]
+    # Causal: a row logged before the injected fault began cannot show it
+    # (a pose fault can show in a tree fused from frames that predate it:
+    # the pose is read at the fusion).
+    before = t < min((f.start for f in injected), default=math.inf)
     all_delivered = np.flatnonzero(~fault)
     out["event_fault_flag"] = (
-        float(np.any(fault[all_delivered[0] :])) if len(all_delivered) else 1.0
+        float(np.any((fault & before)[all_delivered[0] :]))
+        if len(all_delivered)
+        else 1.0
     )
     cycles = timing["sim_time_s"] / scenario.octree.update_period
     out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
@@ -649,8 +701,50 @@ def metrics(log, scenario, timing):
         )
     else:
         out["unobserved_covered"] = math.nan
-    out["fault_detection_delay_s"] = math.nan
+    out.update(_fault_detection(log, scenario, injected))
     return out
+
+
+def _fault_detection(log, scenario, injected):
+    """Detection delay of the first injected sensor fault (validation).
+
+    The row logged at t shows the tree fused at the last fusion instant
+    t_f <= t, from the frames captured one fusion period before it (the
+    fuser at t_k reads the images captured at t_(k-1)); the delay runs
+    from the first frame the fault touches to that capture time, at the
+    first row logged after the start that flags the sensor (0 when a pose
+    fault shows in a tree of older frames). Exact when the log period is
+    the fusion period (close_range_monitor_random); coarser rows give an
+    upper bound."""
+    if not injected:
+        return {
+            "fault_detection_delay_s": math.nan,
+            "event_fault_late": math.nan,
+        }
+    fault = min(injected, key=lambda f: f.start)
+    names = [s.name for s in scenario.octree.sensors]
+    kinds = {s.name: s.kind for s in scenario.octree.sensors}
+    rates = {c.name: c.rate_hz for c in scenario.cameras + scenario.lasers}
+    period = 1.0 / rates[fault.target]
+    fusion = scenario.octree.update_period
+    t = log["t"]
+    column = log["sensor_fault"][:, names.index(fault.target)]
+    # The first frame the fault touches (one that starts between two
+    # frames shows in the next one).
+    first = math.ceil(fault.start / period - 1e-6) * period
+    captured = (np.floor(t / fusion + 1e-6) - 1.0) * fusion
+    raised = (column > 0) & (t >= fault.start - 1e-9)
+    delay = (
+        max(float(captured[np.argmax(raised)] - first), 0.0)
+        if raised.any()
+        else math.nan
+    )
+    claimed = fault.kind in FAULT_KINDS_DETECTED[kinds[fault.target]]
+    late = not delay <= period + 1e-6
+    return {
+        "fault_detection_delay_s": delay,
+        "event_fault_late": float(late) if claimed else math.nan,
+    }
 
 
 def _max_or_nan(values):
