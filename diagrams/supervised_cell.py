@@ -38,7 +38,10 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import TrajectorySource
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    TrajectorySource,
+)
 
 from closerange.diagrams import close_range_monitor
 from closerange.diagrams.keyframes import (
@@ -155,6 +158,10 @@ class Scenario(close_range_monitor.Scenario):
       region_label: how far from the person a monitored point is labelled
         with its region.
       draw_period: [s] Meshcat redraw period (octree, C(t), S_p shell).
+      supervise: false runs the task at speed scale 1 while the supervisor
+        only watches (its outputs are logged as usual): the unsupervised
+        baseline, whose violations :func:`metrics` counts as it does the
+        supervised run's.
     """
 
     path: TimeScaledPathConfig = dataclasses.field(
@@ -173,6 +180,7 @@ class Scenario(close_range_monitor.Scenario):
     region_label: BodyRegionLabelConfig = dataclasses.field(
         default_factory=BodyRegionLabelConfig
     )
+    supervise: bool = True
 
     def validate(self):
         super().validate()
@@ -309,10 +317,18 @@ def build(scenario, meshcat):
             "body_region": label.GetOutputPort("body_region"),
         },
     )
-    builder.Connect(
-        supervisor.GetOutputPort("speed_scale"),
-        path.GetInputPort("speed_scale"),
-    )
+    if scenario.supervise:
+        builder.Connect(
+            supervisor.GetOutputPort("speed_scale"),
+            path.GetInputPort("speed_scale"),
+        )
+    else:
+        full_speed = builder.AddNamedSystem(
+            "unsupervised_speed_scale", ConstantVectorSource([1.0])
+        )
+        builder.Connect(
+            full_speed.get_output_port(), path.GetInputPort("speed_scale")
+        )
 
     # 5. Ground truth.
     truth = builder.AddNamedSystem(
@@ -334,34 +350,36 @@ def build(scenario, meshcat):
         truth.GetInputPort("close_range"),
     )
 
-    # Meshcat.
-    add_meshcat_visualizers(builder, scene_graph, meshcat)
-    drawer = builder.AddNamedSystem(
-        "close_range_drawer",
-        CloseRangeMeshcatDrawer(meshcat, scenario.draw_period),
-    )
-    builder.Connect(
-        monitor.fuser.GetOutputPort("octree"), drawer.GetInputPort("octree")
-    )
-    builder.Connect(
-        monitor.close_range.get_output_port(),
-        drawer.GetInputPort("reachability_grid"),
-    )
-    builder.Connect(
-        monitor.distance.GetOutputPort("closest_points_W"),
-        drawer.GetInputPort("closest_points_W"),
-    )
-    shell = builder.AddNamedSystem(
-        "s_p_shell",
-        ProtectiveSeparationMeshcat(
-            meshcat, plant, inspector, [robot], scenario.draw_period
-        ),
-    )
-    builder.Connect(query_port, shell.GetInputPort("query_object"))
-    for name in ("s_p", "mode"):
-        builder.Connect(
-            supervisor.GetOutputPort(name), shell.GetInputPort(name)
+    # Meshcat (none: headless, as a validation runs it).
+    if meshcat is not None:
+        add_meshcat_visualizers(builder, scene_graph, meshcat)
+        drawer = builder.AddNamedSystem(
+            "close_range_drawer",
+            CloseRangeMeshcatDrawer(meshcat, scenario.draw_period),
         )
+        builder.Connect(
+            monitor.fuser.GetOutputPort("octree"),
+            drawer.GetInputPort("octree"),
+        )
+        builder.Connect(
+            monitor.close_range.get_output_port(),
+            drawer.GetInputPort("reachability_grid"),
+        )
+        builder.Connect(
+            monitor.distance.GetOutputPort("closest_points_W"),
+            drawer.GetInputPort("closest_points_W"),
+        )
+        shell = builder.AddNamedSystem(
+            "s_p_shell",
+            ProtectiveSeparationMeshcat(
+                meshcat, plant, inspector, [robot], scenario.draw_period
+            ),
+        )
+        builder.Connect(query_port, shell.GetInputPort("query_object"))
+        for name in ("s_p", "mode"):
+            builder.Connect(
+                supervisor.GetOutputPort(name), shell.GetInputPort(name)
+            )
 
     signals = {
         "separation": monitor.distance.GetOutputPort("min_distance"),
@@ -712,3 +730,102 @@ def plot(log, out_dir):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
+
+
+# --------------------------------------------------------------------------
+# Validation (closerange.diagrams.validate).
+
+#: build(scenario, None) draws nothing (validation runs headless).
+HEADLESS_BUILD = True
+#: The metric a validation ranks its worst samples by.
+METRICS_WORST = "separation_shortfall_m"
+#: What each metric of :func:`metrics` is (the validation report's legend).
+METRIC_NOTES = {
+    "event_ssm_violation": "at some logged instant the robot's true speed "
+    "towards the person (at the true closest pair) exceeds the PFL limit "
+    "v_max of the person's true nearest region while the true separation "
+    "is below S_p by more than a leaf diagonal (issue #18's tolerance; "
+    "closerange.analysis.supervision_judge)",
+    "separation_shortfall_m": "largest S_p - true separation [m] over the "
+    "instants faster than the PFL limit (NaN: none); an SSM violation is "
+    "a shortfall above a leaf diagonal",
+    "min_separation_margin_m": "smallest true separation - S_p [m] over "
+    "the same instants (NaN: none)",
+    "fast_share": "share of logged instants faster than the PFL limit",
+    "event_force_violation": "a true contact force exceeded its body "
+    "region's transient limit (ISO/TS 15066 Table A.2)",
+    "max_force_ratio": "largest true contact force / its region's "
+    "transient limit (0: no contact)",
+    "peak_force_n": "largest true contact force [N]",
+    "event_stuck_stop": "the robot stayed stopped longer than the restart "
+    "delay (plus the monitor's latency) after the person left C(t)",
+    "visited_close_range": "the person entered the close range C(t) (1) "
+    "or not (0): a sample without a visit tests little",
+    "reaction_delay_s": "time from the first logged instant the person is "
+    "in C(t) (ground truth) while the supervisor allows full speed "
+    "(ssm_full) to its next mode other than ssm_full [s] (inf: none; "
+    "NaN: the person was never in C(t) at full speed)",
+    "monitor_latency_max_s": "largest measured monitor latency (sensor "
+    "capture to fused distance), the supervisor's T_r input [s]",
+    "reaction_time_max_s": "largest T_r the supervisor used [s]",
+    "stopped_share": "share of logged instants after the start in a stop "
+    "mode (protective, fault, contact)",
+    "cycle_time_lost_s": "task path time behind the unsupervised run at "
+    "the end of the sample [s]",
+    "cycle_wall_ms": "wall time of the whole headless diagram per fusion "
+    "cycle [ms] (loaded machine: noisy)",
+    "cycle_cpu_ms": "CPU time of the same [ms]",
+}
+
+
+def metrics(log, scenario, timing):
+    """Per-sample validation metrics (keys and meaning: METRIC_NOTES),
+    judged against the simulation's ground truth by
+    :func:`closerange.analysis.supervision_judge.judge`."""
+    from closerange.analysis.supervision_judge import (
+        cycle_time_lost as task_time_lost,
+    )
+    from closerange.analysis.supervision_judge import judge
+
+    verdict = judge(log, scenario)
+    t = log["t"]
+    leaf_diagonal = math.sqrt(3.0) * scenario.octree.leaf_size
+    # judge's margin is true separation - (S_p - leaf diagonal).
+    margin = verdict["worst_separation_margin_m"] - leaf_diagonal
+    fast = verdict["samples_faster_than_pfl"] > 0
+    out = {
+        "event_ssm_violation": float(verdict["separation_violations"] > 0),
+        "separation_shortfall_m": -margin if fast else math.nan,
+        "min_separation_margin_m": margin if fast else math.nan,
+        "fast_share": verdict["samples_faster_than_pfl"] / max(len(t), 1),
+        "event_force_violation": float(verdict["force_violations"] > 0),
+        "max_force_ratio": verdict["peak_force_ratio"],
+        "peak_force_n": verdict["peak_force_N"],
+        "event_stuck_stop": float(verdict["stuck_stops"] > 0),
+    }
+    visited = log["person_in_close_range"][:, 0] > 0.5
+    out["visited_close_range"] = float(np.any(visited))
+    names = [str(n) for n in log["mode_names"]]
+    full = log["mode"][:, 0].astype(int) == names.index("ssm_full")
+    exposed = visited & full
+    if np.any(exposed):
+        t_in = t[np.argmax(exposed)]
+        after = ~full & (t > t_in)
+        out["reaction_delay_s"] = (
+            float(t[np.argmax(after)] - t_in) if np.any(after) else math.inf
+        )
+    else:
+        out["reaction_delay_s"] = math.nan
+    out["monitor_latency_max_s"] = _finite_max(log["monitor_latency"])
+    out["reaction_time_max_s"] = _finite_max(log["reaction_time"])
+    out["stopped_share"] = verdict["stopped_samples"] / max(len(t), 1)
+    out["cycle_time_lost_s"] = task_time_lost(log)
+    cycles = timing["sim_time_s"] / scenario.octree.update_period
+    out["cycle_wall_ms"] = 1e3 * timing["wall_time_s"] / cycles
+    out["cycle_cpu_ms"] = 1e3 * timing["cpu_time_s"] / cycles
+    return out
+
+
+def _finite_max(values):
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else math.nan
