@@ -266,6 +266,13 @@ PRODUCERS = (
         minutes=0.1,
         images=("validation_monitor_distance_excess.png",),
     ),
+    # Reads a validation of the supervised cell (started by hand).
+    Producer(
+        "validation-supervised-cell",
+        "docs/validation.md",
+        "supervised_cell_study:validation_block",
+        minutes=0.1,
+    ),
     Producer(
         "validation-throughput",
         "docs/validation.md",

@@ -14,6 +14,11 @@ is built; each variant swaps the person's trajectory
 
   python -m closerange.analysis.supervised_cell_study [--variants N]
   python -m closerange.analysis.evidence supervised_cell_study  # the docs
+
+:func:`validation_block` writes docs/validation.md's block
+``validation-supervised-cell`` from a ``closerange validate
+supervised_cell_random`` results folder (the run is started by hand: make
+evidence does not run it).
 """
 
 import argparse
@@ -313,6 +318,144 @@ def evidence(context, variants=VARIANTS):
         rows, shipped = policy_rows(Path(tmp), context.images)
     results = random_visits(build_cheap_cell(), variants)
     return block(rows, shipped, results)
+
+
+# --------------------------------------------------------------------------
+# The validation block (closerange validate supervised_cell_random).
+
+VALIDATION_RESULTS = "out/validate_supervised_cell_4s"
+#: The metrics the block summarises (METRIC_NOTES has their meaning).
+VALIDATION_SUMMARY = (
+    ("separation_shortfall_m", "S_p − true separation, worst fast instant"),
+    ("max_force_ratio", "true contact force / region's limit"),
+    ("reaction_delay_s", "person in C(t) at full speed → slower mode"),
+    ("monitor_latency_max_s", "largest measured monitor latency"),
+    ("fast_share", "share of instants faster than PFL"),
+    ("cycle_time_lost_s", "task time lost to the supervisor"),
+)
+
+
+def _g(value):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if math.isinf(value):
+        return "inf"
+    return f"{value:.3g}"
+
+
+def validation_block(
+    context,
+    results=VALIDATION_RESULTS,
+    planned=20,
+    workers=1,
+    priority="nice 10",
+):
+    """Evidence producer of block ``validation-supervised-cell``
+    (docs/validation.md), from the results folder ``results`` (relative to
+    the repository) of ``closerange validate supervised_cell_random``;
+    ``planned``, ``workers``, ``priority``: how the run was started."""
+    import json
+    import os
+    import time
+
+    from closerange.analysis.evidence import EvidenceError
+    from closerange.diagrams.validate import (
+        RESULTS_FILE,
+        RUN_FILE,
+        ResultsFile,
+        ValidationSetup,
+        final_records,
+    )
+    from closerange.diagrams.validation_report import (
+        event_rates,
+        metric_summary,
+        replay_command,
+        worst_samples,
+        write_report,
+    )
+
+    folder = Path(context.root) / results
+    if not (folder / RUN_FILE).exists():
+        raise EvidenceError(
+            f"{folder} holds no validation: run `closerange validate "
+            f"supervised_cell_random --samples {planned} --duration 4 "
+            f"--workers {workers} --out {results}` first"
+        )
+    run = json.loads((folder / RUN_FILE).read_text())
+    setup = ValidationSetup(
+        **{k: run[k] for k in ValidationSetup.__dataclass_fields__}
+    )
+    records = ResultsFile(folder / RESULTS_FILE).read()
+    seeds = sorted({int(r["seed"]) for r in records})
+    final = final_records(records, seeds)
+    ok = [r for r in final if r["status"] == "ok"]
+    worst_key = supervised_cell.METRICS_WORST
+    visits = sum(r["metrics"]["visited_close_range"] > 0.5 for r in ok)
+    write_report(folder, setup, final, worst_key)
+    lines = [
+        f"Run: `closerange validate {setup.scenario} --samples {planned} "
+        f"--seed 0 --duration {setup.duration:g} --workers {workers} "
+        f"--out {results}` in the background ({priority}) on this 2-core "
+        "machine while a 1000-sample validation held both cores at nice 0 "
+        f"(load average {os.getloadavg()[1]:.1f} over the last 5 min when "
+        f"this block was written), at code {run.get('code_version', '?')}. "
+        f"State at {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: "
+        f"**{len(final)} samples done** ({len(ok)} ok, "
+        f"{len(final) - len(ok)} failed on every attempt) of the "
+        f"{planned} planned; {visits} "
+        "brought the person into C(t).",
+        "",
+        "| event | k | n | rate | 95 % upper bound |",
+        "|---|---|---|---|---|",
+    ]
+    for key, (k, n, rate, upper) in event_rates(final).items():
+        lines.append(f"| `{key}` | {k} | {n} | {_g(rate)} | < {upper:.2g} |")
+    summary = metric_summary(final)
+    lines += [
+        "",
+        "| metric | what | samples with a value | median | max |",
+        "|---|---|---|---|---|",
+    ]
+    for key, label in VALIDATION_SUMMARY:
+        if key not in summary:
+            continue
+        n_finite, _, median, largest, n_inf, _ = summary[key]
+        lines.append(
+            f"| `{key}` | {label} | {n_finite + n_inf} | {_g(median)} | "
+            f"{_g(math.inf if n_inf else largest)} |"
+        )
+    cpu = [r["cpu_time_s"] + r["build_time_s"] for r in ok]
+    if cpu:
+        lines.append(
+            f"| CPU per sample [s] | build + simulation | {len(cpu)} | "
+            f"{_g(float(np.median(cpu)))} | {_g(max(cpu))} |"
+        )
+    lines += [
+        "",
+        f"Worst samples by `{worst_key}` (replay each with the command):",
+        "",
+        "| seed | walking speed [m/s] | shortfall [m] | F/F_max | events "
+        "| replay |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in worst_samples(final, worst_key, 5):
+        m = r["metrics"]
+        events = ", ".join(
+            k.removeprefix("event_")
+            for k, v in m.items()
+            if k.startswith("event_") and v > 0.5
+        )
+        speed = r.get("values", {}).get("person.walk_speed", math.nan)
+        lines.append(
+            f"| {r['seed']} | {_g(speed)} | {_g(m[worst_key])} | "
+            f"{_g(m['max_force_ratio'])} | {events or '–'} | "
+            f"`{replay_command(setup, r['seed'])}` |"
+        )
+    lines += [
+        "",
+        f"The full report: `{results}/report.html`.",
+    ]
+    return "\n".join(lines)
 
 
 def main(argv=None):

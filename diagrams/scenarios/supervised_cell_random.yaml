@@ -24,10 +24,12 @@ randomize:
     stand_radius: {uniform: [1.0, 1.3]}               # [m]
     stand_x: {expr: "0.35 + stand_radius * cos(stand_angle)"}
     stand_y: {expr: "stand_radius * sin(stand_angle)"}
-    # Where they come from (and go back to): 0.5-1.2 m farther out, within
+    # Where they come from (and go back to): 0.4-1.0 m farther out, within
     # 30 deg of the radial direction, inside the room (walls at x 2.75,
-    # y -2.45 / 2.95).
-    walk_length: {uniform: [0.5, 1.2]}                # [m]
+    # y -2.45 / 2.95). With enter_time and walk_speed below the person
+    # stands by 3.5 s and has reached by about 4.5 s: a validation of a
+    # few seconds per sample sees the approach and the reach.
+    walk_length: {uniform: [0.4, 1.0]}                # [m]
     walk_angle: {expr: "stand_angle + radians(uniform(-30, 30))"}
     start_x: {expr: "clip(stand_x + walk_length * cos(walk_angle), -2.3, 2.45)"}
     start_y: {expr: "clip(stand_y + walk_length * sin(walk_angle), -2.15, 2.65)"}
@@ -56,7 +58,7 @@ randomize:
     person.leave_xy[1]: {expr: start_y}
     # Facing the arm's base, +-0.2 rad.
     person.yaw: {expr: "stand_angle + pi + uniform(-0.2, 0.2)"}
-    person.enter_time: {uniform: [0.2, 1.5]}          # [s]
+    person.enter_time: {uniform: [0.2, 1.0]}          # [s]
     person.walk_speed: {uniform: [0.4, 1.6]}          # [m/s]
     person.arm: {choice: [right, left]}
     person.reach_target_W[0]: {expr: "0.35 + target_radius * cos(target_angle)"}
