@@ -763,8 +763,10 @@ METRIC_NOTES = {
     "or not (0): a sample without a visit tests little",
     "reaction_delay_s": "time from the first logged instant the person is "
     "in C(t) (ground truth) while the supervisor allows full speed "
-    "(ssm_full) to its next mode other than ssm_full [s] (inf: none; "
-    "NaN: the person was never in C(t) at full speed)",
+    "(ssm_full) to its next mode other than ssm_full [s] (inf: none "
+    "before the sample ended: full speed stayed allowed, which "
+    "event_ssm_violation judges; NaN: the person was never in C(t) at "
+    "full speed)",
     "monitor_latency_max_s": "largest measured monitor latency (sensor "
     "capture to fused distance), the supervisor's T_r input [s]",
     "reaction_time_max_s": "largest T_r the supervisor used [s]",
