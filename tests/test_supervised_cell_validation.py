@@ -1,8 +1,9 @@
 """supervised_cell's validation metrics (``metrics()``, issue #19 item 2)
 against an independent reading of the log, on supervised_cell_random
-with a constructed scene: the shipped task at 1/0.35 of its pace, a person
-standing in the arm's sweep with a hand reaching into it (static after
-0.2 s), cheaper sensors (analysis/supervised_cell_study.cheap), 1 s.
+with a constructed scene: the shipped task 2.9 times as fast (keyframe
+times × 0.35), a person standing in the arm's sweep with a hand reaching
+into it (static after 0.2 s), cheaper sensors
+(analysis/supervised_cell_study.cheap), 1 s.
 
 * ``supervise: false`` (the task at speed scale 1 while the supervisor
   only watches): the arm sweeps through the person faster than the PFL
@@ -186,8 +187,12 @@ def test_validate_runs_the_scene_and_reproduces_sample_zero(scenes, tmp_path):
     records = sorted(result.records, key=lambda r: r["seed"])
     assert [r["status"] for r in records] == ["ok", "ok"], records
     assert set(records[0]["metrics"]) == set(supervised_cell.METRIC_NOTES)
+    # Same (scenario, seed), same numbers (to rounding: a worker may run
+    # the numba kernels with other thread counts than this process).
     for key, value in metrics.items():
         if key not in TIMING_KEYS:
-            np.testing.assert_equal(records[0]["metrics"][key], value, key)
+            np.testing.assert_allclose(
+                records[0]["metrics"][key], value, rtol=1e-9, err_msg=key
+            )
     assert records[1]["metrics"]["event_ssm_violation"] == 1.0
     assert result.report is not None and result.report.exists()
