@@ -271,6 +271,14 @@ PRODUCERS = (
         "validation-supervised-cell",
         "docs/validation.md",
         "supervised_cell_study:validation_block",
+        (
+            (
+                "priority",
+                "nice 10; started at c147be0 with the edit of "
+                "supervised_cell_random.yaml that 943ed07 commits, hence "
+                "-dirty",
+            ),
+        ),
         minutes=0.1,
     ),
     Producer(

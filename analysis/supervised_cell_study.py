@@ -434,7 +434,7 @@ def validation_block(
         "",
         f"Worst samples by `{worst_key}` (replay each with the command):",
         "",
-        "| seed | walking speed [m/s] | shortfall [m] | F/F_max | events "
+        "| seed | walking speed [m/s] | F/F_max | shortfall [m] | events "
         "| replay |",
         "|---|---|---|---|---|---|",
     ]
@@ -447,8 +447,8 @@ def validation_block(
         )
         speed = r.get("values", {}).get("person.walk_speed", math.nan)
         lines.append(
-            f"| {r['seed']} | {_g(speed)} | {_g(m[worst_key])} | "
-            f"{_g(m['max_force_ratio'])} | {events or '–'} | "
+            f"| {r['seed']} | {_g(speed)} | {_g(m['max_force_ratio'])} | "
+            f"{_g(m['separation_shortfall_m'])} | {events or '–'} | "
             f"`{replay_command(setup, r['seed'])}` |"
         )
     lines += [

@@ -737,8 +737,10 @@ def plot(log, out_dir):
 
 #: build(scenario, None) draws nothing (validation runs headless).
 HEADLESS_BUILD = True
-#: The metric a validation ranks its worst samples by.
-METRICS_WORST = "separation_shortfall_m"
+#: The metric a validation ranks its worst samples by: defined in every
+#: sample (0 without contact), the force violation when above 1 (the
+#: separation shortfall is NaN wherever the robot never outran PFL).
+METRICS_WORST = "max_force_ratio"
 #: What each metric of :func:`metrics` is (the validation report's legend).
 METRIC_NOTES = {
     "event_ssm_violation": "at some logged instant the robot's true speed "
