@@ -275,7 +275,10 @@ PRODUCERS = (
                 "priority",
                 "nice 10; started at c147be0 with the edit of "
                 "supervised_cell_random.yaml that 943ed07 commits, hence "
-                "-dirty",
+                "-dirty; its third worker (samples 16-19) loaded the merge "
+                "of main at 61639ae, whose monitor adds RobotStateWatch (no "
+                "fault while measured and commanded positions are one "
+                "signal, as here)",
             ),
         ),
         minutes=0.1,
