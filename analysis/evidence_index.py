@@ -285,6 +285,24 @@ PRODUCERS = (
         minutes=0.1,
         images=("validation_monitor_distance_excess.png",),
     ),
+    # Reads a validation of the supervised cell (started by hand).
+    Producer(
+        "validation-supervised-cell",
+        "docs/validation.md",
+        "supervised_cell_study:validation_block",
+        (
+            (
+                "priority",
+                "nice 10; started at c147be0 with the edit of "
+                "supervised_cell_random.yaml that 943ed07 commits, hence "
+                "-dirty; its third worker (samples 16-19) loaded the merge "
+                "of main at 61639ae, whose monitor adds RobotStateWatch (no "
+                "fault while measured and commanded positions are one "
+                "signal, as here)",
+            ),
+        ),
+        minutes=0.1,
+    ),
     Producer(
         "validation-throughput",
         "docs/validation.md",
