@@ -595,7 +595,8 @@ METRIC_NOTES = {
     "false_alarm_share": "O(t) leaves that a camera sees to be empty / "
     "O(t) leaves, all audits",
     "event_fault_flag": "a sensor fault was raised after every sensor had "
-    "delivered (no fault is injected: a false fault alarm)",
+    "delivered, in a row logged before any injected fault began (a false "
+    "fault alarm)",
     "cycle_wall_ms": "wall time of the whole headless diagram per fusion "
     "cycle [ms] (loaded machine: noisy)",
     "cycle_cpu_ms": "CPU time of the same [ms]",
