@@ -365,6 +365,21 @@ def fuse(flags, usable_free, C, labels, observed, free):
     return n_occ, n_ocl, n_free, n_c, n_c_obs
 
 
+@njit(cache=True)
+def cube_extent_in_B(half_cell, R_BW, h):
+    """Half extents in B of the B-axis-aligned box around a world-aligned
+    cube of half size ``half_cell``, shrunk by 1e-9 leaf ``h``: leaves that
+    only touch a cell's face (a rounding artefact when the lattices
+    coincide) do not meet it."""
+    ext = np.empty(3)
+    for a in range(3):
+        ext[a] = (
+            half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1]) + abs(R_BW[a, 2]))
+            - 1e-9 * h
+        )
+    return ext
+
+
 @njit(cache=True, error_model="numpy")
 def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, g, mask):
     """Marks every leaf of ``g`` that intersects the B-axis-aligned bounding
@@ -372,14 +387,7 @@ def mark_cells_in_leaves(centres_W, half_cell, R_BW, p_BW, g, mask):
     cautious (over-approximating) transfer of a world grid of reachable
     cells into the leaves of the tree frame B."""
     lo, h, nx, ny, nz = g.lo, g.h, g.nx, g.ny, g.nz
-    ext = np.empty(3)
-    for a in range(3):
-        # Shrunk by 1e-9 leaf: leaves that only touch a cell's face (a
-        # rounding artefact when the lattices coincide) are not marked.
-        ext[a] = (
-            half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1]) + abs(R_BW[a, 2]))
-            - 1e-9 * h
-        )
+    ext = cube_extent_in_B(half_cell, R_BW, h)
     for m in range(centres_W.shape[0]):
         c0 = (
             R_BW[0, 0] * centres_W[m, 0]

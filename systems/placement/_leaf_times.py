@@ -3,6 +3,8 @@
 import numpy as np
 from numba import njit
 
+from closerange.systems.mapping._voxel_raycast import cube_extent_in_B
+
 
 @njit(cache=True)
 def min_time_in_leaves(centres_W, times, half_cell, R_BW, p_BW, g, out):
@@ -11,14 +13,8 @@ def min_time_in_leaves(centres_W, times, half_cell, R_BW, p_BW, g, out):
     leaf): the leaves ``mark_cells_in_leaves`` marks as C(t), with the
     reachability grid's minimum time of each."""
     lo, h, nx, ny, nz = g.lo, g.h, g.nx, g.ny, g.nz
-    ext = np.empty(3)
-    for a in range(3):
-        # The same shrink as mark_cells_in_leaves: face contacts only are
-        # not a meeting.
-        ext[a] = (
-            half_cell * (abs(R_BW[a, 0]) + abs(R_BW[a, 1]) + abs(R_BW[a, 2]))
-            - 1e-9 * h
-        )
+    # The same boxes as mark_cells_in_leaves.
+    ext = cube_extent_in_B(half_cell, R_BW, h)
     c = np.empty(3)
     for m in range(centres_W.shape[0]):
         for a in range(3):

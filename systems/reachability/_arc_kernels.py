@@ -76,17 +76,7 @@ def _wrap(angle):
 
 @njit(cache=True)
 def _point_square_distance(px, py, x0, y0, s):
-    dx = 0.0
-    if px < x0:
-        dx = x0 - px
-    elif px > x0 + s:
-        dx = px - x0 - s
-    dy = 0.0
-    if py < y0:
-        dy = y0 - py
-    elif py > y0 + s:
-        dy = py - y0 - s
-    return math.sqrt(dx * dx + dy * dy)
+    return math.sqrt(_point_square_distance2(px, py, x0, y0, s))
 
 
 @njit(cache=True)
