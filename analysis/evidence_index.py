@@ -302,6 +302,7 @@ PRODUCERS = (
             ),
         ),
         minutes=0.1,
+        images=("validation_supervised_cell.png",),
     ),
     Producer(
         "validation-throughput",

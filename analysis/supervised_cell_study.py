@@ -324,6 +324,7 @@ def evidence(context, variants=VARIANTS):
 # The validation block (closerange validate supervised_cell_random).
 
 VALIDATION_RESULTS = "out/validate_supervised_cell_4s"
+VALIDATION_FIGURE = "validation_supervised_cell.png"
 #: The metrics the block summarises (METRIC_NOTES has their meaning).
 VALIDATION_SUMMARY = (
     ("separation_shortfall_m", "S_p − true separation, worst fast instant"),
@@ -451,11 +452,45 @@ def validation_block(
             f"{_g(m['separation_shortfall_m'])} | {events or '–'} | "
             f"`{replay_command(setup, r['seed'])}` |"
         )
+    _validation_figure(ok, context.images / VALIDATION_FIGURE)
     lines += [
+        "",
+        context.image_link(
+            VALIDATION_FIGURE,
+            f"largest contact force over its limit, {len(ok)} samples",
+        ),
         "",
         f"The full report: `{results}/report.html`.",
     ]
     return "\n".join(lines)
+
+
+def _validation_figure(ok, path):
+    """Per sample: the largest true contact force over its body region's
+    limit (0: no contact)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ratio = np.array([r["metrics"]["max_force_ratio"] for r in ok], float)
+    fig, ax = plt.subplots(figsize=(6.5, 3.0))
+    ax.hist(ratio, bins=np.linspace(0.0, 1.2, 25), color="C0")
+    ax.axvline(1.0, color="C3", ls="--", label="the region's force limit")
+    ax.set_xlabel("largest true contact force / its region's limit")
+    ax.set_ylabel("samples")
+    n_contact = int(np.count_nonzero(ratio > 0))
+    ax.set_title(
+        f"supervised_cell_random: {len(ok)} samples, {n_contact} with a "
+        "contact",
+        fontsize=10,
+    )
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def main(argv=None):
