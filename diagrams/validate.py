@@ -336,6 +336,20 @@ def _code_version():
 # Backends ------------------------------------------------------------------
 
 
+#: A worker runs one sample per core: numba and BLAS get one thread each.
+#: Set in the worker, never in the parent (numba refuses a thread count that
+#: changes after its pool started, and the parent may be a test session).
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+def _in_worker_env(task, *args):
+    """Runs ``task(*args)`` in a worker process with WORKER_ENV (where the
+    user's environment does not set them)."""
+    for name, value in WORKER_ENV.items():
+        os.environ.setdefault(name, value)
+    return task(*args)
+
+
 def _worker_main(connection, task):
     """A local worker: runs jobs from the parent until told to stop."""
     # Ctrl-C goes to the whole process group: the parent decides, the
@@ -351,7 +365,7 @@ def _worker_main(connection, task):
         # "started" starts the sample's clock: a fresh worker first spends
         # seconds importing pydrake.
         connection.send(("started", None))
-        connection.send(("done", task(*job)))
+        connection.send(("done", _in_worker_env(task, *job)))
 
 
 class LocalBackend:
@@ -595,7 +609,7 @@ class RayBackend:
         # samples, as in the local pool (memory).
         remote = ray.remote(
             num_cpus=1, max_retries=0, max_calls=self._per_worker
-        )(self._task)
+        )(_in_worker_env)
         queue = list(jobs)
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         # Two tasks per CPU in flight keep the workers busy; with a
@@ -607,7 +621,10 @@ class RayBackend:
             while queue or running:
                 while queue and len(running) < window:
                     seed, args = queue.pop(0)
-                    running[remote.remote(*args)] = (seed, time.monotonic())
+                    running[remote.remote(self._task, *args)] = (
+                        seed,
+                        time.monotonic(),
+                    )
                 done, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
                 finished = []
                 for ref in done:
@@ -728,9 +745,6 @@ def run_validation(
         sig: signal.signal(sig, _interrupt)
         for sig in (signal.SIGINT, signal.SIGTERM)
     }
-    # Bound numba/BLAS threads in workers: one sample per core.
-    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):
-        os.environ.setdefault(name, "1")
     try:
         if todo:
             engine.run([(s, args_of[s]) for s in todo], on_record)
