@@ -197,13 +197,7 @@ class ObjectTemplate:
     )
 
     def validate(self):
-        for name in self.variables:
-            require(
-                name.isidentifier() and name not in _FUNCTIONS,
-                self,
-                "variables",
-                f"{name!r} must be an identifier and not a function name",
-            )
+        _require_variable_names(self)
         require(
             re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", self.name) is not None,
             self,
@@ -268,13 +262,7 @@ class Randomization:
                     f"{key!r} needs a distribution (uniform, normal, "
                     "integers, choice, value or expr)",
                 )
-        for name in self.variables:
-            require(
-                name.isidentifier() and name not in _FUNCTIONS,
-                self,
-                "variables",
-                f"{name!r} must be an identifier and not a function name",
-            )
+        _require_variable_names(self)
         for path in self.fields:
             try:
                 parse_path(path)
@@ -479,6 +467,17 @@ def _converted(value, old, where):
 
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
+
+
+def _require_variable_names(config):
+    """Every name of ``config.variables`` can stand in an expression."""
+    for name in config.variables:
+        require(
+            name.isidentifier() and name not in _FUNCTIONS,
+            config,
+            "variables",
+            f"{name!r} must be an identifier and not a function name",
+        )
 
 
 _FUNCTIONS = {

@@ -10,7 +10,6 @@ Outputs in ``out_dir``:
 
 import dataclasses
 import logging
-import math
 import re
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from closerange.diagrams.scenario import (
     field_paths_holding,
     load_scenario,
     resolve_scenario_path,
+    set_duration,
 )
 from closerange.systems.common.config import ConfigError
 
@@ -163,16 +163,7 @@ def run_scenario(
     path = resolve_scenario_path(name_or_path)
     module, scenario = load_scenario(path, seed=seed)
     if duration is not None:
-        if not (
-            isinstance(duration, (int, float))
-            and math.isfinite(duration)
-            and duration > 0
-        ):
-            raise ConfigError(
-                f"duration = {duration!r}: must be a finite number of "
-                "seconds > 0"
-            )
-        scenario.duration = float(duration)
+        set_duration(scenario, duration)
     out_dir = Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,7 @@ returns sample N of them (``closerange run SCENARIO --seed N``).
 import dataclasses
 import difflib
 import importlib
+import math
 from pathlib import Path
 
 import yaml
@@ -147,6 +148,20 @@ class ScriptedScenario(ScenarioBase):
             "robot_instance",
             "must name a model instance",
         )
+
+
+def set_duration(scenario, duration):
+    """Overrides ``scenario.duration`` [s] (a command line's --duration);
+    ConfigError unless a finite number > 0."""
+    if not (
+        isinstance(duration, (int, float))
+        and math.isfinite(duration)
+        and duration > 0
+    ):
+        raise ConfigError(
+            f"duration = {duration!r}: must be a finite number of seconds > 0"
+        )
+    scenario.duration = float(duration)
 
 
 def scenario_names():

@@ -91,6 +91,7 @@ def prepare(scenario_arg, duration=None):
     from closerange.diagrams.scenario import (
         load_scenario,
         resolve_scenario_path,
+        set_duration,
     )
 
     path = resolve_scenario_path(scenario_arg)
@@ -106,16 +107,7 @@ def prepare(scenario_arg, duration=None):
             "scenario, timing) function, so its samples cannot be judged"
         )
     if duration is not None:
-        if not (
-            isinstance(duration, (int, float))
-            and math.isfinite(duration)
-            and duration > 0
-        ):
-            raise ConfigError(
-                f"duration = {duration!r}: must be a finite number of "
-                "seconds > 0"
-            )
-        scenario.duration = float(duration)
+        set_duration(scenario, duration)
     text = yaml_dump_typed(scenario)
     digest = hashlib.sha256(
         f"{text}\nduration={scenario.duration!r}".encode()
