@@ -565,12 +565,13 @@ def _polar_frame(a):
 
 
 @njit(cache=True)
-def _polar_cost(rho, along, phi, span, s):
+def _polar_cost(rho, along, phi, span, s, visit_budget, cell_budget):
     """(estimated bin visits, estimated occupied cells) of a polar sweep of
     cell size s (the points' distances to the axis, heights along it and
     angles about it): per point, the bins its arc meets; per occupied
     (ring, slab) pair, the bins its members' angles plus the span can meet
-    (at most the ring's bins)."""
+    (at most the ring's bins). Both sums only grow, so as soon as one
+    exceeds its budget the size is rejected: (inf, inf)."""
     n = rho.shape[0]
     two_pi = 2.0 * math.pi
     z_min = np.inf
@@ -585,24 +586,36 @@ def _polar_cost(rho, along, phi, span, s):
     n_rings = np.int64(math.floor(rho_max / s)) + 1
     if n_rings * n_slabs > MAX_POLAR_SLOTS:
         return np.inf, np.inf
-    lo = np.full(n_rings * n_slabs, np.inf)
-    hi = np.full(n_rings * n_slabs, -np.inf)
+    # Each ring's bins, and a point's visits in that ring.
+    ring_bins = np.empty(n_rings)
+    ring_visits = np.empty(n_rings)
+    for j in range(n_rings):
+        ring_bins[j] = max(1, math.ceil(two_pi * (j + 0.5)))
+        ring_visits[j] = span * ring_bins[j] / two_pi + 1.0
+    ring_of = np.empty(n, np.int64)
     visits = 0.0
     for i in range(n):
         j = min(np.int64(math.floor(rho[i] / s)), n_rings - 1)
+        ring_of[i] = j
+        visits += ring_visits[j]
+        if visits > visit_budget:
+            return np.inf, np.inf
+    lo = np.full(n_rings * n_slabs, np.inf)
+    hi = np.full(n_rings * n_slabs, -np.inf)
+    for i in range(n):
         k = min(max(np.int64(math.floor(along[i] / s)) - k0, 0), n_slabs - 1)
-        q = j * n_slabs + k
+        q = ring_of[i] * n_slabs + k
         lo[q] = min(lo[q], phi[i])
         hi[q] = max(hi[q], phi[i])
-        nb = max(1, math.ceil(two_pi * (j + 0.5)))
-        visits += span * nb / two_pi + 1.0
     cells = 0.0
     for j in range(n_rings):
-        nb = max(1, math.ceil(two_pi * (j + 0.5)))
+        nb = ring_bins[j]
         for k in range(n_slabs):
             q = j * n_slabs + k
             if lo[q] <= hi[q]:
                 cells += min(nb, (hi[q] - lo[q] + span) * nb / two_pi + 2.0)
+        if cells > cell_budget:
+            return np.inf, np.inf
     return visits, cells
 
 
@@ -619,14 +632,24 @@ def _cell_size(rho, along, phi, span, sizing):
     hi_visits = -1.0  # not yet estimated: only for the coarsest size
     while lo < hi:
         mid = (lo + hi) // 2
-        visits, cells = _polar_cost(rho, along, phi, span, sizes[mid])
+        visits, cells = _polar_cost(
+            rho,
+            along,
+            phi,
+            span,
+            sizes[mid],
+            sizing.visit_budget,
+            sizing.cell_budget,
+        )
         if visits <= sizing.visit_budget and cells <= sizing.cell_budget:
             hi = mid
             hi_visits = visits
         else:
             lo = mid + 1
     if hi_visits < 0.0:
-        hi_visits, _ = _polar_cost(rho, along, phi, span, sizes[hi])
+        hi_visits, _ = _polar_cost(
+            rho, along, phi, span, sizes[hi], np.inf, np.inf
+        )
     return sizes[lo], hi_visits
 
 
