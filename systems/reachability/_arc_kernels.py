@@ -267,6 +267,11 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
         if r_i < rho_i:
             mu = math.asin(r_i / rho_i)
         level_i = _time_level(t[i], levels, quantum)
+        # A column's time bound is at most the arc's farther end over the
+        # speed: where that rounds down to level_i, no column raises it.
+        timed = level_i < _time_level(
+            max(e_hi, -e_lo) * inv_speed, levels, quantum
+        )
         # The z run of a column at radial gap 0 (half height r_i).
         run_lo = max(np.int64(0), np.int64(math.floor((z_i - r_i) / s)) - lo_z)
         run_hi = min(nz - 1, np.int64(math.floor((z_i + r_i) / s)) - lo_z)
@@ -352,6 +357,7 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
                             if dd > rr_i:
                                 continue
                             d = math.sqrt(dd)
+                    if timed and width >= 0.0:
                         # Smallest |theta| in [e_lo, e_hi] whose angle is
                         # within mu of the span: forward to its start or back
                         # to its end (none needed if phi_i is within).

@@ -336,6 +336,8 @@ def _concatenate(clouds):
 
 def _placed(cloud, sweep):
     """The cloud unmoved, mapped into the sweep's parent frame."""
+    if sweep is _UNMOVED:  # a link's own balls: already in its frame
+        return cloud
     return Cloud(cloud.p @ sweep.R_PC.T + sweep.p_PC, cloud.t, cloud.r)
 
 
