@@ -63,7 +63,7 @@ class Arcs(NamedTuple):
     speed: float
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap(angle):
     """angle mod 2 pi, in [0, 2 pi) (a loop: the angles here are within a
     few turns, where it beats a float modulo)."""
@@ -74,12 +74,12 @@ def _wrap(angle):
     return angle
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_square_distance(px, py, x0, y0, s):
     return math.sqrt(_point_square_distance2(px, py, x0, y0, s))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def arc_members(cloud, sweep, o_W, s, budget):
     """(rho, phi, z, visits) of the points of ``cloud``, mapped into W by
     the placement of ``sweep`` (a JointSweep into W), about the vertical
@@ -115,7 +115,7 @@ def arc_members(cloud, sweep, o_W, s, budget):
     return rho, phi, z, visits / (s * s)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_square_distance2(px, py, x0, y0, s):
     """Squared distance from (px, py) to the square [x0, x0 + s] x [y0, y0
     + s]."""
@@ -132,7 +132,7 @@ def _point_square_distance2(px, py, x0, y0, s):
     return dx * dx + dy * dy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _time_level(tau, levels, quantum):
     """Index of the last of ``levels`` (k quantum) that is <= tau."""
     n_levels = levels.shape[0]
@@ -144,7 +144,7 @@ def _time_level(tau, levels, quantum):
     return level
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _arc_box(rho, a0, width, u_ax, u_ay, u_bx, u_by):
     """(x_lo, x_hi, y_lo, y_hi) about the axis of the arc of radius rho over
     the angles [a0, a0 + width], whose ends are the unit vectors u_a, u_b:
@@ -164,7 +164,7 @@ def _arc_box(rho, a0, width, u_ax, u_ay, u_bx, u_by):
     return x_lo, x_hi, y_lo, y_hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def arc_index_bounds(arcs, s, lo, hi):
     """Widens the world cell index bounds lo, hi (3,) to every cell a swept
     member's tube can meet (the arc's box grown by r_i)."""
@@ -197,7 +197,7 @@ def arc_index_bounds(arcs, s, lo, hi):
                 hi[axis] = b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accumulate_arcs(diff, lo, s, arcs, levels):
     """Adds the z runs of every member's swept tube (``arcs``) to the
     per-level difference array ``diff`` (levels, nx, ny, nz + 1) of the

@@ -87,7 +87,7 @@ class GridTranslation(NamedTuple):
     speed: float
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bin_min_abs(b0, b1):
     """min |d| over d in [b0, b1]."""
     if b0 <= 0.0 <= b1:
@@ -95,7 +95,7 @@ def _bin_min_abs(b0, b1):
     return min(abs(b0), abs(b1))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def grid_index_bounds(p, r, s):
     """Lowest and highest world cell indices met by any ball B(p_i, r_i)."""
     lo = np.empty(3, np.int64)
@@ -114,7 +114,7 @@ def grid_index_bounds(p, r, s):
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _num_bins(kind, span, rho, spacing):
     if kind == WELD or span <= 0.0:
         return 1
@@ -125,7 +125,7 @@ def _num_bins(kind, span, rho, spacing):
     return k if k >= 1 else 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _swept_sample(sweep, p0, p1, p2, c_angle, out):
     """The point (p0, p1, p2) moved by the joint displacement c_angle about
     / along the axis, then mapped into the parent frame."""
@@ -156,7 +156,7 @@ def _swept_sample(sweep, p0, p1, p2, c_angle, out):
         out[row] = R[row, 0] * q0 + R[row, 1] * q1 + R[row, 2] * q2 + x[row]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rho(p0, p1, p2, o, a):
     vx = p0 - o[0]
     vy = p1 - o[1]
@@ -168,14 +168,14 @@ def _rho(p0, p1, p2, o, a):
     return math.sqrt(wx * wx + wy * wy + wz * wz)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_rho(sweep, p, i):
     if sweep.kind != REVOLUTE:
         return 0.0
     return _rho(p[i, 0], p[i, 1], p[i, 2], sweep.origin_C, sweep.axis_C)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def count_samples(cloud, sweep, spacing):
     """Number of samples ``sweep_points`` emits at ``spacing`` [m]."""
     span = sweep.d_hi - sweep.d_lo
@@ -186,7 +186,7 @@ def count_samples(cloud, sweep, spacing):
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sweep_points(cloud, sweep, spacing):
     """The sampled sweep, every sample in the parent frame: per point k
     bins of the displacement range (arcs of at most ``spacing``); each bin
@@ -233,7 +233,7 @@ def sweep_points(cloud, sweep, spacing):
     return Cloud(out_p, out_t, out_r)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def swept_bounds(cloud, sweep, s, lo, hi):
     """Widens the cell index range [lo, hi] (in place) so that it holds
     every sample ``sweep_into_grid`` could emit, from a per-point bound:
@@ -288,7 +288,7 @@ def swept_bounds(cloud, sweep, s, lo, hi):
                 hi[row] = c_hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sweep_into_grid(cloud, sweep, spacing, collapse, m):
     """``sweep_points``' samples collapsed straight into the Cartesian
     cells of ``collapse``: per cell the minimum time and the radius
@@ -349,7 +349,7 @@ def sweep_into_grid(cloud, sweep, spacing, collapse, m):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def collapsed_cloud(collapse, m):
     """The first m occupied cells of ``collapse`` as a Cloud of cell
     centres."""
@@ -371,7 +371,7 @@ def collapsed_cloud(collapse, m):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quantise_times(t, quantum):
     """Rounds times down to multiples of ``quantum`` (conservative), in
     place."""
@@ -379,7 +379,7 @@ def quantise_times(t, quantum):
         t[j] = math.floor(t[j] / quantum + 1e-9) * quantum
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def time_level_indices(t, quantum, n_levels):
     """Per time, the index of the time level k quantum it rounds down to
     (as ``quantise_times``), clipped to the last of ``n_levels``."""
@@ -390,7 +390,7 @@ def time_level_indices(t, quantum, n_levels):
     return level_of
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dilate_along_axis(grid, translation, s, quantum):
     """Translates the reachable cells along a grid axis by every world
     displacement of ``translation`` (a GridTranslation).
@@ -467,7 +467,7 @@ def dilate_along_axis(grid, translation, s, quantum):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_z_run(diff, level, gx, gy, z, half, lo_z, s):
     """Adds the run of cells of column (gx, gy) that [z - half, z + half]
     meets (clipped to the block) to level ``level`` of ``diff``."""
@@ -479,7 +479,7 @@ def add_z_run(diff, level, gx, gy, z, half, lo_z, s):
         diff[level, gx, gy, z_hi + 1] -= 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accumulate_balls(diff, lo, s, cloud, level_of):
     """Adds each ball B(p_i, r_i)'s z runs (per (x, y) column of cells
     [i s, (i+1) s)^2, the run of z cells the ball meets, from the exact
@@ -524,7 +524,7 @@ def accumulate_balls(diff, lo, s, cloud, level_of):
                 )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def resolve_levels(grid, diff, levels):
     """Per cell, the smallest level whose runs in ``diff`` cover it (if
     smaller than the cell's time in ``grid``)."""
@@ -540,7 +540,7 @@ def resolve_levels(grid, diff, levels):
                         grid[gx, gy, gz] = tk
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _polar_frame(a):
     """Unit vectors e1, e2 with (e1, e2, a) right-handed orthonormal."""
     ax, ay, az = a[0], a[1], a[2]
@@ -564,7 +564,7 @@ def _polar_frame(a):
     return e1, e2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _polar_cost(rho, along, phi, span, s, visit_budget, cell_budget):
     """(estimated bin visits, estimated occupied cells) of a polar sweep of
     cell size s (the points' distances to the axis, heights along it and
@@ -619,7 +619,7 @@ def _polar_cost(rho, along, phi, span, s, visit_budget, cell_budget):
     return visits, cells
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_size(rho, along, phi, span, sizing):
     """(s, its estimated bin visits) by ``sizing``: both estimates only
     decrease with s, so a bisection over the sizes."""
@@ -653,7 +653,7 @@ def _cell_size(rho, along, phi, span, sizing):
     return sizes[lo], hi_visits
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def polar_sweep_collapse(cloud, sweep, sizing):
     """Sweeps ``cloud`` about the revolute axis of ``sweep`` by every angle
     d in [d_lo, d_hi] (d_lo <= 0 <= d_hi, d_hi - d_lo <= 2 pi) and collapses
