@@ -565,22 +565,17 @@ def _polar_frame(a):
 
 
 @njit(cache=True, error_model="numpy")
-def _polar_cost(rho, along, phi, span, s, visit_budget, cell_budget):
+def _polar_cost(rho, along, phi, extent, span, s, visit_budget, cell_budget):
     """(estimated bin visits, estimated occupied cells) of a polar sweep of
     cell size s (the points' distances to the axis, heights along it and
-    angles about it): per point, the bins its arc meets; per occupied
-    (ring, slab) pair, the bins its members' angles plus the span can meet
-    (at most the ring's bins). Both sums only grow, so as soon as one
-    exceeds its budget the size is rejected: (inf, inf)."""
+    angles about it; ``extent`` = (z_min, z_max, rho_max) of them): per
+    point, the bins its arc meets; per occupied (ring, slab) pair, the bins
+    its members' angles plus the span can meet (at most the ring's bins).
+    Both sums only grow, so as soon as one exceeds its budget the size is
+    rejected: (inf, inf)."""
     n = rho.shape[0]
     two_pi = 2.0 * math.pi
-    z_min = np.inf
-    z_max = -np.inf
-    rho_max = 0.0
-    for i in range(n):
-        z_min = min(z_min, along[i])
-        z_max = max(z_max, along[i])
-        rho_max = max(rho_max, rho[i])
+    z_min, z_max, rho_max = extent
     k0 = np.int64(math.floor(z_min / s))
     n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
     n_rings = np.int64(math.floor(rho_max / s)) + 1
@@ -620,7 +615,7 @@ def _polar_cost(rho, along, phi, span, s, visit_budget, cell_budget):
 
 
 @njit(cache=True, error_model="numpy")
-def _cell_size(rho, along, phi, span, sizing):
+def _cell_size(rho, along, phi, extent, span, sizing):
     """(s, its estimated bin visits) by ``sizing``: both estimates only
     decrease with s, so a bisection over the sizes."""
     sizes = [sizing.s_min]
@@ -636,6 +631,7 @@ def _cell_size(rho, along, phi, span, sizing):
             rho,
             along,
             phi,
+            extent,
             span,
             sizes[mid],
             sizing.visit_budget,
@@ -648,7 +644,7 @@ def _cell_size(rho, along, phi, span, sizing):
             lo = mid + 1
     if hi_visits < 0.0:
         hi_visits, _ = _polar_cost(
-            rho, along, phi, span, sizes[hi], np.inf, np.inf
+            rho, along, phi, extent, span, sizes[hi], np.inf, np.inf
         )
     return sizes[lo], hi_visits
 
@@ -759,7 +755,9 @@ def polar_sweep_collapse(cloud, sweep, sizing):
     if n == 0:
         return Cloud(np.zeros((0, 3)), np.zeros(0), np.zeros(0)), 0.0
     span = d_hi - d_lo
-    s, visits = _cell_size(rho, along, phi, span, sizing)
+    s, visits = _cell_size(
+        rho, along, phi, (z_min, z_max, rho_max), span, sizing
+    )
     k0 = np.int64(math.floor(z_min / s))
     n_slabs = np.int64(math.floor(z_max / s)) - k0 + 1
     n_rings = np.int64(math.floor(rho_max / s)) + 1
