@@ -272,6 +272,8 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
         timed = level_i < _time_level(
             max(e_hi, -e_lo) * inv_speed, levels, quantum
         )
+        # Below the next level's time a column's level stays level_i.
+        next_time = levels[level_i + 1] if timed else math.inf
         # The z run of a column at radial gap 0 (half height r_i).
         run_lo = max(np.int64(0), np.int64(math.floor((z_i - r_i) / s)) - lo_z)
         run_hi = min(nz - 1, np.int64(math.floor((z_i + r_i) / s)) - lo_z)
@@ -374,7 +376,7 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
                         )
                         # theta_min inf: rounding; stay conservative (0).
                         tau = theta_min * inv_speed if outside else 0.0
-                        if tau > levels[level_i]:
+                        if tau >= next_time:
                             level = max(
                                 level_i, _time_level(tau, levels, quantum)
                             )
