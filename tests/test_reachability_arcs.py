@@ -64,11 +64,12 @@ def test_arc_marking_covers_brute_force_and_is_tight(seed):
     lo = np.full(3, np.iinfo(np.int64).max, np.int64)
     hi = np.full(3, np.iinfo(np.int64).min, np.int64)
     arcs = Arcs(rho, phi, z, t, r, o_W, e_lo, e_hi, speed)
-    arc_kernels.arc_index_bounds(arcs, s, lo, hi)
+    ends = arc_kernels.arc_ends(arcs)
+    arc_kernels.arc_index_bounds(arcs, ends, s, lo, hi)
     lo, hi = lo - 1, hi + 1
     shape = tuple(hi - lo + 1)
     diff = np.zeros((len(levels), *shape[:2], shape[2] + 1), np.int32)
-    arc_kernels.accumulate_arcs(diff, lo, s, arcs, levels)
+    arc_kernels.accumulate_arcs(diff, lo, s, arcs, ends, levels)
     grid = np.full(shape, np.inf)
     kernels.resolve_levels(grid, diff, levels)
     truth, depth = _brute_force(
@@ -102,12 +103,13 @@ def test_single_member_direction_and_time():
     hi = np.full(3, np.iinfo(np.int64).min, np.int64)
     # Only positive rotations about +z: the member goes to +y, never -y.
     arcs = Arcs(rho, phi, z, t, r, o_W, 0.0, 1.0, 2.0)
-    arc_kernels.arc_index_bounds(arcs, s, lo, hi)
+    ends = arc_kernels.arc_ends(arcs)
+    arc_kernels.arc_index_bounds(arcs, ends, s, lo, hi)
     assert lo[1] * s >= -0.05 - s and hi[1] * s >= 0.4
     lo, hi = lo - 1, hi + 1
     shape = tuple(hi - lo + 1)
     diff = np.zeros((len(levels), *shape[:2], shape[2] + 1), np.int32)
-    arc_kernels.accumulate_arcs(diff, lo, s, arcs, levels)
+    arc_kernels.accumulate_arcs(diff, lo, s, arcs, ends, levels)
     grid = np.full(shape, np.inf)
     kernels.resolve_levels(grid, diff, levels)
     cells = np.argwhere(np.isfinite(grid)) + lo

@@ -165,27 +165,48 @@ def _arc_box(rho, a0, width, u_ax, u_ay, u_bx, u_by):
 
 
 @njit(cache=True, error_model="numpy")
-def arc_index_bounds(arcs, s, lo, hi):
-    """Widens the world cell index bounds lo, hi (3,) to every cell a swept
-    member's tube can meet (the arc's box grown by r_i)."""
-    rho, phi, z, r, o_W = arcs.rho, arcs.phi, arcs.z, arcs.r, arcs.o_W
+def arc_ends(arcs):
+    """(N, 8) per member: the unit vectors u_a, u_b of its arc's ends about
+    the axis (x, y each) and the arc's box (x_lo, x_hi, y_lo, y_hi) about
+    the axis (``_arc_box``); computed once for ``arc_index_bounds`` and
+    ``accumulate_arcs``."""
+    rho, phi = arcs.rho, arcs.phi
     e_lo, e_hi = arcs.e_lo, arcs.e_hi
+    arc_w = e_hi - e_lo
+    # The arc's ends from cos, sin of phi_i: two sines per member, not four.
     cos_lo, sin_lo = math.cos(e_lo), math.sin(e_lo)
     cos_hi, sin_hi = math.cos(e_hi), math.sin(e_hi)
+    ends = np.empty((rho.shape[0], 8))
     for i in range(rho.shape[0]):
         c_i, s_i = math.cos(phi[i]), math.sin(phi[i])
+        u_ax = c_i * cos_lo - s_i * sin_lo
+        u_ay = s_i * cos_lo + c_i * sin_lo
+        u_bx = c_i * cos_hi - s_i * sin_hi
+        u_by = s_i * cos_hi + c_i * sin_hi
         x_lo, x_hi, y_lo, y_hi = _arc_box(
-            rho[i],
-            phi[i] + e_lo,
-            e_hi - e_lo,
-            c_i * cos_lo - s_i * sin_lo,
-            s_i * cos_lo + c_i * sin_lo,
-            c_i * cos_hi - s_i * sin_hi,
-            s_i * cos_hi + c_i * sin_hi,
+            rho[i], phi[i] + e_lo, arc_w, u_ax, u_ay, u_bx, u_by
         )
+        ends[i, 0] = u_ax
+        ends[i, 1] = u_ay
+        ends[i, 2] = u_bx
+        ends[i, 3] = u_by
+        ends[i, 4] = x_lo
+        ends[i, 5] = x_hi
+        ends[i, 6] = y_lo
+        ends[i, 7] = y_hi
+    return ends
+
+
+@njit(cache=True, error_model="numpy")
+def arc_index_bounds(arcs, ends, s, lo, hi):
+    """Widens the world cell index bounds lo, hi (3,) to every cell a swept
+    member's tube can meet (the arc's box, from ``arc_ends``, grown by
+    r_i)."""
+    z, r, o_W = arcs.z, arcs.r, arcs.o_W
+    for i in range(z.shape[0]):
         bounds = (
-            (o_W[0] + x_lo, o_W[0] + x_hi),
-            (o_W[1] + y_lo, o_W[1] + y_hi),
+            (o_W[0] + ends[i, 4], o_W[0] + ends[i, 5]),
+            (o_W[1] + ends[i, 6], o_W[1] + ends[i, 7]),
             (z[i], z[i]),
         )
         for axis in range(3):
@@ -198,11 +219,12 @@ def arc_index_bounds(arcs, s, lo, hi):
 
 
 @njit(cache=True, error_model="numpy")
-def accumulate_arcs(diff, lo, s, arcs, levels):
-    """Adds the z runs of every member's swept tube (``arcs``) to the
-    per-level difference array ``diff`` (levels, nx, ny, nz + 1) of the
-    world block starting at cell ``lo``; see the module docstring for the
-    bounds. Member times t_i need not be levels (rounded down)."""
+def accumulate_arcs(diff, lo, s, arcs, ends, levels):
+    """Adds the z runs of every member's swept tube (``arcs``, their
+    ``arc_ends``) to the per-level difference array ``diff`` (levels, nx,
+    ny, nz + 1) of the world block starting at cell ``lo``; see the module
+    docstring for the bounds. Member times t_i need not be levels (rounded
+    down)."""
     rho, phi, z, r, t, o_W = (
         arcs.rho,
         arcs.phi,
@@ -253,16 +275,12 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
     quantum = levels[1] - levels[0] if n_levels > 1 else 1.0
     nz = diff.shape[3] - 1
     lo_z = lo[2]
-    # The arc's ends from cos, sin of phi_i: two sines per member, not four.
-    cos_lo, sin_lo = math.cos(e_lo), math.sin(e_lo)
-    cos_hi, sin_hi = math.cos(e_hi), math.sin(e_hi)
     for i in range(rho.shape[0]):
         rho_i = rho[i]
         r_i = r[i]
         rr_i = r_i * r_i
         z_i = z[i]
         phi_i = phi[i]
-        a_lo = phi_i + e_lo  # the arc: [a_lo, a_lo + arc_w]
         mu = math.pi
         if r_i < rho_i:
             mu = math.asin(r_i / rho_i)
@@ -277,19 +295,13 @@ def accumulate_arcs(diff, lo, s, arcs, levels):
         # The z run of a column at radial gap 0 (half height r_i).
         run_lo = max(np.int64(0), np.int64(math.floor((z_i - r_i) / s)) - lo_z)
         run_hi = min(nz - 1, np.int64(math.floor((z_i + r_i) / s)) - lo_z)
-        c_i, s_i = math.cos(phi_i), math.sin(phi_i)
-        u_ax = c_i * cos_lo - s_i * sin_lo
-        u_ay = s_i * cos_lo + c_i * sin_lo
-        u_bx = c_i * cos_hi - s_i * sin_hi
-        u_by = s_i * cos_hi + c_i * sin_hi
+        u_ax, u_ay, u_bx, u_by = ends[i, 0], ends[i, 1], ends[i, 2], ends[i, 3]
         end_ax = o_W[0] + rho_i * u_ax
         end_ay = o_W[1] + rho_i * u_ay
         end_bx = o_W[0] + rho_i * u_bx
         end_by = o_W[1] + rho_i * u_by
         # Candidate columns: the arc's box grown by r_i.
-        x_lo, x_hi, y_lo, y_hi = _arc_box(
-            rho_i, a_lo, arc_w, u_ax, u_ay, u_bx, u_by
-        )
+        x_lo, x_hi, y_lo, y_hi = ends[i, 4], ends[i, 5], ends[i, 6], ends[i, 7]
         ix_lo = max(lo[0], np.int64(math.floor((o_W[0] + x_lo - r_i) / s)))
         ix_hi = min(
             lo[0] + nx - 1, np.int64(math.floor((o_W[0] + x_hi + r_i) / s))

@@ -897,8 +897,9 @@ class RobotSweepModel:
         for ball in balls:
             b_lo, b_hi = kernels.grid_index_bounds(ball.p, ball.r, s)
             lo, hi = np.minimum(lo, b_lo), np.maximum(hi, b_hi)
-        for arc in arcs:
-            arc_kernels.arc_index_bounds(arc, s, lo, hi)
+        ends = [arc_kernels.arc_ends(arc) for arc in arcs]
+        for arc, arc_ends in zip(arcs, ends):
+            arc_kernels.arc_index_bounds(arc, arc_ends, s, lo, hi)
         translations = []
         for i, axis, sign in self.grid_translations:
             link = self.links[i]
@@ -920,8 +921,10 @@ class RobotSweepModel:
                 ball.t, self.time_quantum, len(self.time_levels)
             )
             kernels.accumulate_balls(diff, lo, s, ball, level_of)
-        for arc in arcs:
-            arc_kernels.accumulate_arcs(diff, lo, s, arc, self.time_levels)
+        for arc, arc_ends in zip(arcs, ends):
+            arc_kernels.accumulate_arcs(
+                diff, lo, s, arc, arc_ends, self.time_levels
+            )
         kernels.resolve_levels(grid, diff, self.time_levels)
         # Counted at the min-time levels in boolean mode too: a robot gets
         # one cell budget in both modes, so boolean mode marks exactly the
