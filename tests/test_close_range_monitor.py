@@ -78,25 +78,58 @@ def test_scenario_runs_logs_keys_and_exports_bt(tmp_path):
 def test_held_close_range_covers_the_full_horizon_at_every_fusion():
     """The fuser reads a reachability grid up to one reachability_period
     old; that grid must still reach T = reachability.time_horizon beyond
-    the instant it is used at: grid.time + grid.time_horizon >= t + T."""
+    the instant it is used at: grid.time + grid.time_horizon >= t + T.
+    And it must contain the grid computed fresh at that instant with the
+    horizon T (what a grid recomputed at every fusion would give): every
+    state x(t) was reached from x(t0), so R(x(t), T) lies in
+    R(x(t0), T + (t - t0)) (the reference: the same sweep model at the
+    fusion's own positions)."""
     from pydrake.systems.analysis import Simulator
 
     from closerange.diagrams.runner import make_meshcat
     from closerange.diagrams.scenario import load_scenario
+    from closerange.systems.reachability.reachability_grid import (
+        ReachabilityGridSystem,
+    )
 
     module, scenario = load_scenario("close_range_monitor")
     scenario.export_bt = "none"
     built = module.build(scenario, make_meshcat())
-    fuser = built.diagram.GetSubsystemByName("octree_fuser")
-    simulator = Simulator(built.diagram)
+    diagram = built.diagram
+    fuser = diagram.GetSubsystemByName("octree_fuser")
+    reach = diagram.GetSubsystemByName("reachability")
+    plant = built.keep_alive[0]
+    fresh = ReachabilityGridSystem(
+        plant,
+        diagram.GetSubsystemByName("scene_graph"),
+        [plant.GetModelInstanceByName(scenario.robot_instance)],
+        scenario.reachability,
+    ).sweep_model
+    plant_context = plant.CreateDefaultContext()
+    simulator = Simulator(diagram)
     root = simulator.get_mutable_context()
     T = scenario.reachability.time_horizon
-    ages = []
-    for t in np.arange(0.02, 0.35, 1 / 30):  # between and at grid samples
+    ages, fresh_cells = [], 0
+    period = scenario.octree.update_period
+    # Every fusion over the first 0.35 s (the arm and the base move), read
+    # just after it: between and at grid samples.
+    for t in np.arange(1, 11) * period + 1e-4:
         simulator.AdvanceTo(t)
         grid = fuser.GetInputPort("close_range").Eval(
             fuser.GetMyContextFromRoot(root)
         )
         ages.append(t - grid.time)
         assert grid.time + grid.time_horizon >= t + T - 1e-9, (t, grid.time)
+        q = reach.GetInputPort("positions").Eval(
+            reach.GetMyContextFromRoot(root)
+        )
+        plant.SetPositions(plant_context, q)
+        now = fresh.compute(plant_context, time=t)
+        assert now.resolution == grid.resolution  # one lattice in W
+        held = {tuple(c) for c in grid.cell_index(grid.reachable_cells()[0])}
+        cells = now.cell_index(now.reachable_cells()[0])
+        missing = [tuple(c) for c in cells if tuple(c) not in held]
+        assert not missing, (t, len(missing), len(cells))
+        fresh_cells += len(cells)
     assert max(ages) > 0.5 * scenario.reachability_period  # grids were held
+    assert fresh_cells > 0

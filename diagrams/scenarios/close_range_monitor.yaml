@@ -75,9 +75,11 @@ self_filter:
 reachability:
   time_horizon: 0.5
   resolution: 0.09
-# The grid is computed at every fusion (held up to one period, so with the
-# horizon 0.5 s + this period: see the Scenario docstring).
-reachability_period: 0.0333333333
+# The grid is computed at every third fusion (10 Hz; the seed's ran at
+# 12 Hz) and held in between: it is computed with the horizon 0.5 s + this
+# period, so the held grid still covers 0.5 s ahead of every fusion that
+# reads it (see the Scenario docstring).
+reachability_period: 0.1
 octree:
   box_min_B: [-1.4, -1.8, 0.0]
   box_max_B: [2.1, 1.8, 2.3]
