@@ -361,6 +361,31 @@ def test_invalid_rays_policy():
     assert np.all((t2.labels >= OCCUPIED) <= (t1.labels >= OCCUPIED))
 
 
+def test_check_rays_flags_every_malformed_ray():
+    """check_rays (one numba pass) against the rule written with numpy
+    masks: a ROBOT/OBSTACLE ray needs a finite range > 0 (an INVALID ray
+    may hold anything), and a class above OBSTACLE is unknown."""
+    from closerange.systems.mapping.obstacle_octree import check_rays
+
+    rng = np.random.default_rng(11)
+    rays = scene_rays(rng)[0]
+    check_rays(rays, "cam")  # well formed
+    invalid = np.flatnonzero(rays.classes == 0)
+    for bad in (np.nan, np.inf, -np.inf, 0.0, -1.0):
+        a = scene_rays(np.random.default_rng(11))[0]
+        if len(invalid):  # an INVALID ray's range is never read
+            a.ranges[invalid[0]] = bad
+            check_rays(a, "cam")
+        k = np.flatnonzero(a.classes != 0)[-1]  # the last valid ray
+        a.ranges[k] = bad
+        with pytest.raises(ValueError, match=r"rays_cam: a ROBOT/OBST"):
+            check_rays(a, "cam")
+    a = scene_rays(np.random.default_rng(11))[0]
+    a.classes[-1] = 3
+    with pytest.raises(ValueError, match="rays_cam: unknown ray class 3"):
+        check_rays(a, "cam")
+
+
 def test_bad_input_and_config_errors():
     with pytest.raises(ConfigError, match="leaf_size"):
         load_config(ObstacleOctreeConfig, data="leaf_size: 0\n")

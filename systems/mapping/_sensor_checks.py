@@ -64,3 +64,22 @@ def floor_statistics(ranges, floor, o_z, floor_z, tol, tol_q, window):
             n_near += 1
     median = np.median(heights[:n_near]) if n_near > 0 else np.nan
     return FloorStatistics(m, n_valid, n_below, n_near, median)
+
+
+@njit(cache=True)
+def bad_rays(ranges, classes):
+    """One pass over a frame's ``ranges`` (N,) [m] and ``classes`` (N,)
+    uint8 (0 INVALID, 1 ROBOT, 2 OBSTACLE, more: unknown): (index of the
+    first non-INVALID ray whose range is not finite and > 0, or -1;
+    whether some class is unknown)."""
+    first = -1
+    unknown = False
+    for k in range(ranges.shape[0]):
+        c = classes[k]
+        if c > 2:
+            unknown = True
+        if c != 0 and first < 0:
+            r = ranges[k]
+            if not (r > 0.0 and r < np.inf):  # NaN fails both
+                first = k
+    return first, unknown

@@ -64,6 +64,7 @@ from closerange.systems.common.config import (
     require_positive,
     validate_config,
 )
+from closerange.systems.mapping import _sensor_checks as sensor_checks
 from closerange.systems.mapping import _voxel_raycast as vr
 from closerange.systems.mapping import free_space_expiry as expiry
 from closerange.systems.mapping import sensor_health as health
@@ -855,20 +856,22 @@ def check_rays(rays, sensor_name):
             f"rays_{sensor_name}: expected ClassifiedRays, got "
             f"{type(rays).__name__}"
         )
-    valid = rays.classes != 0
-    r = rays.ranges[valid]
-    if np.any(~np.isfinite(r)) or np.any(r <= 0):
-        bad = r[~np.isfinite(r) | (r <= 0)][0]
+    # One numba pass (numpy's masks cost 0.4 ms per Kinect frame).
+    bad, unknown = sensor_checks.bad_rays(
+        np.ascontiguousarray(rays.ranges, float),
+        np.ascontiguousarray(rays.classes),
+    )
+    if bad >= 0:
         raise ValueError(
             f"rays_{sensor_name}: a ROBOT/OBSTACLE ray has range "
-            f"{bad!r}; such rays must be INVALID"
+            f"{rays.ranges[bad]!r}; such rays must be INVALID"
         )
     if not (0 <= rays.min_range < rays.max_range):
         raise ValueError(
             f"rays_{sensor_name}: min_range {rays.min_range} / "
             f"max_range {rays.max_range} not 0 <= min < max"
         )
-    if np.any(rays.classes > 2):
+    if unknown:
         raise ValueError(
             f"rays_{sensor_name}: unknown ray class {int(rays.classes.max())}"
         )
