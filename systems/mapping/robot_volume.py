@@ -8,6 +8,7 @@ the fuser takes this set from the robot's geometry instead.
 """
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.math import RigidTransform
@@ -24,57 +25,85 @@ from closerange.systems.common.primitive_raycast import (
     primitive_parameters,
 )
 
-_CORNERS = np.array(
-    [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float
-)
+_KINDS = (KIND_BOX, KIND_SPHERE, KIND_ELLIPSOID, KIND_CYLINDER, KIND_CAPSULE)
 
 
-def points_inside(kind, prm, p_G):
-    """(N,) bool: points p_G (N, 3) [m] in the primitive's frame G inside
-    (or on) it."""
-    x, y, z = p_G[:, 0], p_G[:, 1], p_G[:, 2]
+@njit(cache=True, inline="always")
+def _inside(kind, prm, x, y, z):
+    """The point (x, y, z) in G is inside (or on) the primitive."""
     if kind == KIND_BOX:
-        return np.all(np.abs(p_G) <= prm, axis=1)
+        return abs(x) <= prm[0] and abs(y) <= prm[1] and abs(z) <= prm[2]
     if kind == KIND_SPHERE:
         return x * x + y * y + z * z <= prm[0] ** 2
     if kind == KIND_ELLIPSOID:
         return (x / prm[0]) ** 2 + (y / prm[1]) ** 2 + (z / prm[2]) ** 2 <= 1
     if kind == KIND_CYLINDER:
-        return (x * x + y * y <= prm[0] ** 2) & (np.abs(z) <= prm[1])
-    if kind == KIND_CAPSULE:
-        zc = np.clip(z, -prm[1], prm[1])
-        return x * x + y * y + (z - zc) ** 2 <= prm[0] ** 2
-    raise ValueError(f"points_inside: unknown primitive kind {kind}")
+        return x * x + y * y <= prm[0] ** 2 and abs(z) <= prm[1]
+    zc = min(max(z, -prm[1]), prm[1])  # KIND_CAPSULE
+    return x * x + y * y + (z - zc) ** 2 <= prm[0] ** 2
+
+
+@njit(cache=True)
+def _mark_contained(kind, prm, R, p, lo_B, h, shape, lo, hi, out):
+    """Sets out[flat index] for every leaf in the index box [lo, hi] whose
+    8 corners the primitive at (R, p) = X_BG contains (a corner c in B is
+    R^T (c - p) in G)."""
+    for i in range(lo[0], hi[0] + 1):
+        for j in range(lo[1], hi[1] + 1):
+            for k in range(lo[2], hi[2] + 1):
+                full = True
+                for corner in range(8):
+                    c0 = lo_B[0] + (i + (corner >> 2)) * h - p[0]
+                    c1 = lo_B[1] + (j + ((corner >> 1) & 1)) * h - p[1]
+                    c2 = lo_B[2] + (k + (corner & 1)) * h - p[2]
+                    x = c0 * R[0, 0] + c1 * R[1, 0] + c2 * R[2, 0]
+                    y = c0 * R[0, 1] + c1 * R[1, 1] + c2 * R[2, 1]
+                    z = c0 * R[0, 2] + c1 * R[1, 2] + c2 * R[2, 2]
+                    if not _inside(kind, prm, x, y, z):
+                        full = False
+                        break
+                if full:
+                    out[(i * shape[1] + j) * shape[2] + k] = True
+
+
+def mark_contained_leaves(grid, kind, prm, X_BG, out):
+    """Sets ``out`` (n_leaves,) bool on the leaves of ``grid`` (frame B)
+    that the primitive (kind, parameters) at X_BG contains entirely (all 8
+    corners inside: a convex shape then holds the whole cube)."""
+    if kind not in _KINDS:
+        raise ValueError(f"contained leaves: unknown primitive kind {kind}")
+    X = X_BG.GetAsMatrix4()
+    R, p = np.ascontiguousarray(X[:3, :3]), np.ascontiguousarray(X[:3, 3])
+    half = half_extents(kind, prm)
+    reach = np.abs(R) @ half  # the primitive's AABB half extents in B
+    h = grid.leaf_size
+    lo = np.floor((p - reach - grid.lo_B) / h).astype(np.int64)
+    hi = np.floor((p + reach - grid.lo_B) / h).astype(np.int64)
+    shape = np.array(grid.shape, np.int64)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, shape - 1)
+    if np.any(hi < lo):
+        return
+    _mark_contained(
+        int(kind),
+        np.asarray(prm, float),
+        R,
+        p,
+        np.asarray(grid.lo_B, float),
+        float(h),
+        shape,
+        lo,
+        hi,
+        out,
+    )
 
 
 def contained_leaves(grid, kind, prm, X_BG):
     """Flat indices of the leaves of ``grid`` (frame B) that the primitive
-    (kind, parameters) at X_BG contains entirely (all 8 corners inside: a
-    convex shape then holds the whole cube)."""
-    X = X_BG.GetAsMatrix4()
-    R, p = X[:3, :3], X[:3, 3]
-    half = half_extents(kind, prm)
-    reach = np.abs(R) @ half  # the primitive's AABB half extents in B
-    h = grid.leaf_size
-    lo = np.floor((p - reach - grid.lo_B) / h).astype(int)
-    hi = np.floor((p + reach - grid.lo_B) / h).astype(int)
-    lo = np.maximum(lo, 0)
-    hi = np.minimum(hi, np.array(grid.shape) - 1)
-    if np.any(hi < lo):
-        return np.zeros(0, np.int64)
-    ijk = np.stack(
-        np.meshgrid(
-            *(np.arange(a, b + 1) for a, b in zip(lo, hi)), indexing="ij"
-        ),
-        axis=-1,
-    ).reshape(-1, 3)
-    corners_B = grid.lo_B + (ijk[:, None, :] + _CORNERS[None]) * h
-    corners_G = (corners_B - p) @ R  # R^T (c - p) per corner
-    inside = points_inside(kind, prm, corners_G.reshape(-1, 3))
-    full = inside.reshape(-1, 8).all(axis=1)
-    ijk = ijk[full]
-    n = np.array(grid.shape)
-    return (ijk[:, 0] * n[1] + ijk[:, 1]) * n[2] + ijk[:, 2]
+    (kind, parameters) at X_BG contains entirely."""
+    out = np.zeros(grid.n_leaves, bool)
+    mark_contained_leaves(grid, kind, prm, X_BG, out)
+    return np.flatnonzero(out)
 
 
 class RobotVolume(LeafSystem):
@@ -142,7 +171,7 @@ class RobotVolume(LeafSystem):
         for gid, kind, prm in self._geometry:
             X_BG = X_BW @ query.GetPoseInWorld(gid)
             if np.all(np.isfinite(X_BG.GetAsMatrix4())):  # else: none
-                out[contained_leaves(self._grid, kind, prm, X_BG)] = True
+                mark_contained_leaves(self._grid, kind, prm, X_BG, out)
         out.setflags(write=False)
         return out
 

@@ -368,12 +368,12 @@ def _clouds(classes, flat_m, d, n_robot, n_obstacle):
 
 
 @njit(cache=True)
-def _filter_rendered(z_m, z_p, z_u, d, d_norm, rules):
+def _filter_rendered(z_m, z_p, z_u, d_norm, rules):
     """Classes (the rules of _classify_depths) against rendered virtual
-    depths, ranges along the rays d (z_m · |d|, NaN where invalid), and the
-    robot and obstacle points z_m · d in S as (3, n) float32 arrays
-    (PointCloud layout). A camera: z depths and rays with z = 1; a laser:
-    ranges and unit beams (|d| = 1)."""
+    depths, ranges along the rays d (z_m · |d|, NaN where invalid) and the
+    robot and obstacle counts (their points z_m · d: :func:`_clouds`). A
+    camera: z depths and rays with z = 1; a laser: ranges and unit beams
+    (|d| = 1)."""
     classes = _classify_depths(z_m, z_p, z_u, rules)
     flat_m = z_m.ravel()
     n = classes.size
@@ -390,8 +390,7 @@ def _filter_rendered(z_m, z_p, z_u, d, d_norm, rules):
                 n_robot += 1
             else:
                 n_obstacle += 1
-    robot, obstacle = _clouds(classes, flat_m, d, n_robot, n_obstacle)
-    return classes, ranges, robot, obstacle
+    return classes, ranges, n_robot, n_obstacle
 
 
 @njit(cache=True)
@@ -465,9 +464,10 @@ def _pixel_clouds(classes, z_m, pixels, n_robot, n_obstacle):
 
 @njit(cache=True)
 def _filter_cast(z_m, z_p, pixels, rules, true_robot, meshes, meshes_pose):
-    """Classes, ranges and clouds of a depth image against the padded
-    virtual depth z_p, the true robot (``true_robot``: PosedPrimitives;
-    ``meshes``: its TriangleMeshes, posed by ``meshes_pose``: PosedMeshes)
+    """Classes, ranges and robot / obstacle counts of a depth image
+    against the padded virtual depth z_p, the true robot (``true_robot``:
+    PosedPrimitives; ``meshes``: its TriangleMeshes, posed by
+    ``meshes_pose``: PosedMeshes)
     ray-cast on just the pixels whose class depends on it (z_m behind the
     padded shell): robot iff z_m is within τ(z_m) of the surface of *any*
     true primitive or mesh along the ray (the render's rule |z_m − z_u| <=
@@ -476,7 +476,8 @@ def _filter_cast(z_m, z_p, pixels, rules, true_robot, meshes, meshes_pose):
     does not hide the robot surface the sensor sees behind it). The pixel
     rays are formed on the fly (≈ 10 MB less memory traffic per 640 × 480
     frame than reading (N, 3) arrays, which counts when the caches are
-    cold, as between a monitor cycle's systems)."""
+    cold, as between a monitor cycle's systems). The clouds are made only
+    if read (:func:`_pixel_clouds`)."""
     classes, ranges, behind, n_robot, n_obstacle = _filter_pass(
         z_m, z_p, pixels, rules
     )
@@ -531,8 +532,7 @@ def _filter_cast(z_m, z_p, pixels, rules, true_robot, meshes, meshes_pose):
         else:
             classes[behind[j]] = 2
             n_obstacle += 1
-    robot, obstacle = _pixel_clouds(classes, z_m, pixels, n_robot, n_obstacle)
-    return classes, ranges, robot, obstacle
+    return classes, ranges, n_robot, n_obstacle
 
 
 # ---------------------------------------------------------------------------
@@ -545,28 +545,29 @@ def _read_only(array):
 
 
 class _Classified(NamedTuple):
-    """One classified frame, shared read-only by the outputs."""
+    """One classified frame, shared read-only by the outputs (its points:
+    the clouds cache entry, made only when a cloud output is read)."""
 
     classes: np.ndarray  # (N,) uint8
     ranges: np.ndarray  # (N,) float64 [m], NaN where invalid
-    robot_S: np.ndarray  # (3, n) float32 robot points in S
-    obstacle_S: np.ndarray  # (3, m) float32 obstacle points in S
+    n_robot: int  # rays classed ROBOT
+    n_obstacle: int  # rays classed OBSTACLE
     fault: int  # FILTER_OK / FILTER_BAD_POSITIONS / FILTER_BAD_POSE
 
     @classmethod
-    def of(cls, classes, ranges, robot_S, obstacle_S, fault=FILTER_OK):
+    def of(cls, classes, ranges, n_robot, n_obstacle, fault=FILTER_OK):
         for a in (classes, ranges):
             _read_only(a)
-        return cls(classes, ranges, robot_S, obstacle_S, fault)
+        return cls(classes, ranges, int(n_robot), int(n_obstacle), fault)
 
     @classmethod
     def unclassifiable(cls, n, fault):
         """A frame that cannot be classified: every ray INVALID (it frees
         nothing), no points."""
-        empty = np.zeros((3, 0), np.float32)
-        return cls.of(
-            np.zeros(n, np.uint8), np.full(n, np.nan), empty, empty, fault
-        )
+        return cls.of(np.zeros(n, np.uint8), np.full(n, np.nan), 0, 0, fault)
+
+
+_NO_POINTS = np.zeros((3, 0), np.float32)
 
 
 def _make_cloud_S(xyz):
@@ -690,18 +691,25 @@ class _RobotClassifier(LeafSystem):
             prerequisites_of_calc={self.all_input_ports_ticket()},
         )
         tickets = {self._class_cache.ticket()}
-        self.DeclareAbstractOutputPort(
-            "obstacle_cloud_S",
-            lambda: AbstractValue.Make(PointCloud(0)),
-            lambda c, o: _fill_cloud_S(o, self._classified(c).obstacle_S),
+        # (robot, obstacle) points in S as (3, n) float32: only for the
+        # cloud outputs (the fuser reads classified_rays).
+        self._cloud_cache = self.DeclareCacheEntry(
+            "clouds",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make((_NO_POINTS, _NO_POINTS)),
+                calc=lambda c, v: v.set_value(self._clouds_of(c)),
+            ),
             prerequisites_of_calc=tickets,
         )
-        self.DeclareAbstractOutputPort(
-            "robot_cloud_S",
-            lambda: AbstractValue.Make(PointCloud(0)),
-            lambda c, o: _fill_cloud_S(o, self._classified(c).robot_S),
-            prerequisites_of_calc=tickets,
-        )
+        for name, k in (("obstacle_cloud_S", 1), ("robot_cloud_S", 0)):
+            self.DeclareAbstractOutputPort(
+                name,
+                lambda: AbstractValue.Make(PointCloud(0)),
+                lambda c, o, k=k: _fill_cloud_S(
+                    o, self._cloud_cache.Eval(c)[k]
+                ),
+                prerequisites_of_calc={self._cloud_cache.ticket()},
+            )
         self.DeclareVectorOutputPort(
             "counts", 3, self.CalcCounts, prerequisites_of_calc=tickets
         )
@@ -772,10 +780,17 @@ class _RobotClassifier(LeafSystem):
     def _classified(self, context):
         return self._class_cache.Eval(context)
 
+    def _clouds_of(self, context):
+        """(robot, obstacle) points z · d in S of the classified frame."""
+        c = self._classified(context)
+        if c.fault != FILTER_OK:
+            return _NO_POINTS, _NO_POINTS
+        return self._points_S(context, c)
+
     def CalcCounts(self, context, output):
         # The clouds hold exactly the robot and obstacle rays.
         c = self._classified(context)
-        n_robot, n_obstacle = c.robot_S.shape[1], c.obstacle_S.shape[1]
+        n_robot, n_obstacle = c.n_robot, c.n_obstacle
         output.SetFromVector(
             [c.classes.size - n_robot - n_obstacle, n_robot, n_obstacle]
         )
@@ -970,21 +985,33 @@ class _DepthClassifier(_RobotClassifier):
                 self._render_camera.depth_range().min_depth(),
             )
 
-    def _Classify(self, context):
+    def _measured_depth(self, context):
+        """The measured depth image as a flat float32 array."""
         cam = self._camera_config
         measured = self._measurement_port.Eval(context)
         check_depth_image(
             measured, cam.width, cam.height, f"{self._who}.depth_image"
         )
-        z_m = np.ascontiguousarray(measured.data, dtype=np.float32).ravel()
+        return np.ascontiguousarray(measured.data, dtype=np.float32).ravel()
+
+    def _points_S(self, context, c):
+        z_m = self._measured_depth(context)
+        if self._true_robot is None:
+            return _clouds(
+                c.classes, z_m, self._d_scaled, c.n_robot, c.n_obstacle
+            )
+        return _pixel_clouds(
+            c.classes, z_m, self._pixels, c.n_robot, c.n_obstacle
+        )
+
+    def _Classify(self, context):
+        z_m = self._measured_depth(context)
         z_p = np.ascontiguousarray(
             self._virtual_cache.Eval(context).data
         ).ravel()
         if self._true_robot is None:  # padding 0: z_u = z_p
             return _Classified.of(
-                *_filter_rendered(
-                    z_m, z_p, z_p, self._d_scaled, self._d_norm, self._rules
-                )
+                *_filter_rendered(z_m, z_p, z_p, self._d_norm, self._rules)
             )
         true_robot = self._posed(context, self._true_robot, self._true_balls)
         if self._true_meshes is None:
@@ -1173,14 +1200,13 @@ class _ScanClassifier(_RobotClassifier):
         r_p = self._virtual_caches[0].Eval(context).ranges
         r_u = self._virtual_caches[-1].Eval(context).ranges
         return _Classified.of(
-            *_filter_rendered(
-                r_m,
-                r_p,
-                r_u,
-                self._rays.directions_S,
-                self._ones,
-                self._rules,
-            )
+            *_filter_rendered(r_m, r_p, r_u, self._ones, self._rules)
+        )
+
+    def _points_S(self, context, c):
+        r_m = np.asarray(self._measurement_port.Eval(context), np.float64)
+        return _clouds(
+            c.classes, r_m, self._rays.directions_S, c.n_robot, c.n_obstacle
         )
 
     def CalcVirtualRanges(self, context, output):
