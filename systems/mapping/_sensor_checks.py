@@ -71,15 +71,21 @@ def bad_rays(ranges, classes):
     """One pass over a frame's ``ranges`` (N,) [m] and ``classes`` (N,)
     uint8 (0 INVALID, 1 ROBOT, 2 OBSTACLE, more: unknown): (index of the
     first non-INVALID ray whose range is not finite and > 0, or -1;
-    whether some class is unknown)."""
-    first = -1
-    unknown = False
+    whether some class is unknown). Branch-free (SIMD) count first; the
+    index is looked for only in a malformed frame."""
+    n_bad = 0
+    top = 0
     for k in range(ranges.shape[0]):
         c = classes[k]
-        if c > 2:
-            unknown = True
-        if c != 0 and first < 0:
+        r = ranges[k]
+        top = max(top, c)
+        # NaN fails both comparisons.
+        n_bad += (c != 0) & ~((r > 0.0) & (r < np.inf))
+    first = -1
+    if n_bad > 0:
+        for k in range(ranges.shape[0]):
             r = ranges[k]
-            if not (r > 0.0 and r < np.inf):  # NaN fails both
+            if classes[k] != 0 and not (r > 0.0 and r < np.inf):
                 first = k
-    return first, unknown
+                break
+    return first, top > 2

@@ -856,7 +856,7 @@ def check_rays(rays, sensor_name):
             f"rays_{sensor_name}: expected ClassifiedRays, got "
             f"{type(rays).__name__}"
         )
-    # One numba pass (numpy's masks cost 0.4 ms per Kinect frame).
+    # One branch-free numba pass: numpy masks make four passes and copy.
     bad, unknown = sensor_checks.bad_rays(
         np.ascontiguousarray(rays.ranges, float),
         np.ascontiguousarray(rays.classes),
