@@ -315,3 +315,57 @@ def test_robot_only_scan_is_rendered_once_per_robot_state(monkeypatch):
     assert filter_renders() == 2 * n_first
     fresh, _ = run(scene, q0, q1)
     np.testing.assert_array_equal(moved.classes, fresh["classes"])
+
+
+@pytest.mark.parametrize(
+    "base_x,column",
+    [
+        (0.1, (0.9, -0.6)),  # the column half behind the base
+        (0.1, (-0.2, -1.2)),  # base and column apart
+        (20.0, (-0.2, -1.2)),  # the robot out of range
+    ],
+)
+def test_true_robot_scan_is_rendered_only_for_beams_behind_the_shell(
+    monkeypatch, base_x, column
+):
+    """The unpadded robot's scan decides only beams seen behind the padded
+    shell (z_m > z_p + 2 p + τ(z_p)): it is rendered when such a beam
+    exists, skipped otherwise, and the classes equal those of the filter
+    that always renders it."""
+    from closerange.systems.perception import laser_scanner, self_filter
+
+    renders = []
+    render = laser_scanner.PlanarScanRenderer.render_ranges
+
+    def counted(self, *args):
+        renders.append(self)
+        return render(self, *args)
+
+    monkeypatch.setattr(
+        laser_scanner.PlanarScanRenderer, "render_ranges", counted
+    )
+    q = np.array([base_x, -0.1, 0.4, 0.3, 0.5])
+    padding = 0.03
+    scene = build(column, padding)
+    mine = (
+        scene[4]
+        .GetSubsystemByName(f"self_filter_classifier_{scene[5].name}")
+        ._renderer
+    )
+    out, r_m = run(scene, q)
+    n_lazy = sum(r is mine for r in renders)
+    config = SelfFilterConfig()
+    r_p = out["virtual_ranges"]
+    tau = config.tolerance + config.tolerance_quadratic * r_p**2
+    behind = (
+        np.isfinite(r_m) & np.isfinite(r_p) & (r_m > r_p + 2 * padding + tau)
+    )
+    assert n_lazy == (2 if behind.any() else 1)
+    monkeypatch.setattr(self_filter, "_any_behind", lambda *a: True)
+    always, _ = run(build(column, padding), q)
+    np.testing.assert_array_equal(out["classes"], always["classes"])
+    assert np.count_nonzero(out["classes"] == OBSTACLE) > 5
+    if column == (0.9, -0.6):
+        assert behind.sum() >= 3  # the case the unpadded scan decides
+    if base_x > 10:
+        assert np.count_nonzero(out["classes"] == ROBOT) == 0

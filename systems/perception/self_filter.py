@@ -343,6 +343,16 @@ def classify_depths(
 
 
 @njit(cache=True)
+def _any_behind(z_m, z_p, rules):
+    """Some element is seen behind the padded shell (its class depends on
+    the true robot's depth)."""
+    for k in range(z_m.size):
+        if _shell_class(z_m[k], z_p[k], rules) == _BEHIND:
+            return True
+    return False
+
+
+@njit(cache=True)
 def _clouds(classes, flat_m, d, n_robot, n_obstacle):
     """The robot and obstacle points in S as (3, n) float32 arrays
     (transposed views of C-ordered (n, 3) arrays: the memory layout of
@@ -1198,7 +1208,13 @@ class _ScanClassifier(_RobotClassifier):
     def _Classify(self, context):
         r_m = np.asarray(self._measurement_port.Eval(context), np.float64)
         r_p = self._virtual_caches[0].Eval(context).ranges
-        r_u = self._virtual_caches[-1].Eval(context).ranges
+        # The true robot's scan is read only for beams seen behind the
+        # padded shell: rendered only when there is one.
+        r_u = (
+            self._virtual_caches[-1].Eval(context).ranges
+            if _any_behind(r_m, r_p, self._rules)
+            else r_p
+        )
         return _Classified.of(
             *_filter_rendered(r_m, r_p, r_u, self._ones, self._rules)
         )
