@@ -10,6 +10,11 @@ scene rendering (the cameras' own images) excluded, the self-filter's
 virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
 0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its 0.09 m.
 
+``sensor_sets*_ms``: the four sensors' sets of one frame, one after
+another, against ``sensor_sets_2threads*_ms``, one sensor per thread
+(``sensor_threads: 2``), on the same frames and views (``_cpu_ms``: process
+CPU of both threads).
+
 Baseline in the same process: ``octomap-python``'s ``insertPointCloud`` of
 the same Kinect cloud (world frame, same leaf size and max range) into an
 empty OcTree (``octomap_insert_ms``), against ``kinect_sets_ms`` (our whole
@@ -128,6 +133,10 @@ def _build(leaf_sizes):
         fusers[h] = ObstacleOctreeFuser(config)
         fusers[(h, "threads")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_threads=2)
+        )
+        # Every sensor's sets at once, one sensor per thread.
+        fusers[(h, "sensor_threads")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, sensor_threads=2)
         )
         # The exact per-ray path (ray_tile_px: 1).
         fusers[(h, "exact")] = ObstacleOctreeFuser(
@@ -334,6 +343,20 @@ def run(n_frames=N_FRAMES):
                     )
                 if n == lasers[0]:
                     add(f"occupancy_laser{suffix}_ms", t)
+            # All four sensors' sets of this frame: one after another
+            # against one sensor per thread (sensor_threads: 2), the views
+            # traced above.
+            jobs = [
+                (i, rays[n], X_BW.multiply(X_WS[n]), views[h][i])
+                for i, n in enumerate(names)
+            ]
+            for key, f in (
+                ("sensor_sets", fuser),
+                ("sensor_sets_2threads", fusers[(h, "sensor_threads")]),
+            ):
+                _, t_w, t_c = _timed_cpu(lambda: f.sensors_flags(jobs))
+                add(f"{key}{suffix}_ms", t_w)
+                add(f"{key}{suffix}_cpu_ms", t_c)
             fault = np.zeros(len(names), np.int64)
 
             def fuse():
@@ -442,6 +465,8 @@ def run(n_frames=N_FRAMES):
             f"kinect_sets{suffix}_ms",
             f"kinect_sets_2threads{suffix}_ms",
             f"occupancy_laser{suffix}_ms",
+            f"sensor_sets{suffix}_ms",
+            f"sensor_sets_2threads{suffix}_ms",
             f"fusion{suffix}_ms",
             f"expiry{suffix}_ms",
             f"distance{suffix}_ms",

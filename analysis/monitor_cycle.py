@@ -24,7 +24,9 @@ LaserScanner), the scripted motion, the ground-truth distance, drawing.
 ``cycle{s}_p99_ms``, ``cycle{s}_mean_ms``, ``cycle{s}_cpu_ms`` and
 ``cycle{s}_cpu_p99_ms`` (process CPU: steadier on a shared machine), and
 per stage ``cycle{s}_<stage>_ms`` / ``_cpu_ms`` (means over the cycles,
-so the stages sum to ``cycle{s}_mean_ms``). The timers cost about 1 µs
+so the stages sum to ``cycle{s}_mean_ms``); ``s`` + ``"_2threads"``: the
+same with the fuser's ``sensor_threads: 2`` (each sensor's sets on its own
+thread; process CPU then counts both threads). The timers cost about 1 µs
 per timed call.
 
   python -m closerange.analysis.monitor_cycle [--start 2.0] [--end 3.0]
@@ -76,7 +78,10 @@ def stage_of(key):
     if type_name == "_ScanClassifier":
         return "laser_self_filter"
     if type_name == "ObstacleOctreeFuser":
-        return "fusion"
+        # With sensor_threads > 1 the sensors' sets run on threads inside
+        # sensors_flags (untimed there): its time is the sets' wall time,
+        # the lasers' (a few % of it) included.
+        return "camera_sets" if method == "sensors_flags" else "fusion"
     if type_name == "ReachabilityGridSystem":
         return "reachability"
     if type_name == "ObstacleDistance":
@@ -84,15 +89,20 @@ def stage_of(key):
     return "glue"
 
 
-def measure(leaf_size=0.09, start=2.0, end=3.0):
+def measure(leaf_size=0.09, start=2.0, end=3.0, sensor_threads=None):
     """Per-cycle stage times over the fusion periods in [start, end) of the
-    demo at ``leaf_size``: (stage → wall s per cycle, stage → process CPU s
-    per cycle)."""
+    demo at ``leaf_size`` (and the fuser's ``sensor_threads``; None: the
+    scenario's): (stage → wall s per cycle, stage → process CPU s per
+    cycle)."""
     from closerange.diagrams.scenario import load_scenario
 
     module, scenario = load_scenario("close_range_monitor")
     scenario.export_bt = "none"
     scenario.octree = dataclasses.replace(scenario.octree, leaf_size=leaf_size)
+    if sensor_threads is not None:
+        scenario.octree = dataclasses.replace(
+            scenario.octree, sensor_threads=sensor_threads
+        )
     camera_names = {c.name for c in scenario.cameras}
     period = scenario.octree.update_period
     with CallbackTimers() as timers:
@@ -158,8 +168,11 @@ def measure(leaf_size=0.09, start=2.0, end=3.0):
 
 def run(start=2.0, end=3.0):
     result = {}
-    for suffix, h in LEAF_SIZES.items():
-        walls, cpus = measure(h, start, end)
+    runs = [(suffix, h, None) for suffix, h in LEAF_SIZES.items()]
+    # The same cycle with the sensors' sets on two threads (A/B).
+    runs += [(f"{suffix}_2threads", h, 2) for suffix, h in LEAF_SIZES.items()]
+    for suffix, h, threads in runs:
+        walls, cpus = measure(h, start, end, threads)
         cycle = sum(walls.values())
         cycle_cpu = sum(cpus.values())
         key = f"cycle{suffix}"

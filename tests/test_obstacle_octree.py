@@ -573,6 +573,26 @@ def test_parallel_ray_tracing_gives_identical_flags():
     assert np.array_equal(t1.labels, t2.labels)
 
 
+def test_sensors_on_threads_give_identical_trees():
+    """sensor_threads: 2 runs each sensor's sets on its own thread; the
+    trees (flags, labels, faults) equal the serial fuser's, one sensor
+    faulted (its pose not finite) among them."""
+    rng = np.random.default_rng(12)
+    a, b = scene_rays(rng, wh=(120, 90))
+    rays = {"cam_a": a, "cam_b": b}
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    serial = make_fuser()
+    threaded = make_fuser(sensor_threads=2)
+    for pose_b in (X_WB_cam, RigidTransform([np.nan, 0.0, 0.0])):
+        poses["cam_b"] = pose_b
+        t1 = fused(serial, rays, poses)
+        t2 = fused(threaded, rays, poses)
+        assert np.array_equal(t1.sensor_flags, t2.sensor_flags)
+        assert np.array_equal(t1.labels, t2.labels)
+        assert np.array_equal(t1.sensor_fault, t2.sensor_fault)
+    assert t1.sensor_fault[1] != 0 and t1.sensor_fault[0] == 0
+
+
 def test_bad_config_is_refused_by_the_constructor():
     # The unsafe gap: an unknown invalid_rays policy would silently take
     # the less cautious one; a negative margin would flag every frame
@@ -585,6 +605,7 @@ def test_bad_config_is_refused_by_the_constructor():
         ("fault_clear_frames", 0),
         ("leaf_size", 0.0),
         ("ray_tile_px", -2),
+        ("sensor_threads", 0),
     ):
         config = ObstacleOctreeConfig(**{field: value})
         with pytest.raises(ConfigError, match=f"{field} = {value!r}"):

@@ -170,7 +170,7 @@ def _point_cell(x, lo, h, n):
     return c
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def trace_view(
     origin_B, directions_B, min_range, max_range, g, flags, t_enter, t_exit
 ):
@@ -188,7 +188,7 @@ def trace_view(
         )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def trace_measurements(frame, rules, g, flags):
     """P_i, O_i, R_i of one frame (all rays); see :func:`_trace_rays`."""
     return _trace_rays(frame, rules, g, flags, 0, frame.ranges.shape[0])
@@ -279,7 +279,7 @@ def _trace_rays(frame, rules, g, flags, k_begin, k_end):
     return n_points
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def mark_columns(frame, g, k_bottom, k_top, flags):
     """Laser column rule: for every OBSTACLE beam whose point is in the box,
     marks FLAG_POINT | FLAG_OCCLUDED in the vertical column of leaves
@@ -433,7 +433,7 @@ TILE_EXACT_RAYS = 4
 TILE_SPREAD_LEAVES = 2.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def rotate_directions(directions_S, R_BS, out):
     """out[k] = R_BS @ directions_S[k] (a plain loop: numpy's (N, 3) @ (3, 3)
     goes through BLAS, slow and thread-hungry for this shape)."""
@@ -470,7 +470,7 @@ def max_neighbour_chord(directions, height, width):
     return np.sqrt(best)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def tile_setup(directions_B, height, width, s, tile_dirs, tile_beta):
     """Per s×s pixel tile of a row-major (height, width) image: the unit
     centre direction (normalised mean of the tile's ray directions) and
@@ -1030,7 +1030,7 @@ def _trace_tiles(frame, rules, tiles, g, flags, m_begin, m_end):
     return n_points
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def trace_tiles(frame, rules, tiles, g, flags):
     """P_i, O_i, R_i of one camera frame by tiles; see :func:`_trace_tiles`.
     Returns the number of obstacle points inside the box."""

@@ -47,6 +47,7 @@ abstract state, every output and every clone of a context share it safely.
 
 import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import field
 from pathlib import Path
 from typing import NamedTuple
@@ -176,6 +177,10 @@ class ObstacleOctreeConfig:
       the depth noise at the floor; an object flatter than it is not seen.
     ray_threads: threads for one camera's rays (0 = numba's thread count;
       1 = serial). Rays are split into chunks marking private flag copies.
+    sensor_threads: threads the sensors' sets of one fusion run on, each
+      sensor's on one thread (1 = one sensor after another). The kernels
+      release the GIL; every sensor's flags are independent of the others',
+      so the result is the same for any count.
     ray_tile_px: camera pixel tile edge s for O_i / R_i / invalid leaves
       (P_i and V_i are always per ray, exact). 1 = every ray traced on its
       own (the tightest sets, about 4x the time of the auto tiles); s > 1 =
@@ -220,6 +225,7 @@ class ObstacleOctreeConfig:
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
     ray_threads: int = 1
+    sensor_threads: int = 1
     ray_tile_px: int = 0
     ray_tile_spacing: float = 1.0
     ray_tile_levels: int = 0
@@ -286,6 +292,14 @@ class ObstacleOctreeConfig:
             self,
             "ray_threads",
             "must be an integer >= 0",
+        )
+        require(
+            isinstance(self.sensor_threads, int)
+            and not isinstance(self.sensor_threads, bool)
+            and self.sensor_threads >= 1,
+            self,
+            "sensor_threads",
+            "must be an integer >= 1",
         )
         require(
             isinstance(self.ray_tile_px, int) and self.ray_tile_px >= 0,
@@ -963,8 +977,9 @@ class ObstacleOctreeFuser(LeafSystem):
     V_i is traced once per sensor and reused while the sensor's pose in B
     and its ray directions do not change (sensors on the platform); it is
     recomputed when they do (a camera in the world with a moving base).
-    Sensors are processed one after another in numba (the per-sensor work is
-    a few ms; threads would only contend for the shared cores).
+    The sensors' sets of one fusion run in numba one sensor after another,
+    or one sensor per thread with ``sensor_threads`` > 1 (the kernels
+    release the GIL; the same flags either way).
     """
 
     def __init__(self, config: ObstacleOctreeConfig):
@@ -1119,6 +1134,9 @@ class ObstacleOctreeFuser(LeafSystem):
         robot_state_bad = self._robot_state_port.HasValue(context) and not (
             self._robot_state_port.Eval(context)[0] == 0
         )
+        # Per sensor: its frame and verdict; the sets of the frames to
+        # trace are computed after, all at once (on sensor_threads).
+        frames = []
         for i, name in enumerate(self._names):
             rays = (
                 self._rays_ports[i].Eval(context)
@@ -1134,33 +1152,43 @@ class ObstacleOctreeFuser(LeafSystem):
                 pose_ok = base_ok and _pose_is_finite(X_WS)
             else:
                 rays, pose_ok = None, False
-            before = healths[i]
             verdict, new = health.frame_verdict(
-                rays, before, t, self._rules, pose_ok
+                rays, healths[i], t, self._rules, pose_ok
             )
             if robot_state_bad and verdict not in (
                 SENSOR_MISSING,
                 SENSOR_BAD_TIME,
             ):
                 verdict = SENSOR_ROBOT_STATE
-            content = before.verdict
-            ranges = before.ranges
-            if pose_ok and verdict not in (
+            traced = pose_ok and verdict not in (
                 SENSOR_MISSING,
                 SENSOR_ROBOT_STATE,
-            ):
-                X_BS = X_BW.multiply(X_WS)
-                flags[i], views[i] = self.sensor_flags(i, rays, X_BS, views[i])
-                if new:
-                    content, _ = health.content_verdict(
-                        rays,
-                        before,
-                        views[i].floor,
-                        X_BS.translation()[2],
-                        self._rules,
-                        self._config.sensors[i].frozen_check,
-                    )
-                    ranges = rays.ranges
+            )
+            X_BS = X_BW.multiply(X_WS) if traced else None
+            frames.append((rays, verdict, new, X_BS))
+        jobs = [
+            (i, frame[0], frame[3], views[i])
+            for i, frame in enumerate(frames)
+            if frame[3] is not None
+        ]
+        for (i, _, _, _), (flags_i, view) in zip(
+            jobs, self.sensors_flags(jobs)
+        ):
+            flags[i], views[i] = flags_i, view
+        for i, (rays, verdict, new, X_BS) in enumerate(frames):
+            before = healths[i]
+            content = before.verdict
+            ranges = before.ranges
+            if X_BS is not None and new:
+                content, _ = health.content_verdict(
+                    rays,
+                    before,
+                    views[i].floor,
+                    X_BS.translation()[2],
+                    self._rules,
+                    self._config.sensors[i].frozen_check,
+                )
+                ranges = rays.ranges
             if verdict == SENSOR_OK:
                 verdict = content
             code, good = health.latched(before, verdict, new, self._rules)
@@ -1224,9 +1252,23 @@ class ObstacleOctreeFuser(LeafSystem):
         """(flags, view) of sensor i for one frame: ``view`` (its V_i) is
         reused if it was traced for this pose and these rays, else traced
         anew."""
-        if view is None or not view.matches(rays, X_BS):
-            view = self._sensors[i].view(rays, X_BS)
-        return self._sensors[i].measurements(rays, X_BS, view), view
+        return _frame_flags(self._sensors[i], rays, X_BS, view)
+
+    def sensors_flags(self, jobs):
+        """[(flags, view)] of :meth:`sensor_flags` for each job (i, rays,
+        X_BS, view), on up to ``sensor_threads`` threads."""
+        threads = min(self._config.sensor_threads, len(jobs))
+        if threads <= 1:
+            return [self.sensor_flags(*job) for job in jobs]
+        # A pool per fusion (no executor kept on the system): each thread
+        # runs whole sensors in the GIL-free kernels.
+        with ThreadPoolExecutor(threads) as pool:
+            return list(
+                pool.map(
+                    lambda job: _frame_flags(self._sensors[job[0]], *job[1:]),
+                    jobs,
+                )
+            )
 
     def fuse(
         self,
@@ -1303,6 +1345,15 @@ class ObstacleOctreeFuser(LeafSystem):
             free_until=free_until,
             observed_time=t_observed,
         )
+
+
+def _frame_flags(sets, rays, X_BS, view):
+    """(flags, view) of one frame of the sensor ``sets`` (a
+    SensorFrameSets); ``view`` reused if it was traced for this pose and
+    these rays."""
+    if view is None or not view.matches(rays, X_BS):
+        view = sets.view(rays, X_BS)
+    return sets.measurements(rays, X_BS, view), view
 
 
 def _assumed_free_of(flags, laser_columns, robot_shadow):
