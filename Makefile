@@ -39,7 +39,13 @@ lint: $(STAMP)
 warmup: $(STAMP)
 	$(VENV)/bin/closerange warmup
 
-bench: $(STAMP)
+# The benchmarks' optional peers (Open3D's TSDF integration) on top.
+BENCH_STAMP := $(VENV)/.installed-bench
+$(BENCH_STAMP): $(STAMP)
+	$(VENV)/bin/python -m pip install --quiet -e ".[test,bench]"
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(VENV)/bin/python -m closerange.analysis.bench --out $(OUT)/bench.json
 
 # Reruns the benchmarks, studies and scenarios behind every table and figure

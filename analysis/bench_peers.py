@@ -21,9 +21,11 @@ medians over the frames, wall and process CPU time:
 * ``open3d_tsdf_ms``: Open3D's ``ScalableTSDFVolume.integrate`` of the
   same depth image (NaN → 0, depth_trunc = max range, voxel_length = h,
   sdf_trunc = 3 h, no colour) into an empty volume, with Open3D's OpenMP
-  limited to one thread (``OMP_NUM_THREADS=1`` before import). Open3D is
-  optional (``pip install open3d``, or ``.[bench]``); where it is absent
-  the key is left out and ``open3d_missing`` = 1 is reported instead.
+  limited to one thread (``OMP_NUM_THREADS=1`` before import); only the
+  integration is timed (its RGBD image and intrinsics are built before).
+  Open3D is optional (``pip install open3d-cpu``, or ``.[bench]``, which
+  ``make bench`` installs); where it is absent the key is left out and
+  ``open3d_missing`` = 1 is reported instead.
 
 Ratios ``*_ratio`` = ours / peer (< 1: we are faster). TSDF computes no
 occlusion and no per-sensor free space; OctoMap marks free and occupied
@@ -62,8 +64,9 @@ def _open3d():
     return open3d
 
 
-def _tsdf_integrate(o3d, depth, camera_info, X_WS, h, max_range):
-    """One Open3D TSDF integration of ``depth`` [m] (NaN invalid)."""
+def _tsdf_inputs(o3d, depth, camera_info, max_range):
+    """Open3D's inputs for ``depth`` [m] (NaN invalid), built outside the
+    timed integration: the peer is timed on its integration alone."""
     z = np.nan_to_num(depth, nan=0.0).astype(np.float32)
     height, width = z.shape
     color = o3d.geometry.Image(np.zeros((height, width, 3), np.uint8))
@@ -82,6 +85,11 @@ def _tsdf_integrate(o3d, depth, camera_info, X_WS, h, max_range):
         camera_info.center_x(),
         camera_info.center_y(),
     )
+    return rgbd, intrinsic
+
+
+def _tsdf_integrate(o3d, rgbd, intrinsic, X_WS, h):
+    """One Open3D TSDF integration into an empty volume."""
     volume = o3d.pipelines.integration.ScalableTSDFVolume(
         voxel_length=h,
         sdf_trunc=3 * h,
@@ -161,17 +169,13 @@ def run(n_frames=N_FRAMES):
                 ),
             )
         if o3d is not None:
+            rgbd, intrinsic = _tsdf_inputs(
+                o3d, depth, camera_config.camera_info(), rays.max_range
+            )
             add(
                 "open3d_tsdf",
                 _wall_cpu(
-                    lambda: _tsdf_integrate(
-                        o3d,
-                        depth,
-                        camera_config.camera_info(),
-                        X_WS,
-                        h,
-                        rays.max_range,
-                    )
+                    lambda: _tsdf_integrate(o3d, rgbd, intrinsic, X_WS, h)
                 ),
             )
         add_points = samples.setdefault("obstacle_points", [])

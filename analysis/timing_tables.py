@@ -303,7 +303,7 @@ def peer_rows(context):
                 )
         if peers.get("open3d_missing"):
             lines.append(
-                "| Open3D TSDF | not installed (`pip install open3d`) | "
+                "| Open3D TSDF | not installed (`pip install open3d-cpu`) | "
                 "– | – |"
             )
     realtime = _bench_or_none(context, "bench_realtime")
