@@ -56,11 +56,19 @@ def _wall_cpu(fn):
 
 
 def _open3d():
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # Open3D's OpenMP pool reads the variable when it loads; the benchmarks
+    # after this one (same process, subprocess workers) keep the caller's.
+    before = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = "1"
     try:
         import open3d
     except ImportError:
         return None
+    finally:
+        if before is None:
+            del os.environ["OMP_NUM_THREADS"]
+        else:
+            os.environ["OMP_NUM_THREADS"] = before
     return open3d
 
 
