@@ -260,10 +260,18 @@ def add_close_range_monitor(
     )
     builder.Connect(query_port, base.GetInputPort("query_object"))
     builder.Connect(base.GetOutputPort("X_WS"), fuser.GetInputPort("X_WB"))
-    # The leaves the robot itself fills: no body hides there.
+    # The leaves the robot itself fills, grown by the self-filter's padding
+    # (no return there is told from the robot) above the floor.
     volume = builder.AddNamedSystem(
         "robot_volume",
-        RobotVolume(plant, scene_graph.model_inspector(), [robot], fuser.grid),
+        RobotVolume(
+            plant,
+            scene_graph.model_inspector(),
+            [robot],
+            fuser.grid,
+            padding=scenario.self_filter.padding,
+            floor_z=scenario.octree.floor_z,
+        ),
     )
     builder.Connect(query_port, volume.GetInputPort("query_object"))
     builder.Connect(base.GetOutputPort("X_WS"), volume.GetInputPort("X_WB"))

@@ -138,3 +138,90 @@ def test_contained_leaves_are_inside_the_primitive(kind, prm):
             excess = np.max(np.linalg.norm(p_G, axis=1)) - prm[0]
         if abs(excess) > 1e-9:  # corners on the surface: either way
             assert (flat in leaves) == (excess < 0), flat
+
+
+def test_a_leaf_counts_as_filled_when_its_part_above_the_floor_is():
+    """The slot under a platform's deck: a box whose bottom lies above the
+    floor fills the floor layer's leaves only once their part above the
+    floor is inside it (brute force over a lattice of each leaf's points
+    above the floor)."""
+    grid = LeafGrid([-0.5, -0.5, 0.0], [0.5, 0.5, 0.5], 0.1)
+    floor_z = 0.03
+    prm = np.array([0.26, 0.21, 0.2])
+    X_BG = RigidTransform([0.01, -0.02, 0.22])  # bottom at 0.02 < floor_z
+    leaves = set(contained_leaves(grid, KIND_BOX, prm, X_BG, floor_z))
+    plain = set(contained_leaves(grid, KIND_BOX, prm, X_BG))
+    h = grid.leaf_size
+    u = np.linspace(0, 1, 6)
+    lattice = np.stack(np.meshgrid(u, u, u, indexing="ij"), -1)
+    lattice = lattice.reshape(-1, 3)
+    floor_layer = 0
+    for flat in range(grid.n_leaves):
+        ijk = np.array(np.unravel_index(flat, grid.shape))
+        p_B = grid.lo_B + (ijk + lattice) * h
+        p_B = p_B[p_B[:, 2] >= floor_z]
+        inside = np.all(np.abs(p_B - X_BG.translation()) <= prm, axis=1)
+        assert (flat in leaves) == bool(np.all(inside)), flat
+        floor_layer += ijk[2] == 0 and flat in leaves
+    # The floor layer is filled only thanks to the floor.
+    assert floor_layer > 0
+    assert not any(np.unravel_index(f, grid.shape)[2] == 0 for f in plain)
+
+
+def test_robot_volume_grows_the_robot_by_the_padding(tmp_path):
+    """RobotVolume with padding p fills the leaves inside the box grown
+    by p on every side: a 0.16 m cube centred on a vertex of a 0.1 m grid
+    holds no leaf, grown by 0.025 m (0.21 m) the 8 around the vertex."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    from closerange.systems.mapping.robot_volume import RobotVolume
+
+    sdf = tmp_path / "cube.sdf"
+    sdf.write_text(
+        '<?xml version="1.0"?><sdf version="1.9"><model name="cube">'
+        '<link name="l"><collision name="c"><geometry><box>'
+        "<size>0.16 0.16 0.16</size></box></geometry></collision></link>"
+        "</model></sdf>"
+    )
+    grid = LeafGrid([-0.5, -0.5, -0.5], [0.5, 0.5, 0.5], 0.1)
+    counts = {}
+    for padding in (0.0, 0.025):
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        (cube,) = Parser(plant).AddModels(str(sdf))
+        plant.WeldFrames(
+            plant.world_frame(),
+            plant.GetFrameByName("l"),
+            RigidTransform([0.0, 0.0, 0.0]),
+        )
+        plant.Finalize()
+        volume = builder.AddSystem(
+            RobotVolume(
+                plant,
+                scene_graph.model_inspector(),
+                [cube],
+                grid,
+                padding=padding,
+            )
+        )
+        builder.Connect(
+            scene_graph.get_query_output_port(),
+            volume.GetInputPort("query_object"),
+        )
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        out = volume.GetOutputPort("robot_volume").Eval(
+            volume.GetMyContextFromRoot(context)
+        )
+        counts[padding] = int(np.count_nonzero(out))
+    assert counts == {0.0: 0, 0.025: 8}
+
+
+def test_robot_volume_rejects_a_negative_padding():
+    from closerange.systems.common.config import ConfigError
+    from closerange.systems.mapping.robot_volume import RobotVolume
+
+    with pytest.raises(ConfigError, match="padding -0.1"):
+        RobotVolume(None, None, [], None, padding=-0.1)

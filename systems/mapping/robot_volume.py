@@ -5,6 +5,18 @@ contains entirely is neither unobserved space nor a place a body can come
 from (:mod:`closerange.systems.mapping.free_space_expiry`). Cameras cannot
 tell the robot's inside from its shadow (both lie behind its surface), so
 the fuser takes this set from the robot's geometry instead.
+
+Two stated assumptions widen "contains" (docs/close_range_monitor.md,
+*Faults and blind spots*):
+
+* ``padding``: the primitives are grown by the self-filter's padding. The
+  self-filter labels every return inside that shell as robot, so no
+  sensor can tell a body there from the robot; U(t) then bounds every
+  body that reaches beyond the shell (unobserved_distance <= truth +
+  padding), not the shell itself.
+* ``floor_z``: the part of a leaf below the floor holds nothing (the
+  expiry rule's flat floor), so a leaf counts as filled when its part
+  above the floor is inside the robot (the slot under a platform's deck).
 """
 
 import numpy as np
@@ -23,6 +35,7 @@ from closerange.systems.common.primitive_raycast import (
     half_extents,
     primitive_parameters,
 )
+from closerange.systems.perception._robot_only_scene import inflate_shape
 
 _CORNERS = np.array(
     [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float
@@ -47,10 +60,12 @@ def points_inside(kind, prm, p_G):
     raise ValueError(f"points_inside: unknown primitive kind {kind}")
 
 
-def contained_leaves(grid, kind, prm, X_BG):
+def contained_leaves(grid, kind, prm, X_BG, floor_z=-np.inf):
     """Flat indices of the leaves of ``grid`` (frame B) that the primitive
     (kind, parameters) at X_BG contains entirely (all 8 corners inside: a
-    convex shape then holds the whole cube)."""
+    convex shape then holds the whole cube), or whose part above
+    ``floor_z`` [m, in B] it contains (the corners lifted onto the floor:
+    that part is a box too)."""
     X = X_BG.GetAsMatrix4()
     R, p = X[:3, :3], X[:3, 3]
     half = half_extents(kind, prm)
@@ -69,6 +84,11 @@ def contained_leaves(grid, kind, prm, X_BG):
         axis=-1,
     ).reshape(-1, 3)
     corners_B = grid.lo_B + (ijk[:, None, :] + _CORNERS[None]) * h
+    above = corners_B[..., 2].max(axis=1) > floor_z
+    ijk, corners_B = ijk[above], corners_B[above]
+    # 1e-9: a primitive whose padded bottom is the floor holds the lifted
+    # corners despite rounding.
+    corners_B[..., 2] = np.maximum(corners_B[..., 2], floor_z + 1e-9)
     corners_G = (corners_B - p) @ R  # R^T (c - p) per corner
     inside = points_inside(kind, prm, corners_G.reshape(-1, 3))
     full = inside.reshape(-1, 8).all(axis=1)
@@ -79,7 +99,8 @@ def contained_leaves(grid, kind, prm, X_BG):
 
 class RobotVolume(LeafSystem):
     """The leaves of a LeafGrid (in the robot base frame B) that a robot's
-    collision primitives contain entirely.
+    collision primitives, grown by ``padding``, contain entirely (above
+    ``floor_z``; see the module doc).
 
     .. pydrake_system::
 
@@ -105,22 +126,39 @@ class RobotVolume(LeafSystem):
       inspector: that SceneGraph's ``model_inspector()``.
       robot_instances: the ModelInstanceIndex list that is the robot.
       grid: the fuser's LeafGrid (``ObstacleOctreeFuser.grid``).
+      padding: [m] >= 0, the self-filter's padding (0: the bare robot).
+      floor_z: [m] the floor height in B (-inf: no floor).
     """
 
-    def __init__(self, plant, inspector, robot_instances, grid):
+    def __init__(
+        self,
+        plant,
+        inspector,
+        robot_instances,
+        grid,
+        padding=0.0,
+        floor_z=-np.inf,
+    ):
         super().__init__()
+        if not (np.isfinite(padding) and padding >= 0):
+            raise ConfigError(f"RobotVolume: padding {padding} must be >= 0")
+        if np.isnan(floor_z):
+            raise ConfigError("RobotVolume: floor_z must not be NaN")
         self._grid = grid
+        self._floor_z = float(floor_z)
         self._geometry = []
         for instance in robot_instances:
             for body_index in plant.GetBodyIndices(instance):
                 body = plant.get_body(body_index)
                 for gid in plant.GetCollisionGeometriesForBody(body):
+                    shape = inspector.GetShape(gid)
                     try:
-                        kind, prm = primitive_parameters(
-                            inspector.GetShape(gid)
-                        )
+                        primitive_parameters(shape)
                     except ConfigError:
                         continue  # not a primitive: no leaf is inside
+                    kind, prm = primitive_parameters(
+                        inflate_shape(shape, padding)
+                    )
                     self._geometry.append((gid, kind, np.asarray(prm)))
         self._query = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject())
@@ -142,7 +180,11 @@ class RobotVolume(LeafSystem):
         for gid, kind, prm in self._geometry:
             X_BG = X_BW @ query.GetPoseInWorld(gid)
             if np.all(np.isfinite(X_BG.GetAsMatrix4())):  # else: none
-                out[contained_leaves(self._grid, kind, prm, X_BG)] = True
+                out[
+                    contained_leaves(
+                        self._grid, kind, prm, X_BG, self._floor_z
+                    )
+                ] = True
         out.setflags(write=False)
         return out
 
