@@ -135,16 +135,27 @@ def stop_alarm_share(distance, truth):
     )
 
 
-def next_to_robot_split(tree, robot_volume):
+# [m] in B: the OmniRob's deck top (0.60 m) plus one leaf; robot leaves
+# below it are the platform's.
+PLATFORM_TOP_B = 0.69
+
+
+def next_to_robot_split(tree, robot_volume, z_max_B=None):
     """(n, n_outside_every_view) of the U(t) leaves that touch (face, edge
-    or corner) a leaf the robot fills: how many of them lie in no sensor's
-    field of view at all, i.e. no rule that reads the sensors can ever see
-    them free."""
+    or corner) a leaf the robot fills (with ``z_max_B`` [m]: a filled leaf
+    whose centre lies below that height in B, e.g. the platform's): how
+    many of them lie in no sensor's field of view at all, i.e. no rule
+    that reads the sensors can ever see them free."""
     from scipy import ndimage
 
     shape = tree.grid.shape
     solid = np.asarray(robot_volume, bool).reshape(shape)
-    touching = ndimage.binary_dilation(solid, np.ones((3, 3, 3), bool))
+    source = solid
+    if z_max_B is not None:
+        k = np.arange(shape[2])
+        centre_z = tree.grid.lo_B[2] + (k + 0.5) * tree.grid.leaf_size
+        source = solid & (centre_z < z_max_B)[None, None, :]
+    touching = ndimage.binary_dilation(source, np.ones((3, 3, 3), bool))
     near = tree.unobserved.reshape(shape) & touching & ~solid
     view = np.bitwise_or.reduce(tree.sensor_flags, axis=0) & 1  # FLAG_VIEW
     outside = near & (view.reshape(shape) == 0)

@@ -15,7 +15,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tests.fixtures.fault_study import run_case, scenario_for, simulate
+from closerange.analysis.fault_evidence import (
+    PLATFORM_TOP_B,
+    next_to_robot_split,
+)
+from tests.fixtures.fault_study import (
+    evaluate,
+    run_case,
+    scenario_for,
+    simulate,
+)
 
 # Small cameras (80x60) and a short run keep each case a few seconds; the
 # checks do not depend on the resolution (the floor sample needs >= 20
@@ -118,3 +127,34 @@ def test_the_shadow_box_leaves_no_trace_in_what_the_monitor_reads(tmp_path):
     # The box is really there: the truth differs by more than 0.3 m.
     gap = demo["true_distance"][after, 0] - box["true_distance"][after, 0]
     assert np.all(gap > 0.3)
+
+
+def test_deck_cameras_see_the_shadow_box(tmp_path):
+    """The layout that covers the shadow box (tests/fixtures/fault_study.py
+    DECK_CAMERA_POSES: five short-range ToF cameras watching the deck's
+    sides and the rear deck): the box is *seen*, so ``min_distance`` <=
+    truth + one leaf diagonal at every sample (not only bounded by an
+    unobserved distance of 0), and no U(t) leaf touching the platform's
+    filled leaves lies outside every sensor's field of view (without them:
+    most do, as the last assert shows)."""
+    scenario, _, _ = scenario_for(
+        "shadow_box", WIDTH, tmp_path, START, deck=True
+    )
+    scenario.faults = []
+    log = simulate(scenario, DURATION, keep_tree=True)
+    result = evaluate(log, scenario, None, START)
+    assert result["samples"] > 10 and not result["flag_before_start"]
+    assert result["distance_ok_share"] == 1.0, result
+    near, outside = next_to_robot_split(
+        log["tree"], log["robot_volume"], PLATFORM_TOP_B
+    )
+    assert near > 0 and outside == 0, (near, outside)
+    # The demo's layout on the same scene: the box unseen, the sides blind.
+    scenario, _, _ = scenario_for("shadow_box", WIDTH, tmp_path, START)
+    scenario.faults = []
+    log = simulate(scenario, DURATION, keep_tree=True)
+    assert evaluate(log, scenario, None, START)["distance_ok_share"] < 0.1
+    near, outside = next_to_robot_split(
+        log["tree"], log["robot_volume"], PLATFORM_TOP_B
+    )
+    assert outside > near / 2, (near, outside)
