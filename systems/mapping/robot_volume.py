@@ -5,6 +5,18 @@ contains entirely is neither unobserved space nor a place a body can come
 from (:mod:`closerange.systems.mapping.free_space_expiry`). Cameras cannot
 tell the robot's inside from its shadow (both lie behind its surface), so
 the fuser takes this set from the robot's geometry instead.
+
+Two stated assumptions widen "contains" (docs/close_range_monitor.md,
+*Faults and blind spots*):
+
+* ``padding``: the primitives are grown by the self-filter's padding. The
+  self-filter labels every return inside that shell as robot, so no
+  sensor can tell a body there from the robot; U(t) then bounds every
+  body that reaches beyond the shell (unobserved_distance <= truth +
+  padding), not the shell itself.
+* ``floor_z``: the part of a leaf below the floor holds nothing (the
+  expiry rule's flat floor), so a leaf counts as filled when its part
+  above the floor is inside the robot (the slot under a platform's deck).
 """
 
 import numpy as np
@@ -24,6 +36,7 @@ from closerange.systems.common.primitive_raycast import (
     half_extents,
     primitive_parameters,
 )
+from closerange.systems.perception._robot_only_scene import inflate_shape
 
 _KINDS = (KIND_BOX, KIND_SPHERE, KIND_ELLIPSOID, KIND_CYLINDER, KIND_CAPSULE)
 
@@ -44,18 +57,26 @@ def _inside(kind, prm, x, y, z):
 
 
 @njit(cache=True)
-def _mark_contained(kind, prm, R, p, lo_B, h, shape, lo, hi, out):
+def _mark_contained(kind, prm, R, p, lo_B, h, shape, lo, hi, floor_z, out):
     """Sets out[flat index] for every leaf in the index box [lo, hi] whose
-    8 corners the primitive at (R, p) = X_BG contains (a corner c in B is
-    R^T (c - p) in G)."""
+    8 corners, lifted onto ``floor_z`` where below it, the primitive at
+    (R, p) = X_BG contains (a corner c in B is R^T (c - p) in G); leaves
+    wholly below the floor are skipped."""
     for i in range(lo[0], hi[0] + 1):
         for j in range(lo[1], hi[1] + 1):
             for k in range(lo[2], hi[2] + 1):
+                if lo_B[2] + (k + 1) * h <= floor_z:
+                    continue
                 full = True
                 for corner in range(8):
                     c0 = lo_B[0] + (i + (corner >> 2)) * h - p[0]
                     c1 = lo_B[1] + (j + ((corner >> 1) & 1)) * h - p[1]
-                    c2 = lo_B[2] + (k + (corner & 1)) * h - p[2]
+                    # 1e-9: a primitive whose padded bottom is the floor
+                    # holds the lifted corners despite rounding.
+                    c2 = (
+                        max(lo_B[2] + (k + (corner & 1)) * h, floor_z + 1e-9)
+                        - p[2]
+                    )
                     x = c0 * R[0, 0] + c1 * R[1, 0] + c2 * R[2, 0]
                     y = c0 * R[0, 1] + c1 * R[1, 1] + c2 * R[2, 1]
                     z = c0 * R[0, 2] + c1 * R[1, 2] + c2 * R[2, 2]
@@ -66,10 +87,12 @@ def _mark_contained(kind, prm, R, p, lo_B, h, shape, lo, hi, out):
                     out[(i * shape[1] + j) * shape[2] + k] = True
 
 
-def mark_contained_leaves(grid, kind, prm, X_BG, out):
+def mark_contained_leaves(grid, kind, prm, X_BG, out, floor_z=-np.inf):
     """Sets ``out`` (n_leaves,) bool on the leaves of ``grid`` (frame B)
     that the primitive (kind, parameters) at X_BG contains entirely (all 8
-    corners inside: a convex shape then holds the whole cube)."""
+    corners inside: a convex shape then holds the whole cube), or whose
+    part above ``floor_z`` [m, in B] it contains (the corners lifted onto
+    the floor: that part is a box too)."""
     if kind not in _KINDS:
         raise ValueError(f"contained leaves: unknown primitive kind {kind}")
     X = X_BG.GetAsMatrix4()
@@ -94,21 +117,23 @@ def mark_contained_leaves(grid, kind, prm, X_BG, out):
         shape,
         lo,
         hi,
+        float(floor_z),
         out,
     )
 
 
-def contained_leaves(grid, kind, prm, X_BG):
+def contained_leaves(grid, kind, prm, X_BG, floor_z=-np.inf):
     """Flat indices of the leaves of ``grid`` (frame B) that the primitive
-    (kind, parameters) at X_BG contains entirely."""
+    (kind, parameters) at X_BG contains (see mark_contained_leaves)."""
     out = np.zeros(grid.n_leaves, bool)
-    mark_contained_leaves(grid, kind, prm, X_BG, out)
+    mark_contained_leaves(grid, kind, prm, X_BG, out, floor_z)
     return np.flatnonzero(out)
 
 
 class RobotVolume(LeafSystem):
     """The leaves of a LeafGrid (in the robot base frame B) that a robot's
-    collision primitives contain entirely.
+    collision primitives, grown by ``padding``, contain entirely (above
+    ``floor_z``; see the module doc).
 
     .. pydrake_system::
 
@@ -134,22 +159,39 @@ class RobotVolume(LeafSystem):
       inspector: that SceneGraph's ``model_inspector()``.
       robot_instances: the ModelInstanceIndex list that is the robot.
       grid: the fuser's LeafGrid (``ObstacleOctreeFuser.grid``).
+      padding: [m] >= 0, the self-filter's padding (0: the bare robot).
+      floor_z: [m] the floor height in B (-inf: no floor).
     """
 
-    def __init__(self, plant, inspector, robot_instances, grid):
+    def __init__(
+        self,
+        plant,
+        inspector,
+        robot_instances,
+        grid,
+        padding=0.0,
+        floor_z=-np.inf,
+    ):
         super().__init__()
+        if not (np.isfinite(padding) and padding >= 0):
+            raise ConfigError(f"RobotVolume: padding {padding} must be >= 0")
+        if np.isnan(floor_z):
+            raise ConfigError("RobotVolume: floor_z must not be NaN")
         self._grid = grid
+        self._floor_z = float(floor_z)
         self._geometry = []
         for instance in robot_instances:
             for body_index in plant.GetBodyIndices(instance):
                 body = plant.get_body(body_index)
                 for gid in plant.GetCollisionGeometriesForBody(body):
+                    shape = inspector.GetShape(gid)
                     try:
-                        kind, prm = primitive_parameters(
-                            inspector.GetShape(gid)
-                        )
+                        primitive_parameters(shape)
                     except ConfigError:
                         continue  # not a primitive: no leaf is inside
+                    kind, prm = primitive_parameters(
+                        inflate_shape(shape, padding)
+                    )
                     self._geometry.append((gid, kind, np.asarray(prm)))
         self._query = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject())
@@ -171,7 +213,9 @@ class RobotVolume(LeafSystem):
         for gid, kind, prm in self._geometry:
             X_BG = X_BW @ query.GetPoseInWorld(gid)
             if np.all(np.isfinite(X_BG.GetAsMatrix4())):  # else: none
-                mark_contained_leaves(self._grid, kind, prm, X_BG, out)
+                mark_contained_leaves(
+                    self._grid, kind, prm, X_BG, out, self._floor_z
+                )
         out.setflags(write=False)
         return out
 
