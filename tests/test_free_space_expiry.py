@@ -21,10 +21,11 @@ from closerange.systems.mapping.obstacle_octree import LeafGrid
 from closerange.systems.mapping.robot_volume import contained_leaves
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_squared_edt_equals_scipy(seed):
+# Sparse sources, and dense ones (most lines all sources: skipped).
+@pytest.mark.parametrize("seed,density", [(0, 0.04), (1, 0.04), (2, 0.9)])
+def test_squared_edt_equals_scipy(seed, density):
     rng = np.random.default_rng(seed)
-    sources = rng.random((9, 7, 11)) < 0.04
+    sources = rng.random((9, 7, 11)) < density
     sources[0, 0, 0] = True  # at least one source
     reference = distance_transform_edt(~sources) ** 2
     assert np.allclose(squared_edt(sources), reference, atol=1e-9)

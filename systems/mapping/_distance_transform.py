@@ -45,6 +45,14 @@ def _envelope_1d(f, n, d, v, z):
         d[q] = (q - p) * (q - p) + f[p]
 
 
+@njit(cache=True, inline="always")
+def _all_zero(line):
+    for x in line:
+        if x != 0.0:
+            return False
+    return True
+
+
 @njit(cache=True)
 def squared_edt(sources):
     """(nx, ny, nz) float64: squared Euclidean distance [cells²] from each
@@ -61,8 +69,12 @@ def squared_edt(sources):
     d = np.empty(m)
     v = np.empty(m, np.int64)
     z = np.empty(m + 1)
+    # A line of sources only (d = 0: the common case where most of the
+    # box is unobserved) is left as it is.
     for i in range(nx):  # along z
         for j in range(ny):
+            if _all_zero(g[i, j, :]):
+                continue
             for k in range(nz):
                 f[k] = g[i, j, k]
             _envelope_1d(f, nz, d, v, z)
@@ -70,6 +82,8 @@ def squared_edt(sources):
                 g[i, j, k] = d[k]
     for i in range(nx):  # along y
         for k in range(nz):
+            if _all_zero(g[i, :, k]):
+                continue
             for j in range(ny):
                 f[j] = g[i, j, k]
             _envelope_1d(f, ny, d, v, z)
@@ -77,6 +91,8 @@ def squared_edt(sources):
                 g[i, j, k] = d[j]
     for j in range(ny):  # along x
         for k in range(nz):
+            if _all_zero(g[:, j, k]):
+                continue
             for i in range(nx):
                 f[i] = g[i, j, k]
             _envelope_1d(f, nx, d, v, z)

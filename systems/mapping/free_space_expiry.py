@@ -30,6 +30,7 @@ healthy frame's capture time (the fuser passes the oldest).
 import math
 
 import numpy as np
+from numba import njit
 
 from closerange.systems.mapping._distance_transform import (
     dilate_26,
@@ -73,9 +74,36 @@ def free_until(free_now, trusted, t_observed, grid, floor_z, human_speed):
     if grid.lo_B[2] <= floor_z + 1e-9:
         padded[:, :, 0] = False
     padded[1:-1, 1:-1, 1:-1] = sources.reshape(grid.shape)
-    d2 = squared_edt(dilate_26(padded))[1:-1, 1:-1, 1:-1].reshape(n)
-    gap = grid.leaf_size * np.sqrt(d2)
-    new = t_observed + gap / human_speed
-    out = np.where(free_now, np.maximum(trusted, new), trusted)
-    out[ground] = np.inf  # the ground holds nothing
+    d2 = squared_edt(dilate_26(padded))
+    out = np.empty(n)
+    _expiry_times(
+        d2,
+        free_now,
+        np.asarray(trusted, float),
+        ground,
+        float(t_observed),
+        float(grid.leaf_size),
+        float(human_speed),
+        out,
+    )
     return out
+
+
+@njit(cache=True)
+def _expiry_times(d2, free_now, trusted, ground, t_o, h, v_h, out):
+    """out = t_o + h sqrt(d2) / v_h where seen free (the larger of it and
+    ``trusted``), ``trusted`` elsewhere, inf on the ground; ``d2``: the
+    squared gap [cells²] on the grid padded by one cell (one pass, no
+    temporaries)."""
+    nx, ny, nz = d2.shape[0] - 2, d2.shape[1] - 2, d2.shape[2] - 2
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                f = (i * ny + j) * nz + k
+                if ground[f]:  # the ground holds nothing
+                    out[f] = np.inf
+                elif free_now[f]:
+                    new = t_o + h * np.sqrt(d2[i + 1, j + 1, k + 1]) / v_h
+                    out[f] = max(trusted[f], new)
+                else:
+                    out[f] = trusted[f]
