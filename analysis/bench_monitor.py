@@ -7,8 +7,10 @@ lasers). Here: ≥ 20 consecutive camera frames of the demo scene
 (``close_range_monitor``, while the person reaches towards the arm), each
 step timed once per frame on that frame's data, medians over the frames;
 scene rendering (the cameras' own images) excluded, the self-filter's
-virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
-0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its 0.09 m.
+virtual robot render included (``selffilter_ms`` the first camera's,
+``selffilter_cameras_ms`` both cameras'). Leaf sizes 0.09 m (keys without
+suffix) and 0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its
+0.09 m.
 
 ``sensor_sets*_ms``: the four sensors' sets of one frame, one after
 another, against ``sensor_sets_2threads*_ms``, one sensor per thread
@@ -217,6 +219,10 @@ def run(n_frames=N_FRAMES):
             t_filter[c] = t
         add("reachability_ms", t_reach)
         add("selffilter_ms", t_filter[cameras[0]])
+        # Every camera's: kinect_right sees the arm close up, so its cast
+        # of the moving primitives and of the pixels seen through the
+        # padded shell costs about twice kinect_left's.
+        add("selffilter_cameras_ms", sum(t_filter.values()))
         for h in leaf_sizes:
             fuser = fusers[h]
             suffix = "" if h == 0.09 else "_5cm"
@@ -460,6 +466,7 @@ def run(n_frames=N_FRAMES):
         for key in (
             "reachability_ms",
             "selffilter_ms",
+            "selffilter_cameras_ms",
             f"occupancy_kinect{suffix}_ms",
             f"robot_occlusion{suffix}_ms",
             f"kinect_sets{suffix}_ms",
