@@ -46,7 +46,8 @@ depth the measurement itself estimates):
 
 :class:`ScanSelfFilter` is the beam-wise variant for a planar laser scanner
 (the same rules on ranges along each beam; the padded and the true robot
-both rendered as one-row depth images).
+both rendered as one-row depth images, the true robot only for a scan with
+some beam seen behind the padded shell: the only beams its ranges decide).
 
 Faults: measured robot positions or a sensor pose that are not finite make
 the frame unclassifiable: every ray INVALID (it frees nothing in the
