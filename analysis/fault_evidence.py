@@ -14,12 +14,19 @@ simulated scene's ground truth; and the demo's false-alarm measures.
 import argparse
 import math
 import tempfile
+import time
 
 import numpy as np
 
 from tests.fixtures.fault_study import FAULT_START, cases, run_case
 
 DURATION = 1.0  # [s]
+# [s] the before/after runs of the deck cameras: the whole demo (the
+# person comes near the robot from 2.5 s on).
+LAYOUT_DURATION = 6.0
+# [m] a real ToF camera's depth noise (about 1 % of the range) against the
+# self-filter's Kinect-tuned tolerance.
+TOF_SIGMA = 0.004
 
 # False alarms of the demo: the monitored distance this far below the
 # truth [m] (more than two leaf diagonals at 0.09 m), and a "stop" alarm:
@@ -257,6 +264,162 @@ def blind_spot_table(width, duration=DURATION):
     return "\n".join(lines)
 
 
+def layout_runs(width, duration, deck):
+    """(demo log with its last tree after ``duration`` [s], shadow-box log
+    after DURATION, scenario) of the fault-free scenario with the demo's
+    layout or the deck cameras."""
+    from tests.fixtures.fault_study import scenario_for, simulate
+
+    logs = []
+    with tempfile.TemporaryDirectory() as directory:
+        # The box case for the fault study's duration: later the platform
+        # drives into the box (it stands 0.07-0.15 m in front of the deck
+        # for the first second).
+        for name, t in (("frozen_camera", duration), ("shadow_box", DURATION)):
+            scenario, _, _ = scenario_for(
+                name, width, directory, FAULT_START, deck=deck
+            )
+            scenario.faults = []
+            logs.append(simulate(scenario, t, keep_tree=True))
+    return logs[0], logs[1], scenario
+
+
+def layout_measures(width, duration, deck):
+    """The before/after numbers of the deck cameras (see layout_table)."""
+    from tests.fixtures.fault_study import evaluate
+
+    demo, box, scenario = layout_runs(width, duration, deck)
+    alarms = false_alarm_measures(demo)
+    near, outside = next_to_robot_split(demo["tree"], demo["robot_volume"])
+    near_p, outside_p = next_to_robot_split(
+        demo["tree"], demo["robot_volume"], PLATFORM_TOP_B
+    )
+    r = evaluate(box, scenario, None)
+    return {
+        "near": near,
+        "outside": outside,
+        "near_platform": near_p,
+        "outside_platform": outside_p,
+        "stop": alarms["share_stop_alarm"],
+        "stop_with_unobserved": alarms["share_stop_alarm_with_unobserved"],
+        "unobserved_positive": alarms["share_unobserved_positive"],
+        "box_seen": r["distance_ok_share"],
+        "box_safe": f"{r['samples'] - r['violations']} / {r['samples']}",
+        "box_excess": r["worst_excess"],
+        "samples": alarms["samples"],
+    }
+
+
+def layout_table(width, duration):
+    """The demo's layout against the deck cameras' (markdown rows)."""
+    lines = [
+        "| layout | U(t) leaves touching the robot's filled leaves: in no "
+        "sensor's field of view | of them touching the platform | samples "
+        "with unobserved_distance > 0 | stop alarms, min_distance alone | "
+        "stop alarms, min(min_distance, unobserved_distance) | shadow box: "
+        "samples with min_distance <= truth + leaf diagonal | shadow box: "
+        "samples safe | shadow box: min_distance − truth, worst [m] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, deck in (
+        ("2 Kinects + 2 lasers (the demo)", False),
+        ("+ 5 deck ToF cameras", True),
+        (
+            f"+ 5 deck ToF cameras, σ {1000 * TOF_SIGMA:.0f} mm (1 % at "
+            f"{TOF_SIGMA / 0.01:.1f} m)",
+            TOF_SIGMA,
+        ),
+    ):
+        m = layout_measures(width, duration, deck)
+        lines.append(
+            f"| {label} | {m['outside']} of {m['near']} | "
+            f"{m['outside_platform']} of {m['near_platform']} | "
+            f"{m['unobserved_positive']:.0%} | {m['stop']:.0%} | "
+            f"{m['stop_with_unobserved']:.0%} | {m['box_seen']:.0%} | "
+            f"{m['box_safe']} | {m['box_excess']:.3f} |"
+        )
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+def period_cpu(scenario, start, end):
+    """(n,) [s] process CPU of each fusion period in [start, end) of the
+    whole simulation of ``scenario`` (renders, noise, the monitor, the
+    scripted scene; no Meshcat)."""
+    from pydrake.systems.analysis import Simulator
+
+    module = __import__(
+        "closerange.diagrams.close_range_monitor", fromlist=["build"]
+    )
+    built = module.build(scenario, None)
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(start)
+    period = scenario.octree.update_period
+    out = []
+    t = start
+    while t < end - 1e-9:
+        t += period
+        c0 = time.process_time()
+        simulator.AdvanceTo(t)
+        out.append(time.process_time() - c0)
+    return np.array(out)
+
+
+def deck_camera_cost(start=1.0, end=1.5):
+    """[ms] per fusion period, process CPU medians, the demo as shipped
+    (640x480 Kinects) without and with the deck cameras, both in this
+    process: the monitor's cycle (analysis/monitor_cycle.py: self-filters,
+    sets, fusion, C(t), distance, glue) and the whole simulated period
+    (adds the renders, the noise model, the scripted scene)."""
+    import closerange.diagrams.scenario as scenario_module
+    from closerange.analysis import monitor_cycle
+    from tests.fixtures.fault_study import add_deck_cameras
+
+    load = scenario_module.load_scenario
+    out = {}
+    for label, deck in (("demo", False), ("deck", True)):
+
+        def patched(name, _deck=deck):
+            module, scenario = load(name)
+            scenario.export_bt = "none"
+            if _deck:
+                add_deck_cameras(scenario)
+            return module, scenario
+
+        scenario_module.load_scenario = patched
+        try:
+            _, cpus = monitor_cycle.measure(0.09, start, end)
+            whole = period_cpu(patched("close_range_monitor")[1], start, end)
+        finally:
+            scenario_module.load_scenario = load
+        cycle = sum(cpus.values())
+        out[f"{label}_cycle_cpu_ms"] = float(np.median(cycle)) * 1e3
+        out[f"{label}_camera_stages_cpu_ms"] = 1e3 * float(
+            np.median(cpus["camera_self_filter"] + cpus["camera_sets"])
+        )
+        out[f"{label}_period_cpu_ms"] = float(np.median(whole)) * 1e3
+    return out
+
+
+def cost_lines(cost, start=1.0, end=1.5):
+    added_cycle = cost["deck_cycle_cpu_ms"] - cost["demo_cycle_cpu_ms"]
+    added = cost["deck_period_cpu_ms"] - cost["demo_period_cpu_ms"]
+    return (
+        "Cost of the deck cameras, the demo as shipped (640×480 Kinects), "
+        f"fusion periods in [{start}, {end}) s, process CPU medians per "
+        "period, both layouts in one process on a shared machine: the "
+        f"monitor's cycle {cost['demo_cycle_cpu_ms']:.1f} → "
+        f"{cost['deck_cycle_cpu_ms']:.1f} ms (+{added_cycle:.1f}; camera "
+        f"self-filters + sets {cost['demo_camera_stages_cpu_ms']:.1f} → "
+        f"{cost['deck_camera_stages_cpu_ms']:.1f} ms); the whole simulated "
+        f"period {cost['demo_period_cpu_ms']:.1f} → "
+        f"{cost['deck_period_cpu_ms']:.1f} ms (+{added:.1f}; the renders "
+        "and the noise model of the five cameras are about "
+        f"{added - added_cycle:.1f} ms of it)."
+    )
+
+
 def markdown(width, duration=DURATION):
     """The block: the fault table and the U(t)-under-assumptions table."""
     return (
@@ -275,7 +438,16 @@ def markdown(width, duration=DURATION):
         f"while the truth is above {CLEAR_DISTANCE} m. *Shadow box*: the "
         "same run with the box, samples where `min_distance` <= truth + "
         "one leaf diagonal or `unobserved_distance` <= truth with "
-        "`blind_spot` set.\n\n" + blind_spot_table(width, duration)
+        "`blind_spot` set.\n\n"
+        + blind_spot_table(width, duration)
+        + "\n\nThe deck cameras (tests/fixtures/fault_study.py "
+        "`DECK_CAMERA_POSES`), fault-free, "
+        f"{width}×{width * 3 // 4} Kinects and 176×132 ToF cameras, "
+        f"{LAYOUT_DURATION} s: the same measures, and whether the shadow "
+        "box is seen.\n\n"
+        + layout_table(width, LAYOUT_DURATION)
+        + "\n\n"
+        + cost_lines(deck_camera_cost())
     )
 
 
