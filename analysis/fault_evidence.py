@@ -307,19 +307,23 @@ def layout_measures(width, duration, deck):
         "box_safe": f"{r['samples'] - r['violations']} / {r['samples']}",
         "box_excess": r["worst_excess"],
         "samples": alarms["samples"],
+        "coverage": float(
+            np.median(np.asarray(demo["coverage"])[demo["t"] > 0.1, 0])
+        ),
     }
 
 
 def layout_table(width, duration):
     """The demo's layout against the deck cameras' (markdown rows)."""
     lines = [
-        "| layout | U(t) leaves touching the robot's filled leaves: in no "
+        "| layout | `coverage` of C(t) (median) | U(t) leaves touching the "
+        "robot's filled leaves: in no "
         "sensor's field of view | of them touching the platform | samples "
         "with unobserved_distance > 0 | stop alarms, min_distance alone | "
         "stop alarms, min(min_distance, unobserved_distance) | shadow box: "
         "samples with min_distance <= truth + leaf diagonal | shadow box: "
         "samples safe | shadow box: min_distance − truth, worst [m] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, deck in (
         ("2 Kinects + 2 lasers (the demo)", False),
@@ -332,7 +336,8 @@ def layout_table(width, duration):
     ):
         m = layout_measures(width, duration, deck)
         lines.append(
-            f"| {label} | {m['outside']} of {m['near']} | "
+            f"| {label} | {m['coverage']:.3f} | "
+            f"{m['outside']} of {m['near']} | "
             f"{m['outside_platform']} of {m['near_platform']} | "
             f"{m['unobserved_positive']:.0%} | {m['stop']:.0%} | "
             f"{m['stop_with_unobserved']:.0%} | {m['box_seen']:.0%} | "
