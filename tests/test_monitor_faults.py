@@ -135,8 +135,10 @@ def test_deck_cameras_see_the_shadow_box(tmp_path):
     sides and the rear deck): the box is *seen*, so ``min_distance`` <=
     truth + one leaf diagonal at every sample (not only bounded by an
     unobserved distance of 0), and no U(t) leaf touching the platform's
-    filled leaves lies outside every sensor's field of view (without them:
-    most do, as the last assert shows)."""
+    filled leaves lies outside every sensor's field of view (without them
+    the box is missed, test_box_in_the_robot_shadow_is_reported_as_a_
+    blind_spot, and most such leaves lie outside every view: the fault
+    table of docs/close_range_monitor.md)."""
     scenario, _, _ = scenario_for(
         "shadow_box", WIDTH, tmp_path, START, deck=True
     )
@@ -149,12 +151,3 @@ def test_deck_cameras_see_the_shadow_box(tmp_path):
         log["tree"], log["robot_volume"], PLATFORM_TOP_B
     )
     assert near > 0 and outside == 0, (near, outside)
-    # The demo's layout on the same scene: the box unseen, the sides blind.
-    scenario, _, _ = scenario_for("shadow_box", WIDTH, tmp_path, START)
-    scenario.faults = []
-    log = simulate(scenario, DURATION, keep_tree=True)
-    assert evaluate(log, scenario, None, START)["distance_ok_share"] < 0.1
-    near, outside = next_to_robot_split(
-        log["tree"], log["robot_volume"], PLATFORM_TOP_B
-    )
-    assert outside > near / 2, (near, outside)
