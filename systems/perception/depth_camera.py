@@ -21,10 +21,11 @@ Invalid pixels are **NaN** in every depth image closerange produces (a real
 Kinect reports 0; :func:`kinect_raw_to_depth` converts at the boundary).
 NaN passes through Drake's ``DepthImageToPointCloud`` as a NaN point.
 
-Randomness is reproducible: the noise of frame k (k = ⌊t·rate⌋) is drawn from
-``numpy.random.default_rng([seed, k])``, with ``seed`` a numeric parameter of
-the context (``KinectNoise.SetSeed``), so a run repeats exactly and two
-contexts can differ.
+Randomness is reproducible: the noise of frame k (k = ⌊t·rate⌋) is drawn
+from a stream that starts at a state hashed from (seed, k)
+(:func:`frame_noise_key`), with ``seed`` a numeric parameter of the context
+(``KinectNoise.SetSeed``), so a run repeats exactly and two contexts can
+differ. The whole model is one compiled pass over the pixels.
 
 :class:`DepthCamera` (added by :func:`AddDepthCamera`) is the whole sensor
 as one Diagram: RgbdSensor held at the frame rate, KinectNoise and
@@ -298,10 +299,100 @@ def check_depth_image(image, width, height, who):
         )
 
 
+# The normal draws: a ziggurat (Doornik 2005, "An improved ziggurat method
+# to generate normal random samples", 128 layers) over splitmix64, drawn in
+# the pixel loop only for the pixels that need one, so a frame allocates
+# nothing and costs a few ns per pixel (numpy's standard_normal on a whole
+# 640 × 480 array took 3-4.5 ms). The stream of frame k is splitmix64 from
+# a state hashed from (seed, k): reproducible, independent of the call
+# history and of the thread it runs on.
+_ZIG_LAYERS = 128
+_ZIG_R = 3.442619855899  # start of the tail
+_ZIG_V = 9.91256303526217e-3  # area of each layer
+
+
+def _ziggurat_tables():
+    """Layer edges x[0..128] (x[0] = V / f(R) the base strip's virtual
+    width, x[1] = R, x[128] = 0) and ratios x[i + 1] / x[i]."""
+    x = np.zeros(_ZIG_LAYERS + 1)
+    f = math.exp(-0.5 * _ZIG_R * _ZIG_R)
+    x[0] = _ZIG_V / f
+    x[1] = _ZIG_R
+    for i in range(2, _ZIG_LAYERS):
+        x[i] = math.sqrt(-2.0 * math.log(_ZIG_V / x[i - 1] + f))
+        f = math.exp(-0.5 * x[i] * x[i])
+    return x, x[1:] / x[:-1]
+
+
+_ZIG_X, _ZIG_RATIO = _ziggurat_tables()
+_ZIG_X.setflags(write=False)
+_ZIG_RATIO.setflags(write=False)
+_MASK64 = (1 << 64) - 1
+_GOLDEN64 = 0x9E3779B97F4A7C15
+
+
+def _splitmix64_mix(z):
+    """splitmix64's finaliser on a Python int (a bijection of 64 bits)."""
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9 & _MASK64
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EB & _MASK64
+    return z ^ (z >> 31)
+
+
+def frame_noise_key(seed, k):
+    """The 64-bit start state of frame k's normal stream for ``seed``."""
+    key = _splitmix64_mix((int(seed) ^ _GOLDEN64) & _MASK64)
+    return np.uint64(_splitmix64_mix((key + int(k)) & _MASK64))
+
+
+@njit(cache=True, inline="always")
+def _next64(state):
+    """splitmix64: (new state, 64 random bits)."""
+    state = state + np.uint64(0x9E3779B97F4A7C15)
+    z = state
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return state, z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _unit_open(bits):
+    """The top 53 bits as a float in (0, 1]."""
+    return (np.float64(bits >> np.uint64(11)) + 1.0) * 2.0**-53
+
+
 @njit(cache=True)
-def _one_sided_tangent(z, d, i, j, di, dj, px, py, zc):
+def _standard_normal(state):
+    """(new state, one N(0, 1) draw): the 7 low bits pick the layer, the
+    53 high bits the position in it (independent bits)."""
+    while True:
+        state, bits = _next64(state)
+        i = np.int64(bits & np.uint64(_ZIG_LAYERS - 1))
+        u = 2.0 * _unit_open(bits) - 1.0
+        if abs(u) < _ZIG_RATIO[i]:
+            return state, u * _ZIG_X[i]
+        if i == 0:
+            # The tail beyond R (Marsaglia 1964).
+            while True:
+                state, b1 = _next64(state)
+                state, b2 = _next64(state)
+                x = math.log(_unit_open(b1)) / _ZIG_R
+                y = math.log(_unit_open(b2))
+                if -2.0 * y >= x * x:
+                    break
+            return state, (x - _ZIG_R) if u < 0.0 else (_ZIG_R - x)
+        x = u * _ZIG_X[i]
+        f0 = math.exp(-0.5 * (_ZIG_X[i] * _ZIG_X[i] - x * x))
+        f1 = math.exp(-0.5 * (_ZIG_X[i + 1] * _ZIG_X[i + 1] - x * x))
+        state, b = _next64(state)
+        if f1 + _unit_open(b) * (f0 - f1) < 1.0:
+            return state, x
+
+
+@njit(cache=True, inline="always")
+def _one_sided_tangent(z, dx, dy, i, j, di, dj, px, py, zc):
     """The shorter of the two one-sided differences of back-projected points
-    at (i, j) along (di, dj); (nan, nan, nan) if no valid neighbour."""
+    at (i, j) along (di, dj); (nan, nan, nan) if no valid neighbour. The ray
+    of pixel (i, j) is (dx[j], dy[i], 1)."""
     h, w = z.shape
     best = np.inf
     t0 = t1 = t2 = np.nan
@@ -310,11 +401,11 @@ def _one_sided_tangent(z, d, i, j, di, dj, px, py, zc):
         jj = j + s * dj
         if ii < 0 or ii >= h or jj < 0 or jj >= w:
             continue
-        zn = z[ii, jj]
+        zn = np.float64(z[ii, jj])
         if not (zn > 0.0 and zn < np.inf):
             continue
-        a0 = (zn * d[ii, jj, 0] - px) * s
-        a1 = (zn * d[ii, jj, 1] - py) * s
+        a0 = (zn * dx[jj] - px) * s
+        a1 = (zn * dy[ii] - py) * s
         a2 = (zn - zc) * s
         m = a0 * a0 + a1 * a1 + a2 * a2
         if m < best:
@@ -339,30 +430,32 @@ class KinectParams(NamedTuple):
 
 
 @njit(cache=True)
-def _kinect_frame(z, d, normal01, p):
-    """The whole noise model in one pass over the pixels. Incidence: |cos|
-    of the angle between viewing ray and surface normal, the normal from
+def _kinect_frame(z, dx, dy, key, p, out):
+    """The whole noise model in one pass over the pixels, written into
+    ``out`` (H, W) float32 (NaN invalid) from the ideal depth ``z`` (H, W)
+    [m]; pixel (i, j) sees the ray (dx[j], dy[i], 1). Incidence: |cos| of
+    the angle between viewing ray and surface normal, the normal from
     one-sided differences of the back-projected points (the smaller of the
     two on each axis, so depth edges don't corrupt it); pixels with no
     normal (no valid neighbour on an axis) or beyond the grazing angle are
-    invalid. Then axial noise, disparity quantisation and the valid range.
-    float32 (H, W), NaN invalid; ``normal01`` is (H, W) standard normal,
-    unused when not enabled."""
+    invalid. Then axial noise (a normal draw from the stream that starts
+    at ``key``), disparity quantisation and the valid range."""
     # Scalars out of the tuple once, before the pixel loop.
     sigma_a, sigma_b, sigma_z0 = p.sigma_a, p.sigma_b, p.sigma_z0
     q, cos_min, enabled = p.quantization_q, p.cos_min, p.enabled
     min_range, max_range = p.min_range, p.max_range
+    state = key
     h, w = z.shape
-    out = np.full((h, w), np.nan, dtype=np.float32)
     for i in range(h):
         for j in range(w):
-            zc = z[i, j]
+            out[i, j] = np.nan
+            zc = np.float64(z[i, j])
             if not (zc > 0.0 and zc < np.inf):
                 continue
-            px = zc * d[i, j, 0]
-            py = zc * d[i, j, 1]
-            u0, u1, u2 = _one_sided_tangent(z, d, i, j, 0, 1, px, py, zc)
-            v0, v1, v2 = _one_sided_tangent(z, d, i, j, 1, 0, px, py, zc)
+            px = zc * dx[j]
+            py = zc * dy[i]
+            u0, u1, u2 = _one_sided_tangent(z, dx, dy, i, j, 0, 1, px, py, zc)
+            v0, v1, v2 = _one_sided_tangent(z, dx, dy, i, j, 1, 0, px, py, zc)
             if np.isnan(u0) or np.isnan(v0):
                 continue
             n0 = u1 * v2 - u2 * v1
@@ -371,18 +464,18 @@ def _kinect_frame(z, d, normal01, p):
             nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
             if nn == 0.0:
                 continue
-            dd = math.sqrt(d[i, j, 0] ** 2 + d[i, j, 1] ** 2 + 1.0)
-            c = abs(n0 * d[i, j, 0] + n1 * d[i, j, 1] + n2) / (nn * dd)
+            dd = math.sqrt(dx[j] ** 2 + dy[i] ** 2 + 1.0)
+            c = abs(n0 * dx[j] + n1 * dy[i] + n2) / (nn * dd)
             if not (c >= cos_min):
                 continue
             if enabled:
+                state, normal01 = _standard_normal(state)
                 s = sigma_a + sigma_b * (zc - sigma_z0) ** 2
-                zc = zc + s * normal01[i, j]
+                zc = zc + s * normal01
                 if q > 0.0 and zc > 0.0:
                     zc = 1.0 / (np.round(1.0 / (zc * q)) * q)
             if zc >= min_range and zc <= max_range:
                 out[i, j] = zc
-    return out
 
 
 class KinectNoise(LeafSystem):
@@ -403,8 +496,9 @@ class KinectNoise(LeafSystem):
       where invalid (out of [min_range, max_range], no return, grazing).
     * ``valid_fraction``: BasicVector(1), fraction of valid pixels in [0, 1].
 
-    The noise of the frame sampled at time t uses ``default_rng([seed, k])``,
-    k = ⌊t·rate_hz + 1e-6⌋: identical contexts give identical images.
+    The noise of the frame sampled at time t is the normal stream of
+    ``frame_noise_key(seed, k)``, k = ⌊t·rate_hz + 1e-6⌋: identical
+    contexts give identical images.
     Wrong image size or type raises ValueError naming both sizes.
     """
 
@@ -413,7 +507,13 @@ class KinectNoise(LeafSystem):
         validate_config(config)
         self._config = config
         info = config.camera_info()
-        self._directions = pixel_ray_directions(info)
+        # Pixel (i, j)'s ray is (dx[j], dy[i], 1) (pixel_ray_directions).
+        self._dx = (np.arange(info.width()) - info.center_x()) / info.focal_x()
+        self._dy = (
+            np.arange(info.height()) - info.center_y()
+        ) / info.focal_y()
+        self._dx.setflags(write=False)
+        self._dy.setflags(write=False)
         noise = config.noise
         self._params = KinectParams(
             sigma_a=float(noise.sigma_a),
@@ -453,22 +553,26 @@ class KinectNoise(LeafSystem):
             0, float(int(seed))
         )
 
+    def _key(self, time, seed):
+        k = int(math.floor(time * self._config.rate_hz + 1e-6))
+        return frame_noise_key(seed, k)
+
     def noisy_depth(self, z_ideal, time, seed):
         """(H, W) float32 depth [m] with NaN invalid, from an (H, W) ideal
         depth image [m]. The pure function behind the output port."""
-        noise = self._config.noise
-        k = int(math.floor(time * self._config.rate_hz + 1e-6))
-        if noise.enabled:
-            rng = np.random.default_rng([int(seed), k])
-            normal01 = rng.standard_normal(z_ideal.shape)
-        else:
-            normal01 = np.zeros((1, 1))
-        return _kinect_frame(
-            np.ascontiguousarray(z_ideal, dtype=np.float64),
-            self._directions,
-            normal01,
+        z = np.asarray(z_ideal)
+        if z.dtype != np.float64:
+            z = z.astype(np.float32, copy=False)
+        out = np.empty(z.shape, dtype=np.float32)
+        _kinect_frame(
+            z,
+            self._dx,
+            self._dy,
+            self._key(time, seed),
             self._params,
+            out,
         )
+        return out
 
     def CalcDepthImage(self, context, output):
         image = self._ideal_port.Eval(context)
@@ -479,9 +583,15 @@ class KinectNoise(LeafSystem):
             f"KinectNoise({self._config.name!r}).depth_image_ideal",
         )
         seed = context.get_numeric_parameter(self._seed_index).GetAtIndex(0)
-        z = self.noisy_depth(image.data[:, :, 0], context.get_time(), seed)
-        out = output.get_mutable_value()
-        out.mutable_data[:, :, 0] = z
+        # Straight from the held image into the output's buffer.
+        _kinect_frame(
+            image.data[:, :, 0],
+            self._dx,
+            self._dy,
+            self._key(context.get_time(), seed),
+            self._params,
+            output.get_mutable_value().mutable_data[:, :, 0],
+        )
 
     def CalcValidFraction(self, context, output):
         z = self._depth_port.Eval(context).data
