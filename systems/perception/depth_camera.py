@@ -357,15 +357,15 @@ def _next64(state):
 @njit(cache=True, inline="always")
 def _unit_open(bits):
     """The top 53 bits as a float in (0, 1]."""
-    return (np.float64(bits >> np.uint64(11)) + 1.0) * 2.0**-53
+    return (np.float64(np.int64(bits >> np.uint64(11))) + 1.0) * 2.0**-53
 
 
 @njit(cache=True)
-def _standard_normal(state):
-    """(new state, one N(0, 1) draw): the 7 low bits pick the layer, the
-    53 high bits the position in it (independent bits)."""
+def _ziggurat_rejected(state, bits):
+    """(new state, one N(0, 1) draw) after ``bits`` missed the rectangle
+    of its layer: the wedge and tail tests, retried with fresh bits until
+    one is accepted."""
     while True:
-        state, bits = _next64(state)
         i = np.int64(bits & np.uint64(_ZIG_LAYERS - 1))
         u = 2.0 * _unit_open(bits) - 1.0
         if abs(u) < _ZIG_RATIO[i]:
@@ -386,34 +386,38 @@ def _standard_normal(state):
         state, b = _next64(state)
         if f1 + _unit_open(b) * (f0 - f1) < 1.0:
             return state, x
+        state, bits = _next64(state)
 
 
 @njit(cache=True, inline="always")
-def _one_sided_tangent(z, dx, dy, i, j, di, dj, px, py, zc):
-    """The shorter of the two one-sided differences of back-projected points
-    at (i, j) along (di, dj); (nan, nan, nan) if no valid neighbour. The ray
-    of pixel (i, j) is (dx[j], dy[i], 1)."""
-    h, w = z.shape
-    best = np.inf
-    t0 = t1 = t2 = np.nan
-    for s in (-1, 1):
-        ii = i + s * di
-        jj = j + s * dj
-        if ii < 0 or ii >= h or jj < 0 or jj >= w:
-            continue
-        zn = np.float64(z[ii, jj])
-        if not (zn > 0.0 and zn < np.inf):
-            continue
-        a0 = (zn * dx[jj] - px) * s
-        a1 = (zn * dy[ii] - py) * s
-        a2 = (zn - zc) * s
-        m = a0 * a0 + a1 * a1 + a2 * a2
-        if m < best:
-            best = m
-            t0 = a0
-            t1 = a1
-            t2 = a2
-    return t0, t1, t2
+def _standard_normal(state):
+    """(new state, one N(0, 1) draw): the 7 low bits pick the layer, the
+    53 high bits the position in it (independent bits). The rectangle
+    test (98.8 % of draws) inline, the rest out of line."""
+    state, bits = _next64(state)
+    i = np.int64(bits & np.uint64(_ZIG_LAYERS - 1))
+    u = 2.0 * _unit_open(bits) - 1.0
+    if abs(u) < _ZIG_RATIO[i]:
+        return state, u * _ZIG_X[i]
+    return _ziggurat_rejected(state, bits)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _forward_differences(za, zb, xa, xb, ya, yb, d):
+    """d[0:3] = zb (xb, yb, 1) − za (xa, ya, 1) per column (the difference
+    of two back-projected points), d[3] its squared length, inf where a
+    depth is invalid. Branch-free, so it vectorises."""
+    for j in range(za.shape[0]):
+        a = np.float64(za[j])
+        b = np.float64(zb[j])
+        e0 = b * xb[j] - a * xa[j]
+        e1 = b * yb - a * ya
+        e2 = b - a
+        d[0, j] = e0
+        d[1, j] = e1
+        d[2, j] = e2
+        ok = (a > 0.0) & (a < np.inf) & (b > 0.0) & (b < np.inf)
+        d[3, j] = e0 * e0 + e1 * e1 + e2 * e2 if ok else np.inf
 
 
 class KinectParams(NamedTuple):
@@ -429,53 +433,89 @@ class KinectParams(NamedTuple):
     enabled: bool  # False: no noise, no quantisation
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _kinect_frame(z, dx, dy, key, p, out):
-    """The whole noise model in one pass over the pixels, written into
-    ``out`` (H, W) float32 (NaN invalid) from the ideal depth ``z`` (H, W)
-    [m]; pixel (i, j) sees the ray (dx[j], dy[i], 1). Incidence: |cos| of
-    the angle between viewing ray and surface normal, the normal from
-    one-sided differences of the back-projected points (the smaller of the
-    two on each axis, so depth edges don't corrupt it); pixels with no
-    normal (no valid neighbour on an axis) or beyond the grazing angle are
-    invalid. Then axial noise (a normal draw from the stream that starts
-    at ``key``), disparity quantisation and the valid range."""
+    """The whole noise model, row by row, written into ``out`` (H, W)
+    float32 (NaN invalid) from the ideal depth ``z`` (H, W) [m]; pixel
+    (i, j) sees the ray (dx[j], dy[i], 1). Incidence: |cos| of the angle
+    between viewing ray and surface normal, the normal from one-sided
+    differences of the back-projected points (the shorter of the two on
+    each axis, the backward one on a tie, so depth edges don't corrupt
+    it); pixels with no normal (no valid neighbour on an axis) or beyond
+    the grazing angle are invalid. Then axial noise (normal draws from the
+    stream that starts at ``key``, in raster order over the pixels that
+    passed), disparity quantisation and the valid range. Only row buffers
+    are allocated."""
     # Scalars out of the tuple once, before the pixel loop.
     sigma_a, sigma_b, sigma_z0 = p.sigma_a, p.sigma_b, p.sigma_z0
-    q, cos_min, enabled = p.quantization_q, p.cos_min, p.enabled
+    q, enabled = p.quantization_q, p.enabled
     min_range, max_range = p.min_range, p.max_range
+    cos_min2 = p.cos_min * p.cos_min
+    quantise = enabled and q > 0.0
     state = key
     h, w = z.shape
+    # hz[:, j] (j = 1 .. w − 1): P(i, j) − P(i, j − 1) along row i, so
+    # pixel j's backward difference is hz[:, j] and its forward one
+    # hz[:, j + 1]; columns 0 and w: none. vt[i % 2]: P(i) − P(i − 1) per
+    # column, vt[(i + 1) % 2]: P(i + 1) − P(i). Entry [3]: the squared
+    # length, inf where there is no difference.
+    hz = np.zeros((4, w + 1))
+    hz[3, 0] = np.inf
+    hz[3, w] = np.inf
+    vt = np.zeros((2, 4, w))
+    vt[:, 3, :] = np.inf
+    keep = np.empty(w, dtype=np.bool_)
+    row = np.empty(w)
+    dd_x = dx * dx + 1.0
     for i in range(h):
+        back = vt[i % 2]
+        fwd = vt[(i + 1) % 2]
+        y = dy[i]
+        _forward_differences(
+            z[i, : w - 1], z[i, 1:], dx[:-1], dx[1:], y, y, hz[:, 1:w]
+        )
+        if i + 1 < h:
+            _forward_differences(z[i], z[i + 1], dx, dx, y, dy[i + 1], fwd)
+        else:
+            fwd[3, :] = np.inf
         for j in range(w):
-            out[i, j] = np.nan
-            zc = np.float64(z[i, j])
-            if not (zc > 0.0 and zc < np.inf):
-                continue
-            px = zc * dx[j]
-            py = zc * dy[i]
-            u0, u1, u2 = _one_sided_tangent(z, dx, dy, i, j, 0, 1, px, py, zc)
-            v0, v1, v2 = _one_sided_tangent(z, dx, dy, i, j, 1, 0, px, py, zc)
-            if np.isnan(u0) or np.isnan(v0):
-                continue
+            hf = hz[3, j + 1] < hz[3, j]
+            u0 = hz[0, j + 1] if hf else hz[0, j]
+            u1 = hz[1, j + 1] if hf else hz[1, j]
+            u2 = hz[2, j + 1] if hf else hz[2, j]
+            vf = fwd[3, j] < back[3, j]
+            v0 = fwd[0, j] if vf else back[0, j]
+            v1 = fwd[1, j] if vf else back[1, j]
+            v2 = fwd[2, j] if vf else back[2, j]
             n0 = u1 * v2 - u2 * v1
             n1 = u2 * v0 - u0 * v2
             n2 = u0 * v1 - u1 * v0
-            nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            if nn == 0.0:
-                continue
-            dd = math.sqrt(dx[j] ** 2 + dy[i] ** 2 + 1.0)
-            c = abs(n0 * dx[j] + n1 * dy[i] + n2) / (nn * dd)
-            if not (c >= cos_min):
-                continue
-            if enabled:
+            nn = n0 * n0 + n1 * n1 + n2 * n2
+            dot = n0 * dx[j] + n1 * y + n2
+            # |cos| >= cos_min, squared (no root, no division). No
+            # difference on an axis (which covers an invalid pixel) or a
+            # degenerate normal: invalid.
+            keep[j] = (
+                (min(hz[3, j], hz[3, j + 1]) < np.inf)
+                & (min(fwd[3, j], back[3, j]) < np.inf)
+                & (nn > 0.0)
+                & (dot * dot >= cos_min2 * nn * (dd_x[j] + y * y))
+            )
+        # The normal draws in raster order over the kept pixels (the
+        # stream is sequential); then quantisation and the valid range
+        # branch-free, so that loop vectorises.
+        for j in range(w):
+            zn = np.float64(z[i, j])
+            if enabled and keep[j]:
                 state, normal01 = _standard_normal(state)
-                s = sigma_a + sigma_b * (zc - sigma_z0) ** 2
-                zc = zc + s * normal01
-                if q > 0.0 and zc > 0.0:
-                    zc = 1.0 / (np.round(1.0 / (zc * q)) * q)
-            if zc >= min_range and zc <= max_range:
-                out[i, j] = zc
+                zn += (sigma_a + sigma_b * (zn - sigma_z0) ** 2) * normal01
+            row[j] = zn
+        for j in range(w):
+            zn = row[j]
+            zq = 1.0 / (np.round(1.0 / (zn * q)) * q)
+            zn = zq if quantise & (zn > 0.0) else zn
+            ok = keep[j] & (zn >= min_range) & (zn <= max_range)
+            out[i, j] = zn if ok else np.nan
 
 
 class KinectNoise(LeafSystem):
