@@ -60,7 +60,7 @@ from closerange.systems.perception.depth_camera import (
     AddDepthCamera,
     DepthCameraConfig,
     KinectNoise,
-    ensure_vtk_renderer,
+    ensure_renderer,
     resolve_frame,
 )
 from closerange.systems.perception.label_score import LabelScore
@@ -242,7 +242,7 @@ def build(scenario, meshcat):
     )
     plant = scene.plant
     robot = plant.GetModelInstanceByName(scenario.robot_instance)
-    ensure_vtk_renderer(scene.scene_graph)
+    ensure_renderer(scene.scene_graph)
     inspector = scene.scene_graph.model_inspector()
     frame_B = resolve_base_frame(plant, scenario.registration)
     surface = sample_arm_surface(plant, inspector, scenario.registration)
@@ -495,7 +495,7 @@ def plate_baseline(scenario, cam, X_BS_nominal, X_BS_true, seed):
     )
     plant.WeldFrames(frame_B, plant.GetFrameByName("plate", plate), X_BT)
     plant.Finalize()
-    ensure_vtk_renderer(scene_graph, cam.camera.renderer_name)
+    ensure_renderer(scene_graph, cam.camera.renderer_name)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyContextFromRoot(context)

@@ -46,7 +46,7 @@ from closerange.systems.common.meshcat_tools import TimedMeshcatObject
 from closerange.systems.mapping.octree_meshcat import surface_mesh
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
-    ensure_vtk_renderer,
+    ensure_renderer,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.placement._leaf_times import min_time_in_leaves
@@ -92,7 +92,7 @@ class PlacementScene:
             s.renderer_name for s in scenario.cameras + scenario.lasers
         }
         for name in renderers | {DepthCameraConfig().renderer_name}:
-            ensure_vtk_renderer(scene_graph, name)
+            ensure_renderer(scene_graph, name)
         if meshcat is not None:
             add_meshcat_visualizers(builder, scene_graph, meshcat)
         self.diagram = builder.Build()

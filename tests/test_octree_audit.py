@@ -44,7 +44,7 @@ from closerange.systems.mapping.octree_audit import (
 )
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
-    ensure_vtk_renderer,
+    ensure_renderer,
 )
 
 H = 0.1  # leaf size [m]
@@ -118,7 +118,7 @@ def scene(tmp_path_factory):
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     load_directives(plant, directives)
     plant.Finalize()
-    ensure_vtk_renderer(scene_graph)
+    ensure_renderer(scene_graph)
     audit = builder.AddSystem(
         OctreeGroundTruthAudit(
             plant,

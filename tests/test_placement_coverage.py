@@ -23,7 +23,7 @@ from closerange.systems.common.config import ConfigError
 from closerange.systems.mapping.obstacle_octree import ObstacleOctreeConfig
 from closerange.systems.perception.depth_camera import (
     DepthCameraConfig,
-    ensure_vtk_renderer,
+    ensure_renderer,
 )
 from closerange.systems.perception.laser_scanner import LaserScannerConfig
 from closerange.systems.placement.coverage import (
@@ -119,7 +119,7 @@ def _scene(obstacle_shadow, camera_model="ideal"):
     (robot,) = Parser(plant).AddModelsFromString(robot_sdf, "sdf")
     Parser(plant).AddModelsFromString(scene_sdf, "sdf")
     plant.Finalize()
-    ensure_vtk_renderer(scene_graph)
+    ensure_renderer(scene_graph)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     octree = ObstacleOctreeConfig(

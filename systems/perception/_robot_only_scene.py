@@ -65,7 +65,7 @@ from closerange.systems.common.mesh_geometry import (
     mesh_triangles,
     obj_text,
 )
-from closerange.systems.perception.depth_camera import ensure_vtk_renderer
+from closerange.systems.perception.render_engine import ensure_renderer
 
 # [m] How far a padded mesh's bounding polytope may stand beyond its hull
 # grown by the padding (along the hull's face normals) by default.
@@ -533,7 +533,7 @@ class RobotOnlyScene:
         and ``query_output``."""
         sg = builder.AddSystem(self.scene_graph)
         sg.set_name(f"{name_prefix}_robot_scene_graph")
-        ensure_vtk_renderer(sg, self.renderer_name)
+        ensure_renderer(sg, self.renderer_name)
         permute = builder.AddSystem(MatrixGain(self._permutation))
         permute.set_name(f"{name_prefix}_robot_positions_permutation")
         to_pose = builder.AddSystem(

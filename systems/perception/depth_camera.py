@@ -2,7 +2,8 @@
 model.
 
 Seed §3.3: "Two Kinect sensors monitor the space around the robot arm." The
-geometry comes from Drake's ``RgbdSensor`` rendering with ``RenderEngineVtk``;
+geometry comes from Drake's ``RgbdSensor`` rendering with ``RenderEngineVtk``
+(or ``RenderEngineGl``: :mod:`closerange.systems.perception.render_engine`);
 :class:`KinectNoise` turns the ideal depth image into what a structured-light
 sensor reports:
 
@@ -46,9 +47,7 @@ from pydrake.geometry import (
     ClippingRange,
     DepthRange,
     DepthRenderCamera,
-    MakeRenderEngineVtk,
     RenderCameraCore,
-    RenderEngineVtkParams,
 )
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, DepthImageToPointCloud
@@ -75,8 +74,10 @@ from closerange.systems.common.config import (
     validate_config,
 )
 from closerange.systems.common.frame_pose import FramePoseInWorld
-
-DEFAULT_RENDERER_NAME = "closerange_vtk"
+from closerange.systems.perception.render_engine import (
+    DEFAULT_RENDERER_NAME,
+    ensure_renderer,
+)
 
 
 @dataclasses.dataclass
@@ -222,11 +223,12 @@ class DepthCameraConfig:
         return CameraInfo(self.width, self.height, fx, fy, cx, cy)
 
     def render_camera_info(self):
-        """The intrinsics handed to RenderEngineVtk. Drake 1.58's VTK
-        renderer places pixel u's centre at u + 0.5 relative to center_x
-        (measured in tests/test_depth_camera.py: with cx = (W − 1)/2 the
-        render is off by half a pixel), so the renderer gets the principal
-        point shifted by +0.5 px, which makes the rendered image agree with
+        """The intrinsics handed to the renderer. Drake 1.58's VTK and GL
+        renderers place pixel u's centre at u + 0.5 relative to center_x
+        (measured in tests/test_depth_camera.py and
+        tests/test_render_engine.py: with cx = (W − 1)/2 the render is off
+        by half a pixel), so the renderer gets the principal point shifted
+        by +0.5 px, which makes the rendered image agree with
         :meth:`camera_info` to float precision."""
         return render_info_for(self.camera_info())
 
@@ -248,7 +250,7 @@ class DepthCameraConfig:
 
 
 def render_info_for(camera_info):
-    """Back-projection intrinsics → the CameraInfo to give RenderEngineVtk
+    """Back-projection intrinsics → the CameraInfo to give the renderer
     (principal point +0.5 px; see DepthCameraConfig.render_camera_info)."""
     return CameraInfo(
         camera_info.width(),
@@ -657,14 +659,6 @@ class CaptureClock(LeafSystem):
         self.DeclareStateOutputPort("capture_time", state)
 
 
-def ensure_vtk_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
-    """Adds a RenderEngineVtk named ``renderer_name`` unless present."""
-    if not scene_graph.HasRenderer(renderer_name):
-        scene_graph.AddRenderer(
-            renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams())
-        )
-
-
 def resolve_frame(plant, scoped_name):
     """A plant Frame from ``"world"`` or a scoped name ``"instance::frame"``
     (a body frame or any other frame). Raises ConfigError naming it."""
@@ -827,11 +821,12 @@ def AddDepthCamera(
     config: DepthCameraConfig,
     render_label_image=True,
 ):
-    """Adds a :class:`DepthCamera` to ``builder`` (and a VTK renderer named
+    """Adds a :class:`DepthCamera` to ``builder`` (and the process's render
+    engine, VTK or GL (``render_engine.ensure_renderer``), named
     ``config.renderer_name`` to ``scene_graph`` if it has none) and connects
     it to the SceneGraph's query port. Returns the DepthCamera."""
     validate_config(config)
-    ensure_vtk_renderer(scene_graph, config.renderer_name)
+    ensure_renderer(scene_graph, config.renderer_name)
     camera = builder.AddSystem(DepthCamera(plant, config, render_label_image))
     builder.Connect(
         scene_graph.get_query_output_port(),

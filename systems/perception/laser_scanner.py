@@ -58,7 +58,7 @@ from closerange.systems.perception.classified_rays import (
 )
 from closerange.systems.perception.depth_camera import (
     DEFAULT_RENDERER_NAME,
-    ensure_vtk_renderer,
+    ensure_renderer,
     render_info_for,
     resolve_frame,
 )
@@ -406,7 +406,7 @@ class LaserScanner(LeafSystem):
 def AddLaserScanner(builder, plant, scene_graph, config: LaserScannerConfig):
     """Adds a :class:`LaserScanner` reading ``scene_graph`` (a VTK renderer
     is added if missing)."""
-    ensure_vtk_renderer(scene_graph, config.renderer_name)
+    ensure_renderer(scene_graph, config.renderer_name)
     scanner = builder.AddSystem(LaserScanner(plant, config))
     scanner.set_name(f"laser_{config.name}")
     builder.Connect(

@@ -1,0 +1,144 @@
+"""Which render engine the simulated sensors use: Drake's RenderEngineVtk
+(the default) or RenderEngineGl, one kind per process.
+
+RenderEngineGl renders through GLX and needs an X display; RenderEngineVtk
+renders headless through EGL. The two cannot share a process: once one has
+made its OpenGL context current, the other's fails (measured with Drake
+1.58 under Xvfb: VTK first, then GL, aborts the process with an X
+``BadAccess`` on ``glXMakeCurrent``; GL first, then VTK, logs
+``Unable to eglMakeCurrent`` for every VTK render). So the kind is a
+property of the process, chosen before the first renderer is made, through
+the environment variable ``CLOSERANGE_RENDERER`` (``vtk`` or ``gl``), which
+every renderer closerange adds (cameras, laser scanners, the self-filters'
+robot-only scenes) reads.
+
+:func:`use_render_engine` is how a fresh process (``closerange run``, a
+benchmark's child process) asks for GL: it finds a display or starts
+``Xvfb`` on a free one, sets the variable, and falls back to VTK with a
+one-line note on stderr where GL cannot start. Without a GPU, GL renders in
+Mesa's llvmpipe like VTK does, in this process (Xvfb itself stays idle);
+``analysis/bench_perception.py`` and ``analysis/bench_realtime.py`` measure
+both.
+"""
+
+import atexit
+import os
+import shutil
+import subprocess
+import sys
+
+from pydrake.geometry import (
+    MakeRenderEngineGl,
+    MakeRenderEngineVtk,
+    RenderEngineGlParams,
+    RenderEngineVtkParams,
+)
+
+from closerange.systems.common.config import ConfigError
+
+RENDERER_ENV = "CLOSERANGE_RENDERER"
+DEFAULT_RENDERER_NAME = "closerange_renderer"
+RENDER_ENGINES = ("vtk", "gl")
+
+
+def render_engine_kind():
+    """The process's render engine, ``"vtk"`` (the default) or ``"gl"``,
+    from ``CLOSERANGE_RENDERER``; another value raises ConfigError naming
+    the variable and the value."""
+    kind = os.environ.get(RENDERER_ENV, "vtk") or "vtk"
+    if kind not in RENDER_ENGINES:
+        raise ConfigError(
+            f"{RENDERER_ENV} = {kind!r}: must be one of {RENDER_ENGINES}"
+        )
+    return kind
+
+
+def make_render_engine(kind=None):
+    """A new render engine of ``kind`` (default: the process's). GL without
+    a usable X display raises ConfigError saying so."""
+    kind = kind or render_engine_kind()
+    if kind == "vtk":
+        return MakeRenderEngineVtk(RenderEngineVtkParams())
+    try:
+        return MakeRenderEngineGl(RenderEngineGlParams())
+    except RuntimeError as e:
+        raise ConfigError(
+            f"{RENDERER_ENV} = 'gl': RenderEngineGl cannot start "
+            f"(DISPLAY = {os.environ.get('DISPLAY', '')!r}): {e}"
+        ) from e
+
+
+def ensure_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
+    """Adds the process's render engine to ``scene_graph`` under
+    ``renderer_name`` unless one of that name is present."""
+    if not scene_graph.HasRenderer(renderer_name):
+        scene_graph.AddRenderer(renderer_name, make_render_engine())
+
+
+def start_xvfb(xvfb="Xvfb"):
+    """Starts ``Xvfb`` on a free display, sets ``DISPLAY`` for this
+    process (and its children) and stops the server at exit. Returns the
+    display name, or None if Xvfb is not installed or does not start."""
+    path = shutil.which(xvfb)
+    if path is None:
+        return None
+    read_fd, write_fd = os.pipe()
+    try:
+        server = subprocess.Popen(
+            [path, "-displayfd", str(write_fd), "-screen", "0", "64x64x24"],
+            pass_fds=(write_fd,),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        os.close(read_fd)
+        os.close(write_fd)
+        return None
+    os.close(write_fd)
+    # Xvfb writes the display number once it accepts connections.
+    with os.fdopen(read_fd) as pipe:
+        number = pipe.readline().strip()
+    if not number.isdigit():
+        server.kill()
+        server.wait()
+        return None
+    atexit.register(_stop, server)
+    display = f":{number}"
+    os.environ["DISPLAY"] = display
+    return display
+
+
+def _stop(server):
+    server.terminate()
+    try:
+        server.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        server.kill()
+
+
+def use_render_engine(kind):
+    """Chooses this process's render engine before any renderer exists:
+    ``"vtk"``, or ``"gl"`` on the X display in ``DISPLAY`` or, without
+    one, on an Xvfb started here. Where GL cannot start, prints a one-line
+    note and uses VTK. Sets ``CLOSERANGE_RENDERER``; returns the kind in
+    use."""
+    if kind not in RENDER_ENGINES:
+        raise ConfigError(f"renderer = {kind!r}: must be one of vtk, gl")
+    if kind == "gl":
+        reason = None
+        if not os.environ.get("DISPLAY") and start_xvfb() is None:
+            reason = "no X display and no Xvfb to start"
+        if reason is None:
+            try:
+                make_render_engine("gl")
+            except ConfigError as e:
+                reason = str(e)
+        if reason is not None:
+            print(
+                f"note: renderer gl unavailable ({reason}); "
+                "rendering with VTK",
+                file=sys.stderr,
+            )
+            kind = "vtk"
+    os.environ[RENDERER_ENV] = kind
+    return kind
