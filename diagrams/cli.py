@@ -90,6 +90,7 @@ def _cmd_run(args):
             seed=args.seed,
             replay=not args.no_replay,
             record=args.record,
+            renderer=args.renderer or "scenario",
         )
     print(
         f"simulated {result.scenario.duration:g} s in "
@@ -224,6 +225,13 @@ def make_parser():
         help="record no Meshcat replay (no replay.html; faster)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--renderer",
+        choices=("vtk", "gl"),
+        default=None,
+        help="render engine of the sensors (default: the scenario's "
+        "renderer:; gl starts Xvfb where DISPLAY is unset)",
+    )
     run.add_argument(
         "--record",
         default=None,

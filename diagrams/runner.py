@@ -142,6 +142,7 @@ def run_scenario(
     live_meshcat=False,
     seed=None,
     replay=True,
+    renderer=None,
 ):
     """Loads, builds and simulates a scenario; writes replay.html (unless
     ``replay`` is False: nothing is recorded), log.npz and plots into
@@ -149,6 +150,12 @@ def run_scenario(
 
     ``seed`` runs sample ``seed`` of the scenario's ``randomize:`` section
     (the scene a validation ran) and writes it as ``scenario.yaml``.
+
+    ``renderer``: the render engine this process takes before the build
+    (``"vtk"``, ``"gl"``, or ``"scenario"``: the scenario's ``renderer``);
+    None keeps the process's (``closerange run`` passes one; a process
+    that has rendered already must not switch engines: see
+    ``closerange.systems.perception.render_engine``).
 
     ``record``: a bag path the run's sensor streams are written to (ROS 2,
     MCAP); ``sources``: where the diagram's motion and sensor frames come
@@ -191,6 +198,14 @@ def run_scenario(
         np.array(scenario.camera_position, dtype=float),
         np.array(scenario.camera_target, dtype=float),
     )
+    if renderer is not None:
+        from closerange.systems.perception.render_engine import (
+            use_render_engine,
+        )
+
+        use_render_engine(
+            scenario.renderer if renderer == "scenario" else renderer
+        )
     build_args = recording_arguments(module, scenario, record, sources)
     built = build_scenario(module, scenario, meshcat, path, **build_args)
     simulator = Simulator(built.diagram)

@@ -38,6 +38,7 @@ from closerange.diagrams.randomize import (
 )
 from closerange.systems.common.config import (
     ConfigError,
+    choice,
     load_config,
     require,
     require_positive,
@@ -72,6 +73,12 @@ class ScenarioBase:
         (``closerange.systems.perception.fault_injection.FaultConfig``:
         target, kind, start, duration, ...); a diagram applies those whose
         target is one of its ``fault_targets()`` and refuses the others.
+      renderer: the render engine ``closerange run`` uses for the sensors:
+        ``vtk`` (headless) or ``gl`` (RenderEngineGl on the X display, an
+        Xvfb started where DISPLAY is unset; VTK with a one-line note
+        where GL cannot start). One engine per process
+        (``closerange.systems.perception.render_engine``): library callers
+        choose with ``use_render_engine`` before building.
     """
 
     diagram: str = ""
@@ -89,6 +96,7 @@ class ScenarioBase:
     )
     randomize: Randomization = dataclasses.field(default_factory=Randomization)
     faults: list[FaultConfig] = dataclasses.field(default_factory=list)
+    renderer: str = choice("vtk", "gl")
 
     def fault_targets(self):
         """The sensors and robot signals this diagram can fault (none)."""

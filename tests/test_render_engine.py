@@ -98,3 +98,15 @@ def test_gl_depth_agrees_with_vtk_on_a_known_scene(tmp_path):
     wall = both & (np.abs(vtk_depth - expected) < 0.05)
     assert wall.mean() > 0.5
     np.testing.assert_allclose(gl_depth[wall], expected[wall], atol=1e-4)
+
+
+def test_a_bad_scenario_renderer_names_the_field(tmp_path):
+    from closerange.diagrams.scenario import SCENARIO_DIR, load_scenario
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(
+        f"base: {SCENARIO_DIR / 'close_range_monitor.yaml'}\n"
+        "renderer: opengl\n"
+    )
+    with pytest.raises(ConfigError, match="renderer = 'opengl'"):
+        load_scenario(path)

@@ -7,6 +7,9 @@
 diagram: close_range_monitor
 description: Close-range monitor - 2 Kinects + 2 lasers, octree of the reachable close range, min robot-obstacle distance
 duration: 6.0
+# RenderEngineGl where an X display or Xvfb exists (VTK otherwise, with a
+# note): less CPU per frame than VTK (analysis/bench_realtime.py).
+renderer: gl
 log_period: 0.05
 camera_position: [-2.6, 2.8, 3.2]
 camera_target: [0.6, 0.0, 0.6]

@@ -21,7 +21,6 @@ Mesa's llvmpipe like VTK does, in this process (Xvfb itself stays idle);
 both.
 """
 
-import atexit
 import os
 import shutil
 import subprocess
@@ -76,44 +75,46 @@ def ensure_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
 
 
 def start_xvfb(xvfb="Xvfb"):
-    """Starts ``Xvfb`` on a free display, sets ``DISPLAY`` for this
-    process (and its children) and stops the server at exit. Returns the
-    display name, or None if Xvfb is not installed or does not start."""
+    """Starts ``Xvfb`` on a free display for this process and sets
+    ``DISPLAY`` (children inherit it). Returns the display name, or None
+    if Xvfb is not installed or does not start.
+
+    The server stops about a second after this process exits, by a shell
+    that watches the process: stopping it from an ``atexit`` hook would
+    close the display under the GL context still open, and Xlib then
+    ends the process with a fatal I/O error."""
     path = shutil.which(xvfb)
     if path is None:
         return None
     read_fd, write_fd = os.pipe()
+    watcher = (
+        f'"$0" -displayfd {write_fd} -nolisten tcp -screen 0 64x64x24 '
+        f"& server=$!; while kill -0 {os.getpid()} 2>/dev/null; do "
+        'sleep 1; done; kill "$server"; wait "$server"'
+    )
     try:
-        server = subprocess.Popen(
-            [path, "-displayfd", str(write_fd), "-screen", "0", "64x64x24"],
+        subprocess.Popen(
+            ["/bin/sh", "-c", watcher, path],
             pass_fds=(write_fd,),
+            stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            start_new_session=True,
         )
     except OSError:
         os.close(read_fd)
         os.close(write_fd)
         return None
     os.close(write_fd)
-    # Xvfb writes the display number once it accepts connections.
+    # Xvfb writes the display number once it accepts connections (EOF
+    # and no number: it did not start).
     with os.fdopen(read_fd) as pipe:
         number = pipe.readline().strip()
     if not number.isdigit():
-        server.kill()
-        server.wait()
         return None
-    atexit.register(_stop, server)
     display = f":{number}"
     os.environ["DISPLAY"] = display
     return display
-
-
-def _stop(server):
-    server.terminate()
-    try:
-        server.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        server.kill()
 
 
 def use_render_engine(kind):
