@@ -6,6 +6,10 @@ served from a cache. Medians of 20 frames:
 
 * ``camera_render_ms``: SceneGraph pose update + VTK depth render of the
   whole scene (what RgbdSensor does per frame);
+* ``camera_render_gl_ms``: the same frames rendered by RenderEngineGl, in a
+  child process (GL and VTK cannot share a process:
+  systems/perception/render_engine.py; GL on Xvfb where DISPLAY is unset;
+  absent where GL cannot start);
 * ``kinect_noise_ms``: the structured-light model on that image (normals,
   noise, quantisation, validity);
 * ``selffilter_ms``: the whole DepthSelfFilter per frame (2 cm padding,
@@ -25,8 +29,13 @@ over the pixels). The seed's URDF filter took 40 ms on a GPU; target here
 ≤ 10 ms.
 """
 
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.perception import BaseField, DepthImageToPointCloud
@@ -72,7 +81,9 @@ def timed(fn):
     return median_time(fn, repeats=FRAMES), median_cpu_time(fn)
 
 
-def run():
+def render_harness():
+    """The scene, one Kinect and its self-filter (padding 2 cm), rendered
+    by the process's render engine."""
     directives = directives_from_yaml(
         ROBOT_DIRECTIVES[ROBOT]
     ) + directives_from_yaml(SCENE_DIRECTIVES)
@@ -83,8 +94,11 @@ def run():
         [cam],
         SelfFilterConfig(robot_model_instances=[ROBOT], padding=0.02),
     )
-    rng = np.random.default_rng(0)
-    human = {"human": np.r_[1.2, 0.9, -2.0, np.zeros(9)]}
+    return directives, cam, h
+
+
+def frame_positions():
+    """Joint positions of the next frame (a fresh pose every call)."""
     frame = [0]
 
     def next_q():
@@ -93,22 +107,71 @@ def run():
         q[3:] = 0.4 * np.sin(0.1 * frame[0] + np.arange(7))
         return q
 
-    def render():
-        h.set_positions(dict(human, **{ROBOT: next_q()}))
-        return h.render_truth(0)[0]
+    return next_q
 
-    # Depth only (render_truth also renders the label image: time depth).
+
+HUMAN = {"human": np.r_[1.2, 0.9, -2.0, np.zeros(9)]}
+
+
+def depth_render_fn(h, cam, next_q):
+    """Pose update + depth-only render of camera 0 (what RgbdSensor does
+    per frame; render_truth also renders the label image)."""
     sg = h.scene.scene_graph
     depth_camera = cam.depth_render_camera()
     frame_id, X_BS = h._mounts[0]
 
     def render_depth():
-        h.set_positions(dict(human, **{ROBOT: next_q()}))
+        h.set_positions(dict(HUMAN, **{ROBOT: next_q()}))
         query = sg.get_query_output_port().Eval(
             sg.GetMyContextFromRoot(h.context)
         )
         return query.RenderDepthImage(depth_camera, frame_id, X_BS)
 
+    return render_depth
+
+
+def gl_render_times():
+    """(wall, CPU) median [s] of the same renders with RenderEngineGl, from
+    a child process; None where GL cannot start there."""
+    done = subprocess.run(
+        [sys.executable, "-m", "closerange.analysis.bench_perception", "gl"],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],  # tests.fixtures
+        env=dict(os.environ),
+    )
+    if done.returncode != 0:
+        raise RuntimeError(
+            "bench_perception GL child failed: "
+            + (done.stderr.strip().splitlines() or ["no output"])[-1]
+        )
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    return figures["times"] if figures["renderer"] == "gl" else None
+
+
+def gl_child():
+    from closerange.systems.perception.render_engine import (
+        use_render_engine,
+    )
+
+    used = use_render_engine("gl")
+    _, cam, h = render_harness()
+    times = timed(depth_render_fn(h, cam, frame_positions()))
+    print(json.dumps({"renderer": used, "times": times}))
+
+
+def run():
+    directives, cam, h = render_harness()
+    rng = np.random.default_rng(0)
+    human = HUMAN
+    next_q = frame_positions()
+
+    def render():
+        h.set_positions(dict(human, **{ROBOT: next_q()}))
+        return h.render_truth(0)[0]
+
+    render_depth = depth_render_fn(h, cam, next_q)
+    sg = h.scene.scene_graph
     camera_render = timed(render_depth)
     z = render()
     noise = h._noise[0]
@@ -210,8 +273,10 @@ def run():
 
     scan_selffilter = timed(scan_self_filter)
 
+    gl_render = gl_render_times()
     measured = {
         "camera_render": camera_render,
+        **({"camera_render_gl": gl_render} if gl_render else {}),
         "kinect_noise": kinect_noise,
         "selffilter": selffilter,
         "selffilter_unpadded": selffilter_unpadded,
@@ -250,4 +315,7 @@ def run():
 
 
 if __name__ == "__main__":
-    run()
+    if sys.argv[1:] == ["gl"]:
+        gl_child()
+    else:
+        run()
