@@ -152,9 +152,9 @@ def run_scenario(
     (the scene a validation ran) and writes it as ``scenario.yaml``.
 
     ``renderer``: the render engine this process takes before the build
-    (``"vtk"``, ``"gl"``, or ``"scenario"``: the scenario's ``renderer``);
-    None keeps the process's (``closerange run`` passes one; a process
-    that has rendered already must not switch engines: see
+    (``"vtk"``, ``"gl"``, or ``"scenario"``: the scenario's ``renderer``
+    unless ``CLOSERANGE_RENDERER`` is set); None keeps the process's
+    (``closerange run`` passes one; one kind per process: see
     ``closerange.systems.perception.render_engine``).
 
     ``record``: a bag path the run's sensor streams are written to (ROS 2,
@@ -199,13 +199,12 @@ def run_scenario(
         np.array(scenario.camera_target, dtype=float),
     )
     if renderer is not None:
-        from closerange.systems.perception.render_engine import (
-            use_render_engine,
-        )
+        from closerange.systems.perception import render_engine
 
-        use_render_engine(
-            scenario.renderer if renderer == "scenario" else renderer
-        )
+        if renderer == "scenario":
+            render_engine.use_scenario_render_engine(scenario.renderer)
+        else:
+            render_engine.use_render_engine(renderer)
     build_args = recording_arguments(module, scenario, record, sources)
     built = build_scenario(module, scenario, meshcat, path, **build_args)
     simulator = Simulator(built.diagram)

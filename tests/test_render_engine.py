@@ -110,3 +110,19 @@ def test_a_bad_scenario_renderer_names_the_field(tmp_path):
     )
     with pytest.raises(ConfigError, match="renderer = 'opengl'"):
         load_scenario(path)
+
+
+def test_a_process_that_rendered_with_vtk_keeps_it(monkeypatch, capsys):
+    """GL beside VTK's context would crash the process: asking for GL
+    after a VTK engine exists keeps VTK with a note, and making one
+    directly is a ConfigError (no GL context is created either way)."""
+    from closerange.systems.perception.render_engine import (
+        make_render_engine,
+    )
+
+    monkeypatch.setenv(RENDERER_ENV, "vtk")
+    make_render_engine("vtk")
+    assert use_render_engine("gl") == "vtk"
+    assert "renders with vtk already" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="renders with vtk already"):
+        make_render_engine("gl")

@@ -12,13 +12,14 @@ the environment variable ``CLOSERANGE_RENDERER`` (``vtk`` or ``gl``), which
 every renderer closerange adds (cameras, laser scanners, the self-filters'
 robot-only scenes) reads.
 
-:func:`use_render_engine` is how a fresh process (``closerange run``, a
-benchmark's child process) asks for GL: it finds a display or starts
-``Xvfb`` on a free one, sets the variable, and falls back to VTK with a
-one-line note on stderr where GL cannot start. Without a GPU, GL renders in
-Mesa's llvmpipe like VTK does, in this process (Xvfb itself stays idle);
-``analysis/bench_perception.py`` and ``analysis/bench_realtime.py`` measure
-both.
+:func:`use_render_engine` is how a process asks for GL before its first
+render (``closerange run`` with the scenario's ``renderer:``, a benchmark's
+child process): it finds a display or starts ``Xvfb`` on a free one, sets
+the variable, and falls back to VTK with a one-line note on stderr where GL
+cannot start, or where this process has rendered with VTK already. Without
+a GPU, GL renders in Mesa's llvmpipe like VTK does, in this process (Xvfb
+itself stays idle); ``analysis/bench_perception.py`` and
+``analysis/bench_realtime.py`` measure both.
 """
 
 import os
@@ -39,6 +40,11 @@ RENDERER_ENV = "CLOSERANGE_RENDERER"
 DEFAULT_RENDERER_NAME = "closerange_renderer"
 RENDER_ENGINES = ("vtk", "gl")
 
+# The kind of the first engine this process made (None: none yet). A
+# module global on purpose: it stands for the OpenGL context, which is
+# process-wide, and beside which an engine of the other kind crashes.
+_made = {"kind": None}
+
 
 def render_engine_kind():
     """The process's render engine, ``"vtk"`` (the default) or ``"gl"``,
@@ -56,15 +62,23 @@ def make_render_engine(kind=None):
     """A new render engine of ``kind`` (default: the process's). GL without
     a usable X display raises ConfigError saying so."""
     kind = kind or render_engine_kind()
-    if kind == "vtk":
-        return MakeRenderEngineVtk(RenderEngineVtkParams())
-    try:
-        return MakeRenderEngineGl(RenderEngineGlParams())
-    except RuntimeError as e:
+    if _made["kind"] not in (None, kind):
         raise ConfigError(
-            f"{RENDERER_ENV} = 'gl': RenderEngineGl cannot start "
-            f"(DISPLAY = {os.environ.get('DISPLAY', '')!r}): {e}"
-        ) from e
+            f"renderer {kind}: this process renders with {_made['kind']} "
+            "already (one render engine kind per process)"
+        )
+    if kind == "vtk":
+        engine = MakeRenderEngineVtk(RenderEngineVtkParams())
+    else:
+        try:
+            engine = MakeRenderEngineGl(RenderEngineGlParams())
+        except RuntimeError as e:
+            raise ConfigError(
+                f"{RENDERER_ENV} = 'gl': RenderEngineGl cannot start "
+                f"(DISPLAY = {os.environ.get('DISPLAY', '')!r}): {e}"
+            ) from e
+    _made["kind"] = kind
+    return engine
 
 
 def ensure_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
@@ -118,28 +132,38 @@ def start_xvfb(xvfb="Xvfb"):
 
 
 def use_render_engine(kind):
-    """Chooses this process's render engine before any renderer exists:
-    ``"vtk"``, or ``"gl"`` on the X display in ``DISPLAY`` or, without
-    one, on an Xvfb started here. Where GL cannot start, prints a one-line
-    note and uses VTK. Sets ``CLOSERANGE_RENDERER``; returns the kind in
-    use."""
+    """Chooses this process's render engine: ``"vtk"``, or ``"gl"`` on the
+    X display in ``DISPLAY`` or, without one, on an Xvfb started here.
+    Where GL cannot start, or this process has made an engine of the other
+    kind already, prints a one-line note and keeps what works. Sets
+    ``CLOSERANGE_RENDERER``; returns the kind in use."""
     if kind not in RENDER_ENGINES:
         raise ConfigError(f"renderer = {kind!r}: must be one of vtk, gl")
-    if kind == "gl":
-        reason = None
+    reason = None
+    if _made["kind"] not in (None, kind):
+        reason = f"this process renders with {_made['kind']} already"
+    elif kind == "gl" and _made["kind"] is None:
         if not os.environ.get("DISPLAY") and start_xvfb() is None:
             reason = "no X display and no Xvfb to start"
-        if reason is None:
+        else:
             try:
                 make_render_engine("gl")
             except ConfigError as e:
                 reason = str(e)
-        if reason is not None:
-            print(
-                f"note: renderer gl unavailable ({reason}); "
-                "rendering with VTK",
-                file=sys.stderr,
-            )
-            kind = "vtk"
+    if reason is not None:
+        kept = _made["kind"] or "vtk"
+        print(
+            f"note: renderer {kind} unavailable ({reason}); "
+            f"rendering with {kept}",
+            file=sys.stderr,
+        )
+        kind = kept
     os.environ[RENDERER_ENV] = kind
     return kind
+
+
+def use_scenario_render_engine(kind):
+    """:func:`use_render_engine` with a scenario's ``renderer:``, unless
+    ``CLOSERANGE_RENDERER`` is set: the environment (the user's choice, or
+    the one this process made already) takes precedence over the file."""
+    return use_render_engine(os.environ.get(RENDERER_ENV) or kind)
