@@ -316,6 +316,18 @@ def peer_rows(context):
             f"{number(realtime['realtime_factor_cpu'])}; "
             "`python -m closerange.analysis.bench_realtime`).",
         ]
+        per_renderer = [
+            f"{name} {number(realtime[f'realtime_factor_{kind}'])}× "
+            f"({number(realtime[f'realtime_factor_{kind}_cpu'])} per CPU s)"
+            for kind, name in (("vtk", "VTK"), ("gl", "GL"))
+            if f"realtime_factor_{kind}" in realtime
+        ]
+        if per_renderer:
+            lines[-1] += (
+                " By renderer (one process each): "
+                + ", ".join(per_renderer)
+                + "."
+            )
     return lines
 
 
