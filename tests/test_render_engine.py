@@ -126,3 +126,13 @@ def test_a_process_that_rendered_with_vtk_keeps_it(monkeypatch, capsys):
     assert "renders with vtk already" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="renders with vtk already"):
         make_render_engine("gl")
+
+
+def test_an_x_server_that_dies_at_start_gives_no_display(monkeypatch):
+    """``false`` in Xvfb's place exits before writing a display number:
+    start_xvfb returns None at once (no hang) and leaves DISPLAY alone."""
+    from closerange.systems.perception.render_engine import start_xvfb
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert start_xvfb("false") is None
+    assert "DISPLAY" not in os.environ

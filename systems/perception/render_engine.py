@@ -23,6 +23,7 @@ itself stays idle); ``analysis/bench_perception.py`` and
 """
 
 import os
+import select
 import shutil
 import subprocess
 import sys
@@ -39,6 +40,7 @@ from closerange.systems.common.config import ConfigError
 RENDERER_ENV = "CLOSERANGE_RENDERER"
 DEFAULT_RENDERER_NAME = "closerange_renderer"
 RENDER_ENGINES = ("vtk", "gl")
+XVFB_START_TIMEOUT = 10.0  # [s] for Xvfb to accept connections
 
 # The kind of the first engine this process made (None: none yet). A
 # module global on purpose: it stands for the OpenGL context, which is
@@ -101,9 +103,12 @@ def start_xvfb(xvfb="Xvfb"):
     if path is None:
         return None
     read_fd, write_fd = os.pipe()
+    # The shell closes its copy of the pipe, so that an Xvfb that dies
+    # before writing its display number ends the read below.
     watcher = (
         f'"$0" -displayfd {write_fd} -nolisten tcp -screen 0 64x64x24 '
-        f"& server=$!; while kill -0 {os.getpid()} 2>/dev/null; do "
+        f"& server=$!; exec {write_fd}>&-; "
+        f"while kill -0 {os.getpid()} 2>/dev/null; do "
         'sleep 1; done; kill "$server"; wait "$server"'
     )
     try:
@@ -123,7 +128,8 @@ def start_xvfb(xvfb="Xvfb"):
     # Xvfb writes the display number once it accepts connections (EOF
     # and no number: it did not start).
     with os.fdopen(read_fd) as pipe:
-        number = pipe.readline().strip()
+        ready, _, _ = select.select([pipe], [], [], XVFB_START_TIMEOUT)
+        number = pipe.readline().strip() if ready else ""
     if not number.isdigit():
         return None
     display = f":{number}"
