@@ -535,6 +535,51 @@ def test_close_range_from_reachability_grid_cells():
     assert np.all(dist <= np.sqrt(3) * (h + 0.05) * 1.0 + 1e-9)
 
 
+def test_held_close_range_is_reused_only_while_grid_and_base_stay():
+    """C(t) of a held reachability grid (the same object) read with the
+    same X_WB is the previous fusion's mask; a moved base or a new grid
+    gives the mask computed afresh (close_range_mask, the reference)."""
+    import dataclasses
+
+    from closerange.systems.mapping.obstacle_octree import close_range_mask
+    from closerange.systems.reachability.reachability_grid import (
+        ReachabilityGrid,
+    )
+
+    rng = np.random.default_rng(13)
+    reach = ReachabilityGrid(
+        resolution=0.09,
+        time_horizon=0.5,
+        lower_index=np.array([-14, -14, -2]),
+        min_time=np.where(rng.random((30, 30, 20)) < 0.3, 0.2, np.inf),
+    )
+    fuser = make_fuser()
+    rays = dict(zip(("cam_a", "cam_b"), scene_rays(rng)))
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    X_WB = RigidTransform(RotationMatrix.MakeZRotation(0.2), [0.1, 0, 0])
+    context = fixed_context(fuser, rays, poses, X_WB, close_range=reach)
+    t1, memory = fuser.compute(context)
+    t2, memory = fuser.compute(context, memory)
+    assert t2.in_close_range is t1.in_close_range  # reused
+    assert np.array_equal(
+        t2.in_close_range, close_range_mask(reach, fuser.grid, X_WB)[0]
+    )
+    X_WB_moved = RigidTransform(X_WB.rotation(), [0.14, 0, 0])
+    fuser.GetInputPort("X_WB").FixValue(context, X_WB_moved)
+    t3, memory = fuser.compute(context, memory)
+    expected = close_range_mask(reach, fuser.grid, X_WB_moved)[0]
+    assert np.array_equal(t3.in_close_range, expected)
+    assert not np.array_equal(t3.in_close_range, t2.in_close_range)
+    newer = dataclasses.replace(
+        reach, min_time=np.where(rng.random((30, 30, 20)) < 0.3, 0.2, np.inf)
+    )
+    fuser.GetInputPort("close_range").FixValue(context, newer)
+    t4, _ = fuser.compute(context, memory)
+    expected = close_range_mask(newer, fuser.grid, X_WB_moved)[0]
+    assert np.array_equal(t4.in_close_range, expected)
+    assert not np.array_equal(t4.in_close_range, t3.in_close_range)
+
+
 def test_floor_clearance_drops_floor_points_only():
     d = pinhole_directions(30, 20, 50, 40)
     X_WS = look_at(np.array([-0.8, 0.0, 1.0]), [0.3, 0.0, 0.0])

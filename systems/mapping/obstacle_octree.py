@@ -894,12 +894,15 @@ def check_rays(rays, sensor_name):
 class FuserMemory(NamedTuple):
     """What one fusion hands the next (immutable, in the fuser's abstract
     state): per sensor its V_i (:class:`SensorView`, None = not traced) and
-    :class:`SensorHealth`, and the previous tree (None before the first
-    fusion)."""
+    :class:`SensorHealth`, the previous tree (None before the first
+    fusion) and the C(t) it used: (close_range input, its ``time``, X_WB
+    as 4 × 4, mask, missing), reused while the same held grid is read with
+    B where it was."""
 
     views: tuple
     health: tuple
     tree: object = None
+    close_range: tuple = None
 
     @classmethod
     def initial(cls, n_sensors):
@@ -1226,7 +1229,24 @@ class ObstacleOctreeFuser(LeafSystem):
             or robot_state_bad
         ):
             close_range = None
-        C, missing = close_range_mask(close_range, self.grid, X_WB)
+        # A held reachability grid (the same object, of the same time) read
+        # again with B where it was: the same C(t) as at the previous
+        # fusion.
+        held = memory.close_range
+        X_WB_matrix = X_WB.GetAsMatrix4()
+        stamp = getattr(close_range, "time", None)
+        if (
+            held is not None
+            and close_range is not None
+            and not isinstance(close_range, np.ndarray)
+            and held[0] is close_range
+            and held[1] == stamp
+            and np.array_equal(held[2], X_WB_matrix)
+        ):
+            C, missing = held[3], held[4]
+        else:
+            C, missing = close_range_mask(close_range, self.grid, X_WB)
+            C.setflags(write=False)
         t_observed = min(captures) if captures else math.nan
         solid = None
         if self._robot_volume_port.HasValue(context):
@@ -1239,7 +1259,12 @@ class ObstacleOctreeFuser(LeafSystem):
         tree = self.fuse(
             flags, fault, C, missing, X_WB, t, previous, t_observed, solid
         )
-        return tree, FuserMemory(tuple(views), tuple(healths), tree)
+        return tree, FuserMemory(
+            tuple(views),
+            tuple(healths),
+            tree,
+            (close_range, stamp, X_WB_matrix, C, missing),
+        )
 
     def _assumed_free(self, usable_flags):
         return _assumed_free_of(
