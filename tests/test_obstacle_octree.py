@@ -580,6 +580,44 @@ def test_held_close_range_is_reused_only_while_grid_and_base_stay():
     assert not np.array_equal(t4.in_close_range, t3.in_close_range)
 
 
+def test_a_frame_read_again_keeps_its_sets(monkeypatch):
+    """A frame the previous fusion traced (same time, sequence, rays and
+    pose: a laser scan read by the next fusion) is not traced again and
+    keeps its flags; a new frame is traced, and every tree equals that of
+    a fuser with no memory."""
+    import dataclasses
+
+    from closerange.systems.mapping import obstacle_octree
+
+    traced = []
+    frame_flags = obstacle_octree._frame_flags
+
+    def counted(sets, rays, *args):
+        traced.append(rays.sensor_name)
+        return frame_flags(sets, rays, *args)
+
+    monkeypatch.setattr(obstacle_octree, "_frame_flags", counted)
+    rng = np.random.default_rng(14)
+    a, b = scene_rays(rng)
+    fuser = make_fuser()
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    context = fixed_context(fuser, {"cam_a": a, "cam_b": b}, poses, t=0.1)
+    t1, memory = fuser.compute(context)
+    assert sorted(traced) == ["cam_a", "cam_b"]
+    # cam_b delivers a new frame, cam_a's is read again.
+    b2 = dataclasses.replace(
+        scene_rays(rng, t=0.05)[1], time=0.05, sequence=b.sequence + 1
+    )
+    fuser.GetInputPort("rays_cam_b").FixValue(context, b2)
+    context.SetTime(0.12)
+    traced.clear()
+    t2, memory = fuser.compute(context, memory)
+    assert traced == ["cam_b"]
+    fresh = fuser.compute(context)[0]  # no memory: everything traced
+    assert np.array_equal(t2.sensor_flags, fresh.sensor_flags)
+    assert np.array_equal(t2.sensor_flags[0], t1.sensor_flags[0])
+
+
 def test_floor_clearance_drops_floor_points_only():
     d = pinhole_directions(30, 20, 50, 40)
     X_WS = look_at(np.array([-0.8, 0.0, 1.0]), [0.3, 0.0, 0.0])

@@ -891,18 +891,55 @@ def check_rays(rays, sensor_name):
         )
 
 
+class TracedFrame(NamedTuple):
+    """One sensor frame's sets and what identifies the frame (immutable:
+    its arrays read-only), so that a frame read again by a later fusion
+    is not traced again."""
+
+    time: float  # [s] capture time
+    sequence: int
+    ranges: np.ndarray  # (N,) [m], NaN where invalid
+    classes: np.ndarray  # (N,) uint8
+    X_BS: np.ndarray  # 4 × 4 pose the sets were traced for
+    flags: np.ndarray  # (n_leaves,) uint8 the sets
+
+    @classmethod
+    def of(cls, rays, X_BS, flags):
+        return cls(
+            float(rays.time),
+            int(rays.sequence),
+            _read_only(np.array(rays.ranges, float)),
+            _read_only(np.array(rays.classes)),
+            _read_only(X_BS.GetAsMatrix4()),
+            _read_only(flags),
+        )
+
+    def matches(self, rays, X_BS):
+        """The same frame (time, sequence, ranges and classes) in the same
+        sensor pose."""
+        return (
+            float(rays.time) == self.time
+            and int(rays.sequence) == self.sequence
+            and np.array_equal(rays.classes, self.classes)
+            and np.array_equal(rays.ranges, self.ranges, equal_nan=True)
+            and np.array_equal(X_BS.GetAsMatrix4(), self.X_BS)
+        )
+
+
 class FuserMemory(NamedTuple):
     """What one fusion hands the next (immutable, in the fuser's abstract
     state): per sensor its V_i (:class:`SensorView`, None = not traced) and
     :class:`SensorHealth`, the previous tree (None before the first
     fusion) and the C(t) it used: (close_range input, its ``time``, X_WB
     as 4 × 4, mask, missing), reused while the same held grid is read with
-    B where it was."""
+    B where it was, and per sensor the :class:`TracedFrame` of its last
+    traced frame."""
 
     views: tuple
     health: tuple
     tree: object = None
     close_range: tuple = None
+    traced: tuple = None  # per sensor its last TracedFrame (or None)
 
     @classmethod
     def initial(cls, n_sensors):
@@ -1169,15 +1206,22 @@ class ObstacleOctreeFuser(LeafSystem):
             )
             X_BS = X_BW.multiply(X_WS) if traced else None
             frames.append((rays, verdict, new, X_BS))
-        jobs = [
-            (i, frame[0], frame[3], views[i])
-            for i, frame in enumerate(frames)
-            if frame[3] is not None
-        ]
-        for (i, _, _, _), (flags_i, view) in zip(
+        # A frame the previous fusion traced (a laser scan is read by 2-3
+        # fusions) keeps its sets; the others are traced.
+        traced = list(memory.traced or (None,) * n_s)
+        jobs = []
+        for i, (rays, _, _, X_BS) in enumerate(frames):
+            if X_BS is None:
+                continue
+            if traced[i] is not None and traced[i].matches(rays, X_BS):
+                flags[i] = traced[i].flags
+            else:
+                jobs.append((i, rays, X_BS, views[i]))
+        for (i, rays, X_BS, _), (flags_i, view) in zip(
             jobs, self.sensors_flags(jobs)
         ):
             flags[i], views[i] = flags_i, view
+            traced[i] = TracedFrame.of(rays, X_BS, flags_i)
         for i, (rays, verdict, new, X_BS) in enumerate(frames):
             before = healths[i]
             content = before.verdict
@@ -1264,6 +1308,7 @@ class ObstacleOctreeFuser(LeafSystem):
             tuple(healths),
             tree,
             (close_range, stamp, X_WB_matrix, C, missing),
+            tuple(traced),
         )
 
     def _assumed_free(self, usable_flags):
