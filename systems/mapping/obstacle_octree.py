@@ -560,6 +560,14 @@ def _read_only(array):
     return array
 
 
+def _kept(array):
+    """``array`` itself if read-only (a self-filter's rays: nothing writes
+    them), else a read-only copy."""
+    if isinstance(array, np.ndarray) and not array.flags.writeable:
+        return array
+    return _read_only(np.array(array))
+
+
 def close_range_mask(close_range, grid, X_WB):
     """C(t) on the leaves. ``close_range`` is
 
@@ -908,8 +916,8 @@ class TracedFrame(NamedTuple):
         return cls(
             float(rays.time),
             int(rays.sequence),
-            _read_only(np.array(rays.ranges, float)),
-            _read_only(np.array(rays.classes)),
+            _kept(rays.ranges),
+            _kept(rays.classes),
             _read_only(X_BS.GetAsMatrix4()),
             _read_only(flags),
         )
