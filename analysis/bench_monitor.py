@@ -7,8 +7,15 @@ lasers). Here: ≥ 20 consecutive camera frames of the demo scene
 (``close_range_monitor``, while the person reaches towards the arm), each
 step timed once per frame on that frame's data, medians over the frames;
 scene rendering (the cameras' own images) excluded, the self-filter's
-virtual robot render included. Leaf sizes 0.09 m (keys without suffix) and
-0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its 0.09 m.
+virtual robot render included (``selffilter_ms`` the first camera's,
+``selffilter_cameras_ms`` both cameras'). Leaf sizes 0.09 m (keys without
+suffix) and 0.05 m (keys ``*_5cm_ms``); the reachability grid stays at its
+0.09 m.
+
+``sensor_sets*_ms``: the four sensors' sets of one frame, one after
+another, against ``sensor_sets_2threads*_ms``, one sensor per thread
+(``sensor_threads: 2``), on the same frames and views (``_cpu_ms``: process
+CPU of both threads).
 
 Baseline in the same process: ``octomap-python``'s ``insertPointCloud`` of
 the same Kinect cloud (world frame, same leaf size and max range) into an
@@ -129,6 +136,10 @@ def _build(leaf_sizes):
         fusers[(h, "threads")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_threads=2)
         )
+        # Every sensor's sets at once, one sensor per thread.
+        fusers[(h, "sensor_threads")] = ObstacleOctreeFuser(
+            dataclasses.replace(config, sensor_threads=2)
+        )
         # The exact per-ray path (ray_tile_px: 1).
         fusers[(h, "exact")] = ObstacleOctreeFuser(
             dataclasses.replace(config, ray_tile_px=1)
@@ -208,6 +219,10 @@ def run(n_frames=N_FRAMES):
             t_filter[c] = t
         add("reachability_ms", t_reach)
         add("selffilter_ms", t_filter[cameras[0]])
+        # Every camera's: kinect_right sees the arm close up, so its cast
+        # of the moving primitives and of the pixels seen through the
+        # padded shell costs about twice kinect_left's.
+        add("selffilter_cameras_ms", sum(t_filter.values()))
         for h in leaf_sizes:
             fuser = fusers[h]
             suffix = "" if h == 0.09 else "_5cm"
@@ -334,6 +349,20 @@ def run(n_frames=N_FRAMES):
                     )
                 if n == lasers[0]:
                     add(f"occupancy_laser{suffix}_ms", t)
+            # All four sensors' sets of this frame: one after another
+            # against one sensor per thread (sensor_threads: 2), the views
+            # traced above.
+            jobs = [
+                (i, rays[n], X_BW.multiply(X_WS[n]), views[h][i])
+                for i, n in enumerate(names)
+            ]
+            for key, f in (
+                ("sensor_sets", fuser),
+                ("sensor_sets_2threads", fusers[(h, "sensor_threads")]),
+            ):
+                _, t_w, t_c = _timed_cpu(lambda: f.sensors_flags(jobs))
+                add(f"{key}{suffix}_ms", t_w)
+                add(f"{key}{suffix}_cpu_ms", t_c)
             fault = np.zeros(len(names), np.int64)
 
             def fuse():
@@ -437,11 +466,14 @@ def run(n_frames=N_FRAMES):
         for key in (
             "reachability_ms",
             "selffilter_ms",
+            "selffilter_cameras_ms",
             f"occupancy_kinect{suffix}_ms",
             f"robot_occlusion{suffix}_ms",
             f"kinect_sets{suffix}_ms",
             f"kinect_sets_2threads{suffix}_ms",
             f"occupancy_laser{suffix}_ms",
+            f"sensor_sets{suffix}_ms",
+            f"sensor_sets_2threads{suffix}_ms",
             f"fusion{suffix}_ms",
             f"expiry{suffix}_ms",
             f"distance{suffix}_ms",

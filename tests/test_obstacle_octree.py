@@ -361,6 +361,31 @@ def test_invalid_rays_policy():
     assert np.all((t2.labels >= OCCUPIED) <= (t1.labels >= OCCUPIED))
 
 
+def test_check_rays_flags_every_malformed_ray():
+    """check_rays (one numba pass) against the rule written with numpy
+    masks: a ROBOT/OBSTACLE ray needs a finite range > 0 (an INVALID ray
+    may hold anything), and a class above OBSTACLE is unknown."""
+    from closerange.systems.mapping.obstacle_octree import check_rays
+
+    rng = np.random.default_rng(11)
+    rays = scene_rays(rng)[0]
+    check_rays(rays, "cam")  # well formed
+    invalid = np.flatnonzero(rays.classes == 0)
+    for bad in (np.nan, np.inf, -np.inf, 0.0, -1.0):
+        a = scene_rays(np.random.default_rng(11))[0]
+        if len(invalid):  # an INVALID ray's range is never read
+            a.ranges[invalid[0]] = bad
+            check_rays(a, "cam")
+        k = np.flatnonzero(a.classes != 0)[-1]  # the last valid ray
+        a.ranges[k] = bad
+        with pytest.raises(ValueError, match=r"rays_cam: a ROBOT/OBST"):
+            check_rays(a, "cam")
+    a = scene_rays(np.random.default_rng(11))[0]
+    a.classes[-1] = 3
+    with pytest.raises(ValueError, match="rays_cam: unknown ray class 3"):
+        check_rays(a, "cam")
+
+
 def test_bad_input_and_config_errors():
     with pytest.raises(ConfigError, match="leaf_size"):
         load_config(ObstacleOctreeConfig, data="leaf_size: 0\n")
@@ -510,6 +535,89 @@ def test_close_range_from_reachability_grid_cells():
     assert np.all(dist <= np.sqrt(3) * (h + 0.05) * 1.0 + 1e-9)
 
 
+def test_held_close_range_is_reused_only_while_grid_and_base_stay():
+    """C(t) of a held reachability grid (the same object) read with the
+    same X_WB is the previous fusion's mask; a moved base or a new grid
+    gives the mask computed afresh (close_range_mask, the reference)."""
+    import dataclasses
+
+    from closerange.systems.mapping.obstacle_octree import close_range_mask
+    from closerange.systems.reachability.reachability_grid import (
+        ReachabilityGrid,
+    )
+
+    rng = np.random.default_rng(13)
+    reach = ReachabilityGrid(
+        resolution=0.09,
+        time_horizon=0.5,
+        lower_index=np.array([-14, -14, -2]),
+        min_time=np.where(rng.random((30, 30, 20)) < 0.3, 0.2, np.inf),
+    )
+    fuser = make_fuser()
+    rays = dict(zip(("cam_a", "cam_b"), scene_rays(rng)))
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    X_WB = RigidTransform(RotationMatrix.MakeZRotation(0.2), [0.1, 0, 0])
+    context = fixed_context(fuser, rays, poses, X_WB, close_range=reach)
+    t1, memory = fuser.compute(context)
+    t2, memory = fuser.compute(context, memory)
+    assert t2.in_close_range is t1.in_close_range  # reused
+    assert np.array_equal(
+        t2.in_close_range, close_range_mask(reach, fuser.grid, X_WB)[0]
+    )
+    X_WB_moved = RigidTransform(X_WB.rotation(), [0.14, 0, 0])
+    fuser.GetInputPort("X_WB").FixValue(context, X_WB_moved)
+    t3, memory = fuser.compute(context, memory)
+    expected = close_range_mask(reach, fuser.grid, X_WB_moved)[0]
+    assert np.array_equal(t3.in_close_range, expected)
+    assert not np.array_equal(t3.in_close_range, t2.in_close_range)
+    newer = dataclasses.replace(
+        reach, min_time=np.where(rng.random((30, 30, 20)) < 0.3, 0.2, np.inf)
+    )
+    fuser.GetInputPort("close_range").FixValue(context, newer)
+    t4, _ = fuser.compute(context, memory)
+    expected = close_range_mask(newer, fuser.grid, X_WB_moved)[0]
+    assert np.array_equal(t4.in_close_range, expected)
+    assert not np.array_equal(t4.in_close_range, t3.in_close_range)
+
+
+def test_a_frame_read_again_keeps_its_sets(monkeypatch):
+    """A frame the previous fusion traced (same time, sequence, rays and
+    pose: a laser scan read by the next fusion) is not traced again and
+    keeps its flags; a new frame is traced, and every tree equals that of
+    a fuser with no memory."""
+    import dataclasses
+
+    from closerange.systems.mapping import obstacle_octree
+
+    traced = []
+    frame_flags = obstacle_octree._frame_flags
+
+    def counted(sets, rays, *args):
+        traced.append(rays.sensor_name)
+        return frame_flags(sets, rays, *args)
+
+    monkeypatch.setattr(obstacle_octree, "_frame_flags", counted)
+    rng = np.random.default_rng(14)
+    a, b = scene_rays(rng)
+    fuser = make_fuser()
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    context = fixed_context(fuser, {"cam_a": a, "cam_b": b}, poses, t=0.1)
+    t1, memory = fuser.compute(context)
+    assert sorted(traced) == ["cam_a", "cam_b"]
+    # cam_b delivers a new frame, cam_a's is read again.
+    b2 = dataclasses.replace(
+        scene_rays(rng, t=0.05)[1], time=0.05, sequence=b.sequence + 1
+    )
+    fuser.GetInputPort("rays_cam_b").FixValue(context, b2)
+    context.SetTime(0.12)
+    traced.clear()
+    t2, memory = fuser.compute(context, memory)
+    assert traced == ["cam_b"]
+    fresh = fuser.compute(context)[0]  # no memory: everything traced
+    assert np.array_equal(t2.sensor_flags, fresh.sensor_flags)
+    assert np.array_equal(t2.sensor_flags[0], t1.sensor_flags[0])
+
+
 def test_floor_clearance_drops_floor_points_only():
     d = pinhole_directions(30, 20, 50, 40)
     X_WS = look_at(np.array([-0.8, 0.0, 1.0]), [0.3, 0.0, 0.0])
@@ -548,6 +656,26 @@ def test_parallel_ray_tracing_gives_identical_flags():
     assert np.array_equal(t1.labels, t2.labels)
 
 
+def test_sensors_on_threads_give_identical_trees():
+    """sensor_threads: 2 runs each sensor's sets on its own thread; the
+    trees (flags, labels, faults) equal the serial fuser's, one sensor
+    faulted (its pose not finite) among them."""
+    rng = np.random.default_rng(12)
+    a, b = scene_rays(rng, wh=(120, 90))
+    rays = {"cam_a": a, "cam_b": b}
+    poses = {"cam_a": X_WA, "cam_b": X_WB_cam}
+    serial = make_fuser()
+    threaded = make_fuser(sensor_threads=2)
+    for pose_b in (X_WB_cam, RigidTransform([np.nan, 0.0, 0.0])):
+        poses["cam_b"] = pose_b
+        t1 = fused(serial, rays, poses)
+        t2 = fused(threaded, rays, poses)
+        assert np.array_equal(t1.sensor_flags, t2.sensor_flags)
+        assert np.array_equal(t1.labels, t2.labels)
+        assert np.array_equal(t1.sensor_fault, t2.sensor_fault)
+    assert t1.sensor_fault[1] != 0 and t1.sensor_fault[0] == 0
+
+
 def test_bad_config_is_refused_by_the_constructor():
     # The unsafe gap: an unknown invalid_rays policy would silently take
     # the less cautious one; a negative margin would flag every frame
@@ -560,6 +688,7 @@ def test_bad_config_is_refused_by_the_constructor():
         ("fault_clear_frames", 0),
         ("leaf_size", 0.0),
         ("ray_tile_px", -2),
+        ("sensor_threads", 0),
     ):
         config = ObstacleOctreeConfig(**{field: value})
         with pytest.raises(ConfigError, match=f"{field} = {value!r}"):

@@ -64,3 +64,28 @@ def floor_statistics(ranges, floor, o_z, floor_z, tol, tol_q, window):
             n_near += 1
     median = np.median(heights[:n_near]) if n_near > 0 else np.nan
     return FloorStatistics(m, n_valid, n_below, n_near, median)
+
+
+@njit(cache=True)
+def bad_rays(ranges, classes):
+    """One pass over a frame's ``ranges`` (N,) [m] and ``classes`` (N,)
+    uint8 (0 INVALID, 1 ROBOT, 2 OBSTACLE, more: unknown): (index of the
+    first non-INVALID ray whose range is not finite and > 0, or -1;
+    whether some class is unknown). Branch-free (SIMD) count first; the
+    index is looked for only in a malformed frame."""
+    n_bad = 0
+    top = 0
+    for k in range(ranges.shape[0]):
+        c = classes[k]
+        r = ranges[k]
+        top = max(top, c)
+        # NaN fails both comparisons.
+        n_bad += (c != 0) & ~((r > 0.0) & (r < np.inf))
+    first = -1
+    if n_bad > 0:
+        for k in range(ranges.shape[0]):
+            r = ranges[k]
+            if classes[k] != 0 and not (r > 0.0 and r < np.inf):
+                first = k
+                break
+    return first, top > 2

@@ -47,6 +47,7 @@ abstract state, every output and every clone of a context share it safely.
 
 import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import field
 from pathlib import Path
 from typing import NamedTuple
@@ -64,6 +65,7 @@ from closerange.systems.common.config import (
     require_positive,
     validate_config,
 )
+from closerange.systems.mapping import _sensor_checks as sensor_checks
 from closerange.systems.mapping import _voxel_raycast as vr
 from closerange.systems.mapping import free_space_expiry as expiry
 from closerange.systems.mapping import sensor_health as health
@@ -175,6 +177,10 @@ class ObstacleOctreeConfig:
       the depth noise at the floor; an object flatter than it is not seen.
     ray_threads: threads for one camera's rays (0 = numba's thread count;
       1 = serial). Rays are split into chunks marking private flag copies.
+    sensor_threads: threads the sensors' sets of one fusion run on, each
+      sensor's on one thread (1 = one sensor after another). The kernels
+      release the GIL; every sensor's flags are independent of the others',
+      so the result is the same for any count.
     ray_tile_px: camera pixel tile edge s for O_i / R_i / invalid leaves
       (P_i and V_i are always per ray, exact). 1 = every ray traced on its
       own (the tightest sets, about 4x the time of the auto tiles); s > 1 =
@@ -219,6 +225,7 @@ class ObstacleOctreeConfig:
     laser_column_height: float = 2.0
     floor_clearance: float = 0.0
     ray_threads: int = 1
+    sensor_threads: int = 1
     ray_tile_px: int = 0
     ray_tile_spacing: float = 1.0
     ray_tile_levels: int = 0
@@ -285,6 +292,14 @@ class ObstacleOctreeConfig:
             self,
             "ray_threads",
             "must be an integer >= 0",
+        )
+        require(
+            isinstance(self.sensor_threads, int)
+            and not isinstance(self.sensor_threads, bool)
+            and self.sensor_threads >= 1,
+            self,
+            "sensor_threads",
+            "must be an integer >= 1",
         )
         require(
             isinstance(self.ray_tile_px, int) and self.ray_tile_px >= 0,
@@ -543,6 +558,14 @@ def _read_only(array):
     """``array`` with its write flag cleared (shared by contexts)."""
     array.setflags(write=False)
     return array
+
+
+def _kept(array):
+    """``array`` itself if read-only (a self-filter's rays: nothing writes
+    them), else a read-only copy."""
+    if isinstance(array, np.ndarray) and not array.flags.writeable:
+        return array
+    return _read_only(np.array(array))
 
 
 def close_range_mask(close_range, grid, X_WB):
@@ -855,34 +878,76 @@ def check_rays(rays, sensor_name):
             f"rays_{sensor_name}: expected ClassifiedRays, got "
             f"{type(rays).__name__}"
         )
-    valid = rays.classes != 0
-    r = rays.ranges[valid]
-    if np.any(~np.isfinite(r)) or np.any(r <= 0):
-        bad = r[~np.isfinite(r) | (r <= 0)][0]
+    # One branch-free numba pass: numpy masks make four passes and copy.
+    bad, unknown = sensor_checks.bad_rays(
+        np.ascontiguousarray(rays.ranges, float),
+        np.ascontiguousarray(rays.classes),
+    )
+    if bad >= 0:
         raise ValueError(
             f"rays_{sensor_name}: a ROBOT/OBSTACLE ray has range "
-            f"{bad!r}; such rays must be INVALID"
+            f"{rays.ranges[bad]!r}; such rays must be INVALID"
         )
     if not (0 <= rays.min_range < rays.max_range):
         raise ValueError(
             f"rays_{sensor_name}: min_range {rays.min_range} / "
             f"max_range {rays.max_range} not 0 <= min < max"
         )
-    if np.any(rays.classes > 2):
+    if unknown:
         raise ValueError(
             f"rays_{sensor_name}: unknown ray class {int(rays.classes.max())}"
+        )
+
+
+class TracedFrame(NamedTuple):
+    """One sensor frame's sets and what identifies the frame (immutable:
+    its arrays read-only), so that a frame read again by a later fusion
+    is not traced again."""
+
+    time: float  # [s] capture time
+    sequence: int
+    ranges: np.ndarray  # (N,) [m], NaN where invalid
+    classes: np.ndarray  # (N,) uint8
+    X_BS: np.ndarray  # 4 × 4 pose the sets were traced for
+    flags: np.ndarray  # (n_leaves,) uint8 the sets
+
+    @classmethod
+    def of(cls, rays, X_BS, flags):
+        return cls(
+            float(rays.time),
+            int(rays.sequence),
+            _kept(rays.ranges),
+            _kept(rays.classes),
+            _read_only(X_BS.GetAsMatrix4()),
+            _read_only(flags),
+        )
+
+    def matches(self, rays, X_BS):
+        """The same frame (time, sequence, ranges and classes) in the same
+        sensor pose."""
+        return (
+            float(rays.time) == self.time
+            and int(rays.sequence) == self.sequence
+            and np.array_equal(rays.classes, self.classes)
+            and np.array_equal(rays.ranges, self.ranges, equal_nan=True)
+            and np.array_equal(X_BS.GetAsMatrix4(), self.X_BS)
         )
 
 
 class FuserMemory(NamedTuple):
     """What one fusion hands the next (immutable, in the fuser's abstract
     state): per sensor its V_i (:class:`SensorView`, None = not traced) and
-    :class:`SensorHealth`, and the previous tree (None before the first
-    fusion)."""
+    :class:`SensorHealth`, the previous tree (None before the first
+    fusion) and the C(t) it used: (close_range input, its ``time``, X_WB
+    as 4 × 4, mask, missing), reused while the same held grid is read with
+    B where it was, and per sensor the :class:`TracedFrame` of its last
+    traced frame."""
 
     views: tuple
     health: tuple
     tree: object = None
+    close_range: tuple = None
+    traced: tuple = None  # per sensor its last TracedFrame (or None)
 
     @classmethod
     def initial(cls, n_sensors):
@@ -960,8 +1025,9 @@ class ObstacleOctreeFuser(LeafSystem):
     V_i is traced once per sensor and reused while the sensor's pose in B
     and its ray directions do not change (sensors on the platform); it is
     recomputed when they do (a camera in the world with a moving base).
-    Sensors are processed one after another in numba (the per-sensor work is
-    a few ms; threads would only contend for the shared cores).
+    The sensors' sets of one fusion run in numba one sensor after another,
+    or one sensor per thread with ``sensor_threads`` > 1 (the kernels
+    release the GIL; the same flags either way).
     """
 
     def __init__(self, config: ObstacleOctreeConfig):
@@ -1116,6 +1182,9 @@ class ObstacleOctreeFuser(LeafSystem):
         robot_state_bad = self._robot_state_port.HasValue(context) and not (
             self._robot_state_port.Eval(context)[0] == 0
         )
+        # Per sensor: its frame and verdict; the sets of the frames to
+        # trace are computed after, all at once (on sensor_threads).
+        frames = []
         for i, name in enumerate(self._names):
             rays = (
                 self._rays_ports[i].Eval(context)
@@ -1131,33 +1200,50 @@ class ObstacleOctreeFuser(LeafSystem):
                 pose_ok = base_ok and _pose_is_finite(X_WS)
             else:
                 rays, pose_ok = None, False
-            before = healths[i]
             verdict, new = health.frame_verdict(
-                rays, before, t, self._rules, pose_ok
+                rays, healths[i], t, self._rules, pose_ok
             )
             if robot_state_bad and verdict not in (
                 SENSOR_MISSING,
                 SENSOR_BAD_TIME,
             ):
                 verdict = SENSOR_ROBOT_STATE
-            content = before.verdict
-            ranges = before.ranges
-            if pose_ok and verdict not in (
+            traced = pose_ok and verdict not in (
                 SENSOR_MISSING,
                 SENSOR_ROBOT_STATE,
-            ):
-                X_BS = X_BW.multiply(X_WS)
-                flags[i], views[i] = self.sensor_flags(i, rays, X_BS, views[i])
-                if new:
-                    content, _ = health.content_verdict(
-                        rays,
-                        before,
-                        views[i].floor,
-                        X_BS.translation()[2],
-                        self._rules,
-                        self._config.sensors[i].frozen_check,
-                    )
-                    ranges = rays.ranges
+            )
+            X_BS = X_BW.multiply(X_WS) if traced else None
+            frames.append((rays, verdict, new, X_BS))
+        # A frame the previous fusion traced (a laser scan is read by 2-3
+        # fusions) keeps its sets; the others are traced.
+        traced = list(memory.traced or (None,) * n_s)
+        jobs = []
+        for i, (rays, _, _, X_BS) in enumerate(frames):
+            if X_BS is None:
+                continue
+            if traced[i] is not None and traced[i].matches(rays, X_BS):
+                flags[i] = traced[i].flags
+            else:
+                jobs.append((i, rays, X_BS, views[i]))
+        for (i, rays, X_BS, _), (flags_i, view) in zip(
+            jobs, self.sensors_flags(jobs)
+        ):
+            flags[i], views[i] = flags_i, view
+            traced[i] = TracedFrame.of(rays, X_BS, flags_i)
+        for i, (rays, verdict, new, X_BS) in enumerate(frames):
+            before = healths[i]
+            content = before.verdict
+            ranges = before.ranges
+            if X_BS is not None and new:
+                content, _ = health.content_verdict(
+                    rays,
+                    before,
+                    views[i].floor,
+                    X_BS.translation()[2],
+                    self._rules,
+                    self._config.sensors[i].frozen_check,
+                )
+                ranges = rays.ranges
             if verdict == SENSOR_OK:
                 verdict = content
             code, good = health.latched(before, verdict, new, self._rules)
@@ -1195,7 +1281,24 @@ class ObstacleOctreeFuser(LeafSystem):
             or robot_state_bad
         ):
             close_range = None
-        C, missing = close_range_mask(close_range, self.grid, X_WB)
+        # A held reachability grid (the same object, of the same time) read
+        # again with B where it was: the same C(t) as at the previous
+        # fusion.
+        held = memory.close_range
+        X_WB_matrix = X_WB.GetAsMatrix4()
+        stamp = getattr(close_range, "time", None)
+        if (
+            held is not None
+            and close_range is not None
+            and not isinstance(close_range, np.ndarray)
+            and held[0] is close_range
+            and held[1] == stamp
+            and np.array_equal(held[2], X_WB_matrix)
+        ):
+            C, missing = held[3], held[4]
+        else:
+            C, missing = close_range_mask(close_range, self.grid, X_WB)
+            C.setflags(write=False)
         t_observed = min(captures) if captures else math.nan
         solid = None
         if self._robot_volume_port.HasValue(context):
@@ -1208,7 +1311,13 @@ class ObstacleOctreeFuser(LeafSystem):
         tree = self.fuse(
             flags, fault, C, missing, X_WB, t, previous, t_observed, solid
         )
-        return tree, FuserMemory(tuple(views), tuple(healths), tree)
+        return tree, FuserMemory(
+            tuple(views),
+            tuple(healths),
+            tree,
+            (close_range, stamp, X_WB_matrix, C, missing),
+            tuple(traced),
+        )
 
     def _assumed_free(self, usable_flags):
         return _assumed_free_of(
@@ -1221,9 +1330,23 @@ class ObstacleOctreeFuser(LeafSystem):
         """(flags, view) of sensor i for one frame: ``view`` (its V_i) is
         reused if it was traced for this pose and these rays, else traced
         anew."""
-        if view is None or not view.matches(rays, X_BS):
-            view = self._sensors[i].view(rays, X_BS)
-        return self._sensors[i].measurements(rays, X_BS, view), view
+        return _frame_flags(self._sensors[i], rays, X_BS, view)
+
+    def sensors_flags(self, jobs):
+        """[(flags, view)] of :meth:`sensor_flags` for each job (i, rays,
+        X_BS, view), on up to ``sensor_threads`` threads."""
+        threads = min(self._config.sensor_threads, len(jobs))
+        if threads <= 1:
+            return [self.sensor_flags(*job) for job in jobs]
+        # A pool per fusion (no executor kept on the system): each thread
+        # runs whole sensors in the GIL-free kernels.
+        with ThreadPoolExecutor(threads) as pool:
+            return list(
+                pool.map(
+                    lambda job: _frame_flags(self._sensors[job[0]], *job[1:]),
+                    jobs,
+                )
+            )
 
     def fuse(
         self,
@@ -1300,6 +1423,15 @@ class ObstacleOctreeFuser(LeafSystem):
             free_until=free_until,
             observed_time=t_observed,
         )
+
+
+def _frame_flags(sets, rays, X_BS, view):
+    """(flags, view) of one frame of the sensor ``sets`` (a
+    SensorFrameSets); ``view`` reused if it was traced for this pose and
+    these rays."""
+    if view is None or not view.matches(rays, X_BS):
+        view = sets.view(rays, X_BS)
+    return sets.measurements(rays, X_BS, view), view
 
 
 def _assumed_free_of(flags, laser_columns, robot_shadow):

@@ -2,7 +2,8 @@
 model.
 
 Seed §3.3: "Two Kinect sensors monitor the space around the robot arm." The
-geometry comes from Drake's ``RgbdSensor`` rendering with ``RenderEngineVtk``;
+geometry comes from Drake's ``RgbdSensor`` rendering with ``RenderEngineVtk``
+(or ``RenderEngineGl``: :mod:`closerange.systems.perception.render_engine`);
 :class:`KinectNoise` turns the ideal depth image into what a structured-light
 sensor reports:
 
@@ -21,10 +22,11 @@ Invalid pixels are **NaN** in every depth image closerange produces (a real
 Kinect reports 0; :func:`kinect_raw_to_depth` converts at the boundary).
 NaN passes through Drake's ``DepthImageToPointCloud`` as a NaN point.
 
-Randomness is reproducible: the noise of frame k (k = ⌊t·rate⌋) is drawn from
-``numpy.random.default_rng([seed, k])``, with ``seed`` a numeric parameter of
-the context (``KinectNoise.SetSeed``), so a run repeats exactly and two
-contexts can differ.
+Randomness is reproducible: the noise of frame k (k = ⌊t·rate⌋) is drawn
+from a stream that starts at a state hashed from (seed, k)
+(:func:`frame_noise_key`), with ``seed`` a numeric parameter of the context
+(``KinectNoise.SetSeed``), so a run repeats exactly and two contexts can
+differ. The whole model is one compiled pass over the pixels.
 
 :class:`DepthCamera` (added by :func:`AddDepthCamera`) is the whole sensor
 as one Diagram: RgbdSensor held at the frame rate, KinectNoise and
@@ -45,9 +47,7 @@ from pydrake.geometry import (
     ClippingRange,
     DepthRange,
     DepthRenderCamera,
-    MakeRenderEngineVtk,
     RenderCameraCore,
-    RenderEngineVtkParams,
 )
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, DepthImageToPointCloud
@@ -74,8 +74,10 @@ from closerange.systems.common.config import (
     validate_config,
 )
 from closerange.systems.common.frame_pose import FramePoseInWorld
-
-DEFAULT_RENDERER_NAME = "closerange_vtk"
+from closerange.systems.perception.render_engine import (
+    DEFAULT_RENDERER_NAME,
+    ensure_renderer,
+)
 
 
 @dataclasses.dataclass
@@ -221,11 +223,12 @@ class DepthCameraConfig:
         return CameraInfo(self.width, self.height, fx, fy, cx, cy)
 
     def render_camera_info(self):
-        """The intrinsics handed to RenderEngineVtk. Drake 1.58's VTK
-        renderer places pixel u's centre at u + 0.5 relative to center_x
-        (measured in tests/test_depth_camera.py: with cx = (W − 1)/2 the
-        render is off by half a pixel), so the renderer gets the principal
-        point shifted by +0.5 px, which makes the rendered image agree with
+        """The intrinsics handed to the renderer. Drake 1.58's VTK and GL
+        renderers place pixel u's centre at u + 0.5 relative to center_x
+        (measured in tests/test_depth_camera.py and
+        tests/test_render_engine.py: with cx = (W − 1)/2 the render is off
+        by half a pixel), so the renderer gets the principal point shifted
+        by +0.5 px, which makes the rendered image agree with
         :meth:`camera_info` to float precision."""
         return render_info_for(self.camera_info())
 
@@ -247,7 +250,7 @@ class DepthCameraConfig:
 
 
 def render_info_for(camera_info):
-    """Back-projection intrinsics → the CameraInfo to give RenderEngineVtk
+    """Back-projection intrinsics → the CameraInfo to give the renderer
     (principal point +0.5 px; see DepthCameraConfig.render_camera_info)."""
     return CameraInfo(
         camera_info.width(),
@@ -298,31 +301,125 @@ def check_depth_image(image, width, height, who):
         )
 
 
+# The normal draws: a ziggurat (Doornik 2005, "An improved ziggurat method
+# to generate normal random samples", 128 layers) over splitmix64, drawn in
+# the pixel loop only for the pixels that need one, so a frame allocates
+# nothing and costs a few ns per pixel (numpy's standard_normal on a whole
+# 640 × 480 array took 3-4.5 ms). The stream of frame k is splitmix64 from
+# a state hashed from (seed, k): reproducible, independent of the call
+# history and of the thread it runs on.
+_ZIG_LAYERS = 128
+_ZIG_R = 3.442619855899  # start of the tail
+_ZIG_V = 9.91256303526217e-3  # area of each layer
+
+
+def _ziggurat_tables():
+    """Layer edges x[0..128] (x[0] = V / f(R) the base strip's virtual
+    width, x[1] = R, x[128] = 0) and ratios x[i + 1] / x[i]."""
+    x = np.zeros(_ZIG_LAYERS + 1)
+    f = math.exp(-0.5 * _ZIG_R * _ZIG_R)
+    x[0] = _ZIG_V / f
+    x[1] = _ZIG_R
+    for i in range(2, _ZIG_LAYERS):
+        x[i] = math.sqrt(-2.0 * math.log(_ZIG_V / x[i - 1] + f))
+        f = math.exp(-0.5 * x[i] * x[i])
+    return x, x[1:] / x[:-1]
+
+
+_ZIG_X, _ZIG_RATIO = _ziggurat_tables()
+_ZIG_X.setflags(write=False)
+_ZIG_RATIO.setflags(write=False)
+_MASK64 = (1 << 64) - 1
+_GOLDEN64 = 0x9E3779B97F4A7C15
+
+
+def _splitmix64_mix(z):
+    """splitmix64's finaliser on a Python int (a bijection of 64 bits)."""
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9 & _MASK64
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EB & _MASK64
+    return z ^ (z >> 31)
+
+
+def frame_noise_key(seed, k):
+    """The 64-bit start state of frame k's normal stream for ``seed``."""
+    key = _splitmix64_mix((int(seed) ^ _GOLDEN64) & _MASK64)
+    return np.uint64(_splitmix64_mix((key + int(k)) & _MASK64))
+
+
+@njit(cache=True, inline="always")
+def _next64(state):
+    """splitmix64: (new state, 64 random bits)."""
+    state = state + np.uint64(0x9E3779B97F4A7C15)
+    z = state
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return state, z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _unit_open(bits):
+    """The top 53 bits as a float in (0, 1]."""
+    return (np.float64(np.int64(bits >> np.uint64(11))) + 1.0) * 2.0**-53
+
+
 @njit(cache=True)
-def _one_sided_tangent(z, d, i, j, di, dj, px, py, zc):
-    """The shorter of the two one-sided differences of back-projected points
-    at (i, j) along (di, dj); (nan, nan, nan) if no valid neighbour."""
-    h, w = z.shape
-    best = np.inf
-    t0 = t1 = t2 = np.nan
-    for s in (-1, 1):
-        ii = i + s * di
-        jj = j + s * dj
-        if ii < 0 or ii >= h or jj < 0 or jj >= w:
-            continue
-        zn = z[ii, jj]
-        if not (zn > 0.0 and zn < np.inf):
-            continue
-        a0 = (zn * d[ii, jj, 0] - px) * s
-        a1 = (zn * d[ii, jj, 1] - py) * s
-        a2 = (zn - zc) * s
-        m = a0 * a0 + a1 * a1 + a2 * a2
-        if m < best:
-            best = m
-            t0 = a0
-            t1 = a1
-            t2 = a2
-    return t0, t1, t2
+def _ziggurat_rejected(state, bits):
+    """(new state, one N(0, 1) draw) after ``bits`` missed the rectangle
+    of its layer: the wedge and tail tests, retried with fresh bits until
+    one is accepted."""
+    while True:
+        i = np.int64(bits & np.uint64(_ZIG_LAYERS - 1))
+        u = 2.0 * _unit_open(bits) - 1.0
+        if abs(u) < _ZIG_RATIO[i]:
+            return state, u * _ZIG_X[i]
+        if i == 0:
+            # The tail beyond R (Marsaglia 1964).
+            while True:
+                state, b1 = _next64(state)
+                state, b2 = _next64(state)
+                x = math.log(_unit_open(b1)) / _ZIG_R
+                y = math.log(_unit_open(b2))
+                if -2.0 * y >= x * x:
+                    break
+            return state, (x - _ZIG_R) if u < 0.0 else (_ZIG_R - x)
+        x = u * _ZIG_X[i]
+        f0 = math.exp(-0.5 * (_ZIG_X[i] * _ZIG_X[i] - x * x))
+        f1 = math.exp(-0.5 * (_ZIG_X[i + 1] * _ZIG_X[i + 1] - x * x))
+        state, b = _next64(state)
+        if f1 + _unit_open(b) * (f0 - f1) < 1.0:
+            return state, x
+        state, bits = _next64(state)
+
+
+@njit(cache=True, inline="always")
+def _standard_normal(state):
+    """(new state, one N(0, 1) draw): the 7 low bits pick the layer, the
+    53 high bits the position in it (independent bits). The rectangle
+    test (98.8 % of draws) inline, the rest out of line."""
+    state, bits = _next64(state)
+    i = np.int64(bits & np.uint64(_ZIG_LAYERS - 1))
+    u = 2.0 * _unit_open(bits) - 1.0
+    if abs(u) < _ZIG_RATIO[i]:
+        return state, u * _ZIG_X[i]
+    return _ziggurat_rejected(state, bits)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _forward_differences(za, zb, xa, xb, ya, yb, d):
+    """d[0:3] = zb (xb, yb, 1) − za (xa, ya, 1) per column (the difference
+    of two back-projected points), d[3] its squared length, inf where a
+    depth is invalid. Branch-free, so it vectorises."""
+    for j in range(za.shape[0]):
+        a = np.float64(za[j])
+        b = np.float64(zb[j])
+        e0 = b * xb[j] - a * xa[j]
+        e1 = b * yb - a * ya
+        e2 = b - a
+        d[0, j] = e0
+        d[1, j] = e1
+        d[2, j] = e2
+        ok = (a > 0.0) & (a < np.inf) & (b > 0.0) & (b < np.inf)
+        d[3, j] = e0 * e0 + e1 * e1 + e2 * e2 if ok else np.inf
 
 
 class KinectParams(NamedTuple):
@@ -338,51 +435,89 @@ class KinectParams(NamedTuple):
     enabled: bool  # False: no noise, no quantisation
 
 
-@njit(cache=True)
-def _kinect_frame(z, d, normal01, p):
-    """The whole noise model in one pass over the pixels. Incidence: |cos|
-    of the angle between viewing ray and surface normal, the normal from
-    one-sided differences of the back-projected points (the smaller of the
-    two on each axis, so depth edges don't corrupt it); pixels with no
-    normal (no valid neighbour on an axis) or beyond the grazing angle are
-    invalid. Then axial noise, disparity quantisation and the valid range.
-    float32 (H, W), NaN invalid; ``normal01`` is (H, W) standard normal,
-    unused when not enabled."""
+@njit(cache=True, error_model="numpy")
+def _kinect_frame(z, dx, dy, key, p, out):
+    """The whole noise model, row by row, written into ``out`` (H, W)
+    float32 (NaN invalid) from the ideal depth ``z`` (H, W) [m]; pixel
+    (i, j) sees the ray (dx[j], dy[i], 1). Incidence: |cos| of the angle
+    between viewing ray and surface normal, the normal from one-sided
+    differences of the back-projected points (the shorter of the two on
+    each axis, the backward one on a tie, so depth edges don't corrupt
+    it); pixels with no normal (no valid neighbour on an axis) or beyond
+    the grazing angle are invalid. Then axial noise (normal draws from the
+    stream that starts at ``key``, in raster order over the pixels that
+    passed), disparity quantisation and the valid range. Only row buffers
+    are allocated."""
     # Scalars out of the tuple once, before the pixel loop.
     sigma_a, sigma_b, sigma_z0 = p.sigma_a, p.sigma_b, p.sigma_z0
-    q, cos_min, enabled = p.quantization_q, p.cos_min, p.enabled
+    q, enabled = p.quantization_q, p.enabled
     min_range, max_range = p.min_range, p.max_range
+    cos_min2 = p.cos_min * p.cos_min
+    quantise = enabled and q > 0.0
+    state = key
     h, w = z.shape
-    out = np.full((h, w), np.nan, dtype=np.float32)
+    # hz[:, j] (j = 1 .. w − 1): P(i, j) − P(i, j − 1) along row i, so
+    # pixel j's backward difference is hz[:, j] and its forward one
+    # hz[:, j + 1]; columns 0 and w: none. vt[i % 2]: P(i) − P(i − 1) per
+    # column, vt[(i + 1) % 2]: P(i + 1) − P(i). Entry [3]: the squared
+    # length, inf where there is no difference.
+    hz = np.zeros((4, w + 1))
+    hz[3, 0] = np.inf
+    hz[3, w] = np.inf
+    vt = np.zeros((2, 4, w))
+    vt[:, 3, :] = np.inf
+    keep = np.empty(w, dtype=np.bool_)
+    row = np.empty(w)
+    dd_x = dx * dx + 1.0
     for i in range(h):
+        back = vt[i % 2]
+        fwd = vt[(i + 1) % 2]
+        y = dy[i]
+        _forward_differences(
+            z[i, : w - 1], z[i, 1:], dx[:-1], dx[1:], y, y, hz[:, 1:w]
+        )
+        if i + 1 < h:
+            _forward_differences(z[i], z[i + 1], dx, dx, y, dy[i + 1], fwd)
+        else:
+            fwd[3, :] = np.inf
         for j in range(w):
-            zc = z[i, j]
-            if not (zc > 0.0 and zc < np.inf):
-                continue
-            px = zc * d[i, j, 0]
-            py = zc * d[i, j, 1]
-            u0, u1, u2 = _one_sided_tangent(z, d, i, j, 0, 1, px, py, zc)
-            v0, v1, v2 = _one_sided_tangent(z, d, i, j, 1, 0, px, py, zc)
-            if np.isnan(u0) or np.isnan(v0):
-                continue
+            hf = hz[3, j + 1] < hz[3, j]
+            u0 = hz[0, j + 1] if hf else hz[0, j]
+            u1 = hz[1, j + 1] if hf else hz[1, j]
+            u2 = hz[2, j + 1] if hf else hz[2, j]
+            vf = fwd[3, j] < back[3, j]
+            v0 = fwd[0, j] if vf else back[0, j]
+            v1 = fwd[1, j] if vf else back[1, j]
+            v2 = fwd[2, j] if vf else back[2, j]
             n0 = u1 * v2 - u2 * v1
             n1 = u2 * v0 - u0 * v2
             n2 = u0 * v1 - u1 * v0
-            nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            if nn == 0.0:
-                continue
-            dd = math.sqrt(d[i, j, 0] ** 2 + d[i, j, 1] ** 2 + 1.0)
-            c = abs(n0 * d[i, j, 0] + n1 * d[i, j, 1] + n2) / (nn * dd)
-            if not (c >= cos_min):
-                continue
-            if enabled:
-                s = sigma_a + sigma_b * (zc - sigma_z0) ** 2
-                zc = zc + s * normal01[i, j]
-                if q > 0.0 and zc > 0.0:
-                    zc = 1.0 / (np.round(1.0 / (zc * q)) * q)
-            if zc >= min_range and zc <= max_range:
-                out[i, j] = zc
-    return out
+            nn = n0 * n0 + n1 * n1 + n2 * n2
+            dot = n0 * dx[j] + n1 * y + n2
+            # |cos| >= cos_min, squared (no root, no division). No
+            # difference on an axis (which covers an invalid pixel) or a
+            # degenerate normal: invalid.
+            keep[j] = (
+                (min(hz[3, j], hz[3, j + 1]) < np.inf)
+                & (min(fwd[3, j], back[3, j]) < np.inf)
+                & (nn > 0.0)
+                & (dot * dot >= cos_min2 * nn * (dd_x[j] + y * y))
+            )
+        # The normal draws in raster order over the kept pixels (the
+        # stream is sequential); then quantisation and the valid range
+        # branch-free, so that loop vectorises.
+        for j in range(w):
+            zn = np.float64(z[i, j])
+            if enabled and keep[j]:
+                state, normal01 = _standard_normal(state)
+                zn += (sigma_a + sigma_b * (zn - sigma_z0) ** 2) * normal01
+            row[j] = zn
+        for j in range(w):
+            zn = row[j]
+            zq = 1.0 / (np.round(1.0 / (zn * q)) * q)
+            zn = zq if quantise & (zn > 0.0) else zn
+            ok = keep[j] & (zn >= min_range) & (zn <= max_range)
+            out[i, j] = zn if ok else np.nan
 
 
 class KinectNoise(LeafSystem):
@@ -403,8 +538,9 @@ class KinectNoise(LeafSystem):
       where invalid (out of [min_range, max_range], no return, grazing).
     * ``valid_fraction``: BasicVector(1), fraction of valid pixels in [0, 1].
 
-    The noise of the frame sampled at time t uses ``default_rng([seed, k])``,
-    k = ⌊t·rate_hz + 1e-6⌋: identical contexts give identical images.
+    The noise of the frame sampled at time t is the normal stream of
+    ``frame_noise_key(seed, k)``, k = ⌊t·rate_hz + 1e-6⌋: identical
+    contexts give identical images.
     Wrong image size or type raises ValueError naming both sizes.
     """
 
@@ -413,7 +549,13 @@ class KinectNoise(LeafSystem):
         validate_config(config)
         self._config = config
         info = config.camera_info()
-        self._directions = pixel_ray_directions(info)
+        # Pixel (i, j)'s ray is (dx[j], dy[i], 1) (pixel_ray_directions).
+        self._dx = (np.arange(info.width()) - info.center_x()) / info.focal_x()
+        self._dy = (
+            np.arange(info.height()) - info.center_y()
+        ) / info.focal_y()
+        self._dx.setflags(write=False)
+        self._dy.setflags(write=False)
         noise = config.noise
         self._params = KinectParams(
             sigma_a=float(noise.sigma_a),
@@ -453,22 +595,26 @@ class KinectNoise(LeafSystem):
             0, float(int(seed))
         )
 
+    def _key(self, time, seed):
+        k = int(math.floor(time * self._config.rate_hz + 1e-6))
+        return frame_noise_key(seed, k)
+
     def noisy_depth(self, z_ideal, time, seed):
         """(H, W) float32 depth [m] with NaN invalid, from an (H, W) ideal
         depth image [m]. The pure function behind the output port."""
-        noise = self._config.noise
-        k = int(math.floor(time * self._config.rate_hz + 1e-6))
-        if noise.enabled:
-            rng = np.random.default_rng([int(seed), k])
-            normal01 = rng.standard_normal(z_ideal.shape)
-        else:
-            normal01 = np.zeros((1, 1))
-        return _kinect_frame(
-            np.ascontiguousarray(z_ideal, dtype=np.float64),
-            self._directions,
-            normal01,
+        z = np.asarray(z_ideal)
+        if z.dtype != np.float64:
+            z = z.astype(np.float32, copy=False)
+        out = np.empty(z.shape, dtype=np.float32)
+        _kinect_frame(
+            z,
+            self._dx,
+            self._dy,
+            self._key(time, seed),
             self._params,
+            out,
         )
+        return out
 
     def CalcDepthImage(self, context, output):
         image = self._ideal_port.Eval(context)
@@ -479,9 +625,15 @@ class KinectNoise(LeafSystem):
             f"KinectNoise({self._config.name!r}).depth_image_ideal",
         )
         seed = context.get_numeric_parameter(self._seed_index).GetAtIndex(0)
-        z = self.noisy_depth(image.data[:, :, 0], context.get_time(), seed)
-        out = output.get_mutable_value()
-        out.mutable_data[:, :, 0] = z
+        # Straight from the held image into the output's buffer.
+        _kinect_frame(
+            image.data[:, :, 0],
+            self._dx,
+            self._dy,
+            self._key(context.get_time(), seed),
+            self._params,
+            output.get_mutable_value().mutable_data[:, :, 0],
+        )
 
     def CalcValidFraction(self, context, output):
         z = self._depth_port.Eval(context).data
@@ -505,14 +657,6 @@ class CaptureClock(LeafSystem):
             ),
         )
         self.DeclareStateOutputPort("capture_time", state)
-
-
-def ensure_vtk_renderer(scene_graph, renderer_name=DEFAULT_RENDERER_NAME):
-    """Adds a RenderEngineVtk named ``renderer_name`` unless present."""
-    if not scene_graph.HasRenderer(renderer_name):
-        scene_graph.AddRenderer(
-            renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams())
-        )
 
 
 def resolve_frame(plant, scoped_name):
@@ -677,11 +821,12 @@ def AddDepthCamera(
     config: DepthCameraConfig,
     render_label_image=True,
 ):
-    """Adds a :class:`DepthCamera` to ``builder`` (and a VTK renderer named
+    """Adds a :class:`DepthCamera` to ``builder`` (and the process's render
+    engine, VTK or GL (``render_engine.ensure_renderer``), named
     ``config.renderer_name`` to ``scene_graph`` if it has none) and connects
     it to the SceneGraph's query port. Returns the DepthCamera."""
     validate_config(config)
-    ensure_vtk_renderer(scene_graph, config.renderer_name)
+    ensure_renderer(scene_graph, config.renderer_name)
     camera = builder.AddSystem(DepthCamera(plant, config, render_label_image))
     builder.Connect(
         scene_graph.get_query_output_port(),
