@@ -171,7 +171,10 @@ def readme_timing(context):
     """The seed's §3.3 list of step times against ours (README)."""
     get = _Lookup("bench_monitor", context.bench("bench_monitor"))
     rows = [
-        ("reachability grid (OmniRob + LWR, 0.5 s horizon)", "reachability"),
+        (
+            "reachability grid (OmniRob + LWR, 0.5 + 0.1 s horizon)",
+            "reachability",
+        ),
         ("URDF / self-filter, one Kinect (virtual render)", "selffilter"),
         ("occupied + occluded leaves, one Kinect", "occupancy_kinect"),
         ("occupied + occluded leaves, one laser", "occupancy_laser"),
