@@ -29,6 +29,7 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F
 from scipy.spatial import ConvexHull
 
 from closerange.systems.common.primitive_raycast import (
+    box_depth_bounds,
     cast_depth_image,
     cover_spheres,
     first_hit_depths,
@@ -282,6 +283,7 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
     kinds, params, R_GC, p_GC, R_CG, p_CG, ext = _posed_primitives(rng, 6)
     near, far, min_depth = 0.01, 4.0, 0.05
     slopes = ray_slope_bounds(R_CG, p_CG, ext, near)
+    depths = box_depth_bounds(R_CG, p_CG, ext)
     balls = [cover_spheres(k, p) for k, p in zip(kinds, params)]
     start = np.cumsum([0] + [len(b) for b in balls])
     owner = np.repeat(np.arange(len(kinds)), [len(b) for b in balls])
@@ -322,6 +324,7 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
             far,
             min_depth,
             slopes,
+            depths,
             balls_C,
             start,
         )
@@ -356,6 +359,7 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
         near,
         far,
         slopes,
+        depths,
         balls_C,
         start,
     )

@@ -87,6 +87,21 @@ def ray_slope_bounds(R_CG, p_CG, extents, near):
     return bounds
 
 
+# [m] Margin of the depth culling (box_depth_bounds): far above the
+# rounding of a computed ray depth (≈ 1e-8 m at a grazing ray: sqrt(eps)
+# of the depth), so a culled pixel could never have been written or hit.
+_DEPTH_EPS = 1e-5
+
+
+def box_depth_bounds(R_CG, p_CG, extents):
+    """(n, 2) [z min, z max] in C of each primitive's bounding box (R_CG
+    (n, 3, 3), p_CG (n, 3), half ``extents`` (n, 3)), widened by
+    _DEPTH_EPS: every surface point's z depth (a ray's t) lies within."""
+    corners_G = _CORNER_SIGNS[None, :, :] * extents[:, None, :]
+    z = p_CG[:, None, 2] + np.einsum("gj,gkj->gk", R_CG[:, 2, :], corners_G)
+    return np.stack([z.min(1) - _DEPTH_EPS, z.max(1) + _DEPTH_EPS], axis=1)
+
+
 @njit(cache=True)
 def _sphere_interval(ox, oy, oz, dx, dy, dz, r):
     a = dx * dx + dy * dy + dz * dz
@@ -234,18 +249,30 @@ def _capsule_entry(r, h, ox, oy, oz, dx, dy, dz):
     return s0, True
 
 
+# [m] Cover balls' growth: a ray grazing a primitive where a ball's
+# sphere touches it (a cylinder's rim) stays inside despite rounding.
+_COVER_MARGIN = 1e-7
+
+
 def cover_spheres(kind, prm):
     """(k, 4) spheres (centre in G, radius) whose union contains the
-    primitive: a capsule or cylinder (inside the capsule of its axis) as k
-    balls of radius r + L/k along its axis (every point is within r of an
-    axis point, that within L/k of a centre), k ≈ 2L/r (≤ 8); a sphere
-    itself; a box or an ellipsoid its bounding ball."""
+    primitive. A cylinder (radius r, half length L) as k balls of radius
+    √(r² + (L/k)²) centred along its axis (a point at radial distance <= r
+    lies within L/k along the axis of a centre), k = ⌈3L/r⌉ ≤ 16 (radius
+    at most 1.054 r below the cap); a capsule as its cylinder's balls plus
+    its two end balls (radius r); a sphere itself; a box or an ellipsoid
+    its bounding ball. Radii grown by _COVER_MARGIN. Tight balls keep a
+    row's span (:func:`_row_span`) close to the primitive's silhouette."""
     if kind == KIND_CAPSULE or kind == KIND_CYLINDER:
         r, L = float(prm[0]), float(prm[1])
-        k = int(min(8, max(1, np.ceil(2.0 * L / max(r, 1e-9)))))
+        k = int(min(16, max(1, np.ceil(3.0 * L / max(r, 1e-9)))))
         z = -L + (2 * np.arange(k) + 1) * L / k
+        rho = np.full(k, np.hypot(r, L / k))
+        if kind == KIND_CAPSULE:
+            z = np.concatenate([z, [-L, L]])
+            rho = np.concatenate([rho, [r, r]])
         return np.column_stack(
-            [np.zeros(k), np.zeros(k), z, np.full(k, r + L / k)]
+            [np.zeros(z.size), np.zeros(z.size), z, rho + _COVER_MARGIN]
         )
     if kind == KIND_SPHERE:
         return np.array([[0.0, 0.0, 0.0, float(prm[0])]])
@@ -313,6 +340,7 @@ def cast_depth_image(
     far,
     min_depth,
     slopes,
+    depths,
     spheres_C,
     sphere_start,
 ):
@@ -326,8 +354,11 @@ def cast_depth_image(
     ``slopes`` rectangle (:func:`ray_slope_bounds`) whose rays' lines meet
     one of its cover balls spheres_C[sphere_start[g]:sphere_start[g + 1]]
     (centre in C, radius; :func:`cover_spheres`), a per-row span: the cost
-    is about its screen area, not the image's."""
-    for g in range(kinds.size):
+    is about its screen area, not the image's. ``depths`` (n, 2): each
+    primitive's z depth range (:func:`box_depth_bounds`); the primitives
+    go nearest first and a pixel already at or nearer than a primitive's
+    nearest possible value is not cast against it (the same minimum)."""
+    for g in np.argsort(depths[:, 0], kind="mergesort"):
         kind = kinds[g]
         p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
         ox, oy, oz = p_GC[g, 0], p_GC[g, 1], p_GC[g, 2]
@@ -336,6 +367,10 @@ def cast_depth_image(
         r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], slopes[g, 3]
         balls = spheres_C[sphere_start[g] : sphere_start[g + 1]]
+        # No value this primitive writes is below z_lo (float32 rounding
+        # is monotone; below min_depth it writes 0).
+        z_min = max(depths[g, 0], near)
+        z_lo = np.float32(z_min) if z_min >= min_depth else np.float32(0.0)
         v0, v1 = _sorted_span(ray_y, s2, s3)
         for v in range(v0, v1):
             uy = ray_y[v]
@@ -344,6 +379,8 @@ def cast_depth_image(
                 continue
             u0, u1 = _sorted_span(ray_x, x_lo, x_hi)
             for u in range(u0, u1):
+                if z[v, u] <= z_lo:
+                    continue
                 ux = ray_x[u]
                 dx = r00 * ux + r01 * uy + r02
                 dy = r10 * ux + r11 * uy + r12
@@ -385,6 +422,7 @@ def on_any_surface_image(
     near,
     far,
     slopes,
+    depths,
     spheres_C,
     sphere_start,
 ):
@@ -392,8 +430,9 @@ def on_any_surface_image(
     flat indices into the H × W image whose pixel (v, u) casts the ray
     (ray_x[u], ray_y[v], 1), sorted ascending), culled as in
     :func:`cast_depth_image`: primitive g visits only the listed pixels of
-    its slope rectangle whose rays' lines meet one of its cover balls.
-    Same result, element for element."""
+    its slope rectangle whose rays' lines meet one of its cover balls, and
+    only those whose depth band z ± tol meets its z depth range ``depths``
+    (:func:`box_depth_bounds`). Same result, element for element."""
     H = ray_y.size
     W = ray_x.size
     m = pixels.size
@@ -409,6 +448,9 @@ def on_any_surface_image(
         r20, r21, r22 = R_GC[g, 2, 0], R_GC[g, 2, 1], R_GC[g, 2, 2]
         s0, s1, s2, s3 = slopes[g, 0], slopes[g, 1], slopes[g, 2], slopes[g, 3]
         balls = spheres_C[sphere_start[g] : sphere_start[g + 1]]
+        z_min, z_max = max(depths[g, 0], near), min(depths[g, 1], far)
+        if z_min > z_max:
+            continue  # no surface within [near, far]
         v0, v1 = _sorted_span(ray_y, s2, s3)
         for v in range(v0, v1):
             j0 = row_start[v]
@@ -423,7 +465,7 @@ def on_any_surface_image(
             ja = j0 + np.searchsorted(pixels[j0:j1], v * W + u0)
             jb = j0 + np.searchsorted(pixels[j0:j1], v * W + u1)
             for j in range(ja, jb):
-                if hit[j]:
+                if hit[j] or z[j] + tol[j] < z_min or z[j] - tol[j] > z_max:
                     continue
                 ux = ray_x[pixels[j] - v * W]
                 t0, t1 = ray_interval(

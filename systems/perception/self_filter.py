@@ -84,6 +84,7 @@ from closerange.systems.common.mesh_raycast import (
     meshes_on_surface_image,
 )
 from closerange.systems.common.primitive_raycast import (
+    box_depth_bounds,
     cast_depth_image,
     cast_polytopes_depth_image,
     cover_spheres,
@@ -243,8 +244,9 @@ class FilterRules(NamedTuple):
 class PosedPrimitives(NamedTuple):
     """Primitives posed in the camera frame S, for ray casting: kinds and
     parameters (``primitive_raycast.primitive_parameters``), X_GS, the
-    depth range [near, far] of the render, the ray-slope bounds of each
-    primitive, and its cover balls in S (rows start[g]:start[g + 1])."""
+    depth range [near, far] of the render, the ray-slope bounds and the
+    z depth range of each primitive, and its cover balls in S (rows
+    start[g]:start[g + 1])."""
 
     kinds: np.ndarray  # (n,) int64
     params: np.ndarray  # (n, 3)
@@ -253,6 +255,7 @@ class PosedPrimitives(NamedTuple):
     near: float  # [m]
     far: float  # [m]
     slopes: np.ndarray  # (n, 4)
+    depths: np.ndarray  # (n, 2) [m] z min, z max (box_depth_bounds)
     balls_S: np.ndarray  # (n_balls, 4) [m] centre, radius
     ball_start: np.ndarray  # (n + 1,) int64
 
@@ -513,6 +516,7 @@ def _filter_cast(z_m, z_p, pixels, rules, true_robot, meshes, meshes_pose):
         t.near,
         t.far,
         t.slopes,
+        t.depths,
         t.balls_S,
         t.ball_start,
     )
@@ -979,6 +983,7 @@ class _DepthClassifier(_RobotClassifier):
             moving.far,
             self._render_camera.depth_range().min_depth(),
             moving.slopes,
+            moving.depths,
             moving.balls_S,
             moving.ball_start,
         )
@@ -1085,6 +1090,7 @@ class _DepthClassifier(_RobotClassifier):
             near,
             self._render_camera.depth_range().max_depth(),
             ray_slope_bounds(R_SG, p_SG, extents, near),
+            box_depth_bounds(R_SG, p_SG, extents),
             balls_S,
             start,
         )
