@@ -265,11 +265,9 @@ def test_two_simulators_side_by_side_equal_each_alone():
     assert not np.array_equal(alone[0][-1][0], alone[1][-1][0])
 
 
-def test_robot_only_scan_is_rendered_once_per_robot_state(monkeypatch):
-    """Between scans the fuser reads the filter at its own rate and every
-    state change invalidates the filter's caches: the robot-only scan is
-    re-rendered only when the held positions (or the pose) change, and the
-    kept render gives the classes a fresh context computes."""
+def _count_scan_renders(monkeypatch):
+    """The list every PlanarScanRenderer.render_ranges call appends its
+    renderer to (the render still runs)."""
     from closerange.systems.perception import laser_scanner
 
     renders = []
@@ -282,6 +280,15 @@ def test_robot_only_scan_is_rendered_once_per_robot_state(monkeypatch):
     monkeypatch.setattr(
         laser_scanner.PlanarScanRenderer, "render_ranges", counted
     )
+    return renders
+
+
+def test_robot_only_scan_is_rendered_once_per_robot_state(monkeypatch):
+    """Between scans the fuser reads the filter at its own rate and every
+    state change invalidates the filter's caches: the robot-only scan is
+    re-rendered only when the held positions (or the pose) change, and the
+    kept render gives the classes a fresh context computes."""
+    renders = _count_scan_renders(monkeypatch)
     scene = build((0.8, 0.9), padding=0.02)
     diagram, plant, bot, scanner, filt, cfg = scene
     simulator = Simulator(diagram)
@@ -332,18 +339,9 @@ def test_true_robot_scan_is_rendered_only_for_beams_behind_the_shell(
     shell (z_m > z_p + 2 p + τ(z_p)): it is rendered when such a beam
     exists, skipped otherwise, and the classes equal those of the filter
     that always renders it."""
-    from closerange.systems.perception import laser_scanner, self_filter
+    from closerange.systems.perception import self_filter
 
-    renders = []
-    render = laser_scanner.PlanarScanRenderer.render_ranges
-
-    def counted(self, *args):
-        renders.append(self)
-        return render(self, *args)
-
-    monkeypatch.setattr(
-        laser_scanner.PlanarScanRenderer, "render_ranges", counted
-    )
+    renders = _count_scan_renders(monkeypatch)
     q = np.array([base_x, -0.1, 0.4, 0.3, 0.5])
     padding = 0.03
     scene = build(column, padding)
