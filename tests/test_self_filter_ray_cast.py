@@ -33,6 +33,7 @@ from closerange.systems.common.primitive_raycast import (
     cast_depth_image,
     cover_spheres,
     first_hit_depths,
+    front_planes,
     half_extents,
     on_any_surface,
     on_any_surface_image,
@@ -284,6 +285,7 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
     near, far, min_depth = 0.01, 4.0, 0.05
     slopes = ray_slope_bounds(R_CG, p_CG, ext, near)
     depths = box_depth_bounds(R_CG, p_CG, ext)
+    planes = front_planes(kinds, params, R_CG, p_CG)
     balls = [cover_spheres(k, p) for k, p in zip(kinds, params)]
     start = np.cumsum([0] + [len(b) for b in balls])
     owner = np.repeat(np.arange(len(kinds)), [len(b) for b in balls])
@@ -325,6 +327,7 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
             min_depth,
             slopes,
             depths,
+            planes,
             balls_C,
             start,
         )
@@ -365,6 +368,30 @@ def test_culled_cast_equals_exhaustive_first_hit(seed):
     )
     np.testing.assert_array_equal(culled, reference)
     assert 100 < np.count_nonzero(reference) < len(pixels)
+
+
+def test_front_planes_bound_and_touch_each_primitive():
+    # Sampled points of each primitive (rejection-sampled in its bounding
+    # box) all lie on the far side of its front plane n·p >= h; for the
+    # shapes with an exact support (sphere, capsule, cylinder) the plane
+    # touches it: the nearest sample within 2 % of the shape's size (the
+    # sampling's resolution), so the cast's skip can work.
+    from closerange.systems.common.primitive_raycast import (
+        KIND_BOX,
+        KIND_ELLIPSOID,
+    )
+
+    rng = np.random.default_rng(7)
+    kinds, params, _, _, R_CG, p_CG, ext = _posed_primitives(rng, 40)
+    planes = front_planes(kinds, params, R_CG, p_CG)
+    for g in range(len(kinds)):
+        q = rng.uniform(-1, 1, (40000, 3)) * ext[g]
+        q = q[_inside_mask(kinds[g], params[g], q)]
+        p_C = q @ R_CG[g].T + p_CG[g]
+        gap = p_C @ planes[g, :3] - planes[g, 3]
+        assert gap.min() >= 0.0
+        if kinds[g] not in (KIND_BOX, KIND_ELLIPSOID):
+            assert gap.min() < 0.02 * np.linalg.norm(ext[g])
 
 
 def _inside_mask(kind, prm, q):

@@ -102,6 +102,38 @@ def box_depth_bounds(R_CG, p_CG, extents):
     return np.stack([z.min(1) - _DEPTH_EPS, z.max(1) + _DEPTH_EPS], axis=1)
 
 
+def front_planes(kinds, params, R_CG, p_CG):
+    """(n, 4) rows [n, h]: primitive g (posed by R_CG[g], p_CG[g]) lies
+    in the half-space n·p_C >= h, n the unit direction from the camera to
+    its centre, h = n·p_CG − support(n) − _DEPTH_EPS (every primitive is
+    symmetric about its centre; a box or an ellipsoid by its bounding
+    box's support). A ray (x, y, 1) with n·d > 0 meets it at z depths
+    t >= h / (n·d) only."""
+    dist = np.linalg.norm(p_CG, axis=1)
+    n = p_CG / np.where(dist > 0.0, dist, 1.0)[:, None]
+    # n in G: the components along the primitive's axes.
+    n_G = np.abs(np.einsum("gji,gj->gi", R_CG, n))
+    r, L = params[:, 0], params[:, 1]
+    support = np.where(
+        kinds == KIND_SPHERE,
+        r,
+        np.where(
+            kinds == KIND_CAPSULE,
+            r + L * n_G[:, 2],
+            np.where(
+                kinds == KIND_CYLINDER,
+                L * n_G[:, 2]
+                + r * np.sqrt(np.maximum(0.0, 1.0 - n_G[:, 2] ** 2)),
+                np.einsum("gi,gi->g", n_G, np.abs(params)),
+            ),
+        ),
+    )
+    h = np.einsum("gi,gi->g", n, p_CG) - support - _DEPTH_EPS
+    # The camera at the centre: no bound.
+    h = np.where(dist > 0.0, h, -np.inf)
+    return np.column_stack([n, h])
+
+
 @njit(cache=True)
 def _sphere_interval(ox, oy, oz, dx, dy, dz, r):
     a = dx * dx + dy * dy + dz * dz
@@ -341,6 +373,7 @@ def cast_depth_image(
     min_depth,
     slopes,
     depths,
+    planes,
     spheres_C,
     sphere_start,
 ):
@@ -357,7 +390,9 @@ def cast_depth_image(
     is about its screen area, not the image's. ``depths`` (n, 2): each
     primitive's z depth range (:func:`box_depth_bounds`); the primitives
     go nearest first and a pixel already at or nearer than a primitive's
-    nearest possible value is not cast against it (the same minimum)."""
+    nearest possible value is not cast against it (the same minimum), nor
+    one already nearer than the primitive's front plane on its ray
+    (``planes`` (n, 4): :func:`front_planes`)."""
     for g in np.argsort(depths[:, 0], kind="mergesort"):
         kind = kinds[g]
         p0, p1, p2 = params[g, 0], params[g, 1], params[g, 2]
@@ -371,6 +406,12 @@ def cast_depth_image(
         # is monotone; below min_depth it writes 0).
         z_min = max(depths[g, 0], near)
         z_lo = np.float32(z_min) if z_min >= min_depth else np.float32(0.0)
+        nx, ny, nz, h_front = (
+            planes[g, 0],
+            planes[g, 1],
+            planes[g, 2],
+            planes[g, 3],
+        )
         v0, v1 = _sorted_span(ray_y, s2, s3)
         for v in range(v0, v1):
             uy = ray_y[v]
@@ -378,10 +419,17 @@ def cast_depth_image(
             if x_lo > x_hi:
                 continue
             u0, u1 = _sorted_span(ray_x, x_lo, x_hi)
+            n_v = ny * uy + nz
             for u in range(u0, u1):
-                if z[v, u] <= z_lo:
+                z_vu = z[v, u]
+                if z_vu <= z_lo:
                     continue
                 ux = ray_x[u]
+                # In front of the front plane (t >= h / (n·d) > z_vu, so
+                # float32(t) >= z_vu; z_vu >= min_depth: no 0 written).
+                nd = nx * ux + n_v
+                if nd > 0.0 and z_vu >= min_depth and z_vu * nd <= h_front:
+                    continue
                 dx = r00 * ux + r01 * uy + r02
                 dy = r10 * ux + r11 * uy + r12
                 dz = r20 * ux + r21 * uy + r22

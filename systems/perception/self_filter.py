@@ -88,6 +88,7 @@ from closerange.systems.common.primitive_raycast import (
     cast_depth_image,
     cast_polytopes_depth_image,
     cover_spheres,
+    front_planes,
     half_extents,
     on_any_surface_image,
     primitive_parameters,
@@ -244,9 +245,9 @@ class FilterRules(NamedTuple):
 class PosedPrimitives(NamedTuple):
     """Primitives posed in the camera frame S, for ray casting: kinds and
     parameters (``primitive_raycast.primitive_parameters``), X_GS, the
-    depth range [near, far] of the render, the ray-slope bounds and the
-    z depth range of each primitive, and its cover balls in S (rows
-    start[g]:start[g + 1])."""
+    depth range [near, far] of the render, the ray-slope bounds, z depth
+    range and front plane of each primitive, and its cover balls in S
+    (rows start[g]:start[g + 1])."""
 
     kinds: np.ndarray  # (n,) int64
     params: np.ndarray  # (n, 3)
@@ -256,6 +257,7 @@ class PosedPrimitives(NamedTuple):
     far: float  # [m]
     slopes: np.ndarray  # (n, 4)
     depths: np.ndarray  # (n, 2) [m] z min, z max (box_depth_bounds)
+    planes: np.ndarray  # (n, 4) front planes [n, h] (front_planes)
     balls_S: np.ndarray  # (n_balls, 4) [m] centre, radius
     ball_start: np.ndarray  # (n + 1,) int64
 
@@ -984,6 +986,7 @@ class _DepthClassifier(_RobotClassifier):
             self._render_camera.depth_range().min_depth(),
             moving.slopes,
             moving.depths,
+            moving.planes,
             moving.balls_S,
             moving.ball_start,
         )
@@ -1091,6 +1094,7 @@ class _DepthClassifier(_RobotClassifier):
             self._render_camera.depth_range().max_depth(),
             ray_slope_bounds(R_SG, p_SG, extents, near),
             box_depth_bounds(R_SG, p_SG, extents),
+            front_planes(kinds, params, R_SG, p_SG),
             balls_S,
             start,
         )
