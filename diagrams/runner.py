@@ -27,6 +27,7 @@ from closerange.diagrams.scenario import (
     set_duration,
 )
 from closerange.systems.common.config import ConfigError
+from closerange.systems.perception import render_engine
 
 
 class ScenarioBuildError(ConfigError):
@@ -199,8 +200,6 @@ def run_scenario(
         np.array(scenario.camera_target, dtype=float),
     )
     if renderer is not None:
-        from closerange.systems.perception import render_engine
-
         if renderer == "scenario":
             render_engine.use_scenario_render_engine(scenario.renderer)
         else:
